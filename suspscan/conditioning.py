@@ -130,7 +130,7 @@ def _clean(
     median = float(np.median(x))
     if gravity in ("auto", "remove"):
         near_up, near_down = abs(median - STANDARD_GRAVITY), abs(median + STANDARD_GRAVITY)
-        if gravity == "remove" or min(near_up, near_down) < GRAVITY_WINDOW:
+        if gravity == "remove" or includes_gravity(x):
             if near_down < near_up:
                 # The axis points down: flip it, then take off g like an upward axis.
                 x = -x - STANDARD_GRAVITY
@@ -141,6 +141,13 @@ def _clean(
                 removed[name] = "removed"
                 warnings.append(f"{name}: standard gravity removed (median {median:.2f} m/s^2)")
     return _Clean(t, x, clipped, float(np.median(np.diff(t))))
+
+
+def includes_gravity(x: np.ndarray) -> bool:
+    """Whether an acceleration channel [m/s^2] reads +-g at rest: its median lies within
+    ``GRAVITY_WINDOW`` of +-g (the ``--gravity auto`` rule)."""
+    median = float(np.median(x))
+    return min(abs(median - STANDARD_GRAVITY), abs(median + STANDARD_GRAVITY)) < GRAVITY_WINDOW
 
 
 def _nice_rate(step: float) -> float:

@@ -9,6 +9,12 @@ The frozen model is a JSON document holding, per residual, the scaler, the suppo
 vectors, the dual coefficients, the intercept and the kernel parameters; the decision
 function is evaluated from those arrays with numpy, so loading runs no code from the
 file. A sha256 over the canonical content detects tampering.
+
+Features saturate at a ceiling (``upper``), in training and in use: |mean| at
+``MEAN_CEILING``, std at its training maximum. Far from every support vector an RBF
+decision decays to its intercept, so without the ceiling a 5 m/s^2 bias would be judged
+less faulty than a 0.5 m/s^2 one; and without it the large training biases would squeeze
+the region near the 0.3 m/s^2 detection limit in the standardised features.
 """
 
 from __future__ import annotations
@@ -34,6 +40,7 @@ KERNELS: dict[str, dict[str, Any]] = {
 }
 """Kernel name -> scikit-learn SVC parameters (Tables III-IV)."""
 DEFAULT_KERNEL = "rbf-2"
+MEAN_CEILING = 2.0  # |mean| feature ceiling: a bias this large is plainly a fault [m/s^2]
 
 
 class ModelError(SuspscanError, ValueError):
@@ -42,7 +49,8 @@ class ModelError(SuspscanError, ValueError):
 
 @dataclass(frozen=True)
 class FrozenClassifier:
-    """One residual's SVM as arrays: f(x) = sum_i a_i K(sv_i, z) + b, z standardised x."""
+    """One residual's SVM as arrays: f(x) = sum_i a_i K(sv_i, z) + b, z the standardised
+    x, clipped to ``upper`` (the training maxima) first."""
 
     kernel: str
     gamma: float
@@ -53,10 +61,11 @@ class FrozenClassifier:
     support_vectors: np.ndarray
     dual_coef: np.ndarray
     intercept: float
+    upper: np.ndarray
 
     def decision_function(self, X: np.ndarray) -> np.ndarray:
         """Signed distance to the boundary; positive means faulty."""
-        z = (np.asarray(X, dtype=float) - self.mean) / self.scale
+        z = (np.minimum(np.asarray(X, dtype=float), self.upper) - self.mean) / self.scale
         sv = self.support_vectors
         if self.kernel == "linear":
             K = z @ sv.T
@@ -83,6 +92,7 @@ class FrozenClassifier:
             "support_vectors": self.support_vectors.tolist(),
             "dual_coef": self.dual_coef.tolist(),
             "intercept": self.intercept,
+            "upper": self.upper.tolist(),
         }
 
     @classmethod
@@ -97,6 +107,7 @@ class FrozenClassifier:
             support_vectors=np.array(d["support_vectors"], dtype=float).reshape(-1, 2),
             dual_coef=np.array(d["dual_coef"], dtype=float),
             intercept=float(d["intercept"]),
+            upper=np.array(d["upper"], dtype=float).reshape(2),
         )
 
 
@@ -105,6 +116,8 @@ def fit_classifier(X: np.ndarray, y: np.ndarray, kernel: str = DEFAULT_KERNEL, C
     from sklearn.preprocessing import StandardScaler
     from sklearn.svm import SVC
 
+    upper = np.array([min(X[:, 0].max(), MEAN_CEILING), X[:, 1].max()], dtype=float)
+    X = np.minimum(X, upper)
     scaler = StandardScaler().fit(X)
     params = KERNELS[kernel]
     svc = SVC(C=C, **params).fit(scaler.transform(X), y.astype(int))
@@ -119,6 +132,7 @@ def fit_classifier(X: np.ndarray, y: np.ndarray, kernel: str = DEFAULT_KERNEL, C
         support_vectors=svc.support_vectors_.copy(),
         dual_coef=svc.dual_coef_[0].copy(),
         intercept=float(svc.intercept_[0]),
+        upper=upper,
     )
 
 

@@ -14,49 +14,55 @@ from dataclasses import dataclass
 import numpy as np
 
 from suspscan.errors import SuspscanError
+from suspscan.vehicle import STANDARD_GRAVITY
 
 SENSORS = ("sprung", "unsprung")
+GRAVITY_FREE_ZERO = -STANDARD_GRAVITY
+"""What a gravity-free channel reads when its sensor outputs nothing: the logger took g
+off a zero reading. [m/s^2]"""
 
 
 @dataclass(frozen=True)
 class FaultKind:
     """One kind of sensor fault.
 
-    ``apply(signal, t, active, magnitude, rng)`` returns the faulty signal; ``active``
-    is the boolean mask of the fault interval and ``t`` the sample times [s].
+    ``apply(signal, t, active, magnitude, rng, zero)`` returns the faulty signal;
+    ``active`` is the boolean mask of the fault interval, ``t`` the sample times [s] and
+    ``zero`` what the channel reads when the sensor outputs nothing [m/s^2].
     """
 
     name: str
     unit: str
     default: float | None
     doc: str
-    apply: Callable[[np.ndarray, np.ndarray, np.ndarray, float, np.random.Generator], np.ndarray]
+    apply: Callable[[np.ndarray, np.ndarray, np.ndarray, float, np.random.Generator, float], np.ndarray]
     in_paper: bool = False
 
 
-def _bias(x, t, active, m, rng):
+def _bias(x, t, active, m, rng, zero):
     return np.where(active, x + m, x)
 
 
-def _loss(x, t, active, m, rng):
-    # Signal loss (Figs. 14-15): the sensor reads zero.
-    return np.where(active, 0.0, x)
+def _loss(x, t, active, m, rng, zero):
+    # Signal loss (Figs. 14-15): the sensor outputs nothing. An accelerometer at rest
+    # reads +g, so on a gravity-free channel a lost signal reads -g, not 0.
+    return np.where(active, zero, x)
 
 
-def _noise(x, t, active, m, rng):
+def _noise(x, t, active, m, rng, zero):
     return np.where(active, x + m * rng.standard_normal(len(x)), x)
 
 
-def _drift(x, t, active, m, rng):
+def _drift(x, t, active, m, rng, zero):
     start = t[active][0] if active.any() else 0.0
     return np.where(active, x + m * (t - start), x)
 
 
-def _gain(x, t, active, m, rng):
+def _gain(x, t, active, m, rng, zero):
     return np.where(active, x * m, x)
 
 
-def _stuck(x, t, active, m, rng):
+def _stuck(x, t, active, m, rng, zero):
     if not active.any():
         return x
     first = int(np.argmax(active))
@@ -64,15 +70,15 @@ def _stuck(x, t, active, m, rng):
     return np.where(active, held, x)
 
 
-def _spikes(x, t, active, m, rng):
+def _spikes(x, t, active, m, rng, zero):
     # Isolated one-sample spikes of +-m at 2 per second on average.
     dt = float(np.median(np.diff(t))) if len(t) > 1 else 1.0
     hit = active & (rng.random(len(x)) < 2.0 * dt)
     return np.where(hit, x + m * rng.choice([-1.0, 1.0], len(x)), x)
 
 
-def _dropout(x, t, active, m, rng):
-    # Intermittent dropouts: zero for 50-200 ms at a time, a fraction m of the interval.
+def _dropout(x, t, active, m, rng, zero):
+    # Intermittent dropouts: no output for 50-200 ms at a time, a fraction m of the interval.
     out = x.copy()
     idx = np.flatnonzero(active)
     if idx.size == 0:
@@ -82,7 +88,7 @@ def _dropout(x, t, active, m, rng):
     while k <= idx[-1]:
         length = max(1, int(rng.uniform(0.05, 0.2) / dt))
         if rng.random() < m:
-            out[k : min(k + length, idx[-1] + 1)] = 0.0
+            out[k : min(k + length, idx[-1] + 1)] = zero
         k += length
     return out
 
@@ -91,13 +97,15 @@ FAULTS: dict[str, FaultKind] = {
     f.name: f
     for f in (
         FaultKind("bias", "m/s^2", 0.5, "constant offset added to the signal", _bias, in_paper=True),
-        FaultKind("loss", "-", None, "signal lost: the sensor reads zero", _loss, in_paper=True),
+        FaultKind(
+            "loss", "-", None, "signal lost: the sensor outputs 0 (-g on a gravity-free channel)", _loss, in_paper=True
+        ),
         FaultKind("noise", "m/s^2", 2.0, "white noise of this standard deviation added", _noise, in_paper=True),
         FaultKind("drift", "m/s^2/s", 0.05, "offset growing at this rate from the start", _drift),
         FaultKind("gain", "-", 1.5, "signal multiplied by this factor", _gain),
         FaultKind("stuck", "-", None, "output frozen at the last value before the start", _stuck),
         FaultKind("spikes", "m/s^2", 20.0, "one-sample spikes of this size, 2 per second", _spikes),
-        FaultKind("dropout", "-", 0.3, "intermittent 50-200 ms zeros over this fraction of the time", _dropout),
+        FaultKind("dropout", "-", 0.3, "intermittent 50-200 ms losses over this fraction of the time", _dropout),
     )
 }
 """Fault registry: kind -> :class:`FaultKind`. A new fault is one new entry."""
@@ -172,18 +180,26 @@ def parse_fault(spec: str) -> Fault:
 
 
 def fault_signal(
-    x: np.ndarray, t: np.ndarray, faults: list[Fault], rng: np.random.Generator, full_scale: float | None = None
+    x: np.ndarray,
+    t: np.ndarray,
+    faults: list[Fault],
+    rng: np.random.Generator,
+    full_scale: float | None = None,
+    zero: float = GRAVITY_FREE_ZERO,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Apply the faults of one sensor to its signal ``x`` [m/s^2] at times ``t`` [s].
 
     Returns the faulty signal and the ground truth (True where a fault is active). A
-    faulty sensor still saturates at ``full_scale`` [m/s^2] when given.
+    faulty sensor still saturates at ``full_scale`` [m/s^2] when given. ``zero`` is what
+    the channel reads when the sensor outputs nothing: -g on a gravity-free channel
+    (the default), 0 on one that includes gravity. [m/s^2]
     """
     out = np.array(x, dtype=float, copy=True)
     truth = np.zeros(len(out), dtype=bool)
     for fault in faults:
         active = fault.mask(t)
-        out = FAULTS[fault.kind].apply(out, t, active, fault.magnitude or 0.0, rng)
+        out = FAULTS[fault.kind].apply(out, t, active, fault.magnitude or 0.0, rng, zero)
+
         truth |= active
     if full_scale is not None:
         out = np.clip(out, -full_scale, full_scale)

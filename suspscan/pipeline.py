@@ -18,11 +18,11 @@ from typing import Any
 import numpy as np
 
 from suspscan.baselines import LimitCheck, limit_check, residual_threshold
-from suspscan.conditioning import Signals, condition
+from suspscan.conditioning import Signals, condition, includes_gravity
 from suspscan.datatypes import Recording, SensorLog
 from suspscan.errors import SuspscanError
 from suspscan.evaluator import Evaluator, IntervalRule, intervals_from_indicator, load_model
-from suspscan.faults import SENSORS, Fault, fault_intervals, fault_signal, label_events
+from suspscan.faults import GRAVITY_FREE_ZERO, SENSORS, Fault, fault_intervals, fault_signal, label_events
 from suspscan.features import WindowFeatures
 from suspscan.formats import input_format, output_format, read_labels, read_targets, rewrite_log, write_log
 from suspscan.formats.ros import LABEL_TOPIC
@@ -69,7 +69,8 @@ def faulty_measurements(
     truth = np.empty(sim.analog.shape, dtype=bool)
     for col, (sensor, model) in enumerate(zip(SENSORS, sensors, strict=True)):
         mine = [f for f in faults if f.sensor == sensor]
-        faulty, truth[:, col] = fault_signal(sim.analog[:, col], sim.time_s, mine, rng)
+        zero = 0.0 if model.gravity else GRAVITY_FREE_ZERO
+        faulty, truth[:, col] = fault_signal(sim.analog[:, col], sim.time_s, mine, rng, zero=zero)
         accel[:, col] = model.digitize(faulty)
     return accel, truth
 
@@ -131,7 +132,9 @@ def inject(
             raise SuspscanError(f"{src}: no messages on {channels[sensor]} for the {sensor} sensor; check --{sensor}")
         mine = [f for f in faults if f.sensor == sensor]
         t = (times - found.first_ns) / 1e9
-        replacements[sensor], _ = fault_signal(values, t, mine, rng, None if ranges is None else ranges[col])
+        zero = 0.0 if includes_gravity(values) else GRAVITY_FREE_ZERO
+        full_scale = None if ranges is None else ranges[col]
+        replacements[sensor], _ = fault_signal(values, t, mine, rng, full_scale, zero)
     previous = read_labels(Path(src))
     old = [Fault(**{k: v for k, v in f.items() if k != "spec"}) for f in previous["faults"]] if previous else []
     all_faults = old + list(faults)

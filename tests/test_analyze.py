@@ -63,7 +63,35 @@ def test_healthy_fixtures_are_ok(tmp_path, name):
     assert not s["sensors"]["sprung"]["faulty"] and not s["sensors"]["unsprung"]["faulty"]
 
 
+UNTRAINED_FIXTURES = {  # name: (faulty sensor, onset [s]); signal loss and noise (Figs. 14-17)
+    "fig14_sweep_sprung_loss": ("sprung", 7.0),
+    "fig15_sine_unsprung_loss.bag": ("unsprung", 7.0),
+    "fig16_sweep_sprung_noise.csv": ("sprung", 12.0),
+    "fig17_sine_unsprung_noise.mcap": ("unsprung", 12.0),
+}
+WHEEL_NOISE_SHORTFALL = pytest.mark.xfail(
+    strict=True, reason="open in issue 6: white noise barely reaches r2's band; the SVM does not flag it (README)"
+)
+
+
+@pytest.mark.parametrize(
+    "name",
+    [pytest.param(n, marks=WHEEL_NOISE_SHORTFALL) if n.startswith("fig17") else n for n in sorted(UNTRAINED_FIXTURES)],
+)
+def test_untrained_faults_are_flagged_on_the_right_sensor_only(tmp_path, name):
+
+    result, out = analyze(tmp_path, FIXTURES / name, "--format", "json")
+    assert result.exit_code == 0, result.output
+    s = json.loads((out / "summary.json").read_text())
+    sensor, onset = UNTRAINED_FIXTURES[name]
+    other = "unsprung" if sensor == "sprung" else "sprung"
+    assert s["sensors"][sensor]["faulty"] and not s["sensors"][other]["faulty"]
+    # Signal loss within the bias targets; noise (weaker in the residuals' band) within 2.5 s.
+    assert onset < s["sensors"][sensor]["first_detection_s"] <= onset + 2.5
+
+
 def test_limit_checking_sees_the_signal_loss_fixture(tmp_path):
+
     result, out = analyze(tmp_path, FIXTURES / "fig14_sweep_sprung_loss", "--format", "json")
     s = json.loads((out / "summary.json").read_text())
     lc = next(c for c in s["comparison"] if c["detector"] == "limit_check")

@@ -56,9 +56,15 @@ def test_frozen_classifier_decides_like_scikit_learn(kernel):
     frozen = fit_classifier(X, y, kernel)
     scaler = StandardScaler().fit(X)
     svc = SVC(C=1.0, **KERNELS[kernel]).fit(scaler.transform(X), y)
-    test = rng.normal([0.25, 0.2], 0.3, (500, 2))
+    # Inside the training box the frozen decisions are scikit-learn's; beyond it a
+    # feature saturates at its training maximum.
+    test = np.minimum(rng.normal([0.25, 0.2], 0.3, (500, 2)), X.max(axis=0))
     np.testing.assert_allclose(frozen.decision_function(test), svc.decision_function(scaler.transform(test)), atol=1e-8)
     np.testing.assert_array_equal(frozen.predict(test), svc.predict(scaler.transform(test)) == 1)
+    far = test + [10.0, 0.0]
+    np.testing.assert_array_equal(
+        frozen.decision_function(far), frozen.decision_function(test * [0, 1] + [X[:, 0].max(), 0])
+    )
 
 
 def small_training():
@@ -117,7 +123,18 @@ def test_the_shipped_model_loads_and_names_its_vehicles():
     assert min(m.metrics["cv"]["rbf-2"].values()) >= 0.99
 
 
+def test_the_shipped_model_flags_any_large_bias():
+    # Beyond the training biases the features saturate, so the verdict cannot flip back
+    # to healthy for a bias larger than those trained on (signal loss reads as -g).
+    m = load_model()
+    big = np.column_stack([np.geomspace(0.5, 50, 40), np.full(40, 0.02)])
+    for k in range(2):
+        assert m.classifiers[k].predict(big).all()
+        assert not m.classifiers[k].predict([[0.05, 0.02]]).any()
+
+
 def test_window_labels_leave_out_the_settling_time():
+
     t = np.arange(0, 30, 0.5)
     labels = window_labels(t, (Fault("sprung", "bias", 0.5, 10.0),), (4.0, 9.6))
     assert np.all(labels[t < 10, 0] == 0) and np.all(labels[(t >= 10) & (t < 14), 0] == -1)

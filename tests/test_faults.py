@@ -8,7 +8,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from suspscan import SuspscanError
-from suspscan.faults import FAULTS, Fault, apply_faults, fault_intervals, label_events, parse_fault
+from suspscan.faults import FAULTS, Fault, apply_faults, fault_intervals, fault_signal, label_events, parse_fault
 
 T = np.arange(0, 20, 0.01)
 
@@ -64,8 +64,14 @@ def test_every_fault_changes_only_its_sensor_and_interval():
 def test_fault_effects():
     x, out, _ = run("sprung:bias:0.5@5")
     np.testing.assert_allclose(out[T >= 5, 0] - x[T >= 5], 0.5)
+    # A lost sensor outputs 0: -g on a gravity-free channel, 0 on one that includes g.
     _, out, _ = run("sprung:loss@7-15")
-    assert np.all(out[(T >= 7) & (T < 15), 0] == 0)
+    assert np.all(out[(T >= 7) & (T < 15), 0] == -9.80665)
+    with_g, _ = fault_signal(
+        np.sin(T) + 9.80665, T, [parse_fault("sprung:loss@7-15")], np.random.default_rng(0), zero=0.0
+    )
+    assert np.all(with_g[(T >= 7) & (T < 15)] == 0)
+
     x, out, _ = run("sprung:gain:2@5")
     np.testing.assert_allclose(out[T >= 5, 0], 2 * x[T >= 5])
     x, out, _ = run("sprung:stuck@5")
@@ -78,7 +84,7 @@ def test_fault_effects():
     jumps = np.abs(out[:, 0] - x) > 10
     assert 5 < jumps.sum() < 60  # about 2 per second over 15 s
     x, out, _ = run("sprung:dropout:0.5@5", signal=np.ones_like(T))
-    dropped = (out[T >= 5, 0] == 0).mean()
+    dropped = (out[T >= 5, 0] == -9.80665).mean()
     assert 0.2 < dropped < 0.8
 
 

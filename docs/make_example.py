@@ -1,0 +1,50 @@
+"""Regenerate the example report pictures in docs/ (shown in the README).
+
+Runs ``suspscan analyze`` on the committed Fig. 7 fixture, then takes a picture of the
+top of the HTML report with headless Chromium (playwright) and of the PDF's first page
+with poppler's ``pdftoppm``. Needs the test extras, Debian's ``chromium`` and
+``poppler-utils``::
+
+    python docs/make_example.py
+"""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+HERE = Path(__file__).parent
+FIXTURE = HERE.parent / "fixtures" / "fig07_sine_bias.mcap"
+CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--no-first-run", "--disable-background-networking"]
+
+
+def main() -> None:
+    from playwright.sync_api import sync_playwright
+
+    chromium = shutil.which("chromium")
+    if chromium is None or shutil.which("pdftoppm") is None:
+        sys.exit("error: needs Debian's chromium and poppler-utils (apt-get install chromium poppler-utils)")
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "report"
+        command = [sys.executable, "-m", "suspscan", "analyze", str(FIXTURE), "--vehicle", "genesis_coupe"]
+        subprocess.run([*command, "--out", str(out), "--quiet"], check=True)
+        with sync_playwright() as p:
+            browser = p.chromium.launch(executable_path=chromium, args=CHROMIUM_ARGS)
+            page = browser.new_page(viewport={"width": 1100, "height": 1500})
+            page.goto((out / "report.html").as_uri())
+            page.screenshot(path=str(HERE / "example_report_html.png"))
+            browser.close()
+        page1 = Path(tmp) / "page1"
+        subprocess.run(
+            ["pdftoppm", "-png", "-r", "70", "-f", "1", "-l", "1", "-singlefile", str(out / "report.pdf"), str(page1)],
+            check=True,
+        )
+        shutil.copyfile(page1.with_suffix(".png"), HERE / "example_report_pdf_page1.png")
+    print(f"wrote {HERE / 'example_report_html.png'} and {HERE / 'example_report_pdf_page1.png'}")
+
+
+if __name__ == "__main__":
+    main()
