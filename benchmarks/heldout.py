@@ -32,7 +32,11 @@ RESULTS = Path(__file__).parent / "results"
 
 
 def case(s: Scenario) -> str:
-    return "healthy" if not s.faults else f"{s.faults[0].sensor} {s.faults[0].kind}"
+    if not s.faults:
+        return "healthy"
+    f = s.faults[0]
+    # Noise runs sweep the level, so each level is its own case.
+    return f"{f.sensor} {f.kind}" + (f" {f.magnitude:04.1f}" if f.kind == "noise" else "")
 
 
 def one(args: tuple[int, Scenario, str, str | None]) -> dict[str, Any]:

@@ -150,16 +150,11 @@ class Evaluator:
     sha256: str = ""
 
     def indicators(self, features: WindowFeatures) -> np.ndarray:
-        """Fault indicators F_s, F_u per window, shape (n, 2) of bool."""
+        """Fault indicators F_s, F_u per window, shape (n, 2) of bool; False while a
+        residual warms up."""
         if len(features.time_s) == 0:
             return np.zeros((0, 2), dtype=bool)
-        return np.column_stack([self.classifiers[k].predict(features.X(k)) for k in range(2)])
-
-    def scores(self, features: WindowFeatures) -> np.ndarray:
-        """Decision function values per window, shape (n, 2)."""
-        if len(features.time_s) == 0:
-            return np.zeros((0, 2))
-        return np.column_stack([self.classifiers[k].decision_function(features.X(k)) for k in range(2)])
+        return np.column_stack([self.classifiers[k].predict(features.X(k)) for k in range(2)]) & features.valid
 
     def to_json(self) -> str:
         """Canonical JSON, with the sha256 of everything else in it."""
@@ -219,7 +214,7 @@ def load_model(path: str | Path | None = None) -> Evaluator:
             lowpass_hz=float(fp["lowpass_hz"]),
             window_s=float(fp["window_s"]),
             hop_s=float(fp["hop_s"]),
-            warmup_s=float(fp["warmup_s"]),
+            warmup_s=(float(fp["warmup_s"][0]), float(fp["warmup_s"][1])),
         )
         classifiers = (
             FrozenClassifier.from_dict(doc["classifiers"]["sprung"]),

@@ -7,11 +7,16 @@ For each residual k:
    sensor bias (a +0.5 m/s^2 bias settles at +0.5 on either residual);
 2. low-pass it (causal 2nd-order Butterworth, ``lowpass_hz``, default 0.5 Hz): the road
    reaches the residuals with a gain of about 1 across 0.2-20 Hz, while a bias is DC;
-3. over sliding windows (``window_s`` long, every ``hop_s``, none ending in the first
-   ``warmup_s`` of a segment): the mean and the standard deviation of the low-passed
-   residual. Both come after the low-pass because the observer isolates the two
-   sensors at low frequency only: sensor noise on one sensor reaches the other
-   residual's unfiltered part through V (see the README).
+3. over sliding windows (``window_s`` long, every ``hop_s``): the mean and the standard
+   deviation of the low-passed residual. Both come after the low-pass because the
+   observer isolates the two sensors at low frequency only: sensor noise on one sensor
+   reaches the other residual's unfiltered part through V (see the README).
+
+Residual k gets no decision in the first ``warmup_s[k]`` of a segment: three time
+constants of its eigenvalue lambda_k (Theorem 1), 3 s for r1 and 8.6 s for r2 with
+Lambda = diag(-1, -0.35). Before that, r2 still carries the observer's start-up error:
+a log that starts on a rough road begins with r2 near 0.6 m/s^2, decaying as
+exp(-0.35 t).
 
 
 The classifier sees [|mean|, std]: the sign of a bias does not matter for detection.
@@ -38,12 +43,15 @@ class WindowFeatures:
         Mean of the low-passed scaled residuals r1, r2. [m/s^2]
     std : array (n, 2)
         Standard deviation of the low-passed scaled residuals. [m/s^2]
+    valid : array (n, 2) of bool
+        The window ends after the residual's warm-up; only valid windows are decided.
 
     """
 
     time_s: np.ndarray
     mean: np.ndarray
     std: np.ndarray
+    valid: np.ndarray
 
     def X(self, k: int) -> np.ndarray:
         """Classifier input for residual k: [|mean_k|, std_k], shape (n, 2)."""
@@ -63,16 +71,16 @@ class FeaturePipeline:
         Low-pass corner. [Hz]
     window_s, hop_s : float
         Window length and spacing. [s]
-    warmup_s : float
-        No window ends in the first ``warmup_s`` of a segment, while the observer and
-        the low-pass settle from their start. [s]
+    warmup_s : (float, float)
+        Per residual, no window ending in the first ``warmup_s[k]`` of a segment is
+        valid, while the observer and the low-pass settle from their start. [s]
     """
 
     dc_gain: tuple[float, float]
     lowpass_hz: float = 0.5
     window_s: float = 1.0
     hop_s: float = 0.1
-    warmup_s: float = 2.0
+    warmup_s: tuple[float, float] = (3.0, 3.0 / 0.35)
 
     def to_dict(self) -> dict[str, object]:
         return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()}
@@ -99,22 +107,24 @@ class FeaturePipeline:
         segments = segments if segments is not None else [(0, len(r))]
         w = max(2, int(round(self.window_s * sample_rate)))
         hop = max(1, int(round(self.hop_s * sample_rate)))
-        times, means, stds = [], [], []
+        times, means, stds, valid = [], [], [], []
+        warmup = np.round(np.asarray(self.warmup_s) * sample_rate)
         for start, stop in segments:
             if stop - start < w:
                 continue
             scaled = self.scaled(r[start:stop])
             low = self.lowpassed(scaled, sample_rate)
-            first = max(w, int(round(self.warmup_s * sample_rate)))
+            first = max(w, int(warmup.min()))
             ends = np.arange(first, stop - start + 1, hop)  # exclusive window ends
             if len(ends) == 0:
                 continue
             means.append(_window_mean(low, ends, w))
             stds.append(np.sqrt(np.maximum(_window_mean(low**2, ends, w) - _window_mean(low, ends, w) ** 2, 0)))
             times.append(time_s[start + ends - 1])
+            valid.append(ends[:, None] >= warmup[None, :])
         if not times:
-            return WindowFeatures(np.zeros(0), np.zeros((0, 2)), np.zeros((0, 2)))
-        return WindowFeatures(np.concatenate(times), np.concatenate(means), np.concatenate(stds))
+            return WindowFeatures(np.zeros(0), np.zeros((0, 2)), np.zeros((0, 2)), np.zeros((0, 2), dtype=bool))
+        return WindowFeatures(np.concatenate(times), np.concatenate(means), np.concatenate(stds), np.concatenate(valid))
 
 
 def _window_mean(x: np.ndarray, ends: np.ndarray, w: int) -> np.ndarray:

@@ -260,6 +260,7 @@ def summary(d: Any, check: Any, generated_at: str) -> dict[str, Any]:
             "sha256": d.evaluator.sha256,
             "vehicles": list(d.evaluator.vehicles),
             "extrapolating": v.name not in d.evaluator.vehicles,
+            "warmup_s": dict(zip(SENSORS, d.evaluator.pipeline.warmup_s, strict=True)),
         },
         "sensors": sensors,
         "intervals": intervals,
@@ -304,6 +305,8 @@ def render_pdf(s: dict[str, Any], figure: Figure, paper: str = "a4") -> bytes:
             f"Unsprung channel: {s['log']['channels']['unsprung']}",
             f"Vehicle: {s['vehicle']['name']}",
             f"Model: {s['model']['id']}" + (" (extrapolating)" if s["model"]["extrapolating"] else ""),
+            f"Decisions start {s['model']['warmup_s']['sprung']:.1f} s (body) and "
+            f"{s['model']['warmup_s']['unsprung']:.1f} s (wheel) into each segment",
             f"suspscan {s['suspscan_version']}",
             "",
             "Vehicle parameters (Table I)",

@@ -101,6 +101,9 @@ def training_scenarios() -> list[Scenario]:
     return out
 
 
+HELDOUT_NOISE = (2.0, 5.0, 10.0, 20.0, 40.0)  # held-out noise levels, a detection-limit sweep [m/s^2]
+
+
 def heldout_scenarios() -> list[Scenario]:
     """Seeds and roads not used in training; healthy, bias, loss and noise runs."""
     roads = ["sine:1.6", "sweep", "rect", "bumps@30", "iso:A@90", "iso:B@40", "iso:C@70", "iso:D@50"]
@@ -111,8 +114,7 @@ def heldout_scenarios() -> list[Scenario]:
         (Fault("sprung", "bias", -0.5, 10.0),),
         (Fault("sprung", "loss", None, 7.0, 15.0),),
         (Fault("unsprung", "loss", None, 7.0, 15.0),),
-        (Fault("sprung", "noise", 2.0, 12.0),),
-        (Fault("unsprung", "noise", 2.0, 12.0),),
+        *((Fault(sensor, "noise", level, 12.0),) for level in HELDOUT_NOISE for sensor in ("sprung", "unsprung")),
     ]
     out = []
     i = 0
@@ -147,6 +149,7 @@ def run_scenario(s: Scenario, vehicles: dict[str, Vehicle]) -> tuple[np.ndarray,
 
 
 SETTLE_TIME_CONSTANTS = (0.5, 3.0)  # c_k of the module doc [-]
+WARMUP_TIME_CONSTANTS = 3.0  # no decision while the observer's start-up error exceeds 5 % [-]
 
 
 def settle_s(vehicle: Vehicle, pipeline: FeaturePipeline) -> tuple[float, float]:
@@ -185,7 +188,7 @@ def build_dataset(
         sensor_feats = raw.transform(meas, RATE, t)
         labels = window_labels(feats.time_s, s.faults, settle_s(vehicles[s.vehicle], pipeline))
         for k in range(2):
-            keep = labels[:, k] >= 0
+            keep = (labels[:, k] >= 0) & feats.valid[:, k]
             X[k].append(feats.X(k)[keep])
             Xs[k].append(sensor_feats.X(k)[keep])
             y[k].append(labels[keep, k])
@@ -228,7 +231,9 @@ def train(
     reference = load_vehicle("genesis_coupe")
     fio, _, _ = design_for_vehicle(reference)
     dc = np.diag(fio.sensor_bias_dc_gain())
-    pipeline = FeaturePipeline(dc_gain=(float(dc[0]), float(dc[1])))
+    # Decisions start three time constants of each residual's eigenvalue into a segment.
+    warmup = tuple(WARMUP_TIME_CONSTANTS / abs(lam) for lam in reference.eigenvalues)
+    pipeline = FeaturePipeline(dc_gain=(float(dc[0]), float(dc[1])), warmup_s=warmup)
     data = build_dataset(scenarios, pipeline, (lambda f: progress("simulating", f)) if progress else None)
     results: dict[str, Any] = {"kernels": {}, "ablation": {}, "windows": {}}
     steps = 2 * (len(KERNELS) + 1)

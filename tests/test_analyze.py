@@ -21,13 +21,6 @@ ROOT = Path(__file__).parents[1]
 FIXTURES = ROOT / "fixtures"
 PUBLIC = ROOT.parent / "shared" / "public-logs"
 runner = CliRunner()
-BIAS_FIXTURES = {  # name: (sprung onset, unsprung onset)
-    "fig07_sine_bias.mcap": (4.0, 17.0),
-    "fig08_sweep_bias.bag": (2.0, 7.0),
-    "fig09_rect_bias.csv": (3.0, 9.0),
-    "fig12_sweep_eval": (5.0, 10.0),
-    "fig13_sine_eval_json.mcap": (5.0, 10.0),
-}
 
 
 def need(tool: str) -> str:
@@ -45,49 +38,34 @@ def analyze(tmp_path, log, *extra):
     return result, out
 
 
-@pytest.mark.parametrize("name", sorted(BIAS_FIXTURES))
-def test_bias_fixtures_flag_both_sensors_after_onset_within_the_delay_targets(tmp_path, name):
+DELAY_TARGETS_S = {"sprung": 2.0, "unsprung": 4.0}  # the evaluator's targets (issue 5)
+LABELLED = sorted(p.name.removesuffix(".labels.json") for p in FIXTURES.glob("*.labels.json"))
+
+
+@pytest.mark.parametrize("name", LABELLED)
+def test_every_fixture_is_diagnosed_as_its_labels_say(tmp_path, name):
+    """The right sensor flagged, the other not, first detected after the onset and
+    within the delay target; healthy fixtures OK. Labels come from the sidecar."""
+    labels = json.loads((FIXTURES / f"{name}.labels.json").read_text())
     result, out = analyze(tmp_path, FIXTURES / name, "--format", "json")
     assert result.exit_code == 0, result.output
     s = json.loads((out / "summary.json").read_text())
-    for sensor, onset, target in (("sprung", BIAS_FIXTURES[name][0], 2.0), ("unsprung", BIAS_FIXTURES[name][1], 4.0)):
-        assert s["sensors"][sensor]["faulty"]
-        assert onset < s["sensors"][sensor]["first_detection_s"] <= onset + target
+    for sensor, spans in labels["intervals"].items():
+        verdict = s["sensors"][sensor]
+        assert verdict["faulty"] == bool(spans), (sensor, verdict)
+        if spans:
+            onset = spans[0][0]
+            assert onset < verdict["first_detection_s"] <= onset + DELAY_TARGETS_S[sensor], (sensor, verdict)
 
 
-@pytest.mark.parametrize("name", ["healthy_sine", "healthy_rect", "healthy_sweep_json.mcap"])
-def test_healthy_fixtures_are_ok(tmp_path, name):
-    result, out = analyze(tmp_path, FIXTURES / name, "--format", "json", "--fail-on-fault")
-    assert result.exit_code == 0, result.output
-    s = json.loads((out / "summary.json").read_text())
-    assert not s["sensors"]["sprung"]["faulty"] and not s["sensors"]["unsprung"]["faulty"]
-
-
-UNTRAINED_FIXTURES = {  # name: (faulty sensor, onset [s]); signal loss and noise (Figs. 14-17)
-    "fig14_sweep_sprung_loss": ("sprung", 7.0),
-    "fig15_sine_unsprung_loss.bag": ("unsprung", 7.0),
-    "fig16_sweep_sprung_noise.csv": ("sprung", 12.0),
-    "fig17_sine_unsprung_noise.mcap": ("unsprung", 12.0),
-}
-WHEEL_NOISE_SHORTFALL = pytest.mark.xfail(
-    strict=True, reason="open in issue 6: white noise barely reaches r2's band; the SVM does not flag it (README)"
-)
-
-
-@pytest.mark.parametrize(
-    "name",
-    [pytest.param(n, marks=WHEEL_NOISE_SHORTFALL) if n.startswith("fig17") else n for n in sorted(UNTRAINED_FIXTURES)],
-)
-def test_untrained_faults_are_flagged_on_the_right_sensor_only(tmp_path, name):
-
-    result, out = analyze(tmp_path, FIXTURES / name, "--format", "json")
-    assert result.exit_code == 0, result.output
-    s = json.loads((out / "summary.json").read_text())
-    sensor, onset = UNTRAINED_FIXTURES[name]
-    other = "unsprung" if sensor == "sprung" else "sprung"
-    assert s["sensors"][sensor]["faulty"] and not s["sensors"][other]["faulty"]
-    # Signal loss within the bias targets; noise (weaker in the residuals' band) within 2.5 s.
-    assert onset < s["sensors"][sensor]["first_detection_s"] <= onset + 2.5
+def test_the_fixtures_cover_every_paper_scenario():
+    kinds = {
+        (f["sensor"], f["kind"])
+        for n in LABELLED
+        for f in json.loads((FIXTURES / f"{n}.labels.json").read_text())["faults"]
+    }
+    assert kinds == {(s, k) for s in ("sprung", "unsprung") for k in ("bias", "loss", "noise")}
+    assert any(not json.loads((FIXTURES / f"{n}.labels.json").read_text())["faults"] for n in LABELLED)
 
 
 def test_limit_checking_sees_the_signal_loss_fixture(tmp_path):

@@ -24,7 +24,7 @@ def test_feature_pipeline_matches_a_direct_computation():
     fs, n = 200.0, 4000
     t = np.arange(n) / fs
     r = np.column_stack([-0.5 + 0.1 * rng.normal(size=n), -1.0 + 0.3 * rng.normal(size=n)])
-    p = FeaturePipeline(dc_gain=(-1.0, -1 / 0.35), lowpass_hz=0.5, window_s=1.0, hop_s=0.25, warmup_s=2.0)
+    p = FeaturePipeline(dc_gain=(-1.0, -1 / 0.35), lowpass_hz=0.5, window_s=1.0, hop_s=0.25, warmup_s=(2.0, 4.0))
     f = p.transform(r, fs, t)
     scaled = r / np.array([-1.0, -1 / 0.35])
     low = p.lowpassed(scaled, fs)
@@ -34,6 +34,9 @@ def test_feature_pipeline_matches_a_direct_computation():
         np.testing.assert_allclose(f.std[i], low[end - 200 : end].std(axis=0), atol=1e-9)
 
     assert f.time_s[0] >= 2.0 - 1 / fs - 1e-9 and np.allclose(np.diff(f.time_s), 0.25)
+    # Windows start after the shorter warm-up; r2's are decided only after its own.
+    assert f.valid[:, 0].all()
+    np.testing.assert_array_equal(f.valid[:, 1], f.time_s >= 4.0 - 1.5 / fs)
     # Scaled residuals read in m/s^2 of equivalent bias: a -0.5 r1 is a +0.5 bias.
     assert f.mean[-1, 0] == pytest.approx(0.5, abs=0.05)
     np.testing.assert_array_equal(f.X(0)[:, 0], np.abs(f.mean[:, 0]))
@@ -43,7 +46,7 @@ def test_windows_never_cross_a_gap():
     fs = 100.0
     t = np.arange(1000) / fs
     r = np.zeros((1000, 2))
-    p = FeaturePipeline(dc_gain=(1.0, 1.0), warmup_s=0.0)
+    p = FeaturePipeline(dc_gain=(1.0, 1.0), warmup_s=(0.0, 0.0))
     f = p.transform(r, fs, t, segments=[(0, 400), (600, 1000)])
     assert not np.any((f.time_s > 3.99) & (f.time_s < 6.98))
 
@@ -131,6 +134,20 @@ def test_the_shipped_model_flags_any_large_bias():
     for k in range(2):
         assert m.classifiers[k].predict(big).all()
         assert not m.classifiers[k].predict([[0.05, 0.02]]).any()
+
+
+def test_no_decision_while_a_residual_warms_up():
+    # The shipped warm-ups are three time constants of lambda = (-1, -0.35) [1/s]: a
+    # large r2 at the start of a log is the observer's start-up error, not a fault.
+    m = load_model()
+    assert m.pipeline.warmup_s == pytest.approx((3.0, 3.0 / 0.35))
+    fs = 100.0
+    t = np.arange(2000) / fs
+    r = np.column_stack([np.zeros(2000), np.full(2000, 2.0 * m.pipeline.dc_gain[1])])
+    f = m.pipeline.transform(r, fs, t)
+    flagged = f.time_s[m.indicators(f)[:, 1]]
+    assert not m.indicators(f)[:, 0].any()
+    assert len(flagged) and flagged.min() >= 3.0 / 0.35 - 0.02
 
 
 def test_window_labels_leave_out_the_settling_time():
