@@ -189,8 +189,10 @@ def plot_diagnosis(d: Any) -> Figure:
     ax = axes[4]
     ft = d.features.time_s
     if len(ft):
-        ax.step(ft, d.indicators[:, 0] + 1.5, where="post", color=DETECTOR_STYLE["svm"][1], label="F_s")
-        ax.step(ft, d.indicators[:, 1], where="post", color="#9467bd", label="F_u")
+        # No line while a residual warms up: it is not decided there, not healthy.
+        shown = np.where(d.features.valid, d.indicators, np.nan)
+        ax.step(ft, shown[:, 0] + 1.5, where="post", color=DETECTOR_STYLE["svm"][1], label="F_s")
+        ax.step(ft, shown[:, 1], where="post", color="#9467bd", label="F_u")
     ax.set_yticks([0, 1, 1.5, 2.5], ["F_u=0", "F_u=1", "F_s=0", "F_s=1"], fontsize=7)
     ax.set_xlabel("time from the first message [s]")
     handles = [matplotlib.patches.Patch(color=c, alpha=0.4, label=f"{n} interval") for n, c in DETECTOR_STYLE.values()]
