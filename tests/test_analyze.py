@@ -59,13 +59,10 @@ def test_every_fixture_is_diagnosed_as_its_labels_say(tmp_path, name):
 
 
 def test_the_fixtures_cover_every_paper_scenario():
-    kinds = {
-        (f["sensor"], f["kind"])
-        for n in LABELLED
-        for f in json.loads((FIXTURES / f"{n}.labels.json").read_text())["faults"]
-    }
+    faults = [json.loads((FIXTURES / f"{n}.labels.json").read_text())["faults"] for n in LABELLED]
+    kinds = {(f["sensor"], f["kind"]) for fs in faults for f in fs}
     assert kinds == {(s, k) for s in ("sprung", "unsprung") for k in ("bias", "loss", "noise")}
-    assert any(not json.loads((FIXTURES / f"{n}.labels.json").read_text())["faults"] for n in LABELLED)
+    assert [] in faults  # and a healthy run
 
 
 def test_limit_checking_sees_the_signal_loss_fixture(tmp_path):
