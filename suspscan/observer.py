@@ -482,7 +482,8 @@ def residuals(fio: FaultIsolationObserver, y: np.ndarray, sample_rate: float, in
         Sampling rate of ``y``. [Hz]
     initial : "steady" or "zero"
         Initial observer state: the equilibrium for the mean of the first 0.5 s held
-        constant (no start-up transient), or zero (as :func:`scipy.signal.lsim` starts).
+        constant (no start-up transient for a vehicle at rest), or zero (as
+        :func:`scipy.signal.lsim` starts).
 
     Returns
     -------
