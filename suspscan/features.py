@@ -18,7 +18,6 @@ Lambda = diag(-1, -0.35). Before that, r2 still carries the observer's start-up 
 a log that starts on a rough road begins with r2 near 0.6 m/s^2, decaying as
 exp(-0.35 t).
 
-
 The classifier sees [|mean|, std]: the sign of a bias does not matter for detection.
 Windows are computed in O(n) from cumulative sums, and never across a gap.
 """
@@ -118,8 +117,9 @@ class FeaturePipeline:
             ends = np.arange(first, stop - start + 1, hop)  # exclusive window ends
             if len(ends) == 0:
                 continue
-            means.append(_window_mean(low, ends, w))
-            stds.append(np.sqrt(np.maximum(_window_mean(low**2, ends, w) - _window_mean(low, ends, w) ** 2, 0)))
+            mean = _window_mean(low, ends, w)
+            means.append(mean)
+            stds.append(np.sqrt(np.maximum(_window_mean(low**2, ends, w) - mean**2, 0)))
             times.append(time_s[start + ends - 1])
             valid.append(ends[:, None] >= warmup[None, :])
         if not times:

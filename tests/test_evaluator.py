@@ -145,8 +145,9 @@ def test_no_decision_while_a_residual_warms_up():
     t = np.arange(2000) / fs
     r = np.column_stack([np.zeros(2000), np.full(2000, 2.0 * m.pipeline.dc_gain[1])])
     f = m.pipeline.transform(r, fs, t)
-    flagged = f.time_s[m.indicators(f)[:, 1]]
-    assert not m.indicators(f)[:, 0].any()
+    indicators = m.indicators(f)
+    flagged = f.time_s[indicators[:, 1]]
+    assert not indicators[:, 0].any()
     assert len(flagged) and flagged.min() >= 3.0 / 0.35 - 0.02
 
 
