@@ -18,7 +18,8 @@ from pathlib import Path
 from suspscan.datatypes import Recording
 from suspscan.errors import SuspscanError
 from suspscan.formats import input_format
-from suspscan.formats.decode import FieldError, match_selector
+from suspscan.formats.decode import FieldError
+from suspscan.selectors import format_field_path, resolve
 from suspscan.vehicle import Vehicle
 
 SENSORS = ("sprung", "unsprung")
@@ -73,7 +74,8 @@ def candidates(rec: Recording) -> list[str]:
 def _unknown(selector: str, rec: Recording) -> str:
     names = candidates(rec)
     close = difflib.get_close_matches(selector, names, n=3, cutoff=0.5)
-    topic = next((t for t in rec.topics if match_selector(selector, t.name) is not None), None)
+    found = resolve(selector, [t.name for t in rec.topics], rec.format == "csv")
+    topic = next((t for t in rec.topics if found is not None and t.name == found[0]), None)
     if topic is not None and not topic.fields and rec.format != "csv":
         return f"selector {selector!r}: topic {topic.name} ({topic.msgtype}) has no numeric fields suspscan can read"
     hint = f"did you mean {', '.join(repr(c) for c in close)}?" if close else "run `suspscan channels` to list them"
@@ -132,13 +134,38 @@ def select_channels(
 
 
 def _resolves(selector: str, rec: Recording) -> bool:
-    if rec.format == "csv":
-        return any(t.name == selector for t in rec.topics)
-    for t in rec.topics:
-        path = match_selector(selector, t.name)
-        if path is not None:
-            return ".".join(str(p) if isinstance(p, str) else f"[{p}]" for p in path).replace(".[", "[") in t.fields
-    return False
+    found = resolve(selector, [t.name for t in rec.topics], rec.format == "csv")
+    if found is None:
+        return False
+    topic = next(t for t in rec.topics if t.name == found[0])
+    return rec.format == "csv" or format_field_path(found[1]) in topic.fields
+
+
+_NOT_ACCELERATION = re.compile(
+    r"veloc|twist|pose|position|orientation|quaternion|angular|odom|speed|heading|angle|theta|"
+    r"stamp|covariance|temperature|pressure|latitude|longitude|altitude|gps|navsat",
+    re.IGNORECASE,
+)
+
+
+def acceleration_problem(selector: str, msgtype: str) -> str | None:
+    """Why a selected field does not look like an acceleration, or None.
+
+    An Imu's accelerations are its ``linear_acceleration``; in other types and in CSV
+    columns, a name with ``acc`` is taken as one, and a name or type that says velocity,
+    position, orientation and the like is refused. Names that say neither are accepted.
+    """
+    if msgtype.endswith("/Imu"):
+        if "linear_acceleration" in selector:
+            return None
+        return f"{selector!r} is a field of {msgtype} but not its linear_acceleration"
+    if "acc" in selector.lower():
+        return None
+    hit = _NOT_ACCELERATION.search(selector) or _NOT_ACCELERATION.search(msgtype)
+    if hit is None:
+        return None
+    what = f"a field of {msgtype}" if msgtype != "csv" else "a CSV column"
+    return f"{selector!r} is {what} whose name says {hit.group(0).lower()!r}, not an acceleration"
 
 
 def _detect(sensor: str, rec: Recording, names: list[str]) -> list[str]:

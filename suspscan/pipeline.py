@@ -123,7 +123,7 @@ def inject(
     carries old and new labels; every other message is kept byte for byte. Fault times
     are seconds from the log's first message. Returns the labels document.
     """
-    fmt, targets, found = read_targets(Path(src), channels)
+    fmt, found = read_targets(Path(src), channels)
     rng = np.random.default_rng(seed)
     replacements = {}
     for col, sensor in enumerate(SENSORS):
@@ -142,7 +142,7 @@ def inject(
     meta = {"injected_from": Path(src).name, "seed": seed, "source": previous["meta"] if previous else None}
     doc = _labels_doc(channels, found.first_ns, duration, all_faults, meta)
     events = label_events(found.first_ns, fault_intervals(all_faults))
-    rewrite_log(Path(src), Path(dest), fmt, targets, replacements, events, found.encoding, doc)
+    rewrite_log(Path(src), Path(dest), fmt, found, replacements, events, doc)
     return {**doc, "log": Path(dest).name, "format": fmt.name}
 
 

@@ -19,7 +19,7 @@ from suspscan.formats.ros import imu_messages
 
 ROOT = Path(__file__).parents[1]
 FIXTURES = ROOT / "fixtures"
-PUBLIC = ROOT.parent / "shared" / "public-logs"
+PUBLIC = ROOT / "tests" / "data" / "public"
 runner = CliRunner()
 
 

@@ -296,7 +296,7 @@ def test_inject_refuses_to_overwrite_its_input_and_names_missing_topics(tmp_path
     write_foreign(src, "mcap")
     with pytest.raises(SuspscanError, match="would overwrite the input log"):
         inject(src, src, [parse_fault("sprung:bias@1")], CHANNELS)
-    with pytest.raises(SuspscanError, match=r"no messages on /wheel\.linear_acceleration\.z for the unsprung sensor"):
+    with pytest.raises(SuspscanError, match=r"no topic for the unsprung selector ./wheel\.linear_acceleration\.z"):
         inject(
             src,
             tmp_path / "o.mcap",

@@ -22,7 +22,6 @@ from suspscan.errors import SuspscanError
 from suspscan.files import produce_atomic
 from suspscan.formats import csvlog, mcaplog, ros1, ros2
 from suspscan.formats.base import Targets
-from suspscan.formats.ros import split_selector
 
 SENSORS = ("sprung", "unsprung")
 
@@ -97,12 +96,6 @@ def labels_path(log_path: Path) -> Path:
     return log_path.with_name(log_path.name + ".labels.json")
 
 
-def _targets(fmt: LogFormat, channels: dict[str, str]) -> dict[str, tuple[str, ...]]:
-    if fmt.columns:
-        return {s: (channels[s],) for s in SENSORS}
-    return {s: split_selector(channels[s]) for s in SENSORS}
-
-
 def _write_labels(path: Path, doc: dict[str, Any]) -> None:
     data = (json.dumps(doc, indent=2, sort_keys=True) + "\n").encode()
     produce_atomic(labels_path(path), lambda tmp: tmp.write_bytes(data))
@@ -141,21 +134,19 @@ def write_log(
     return spec.name
 
 
-def read_targets(src: Path, channels: dict[str, str]) -> tuple[LogFormat, dict[str, tuple[str, ...]], Targets]:
-    """The format of a log, its parsed selectors and the values of the two fields."""
+def read_targets(src: Path, channels: dict[str, str]) -> tuple[LogFormat, Targets]:
+    """The format of a log and the values of the two fields its selectors name."""
     fmt = input_format(src)
-    targets = _targets(fmt, channels)
-    return fmt, targets, fmt.read_targets(src, targets)
+    return fmt, fmt.read_targets(src, {s: channels[s] for s in SENSORS})
 
 
 def rewrite_log(
     src: Path,
     dest: Path,
     fmt: LogFormat,
-    targets: dict[str, tuple[str, ...]],
+    targets: Targets,
     replacements: dict[str, np.ndarray],
     events: Events,
-    encoding: str,
     labels: dict[str, Any],
 ) -> None:
     """Copy a log with new values in the two fields and a new label topic, atomically,
@@ -164,7 +155,7 @@ def rewrite_log(
     _guard_output(dest, [src])
     if fmt.is_folder and dest.suffix:
         raise SuspscanError(f"--out {dest}: a ROS 2 bag is written as a folder; give a name without a suffix")
-    produce_atomic(dest, lambda tmp: fmt.rewrite(src, tmp, targets, replacements, events, encoding))
+    produce_atomic(dest, lambda tmp: fmt.rewrite(src, tmp, targets.fields, replacements, events, targets.encoding))
     _write_labels(dest, {**labels, "log": dest.name, "format": fmt.name})
 
 

@@ -2,9 +2,18 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
+from pathlib import Path
+from typing import TypeVar
 
 import numpy as np
+
+from suspscan.errors import SuspscanError
+from suspscan.selectors import FieldPath
+
+T = TypeVar("T")
 
 
 @dataclass(frozen=True)
@@ -13,9 +22,49 @@ class Targets:
 
     ``first_ns`` is the log time of the log's first message (the zero of every time in
     suspscan); ``series`` maps a sensor to its (log times [ns], values) in log order;
+    ``fields`` maps it to the (topic or column, field path) its selector resolved to;
     ``encoding`` is the message encoding of the targets, used for a new label topic.
     """
 
     first_ns: int
     series: dict[str, tuple[np.ndarray, np.ndarray]]
+    fields: dict[str, tuple[str, FieldPath]]
     encoding: str = "cdr"
+
+
+class LogError(SuspscanError):
+    """A log that a reader library could not read: damaged, truncated or not that format."""
+
+
+def reason(err: BaseException) -> str:
+    """An exception as a short reason; never empty."""
+    text = str(err).strip().splitlines()[0] if str(err).strip() else ""
+    return f"{type(err).__name__}: {text}" if text else type(err).__name__
+
+
+@contextmanager
+def library_call(path: Path | str, what: str) -> Iterator[None]:
+    """The boundary around a call into a reader library (rosbags, mcap, zstandard, lz4,
+    sqlite3, csv): whatever it raises becomes one :class:`LogError` naming the file.
+
+    Only library calls go inside; an error in suspscan's own code is a bug and must not
+    be hidden here.
+    """
+    try:
+        yield
+    except SuspscanError:
+        raise
+    except Exception as err:  # noqa: BLE001 - these libraries raise many types on bad bytes
+        raise LogError(f"{path}: {what} ({reason(err)})") from err
+
+
+def guarded(items: Iterable[T], path: Path | str, what: str) -> Iterator[T]:
+    """Iterate a library's generator (``reader.messages()``) inside :func:`library_call`."""
+    it = iter(items)
+    while True:
+        with library_call(path, what):
+            try:
+                item = next(it)
+            except StopIteration:
+                return
+        yield item

@@ -12,7 +12,8 @@ import numpy as np
 
 from suspscan.datatypes import Channel, Recording, SensorLog, Topic
 from suspscan.errors import SuspscanError
-from suspscan.formats.base import Targets
+from suspscan.formats.base import Targets, library_call
+from suspscan.selectors import FieldPath, resolve
 
 TIME = "time_s"
 LABEL_COLUMNS = ("sprung_fault", "unsprung_fault")
@@ -44,65 +45,129 @@ def write(path: Path, log: SensorLog, channels: dict[str, str], labels: list) ->
             w.writerow(row)
 
 
-def _read(path: Path) -> tuple[list[str], list[list[str]], csv.Dialect]:
-    try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as err:
-        raise SuspscanError(f"{path}: cannot read the CSV file: {err}") from err
+def _text(path: Path) -> tuple[str, csv.Dialect]:
+    """A CSV file's text and its sniffed dialect."""
+    with library_call(path, "cannot read the CSV file"):
+        text = path.read_text(encoding="utf-8-sig")
     if not text.strip():
         raise SuspscanError(f"{path}: the CSV file is empty")
     try:
         dialect = csv.Sniffer().sniff(text[:4096], delimiters=",;\t ")
     except csv.Error:
         dialect = csv.excel
-    rows = list(csv.reader(text.splitlines(), dialect))
-    return rows[0], rows[1:], dialect
+    return text, dialect
 
 
-def read_targets(path: Path, targets: dict[str, tuple[str, ...]]) -> Targets:
-    """The target columns of a CSV file, with its first time as the log's zero."""
-    header, rows, _ = _read(path)
-    if TIME not in header:
-        raise SuspscanError(f"{path}: no {TIME!r} column; columns are {', '.join(header)}")
-    if not rows:
-        raise SuspscanError(f"{path}: the CSV file has a header but no rows")
-    ti = header.index(TIME)
-    times = np.array([round(float(r[ti]) * 1e9) for r in rows], dtype=np.int64)
-    series = {}
-    for sensor, (column,) in targets.items():
-        if column not in header:
+def _rows(path: Path, lines: list[str], dialect: csv.Dialect) -> list[list[str]]:
+    with library_call(path, "the CSV file does not parse"):
+        return list(csv.reader(lines, dialect))
+
+
+def _header(path: Path, lines: list[str], dialect: csv.Dialect) -> list[str]:
+    """The column names, checked: names not numbers, and none twice."""
+    header = [h.strip() for h in (_rows(path, lines[:1], dialect) or [[]])[0]]
+    if all(_is_number(h) for h in header):
+        raise SuspscanError(f"{path}: the first row holds numbers, not column names; add a header row")
+    seen: dict[str, int] = {}
+    for k, name in enumerate(header, 1):
+        if name in seen:
             raise SuspscanError(
-                f"{path}: no column {column!r} for the {sensor} sensor; columns are {', '.join(header)}"
+                f"{path}: column {name!r} appears twice (columns {seen[name]} and {k}); rename one so that "
+                "the selector names a single column"
             )
-        ci = header.index(column)
-        series[sensor] = (times, np.array([float(r[ci]) for r in rows]))
-    return Targets(int(times[0]), series, "csv")
+        seen[name] = k
+    return header
+
+
+def _table(path: Path) -> tuple[list[str], np.ndarray, csv.Dialect, list[str], list[str]]:
+    """Header, the cells as floats (NaN where empty or not a number), the dialect, the
+    data lines and warnings.
+
+    A regular file of numbers is parsed by ``numpy.loadtxt`` in one call; a file with
+    empty, non-numeric or missing cells falls back to Python's csv module, cell by cell.
+    """
+    text, dialect = _text(path)
+    lines = [line for line in text.splitlines() if line.strip()]
+    header = _header(path, lines, dialect)
+    body = lines[1:]
+    if not body:
+        raise SuspscanError(f"{path}: the CSV file has a header but no rows")
+    width = len(header)
+    delimiter = None if dialect.delimiter == " " else dialect.delimiter
+    try:
+        data = np.loadtxt(body, delimiter=delimiter, comments=None, ndmin=2, quotechar=dialect.quotechar or None)
+        if data.shape[1] == width:
+            return header, data, dialect, body, []
+    except ValueError:
+        pass
+    warnings = []
+    rows = _rows(path, body, dialect)
+    short = sum(1 for r in rows if len(r) < width)
+    if short:
+        warnings.append(f"{short} rows have fewer than {width} cells; the missing cells are NaN")
+    data = np.full((len(rows), width), np.nan)
+    bad = 0
+    for i, r in enumerate(rows):
+        for j, cell in enumerate(r[:width]):
+            try:
+                data[i, j] = float(cell)
+            except ValueError:
+                bad += bool(cell.strip())
+    if bad:
+        warnings.append(f"{bad} cells are not numbers; they are read as NaN")
+    return header, data, dialect, body, warnings
+
+
+def _column(path: Path, header: list[str], selector: str, sensor: str = "") -> int:
+    found = resolve(selector, header, columns=True)
+    if found is None:
+        what = f" for the {sensor} sensor" if sensor else ""
+        raise SuspscanError(
+            f"{path}: no column {selector!r}{what}{_did_you_mean(selector, header)}; columns are {', '.join(header)}"
+        )
+    return header.index(found[0])
+
+
+def read_targets(path: Path, channels: dict[str, str]) -> Targets:
+    """The target columns of a CSV file, with its first time as the log's zero."""
+    header, data, _, _, _ = _table(path)
+    times = _times(path, header, data, None, None)[0]
+    cols = {sensor: _column(path, header, sel, sensor) for sensor, sel in channels.items()}
+    log_ns = np.round(np.nan_to_num(times) * 1e9).astype(np.int64)
+    series = {sensor: (log_ns, data[:, ci].copy()) for sensor, ci in cols.items()}
+    fields = {sensor: (header[ci], ()) for sensor, ci in cols.items()}
+    return Targets(int(log_ns[np.isfinite(times)][0]), series, fields, "csv")
 
 
 def rewrite(
-    path: Path, out: Path, targets: dict, replacements: dict[str, np.ndarray], labels: list, label_encoding: str
+    path: Path,
+    out: Path,
+    fields: dict[str, tuple[str, FieldPath]],
+    replacements: dict[str, np.ndarray],
+    labels: list,
+    label_encoding: str,
 ) -> None:
     """Copy a CSV file with new values in the target columns and the label columns set;
     every other cell, and every sample the faults leave unchanged, keeps its text."""
-    header, rows, dialect = _read(path)
-    ti = header.index(TIME)
-    cols = {sensor: header.index(column) for sensor, (column,) in targets.items()}
+    header, data, dialect, body, _ = _table(path)
+    times = _times(path, header, data, None, None)[0]
+    rows = _rows(path, body, dialect)
+    cols = {sensor: header.index(column) for sensor, (column, _) in fields.items()}
     header = list(header)
     for name in LABEL_COLUMNS:
         if name not in header:
             header.append(name)
-            rows = [r + ["0"] for r in rows]
     li = [header.index(name) for name in LABEL_COLUMNS]
     with open(out, "w", newline="", encoding="utf-8") as f:
         w = csv.writer(f, dialect, lineterminator="\n")
         w.writerow(header)
         for k, row in enumerate(rows):
-            row = list(row)
+            row = list(row) + [""] * (len(header) - len(row))
             for sensor, ci in cols.items():
                 value = float(replacements[sensor][k])
-                if value != float(row[ci]):  # untouched samples keep their text
+                if not value == data[k, ci]:  # untouched samples keep their text
                     row[ci] = repr(value)
-            state = _label_state(labels, round(float(row[ti]) * 1e9))
+            state = _label_state(labels, round(float(np.nan_to_num(times[k])) * 1e9))
             row[li[0]], row[li[1]] = str(int(state[0])), str(int(state[1]))
             w.writerow(row)
 
@@ -129,6 +194,35 @@ def _time_unit(name: str, times: np.ndarray, unit: str | None) -> str:
     return "s"
 
 
+def _times(
+    path: Path, header: list[str], data: np.ndarray, time_column: str | None, time_unit: str | None
+) -> tuple[np.ndarray, str]:
+    """Every row's time [s] (NaN where it has none) and the time column's name."""
+    if time_unit is not None and time_unit not in TIME_UNITS:
+        raise SuspscanError(f"time unit: expected one of {', '.join(TIME_UNITS)}, found {time_unit!r}")
+    if time_column is not None:
+        if time_column not in header:
+            raise SuspscanError(
+                f"{path}: no time column {time_column!r}{_did_you_mean(time_column, header)}; "
+                f"columns are {', '.join(header)}"
+            )
+        tname = time_column
+    else:
+        names = {h.lower(): h for h in header}
+        found = [names[n] for n in TIME_NAMES if n in names]
+        if not found:
+            raise SuspscanError(
+                f"{path}: no time column; name one {', '.join(TIME_NAMES[:5])} (or time_ms, time_us, time_ns), "
+                f"or give --time COLUMN; columns are {', '.join(header)}"
+            )
+        tname = found[0]
+    raw = data[:, header.index(tname)]
+    times = raw * TIME_UNITS[_time_unit(tname, raw, time_unit)]
+    if not np.isfinite(times).any():
+        raise SuspscanError(f"{path}: column {tname!r} holds no valid times")
+    return times, tname
+
+
 def read(
     path: Path,
     selectors: list[str] | None = None,
@@ -140,62 +234,20 @@ def read(
     """Read a CSV log: sniffed delimiter and header, a time column picked by name (or
     ``time_column``) in s, ms, us or ns (detected, or ``time_unit``), and every other
     numeric column as a channel."""
-    header, rows, dialect = _read(path)
-    if not rows:
-        raise SuspscanError(f"{path}: the CSV file has a header but no rows")
-    if all(_is_number(h) for h in header):
-        raise SuspscanError(f"{path}: the first row holds numbers, not column names; add a header row")
-    header = [h.strip() for h in header]
-    warnings: list[str] = []
-    names = {h.lower(): h for h in header}
-    if time_column is not None:
-        if time_column not in header:
-            raise SuspscanError(
-                f"{path}: no time column {time_column!r}{_did_you_mean(time_column, header)}; "
-                f"columns are {', '.join(header)}"
-            )
-        tname = time_column
-    else:
-        found = [names[n] for n in TIME_NAMES if n in names]
-        if not found:
-            raise SuspscanError(
-                f"{path}: no time column; name one {', '.join(TIME_NAMES[:5])} (or time_ms, time_us, time_ns), "
-                f"or give --time COLUMN; columns are {', '.join(header)}"
-            )
-        tname = found[0]
-    if time_unit is not None and time_unit not in TIME_UNITS:
-        raise SuspscanError(f"time unit: expected one of {', '.join(TIME_UNITS)}, found {time_unit!r}")
-    width = len(header)
-    short = sum(1 for r in rows if len(r) < width)
-    if short:
-        warnings.append(f"{short} rows have fewer than {width} cells; the missing cells are NaN")
-    data = np.full((len(rows), width), np.nan)
-    bad = 0
-    for i, r in enumerate(rows):
-        for j, cell in enumerate(r[:width]):
-            try:
-                data[i, j] = float(cell)
-            except ValueError:
-                if cell.strip():
-                    bad += 1
-    if bad:
-        warnings.append(f"{bad} cells are not numbers; they are read as NaN")
-    ti = header.index(tname)
-    unit = _time_unit(tname, data[:, ti], time_unit)
-    times = data[:, ti] * TIME_UNITS[unit]
+    header, data, _, _, warnings = _table(path)
+    times, tname = _times(path, header, data, time_column, time_unit)
     keep = np.isfinite(times)
     if not keep.all():
         warnings.append(f"{int((~keep).sum())} rows have no valid time and are dropped")
     log_ns = np.round(times[keep] * 1e9).astype(np.int64)
-    if len(log_ns) == 0:
-        raise SuspscanError(f"{path}: column {tname!r} holds no valid times")
     start, end = int(log_ns.min()), int(log_ns.max())
     columns = [h for h in header if h != tname]
     topics = tuple(Topic(h, "csv", int(np.isfinite(data[keep, header.index(h)]).sum()), start, end) for h in columns)
     channels = {}
     for sel in selectors or []:
-        if sel in header and sel != tname:
-            channels[sel] = Channel(sel, "csv", log_ns, data[keep, header.index(sel)].copy())
+        found = resolve(sel, columns, columns=True)
+        if found is not None:
+            channels[sel] = Channel(sel, "csv", log_ns, data[keep, header.index(found[0])].copy())
     return Recording(str(path), "csv", topics, channels, int(log_ns[0]), tuple(warnings))
 
 

@@ -2,28 +2,33 @@
 path.
 
 The generic path deserialises every message with rosbags and follows the field path.
-The fast path serves messages whose layout is fixed for a given length (an Imu with a
-constant ``frame_id``, say): it finds each field's byte offset by probing, that is, by
-re-serialising one message with the field set to a sentinel and locating the sentinel's
-bytes. It then reads every message of that length at once with numpy. A probe is used
-only when re-serialising the untouched message gives back its exact bytes, and the fast
-values of sampled messages (18 in the first batch of a layout, then the first and last of
-every batch) must equal the generic decode bit for bit. Otherwise that length falls back
-to the generic path.
+The fast path serves message types whose layout is fixed by the message length: at most
+one string or sequence in the type (an Imu, whose only string is ``frame_id``). For each
+length it probes one message: it re-serialises the message with the field set to two
+values whose bytes all differ, and the one run of bytes that changes is the field. Every
+message of that length whose encapsulation header matches is then read at once with
+numpy. A probe is used only when re-serialising the untouched message gives back its
+exact bytes and the probe fits the field's type ((u)int8-64, float32/64, bool), and the
+fast values of sampled messages (18 in the first batch of a layout, then the first and
+last of every batch) must equal the generic decode bit for bit. Otherwise that length
+falls back to the generic path. A message that does not decode gives NaN, counted in the
+warnings.
 """
 
 from __future__ import annotations
 
 import struct
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from rosbags.interfaces import Nodetype
+from rosbags.typesys import get_types_from_msg
 
 from suspscan.datatypes import Channel
 from suspscan.errors import SuspscanError
-
-FieldPath = tuple[str | int, ...]
+from suspscan.selectors import FieldPath, format_field_path, resolve
 
 
 def numeric_fields(msg: Any, prefix: str = "") -> list[str]:
@@ -47,76 +52,185 @@ def numeric_fields(msg: Any, prefix: str = "") -> list[str]:
     return out
 
 
-def parse_field_path(text: str) -> FieldPath:
-    """``a.b[3].c`` -> ("a", "b", 3, "c")."""
-    out: list[str | int] = []
-    for part in text.split("."):
-        name, bracket, rest = part.partition("[")
-        if name:
-            out.append(name)
-        while bracket:
-            index, _, rest = rest.partition("]")
-            out.append(int(index))
-            _, bracket, rest = rest.partition("[")
-    return tuple(out)
-
-
 def get_path(msg: Any, path: FieldPath) -> Any:
     for step in path:
         msg = msg[step] if isinstance(step, int) or isinstance(msg, dict) else getattr(msg, step)
     return msg
 
 
-def _set_path(msg: Any, path: FieldPath, value: Any) -> None:
+def set_path(msg: Any, path: FieldPath, value: Any) -> None:
+    """Set the field at ``path`` of a message object or a JSON dict."""
     parent = get_path(msg, path[:-1])
     last = path[-1]
     if isinstance(parent, np.ndarray) and not parent.flags.writeable:
         # Deserialised arrays can be views of the message bytes: write into a copy.
         parent = parent.copy()
-        _set_path(msg, path[:-1], parent)
+        set_path(msg, path[:-1], parent)
     if isinstance(last, int) or isinstance(parent, dict):
         parent[last] = value
     else:
         setattr(parent, last, value)
 
 
-_FLOAT_SENTINELS = ((1.2345678901234567e-123, "<f8"), (1.2508422e-30, "<f4"))
-_INT_SENTINEL = 0x1A2B3C4D
+def is_number(value: Any) -> bool:
+    """True for the scalar values a field of a numeric type decodes to (bool included)."""
+    return isinstance(value, (int, float, np.integer, np.floating, np.bool_))
 
 
-def _probe(
-    raw: bytes, decode: Callable[[bytes], Any], encode: Callable[[Any], bytes], path: FieldPath
-) -> tuple[int, str] | None:
-    """Byte offset and numpy dtype of one field in messages laid out like ``raw``."""
-    msg = decode(raw)
-    if bytes(encode(msg)) != bytes(raw):
+def kind_of(value: Any) -> str:
+    """A word for a non-numeric field value, for error messages."""
+    if isinstance(value, str):
+        return "a string"
+    if isinstance(value, (list, tuple, np.ndarray)):
+        return "an array (select one entry with [i])"
+    if isinstance(value, dict) or hasattr(value, "__dataclass_fields__"):
+        return "a message (select one of its fields)"
+    return f"a {type(value).__name__}"
+
+
+@dataclass(frozen=True)
+class Codec:
+    """How to read one topic's messages.
+
+    ``decode`` turns payload bytes into a message (a library call: any error it raises
+    means a damaged message); ``encode`` is the inverse (None for JSON);
+    ``fixed_layout`` says that the message length fixes every field's offset (see
+    :func:`ros_codec`), so that the fast path may probe; ``header`` is how many leading
+    bytes every message shares with the probe (the CDR encapsulation header, whose
+    byte-order flag the fast path must not ignore).
+    """
+
+    msgtype: str
+    decode: Callable[[bytes], Any]
+    encode: Callable[[Any], bytes] | None = None
+    fixed_layout: bool = False
+    header: int = 0
+
+
+def _variable_members(store: Any, msgtype: str, limit: int = 2) -> int:
+    """How many strings and sequences a message type holds, counted up to ``limit``."""
+    count = 0
+
+    def walk(node: tuple[Any, Any]) -> None:
+        nonlocal count
+        kind, detail = node
+        if count >= limit:
+            return
+        if kind == Nodetype.BASE:
+            count += detail[0] in ("string", "wstring")
+        elif kind == Nodetype.NAME:
+            for _, sub in store.fielddefs[detail][1]:
+                walk(sub)
+        elif kind == Nodetype.ARRAY:
+            for _ in range(min(detail[1], limit)):
+                walk(detail[0])
+        else:  # a sequence
+            count += limit
+
+    walk((Nodetype.NAME, msgtype))
+    return count
+
+
+def ros_codec(store: Any, msgtype: str, ros_version: int) -> Codec:
+    """The codec of a ROS 1 or ROS 2 (CDR) message type registered in ``store``.
+
+    With at most one string or sequence in the type, a message's length fixes the
+    offset of every field, so the fast path may probe one message per length; with more
+    (two strings of 3 and 5 bytes, or of 5 and 3), it may not, and every message is
+    decoded generically.
+    """
+    if ros_version == 1:
+
+        def decode(raw: bytes) -> Any:
+            return store.deserialize_ros1(raw, msgtype)
+
+        def encode(msg: Any) -> bytes:
+            return bytes(store.serialize_ros1(msg, msgtype))
+
+    else:
+
+        def decode(raw: bytes) -> Any:
+            return store.deserialize_cdr(raw, msgtype)
+
+        def encode(msg: Any) -> bytes:
+            return bytes(store.serialize_cdr(msg, msgtype))
+
+    fixed = _variable_members(store, msgtype) <= 1
+    return Codec(msgtype, decode, encode, fixed, 0 if ros_version == 1 else 4)
+
+
+def register_definition(store: Any, msgtype: str, text: str) -> str | None:
+    """Add a message definition (ROS 1 or ROS 2 ``.msg`` text) to a log's own typestore;
+    the reason when it cannot be parsed, else None."""
+    if msgtype in store.types:
+        return None
+    try:
+        store.register(get_types_from_msg(text, msgtype))
+    except Exception as err:  # noqa: BLE001 - rosbags raises several parser errors
+        return f"the definition of {msgtype} cannot be parsed: {err or type(err).__name__}"
+    return None
+
+
+def _candidates(original: Any) -> list[str]:
+    """Little-endian numpy types a field with this decoded value can be stored as."""
+    if isinstance(original, (bool, np.bool_)):
+        return ["?"]
+    if isinstance(original, np.generic):
+        return [original.dtype.newbyteorder("<").str]
+    if isinstance(original, float):
+        return ["<f8", "<f4"]
+    if isinstance(original, int):
+        return ["<i4", "<u4", "<i8", "<u8", "<i2", "<u2", "|i1", "|u1"]
+    return []
+
+
+def _like(original: Any, value: np.generic) -> Any:
+    if isinstance(original, (bool, np.bool_)):
+        return bool(value)
+    if isinstance(original, np.generic):
+        return original.dtype.type(value)
+    return value.item()
+
+
+def _probe(raw: bytes, codec: Codec, path: FieldPath) -> tuple[int, str] | None:
+    """Byte offset and numpy type of one field in messages laid out like ``raw``.
+
+    The field is set to two values whose bytes all differ; the two encodings must
+    differ in exactly one run of the type's width, hold the values there, and equal
+    ``raw`` everywhere else; ``raw``'s bytes there must decode to the original value.
+    """
+    msg = codec.decode(raw)
+    if codec.encode(msg) != raw:
         return None
     original = get_path(msg, path)
-    if isinstance(original, (bool, np.bool_)):
-        return None
-    if isinstance(original, (float, np.floating)):
-        candidates = [(s, dt) for s, dt in _FLOAT_SENTINELS]
-    elif isinstance(original, (int, np.integer)):
-        candidates = [(_INT_SENTINEL, dt) for dt in ("<i4", "<u4", "<i8", "<u8")]
-    else:
-        return None
-    for sentinel, dtype in candidates:
-        probe = decode(raw)
-        _set_path(probe, path, type(original)(sentinel) if not isinstance(original, float) else sentinel)
-        try:
-            data = bytes(encode(probe))
-        except (OverflowError, ValueError, struct.error):
+    base = np.frombuffer(raw, dtype=np.uint8)
+    for dtype in map(np.dtype, _candidates(original)):
+        width = dtype.itemsize
+        patterns = (b"\x00", b"\x01") if dtype.kind == "b" else (b"\x5a" * width, b"\xa5" * width)
+        encoded = []
+        for pattern in patterns:
+            probe = codec.decode(raw)
+            try:
+                set_path(probe, path, _like(original, np.frombuffer(pattern, dtype)[0]))
+                encoded.append(np.frombuffer(codec.encode(probe), dtype=np.uint8))
+            except (OverflowError, ValueError, TypeError, struct.error):
+                break
+        if len(encoded) < 2 or any(e.size != base.size for e in encoded):
             continue
-        if len(data) != len(raw):
-            return None
-        pattern = np.array([sentinel], dtype=dtype).tobytes()
-        at = data.find(pattern)
-        if at < 0 or data.find(pattern, at + 1) >= 0:
+        diff = np.flatnonzero(encoded[0] != encoded[1])
+        if diff.size != width or diff[-1] - diff[0] != width - 1:
             continue
-        # Only the field's bytes may differ.
-        same = data[:at] == raw[:at] and data[at + len(pattern) :] == raw[at + len(pattern) :]
-        if same:
-            return at, dtype
+        at = int(diff[0])
+        outside = np.ones(base.size, dtype=bool)
+        outside[at : at + width] = False
+        if not all(np.array_equal(e[outside], base[outside]) for e in encoded):
+            continue
+        if any(e[at : at + width].tobytes() != p for e, p in zip(encoded, patterns, strict=True)):
+            continue
+        stored = base[at : at + width].view(dtype)[0]
+        if np.float64(stored).tobytes() != np.float64(original).tobytes():
+            continue
+        return at, dtype.str
     return None
 
 
@@ -125,42 +239,50 @@ class FieldExtractor:
 
     Parameters
     ----------
-    decode, encode : callables
-        The generic deserialiser and serialiser of the topic's message type.
+    codec : Codec
+        The topic's decoder (and encoder, for the fast path).
     paths : sequence of field paths
         The fields to extract.
     fast : bool
         Use the verified fast path where the layout allows it.
+
+    A message that does not decode gives NaN in every field; ``damaged`` counts them.
     """
 
-    def __init__(
-        self,
-        decode: Callable[[bytes], Any],
-        encode: Callable[[Any], bytes] | None,
-        paths: Sequence[FieldPath],
-        fast: bool = True,
-    ) -> None:
-        self.decode = decode
-        self.encode = encode
+    def __init__(self, codec: Codec, paths: Sequence[FieldPath], fast: bool = True) -> None:
+        self.codec = codec
         self.paths = list(paths)
-        self.fast = fast and encode is not None
-        self._layouts: dict[int, list[tuple[int, str]] | None] = {}
+        self.fast = fast and codec.encode is not None and codec.fixed_layout
+        self._layouts: dict[int, tuple[bytes, list[tuple[int, str]]] | None] = {}
         self._checked: set[int] = set()
         self.fast_count = 0
         self.generic_count = 0
+        self.damaged = 0
 
-    def _layout(self, raw: bytes) -> list[tuple[int, str]] | None:
+    def _layout(self, raw: bytes) -> tuple[bytes, list[tuple[int, str]]] | None:
         n = len(raw)
         if n not in self._layouts:
-            offsets = [_probe(raw, self.decode, self.encode, p) for p in self.paths]
-            self._layouts[n] = None if any(o is None for o in offsets) else offsets
+            try:
+                offsets = [_probe(raw, self.codec, p) for p in self.paths]
+            except Exception:  # noqa: BLE001 - a message that does not decode has no layout
+                offsets = [None]
+            ok = all(o is not None for o in offsets)
+            self._layouts[n] = (raw[: self.codec.header], offsets) if ok else None
         return self._layouts[n]
+
+    def decode_values(self, raw: bytes) -> list[float] | None:
+        """The fields of one message by the generic decode; None when it does not decode."""
+        try:
+            msg = self.codec.decode(raw)
+        except Exception:  # noqa: BLE001 - the reader library's errors on a damaged message
+            return None
+        return [float(get_path(msg, p)) for p in self.paths]
 
     def extract_buffer(self, buf: np.ndarray, starts: np.ndarray, lengths: np.ndarray) -> list[np.ndarray]:
         """One float64 array per field path, in message order, for the messages at
         ``starts`` with ``lengths`` in one byte buffer ``buf`` (a decompressed chunk, say)."""
         n = len(starts)
-        out = [np.empty(n) for _ in self.paths]
+        out = [np.full(n, np.nan) for _ in self.paths]
         if n == 0:
             return out
 
@@ -174,10 +296,18 @@ class FieldExtractor:
                 layout = self._layout(raw(idx[0]))
                 if layout is None:
                     continue
+                header, offsets = layout
                 base = starts[idx][:, None]
+                if header:
+                    # Messages whose encapsulation header differs (another byte order) go
+                    # to the generic decode.
+                    same = np.all(buf[base + np.arange(len(header))] == np.frombuffer(header, np.uint8), axis=1)
+                    idx, base = idx[same], base[same]
+                    if not idx.size:
+                        continue
                 values = [
                     buf[base + (at + np.arange(np.dtype(dt).itemsize))].view(dt)[:, 0].astype(float)
-                    for at, dt in layout
+                    for at, dt in offsets
                 ]
                 if not self._verified(raw, idx, values):
                     self._layouts[int(length)] = None
@@ -187,9 +317,12 @@ class FieldExtractor:
                 todo[idx] = False
                 self.fast_count += len(idx)
         for i in np.flatnonzero(todo):
-            msg = self.decode(raw(i))
-            for k, p in enumerate(self.paths):
-                out[k][i] = float(get_path(msg, p))
+            values = self.decode_values(raw(i))
+            if values is None:
+                self.damaged += 1
+                continue
+            for k, v in enumerate(values):
+                out[k][i] = v
         self.generic_count += int(todo.sum())
         return out
 
@@ -202,11 +335,11 @@ class FieldExtractor:
             self._checked.add(length)
             picks |= set(np.random.default_rng(len(idx)).integers(0, len(idx), 16).tolist())
         for j in picks:
-            msg = self.decode(raw(int(idx[j])))
-            for k, p in enumerate(self.paths):
-                expected = np.float64(float(get_path(msg, p)))
-                if expected.tobytes() != np.float64(values[k][j]).tobytes():
-                    return False
+            expected = self.decode_values(raw(int(idx[j])))
+            if expected is None or any(
+                np.float64(e).tobytes() != np.float64(v[j]).tobytes() for e, v in zip(expected, values, strict=True)
+            ):
+                return False
         return True
 
 
@@ -221,29 +354,19 @@ def has_header_stamp(msg: Any) -> bool:
     return header is not None and hasattr(getattr(header, "stamp", None), "sec")
 
 
-def match_selector(selector: str, topic: str) -> FieldPath | None:
-    """The field path a selector names on a topic, or None: ``TOPIC.FIELD.PATH`` and the
-    slash form ``TOPIC/FIELD/PATH`` are accepted, with ``[i]`` indexes."""
-    for sep in (".", "/"):
-        if selector.startswith(topic + sep) and len(selector) > len(topic) + 1:
-            rest = selector[len(topic) + 1 :]
-            return parse_field_path(rest.replace("/", ".") if sep == "/" else rest)
-    return None
-
-
 class ChannelCollector:
     """Accumulates one log's messages topic by topic and extracts the selected fields in
     batches, so that memory stays bounded by the batch, not the log.
 
     ``selectors`` are selector strings; :meth:`bind` ties them to topics as the reader
     learns the topic names (the longest matching topic wins when all are bound at once).
-    ``codecs`` maps a topic to (message type, decode, encode or None).
+    ``codecs`` maps a topic to its :class:`Codec`, or to the reason it cannot be read.
     """
 
     def __init__(
         self,
         selectors: Sequence[str],
-        codecs: dict[str, tuple[str, Callable[[bytes], Any], Callable[[Any], bytes] | None]],
+        codecs: dict[str, Codec | str],
         fast: bool = True,
         batch: int = 50_000,
     ) -> None:
@@ -260,20 +383,33 @@ class ChannelCollector:
 
     def bind_all(self, topics: Sequence[str]) -> None:
         """Bind selectors knowing every topic name: the longest matching topic wins."""
-        for topic in sorted(topics, key=len, reverse=True):
-            self.bind(topic)
+        for sel in list(self.pending):
+            found = resolve(sel, topics)
+            if found is not None:
+                self._bind(sel, *found)
 
     def bind(self, topic: str) -> bool:
         """Tie the pending selectors that name ``topic`` to it; True when it is wanted."""
         for sel in list(self.pending):
-            path = match_selector(sel, topic)
-            if path is not None:
-                self.by_topic.setdefault(topic, []).append((sel, path))
-                self._raws.setdefault(topic, [])
-                self._times.setdefault(topic, [])
-                self._parts.setdefault(topic, [])
-                self.pending.remove(sel)
+            found = resolve(sel, [topic])
+            if found is not None:
+                self._bind(sel, *found)
         return topic in self.by_topic
+
+    def _bind(self, sel: str, topic: str, path: FieldPath) -> None:
+        self.by_topic.setdefault(topic, []).append((sel, path))
+        self._raws.setdefault(topic, [])
+        self._times.setdefault(topic, [])
+        self._parts.setdefault(topic, [])
+        self.pending.remove(sel)
+
+    def check_decodable(self, path: Any) -> None:
+        """Refuse selected topics whose messages cannot be decoded, naming the reason."""
+        for topic in self.by_topic:
+            codec = self.codecs.get(topic)
+            if not isinstance(codec, Codec):
+                why = codec or "its message type is unknown"
+                raise SuspscanError(f"{path}: topic {topic} cannot be decoded: {why}")
 
     @property
     def topics(self) -> set[str]:
@@ -305,20 +441,40 @@ class ChannelCollector:
         self._raws[topic] = []
         self._times[topic] = []
 
+    def _first_message(self, topic: str, codec: Codec, buf: np.ndarray, starts: np.ndarray, lengths: np.ndarray) -> Any:
+        for i in range(min(len(starts), 100)):
+            try:
+                return codec.decode(buf[starts[i] : starts[i] + lengths[i]].tobytes())
+            except Exception:  # noqa: BLE001, S112 - a damaged message: try the next one
+                continue
+        raise SuspscanError(f"topic {topic}: its messages do not decode as {codec.msgtype}")
+
     def _extract(
         self, topic: str, buf: np.ndarray, starts: np.ndarray, lengths: np.ndarray, log_ns: np.ndarray
     ) -> None:
         if topic not in self._extractors:
-            msgtype, decode, encode = self.codecs[topic]
-            first = buf[starts[0] : starts[0] + lengths[0]].tobytes()
-            self._stamped[topic] = has_header_stamp(decode(first))
+            codec = self.codecs[topic]
+            assert isinstance(codec, Codec)
+            msg = self._first_message(topic, codec, buf, starts, lengths)
+            for sel, path in self.by_topic[topic]:
+                try:
+                    value = get_path(msg, path)
+                except (AttributeError, KeyError, IndexError, TypeError) as err:
+                    raise FieldError(f"{sel}: no such numeric field in {codec.msgtype} ({err})") from err
+                if not is_number(value):
+                    raise SuspscanError(
+                        f"selector {sel!r}: field {format_field_path(path)} of {codec.msgtype} is {kind_of(value)}, "
+                        "not a number; `suspscan channels` lists the numeric fields"
+                    )
+            self._stamped[topic] = has_header_stamp(msg)
             paths = [p for _, p in self.by_topic[topic]] + (list(STAMP_PATHS) if self._stamped[topic] else [])
-            self._extractors[topic] = FieldExtractor(decode, encode, paths, self.fast)
+            self._extractors[topic] = FieldExtractor(codec, paths, self.fast)
         try:
             columns = self._extractors[topic].extract_buffer(buf, starts, lengths)
-        except (AttributeError, KeyError, IndexError, TypeError) as err:
+        except (AttributeError, KeyError, IndexError, TypeError, ValueError) as err:
+            # The first message had the field; a later one lacks it or holds no number.
             sels = ", ".join(sel for sel, _ in self.by_topic[topic])
-            raise FieldError(f"{sels}: no such numeric field in {self.codecs[topic][0]} ({err})") from err
+            raise SuspscanError(f"{sels}: a later message of {topic} has no number in this field ({err})") from err
         columns.append(log_ns)
         self._parts[topic].append(columns)
 
@@ -329,7 +485,8 @@ class ChannelCollector:
         for topic, sels in self.by_topic.items():
             self._flush(topic)
             parts = self._parts[topic]
-            msgtype = self.codecs[topic][0] if topic in self.codecs else ""
+            codec = self.codecs.get(topic)
+            msgtype = codec.msgtype if isinstance(codec, Codec) else ""
             if not parts:
                 for sel, _ in sels:
                     out[sel] = Channel(sel, msgtype, np.zeros(0, dtype=np.int64), np.zeros(0))
@@ -339,10 +496,21 @@ class ChannelCollector:
             header_ns = None
             if self._stamped[topic]:
                 sec, nsec = cols[len(sels)], cols[len(sels) + 1]
-                header_ns = sec.astype(np.int64) * 1_000_000_000 + nsec.astype(np.int64)
+                ok = np.isfinite(sec) & np.isfinite(nsec)
+                header_ns = np.where(ok, np.nan_to_num(sec), 0).astype(np.int64) * 1_000_000_000 + np.where(
+                    ok, np.nan_to_num(nsec), 0
+                ).astype(np.int64)
             for k, (sel, _) in enumerate(sels):
                 out[sel] = Channel(sel, msgtype, log_ns, cols[k], header_ns)
         return out
+
+    def warnings(self) -> list[str]:
+        """What the extraction had to skip: messages that do not decode."""
+        return [
+            f"topic {topic}: {ex.damaged} messages do not decode and are skipped (NaN)"
+            for topic, ex in self._extractors.items()
+            if ex.damaged
+        ]
 
     def stats(self) -> tuple[int, int]:
         """Messages decoded by the fast path and by the generic path."""

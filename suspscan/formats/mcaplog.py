@@ -4,36 +4,45 @@
 from __future__ import annotations
 
 import json
+import zlib
 from collections.abc import Iterator
 from pathlib import Path
-from struct import error as struct_error
 from typing import IO, Any
 
+import lz4.frame
 import numpy as np
+import zstandard
 from mcap.data_stream import ReadDataStream
-from mcap.exceptions import EndOfFile, McapError
 from mcap.reader import make_reader
 from mcap.records import Channel as McapChannel
 from mcap.records import Chunk, Message, MessageIndex, Schema
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
-from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from suspscan.datatypes import Channel, Recording, SensorLog, Topic
 from suspscan.errors import SuspscanError
-from suspscan.formats.base import Targets
-from suspscan.formats.decode import ChannelCollector, numeric_fields
+from suspscan.formats.base import LogError, Targets, guarded, library_call, reason
+from suspscan.formats.decode import (
+    ChannelCollector,
+    Codec,
+    get_path,
+    numeric_fields,
+    register_definition,
+    ros_codec,
+    set_path,
+)
 from suspscan.formats.ros import (
     IMU,
     LABEL_TOPIC,
     LABELS,
-    get_field,
     imu_field,
     imu_messages,
     label_message,
-    set_field,
+    log_store,
+    number,
     typestore,
 )
+from suspscan.selectors import FieldPath, resolve
 
 LIBRARY = "suspscan"  # written into the MCAP header instead of the library version, for reproducible files
 
@@ -115,62 +124,66 @@ def _schema(writer: Writer, ts: Any, msgtype: str, encoding: str) -> int:
 def _open(path: Path) -> tuple[IO[bytes], Any]:
     stream = open(path, "rb")
     try:
-        return stream, make_reader(stream)
-    except (McapError, ValueError, EOFError) as err:
+        with library_call(path, "not a readable MCAP file"):
+            return stream, make_reader(stream)
+    except SuspscanError:
         stream.close()
-        raise SuspscanError(f"{path}: not a readable MCAP file: {err}") from err
-
-
-def _decoder(schema: Any, channel: Any) -> Any:
-    """A decode function for one channel's messages, or None for unsupported encodings."""
-    if channel.message_encoding == "json":
-        return lambda data: json.loads(data)
-    if channel.message_encoding == "cdr" and schema is not None:
-        ts = typestore(2)
-        if schema.name not in ts.types:
-            ts.register(get_types_from_msg(schema.data.decode(), schema.name))
-        return lambda data: ts.deserialize_cdr(data, schema.name)
-    return None
+        raise
 
 
 def iter_raw(path: Path) -> Iterator[tuple[Any, Any, Any]]:
     """(schema, channel, message) records in log-time order."""
     stream, reader = _open(path)
     with stream:
-        try:
-            yield from reader.iter_messages(log_time_order=True)
-        except (McapError, ValueError, EOFError) as err:
-            raise SuspscanError(f"{path}: damaged MCAP file: {err}") from err
+        yield from guarded(reader.iter_messages(log_time_order=True), path, "damaged MCAP file")
 
 
-def read_targets(path: Path, targets: dict[str, tuple[str, tuple[str, ...]]]) -> Targets:
+def read_targets(path: Path, channels: dict[str, str]) -> Targets:
     """The target fields of an MCAP file, with the file's first log time."""
     first = None
     encoding = "cdr"
-    found: dict[str, tuple[list[int], list[float]]] = {s: ([], []) for s in targets}
-    decoders: dict[int, Any] = {}
+    fields: dict[str, tuple[str, FieldPath]] = {}
+    found: dict[str, tuple[list[int], list[float]]] = {s: ([], []) for s in channels}
+    codecs: dict[int, Codec | str] = {}
+    store = log_store(2)
+    topics: set[str] = set()
     for schema, channel, message in iter_raw(path):
         first = message.log_time if first is None else min(first, message.log_time)
-        for sensor, (topic, field) in targets.items():
+        if channel.topic not in topics:
+            topics.add(channel.topic)
+            for sensor, sel in channels.items():
+                hit = resolve(sel, [channel.topic])
+                if sensor not in fields and hit is not None and hit[1]:
+                    fields[sensor] = hit
+        for sensor, (topic, field) in fields.items():
             if channel.topic == topic:
-                if channel.id not in decoders:
-                    decoders[channel.id] = _decoder(schema, channel)
-                    if decoders[channel.id] is None:
-                        raise SuspscanError(
-                            f"{path}: topic {topic}: message encoding {channel.message_encoding!r} "
-                            "is not supported; use cdr or json"
-                        )
+                codec = codecs.setdefault(channel.id, _codec(schema, channel, store))
+                if isinstance(codec, str):
+                    raise SuspscanError(f"{path}: topic {topic} cannot be decoded: {codec}")
                 encoding = channel.message_encoding
+                with library_call(path, f"a message on {topic} does not decode"):
+                    msg = codec.decode(message.data)
                 found[sensor][0].append(message.log_time)
-                found[sensor][1].append(float(get_field(decoders[channel.id](message.data), field)))
+                found[sensor][1].append(number(get_path(msg, field), channels[sensor], codec.msgtype))
     if first is None:
         raise SuspscanError(f"{path}: the MCAP file holds no messages")
+    missing = [s for s in channels if s not in fields]
+    if missing:
+        raise SuspscanError(
+            f"{path}: no topic for the {missing[0]} selector {channels[missing[0]]!r}; "
+            f"topics are {', '.join(sorted(topics))}"
+        )
     series = {s: (np.array(t, dtype=np.int64), np.array(v)) for s, (t, v) in found.items()}
-    return Targets(first, series, encoding)
+    return Targets(first, series, fields, encoding)
 
 
 def rewrite(
-    path: Path, out: Path, targets: dict, replacements: dict[str, np.ndarray], labels: list, label_encoding: str
+    path: Path,
+    out: Path,
+    fields: dict[str, tuple[str, FieldPath]],
+    replacements: dict[str, np.ndarray],
+    labels: list,
+    label_encoding: str,
 ) -> None:
     """Copy an MCAP file, replacing the target fields' values and the label topic.
 
@@ -179,13 +192,15 @@ def rewrite(
     """
     stream, reader = _open(path)
     with stream, open(out, "wb") as dst:
-        header = reader.get_header()
+        with library_call(path, "damaged MCAP header"):
+            header = reader.get_header()
         writer = Writer(dst, compression=CompressionType.ZSTD)
         writer.start(profile=header.profile, library=header.library)
         schema_ids: dict[int, int] = {}
         channel_ids: dict[int, int] = {}
-        decoders: dict[int, Any] = {}
-        index = {s: 0 for s in targets}
+        codecs: dict[int, Any] = {}
+        store = log_store(2)
+        index = {s: 0 for s in fields}
         label_channel = None
         pending = list(labels)
 
@@ -215,21 +230,21 @@ def rewrite(
                 continue
             flush_labels(message.log_time)
             data = message.data
-            for sensor, (topic, field) in targets.items():
+            for sensor, (topic, field) in fields.items():
                 if channel.topic == topic:
-                    if channel.id not in decoders:
-                        decoders[channel.id] = _decoder(schema, channel)
-                    msg = decoders[channel.id](data)
-                    set_field(msg, field, float(replacements[sensor][index[sensor]]))
+                    codec = codecs.setdefault(channel.id, _codec(schema, channel, store))
+                    with library_call(path, f"a message on {topic} does not decode"):
+                        msg = codec.decode(data)
+                    set_path(msg, field, float(replacements[sensor][index[sensor]]))
                     index[sensor] += 1
-                    data = _encode(channel.message_encoding, msg, schema.name if schema else "")
+                    data = codec.encode(msg) if codec.encode else json.dumps(msg, separators=(",", ":")).encode()
             writer.add_message(
                 channel_for(schema, channel), message.log_time, data, message.publish_time, message.sequence
             )
         flush_labels(None)
-        for meta in reader.iter_metadata():
+        for meta in guarded(reader.iter_metadata(), path, "damaged MCAP metadata"):
             writer.add_metadata(meta.name, dict(meta.metadata))
-        for att in reader.iter_attachments():
+        for att in guarded(reader.iter_attachments(), path, "damaged MCAP attachment"):
             writer.add_attachment(att.create_time, att.log_time, att.name, att.media_type, att.data)
         writer.finish()
 
@@ -237,21 +252,25 @@ def rewrite(
 # ---------------------------------------------------------------- reading
 
 
-def _codec(schema: Any, channel: Any, store: Any) -> tuple[str, Any, Any] | str:
-    """(message type, decode, encode) for a channel, or the reason it cannot be read."""
+def _codec(schema: Any, channel: Any, store: Any) -> Codec | str:
+    """The codec of an MCAP channel (ROS 2 CDR through the log's own typestore, or
+    JSON), or the reason it cannot be read."""
     name = schema.name if schema is not None else ""
     if channel.message_encoding == "json":
-        return name or "json", json.loads, None
+        return Codec(name or "json", json.loads)
     if channel.message_encoding not in ("cdr", "ros2"):
         return f"message encoding {channel.message_encoding!r} is not supported (cdr and json are)"
     if schema is None or schema.encoding not in ("ros2msg", "ros2idl"):
         return f"no ros2msg schema for {channel.topic}"
     if name not in store.types:
         try:
-            store.register(get_types_from_msg(schema.data.decode(), name))
-        except Exception as err:  # rosbags raises several parser errors
-            return f"schema {name} cannot be parsed: {err}"
-    return name, (lambda data: store.deserialize_cdr(data, name)), (lambda msg: store.serialize_cdr(msg, name))
+            text = schema.data.decode()
+        except UnicodeDecodeError:
+            return f"the schema of {name} is not UTF-8 text"
+        why = register_definition(store, name, text)
+        if why is not None:
+            return why
+    return ros_codec(store, name, 2)
 
 
 def read(
@@ -262,10 +281,12 @@ def read(
 ) -> Recording:
     """Read an MCAP file: its topics and, when ``selectors`` are given, those fields.
 
-    A file whose summary or tail is damaged is read as a stream up to the damage, with a
-    warning saying how much was read.
+    Through the summary's chunk and message indexes where they are sound; a chunk that
+    does not decompress or fails its CRC is skipped with a warning. A file whose summary
+    or tail is damaged is read as a stream up to the damage, with a warning saying how
+    much was read.
     """
-    store = get_typestore(Stores.EMPTY)
+    store = log_store(2)
     warnings: list[str] = []
     size = path.stat().st_size
     if size == 0:
@@ -275,74 +296,67 @@ def read(
             raise SuspscanError(f"{path}: not an MCAP file (bad magic); expected an MCAP recording")
         stream.seek(0)
         try:
-            reader = make_reader(stream)
-            summary = reader.get_summary()
-        except (McapError, ValueError, EOFError, struct_error):
+            summary = make_reader(stream).get_summary()
+        except Exception:  # noqa: BLE001 - any failure of the mcap library here: read as a stream
             summary = None
         if summary is not None and summary.chunk_indexes and summary.statistics is not None:
             try:
                 return _read_indexed(path, stream, summary, store, selectors, fast, progress)
             except _BadIndexError as err:
                 warnings.append(f"the MCAP index is unusable ({err}); the file was read as a stream")
-                summary = None
         stream.seek(0)
-        if summary is None:
-            # No record can be longer than the file: a damaged length field stops here.
-            reader = StreamReader(stream, skip_magic=False, emit_chunks=False, record_size_limit=size)
+        rec = _read_stream(path, stream, size, store, selectors, fast, progress)
+    return Recording(rec.path, rec.format, rec.topics, rec.channels, rec.first_ns, (*warnings, *rec.warnings))
 
-        topics: dict[str, dict[str, Any]] = {}
-        codecs: dict[str, Any] = {}
-        problems: dict[str, str] = {}
-        collector = ChannelCollector(selectors or [], codecs, fast)
-        if summary is not None:
-            collector.bind_all([c.topic for c in summary.channels.values()])
-        count = 0
-        try:
-            for schema, channel, message in _messages(reader, summary):
-                count += 1
-                info = topics.get(channel.topic)
-                if info is None:
-                    codec = _codec(schema, channel, store)
-                    info = topics[channel.topic] = {
-                        "msgtype": schema.name if schema is not None else channel.message_encoding,
-                        "count": 0,
-                        "start": message.log_time,
-                        "end": message.log_time,
-                        "fields": (),
-                    }
-                    if summary is None:
-                        collector.bind(channel.topic)
-                    if isinstance(codec, str):
-                        problems[channel.topic] = codec
-                    else:
-                        codecs[channel.topic] = codec
-                        try:
-                            info["fields"] = tuple(numeric_fields(_as_obj(codec[1](message.data))))
-                        except Exception as err:  # a message that does not decode
-                            problems[channel.topic] = f"first message does not decode: {err}"
-                info["count"] += 1
-                info["start"] = min(info["start"], message.log_time)
-                info["end"] = max(info["end"], message.log_time)
-                if channel.topic in collector.by_topic:
-                    if channel.topic in problems:
-                        raise SuspscanError(f"{path}: topic {channel.topic}: {problems[channel.topic]}")
-                    collector.add(channel.topic, message.log_time, message.data)
-                if progress is not None and count % 20000 == 0:
-                    progress(stream.tell() / size)
-        except SuspscanError:
+
+def _read_stream(
+    path: Path, stream: IO[bytes], size: int, store: Any, selectors: list[str] | None, fast: bool, progress: Any
+) -> Recording:
+    """Read an MCAP file record by record up to its end or its first damage."""
+    # No record can be longer than the file: a damaged length field stops here.
+    reader = StreamReader(stream, skip_magic=False, emit_chunks=False, validate_crcs=True, record_size_limit=size)
+    topics: dict[str, dict[str, Any]] = {}
+    codecs: dict[str, Codec | str] = {}
+    collector = ChannelCollector(selectors or [], codecs, fast)
+    warnings: list[str] = []
+    count, last = 0, None
+    try:
+        for schema, channel, message in _messages(reader, path):
+            count += 1
+            info = topics.get(channel.topic)
+            if info is None:
+                codec = codecs[channel.topic] = _codec(schema, channel, store)
+                info = topics[channel.topic] = {
+                    "msgtype": schema.name if schema is not None else channel.message_encoding,
+                    "count": 0,
+                    "start": message.log_time,
+                    "end": message.log_time,
+                    "fields": _fields(codecs, channel.topic, message.data, warnings),
+                }
+                collector.bind(channel.topic)
+                if isinstance(codec, str):
+                    warnings.append(f"topic {channel.topic}: {codec}")
+            info["count"] += 1
+            info["start"] = min(info["start"], message.log_time)
+            info["end"] = max(info["end"], message.log_time)
+            last = message.log_time if last is None else max(last, message.log_time)
+            if channel.topic in collector.by_topic:
+                collector.check_decodable(path)
+                collector.add(channel.topic, message.log_time, message.data)
+            if progress is not None and count % 20000 == 0:
+                progress(stream.tell() / size)
+        warnings.append("the MCAP file has no summary section (an interrupted recording?); it was read as a stream")
+    except LogError as err:
+        if not topics:
             raise
-        except (McapError, ValueError, EOFError, struct_error, EndOfFile) as err:
-            warnings.append(
-                f"damaged MCAP file: read {count} messages up to byte {stream.tell()} of {size}, "
-                f"the rest is lost ({err})"
-            )
-        if summary is None and not warnings:
-            warnings.append("the MCAP file has no summary section (an interrupted recording?); it was read as a stream")
+        first = min(t["start"] for t in topics.values())
+        warnings.append(
+            f"damaged MCAP file: read {count} messages, {(last - first) / 1e9:.3f} s of the log, "
+            f"before the damage ({str(err).removeprefix(f'{path}: ')}); the rest is lost"
+        )
     if count == 0:
-        damage = next((w for w in warnings if w.startswith("damaged")), None)
-        raise SuspscanError(f"{path}: {damage}" if damage else f"{path}: the MCAP file holds no messages")
-    for topic, why in problems.items():
-        warnings.append(f"topic {topic}: {why}")
+        raise SuspscanError(f"{path}: the MCAP file holds no messages")
+    channels = collector.finish() if selectors else {}
     return Recording(
         path=str(path),
         format="mcap",
@@ -350,10 +364,24 @@ def read(
             Topic(name, t["msgtype"], t["count"], t["start"], t["end"], t["fields"])
             for name, t in sorted(topics.items())
         ),
-        channels=collector.finish() if selectors else {},
+        channels=channels,
         first_ns=min(t["start"] for t in topics.values()),
-        warnings=tuple(warnings),
+        warnings=(*warnings, *collector.warnings()),
     )
+
+
+def _fields(codecs: dict[str, Codec | str], topic: str, data: bytes, warnings: list[str]) -> tuple[str, ...]:
+    """The numeric fields of a topic from its first message; a topic whose first message
+    does not decode is marked undecodable."""
+    codec = codecs[topic]
+    if isinstance(codec, str):
+        return ()
+    try:
+        return tuple(numeric_fields(_as_obj(codec.decode(data))))
+    except Exception as err:  # noqa: BLE001 - the decoding library's errors on a damaged message
+        codecs[topic] = f"its first message does not decode ({reason(err)})"
+        warnings.append(f"topic {topic}: first message does not decode ({reason(err)})")
+        return ()
 
 
 def _as_obj(msg: Any) -> Any:
@@ -365,7 +393,7 @@ def _as_obj(msg: Any) -> Any:
 
 class _JsonObj:
     def __init__(self, d: dict[str, Any]) -> None:
-        self.__dataclass_fields__ = {k: None for k in d}
+        self.__dataclass_fields__ = {k: None for k in d if isinstance(k, str)}
         for k, v in d.items():
             if isinstance(v, dict):
                 v = _JsonObj(v)
@@ -374,19 +402,19 @@ class _JsonObj:
             setattr(self, k, v)
 
 
-def _messages(reader: Any, summary: Any) -> Iterator[tuple[Any, Any, Any]]:
-    if summary is not None:
-        yield from reader.iter_messages(log_time_order=False)
-        return
+def _messages(reader: StreamReader, path: Path) -> Iterator[tuple[Any, Any, Any]]:
+    """(schema, channel, message) of a stream, each record read inside the boundary."""
     schemas: dict[int, Any] = {}
     channels: dict[int, Any] = {}
-    for record in reader.records:
+    for record in guarded(reader.records, path, "damaged MCAP file"):
         if isinstance(record, Schema):
             schemas[record.id] = record
         elif isinstance(record, McapChannel):
             channels[record.id] = record
         elif isinstance(record, Message):
-            channel = channels[record.channel_id]
+            channel = channels.get(record.channel_id)
+            if channel is None:
+                raise LogError(f"{path}: damaged MCAP file (a message on channel {record.channel_id}, never defined)")
             yield schemas.get(channel.schema_id), channel, record
 
 
@@ -394,53 +422,61 @@ class _BadIndexError(Exception):
     """The summary's chunk and message indexes do not describe the file."""
 
 
-def _chunk_data(stream: IO[bytes], index: Any) -> np.ndarray:
-    """The decompressed records of one chunk, through the mcap library's Chunk record."""
-    stream.seek(index.chunk_start_offset + 1 + 8)
-    chunk = Chunk.read(ReadDataStream(stream))
-    if chunk.compression == "zstd":
-        import zstandard
-
-        data = zstandard.decompress(chunk.data, chunk.uncompressed_size)
-    elif chunk.compression == "lz4":
-        import lz4.frame
-
-        data = lz4.frame.decompress(chunk.data)
-    elif chunk.compression == "":
-        data = chunk.data
-    else:
-        raise SuspscanError(f"MCAP chunk compression {chunk.compression!r} is not supported (zstd and lz4 are)")
+def _chunk_data(path: Path, stream: IO[bytes], index: Any) -> np.ndarray:
+    """The decompressed records of one chunk, through the mcap library's Chunk record,
+    checked against its CRC."""
+    with library_call(path, f"damaged MCAP chunk at byte {index.chunk_start_offset}"):
+        stream.seek(index.chunk_start_offset + 1 + 8)
+        chunk = Chunk.read(ReadDataStream(stream))
+        if chunk.compression == "zstd":
+            data = zstandard.ZstdDecompressor().decompress(chunk.data, max_output_size=chunk.uncompressed_size)
+        elif chunk.compression == "lz4":
+            data = lz4.frame.decompress(chunk.data)
+        elif chunk.compression == "":
+            data = chunk.data
+        else:
+            raise SuspscanError(
+                f"{path}: MCAP chunk compression {chunk.compression!r} is not supported (zstd and lz4 are)"
+            )
+    if len(data) != chunk.uncompressed_size or (chunk.uncompressed_crc and zlib.crc32(data) != chunk.uncompressed_crc):
+        raise LogError(f"{path}: damaged MCAP chunk at byte {index.chunk_start_offset} (CRC or size mismatch)")
     return np.frombuffer(data, dtype=np.uint8)
 
 
 def _indexed_messages(
-    stream: IO[bytes], index: Any, channel_id: int, data: np.ndarray
+    path: Path, stream: IO[bytes], index: Any, channel_id: int, data: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(log times, payload starts, payload lengths) of one channel's messages in a chunk.
 
     The mcap library parses the chunk's MessageIndex; each entry points at a Message
     record (opcode 0x05, u64 length, u16 channel, u32 sequence, u64 log and publish
-    times, then the payload). The opcode, channel and log time of every record are
-    checked against the index before a payload is used.
+    times, then the payload). The opcode, channel, log time and length of every record
+    are checked against the index and the chunk before a payload is used.
     """
-    stream.seek(index.message_index_offsets[channel_id] + 1 + 8)
-    entries = np.array(MessageIndex.read(ReadDataStream(stream)).records, dtype=np.int64).reshape(-1, 2)
+    try:
+        stream.seek(index.message_index_offsets[channel_id] + 1 + 8)
+        records = MessageIndex.read(ReadDataStream(stream)).records
+    except Exception as err:  # noqa: BLE001 - the mcap library's errors on a damaged index
+        raise _BadIndexError(f"a message index does not parse: {reason(err)}") from err
+    entries = np.array(records, dtype=np.int64).reshape(-1, 2)
     times, offsets = entries[:, 0], entries[:, 1]
     if offsets.size == 0:
         return times, offsets, offsets
-    if offsets.max() + 31 > data.size:
+    if offsets.min() < 0 or offsets.max() + 31 > data.size:
         raise _BadIndexError("a message index points past its chunk")
 
     def u(at: np.ndarray, width: int, dtype: str) -> np.ndarray:
         return data[at[:, None] + np.arange(width)].view(dtype)[:, 0]
 
+    lengths = u(offsets + 1, 8, "<u8").astype(np.int64) - 22
     if not (
         np.all(data[offsets] == 0x05)
         and np.all(u(offsets + 9, 2, "<u2") == channel_id)
         and np.array_equal(u(offsets + 15, 8, "<u8").astype(np.int64), times)
+        and np.all(lengths >= 0)
+        and np.all(offsets + 31 + lengths <= data.size)
     ):
         raise _BadIndexError("a message index entry does not point at its message")
-    lengths = u(offsets + 1, 8, "<u8").astype(np.int64) - 22
     return times, offsets + 31, lengths
 
 
@@ -449,7 +485,7 @@ def _read_indexed(
 ) -> Recording:
     """Read an MCAP file through its summary: chunk indexes and message indexes."""
     warnings: list[str] = []
-    codecs: dict[str, Any] = {}
+    codecs: dict[str, Codec | str] = {}
     by_topic: dict[str, list[int]] = {}
     for cid, channel in summary.channels.items():
         by_topic.setdefault(channel.topic, []).append(cid)
@@ -459,29 +495,37 @@ def _read_indexed(
         for cid in index.message_index_offsets:
             lo, hi = spans.get(cid, [index.message_start_time, index.message_end_time])
             spans[cid] = [min(lo, index.message_start_time), max(hi, index.message_end_time)]
+    damaged: dict[int, str] = {}
+
+    def chunk(index: Any) -> np.ndarray | None:
+        try:
+            return _chunk_data(path, stream, index)
+        except LogError as err:
+            damaged[index.chunk_start_offset] = str(err).removeprefix(f"{path}: ")
+            return None
+
     topics = []
     for topic, cids in sorted(by_topic.items()):
         count = sum(counts.get(c, 0) for c in cids)
-        if not count:
+        present = [c for c in cids if c in spans]
+        if not count or not present:
             continue
         channel = summary.channels[cids[0]]
         schema = summary.schemas.get(channel.schema_id)
-        codec = _codec(schema, channel, store)
+        codecs[topic] = _codec(schema, channel, store)
         fields: tuple[str, ...] = ()
-        if isinstance(codec, str):
-            warnings.append(f"topic {topic}: {codec}")
+        if isinstance(codecs[topic], str):
+            warnings.append(f"topic {topic}: {codecs[topic]}")
         else:
-            codecs[topic] = codec
-            first = next(i for i in summary.chunk_indexes if cids[0] in i.message_index_offsets)
-            data = _chunk_data(stream, first)
-            _, starts, lengths = _indexed_messages(stream, first, cids[0], data)
-            try:
-                fields = tuple(numeric_fields(_as_obj(codec[1](data[starts[0] : starts[0] + lengths[0]].tobytes()))))
-            except Exception as err:  # noqa: BLE001 - a message that does not decode
-                warnings.append(f"topic {topic}: first message does not decode: {err}")
-                del codecs[topic]
-        start = min(spans[c][0] for c in cids if c in spans)
-        end = max(spans[c][1] for c in cids if c in spans)
+            first = next(i for i in summary.chunk_indexes if present[0] in i.message_index_offsets)
+            data = chunk(first)
+            if data is not None:
+                _, starts, lengths = _indexed_messages(path, stream, first, present[0], data)
+                if len(starts):
+                    payload = data[starts[0] : starts[0] + lengths[0]].tobytes()
+                    fields = _fields(codecs, topic, payload, warnings)
+        start = min(spans[c][0] for c in present)
+        end = max(spans[c][1] for c in present)
         topics.append(Topic(topic, schema.name if schema else channel.message_encoding, count, start, end, fields))
     if not topics:
         raise SuspscanError(f"{path}: the MCAP file holds no messages")
@@ -489,27 +533,29 @@ def _read_indexed(
     if selectors:
         collector = ChannelCollector(selectors, codecs, fast)
         collector.bind_all([t.name for t in topics])
-        for topic in collector.topics:
-            if topic not in codecs:
-                raise SuspscanError(f"{path}: topic {topic} cannot be decoded (see the warnings of suspscan channels)")
+        collector.check_decodable(path)
         wanted = {cid: topic for topic in collector.topics for cid in by_topic[topic]}
         chunks = sorted(summary.chunk_indexes, key=lambda i: i.chunk_start_offset)
         for k, index in enumerate(chunks):
             present = [cid for cid in index.message_index_offsets if cid in wanted]
             if not present:
                 continue
-            data = _chunk_data(stream, index)
+            data = chunk(index)
+            if data is None:
+                continue
             for cid in present:
-                times, starts, lengths = _indexed_messages(stream, index, cid, data)
+                times, starts, lengths = _indexed_messages(path, stream, index, cid, data)
                 collector.add_block(wanted[cid], times, data, starts, lengths)
             if progress is not None:
                 progress((k + 1) / len(chunks))
         channels = collector.finish()
+        warnings += collector.warnings()
+    warnings += [f"{why}: its messages are skipped" for why in damaged.values()]
     return Recording(
         str(path),
         "mcap",
         tuple(topics),
         channels,
-        summary.statistics.message_start_time,
+        min(t.start_ns for t in topics),
         tuple(warnings),
     )

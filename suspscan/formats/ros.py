@@ -1,15 +1,20 @@
-"""ROS message pieces shared by the MCAP and bag formats: typestores, selectors, the Imu
-messages the writers produce, the fault-label topic and field access by path."""
+"""ROS message pieces shared by the MCAP and bag formats: typestores, the Imu messages
+the writers produce, the fault-label topic, codecs of bag connections, and the copy and
+target reading that ``inject`` uses on bags."""
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
+from pathlib import Path
 from typing import Any
 
 import numpy as np
-from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+from rosbags.typesys import Stores, get_typestore
 
 from suspscan.errors import SuspscanError
+from suspscan.formats.base import Targets, guarded, library_call
+from suspscan.formats.decode import Codec, get_path, is_number, kind_of, register_definition, ros_codec, set_path
+from suspscan.selectors import FieldPath, resolve, split_for_writing
 
 IMU = "sensor_msgs/msg/Imu"
 LABELS = "std_msgs/msg/UInt8MultiArray"
@@ -21,45 +26,22 @@ _TYPESTORES: dict[int, Any] = {}
 
 
 def typestore(ros_version: int) -> Any:
-    """The rosbags typestore for ROS 1 (Noetic) or ROS 2 (Humble) message definitions."""
+    """The rosbags typestore of the messages suspscan writes (ROS 1 Noetic or ROS 2
+    Humble definitions); nothing read from a log is registered into it."""
     if ros_version not in _TYPESTORES:
         _TYPESTORES[ros_version] = get_typestore(Stores.ROS1_NOETIC if ros_version == 1 else Stores.ROS2_HUMBLE)
     return _TYPESTORES[ros_version]
 
 
-def split_selector(selector: str) -> tuple[str, tuple[str, ...]]:
-    """``/imu/body.linear_acceleration.z`` -> (``/imu/body``, (``linear_acceleration``, ``z``))."""
-    topic, dot, field = selector.partition(".")
-    if not topic.startswith("/") or not dot or not field:
-        raise SuspscanError(f"selector {selector!r}: expected TOPIC.FIELD.PATH, e.g. /imu/body.linear_acceleration.z")
-    return topic, tuple(field.split("."))
-
-
 def imu_field(selector: str) -> tuple[str, str]:
     """Topic and axis of a selector the writers can produce (an Imu linear acceleration)."""
-    topic, path = split_selector(selector)
-    if len(path) != 2 or path[0] != "linear_acceleration" or path[1] not in "xyz":
+    topic, path = split_for_writing(selector)
+    if len(path) != 2 or path[0] != "linear_acceleration" or path[1] not in ("x", "y", "z"):
         raise SuspscanError(
             f"selector {selector!r}: the log writers produce sensor_msgs/Imu, so the field must be "
             "linear_acceleration.x, .y or .z"
         )
-    return topic, path[1]
-
-
-def get_field(msg: Any, path: tuple[str, ...]) -> Any:
-    """Follow a field path through a message object or a JSON dict."""
-    for name in path:
-        msg = msg[name] if isinstance(msg, dict) else getattr(msg, name)
-    return msg
-
-
-def set_field(msg: Any, path: tuple[str, ...], value: float) -> None:
-    """Set the field at ``path`` of a message object or a JSON dict."""
-    parent = get_field(msg, path[:-1])
-    if isinstance(parent, dict):
-        parent[path[-1]] = value
-    else:
-        setattr(parent, path[-1], value)
+    return topic, str(path[1])
 
 
 def _stamp(types: dict[str, Any], ns: int) -> Any:
@@ -128,15 +110,34 @@ def write_bag(
             writer.write(conn, ns, serialize(next(msgs), IMU))
 
 
+def log_store(ros_version: int) -> Any:
+    """A typestore of one log's own: the types its connections define, registered into
+    a fresh store (ROS 1: empty, so the bag's own layout wins; ROS 2: Humble, for bags
+    that store no definitions). Input files never write into a shared store."""
+    return get_typestore(Stores.EMPTY if ros_version == 1 else Stores.ROS2_HUMBLE)
+
+
+def connection_codec(store: Any, conn: Any, ros_version: int) -> Codec | str:
+    """The codec of a rosbags connection, or the reason it cannot be decoded."""
+    if conn.msgtype not in store.types:
+        text = conn.msgdef.data if conn.msgdef is not None else ""
+        if not text:
+            return f"no definition of {conn.msgtype} in the bag"
+        why = register_definition(store, conn.msgtype, text)
+        if why is not None:
+            return why
+    return ros_codec(store, conn.msgtype, ros_version)
+
+
 def copy_bag(
     reader: Any,
     writer: Any,
     conns: dict[int, Any],
     ros_version: int,
-    decoder: Callable[[Any], Callable[[bytes], Any]],
-    targets: dict[str, tuple[str, tuple[str, ...]]],
+    fields: dict[str, tuple[str, FieldPath]],
     replacements: dict[str, np.ndarray],
     labels: list,
+    path: Path,
 ) -> None:
     """Copy every message of an open rosbags reader to ``writer`` (through the
     connection map ``conns``): the target fields get their replacement values, the old
@@ -144,8 +145,9 @@ def copy_bag(
     ts = typestore(ros_version)
     serialize = ts.serialize_ros1 if ros_version == 1 else ts.serialize_cdr
     label_conn = writer.add_connection(LABEL_TOPIC, LABELS, typestore=ts) if labels else None
-    index = dict.fromkeys(targets, 0)
-    decoders: dict[int, Any] = {}
+    index = dict.fromkeys(fields, 0)
+    store = log_store(ros_version)
+    codecs: dict[int, Any] = {}
     pending = list(labels)
 
     def flush(until: int | None) -> None:
@@ -153,50 +155,62 @@ def copy_bag(
             lns, state = pending.pop(0)
             writer.write(label_conn, lns, serialize(label_message(ros_version, state), LABELS))
 
-    for conn, timestamp, raw in reader.messages():
+    for conn, timestamp, raw in guarded(reader.messages(), path, "damaged bag"):
         if conn.topic == LABEL_TOPIC:
             continue
         flush(timestamp)
         data = raw
-        for sensor, (topic, field) in targets.items():
+        for sensor, (topic, field) in fields.items():
             if conn.topic == topic:
-                decoders.setdefault(conn.id, decoder(conn))
-                msg = decoders[conn.id](raw)
-                set_field(msg, field, float(replacements[sensor][index[sensor]]))
+                codec = codecs.setdefault(conn.id, _require(connection_codec(store, conn, ros_version), path, topic))
+                with library_call(path, f"a message on {topic} does not decode"):
+                    msg = codec.decode(raw)
+                set_path(msg, field, float(replacements[sensor][index[sensor]]))
                 index[sensor] += 1
-                data = serialize(msg, conn.msgtype)
+                data = codec.encode(msg)
         writer.write(conns[conn.id], timestamp, data)
     flush(None)
 
 
-def deserializer(ros_version: int) -> Callable[[Any], Callable[[bytes], Any]]:
-    """For a rosbags connection, a decode function; types the typestore lacks are built
-    from the connection's stored definition."""
-
-    def for_connection(conn: Any) -> Callable[[bytes], Any]:
-        ts = typestore(ros_version)
-        if conn.msgtype not in ts.types:
-            ts.register(get_types_from_msg(conn.msgdef.data, conn.msgtype))
-        if ros_version == 1:
-            return lambda raw: ts.deserialize_ros1(raw, conn.msgtype)
-        return lambda raw: ts.deserialize_cdr(raw, conn.msgtype)
-
-    return for_connection
+def _require(codec: Codec | str, path: Path, topic: str) -> Codec:
+    if isinstance(codec, str):
+        raise SuspscanError(f"{path}: topic {topic} cannot be decoded: {codec}")
+    return codec
 
 
-def bag_targets(reader: Any, targets: dict[str, tuple[str, tuple[str, ...]]], ros_version: int) -> Any:
+def bag_targets(reader: Any, channels: dict[str, str], ros_version: int, path: Path) -> Targets:
     """The target fields of an open rosbags reader, as :class:`~suspscan.formats.base.Targets`."""
-    from suspscan.formats.base import Targets
-
-    decode_for = deserializer(ros_version)
-    found: dict[str, tuple[list[int], list[float]]] = {s: ([], []) for s in targets}
-    for sensor, (topic, field) in targets.items():
+    topics = sorted({c.topic for c in reader.connections})
+    fields = resolve_targets(channels, topics, path)
+    store = log_store(ros_version)
+    found: dict[str, tuple[list[int], list[float]]] = {s: ([], []) for s in fields}
+    for sensor, (topic, field) in fields.items():
         conns = [c for c in reader.connections if c.topic == topic]
-        if not conns:
-            continue
-        decode = decode_for(conns[0])
-        for _, timestamp, raw in reader.messages(connections=conns):
+        codec = _require(connection_codec(store, conns[0], ros_version), path, topic)
+        for _, timestamp, raw in guarded(reader.messages(connections=conns), path, "damaged bag"):
+            with library_call(path, f"a message on {topic} does not decode"):
+                msg = codec.decode(raw)
             found[sensor][0].append(timestamp)
-            found[sensor][1].append(float(get_field(decode(raw), field)))
+            found[sensor][1].append(number(get_path(msg, field), channels[sensor], codec.msgtype))
     series = {s: (np.array(t, dtype=np.int64), np.array(v)) for s, (t, v) in found.items()}
-    return Targets(reader.start_time, series)
+    return Targets(reader.start_time, series, fields)
+
+
+def number(value: Any, selector: str, msgtype: str) -> float:
+    """A decoded field value as a float, or a clear error for a non-numeric field."""
+    if not is_number(value):
+        raise SuspscanError(f"selector {selector!r}: the field of {msgtype} is {kind_of(value)}, not a number")
+    return float(value)
+
+
+def resolve_targets(channels: dict[str, str], topics: list[str], path: Path) -> dict[str, tuple[str, FieldPath]]:
+    """Each sensor's (topic, field path) among a log's topics, or an error naming it."""
+    out = {}
+    for sensor, sel in channels.items():
+        found = resolve(sel, topics)
+        if found is None or not found[1]:
+            raise SuspscanError(
+                f"{path}: no topic for the {sensor} selector {sel!r}; topics are {', '.join(topics) or 'none'}"
+            )
+        out[sensor] = found
+    return out

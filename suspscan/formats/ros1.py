@@ -9,15 +9,15 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from rosbags.rosbag1 import Reader, ReaderError, Writer, WriterError
+from rosbags.rosbag1 import Reader, Writer, WriterError
 from rosbags.rosbag1.reader import Header, RecordType, decompressors
-from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from suspscan.datatypes import Recording, SensorLog, Topic
 from suspscan.errors import SuspscanError
-from suspscan.formats.base import Targets
-from suspscan.formats.decode import ChannelCollector, numeric_fields
-from suspscan.formats.ros import LABEL_TOPIC, bag_targets, copy_bag, deserializer, write_bag
+from suspscan.formats.base import Targets, guarded, library_call, reason
+from suspscan.formats.decode import ChannelCollector, Codec, numeric_fields
+from suspscan.formats.ros import LABEL_TOPIC, bag_targets, connection_codec, copy_bag, log_store, write_bag
+from suspscan.selectors import FieldPath
 
 COMPRESSION = {"none": None, "lz4": Writer.CompressionFormat.LZ4, "bz2": Writer.CompressionFormat.BZ2}
 
@@ -32,11 +32,11 @@ def write(path: Path, log: SensorLog, channels: dict[str, str], labels: list, co
 
 
 def _reader(path: Path, kind: type[Reader] = Reader) -> Reader:
-    try:
+    if path.stat().st_size == 0:
+        raise SuspscanError(f"{path}: the file is empty")
+    with library_call(path, "not a readable ROS 1 bag"):
         reader = kind(path)
         reader.open()
-    except (ReaderError, OSError) as err:
-        raise SuspscanError(f"{path}: not a readable ROS 1 bag: {err}") from err
     return reader
 
 
@@ -69,13 +69,13 @@ def _by_time(rows: np.ndarray) -> np.ndarray:
     return rows[np.argsort(rows[:, 0], kind="stable")]
 
 
-def read_targets(path: Path, targets: dict[str, tuple[str, tuple[str, ...]]]) -> Targets:
+def read_targets(path: Path, channels: dict[str, str]) -> Targets:
     """The target fields of a bag, with the bag's first log time."""
     reader = _reader(path)
     try:
         if reader.message_count == 0:
             raise SuspscanError(f"{path}: the bag holds no messages")
-        return bag_targets(reader, targets, 1)
+        return bag_targets(reader, channels, 1, path)
     finally:
         reader.close()
 
@@ -88,7 +88,12 @@ def _compression_of(reader: Reader) -> Any:
 
 
 def rewrite(
-    path: Path, out: Path, targets: dict, replacements: dict[str, np.ndarray], labels: list, label_encoding: str
+    path: Path,
+    out: Path,
+    fields: dict[str, tuple[str, FieldPath]],
+    replacements: dict[str, np.ndarray],
+    labels: list,
+    label_encoding: str,
 ) -> None:
     """Copy a bag, replacing the target fields and the label topic; every other message
     is copied byte for byte with its connection's definition, md5, caller id and latching."""
@@ -111,7 +116,7 @@ def rewrite(
                     callerid=c.ext.callerid,
                     latching=c.ext.latching,
                 )
-            copy_bag(reader, writer, conns, 1, deserializer(1), targets, replacements, labels)
+            copy_bag(reader, writer, conns, 1, fields, replacements, labels, path)
     except WriterError as err:
         raise SuspscanError(f"{out}: cannot write the bag: {err}") from err
     finally:
@@ -124,48 +129,43 @@ def rewrite(
 def read(path: Path, selectors: list[str] | None = None, fast: bool = True, progress: Any = None) -> Recording:
     """Read a ROS 1 bag: its topics and, when ``selectors`` are given, those fields.
 
-    Message types are built from the definitions stored in the bag, so the bag's own
-    layout is decoded, not a library default.
+    Message types are built from the definitions stored in the bag, into a typestore of
+    this bag's own, so the bag's own layout is decoded, not a library default.
     """
-    if path.stat().st_size == 0:
-        raise SuspscanError(f"{path}: the file is empty")
     reader = _reader(path, _CompactIndexReader if fast else Reader)
     try:
-        index = reader.compact if fast else {c.id: _entries(reader, c.id) for c in reader.connections}
-        store = get_typestore(Stores.EMPTY)
-        codecs: dict[str, Any] = {}
+        with library_call(path, "damaged ROS 1 bag index"):
+            index = reader.compact if fast else {c.id: _entries(reader, c.id) for c in reader.connections}
+        store = log_store(1)
+        codecs: dict[str, Codec | str] = {}
         warnings: list[str] = []
         topics = []
         for topic, conns in _by_topic(reader).items():
             msgtype = conns[0].msgtype
-            try:
-                for c in conns:
-                    if c.msgtype not in store.types:
-                        store.register(get_types_from_msg(c.msgdef.data, c.msgtype))
-                codecs[topic] = (
-                    msgtype,
-                    lambda raw, t=msgtype: store.deserialize_ros1(raw, t),
-                    lambda msg, t=msgtype: store.serialize_ros1(msg, t),
-                )
-            except Exception as err:  # rosbags raises several parser errors
-                warnings.append(f"topic {topic}: definition of {msgtype} cannot be parsed: {err}")
+            codecs[topic] = connection_codec(store, conns[0], 1)
             rows = np.concatenate([index[c.id] for c in conns])
+            if not len(rows):
+                continue
             fields: tuple[str, ...] = ()
-            if topic in codecs and len(rows):
-                fields = tuple(numeric_fields(codecs[topic][1](_payload(reader, rows[0]))))
-            if len(rows):
-                topics.append(Topic(topic, msgtype, len(rows), int(rows[:, 0].min()), int(rows[:, 0].max()), fields))
+            codec = codecs[topic]
+            if isinstance(codec, str):
+                warnings.append(f"topic {topic}: {codec}")
+            else:
+                with library_call(path, f"damaged chunk of topic {topic}"):
+                    first = _payload(reader, rows[0])
+                try:
+                    fields = tuple(numeric_fields(codec.decode(first)))
+                except Exception as err:  # noqa: BLE001 - rosbags' errors on a damaged message
+                    warnings.append(f"topic {topic}: first message does not decode ({reason(err)})")
+                    codecs[topic] = f"its first message does not decode ({reason(err)})"
+            topics.append(Topic(topic, msgtype, len(rows), int(rows[:, 0].min()), int(rows[:, 0].max()), fields))
         if not topics:
             raise SuspscanError(f"{path}: the bag holds no messages")
         channels: dict[str, Any] = {}
         if selectors:
             collector = ChannelCollector(selectors, codecs, fast)
             collector.bind_all([t.name for t in topics])
-            for topic in collector.topics:
-                if topic not in codecs:
-                    raise SuspscanError(
-                        f"{path}: topic {topic} cannot be decoded (see the warnings of suspscan channels)"
-                    )
+            collector.check_decodable(path)
             wanted = [c for c in reader.connections if c.topic in collector.topics]
             if fast:
                 _verify_framing(reader, wanted)
@@ -174,21 +174,21 @@ def read(path: Path, selectors: list[str] | None = None, fast: bool = True, prog
                 )
             else:
                 total = sum(c.msgcount for c in wanted) or 1
-                for k, (conn, timestamp, raw) in enumerate(reader.messages(connections=wanted)):
+                messages = guarded(reader.messages(connections=wanted), path, "damaged ROS 1 bag")
+                for k, (conn, timestamp, raw) in enumerate(messages):
                     collector.add(conn.topic, timestamp, raw)
                     if progress is not None and k % 20000 == 0:
                         progress(k / total)
             channels = collector.finish()
+            warnings += collector.warnings()
         return Recording(
             path=str(path),
             format="ros1",
             topics=tuple(sorted(topics, key=lambda t: t.name)),
             channels=channels,
-            first_ns=reader.start_time,
+            first_ns=min(t.start_ns for t in topics),
             warnings=tuple(warnings),
         )
-    except ReaderError as err:
-        raise SuspscanError(f"{path}: damaged ROS 1 bag: {err}") from err
     finally:
         reader.close()
 
@@ -200,7 +200,7 @@ def _by_topic(reader: Reader) -> dict[str, list[Any]]:
     return out
 
 
-def _payloads(data: np.ndarray, offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _payloads(data: np.ndarray, offsets: np.ndarray, path: Path | str) -> tuple[np.ndarray, np.ndarray]:
     """Payload starts and lengths of the message records at ``offsets`` in a chunk.
 
     rosbags' index points at each message data record: a u32 header length, the
@@ -208,17 +208,24 @@ def _payloads(data: np.ndarray, offsets: np.ndarray) -> tuple[np.ndarray, np.nda
     """
 
     def u32(at: np.ndarray) -> np.ndarray:
+        if at.size and (at.min() < 0 or at.max() + 4 > data.size):
+            raise SuspscanError(f"{path}: damaged ROS 1 bag: a message record runs past its chunk")
         return data[at[:, None] + np.arange(4)].view("<u4")[:, 0].astype(np.int64)
 
     header_len = u32(offsets)
     data_at = offsets + 4 + header_len
-    return data_at + 4, u32(data_at)
+    starts, lengths = data_at + 4, u32(data_at)
+    if lengths.size and (starts + lengths).max() > data.size:
+        raise SuspscanError(f"{path}: damaged ROS 1 bag: a message runs past its chunk")
+    return starts, lengths
 
 
 def _chunk(reader: Reader, pos: int) -> np.ndarray:
-    chunk = reader.chunks[pos]
-    reader.bio.seek(chunk.datapos)
-    return np.frombuffer(chunk.decompressor(reader.bio.read(chunk.datasize)), dtype=np.uint8)
+    """One chunk's records, decompressed by rosbags' decompressor (lz4, bz2 or none)."""
+    with library_call(reader.path, f"damaged ROS 1 bag chunk at byte {pos}"):
+        chunk = reader.chunks[pos]
+        reader.bio.seek(chunk.datapos)
+        return np.frombuffer(chunk.decompressor(reader.bio.read(chunk.datasize)), dtype=np.uint8)
 
 
 def _entries(reader: Reader, cid: int) -> np.ndarray:
@@ -229,7 +236,7 @@ def _entries(reader: Reader, cid: int) -> np.ndarray:
 
 def _payload(reader: Reader, row: np.ndarray) -> bytes:
     data = _chunk(reader, int(row[1]))
-    starts, lengths = _payloads(data, row[2:3])
+    starts, lengths = _payloads(data, row[2:3], reader.path)
     return data[starts[0] : starts[0] + lengths[0]].tobytes()
 
 
@@ -239,8 +246,10 @@ def _verify_framing(reader: Reader, conns: list[Any]) -> None:
     for conn in conns:
         for time_ns, pos, offset in reader.compact[conn.id][:3].tolist():
             data = _chunk(reader, pos)
-            header = Header.read(BytesIO(data[offset:].tobytes()), RecordType.MSGDATA)
-            if header.get_uint32("conn") != conn.id or header.get_time("time") != time_ns:
+            with library_call(reader.path, "damaged ROS 1 bag: a message record header does not parse"):
+                header = Header.read(BytesIO(data[offset:].tobytes()), RecordType.MSGDATA)
+                matches = header.get_uint32("conn") == conn.id and header.get_time("time") == time_ns
+            if not matches:
                 raise SuspscanError(f"{reader.path}: the bag index does not match its chunks")
 
 
@@ -259,7 +268,7 @@ def _read_bulk(
     for k, pos in enumerate(sorted(groups)):
         data = _chunk(reader, pos)
         for cid, rows in groups[pos].items():
-            starts, lengths = _payloads(data, rows[:, 2])
+            starts, lengths = _payloads(data, rows[:, 2], reader.path)
             collector.add_block(topics[cid], rows[:, 0], data, starts, lengths)
         if progress is not None:
             progress((k + 1) / len(groups))

@@ -8,16 +8,16 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from rosbags.rosbag2 import Reader, ReaderError, StoragePlugin, Writer, WriterError
-from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+from rosbags.rosbag2 import Reader, StoragePlugin, Writer, WriterError
 from ruamel.yaml import YAML, YAMLError
 
 from suspscan.datatypes import Channel, Recording, SensorLog, Topic
 from suspscan.errors import SuspscanError
 from suspscan.formats import mcaplog
-from suspscan.formats.base import Targets
-from suspscan.formats.decode import ChannelCollector, match_selector, numeric_fields
-from suspscan.formats.ros import LABEL_TOPIC, bag_targets, copy_bag, deserializer, typestore, write_bag
+from suspscan.formats.base import LogError, Targets, library_call, reason
+from suspscan.formats.decode import ChannelCollector, Codec, numeric_fields, register_definition, ros_codec
+from suspscan.formats.ros import LABEL_TOPIC, bag_targets, copy_bag, log_store, typestore, write_bag
+from suspscan.selectors import FieldPath, resolve
 
 STORAGE = {"sqlite3": StoragePlugin.SQLITE3, "mcap": StoragePlugin.MCAP}
 
@@ -29,25 +29,28 @@ def write(path: Path, log: SensorLog, channels: dict[str, str], labels: list, st
 
 
 def _reader(path: Path) -> Reader:
-    try:
+    with library_call(path, "not a readable ROS 2 bag folder"):
         reader = Reader(path)
         reader.open()
-    except (ReaderError, OSError) as err:
-        raise SuspscanError(f"{path}: not a readable ROS 2 bag folder: {err}") from err
     return reader
 
 
-def read_targets(path: Path, targets: dict[str, tuple[str, tuple[str, ...]]]) -> Targets:
+def read_targets(path: Path, channels: dict[str, str]) -> Targets:
     """The target fields of a ROS 2 bag, with the bag's first log time."""
     reader = _reader(path)
     try:
-        return bag_targets(reader, targets, 2)
+        return bag_targets(reader, channels, 2, path)
     finally:
         reader.close()
 
 
 def rewrite(
-    path: Path, out: Path, targets: dict, replacements: dict[str, np.ndarray], labels: list, label_encoding: str
+    path: Path,
+    out: Path,
+    fields: dict[str, tuple[str, FieldPath]],
+    replacements: dict[str, np.ndarray],
+    labels: list,
+    label_encoding: str,
 ) -> None:
     """Copy a ROS 2 bag, replacing the target fields and the label topic; every other
     message is copied byte for byte with its connection's type, definition, hash,
@@ -72,7 +75,7 @@ def rewrite(
                     serialization_format=c.ext.serialization_format,
                     offered_qos_profiles=c.ext.offered_qos_profiles,
                 )
-            copy_bag(reader, writer, conns, 2, deserializer(2), targets, replacements, labels)
+            copy_bag(reader, writer, conns, 2, fields, replacements, labels, path)
     except WriterError as err:
         raise SuspscanError(f"{out}: cannot write the bag: {err}") from err
     finally:
@@ -160,111 +163,115 @@ def _read_db3(path: Path, selectors: list[str] | None, fast: bool, progress: Any
     """A rosbag2 sqlite3 storage file, through Python's sqlite3 (read-only)."""
     if path.stat().st_size == 0:
         raise SuspscanError(f"{path}: the file is empty")
-    try:
+    with library_call(path, "not a readable rosbag2 sqlite3 file"):
         db = sqlite3.connect(f"file:{path}?mode=ro&immutable=1", uri=True)
-        tables = {r[0] for r in db.execute("SELECT name FROM sqlite_master WHERE type='table'")}
-    except sqlite3.DatabaseError as err:
-        raise SuspscanError(f"{path}: not a readable rosbag2 sqlite3 file: {err}") from err
     try:
-        if not {"topics", "messages"} <= tables:
-            raise SuspscanError(f"{path}: an SQLite file but not a rosbag2 storage (no topics and messages tables)")
-        store = get_typestore(Stores.ROS2_HUMBLE)
-        if "message_definitions" in tables:
-            for msgtype, encoding, text in db.execute(
-                "SELECT topic_type, encoding, encoded_message_definition FROM message_definitions"
-            ):
-                if encoding == "ros2msg" and text and msgtype not in store.types:
-                    try:
-                        store.register(get_types_from_msg(text, msgtype))
-                    except Exception:  # noqa: BLE001, S112 - a definition we cannot parse leaves the type unknown
-                        continue
-        warnings: list[str] = []
-        codecs: dict[str, Any] = {}
-        ids: dict[str, int] = {}
-        topics = []
-        if selectors:
-            # Reading channels: skip the full-table statistics scan; the counts of the
-            # selected topics come from their data below.
-            rows = db.execute(
-                "SELECT t.id, t.name, t.type, t.serialization_format, "
-                "(SELECT COUNT(*) FROM (SELECT 1 FROM messages m WHERE m.topic_id = t.id LIMIT 1)), "
-                "(SELECT MIN(timestamp) FROM messages), (SELECT MAX(timestamp) FROM messages) "
-                "FROM topics t ORDER BY t.name"
-            ).fetchall()
-        else:
-            rows = db.execute(
-                "SELECT t.id, t.name, t.type, t.serialization_format, COUNT(m.id), MIN(m.timestamp), MAX(m.timestamp) "
-                "FROM topics t LEFT JOIN messages m ON m.topic_id = t.id GROUP BY t.id ORDER BY t.name"
-            ).fetchall()
-        for tid, name, msgtype, serialization, count, start, end in rows:
-            ids[name] = tid
-            if serialization != "cdr":
-                warnings.append(f"topic {name}: serialization {serialization!r} is not supported (cdr is)")
-            elif msgtype not in store.types:
-                warnings.append(f"topic {name}: no definition of {msgtype} in the bag or the ROS 2 Humble types")
-            else:
-                codecs[name] = (
-                    msgtype,
-                    lambda raw, t=msgtype: store.deserialize_cdr(raw, t),
-                    lambda msg, t=msgtype: store.serialize_cdr(msg, t),
-                )
-            fields: tuple[str, ...] = ()
-            if name in codecs and count:
-                (raw,) = db.execute("SELECT data FROM messages WHERE topic_id = ? LIMIT 1", (tid,)).fetchone()
-                try:
-                    fields = tuple(numeric_fields(codecs[name][1](raw)))
-                except Exception as err:  # noqa: BLE001 - a message that does not decode
-                    warnings.append(f"topic {name}: first message does not decode: {err}")
-                    del codecs[name]
-            if count:
-                topics.append(Topic(name, msgtype, count, start, end, fields))
-        if not topics:
-            raise SuspscanError(f"{path}: the bag holds no messages")
-        channels: dict[str, Channel] = {}
-        if selectors:
-            collector = ChannelCollector(selectors, codecs, fast)
-            collector.bind_all([t.name for t in topics])
-            total = sum(t.count for t in topics if t.name in collector.topics) or 1
-            done = 0
-            for topic in collector.topics:
-                if topic in ids and topic not in codecs:
-                    raise SuspscanError(
-                        f"{path}: topic {topic} cannot be decoded (see the warnings of suspscan channels)"
-                    )
-            names = {ids[t]: t for t in collector.topics if t in ids}
-            # One scan of the messages table for all wanted topics (it has no topic index).
-            marks = ",".join("?" * len(names))
-            cursor = db.execute(
-                f"SELECT topic_id, timestamp, data FROM messages WHERE topic_id IN ({marks})", list(names)
-            )
-            while batch := cursor.fetchmany(100000):
-                tids, times, raws = zip(*batch, strict=True)
-                tids, times = np.array(tids), np.array(times, dtype=np.int64)
-                lengths = np.fromiter(map(len, raws), dtype=np.int64, count=len(raws))
-                starts = np.concatenate([[0], np.cumsum(lengths)[:-1]]).astype(np.int64)
-                buf = np.frombuffer(b"".join(raws), dtype=np.uint8)
-                for tid, topic in names.items():
-                    sel = tids == tid
-                    collector.add_block(topic, times[sel], buf, starts[sel], lengths[sel])
-                done += len(batch)
-                if progress is not None:
-                    progress(done / total)
-
-            channels = collector.finish()
-            topics = [_with_counts(t, channels) for t in topics]
-        return Recording(
-            str(path), "ros2-sqlite3", tuple(topics), channels, min(t.start_ns for t in topics), tuple(warnings)
-        )
-    except sqlite3.DatabaseError as err:
-        raise SuspscanError(f"{path}: damaged rosbag2 sqlite3 file: {err}") from err
+        with library_call(path, "not a readable rosbag2 sqlite3 file"):
+            tables = {r[0] for r in db.execute("SELECT name FROM sqlite_master WHERE type='table'")}
+        try:
+            return _read_tables(path, db, tables, selectors, fast, progress)
+        except sqlite3.Error as err:  # only sqlite3's own errors: the file is damaged
+            raise LogError(f"{path}: damaged rosbag2 sqlite3 file ({reason(err)})") from err
     finally:
         db.close()
+
+
+def _read_tables(
+    path: Path, db: sqlite3.Connection, tables: set[str], selectors: list[str] | None, fast: bool, progress: Any
+) -> Recording:
+    """The topics and selected fields of an open rosbag2 sqlite3 file; the caller turns
+    sqlite3's errors on a damaged file into one line."""
+    if not {"topics", "messages"} <= tables:
+        raise SuspscanError(f"{path}: an SQLite file but not a rosbag2 storage (no topics and messages tables)")
+    store = log_store(2)
+    problems: dict[str, str] = {}
+    if "message_definitions" in tables:
+        for msgtype, encoding, text in db.execute(
+            "SELECT topic_type, encoding, encoded_message_definition FROM message_definitions"
+        ):
+            if encoding == "ros2msg" and text and isinstance(msgtype, str):
+                problems[msgtype] = register_definition(store, msgtype, str(text)) or ""
+    warnings: list[str] = []
+    codecs: dict[str, Codec | str] = {}
+    ids: dict[str, int] = {}
+    topics = []
+    if selectors:
+        # Reading channels: skip the full-table statistics scan; the counts of the
+        # selected topics come from their data below.
+        rows = db.execute(
+            "SELECT t.id, t.name, t.type, t.serialization_format, "
+            "(SELECT COUNT(*) FROM (SELECT 1 FROM messages m WHERE m.topic_id = t.id LIMIT 1)), "
+            "(SELECT MIN(timestamp) FROM messages), (SELECT MAX(timestamp) FROM messages) "
+            "FROM topics t ORDER BY t.name"
+        ).fetchall()
+    else:
+        rows = db.execute(
+            "SELECT t.id, t.name, t.type, t.serialization_format, COUNT(m.id), MIN(m.timestamp), MAX(m.timestamp) "
+            "FROM topics t LEFT JOIN messages m ON m.topic_id = t.id GROUP BY t.id ORDER BY t.name"
+        ).fetchall()
+    for tid, name, msgtype, serialization, count, start, end in rows:
+        ids[name] = tid
+        name, msgtype = str(name), str(msgtype)
+        if serialization != "cdr":
+            codecs[name] = f"serialization {serialization!r} is not supported (cdr is)"
+        elif msgtype not in store.types:
+            codecs[name] = problems.get(msgtype) or f"no definition of {msgtype} in the bag or the ROS 2 Humble types"
+        else:
+            codecs[name] = ros_codec(store, msgtype, 2)
+        fields: tuple[str, ...] = ()
+        codec = codecs[name]
+        if isinstance(codec, str):
+            warnings.append(f"topic {name}: {codec}")
+        elif count:
+            (raw,) = db.execute("SELECT data FROM messages WHERE topic_id = ? LIMIT 1", (tid,)).fetchone()
+            try:
+                fields = tuple(numeric_fields(codec.decode(bytes(raw))))
+            except Exception as err:  # noqa: BLE001 - rosbags' errors on a damaged message
+                warnings.append(f"topic {name}: first message does not decode ({reason(err)})")
+                codecs[name] = f"its first message does not decode ({reason(err)})"
+        if count:
+            topics.append(Topic(name, msgtype, count, start, end, fields))
+    if not topics:
+        raise SuspscanError(f"{path}: the bag holds no messages")
+    channels: dict[str, Channel] = {}
+    if selectors:
+        collector = ChannelCollector(selectors, codecs, fast)
+        collector.bind_all([t.name for t in topics])
+        collector.check_decodable(path)
+        total = sum(t.count for t in topics if t.name in collector.topics) or 1
+        done = 0
+        names = {ids[t]: t for t in collector.topics if t in ids}
+        # One scan of the messages table for all wanted topics (it has no topic index).
+        marks = ",".join("?" * len(names))
+        cursor = db.execute(
+            f"SELECT topic_id, timestamp, data FROM messages WHERE topic_id IN ({marks})", list(names)
+        )
+        while batch := cursor.fetchmany(100000):
+            tids, times, raws = zip(*batch, strict=True)
+            tids, times = np.array(tids), np.array(times, dtype=np.int64)
+            lengths = np.fromiter(map(len, raws), dtype=np.int64, count=len(raws))
+            starts = np.concatenate([[0], np.cumsum(lengths)[:-1]]).astype(np.int64)
+            buf = np.frombuffer(b"".join(raws), dtype=np.uint8)
+            for tid, topic in names.items():
+                sel = tids == tid
+                collector.add_block(topic, times[sel], buf, starts[sel], lengths[sel])
+            done += len(batch)
+            if progress is not None:
+                progress(done / total)
+
+        channels = collector.finish()
+        warnings += collector.warnings()
+        topics = [_with_counts(t, channels) for t in topics]
+    return Recording(
+        str(path), "ros2-sqlite3", tuple(topics), channels, min(t.start_ns for t in topics), tuple(warnings)
+    )
 
 
 def _with_counts(topic: Topic, channels: dict[str, Channel]) -> Topic:
     """A topic's count and time span from the data read for it, where there is some."""
     for ch in channels.values():
-        if match_selector(ch.selector, topic.name) is not None and len(ch.log_ns):
+        found = resolve(ch.selector, [topic.name])
+        if found is not None and found[0] == topic.name and len(ch.log_ns):
             start, end = int(ch.log_ns.min()), int(ch.log_ns.max())
             return Topic(topic.name, topic.msgtype, len(ch.log_ns), start, end, topic.fields)
     return topic
