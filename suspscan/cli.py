@@ -377,6 +377,15 @@ def _field_summary(topic: Any) -> str:
     return f"{', '.join(accel)} (+{len(fields) - len(accel)} more)"
 
 
+def _listing_warnings(rec: Any) -> list[str]:
+    """The reader's warnings, and one for each topic whose log times give no rate."""
+    return list(rec.warnings) + [
+        f"topic {t.name}: {t.count} messages within {t.duration_s * 1e6:.3f} us; its log times give no rate"
+        for t in rec.topics
+        if t.rate_hz is None and t.count > 1
+    ]
+
+
 @app.command()
 def channels(
     log: Annotated[Path, typer.Argument(help="Log: .csv, .mcap, .bag, .db3 or a ROS 2 bag folder.")],
@@ -403,7 +412,7 @@ def channels(
                     }
                     for t in rec.topics
                 ],
-                "warnings": list(rec.warnings),
+                "warnings": _listing_warnings(rec),
             }
         )
         return
@@ -411,9 +420,10 @@ def channels(
     for col in ("Topic" if rec.format != "csv" else "Column", "Type", "Count", "Rate [Hz]", "Duration [s]", "Fields"):
         table.add_column(col, justify="right" if col in ("Count", "Rate [Hz]", "Duration [s]") else "left")
     for t in rec.topics:
-        table.add_row(t.name, t.msgtype, str(t.count), f"{t.rate_hz:.1f}", f"{t.duration_s:.2f}", _field_summary(t))
+        rate = "-" if t.rate_hz is None else f"{t.rate_hz:.1f}"
+        table.add_row(t.name, t.msgtype, str(t.count), rate, f"{t.duration_s:.2f}", _field_summary(t))
     out.print(table)
-    for w in rec.warnings:
+    for w in _listing_warnings(rec):
         err.print(f"warning: {w}", markup=False, soft_wrap=True)
 
 
@@ -449,6 +459,9 @@ def analyze(
     fmt: Annotated[str, typer.Option("--format", help="Comma-separated: html, pdf, json.")] = "html,pdf,json",
     paper: Annotated[str, typer.Option(help="PDF page size: a4 or letter.")] = "a4",
     fail_on_fault: Annotated[bool, typer.Option(help="Exit 1 when a sensor is faulty.")] = False,
+    force_channel: Annotated[
+        bool, typer.Option(help="Use a channel even when its name or type says it is not an acceleration.")
+    ] = False,
     quiet: Annotated[bool, typer.Option(help="No progress and no messages.")] = False,
     as_json: Annotated[bool, typer.Option("--json", help="Print the summary JSON on stdout.")] = False,
 ) -> None:
@@ -478,6 +491,7 @@ def analyze(
                 units=_units(unit),
                 progress=progress,
                 time_unit=time_unit,
+                force_channel=force_channel,
             )
 
         folder = out_dir or Path(f"suspscan-report-{log.name.split('.')[0] or 'log'}")
@@ -486,8 +500,7 @@ def analyze(
         _json(s)
     elif not quiet:
         for name, sensor in s["sensors"].items():
-            verdict = f"FAULT since {sensor['first_detection_s']:.2f} s" if sensor["faulty"] else "OK"
-            err.print(f"{name}: {verdict}", markup=False)
+            err.print(f"{name}: {sensor['verdict']}", markup=False, soft_wrap=True)
         err.print(f"wrote {', '.join(files)} to {folder}", markup=False)
     if fail_on_fault and any(x["faulty"] for x in s["sensors"].values()):
         raise typer.Exit(1)
@@ -601,7 +614,10 @@ def batch(
     fmt: Annotated[str, typer.Option("--format", help="Comma-separated: html, pdf, json.")] = "html,pdf,json",
     quiet: Annotated[bool, typer.Option(help="No progress bar.")] = False,
 ) -> None:
-    """Analyse many logs, locally or on a Dask cluster, with an index of all verdicts."""
+    """Analyse many logs, locally or on a Dask cluster, with an index of all verdicts.
+
+    Exit 0 when every log was analysed, 2 when any failed (each failure listed on stderr).
+    """
     with _user_errors():
         paths = expand(logs)
         formats = tuple(f.strip() for f in fmt.split(",") if f.strip())
@@ -630,19 +646,35 @@ def batch(
             f"{sum(bool(r.get('skipped')) for r in rows)} already current; index in {out_dir / 'index.html'}",
             markup=False,
         )
-        for r in failed:
-            err.print(f"failed: {r['error']}", markup=False, soft_wrap=True)
+    for r in failed:
+        err.print(f"failed: {r['error']}", markup=False, soft_wrap=True)
+    if failed:
+        raise typer.Exit(2)
 
 
 def main() -> None:
     """Console-script entry point.
 
-    Library errors are handled in each command; anything else reaching here is a bug,
+    Usage errors (an unknown option, a missing argument) become one ``error:`` line and
+    exit 2, as library errors do in each command; anything else reaching here is a bug,
     reported in one line (the traceback with SUSPSCAN_DEBUG=1).
     """
     try:
-        app()
+        code = app(standalone_mode=False)
     except Exception as e:  # noqa: BLE001 - the last line of defence against tracebacks
+        # Typer raises Click's usage errors (from its own copy of Click in recent
+        # versions), so they are told apart by what they carry, not by their class.
+        name = type(e).__name__
+        if name == "NoArgsIsHelpError":  # the help has been printed
+            sys.exit(0)
+        if name == "Abort":
+            err.print("error: interrupted", markup=False)
+            sys.exit(130)
+        if hasattr(e, "format_message") and hasattr(e, "exit_code"):
+            ctx = getattr(e, "ctx", None)
+            hint = f" (see {ctx.command_path} --help)" if ctx is not None else ""
+            err.print(f"error: {e.format_message()}{hint}", markup=False, soft_wrap=True)
+            sys.exit(2)
         if os.environ.get("SUSPSCAN_DEBUG"):
             raise
         err.print(
@@ -652,3 +684,4 @@ def main() -> None:
             soft_wrap=True,
         )
         sys.exit(3)
+    sys.exit(code if isinstance(code, int) else 0)

@@ -57,6 +57,10 @@ class SensorLog:
         return self.start_ns + np.round(self.time_s * 1e9).astype(np.int64)
 
 
+MAX_RATE_HZ = 1e6
+"""Above this mean message rate, a topic's log times are taken as synthetic. [Hz]"""
+
+
 @dataclass(frozen=True)
 class Topic:
     """One topic of a log (or one column of a CSV file), as ``suspscan channels`` lists it.
@@ -84,10 +88,14 @@ class Topic:
     fields: tuple[str, ...] = ()
 
     @property
-    def rate_hz(self) -> float:
-        """Mean message rate. [Hz]"""
+    def rate_hz(self) -> float | None:
+        """Mean message rate [Hz]; None when the log times cannot give one: a single
+        message, or messages closer than 1 us on average (no logger publishes at 1 MHz;
+        such stamps are synthetic)."""
         span = (self.end_ns - self.start_ns) / 1e9
-        return (self.count - 1) / span if self.count > 1 and span > 0 else 0.0
+        if self.count < 2 or span <= 0 or (self.count - 1) / span > MAX_RATE_HZ:
+            return None
+        return (self.count - 1) / span
 
     @property
     def duration_s(self) -> float:

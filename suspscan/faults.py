@@ -179,6 +179,17 @@ def parse_fault(spec: str) -> Fault:
     return Fault(sensor=sensor, kind=kind, magnitude=magnitude, start_s=start, end_s=end)
 
 
+def check_fault_times(faults: list[Fault], duration_s: float) -> None:
+    """Refuse a fault that starts at or after the end of the log [s]: it would change
+    nothing and label nothing."""
+    for f in faults:
+        if f.start_s >= duration_s:
+            raise SuspscanError(
+                f"fault {f.spec!r}: starts at {f.start_s:g} s, after the end of the log ({duration_s:.2f} s); "
+                "give a start time within the log"
+            )
+
+
 def fault_signal(
     x: np.ndarray,
     t: np.ndarray,
@@ -229,7 +240,11 @@ def fault_intervals(faults: list[Fault]) -> Intervals:
     """Merged fault intervals per sensor, (start [s], end [s] or None for open)."""
     out: Intervals = {}
     for sensor in SENSORS:
-        spans = sorted((f.start_s, f.end_s) for f in faults if f.sensor == sensor)
+        # An open-ended fault sorts after a closed one with the same start.
+        spans = sorted(
+            ((f.start_s, f.end_s) for f in faults if f.sensor == sensor),
+            key=lambda span: (span[0], np.inf if span[1] is None else span[1]),
+        )
         merged: list[tuple[float, float | None]] = []
         for start, end in spans:
             if merged and (merged[-1][1] is None or start <= merged[-1][1]):

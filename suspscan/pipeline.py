@@ -22,13 +22,22 @@ from suspscan.conditioning import Signals, condition, includes_gravity
 from suspscan.datatypes import Recording, SensorLog
 from suspscan.errors import SuspscanError
 from suspscan.evaluator import Evaluator, IntervalRule, intervals_from_indicator, load_model
-from suspscan.faults import GRAVITY_FREE_ZERO, SENSORS, Fault, fault_intervals, fault_signal, label_events
+from suspscan.faults import (
+    GRAVITY_FREE_ZERO,
+    SENSORS,
+    Fault,
+    check_fault_times,
+    fault_intervals,
+    fault_signal,
+    label_events,
+)
 from suspscan.features import WindowFeatures
 from suspscan.formats import input_format, output_format, read_labels, read_targets, rewrite_log, write_log
 from suspscan.formats.ros import LABEL_TOPIC
-from suspscan.ingest import read_log, select_channels
+from suspscan.ingest import acceleration_problem, read_log, select_channels
 from suspscan.metrics import score
 from suspscan.observer import design_for_vehicle, residuals
+from suspscan.selectors import resolve
 from suspscan.simulation import Road, SensorModel, Simulation, default_sensors, simulate
 from suspscan.vehicle import Vehicle
 
@@ -97,6 +106,7 @@ def simulate_log(
     document.
     """
     faults = list(faults or [])
+    check_fault_times(faults, duration)
     spec = output_format(Path(out), fmt)
     sensors = default_sensors(vehicle, gravity)
     sim = simulate(vehicle, road, duration, rate, controller, sensors=sensors, seed=seed, progress=progress, **options)
@@ -124,6 +134,8 @@ def inject(
     are seconds from the log's first message. Returns the labels document.
     """
     fmt, found = read_targets(Path(src), channels)
+    ends = [t[-1] for t, _ in found.series.values() if len(t)]
+    check_fault_times(faults, (max(ends) - found.first_ns) / 1e9 if ends else 0.0)
     rng = np.random.default_rng(seed)
     replacements = {}
     for col, sensor in enumerate(SENSORS):
@@ -150,6 +162,14 @@ def inject(
 
 DETECTORS = ("svm", "limit_check", "residual_threshold")
 DEFAULT_RULE = IntervalRule()
+MIN_SAMPLE_RATE_HZ = 100.0
+"""Lowest sample rate at which the FIO + SVM was trained and validated. [Hz]
+
+Why not lower: the residuals carry the road through the suspension's band, up to the
+wheel hop (11.4 Hz on Table I) and the index band's 20 Hz edge (14)-(15); at 100 Hz the
+Nyquist frequency is 2.5 times that edge, so that the logger's anti-alias filter and the
+observer's sample-and-hold leave the band intact. Below it the residual's healthy level
+is unknown to the SVM, so its verdict would be a guess."""
 
 
 @dataclass(frozen=True)
@@ -173,6 +193,7 @@ class Diagnosis:
     limit_checks: tuple[LimitCheck, LimitCheck]
     truth: dict[str, list[tuple[float, float | None]]] | None
     warnings: list[str] = field(default_factory=list)
+    undecided: str | None = None  # why the FIO + SVM did not judge the log, if it did not
 
     @property
     def duration_s(self) -> float:
@@ -185,6 +206,10 @@ class Diagnosis:
     def faulty(self, sensor: str) -> bool:
         """The verdict of the proposed method (FIO + SVM)."""
         return bool(self.intervals["svm"][sensor])
+
+    def status(self, sensor: str) -> str:
+        """``fault``, ``ok``, or ``undecided`` when the FIO + SVM could not judge the log."""
+        return "undecided" if self.undecided else ("fault" if self.faulty(sensor) else "ok")
 
 
 def read_truth(
@@ -260,14 +285,16 @@ def diagnose(
     progress: Callable[[float], None] | None = None,
     timings: dict[str, float] | None = None,
     time_unit: str | None = None,
+    force_channel: bool = False,
 ) -> Diagnosis:
     """Read a log, condition it, run the FIO and the frozen SVM and both baselines.
 
     ``time`` is auto, header, log or the name of a CSV time column, whose unit
     ``time_unit`` (s, ms, us, ns) is otherwise detected. ``timings``, when given,
     receives the wall time of each stage (ingest, residuals, evaluator, baselines) [s].
-    Raises :class:`SuspscanError` when the log cannot be read, has no usable
-    accelerometer channels, or the observer cannot be designed for ``vehicle``.
+    A channel whose name or type says it is not an acceleration is refused unless
+    ``force_channel``. Raises :class:`SuspscanError` when the log cannot be read, has
+    no usable accelerometer channels, or the observer cannot be designed for ``vehicle``.
     """
     clock = _Stopwatch(timings)
     path = Path(path)
@@ -288,6 +315,7 @@ def diagnose(
         listing = read_log(path, **options)
         chosen, notes = select_channels(listing, vehicle, sprung, unsprung)
         rec = read_log(path, [chosen["sprung"], chosen["unsprung"]], progress=progress, **options)
+    checks_warnings = _channel_checks(path, rec, chosen, force_channel)
     signals = condition(
         rec.channels[chosen["sprung"]],
         rec.channels[chosen["unsprung"]],
@@ -307,6 +335,13 @@ def diagnose(
     clock.lap("residuals")
     features = evaluator.pipeline.transform(r, signals.sample_rate, signals.time_s, signals.segments)
     indicators = evaluator.indicators(features)
+    undecided = None
+    if signals.sample_rate < MIN_SAMPLE_RATE_HZ:
+        undecided = (
+            f"the sample rate of {signals.sample_rate:g} Hz is below the {MIN_SAMPLE_RATE_HZ:g} Hz at which "
+            "the FIO + SVM was validated; log at 100 Hz or more"
+        )
+        indicators = np.zeros_like(indicators)
     svm_intervals = {
         s: intervals_from_indicator(features.time_s, indicators[:, k], rule) for k, s in enumerate(SENSORS)
     }
@@ -323,7 +358,9 @@ def diagnose(
         },
     }
     clock.lap("baselines")
-    warnings = list(rec.warnings) + notes + list(signals.warnings)
+    warnings = list(rec.warnings) + notes + checks_warnings + list(signals.warnings)
+    if undecided:
+        warnings.append(f"verdict undecided: {undecided}")
     if vehicle.name not in evaluator.vehicles:
         warnings.append(
             f"the evaluator was trained on {', '.join(evaluator.vehicles)}, not {vehicle.name}: it is extrapolating"
@@ -341,7 +378,32 @@ def diagnose(
         limit_checks=checks,
         truth=read_truth(path, rec, time_column, time_unit),
         warnings=warnings,
+        undecided=undecided,
     )
+
+
+def _channel_checks(path: Path, rec: Recording, chosen: dict[str, str], force: bool) -> list[str]:
+    """Refuse channels that are not accelerations (unless ``force``); warn when both
+    sensors come from one topic."""
+    warnings = []
+    for sensor in SENSORS:
+        ch = rec.channels[chosen[sensor]]
+        problem = acceleration_problem(ch.selector, ch.msgtype)
+        if problem and not force:
+            raise SuspscanError(
+                f"{path}: the {sensor} channel {problem}; choose an acceleration with --{sensor}, "
+                "or give --force-channel to use it anyway"
+            )
+        if problem:
+            warnings.append(f"the {sensor} channel {problem}; used anyway (--force-channel)")
+    if rec.format != "csv":
+        topics = [resolve(chosen[s], [t.name for t in rec.topics]) for s in SENSORS]
+        if topics[0] and topics[1] and topics[0][0] == topics[1][0]:
+            warnings.append(
+                f"both sensors are read from one topic, {topics[0][0]}: the body and the wheel sensor are separate "
+                "devices on two masses, so one of the selectors is probably wrong"
+            )
+    return warnings
 
 
 def evaluate_diagnosis(d: Diagnosis) -> dict[str, Any] | None:

@@ -202,6 +202,13 @@ def plot_diagnosis(d: Any) -> Figure:
     return fig
 
 
+def verdict_text(status: str, first_detection_s: float | None, undecided: str | None) -> str:
+    """A sensor's verdict in a few words, the same in the terminal, the HTML and the PDF."""
+    if status == "undecided":
+        return f"UNDECIDED: {undecided}"
+    return f"FAULT since {first_detection_s:.2f} s" if status == "fault" else "OK"
+
+
 def summary(d: Any, check: Any, generated_at: str) -> dict[str, Any]:
     """The JSON summary of an analysis (``suspscan.summary/1``, documented in the README)."""
     from suspscan.metrics import SENSORS
@@ -229,6 +236,9 @@ def summary(d: Any, check: Any, generated_at: str) -> dict[str, Any]:
     for sensor in SENSORS:
         first = d.first_detection(sensor)
         sensors[sensor] = {
+            "status": d.status(sensor),
+            "verdict": verdict_text(d.status(sensor), first, d.undecided),
+            "undecided_reason": d.undecided,
             "faulty": d.faulty(sensor),
             "first_detection_s": first,
             "svm_intervals": len(d.intervals["svm"][sensor]),
@@ -297,8 +307,7 @@ def render_pdf(s: dict[str, Any], figure: Figure, paper: str = "a4") -> bytes:
     with PdfPages(buf, metadata={"Creator": None, "Producer": None, "CreationDate": None}) as pdf:
         lines = ["Suspension accelerometer diagnosis", ""]
         for name, sensor in s["sensors"].items():
-            verdict = f"FAULT since {sensor['first_detection_s']:.2f} s" if sensor["faulty"] else "OK"
-            lines.append(f"{name}-mass sensor: {verdict}")
+            lines.append(f"{name}-mass sensor: {sensor['verdict']}")
         lines += [
             "",
             f"Log: {s['log']['path']} ({s['log']['format']}, {s['log']['duration_s']:.1f} s at "

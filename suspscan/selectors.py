@@ -83,7 +83,7 @@ def parse_selector(text: str) -> Selector:
                 name.append(c)
             k += 1
         if k >= len(body):
-            raise SelectorError(f"selector {text!r}: unterminated quote; close the name with \"")
+            raise SelectorError(f'selector {text!r}: unterminated quote; close the name with "')
         source, body = "".join(name), body[k + 1 :]
         if body and body[0] not in "./":
             raise SelectorError(f"selector {text!r}: expected . or / after the quoted name")

@@ -44,7 +44,7 @@ def test_local_batch_writes_every_report_and_the_index(tmp_path):
     result = runner.invoke(
         app, ["batch", *map(str, LOGS), str(bad), "--out", str(tmp_path / "out"), "--format", "html,json"]
     )
-    assert result.exit_code == 0, result.output
+    assert result.exit_code == 2, result.output  # one log failed
     out = tmp_path / "out"
     doc = json.loads((out / "summary.json").read_text())
     assert doc["logs"] == 5 and doc["failed"] == 1

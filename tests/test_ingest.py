@@ -230,7 +230,11 @@ def test_truncated_mcap_keeps_what_is_readable(tmp_path):
     [
         ("empty.mcap", b"", r"empty\.mcap: the file is empty"),
         ("empty.bag", b"", r"empty\.bag: the file is empty"),
-        ("noise.mcap", b"\x89MCAP0\r\n" + bytes(range(256)) * 4, r"noise\.mcap: damaged MCAP file \(RecordLengthLimitExceeded"),
+        (
+            "noise.mcap",
+            b"\x89MCAP0\r\n" + bytes(range(256)) * 4,
+            r"noise\.mcap: damaged MCAP file \(RecordLengthLimitExceeded",
+        ),
         ("text.mcap", b"hello world, not a log", r"text\.mcap: not an MCAP file \(bad magic\)"),
         ("text.bag", b"hello world, not a log", r"text\.bag: not a readable ROS 1 bag"),
         ("x.db3", b"SQLite format 3\x00" + b"\x00" * 100, r"x\.db3: not a readable rosbag2 sqlite3 file"),

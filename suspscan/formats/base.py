@@ -68,3 +68,12 @@ def guarded(items: Iterable[T], path: Path | str, what: str) -> Iterator[T]:
             except StopIteration:
                 return
         yield item
+
+
+def labels_due(
+    events: list[tuple[int, tuple[bool, bool]]], until_ns: int | None
+) -> Iterator[tuple[int, tuple[bool, bool]]]:
+    """Pop the fault-label events at or before ``until_ns`` (all with None) off the front
+    of ``events``, so that the writers interleave them with the messages in time order."""
+    while events and (until_ns is None or events[0][0] <= until_ns):
+        yield events.pop(0)

@@ -13,6 +13,7 @@ import lz4.frame
 import numpy as np
 import zstandard
 from mcap.data_stream import ReadDataStream
+from mcap.exceptions import EndOfFile
 from mcap.reader import make_reader
 from mcap.records import Channel as McapChannel
 from mcap.records import Chunk, Message, MessageIndex, Schema
@@ -21,7 +22,7 @@ from mcap.writer import CompressionType, Writer
 
 from suspscan.datatypes import Channel, Recording, SensorLog, Topic
 from suspscan.errors import SuspscanError
-from suspscan.formats.base import LogError, Targets, guarded, library_call, reason
+from suspscan.formats.base import LogError, Targets, guarded, labels_due, library_call, reason
 from suspscan.formats.decode import (
     ChannelCollector,
     Codec,
@@ -102,8 +103,7 @@ def write(path: Path, log: SensorLog, channels: dict[str, str], labels: list, en
             label_cid = writer.register_channel(LABEL_TOPIC, encoding, _schema(writer, ts, LABELS, encoding))
         pending = list(labels)
         for seq, ns in enumerate(log.stamps_ns.tolist()):
-            while pending and pending[0][0] <= ns:
-                lns, state = pending.pop(0)
+            for lns, state in labels_due(pending, ns):
                 writer.add_message(label_cid, lns, _encode(encoding, label_message(2, state), LABELS), lns)
             for cid, msgs in streams:
                 writer.add_message(cid, ns, _encode(encoding, next(msgs), IMU), ns, sequence=seq)
@@ -218,8 +218,7 @@ def rewrite(
 
         def flush_labels(until_ns: int | None) -> None:
             nonlocal label_channel
-            while pending and (until_ns is None or pending[0][0] <= until_ns):
-                lns, state = pending.pop(0)
+            for lns, state in labels_due(pending, until_ns):
                 if label_channel is None:
                     sid = _schema(writer, typestore(2), LABELS, label_encoding)
                     label_channel = writer.register_channel(LABEL_TOPIC, label_encoding, sid)
@@ -350,9 +349,11 @@ def _read_stream(
         if not topics:
             raise
         first = min(t["start"] for t in topics.values())
+        cause = err.__cause__
+        why = "the file ends inside a record (truncated)" if isinstance(cause, EndOfFile) else reason(cause or err)
         warnings.append(
             f"damaged MCAP file: read {count} messages, {(last - first) / 1e9:.3f} s of the log, "
-            f"before the damage ({str(err).removeprefix(f'{path}: ')}); the rest is lost"
+            f"before the damage: {why}; the rest is lost"
         )
     if count == 0:
         raise SuspscanError(f"{path}: the MCAP file holds no messages")

@@ -12,7 +12,7 @@ import numpy as np
 from rosbags.typesys import Stores, get_typestore
 
 from suspscan.errors import SuspscanError
-from suspscan.formats.base import Targets, guarded, library_call
+from suspscan.formats.base import Targets, guarded, labels_due, library_call
 from suspscan.formats.decode import Codec, get_path, is_number, kind_of, register_definition, ros_codec, set_path
 from suspscan.selectors import FieldPath, resolve, split_for_writing
 
@@ -103,8 +103,7 @@ def write_bag(
     label_conn = writer.add_connection(LABEL_TOPIC, LABELS, typestore=ts) if labels else None
     pending = list(labels)
     for ns in stamps_ns.tolist():
-        while pending and pending[0][0] <= ns:
-            lns, state = pending.pop(0)
+        for lns, state in labels_due(pending, ns):
             writer.write(label_conn, lns, serialize(label_message(ros_version, state), LABELS))
         for conn, msgs in streams:
             writer.write(conn, ns, serialize(next(msgs), IMU))
@@ -151,8 +150,7 @@ def copy_bag(
     pending = list(labels)
 
     def flush(until: int | None) -> None:
-        while pending and (until is None or pending[0][0] <= until):
-            lns, state = pending.pop(0)
+        for lns, state in labels_due(pending, until):
             writer.write(label_conn, lns, serialize(label_message(ros_version, state), LABELS))
 
     for conn, timestamp, raw in guarded(reader.messages(), path, "damaged bag"):

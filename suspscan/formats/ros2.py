@@ -243,9 +243,7 @@ def _read_tables(
         names = {ids[t]: t for t in collector.topics if t in ids}
         # One scan of the messages table for all wanted topics (it has no topic index).
         marks = ",".join("?" * len(names))
-        cursor = db.execute(
-            f"SELECT topic_id, timestamp, data FROM messages WHERE topic_id IN ({marks})", list(names)
-        )
+        cursor = db.execute(f"SELECT topic_id, timestamp, data FROM messages WHERE topic_id IN ({marks})", list(names))
         while batch := cursor.fetchmany(100000):
             tids, times, raws = zip(*batch, strict=True)
             tids, times = np.array(tids), np.array(times, dtype=np.int64)
