@@ -156,6 +156,10 @@ def _nice_rate(step: float) -> float:
     return float(nearest) if nearest and abs(rate - nearest) / rate < 1e-3 else rate
 
 
+MAX_GRID_FACTOR = 20
+"""A uniform grid may hold at most this many times the samples (the rest are gaps)."""
+
+
 def condition(
     sprung: Channel,
     unsprung: Channel,
@@ -212,6 +216,11 @@ def condition(
             f"the channels run at {1 / s.step:.4g} Hz and {1 / u.step:.4g} Hz; both are resampled to {rate:.4g} Hz"
         )
     n = int(np.floor((stop - start) * rate + 1e-9)) + 1
+    if n > max(MAX_GRID_FACTOR * max(len(s.t), len(u.t)), 10_000_000):
+        raise SuspscanError(
+            f"the time stamps span {stop - start:.6g} s at {rate:.4g} Hz but hold only {max(len(s.t), len(u.t))} "
+            "samples: the grid would be almost all gaps; check the time column or --time, and --time-unit"
+        )
     grid = start + np.arange(n) / rate
     accel = np.empty((n, 2))
     valid = np.ones(n, dtype=bool)

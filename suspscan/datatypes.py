@@ -57,6 +57,9 @@ class SensorLog:
         return self.start_ns + np.round(self.time_s * 1e9).astype(np.int64)
 
 
+MAX_NS = 2**63 - 1
+"""The latest log time suspscan reads (year 2262); a later one is a damaged stamp. [ns]"""
+
 MAX_RATE_HZ = 1e6
 """Above this mean message rate, a topic's log times are taken as synthetic. [Hz]"""
 

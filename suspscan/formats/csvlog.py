@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from suspscan.datatypes import Channel, Recording, SensorLog, Topic
+from suspscan.datatypes import MAX_NS, Channel, Recording, SensorLog, Topic
 from suspscan.errors import SuspscanError
 from suspscan.formats.base import Targets, library_call
 from suspscan.selectors import FieldPath, resolve
@@ -218,6 +218,7 @@ def _times(
         tname = found[0]
     raw = data[:, header.index(tname)]
     times = raw * TIME_UNITS[_time_unit(tname, raw, time_unit)]
+    times[np.abs(times) > MAX_NS / 1e9] = np.nan  # beyond the year 2262: not a time
     if not np.isfinite(times).any():
         raise SuspscanError(f"{path}: column {tname!r} holds no valid times")
     return times, tname

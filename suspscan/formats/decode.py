@@ -161,13 +161,17 @@ def ros_codec(store: Any, msgtype: str, ros_version: int) -> Codec:
 
 def register_definition(store: Any, msgtype: str, text: str) -> str | None:
     """Add a message definition (ROS 1 or ROS 2 ``.msg`` text) to a log's own typestore;
-    the reason when it cannot be parsed, else None."""
-    if msgtype in store.types:
-        return None
+    the reason when it cannot be parsed or names a type that is defined nowhere (also
+    when an earlier, damaged definition registered it), else None."""
+    if msgtype not in store.types:
+        try:
+            store.register(get_types_from_msg(text, msgtype))
+        except Exception as err:  # noqa: BLE001 - rosbags raises several parser errors
+            return f"the definition of {msgtype} cannot be parsed ({err or type(err).__name__})"
     try:
-        store.register(get_types_from_msg(text, msgtype))
-    except Exception as err:  # noqa: BLE001 - rosbags raises several parser errors
-        return f"the definition of {msgtype} cannot be parsed: {err or type(err).__name__}"
+        _variable_members(store, msgtype, limit=10**9)
+    except KeyError as err:
+        return f"the definition of {msgtype} refers to an unknown type {err}"
     return None
 
 

@@ -20,7 +20,7 @@ from mcap.records import Chunk, Message, MessageIndex, Schema
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
-from suspscan.datatypes import Channel, Recording, SensorLog, Topic
+from suspscan.datatypes import MAX_NS, Channel, Recording, SensorLog, Topic
 from suspscan.errors import SuspscanError
 from suspscan.formats.base import LogError, Targets, guarded, labels_due, library_call, reason
 from suspscan.formats.decode import (
@@ -261,15 +261,11 @@ def _codec(schema: Any, channel: Any, store: Any) -> Codec | str:
         return f"message encoding {channel.message_encoding!r} is not supported (cdr and json are)"
     if schema is None or schema.encoding not in ("ros2msg", "ros2idl"):
         return f"no ros2msg schema for {channel.topic}"
-    if name not in store.types:
-        try:
-            text = schema.data.decode()
-        except UnicodeDecodeError:
-            return f"the schema of {name} is not UTF-8 text"
-        why = register_definition(store, name, text)
-        if why is not None:
-            return why
-    return ros_codec(store, name, 2)
+    try:
+        text = schema.data.decode()
+    except UnicodeDecodeError:
+        return f"the schema of {name} is not UTF-8 text"
+    return register_definition(store, name, text) or ros_codec(store, name, 2)
 
 
 def read(
@@ -338,6 +334,8 @@ def _read_stream(
             info["count"] += 1
             info["start"] = min(info["start"], message.log_time)
             info["end"] = max(info["end"], message.log_time)
+            if message.log_time > MAX_NS:
+                raise LogError(f"{path}: damaged MCAP file (a log time beyond 2^63 ns)")
             last = message.log_time if last is None else max(last, message.log_time)
             if channel.topic in collector.by_topic:
                 collector.check_decodable(path)
@@ -459,8 +457,10 @@ def _indexed_messages(
         records = MessageIndex.read(ReadDataStream(stream)).records
     except Exception as err:  # noqa: BLE001 - the mcap library's errors on a damaged index
         raise _BadIndexError(f"a message index does not parse: {reason(err)}") from err
-    entries = np.array(records, dtype=np.int64).reshape(-1, 2)
-    times, offsets = entries[:, 0], entries[:, 1]
+    entries = np.array(records, dtype=np.uint64).reshape(-1, 2)
+    if entries.size and entries.max() > MAX_NS:
+        raise _BadIndexError("a message index holds a time or offset beyond 2^63")
+    times, offsets = entries[:, 0].astype(np.int64), entries[:, 1].astype(np.int64)
     if offsets.size == 0:
         return times, offsets, offsets
     if offsets.min() < 0 or offsets.max() + 31 > data.size:
@@ -493,6 +493,8 @@ def _read_indexed(
     counts = summary.statistics.channel_message_counts
     spans: dict[int, list[int]] = {}
     for index in summary.chunk_indexes:
+        if max(index.message_start_time, index.message_end_time) > MAX_NS:
+            raise _BadIndexError("a chunk index holds a time beyond 2^63 ns")
         for cid in index.message_index_offsets:
             lo, hi = spans.get(cid, [index.message_start_time, index.message_end_time])
             spans[cid] = [min(lo, index.message_start_time), max(hi, index.message_end_time)]

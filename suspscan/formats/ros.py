@@ -118,14 +118,10 @@ def log_store(ros_version: int) -> Any:
 
 def connection_codec(store: Any, conn: Any, ros_version: int) -> Codec | str:
     """The codec of a rosbags connection, or the reason it cannot be decoded."""
-    if conn.msgtype not in store.types:
-        text = conn.msgdef.data if conn.msgdef is not None else ""
-        if not text:
-            return f"no definition of {conn.msgtype} in the bag"
-        why = register_definition(store, conn.msgtype, text)
-        if why is not None:
-            return why
-    return ros_codec(store, conn.msgtype, ros_version)
+    text = conn.msgdef.data if conn.msgdef is not None else ""
+    if conn.msgtype not in store.types and not text:
+        return f"no definition of {conn.msgtype} in the bag"
+    return register_definition(store, conn.msgtype, text) or ros_codec(store, conn.msgtype, ros_version)
 
 
 def copy_bag(

@@ -217,7 +217,7 @@ def _read_tables(
         elif msgtype not in store.types:
             codecs[name] = problems.get(msgtype) or f"no definition of {msgtype} in the bag or the ROS 2 Humble types"
         else:
-            codecs[name] = ros_codec(store, msgtype, 2)
+            codecs[name] = problems.get(msgtype) or ros_codec(store, msgtype, 2)
         fields: tuple[str, ...] = ()
         codec = codecs[name]
         if isinstance(codec, str):
@@ -225,11 +225,11 @@ def _read_tables(
         elif count:
             (raw,) = db.execute("SELECT data FROM messages WHERE topic_id = ? LIMIT 1", (tid,)).fetchone()
             try:
-                fields = tuple(numeric_fields(codec.decode(bytes(raw))))
+                fields = tuple(numeric_fields(codec.decode(raw if isinstance(raw, bytes) else b"")))
             except Exception as err:  # noqa: BLE001 - rosbags' errors on a damaged message
                 warnings.append(f"topic {name}: first message does not decode ({reason(err)})")
                 codecs[name] = f"its first message does not decode ({reason(err)})"
-        if count:
+        if count and isinstance(start, int) and isinstance(end, int):
             topics.append(Topic(name, msgtype, count, start, end, fields))
     if not topics:
         raise SuspscanError(f"{path}: the bag holds no messages")
@@ -244,8 +244,13 @@ def _read_tables(
         # One scan of the messages table for all wanted topics (it has no topic index).
         marks = ",".join("?" * len(names))
         cursor = db.execute(f"SELECT topic_id, timestamp, data FROM messages WHERE topic_id IN ({marks})", list(names))
+        mistyped = 0
         while batch := cursor.fetchmany(100000):
-            tids, times, raws = zip(*batch, strict=True)
+            good = [row for row in batch if isinstance(row[1], int) and isinstance(row[2], bytes)]
+            mistyped += len(batch) - len(good)
+            if not good:
+                continue
+            tids, times, raws = zip(*good, strict=True)
             tids, times = np.array(tids), np.array(times, dtype=np.int64)
             lengths = np.fromiter(map(len, raws), dtype=np.int64, count=len(raws))
             starts = np.concatenate([[0], np.cumsum(lengths)[:-1]]).astype(np.int64)
@@ -259,6 +264,8 @@ def _read_tables(
 
         channels = collector.finish()
         warnings += collector.warnings()
+        if mistyped:
+            warnings.append(f"{mistyped} message rows hold no integer timestamp or no binary data; they are skipped")
         topics = [_with_counts(t, channels) for t in topics]
     return Recording(
         str(path), "ros2-sqlite3", tuple(topics), channels, min(t.start_ns for t in topics), tuple(warnings)
