@@ -9,10 +9,13 @@ process each:
   appending ``header.stamp`` and ``linear_acceleration.z`` to lists;
 - ``suspscan``: :func:`suspscan.ingest.read_log` with the two selectors.
 
+The same drive as a CSV file (one row per sample) is read by ``read_log`` and by
+``numpy.loadtxt``, the target being within 2x of the latter.
+
 It checks that both give identical values and stamps, and records wall time and peak
 resident memory (ru_maxrss) in ``benchmarks/results/ingest.json``.
 
-    python benchmarks/bench_ingest.py [--seconds 3600] [--rate 1000] [--workdir DIR]
+    python benchmarks/bench_ingest.py [--seconds 3600] [--rate 1000] [--workdir DIR] [--only csv ...]
 """
 
 from __future__ import annotations
@@ -36,27 +39,14 @@ FIELD = "linear_acceleration.z"
 
 def _imu_block(ts, version: int, n: int, t0_ns: int, rate: float, values: np.ndarray) -> tuple[np.ndarray, int]:
     """n serialised Imu messages as an (n, L) byte array, patched from one template."""
-    from suspscan.formats.decode import _probe
+    from suspscan.formats.decode import _probe, ros_codec
     from suspscan.formats.ros import imu_messages
 
     template = next(imu_messages(version, np.array([t0_ns]), np.array([0.0]), "z", "imu_link"))
+    codec = ros_codec(ts, "sensor_msgs/msg/Imu", version)
     if version == 1:
         template.header.seq = 0
-        raw = bytes(ts.serialize_ros1(template, "sensor_msgs/msg/Imu"))
-
-        def decode(b):
-            return ts.deserialize_ros1(b, "sensor_msgs/msg/Imu")
-
-        def encode(m):
-            return ts.serialize_ros1(m, "sensor_msgs/msg/Imu")
-    else:
-        raw = bytes(ts.serialize_cdr(template, "sensor_msgs/msg/Imu"))
-
-        def decode(b):
-            return ts.deserialize_cdr(b, "sensor_msgs/msg/Imu")
-
-        def encode(m):
-            return ts.serialize_cdr(m, "sensor_msgs/msg/Imu")
+    raw = codec.encode(template)
 
     block = np.tile(np.frombuffer(raw, dtype=np.uint8), (n, 1))
     stamps = t0_ns + np.round(np.arange(n) * 1e9 / rate).astype(np.int64)
@@ -65,7 +55,7 @@ def _imu_block(ts, version: int, n: int, t0_ns: int, rate: float, values: np.nda
         (("header", "stamp", "nanosec"), (stamps % 1_000_000_000)),
         (("linear_acceleration", "z"), values),
     ):
-        at, dtype = _probe(raw, decode, encode, path)
+        at, dtype = _probe(raw, codec, path)
         width = np.dtype(dtype).itemsize
         block[:, at : at + width] = np.ascontiguousarray(column.astype(dtype)).view(np.uint8).reshape(n, width)
     return block, stamps
@@ -164,9 +154,34 @@ def run_anyreader(path: str, out: str) -> None:
     )
 
 
+CSV_COLUMNS = ("sprung_accel", "unsprung_accel")
+
+
+def make_csv(workdir: Path, seconds: float, rate: float) -> Path:
+    """The same drive as a CSV file, as suspscan's writer writes it."""
+    from suspscan.datatypes import SensorLog
+    from suspscan.formats import csvlog
+
+    n = int(seconds * rate)
+    t = np.arange(n) / rate
+    values = np.column_stack([np.sin(2 * np.pi * 1.3 * t), 3 * np.sin(2 * np.pi * 11 * t)])
+    path = workdir / "drive.csv"
+    csvlog.write(path, SensorLog(t, values), dict(zip(("sprung", "unsprung"), CSV_COLUMNS, strict=True)), [])
+    return path
+
+
+def run_loadtxt(path: str, out: str) -> None:
+    data = np.loadtxt(path, delimiter=",", skiprows=1)
+    np.savez(out, **{f"{c}|value": data[:, k + 1] for k, c in enumerate(CSV_COLUMNS)})
+
+
 def run_suspscan(path: str, out: str) -> None:
     from suspscan.ingest import read_log
 
+    if path.endswith(".csv"):
+        rec = read_log(path, list(CSV_COLUMNS))
+        np.savez(out, **{f"{c}|value": rec.channels[c].values for c in CSV_COLUMNS})
+        return
     selectors = [f"{t}.{FIELD}" for t in TOPICS]
     rec = read_log(path, selectors)
     arrays = {}
@@ -191,7 +206,7 @@ def _child(kind: str, path: str, out: str) -> None:
     import suspscan.ingest  # noqa: F401
 
     start = time.perf_counter()
-    (run_anyreader if kind == "anyreader" else run_suspscan)(path, out)
+    {"anyreader": run_anyreader, "loadtxt": run_loadtxt, "suspscan": run_suspscan}[kind](path, out)
     wall = time.perf_counter() - start
     print(json.dumps({"wall_s": wall, "peak_rss_mb": _peak_rss_mb()}))
 
@@ -226,8 +241,12 @@ def main() -> None:
             "ros1": workdir / "drive.bag",
             "ros2-sqlite3": workdir / "bag_db3",
         }
+        paths["csv"] = workdir / "drive.csv"
     else:
-        paths = make_logs(workdir, args.seconds, args.rate)
+        wanted = set(args.only or ("ros2-mcap-zstd", "ros1", "ros2-sqlite3", "csv"))
+        paths = make_logs(workdir, args.seconds, args.rate) if wanted - {"csv"} else {}
+        if "csv" in wanted:
+            paths["csv"] = make_csv(workdir, args.seconds, args.rate)
         print(f"wrote the logs in {time.perf_counter() - start:.0f} s", flush=True)
     previous = json.loads(args.out.read_text())["results"] if args.only and args.out.exists() else {}
     results = {}
@@ -238,15 +257,16 @@ def main() -> None:
             continue
 
         size = path.stat().st_size if path.is_file() else sum(p.stat().st_size for p in path.rglob("*"))
+        other = "loadtxt" if name == "csv" else "anyreader"
         ours = measure("suspscan", path, workdir / "ours.npz")
-        theirs = measure("anyreader", path, workdir / "theirs.npz")
+        theirs = measure(other, path, workdir / "theirs.npz")
         a, b = np.load(workdir / "ours.npz"), np.load(workdir / "theirs.npz")
         identical = all(np.array_equal(a[k], b[k]) for k in b.files)
         results[name] = {
             "file_mb": size / 1e6,
-            "messages": int(2 * args.seconds * args.rate),
+            "messages": int(args.seconds * args.rate) if name == "csv" else int(2 * args.seconds * args.rate),
             "suspscan": ours,
-            "anyreader_deserialize": theirs,
+            ("numpy_loadtxt" if name == "csv" else "anyreader_deserialize"): theirs,
             "speedup": theirs["wall_s"] / ours["wall_s"],
             "identical_values_and_stamps": identical,
         }

@@ -29,6 +29,7 @@ except ModuleNotFoundError:  # Python 3.10
 
 from suspscan.datatypes import Finding
 from suspscan.errors import ConfigError
+from suspscan.selectors import SelectorError, parse_selector
 
 STANDARD_GRAVITY = 9.80665  # [m/s^2]
 FORMAT_VERSION = 1
@@ -372,6 +373,14 @@ def _check_values(v: Vehicle, origin: str) -> None:
 
     def fail(where: str, message: str) -> None:
         raise ConfigError(f"{origin}: {where}: {message}")
+
+    for key in ("sprung", "unsprung", "sprung_column", "unsprung_column"):
+        text = getattr(v.channels, key)
+        if text:
+            try:
+                parse_selector(text)
+            except SelectorError as err:
+                fail(f"channels.{key}", str(err))
 
     for where, value in (
         ("quarter_car.sprung_mass", v.sprung_mass),

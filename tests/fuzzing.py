@@ -43,7 +43,7 @@ CHANNELS = {
 COLUMNS = {"sprung": "sprung_accel", "unsprung": "unsprung_accel"}
 
 
-class Hang(Exception):
+class WatchdogError(Exception):
     """The watchdog fired."""
 
 
@@ -220,7 +220,7 @@ def analyse(path: Path, vehicle: object, evaluator: object, check: object) -> No
 
 
 def _alarm(signum: int, frame: object) -> None:
-    raise Hang
+    raise WatchdogError
 
 
 def run_one(
@@ -234,7 +234,7 @@ def run_one(
     try:
         run(path)
         outcome, detail = "ok", ""
-    except Hang:
+    except WatchdogError:
         outcome, detail = "hang", ""
     except SuspscanError as err:
         outcome, detail = "error", str(err)

@@ -5,13 +5,17 @@ from __future__ import annotations
 import hashlib
 import subprocess
 import sys
+from importlib import metadata
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from suspscan.formats import input_format, read_labels
+from suspscan.ingest import read_log
 
-FIXTURES = Path(__file__).parents[1] / "fixtures"
+ROOT = Path(__file__).parents[1]
+FIXTURES = ROOT / "fixtures"
 SOURCES = {"make_fixtures.py", "example_rig.toml"}
 
 
@@ -31,11 +35,34 @@ def size(path: Path) -> int:
     return path.stat().st_size if path.is_file() else sum(p.stat().st_size for p in path.rglob("*") if p.is_file())
 
 
-def test_fixtures_regenerate_bit_identically(tmp_path):
+PINNED = ("numpy", "scipy", "rosbags", "mcap", "zstandard")
+
+
+def pinned_versions_installed() -> bool:
+    """True when the packages that fix the fixtures' bytes are at CI's pinned versions."""
+    pins = dict(
+        line.split("==", 1) for line in (ROOT / ".ci" / "constraints.txt").read_text().splitlines() if "==" in line
+    )
+    return all(metadata.version(name) == pins.get(name) for name in PINNED)
+
+
+def test_fixtures_regenerate(tmp_path):
+    """Bit for bit under CI's pinned versions; under others (the README's unpinned
+    install), the same labels and the same decoded samples to 1e-9 m/s^2."""
     subprocess.run(
         [sys.executable, str(FIXTURES / "make_fixtures.py"), "--out", str(tmp_path)], check=True, capture_output=True
     )
-    assert files(tmp_path) == files(FIXTURES)
+    if pinned_versions_installed():
+        assert files(tmp_path) == files(FIXTURES)
+        return
+    for log in logs():
+        doc = read_labels(log)
+        assert read_labels(tmp_path / log.name) == doc
+        selectors = [doc["channels"]["sprung"], doc["channels"]["unsprung"]]
+        old, new = read_log(log, selectors), read_log(tmp_path / log.name, selectors)
+        for sel in selectors:
+            assert np.array_equal(old.channels[sel].log_ns, new.channels[sel].log_ns)
+            assert np.allclose(old.channels[sel].values, new.channels[sel].values, rtol=0, atol=1e-9)
 
 
 def test_fixture_sizes_are_within_the_limits():

@@ -133,7 +133,8 @@ def test_faults_with_one_start_and_an_open_end_are_valid(tmp_path):
 
 
 def test_a_fault_after_the_end_of_the_log_is_an_error(tmp_path):
-    result = suspscan("inject", FIXTURES / "fig07_sine_bias.mcap", "--fault", "sprung:bias@400", "--out", tmp_path / "o")
+    log = FIXTURES / "fig07_sine_bias.mcap"
+    result = suspscan("inject", log, "--fault", "sprung:bias@400", "--out", tmp_path / "o")
     one_error_line(result, "starts at 400 s, after the end of the log")
     result = suspscan("simulate", "--duration", "5", "--fault", "sprung:bias@5", "--out", tmp_path / "s.csv")
     one_error_line(result, "after the end of the log (5.00 s)")
