@@ -254,3 +254,12 @@ def test_no_test_reads_outside_the_repository():
         if path.name != Path(__file__).name:
             text = path.read_text()
             assert "ROOT.parent" not in text and "public-logs" not in text, path
+
+
+@pytest.mark.parametrize("name", ["fig07_sine_bias.mcap", "fig08_sweep_bias.bag", "fig12_sweep_eval"])
+def test_inject_names_a_missing_field(tmp_path, name):
+    result = suspscan(
+        "inject", FIXTURES / name, "--sprung", "/suspension/sprung_imu.linear_acceleration.w", "--fault",
+        "sprung:bias@1", "--out", tmp_path / ("o" + Path(name).suffix),
+    )  # fmt: skip
+    one_error_line(result, name, "has no field linear_acceleration.w")

@@ -137,7 +137,12 @@ def write_log(
 def read_targets(src: Path, channels: dict[str, str]) -> tuple[LogFormat, Targets]:
     """The format of a log and the values of the two fields its selectors name."""
     fmt = input_format(src)
-    return fmt, fmt.read_targets(src, {s: channels[s] for s in SENSORS})
+    try:
+        return fmt, fmt.read_targets(src, {s: channels[s] for s in SENSORS})
+    except SuspscanError as err:
+        if str(err).startswith(str(src)):
+            raise
+        raise SuspscanError(f"{src}: {err}") from err
 
 
 def rewrite_log(

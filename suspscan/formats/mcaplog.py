@@ -26,7 +26,6 @@ from suspscan.formats.base import LogError, Targets, guarded, labels_due, librar
 from suspscan.formats.decode import (
     ChannelCollector,
     Codec,
-    get_path,
     numeric_fields,
     register_definition,
     ros_codec,
@@ -157,14 +156,16 @@ def read_targets(path: Path, channels: dict[str, str]) -> Targets:
                     fields[sensor] = hit
         for sensor, (topic, field) in fields.items():
             if channel.topic == topic:
-                codec = codecs.setdefault(channel.id, _codec(schema, channel, store))
+                if channel.id not in codecs:
+                    codecs[channel.id] = _codec(schema, channel, store)
+                codec = codecs[channel.id]
                 if isinstance(codec, str):
                     raise SuspscanError(f"{path}: topic {topic} cannot be decoded: {codec}")
                 encoding = channel.message_encoding
                 with library_call(path, f"a message on {topic} does not decode"):
                     msg = codec.decode(message.data)
                 found[sensor][0].append(message.log_time)
-                found[sensor][1].append(number(get_path(msg, field), channels[sensor], codec.msgtype))
+                found[sensor][1].append(number(msg, field, channels[sensor], codec.msgtype))
     if first is None:
         raise SuspscanError(f"{path}: the MCAP file holds no messages")
     missing = [s for s in channels if s not in fields]
@@ -231,7 +232,9 @@ def rewrite(
             data = message.data
             for sensor, (topic, field) in fields.items():
                 if channel.topic == topic:
-                    codec = codecs.setdefault(channel.id, _codec(schema, channel, store))
+                    if channel.id not in codecs:
+                        codecs[channel.id] = _codec(schema, channel, store)
+                    codec = codecs[channel.id]
                     with library_call(path, f"a message on {topic} does not decode"):
                         msg = codec.decode(data)
                     set_path(msg, field, float(replacements[sensor][index[sensor]]))

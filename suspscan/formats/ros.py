@@ -14,7 +14,7 @@ from rosbags.typesys import Stores, get_typestore
 from suspscan.errors import SuspscanError
 from suspscan.formats.base import Targets, guarded, labels_due, library_call
 from suspscan.formats.decode import Codec, get_path, is_number, kind_of, register_definition, ros_codec, set_path
-from suspscan.selectors import FieldPath, resolve, split_for_writing
+from suspscan.selectors import FieldPath, format_field_path, resolve, split_for_writing
 
 IMU = "sensor_msgs/msg/Imu"
 LABELS = "std_msgs/msg/UInt8MultiArray"
@@ -156,7 +156,9 @@ def copy_bag(
         data = raw
         for sensor, (topic, field) in fields.items():
             if conn.topic == topic:
-                codec = codecs.setdefault(conn.id, _require(connection_codec(store, conn, ros_version), path, topic))
+                if conn.id not in codecs:
+                    codecs[conn.id] = _require(connection_codec(store, conn, ros_version), path, topic)
+                codec = codecs[conn.id]
                 with library_call(path, f"a message on {topic} does not decode"):
                     msg = codec.decode(raw)
                 set_path(msg, field, float(replacements[sensor][index[sensor]]))
@@ -185,13 +187,21 @@ def bag_targets(reader: Any, channels: dict[str, str], ros_version: int, path: P
             with library_call(path, f"a message on {topic} does not decode"):
                 msg = codec.decode(raw)
             found[sensor][0].append(timestamp)
-            found[sensor][1].append(number(get_path(msg, field), channels[sensor], codec.msgtype))
+            found[sensor][1].append(number(msg, field, channels[sensor], codec.msgtype))
     series = {s: (np.array(t, dtype=np.int64), np.array(v)) for s, (t, v) in found.items()}
     return Targets(reader.start_time, series, fields)
 
 
-def number(value: Any, selector: str, msgtype: str) -> float:
-    """A decoded field value as a float, or a clear error for a non-numeric field."""
+def number(msg: Any, path: FieldPath, selector: str, msgtype: str) -> float:
+    """A field of a decoded message as a float, or a clear error for a missing or
+    non-numeric field."""
+    try:
+        value = get_path(msg, path)
+    except (AttributeError, KeyError, IndexError, TypeError):
+        raise SuspscanError(
+            f"selector {selector!r}: {msgtype} has no field {format_field_path(path)}; "
+            "`suspscan channels` lists the numeric fields"
+        ) from None
     if not is_number(value):
         raise SuspscanError(f"selector {selector!r}: the field of {msgtype} is {kind_of(value)}, not a number")
     return float(value)
