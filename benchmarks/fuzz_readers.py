@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import json
 import platform
+import subprocess
 import sys
 import time
 import warnings
@@ -57,9 +58,11 @@ def main() -> None:
             print(f"{done}/{len(jobs)} blocks ({part['format']})", flush=True)
     seconds = time.perf_counter() - started
     rows = [per[f] for f in FORMATS]
+    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True)
     doc = {
         "schema": "suspscan.bench.fuzz/1",
         "command": "python benchmarks/fuzz_readers.py " + " ".join(sys.argv[1:]),
+        "commit": commit.stdout.strip() or "unknown",
         "machine": {"cpus": 2, "python": platform.python_version()},
         "watchdog_s": 10.0,
         "wall_s": round(seconds, 1),
@@ -68,8 +71,9 @@ def main() -> None:
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "fuzz.json").write_text(json.dumps(doc, indent=2) + "\n")
     lines = [
-        f"Fuzz campaign: `{doc['command']}`, {seconds / 60:.1f} min on {args.workers} workers; each input read and",
-        "analysed in-process as `analyze` does, 10 s watchdog.",
+        f"Fuzz campaign: `{doc['command']}` at commit {doc['commit']}, {seconds / 60:.1f} min on {args.workers}",
+        "workers; each input read and analysed in-process as `analyze` does, 10 s watchdog. The slowest",
+        "input's time was taken with both cores busy.",
         "",
         "| format | inputs | exit 0 | exit 2 | internal errors | hangs | slowest input |",
         "|---|---|---|---|---|---|---|",
