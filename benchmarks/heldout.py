@@ -24,7 +24,7 @@ from suspscan.evaluator import load_model
 from suspscan.faults import fault_intervals, label_events
 from suspscan.formats import write_log
 from suspscan.metrics import pool
-from suspscan.pipeline import DETECTORS, diagnose, evaluate_diagnosis
+from suspscan.pipeline import DETECTORS, diagnose
 from suspscan.training import Scenario, heldout_scenarios, run_scenario
 from suspscan.vehicle import load_vehicle
 
@@ -62,7 +62,7 @@ def one(args: tuple[int, Scenario, str, str | None]) -> dict[str, Any]:
         "csv",
     )
     d = diagnose(path, vehicle, load_model(model))
-    return {"scenario": s.to_dict(), "case": case(s), "duration_s": d.duration_s, "metrics": evaluate_diagnosis(d)}
+    return {"scenario": s.to_dict(), "case": case(s), "duration_s": d.duration_s, "metrics": d.metrics}
 
 
 def main() -> None:

@@ -21,9 +21,9 @@ from typing import Any
 from suspscan import __version__
 from suspscan.errors import SuspscanError
 
-SCHEMA = "suspscan.batch/1"
+SCHEMA = "suspscan.batch/2"
 COLUMNS = (
-    "log", "status", "error", "sprung_faulty", "sprung_first_s", "unsprung_faulty", "unsprung_first_s",
+    "log", "status", "error", "sprung_status", "sprung_first_s", "unsprung_status", "unsprung_first_s",
     "svm_intervals", "limit_check_intervals", "residual_threshold_intervals", "svm_vs_limit_check", "report",
 )  # fmt: skip
 
@@ -87,7 +87,7 @@ def analyze_one(path: str, vehicle: str, model: str | None, out: str, formats: l
     except Exception as err:  # noqa: BLE001 - one broken log must not stop the batch
         return {**row, "status": "failed", "error": f"internal error: {type(err).__name__}: {err}"}
     counts = {det: sum(1 for i in s["intervals"] if i["detector"] == det) for det in d.intervals}
-    disagree = any(s["sensors"][k]["faulty"] != bool(d.intervals["limit_check"][k]) for k in ("sprung", "unsprung"))
+    disagree = any(bool(d.intervals["svm"][k]) != bool(d.intervals["limit_check"][k]) for k in ("sprung", "unsprung"))
     return {
         **row,
         "status": "ok",
@@ -202,9 +202,9 @@ def _flat(row: dict[str, Any]) -> dict[str, Any]:
         "log": row["log"],
         "status": row["status"],
         "error": row.get("error", ""),
-        "sprung_faulty": sensors.get("sprung", {}).get("faulty"),
+        "sprung_status": sensors.get("sprung", {}).get("status"),
         "sprung_first_s": sensors.get("sprung", {}).get("first_detection_s"),
-        "unsprung_faulty": sensors.get("unsprung", {}).get("faulty"),
+        "unsprung_status": sensors.get("unsprung", {}).get("status"),
         "unsprung_first_s": sensors.get("unsprung", {}).get("first_detection_s"),
         "svm_intervals": intervals.get("svm"),
         "limit_check_intervals": intervals.get("limit_check"),

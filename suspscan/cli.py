@@ -31,7 +31,7 @@ from suspscan.formats import FORMATS, input_format, labels_path, read_labels
 from suspscan.ingest import read_log
 from suspscan.metrics import pool
 from suspscan.observer import index_at, search_eigenvalues
-from suspscan.pipeline import DETECTORS, default_channels, diagnose, evaluate_diagnosis, simulate_log, write_reports
+from suspscan.pipeline import DETECTORS, default_channels, diagnose, simulate_log, write_reports
 from suspscan.pipeline import inject as inject_faults
 from suspscan.report import (
     PAPER,
@@ -427,6 +427,12 @@ def channels(
         err.print(f"warning: {w}", markup=False, soft_wrap=True)
 
 
+def _fails(sensors: dict[str, Any], on_fault: bool, on_undecided: bool) -> bool:
+    """Whether --fail-on-fault or --fail-on-undecided asks for exit 1."""
+    states = {x["status"] for x in sensors.values()}
+    return ((on_fault or on_undecided) and "fault" in states) or (on_undecided and "undecided" in states)
+
+
 def _units(text: str) -> tuple[str, str]:
     """``g`` for both channels, or ``sprung=g,unsprung=m/s^2``."""
     if "=" not in text:
@@ -459,6 +465,7 @@ def analyze(
     fmt: Annotated[str, typer.Option("--format", help="Comma-separated: html, pdf, json.")] = "html,pdf,json",
     paper: Annotated[str, typer.Option(help="PDF page size: a4 or letter.")] = "a4",
     fail_on_fault: Annotated[bool, typer.Option(help="Exit 1 when a sensor is faulty.")] = False,
+    fail_on_undecided: Annotated[bool, typer.Option(help="Exit 1 when a sensor is faulty or undecided.")] = False,
     force_channel: Annotated[
         bool, typer.Option(help="Use a channel even when its name or type says it is not an acceleration.")
     ] = False,
@@ -467,8 +474,8 @@ def analyze(
 ) -> None:
     """Diagnose the two accelerometers in a log and write HTML, PDF and JSON reports.
 
-    Exit 0 when the analysis ran, 1 with --fail-on-fault and a fault found, 2 on a usage
-    or input error.
+    Exit 0 when the analysis ran, 1 with --fail-on-fault and a fault found (or
+    --fail-on-undecided and a sensor faulty or undecided), 2 on a usage or input error.
     """
     with _user_errors():
         formats = [f.strip() for f in fmt.split(",") if f.strip()]
@@ -502,7 +509,7 @@ def analyze(
         for name, sensor in s["sensors"].items():
             err.print(f"{name}: {sensor['verdict']}", markup=False, soft_wrap=True)
         err.print(f"wrote {', '.join(files)} to {folder}", markup=False)
-    if fail_on_fault and any(x["faulty"] for x in s["sensors"].values()):
+    if _fails(s["sensors"], fail_on_fault, fail_on_undecided):
         raise typer.Exit(1)
 
 
@@ -587,7 +594,7 @@ def evaluate(
         per_log = {}
         for log in logs:
             d = diagnose(log, v, ev)
-            m = evaluate_diagnosis(d)
+            m = d.metrics
             if m is None:
                 raise SuspscanError(
                     f"{log}: no labels (no .labels.json, label topic or label columns); cannot evaluate"
@@ -611,12 +618,17 @@ def batch(
         str | None, typer.Option(help="Dask scheduler address, e.g. tcp://host:8786 (needs suspscan[dask]).")
     ] = None,
     force: Annotated[bool, typer.Option(help="Analyse again logs whose reports are current.")] = False,
+    fail_on_fault: Annotated[bool, typer.Option(help="Exit 1 when a log has a faulty sensor.")] = False,
+    fail_on_undecided: Annotated[
+        bool, typer.Option(help="Exit 1 when a log has a faulty or an undecided sensor.")
+    ] = False,
     fmt: Annotated[str, typer.Option("--format", help="Comma-separated: html, pdf, json.")] = "html,pdf,json",
     quiet: Annotated[bool, typer.Option(help="No progress bar.")] = False,
 ) -> None:
     """Analyse many logs, locally or on a Dask cluster, with an index of all verdicts.
 
-    Exit 0 when every log was analysed, 2 when any failed (each failure listed on stderr).
+    Exit 0 when every log was analysed, 2 when any failed (each failure listed on stderr),
+    else 1 with --fail-on-fault or --fail-on-undecided and such a sensor in any log.
     """
     with _user_errors():
         paths = expand(logs)
@@ -640,9 +652,13 @@ def batch(
             )
     failed = [r for r in rows if r["status"] == "failed"]
     faulty = [r for r in rows if r["status"] == "ok" and any(s["faulty"] for s in r["sensors"].values())]
+    undecided = [
+        r for r in rows if r["status"] == "ok" and any(s["status"] == "undecided" for s in r["sensors"].values())
+    ]
     if not quiet:
         err.print(
-            f"{len(rows)} logs: {len(faulty)} with a faulty sensor, {len(failed)} failed, "
+            f"{len(rows)} logs: {len(faulty)} with a faulty sensor, {len(undecided)} with an undecided one, "
+            f"{len(failed)} failed, "
             f"{sum(bool(r.get('skipped')) for r in rows)} already current; index in {out_dir / 'index.html'}",
             markup=False,
         )
@@ -650,6 +666,8 @@ def batch(
         err.print(f"failed: {r['error']}", markup=False, soft_wrap=True)
     if failed:
         raise typer.Exit(2)
+    if any(_fails(r["sensors"], fail_on_fault, fail_on_undecided) for r in rows):
+        raise typer.Exit(1)
 
 
 def main() -> None:

@@ -40,6 +40,15 @@ from suspscan.observer import design_for_vehicle, residuals
 from suspscan.selectors import resolve
 from suspscan.simulation import Road, SensorModel, Simulation, default_sensors, simulate
 from suspscan.vehicle import Vehicle
+from suspscan.verdict import (
+    VERDICT_DETECTORS,
+    SensorVerdict,
+    VerdictInput,
+    decided_intervals,
+    judge,
+    union,
+    verdict_intervals,
+)
 
 
 def default_channels(vehicle: Vehicle, columns: bool) -> dict[str, str]:
@@ -160,7 +169,9 @@ def inject(
 
 # ---------------------------------------------------------------- diagnosis
 
-DETECTORS = ("svm", "limit_check", "residual_threshold")
+DETECTORS = ("verdict", "svm", "limit_check", "residual_threshold")
+"""The detectors ``evaluate`` scores: the headline verdict, the FIO + SVM, and the two
+baselines."""
 DEFAULT_RULE = IntervalRule()
 MIN_SAMPLE_RATE_HZ = 100.0
 """Lowest sample rate at which the FIO + SVM was trained and validated. [Hz]
@@ -176,9 +187,12 @@ is unknown to the SVM, so its verdict would be a guess."""
 class Diagnosis:
     """Everything one analysis produced, for the reports and the JSON summary.
 
-    Times are seconds from the log's first message. ``intervals`` maps a detector
-    (:data:`DETECTORS`) to each sensor's flagged intervals [(start, end)]; ``truth`` holds
-    the labelled fault intervals when the log has labels, else None.
+    Times are seconds from the log's first message. ``intervals`` maps a detector (the
+    verdict detectors of :data:`~suspscan.verdict.VERDICT_DETECTORS`, their union
+    ``verdict``, and the baselines ``limit_check`` and ``residual_threshold``) to each
+    sensor's flagged intervals [(start, end)]; ``verdicts`` holds each sensor's headline
+    verdict; ``truth`` holds the labelled fault intervals when the log has labels, else
+    None.
     """
 
     log: Recording
@@ -192,8 +206,9 @@ class Diagnosis:
     intervals: dict[str, dict[str, list[tuple[float, float]]]]
     limit_checks: tuple[LimitCheck, LimitCheck]
     truth: dict[str, list[tuple[float, float | None]]] | None
+    verdicts: dict[str, SensorVerdict] = field(default_factory=dict)
+    metrics: dict[str, Any] | None = None  # every detector scored against the labels, if any
     warnings: list[str] = field(default_factory=list)
-    undecided: str | None = None  # why the FIO + SVM did not judge the log, if it did not
 
     @property
     def duration_s(self) -> float:
@@ -204,12 +219,8 @@ class Diagnosis:
         return spans[0][0] if spans else None
 
     def faulty(self, sensor: str) -> bool:
-        """The verdict of the proposed method (FIO + SVM)."""
-        return bool(self.intervals["svm"][sensor])
-
-    def status(self, sensor: str) -> str:
-        """``fault``, ``ok``, or ``undecided`` when the FIO + SVM could not judge the log."""
-        return "undecided" if self.undecided else ("fault" if self.faulty(sensor) else "ok")
+        """True when the headline verdict is ``fault``."""
+        return self.verdicts[sensor].status == "fault"
 
 
 def read_truth(
@@ -342,14 +353,16 @@ def diagnose(
             "the FIO + SVM was validated; log at 100 Hz or more"
         )
         indicators = np.zeros_like(indicators)
-    svm_intervals = {
-        s: intervals_from_indicator(features.time_s, indicators[:, k], rule) for k, s in enumerate(SENSORS)
-    }
     clock.lap("evaluator")
     checks = limit_check(signals, (vehicle.sprung_range, vehicle.unsprung_range))
     threshold = residual_threshold(low)
-    intervals = {
-        "svm": svm_intervals,
+    intervals = verdict_intervals(VerdictInput(features.time_s, indicators, signals.time_s, checks, rule))
+    hop_s = evaluator.pipeline.hop_s
+    decided = {s: [] if undecided else decided_intervals(features, k, hop_s) for k, s in enumerate(SENSORS)}
+    duration = float(signals.time_s[-1]) if len(signals.time_s) else 0.0
+    verdicts = judge(intervals, decided, duration, undecided)
+    intervals |= {
+        "verdict": {s: union([intervals[name][s] for name in VERDICT_DETECTORS]) for s in SENSORS},
         "limit_check": {
             s: intervals_from_indicator(signals.time_s, checks[k].any, rule) for k, s in enumerate(SENSORS)
         },
@@ -359,12 +372,17 @@ def diagnose(
     }
     clock.lap("baselines")
     warnings = list(rec.warnings) + notes + checks_warnings + list(signals.warnings)
-    if undecided:
-        warnings.append(f"verdict undecided: {undecided}")
+    for sensor, v in verdicts.items():
+        if v.status == "undecided":
+            warnings.append(f"{sensor} sensor undecided: {v.undecided_reason}")
     if vehicle.name not in evaluator.vehicles:
         warnings.append(
             f"the evaluator was trained on {', '.join(evaluator.vehicles)}, not {vehicle.name}: it is extrapolating"
         )
+    truth = read_truth(path, rec, time_column, time_unit)
+    metrics = None
+    if truth is not None:
+        metrics = {det: score(features.time_s, intervals[det], truth, duration) for det in DETECTORS}
     return Diagnosis(
         log=rec,
         signals=signals,
@@ -376,9 +394,10 @@ def diagnose(
         indicators=indicators,
         intervals=intervals,
         limit_checks=checks,
-        truth=read_truth(path, rec, time_column, time_unit),
+        truth=truth,
+        verdicts=verdicts,
+        metrics=metrics,
         warnings=warnings,
-        undecided=undecided,
     )
 
 
@@ -404,13 +423,6 @@ def _channel_checks(path: Path, rec: Recording, chosen: dict[str, str], force: b
                 "devices on two masses, so one of the selectors is probably wrong"
             )
     return warnings
-
-
-def evaluate_diagnosis(d: Diagnosis) -> dict[str, Any] | None:
-    """Metrics of every detector against the log's labels; None without labels."""
-    if d.truth is None:
-        return None
-    return {det: score(d.features.time_s, d.intervals[det], d.truth, d.duration_s) for det in DETECTORS}
 
 
 def write_reports(

@@ -19,6 +19,7 @@ from matplotlib.figure import Figure
 from suspscan import __version__
 from suspscan.observer import EigenvalueSearch
 from suspscan.vehicle import Vehicle
+from suspscan.verdict import VERDICT_DETECTORS, verdict_text
 
 
 def figure_bytes(fig: Figure, fmt: str) -> bytes:
@@ -202,21 +203,14 @@ def plot_diagnosis(d: Any) -> Figure:
     return fig
 
 
-def verdict_text(status: str, first_detection_s: float | None, undecided: str | None) -> str:
-    """A sensor's verdict in a few words, the same in the terminal, the HTML and the PDF."""
-    if status == "undecided":
-        return f"UNDECIDED: {undecided}"
-    return f"FAULT since {first_detection_s:.2f} s" if status == "fault" else "OK"
-
-
 def summary(d: Any, check: Any, generated_at: str) -> dict[str, Any]:
-    """The JSON summary of an analysis (``suspscan.summary/1``, documented in the README)."""
+    """The JSON summary of an analysis (``suspscan.summary/2``, documented in the README)."""
     from suspscan.metrics import SENSORS
 
     low = d.scaled_lowpassed
     t = d.signals.time_s
     intervals = []
-    for det in DETECTOR_STYLE:
+    for det in [*VERDICT_DETECTORS, "limit_check", "residual_threshold"]:
         for k, sensor in enumerate(SENSORS):
             for a, b in d.intervals[det][sensor]:
                 sel = (t >= a) & (t <= b)
@@ -225,6 +219,7 @@ def summary(d: Any, check: Any, generated_at: str) -> dict[str, Any]:
                     {
                         "sensor": sensor,
                         "detector": det,
+                        "in_verdict": det in VERDICT_DETECTORS,
                         "start_s": a,
                         "end_s": b,
                         "duration_s": b - a,
@@ -234,22 +229,29 @@ def summary(d: Any, check: Any, generated_at: str) -> dict[str, Any]:
     intervals.sort(key=lambda i: (i["start_s"], i["sensor"], i["detector"]))
     sensors = {}
     for sensor in SENSORS:
-        first = d.first_detection(sensor)
+        v = d.verdicts[sensor]
         sensors[sensor] = {
-            "status": d.status(sensor),
-            "verdict": verdict_text(d.status(sensor), first, d.undecided),
-            "undecided_reason": d.undecided,
-            "faulty": d.faulty(sensor),
-            "first_detection_s": first,
+            "status": v.status,
+            "verdict": verdict_text(v, d.duration_s),
+            "undecided_reason": v.undecided_reason,
+            "faulty": v.status == "fault",
+            "detected_by": list(v.detected_by),
+            "onset_s": v.onset_s,
+            "first_detection_s": v.first_detection_s,
+            "kind": v.kind,
+            "size": v.size,
+            "coverage": {
+                "decided": [[a, b] for a, b in v.decided],
+                "decided_s": v.decided_s,
+                "fraction": v.decided_fraction,
+            },
             "svm_intervals": len(d.intervals["svm"][sensor]),
             "limit_check_flagged": bool(d.intervals["limit_check"][sensor]),
             "residual_threshold_flagged": bool(d.intervals["residual_threshold"][sensor]),
         }
     v = d.vehicle
-    from suspscan.pipeline import evaluate_diagnosis
-
     return {
-        "schema": "suspscan.summary/1",
+        "schema": "suspscan.summary/2",
         "suspscan_version": __version__,
         "generated_at": generated_at,
         "log": {
@@ -281,9 +283,9 @@ def summary(d: Any, check: Any, generated_at: str) -> dict[str, Any]:
                 "detector": det,
                 **{s: {"flagged": bool(d.intervals[det][s]), "first_s": d.first_detection(s, det)} for s in SENSORS},
             }
-            for det in DETECTOR_STYLE
+            for det in ("verdict", *DETECTOR_STYLE)
         ],
-        "metrics": evaluate_diagnosis(d),
+        "metrics": d.metrics,
         "warnings": list(d.warnings),
     }
 

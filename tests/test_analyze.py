@@ -44,18 +44,19 @@ LABELLED = sorted(p.name.removesuffix(".labels.json") for p in FIXTURES.glob("*.
 
 @pytest.mark.parametrize("name", LABELLED)
 def test_every_fixture_is_diagnosed_as_its_labels_say(tmp_path, name):
-    """The right sensor flagged, the other not, first detected after the onset and
-    within the delay target; healthy fixtures OK. Labels come from the sidecar."""
+    """The right sensor at fault, the other OK, first detected at or after the onset
+    (a flat line is dated from its first flat sample) and within the delay target;
+    healthy fixtures OK. Labels come from the sidecar."""
     labels = json.loads((FIXTURES / f"{name}.labels.json").read_text())
     result, out = analyze(tmp_path, FIXTURES / name, "--format", "json")
     assert result.exit_code == 0, result.output
     s = json.loads((out / "summary.json").read_text())
     for sensor, spans in labels["intervals"].items():
         verdict = s["sensors"][sensor]
-        assert verdict["faulty"] == bool(spans), (sensor, verdict)
+        assert verdict["status"] == ("fault" if spans else "ok"), (sensor, verdict)
         if spans:
             onset = spans[0][0]
-            assert onset < verdict["first_detection_s"] <= onset + DELAY_TARGETS_S[sensor], (sensor, verdict)
+            assert onset <= verdict["first_detection_s"] <= onset + DELAY_TARGETS_S[sensor], (sensor, verdict)
 
 
 def test_the_fixtures_cover_every_paper_scenario():
@@ -102,7 +103,7 @@ def test_exit_codes_and_json_on_stdout(tmp_path):
             "--quiet",
         ],
     )
-    assert result.exit_code == 0 and json.loads(result.stdout)["schema"] == "suspscan.summary/1"
+    assert result.exit_code == 0 and json.loads(result.stdout)["schema"] == "suspscan.summary/2"
 
 
 @pytest.mark.parametrize("name", ["rosbag.js/example-lz4.bag", "rosbag2/sqlite3-talker", "rosbag2/mcap-talker"])

@@ -26,9 +26,9 @@ def verdicts(out: Path) -> list[tuple]:
     keys = (
         "log",
         "status",
-        "sprung_faulty",
+        "sprung_status",
         "sprung_first_s",
-        "unsprung_faulty",
+        "unsprung_status",
         "unsprung_first_s",
         "svm_intervals",
         "limit_check_intervals",
@@ -54,7 +54,7 @@ def test_local_batch_writes_every_report_and_the_index(tmp_path):
     assert all((out / r["report"]).is_file() for r in ok)
     assert doc["metrics_pooled"]["svm"]["sprung"]["detected"] == 3  # fig08, fig09, fig12
     csv_text = (out / "summary.csv").read_text().splitlines()
-    assert csv_text[0].startswith("log,status,error,sprung_faulty") and len(csv_text) == 6
+    assert csv_text[0].startswith("log,status,error,sprung_status") and len(csv_text) == 6
     html = (out / "index.html").read_text()
     assert "<script>" in html and 'href="' in html and "http" not in html
     assert "disagree" in html  # the SVM sees the biases, limit checking does not

@@ -53,7 +53,9 @@ def test_field_paths_round_trip(parts):
 
 
 NUMERIC = ["bool", "int8", "uint8", "int16", "uint16", "int32", "uint32", "int64", "uint64", "float32", "float64"]
-DTYPES = {"bool": "?", "float32": "<f4", "float64": "<f8"} | {t: f"<{t[0] if t[0] == 'i' else 'u'}{int(t.lstrip('uint') or 8) // 8}" for t in NUMERIC[1:9]}  # noqa: E501
+DTYPES = {"bool": "?", "float32": "<f4", "float64": "<f8"} | {
+    t: f"<{t[0] if t[0] == 'i' else 'u'}{int(t.lstrip('uint') or 8) // 8}" for t in NUMERIC[1:9]
+}  # noqa: E501
 
 
 def _value(kind: str, rng: np.random.Generator):

@@ -28,6 +28,7 @@ from rosbags.typesys import get_types_from_msg
 
 from suspscan.datatypes import Channel
 from suspscan.errors import SuspscanError
+from suspscan.formats.base import reason
 from suspscan.selectors import FieldPath, format_field_path, resolve
 
 
@@ -50,6 +51,37 @@ def numeric_fields(msg: Any, prefix: str = "") -> list[str]:
         elif hasattr(value, "__dataclass_fields__"):
             out.extend(numeric_fields(value, prefix=f"{path}."))
     return out
+
+
+def topic_fields(codecs: dict[str, Codec | str], topic: str, data: bytes, warnings: list[str]) -> tuple[str, ...]:
+    """The numeric fields of a topic, from its first message's payload ``data``. A topic
+    whose first message does not decode is marked undecodable in ``codecs``, with a
+    warning."""
+    codec = codecs[topic]
+    if isinstance(codec, str):
+        return ()
+    try:
+        msg = codec.decode(data)
+    except Exception as err:  # noqa: BLE001 - the decoding library's errors on a damaged message
+        codecs[topic] = f"its first message does not decode ({reason(err)})"
+        warnings.append(f"topic {topic}: {codecs[topic]}")
+        return ()
+    return tuple(numeric_fields(_JsonObj(msg) if isinstance(msg, dict) else msg))
+
+
+class _JsonObj:
+    """A JSON message as an attribute object, so that field listing treats it as a
+    rosbags message; keys that are not field names are left out."""
+
+    def __init__(self, d: dict[str, Any]) -> None:
+        self.__dataclass_fields__ = {k: None for k in d if k.isidentifier() and not k.startswith("__")}
+        for k in self.__dataclass_fields__:
+            v = d[k]
+            if isinstance(v, dict):
+                v = _JsonObj(v)
+            elif isinstance(v, list) and v and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v):
+                v = np.array(v, dtype=float)
+            setattr(self, k, v)
 
 
 def get_path(msg: Any, path: FieldPath) -> Any:

@@ -26,10 +26,10 @@ from suspscan.formats.base import LogError, Targets, guarded, labels_due, librar
 from suspscan.formats.decode import (
     ChannelCollector,
     Codec,
-    numeric_fields,
     register_definition,
     ros_codec,
     set_path,
+    topic_fields,
 )
 from suspscan.formats.ros import (
     IMU,
@@ -329,7 +329,7 @@ def _read_stream(
                     "count": 0,
                     "start": message.log_time,
                     "end": message.log_time,
-                    "fields": _fields(codecs, channel.topic, message.data, warnings),
+                    "fields": topic_fields(codecs, channel.topic, message.data, warnings),
                 }
                 collector.bind(channel.topic)
                 if isinstance(codec, str):
@@ -370,38 +370,6 @@ def _read_stream(
         first_ns=min(t["start"] for t in topics.values()),
         warnings=(*warnings, *collector.warnings()),
     )
-
-
-def _fields(codecs: dict[str, Codec | str], topic: str, data: bytes, warnings: list[str]) -> tuple[str, ...]:
-    """The numeric fields of a topic from its first message; a topic whose first message
-    does not decode is marked undecodable."""
-    codec = codecs[topic]
-    if isinstance(codec, str):
-        return ()
-    try:
-        return tuple(numeric_fields(_as_obj(codec.decode(data))))
-    except Exception as err:  # noqa: BLE001 - the decoding library's errors on a damaged message
-        codecs[topic] = f"its first message does not decode ({reason(err)})"
-        warnings.append(f"topic {topic}: first message does not decode ({reason(err)})")
-        return ()
-
-
-def _as_obj(msg: Any) -> Any:
-    """JSON messages as attribute objects, so that field listing treats both alike."""
-    if isinstance(msg, dict):
-        return _JsonObj(msg)
-    return msg
-
-
-class _JsonObj:
-    def __init__(self, d: dict[str, Any]) -> None:
-        self.__dataclass_fields__ = {k: None for k in d if isinstance(k, str)}
-        for k, v in d.items():
-            if isinstance(v, dict):
-                v = _JsonObj(v)
-            elif isinstance(v, list) and v and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v):
-                v = np.array(v, dtype=float)
-            setattr(self, k, v)
 
 
 def _messages(reader: StreamReader, path: Path) -> Iterator[tuple[Any, Any, Any]]:
@@ -529,7 +497,7 @@ def _read_indexed(
                 _, starts, lengths = _indexed_messages(path, stream, first, present[0], data)
                 if len(starts):
                     payload = data[starts[0] : starts[0] + lengths[0]].tobytes()
-                    fields = _fields(codecs, topic, payload, warnings)
+                    fields = topic_fields(codecs, topic, payload, warnings)
         start = min(spans[c][0] for c in present)
         end = max(spans[c][1] for c in present)
         topics.append(Topic(topic, schema.name if schema else channel.message_encoding, count, start, end, fields))

@@ -14,8 +14,8 @@ from rosbags.rosbag1.reader import Header, RecordType, decompressors
 
 from suspscan.datatypes import Recording, SensorLog, Topic
 from suspscan.errors import SuspscanError
-from suspscan.formats.base import Targets, guarded, library_call, reason
-from suspscan.formats.decode import ChannelCollector, Codec, numeric_fields
+from suspscan.formats.base import Targets, guarded, library_call
+from suspscan.formats.decode import ChannelCollector, Codec, topic_fields
 from suspscan.formats.ros import LABEL_TOPIC, bag_targets, connection_codec, copy_bag, log_store, write_bag
 from suspscan.selectors import FieldPath
 
@@ -153,11 +153,7 @@ def read(path: Path, selectors: list[str] | None = None, fast: bool = True, prog
             else:
                 with library_call(path, f"damaged chunk of topic {topic}"):
                     first = _payload(reader, rows[0])
-                try:
-                    fields = tuple(numeric_fields(codec.decode(first)))
-                except Exception as err:  # noqa: BLE001 - rosbags' errors on a damaged message
-                    warnings.append(f"topic {topic}: first message does not decode ({reason(err)})")
-                    codecs[topic] = f"its first message does not decode ({reason(err)})"
+                fields = topic_fields(codecs, topic, first, warnings)
             topics.append(Topic(topic, msgtype, len(rows), int(rows[:, 0].min()), int(rows[:, 0].max()), fields))
         if not topics:
             raise SuspscanError(f"{path}: the bag holds no messages")

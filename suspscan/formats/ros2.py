@@ -15,7 +15,7 @@ from suspscan.datatypes import Channel, Recording, SensorLog, Topic
 from suspscan.errors import SuspscanError
 from suspscan.formats import mcaplog
 from suspscan.formats.base import LogError, Targets, library_call, reason
-from suspscan.formats.decode import ChannelCollector, Codec, numeric_fields, register_definition, ros_codec
+from suspscan.formats.decode import ChannelCollector, Codec, register_definition, ros_codec, topic_fields
 from suspscan.formats.ros import LABEL_TOPIC, bag_targets, copy_bag, log_store, typestore, write_bag
 from suspscan.selectors import FieldPath, resolve
 
@@ -224,11 +224,7 @@ def _read_tables(
             warnings.append(f"topic {name}: {codec}")
         elif count:
             (raw,) = db.execute("SELECT data FROM messages WHERE topic_id = ? LIMIT 1", (tid,)).fetchone()
-            try:
-                fields = tuple(numeric_fields(codec.decode(raw if isinstance(raw, bytes) else b"")))
-            except Exception as err:  # noqa: BLE001 - rosbags' errors on a damaged message
-                warnings.append(f"topic {name}: first message does not decode ({reason(err)})")
-                codecs[name] = f"its first message does not decode ({reason(err)})"
+            fields = topic_fields(codecs, name, raw if isinstance(raw, bytes) else b"", warnings)
         if count and isinstance(start, int) and isinstance(end, int):
             topics.append(Topic(name, msgtype, count, start, end, fields))
     if not topics:

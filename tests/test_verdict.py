@@ -1,0 +1,86 @@
+"""The headline verdict: three states, coverage, and every verdict detector."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from suspscan.cli import app
+from suspscan.faults import parse_fault
+from suspscan.pipeline import diagnose, simulate_log
+from suspscan.simulation import parse_road
+from suspscan.verdict import MIN_DECIDED_S, VERDICT_DETECTORS, SensorVerdict, judge, union, verdict_text
+
+runner = CliRunner()
+
+
+def simulated(tmp_path: Path, genesis, name: str, duration: float, faults: list[str], road: str = "sine") -> Path:
+    out = tmp_path / name
+    simulate_log(genesis, parse_road(road), out, duration, 200.0, faults=[parse_fault(f) for f in faults], seed=3)
+    out.with_name(out.name + ".labels.json").unlink()
+    return out
+
+
+def test_a_short_log_leaves_the_wheel_sensor_undecided(tmp_path, genesis):
+    # r2 decides nothing in the first 8.6 s of a segment: a 6 s log cannot say OK.
+    log = simulated(tmp_path, genesis, "short.csv", 6.0, ["unsprung:bias:3@1"])
+    d = diagnose(log, genesis)
+    assert d.verdicts["unsprung"].status == "undecided" and not d.faulty("unsprung")
+    assert d.verdicts["unsprung"].decided == [] and "decided 0.0 s" in d.verdicts["unsprung"].undecided_reason
+    assert d.verdicts["sprung"].status == "ok"
+    assert verdict_text(d.verdicts["sprung"], d.duration_s).startswith("OK over 3.0-6.0 s (undecided before 3.0 s")
+
+
+def test_a_log_with_a_gap_every_6_s_is_undecided_not_ok(tmp_path, genesis):
+    log = simulated(tmp_path, genesis, "gaps.csv", 60.0, ["unsprung:bias:1@0"])
+    rows = list(csv.reader(log.read_text().splitlines()))
+    kept = [rows[0]] + [r for r in rows[1:] if not (float(r[0]) % 6.0 < 0.1 and float(r[0]) > 1)]
+    log.write_text("\n".join(",".join(r) for r in kept) + "\n")
+    d = diagnose(log, genesis)
+    assert d.verdicts["unsprung"].status == "undecided"
+    assert d.verdicts["unsprung"].decided == []
+    assert any("gaps in the data" in w for w in d.warnings)
+
+
+def test_a_dead_sensor_is_a_fault_by_the_flat_line_check(tmp_path, genesis):
+    log = tmp_path / "dead.csv"
+    t = np.arange(0, 20, 0.005)
+    log.write_text("time_s,sprung_accel,unsprung_accel\n" + "".join(f"{x:.3f},0,0\n" for x in t))
+    d = diagnose(log, genesis)
+    for sensor in ("sprung", "unsprung"):
+        v = d.verdicts[sensor]
+        assert v.status == "fault" and "flat_line" in v.detected_by and v.first_detection_s == 0.0
+        assert "svm" not in v.detected_by  # the FIO + SVM does not see an all-zero pair
+    assert verdict_text(d.verdicts["sprung"], d.duration_s) == "FAULT since 0.00 s (by flat line)"
+
+
+def test_the_summary_and_exit_codes_carry_the_three_states(tmp_path, genesis):
+    log = simulated(tmp_path, genesis, "short.csv", 6.0, [])
+    args = ["analyze", str(log), "--out", str(tmp_path / "r"), "--format", "json", "--quiet"]
+    assert runner.invoke(app, [*args, "--fail-on-fault"]).exit_code == 0
+    assert runner.invoke(app, [*args, "--fail-on-undecided"]).exit_code == 1
+    s = json.loads((tmp_path / "r" / "summary.json").read_text())
+    assert s["schema"] == "suspscan.summary/2"
+    assert [s["sensors"][k]["status"] for k in ("sprung", "unsprung")] == ["ok", "undecided"]
+    assert s["sensors"]["sprung"]["coverage"]["fraction"] == pytest.approx(0.5, abs=0.02)
+    assert {i["detector"] for i in s["intervals"]} <= {*VERDICT_DETECTORS, "limit_check", "residual_threshold"}
+
+
+def test_judge_needs_half_the_log_and_3_s_for_an_ok():
+    none = {name: {"sprung": [], "unsprung": []} for name in VERDICT_DETECTORS}
+    decided = {"sprung": [(0.0, 2.9)], "unsprung": [(1.0, 3.0), (4.0, 8.0)]}
+    v = judge(none, decided, duration_s=10.0)
+    assert v["sprung"].status == "undecided" and MIN_DECIDED_S > 2.9  # 29 %, 2.9 s
+    assert v["unsprung"].status == "ok" and v["unsprung"].decided_s == pytest.approx(6.0)
+    fired = {**none, "rate_of_change": {"sprung": [(5.0, 5.4)], "unsprung": []}}
+    v = judge(fired, decided, duration_s=10.0)
+    assert v["sprung"] == SensorVerdict("fault", [(0.0, 2.9)], 0.29, ("rate_of_change",), 5.0)
+
+
+def test_union_merges_overlapping_intervals():
+    assert union([[(0.0, 1.0), (5.0, 6.0)], [(0.5, 2.0)], []]) == [(0.0, 2.0), (5.0, 6.0)]
