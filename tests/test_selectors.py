@@ -133,3 +133,10 @@ def test_a_vehicle_config_selector_follows_the_grammar(tmp_path):
     bad.write_text(text.replace('sprung = "/rig/body_imu.linear_acceleration.z"', 'sprung = "\\"/rig/body_imu.x"'))
     with pytest.raises(ConfigError, match=r"bad\.toml: channels\.sprung: selector .* unterminated quote"):
         load_vehicle(str(bad))
+
+
+def test_a_huge_fixed_array_of_strings_is_counted_without_walking_it():
+    store = get_typestore(Stores.EMPTY)
+    text = "x_msgs/Vec[1000000000] v\n" + "=" * 80 + "\nMSG: x_msgs/Vec\nfloat64 x\nstring s"
+    assert register_definition(store, "x_msgs/msg/Big", text) is None
+    assert not ros_codec(store, "x_msgs/msg/Big", 2).fixed_layout

@@ -140,27 +140,29 @@ class Codec:
 
 
 def _variable_members(store: Any, msgtype: str, limit: int = 2) -> int:
-    """How many strings and sequences a message type holds, counted up to ``limit``."""
-    count = 0
+    """How many strings and sequences a message type holds, capped at ``limit``.
 
-    def walk(node: tuple[Any, Any]) -> None:
-        nonlocal count
+    Every type it names is visited once, so a huge fixed array costs nothing; a type that
+    is defined nowhere raises KeyError, and so does a type that contains itself.
+    """
+    memo: dict[str, int] = {}
+
+    def count(node: tuple[Any, Any], inside: tuple[str, ...]) -> int:
         kind, detail = node
-        if count >= limit:
-            return
         if kind == Nodetype.BASE:
-            count += detail[0] in ("string", "wstring")
-        elif kind == Nodetype.NAME:
-            for _, sub in store.fielddefs[detail][1]:
-                walk(sub)
-        elif kind == Nodetype.ARRAY:
-            for _ in range(min(detail[1], limit)):
-                walk(detail[0])
-        else:  # a sequence
-            count += limit
+            return int(detail[0] in ("string", "wstring"))
+        if kind == Nodetype.NAME:
+            if detail in inside:
+                raise KeyError(f"{detail} (it contains itself)")
+            if detail not in memo:
+                memo[detail] = min(limit, sum(count(sub, (*inside, detail)) for _, sub in store.fielddefs[detail][1]))
+            return memo[detail]
+        if kind == Nodetype.ARRAY:
+            return min(limit, count(detail[0], inside) * detail[1])
+        count(detail[0], inside)  # a sequence: its element type must exist too
+        return limit
 
-    walk((Nodetype.NAME, msgtype))
-    return count
+    return count((Nodetype.NAME, msgtype), ())
 
 
 def ros_codec(store: Any, msgtype: str, ros_version: int) -> Codec:
@@ -201,7 +203,7 @@ def register_definition(store: Any, msgtype: str, text: str) -> str | None:
         except Exception as err:  # noqa: BLE001 - rosbags raises several parser errors
             return f"the definition of {msgtype} cannot be parsed ({err or type(err).__name__})"
     try:
-        _variable_members(store, msgtype, limit=10**9)
+        _variable_members(store, msgtype)
     except KeyError as err:
         return f"the definition of {msgtype} refers to an unknown type {err}"
     return None
