@@ -234,7 +234,7 @@ def summary(d: Any, check: Any, generated_at: str) -> dict[str, Any]:
             "status": v.status,
             "verdict": verdict_text(v, d.duration_s),
             "undecided_reason": v.undecided_reason,
-            "faulty": v.status == "fault",
+            "faulty": d.faulty(sensor),
             "detected_by": list(v.detected_by),
             "onset_s": v.onset_s,
             "first_detection_s": v.first_detection_s,

@@ -224,12 +224,13 @@ def _alarm(signum: int, frame: object) -> None:
 
 
 def run_one(
-    seed: Seed, data: bytes, folder: Path, run: Callable[[Path], None], limit_s: float = 10.0
+    seed: Seed, data: bytes, folder: Path, run: Callable[[Path], None], limit_s: float | None = 10.0
 ) -> tuple[str, float, str]:
-    """(outcome, seconds, detail) of one input under a ``limit_s`` watchdog."""
+    """(outcome, seconds, detail) of one input under a ``limit_s`` watchdog (none with
+    None: the tests assert no wall-clock limit, the benchmark does)."""
     path = _write(seed, data, folder)
     old = signal.signal(signal.SIGALRM, _alarm)
-    signal.setitimer(signal.ITIMER_REAL, limit_s)
+    signal.setitimer(signal.ITIMER_REAL, limit_s or 0)
     start = time.perf_counter()
     try:
         run(path)
@@ -246,7 +247,7 @@ def run_one(
     return outcome, time.perf_counter() - start, detail
 
 
-def campaign(fmt: str, start: int, count: int, limit_s: float = 10.0) -> dict:
+def campaign(fmt: str, start: int, count: int, limit_s: float | None = 10.0) -> dict:
     """Run inputs ``start .. start + count - 1`` of one format; the tally and the failures."""
     from suspscan.check import check_vehicle
     from suspscan.evaluator import load_model

@@ -15,6 +15,9 @@ from suspscan.selectors import FieldPath
 
 T = TypeVar("T")
 
+Fields = dict[str, tuple[str, FieldPath]]
+"""Each sensor's resolved target: (topic or CSV column, field path)."""
+
 
 @dataclass(frozen=True)
 class Targets:
@@ -28,7 +31,7 @@ class Targets:
 
     first_ns: int
     series: dict[str, tuple[np.ndarray, np.ndarray]]
-    fields: dict[str, tuple[str, FieldPath]]
+    fields: Fields
     encoding: str = "cdr"
 
 

@@ -12,8 +12,8 @@ import numpy as np
 
 from suspscan.datatypes import MAX_NS, Channel, Recording, SensorLog, Topic
 from suspscan.errors import SuspscanError
-from suspscan.formats.base import Targets, library_call
-from suspscan.selectors import FieldPath, resolve
+from suspscan.formats.base import Fields, Targets, library_call
+from suspscan.selectors import resolve
 
 TIME = "time_s"
 LABEL_COLUMNS = ("sprung_fault", "unsprung_fault")
@@ -140,12 +140,7 @@ def read_targets(path: Path, channels: dict[str, str]) -> Targets:
 
 
 def rewrite(
-    path: Path,
-    out: Path,
-    fields: dict[str, tuple[str, FieldPath]],
-    replacements: dict[str, np.ndarray],
-    labels: list,
-    label_encoding: str,
+    path: Path, out: Path, fields: Fields, replacements: dict[str, np.ndarray], labels: list, label_encoding: str
 ) -> None:
     """Copy a CSV file with new values in the target columns and the label columns set;
     every other cell, and every sample the faults leave unchanged, keeps its text."""

@@ -127,7 +127,7 @@ class Codec:
     ``decode`` turns payload bytes into a message (a library call: any error it raises
     means a damaged message); ``encode`` is the inverse (None for JSON);
     ``fixed_layout`` says that the message length fixes every field's offset (see
-    :func:`ros_codec`), so that the fast path may probe; ``header`` is how many leading
+    :func:`ros_codec`), so that the fast path may probe (it needs ``encode``); ``header`` is how many leading
     bytes every message shares with the probe (the CDR encapsulation header, whose
     byte-order flag the fast path must not ignore).
     """
@@ -290,7 +290,7 @@ class FieldExtractor:
     def __init__(self, codec: Codec, paths: Sequence[FieldPath], fast: bool = True) -> None:
         self.codec = codec
         self.paths = list(paths)
-        self.fast = fast and codec.encode is not None and codec.fixed_layout
+        self.fast = fast and codec.fixed_layout
         self._layouts: dict[int, tuple[bytes, list[tuple[int, str]]] | None] = {}
         self._checked: set[int] = set()
         self.fast_count = 0
@@ -534,10 +534,10 @@ class ChannelCollector:
             header_ns = None
             if self._stamped[topic]:
                 sec, nsec = cols[len(sels)], cols[len(sels) + 1]
-                ok = np.isfinite(sec) & np.isfinite(nsec)
-                header_ns = np.where(ok, np.nan_to_num(sec), 0).astype(np.int64) * 1_000_000_000 + np.where(
-                    ok, np.nan_to_num(nsec), 0
-                ).astype(np.int64)
+                ok = np.isfinite(sec) & np.isfinite(nsec)  # NaN where a message did not decode
+                header_ns = np.where(ok, sec, 0).astype(np.int64) * 1_000_000_000 + np.where(ok, nsec, 0).astype(
+                    np.int64
+                )
             for k, (sel, _) in enumerate(sels):
                 out[sel] = Channel(sel, msgtype, log_ns, cols[k], header_ns)
         return out

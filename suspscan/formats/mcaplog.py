@@ -22,7 +22,7 @@ from mcap.writer import CompressionType, Writer
 
 from suspscan.datatypes import MAX_NS, Channel, Recording, SensorLog, Topic
 from suspscan.errors import SuspscanError
-from suspscan.formats.base import LogError, Targets, guarded, labels_due, library_call, reason
+from suspscan.formats.base import Fields, LogError, Targets, guarded, labels_due, library_call, reason
 from suspscan.formats.decode import (
     ChannelCollector,
     Codec,
@@ -42,7 +42,7 @@ from suspscan.formats.ros import (
     number,
     typestore,
 )
-from suspscan.selectors import FieldPath, resolve
+from suspscan.selectors import resolve
 
 LIBRARY = "suspscan"  # written into the MCAP header instead of the library version, for reproducible files
 
@@ -141,7 +141,7 @@ def read_targets(path: Path, channels: dict[str, str]) -> Targets:
     """The target fields of an MCAP file, with the file's first log time."""
     first = None
     encoding = "cdr"
-    fields: dict[str, tuple[str, FieldPath]] = {}
+    fields: Fields = {}
     found: dict[str, tuple[list[int], list[float]]] = {s: ([], []) for s in channels}
     codecs: dict[int, Codec | str] = {}
     store = log_store(2)
@@ -179,12 +179,7 @@ def read_targets(path: Path, channels: dict[str, str]) -> Targets:
 
 
 def rewrite(
-    path: Path,
-    out: Path,
-    fields: dict[str, tuple[str, FieldPath]],
-    replacements: dict[str, np.ndarray],
-    labels: list,
-    label_encoding: str,
+    path: Path, out: Path, fields: Fields, replacements: dict[str, np.ndarray], labels: list, label_encoding: str
 ) -> None:
     """Copy an MCAP file, replacing the target fields' values and the label topic.
 
@@ -304,6 +299,8 @@ def read(
                 warnings.append(f"the MCAP index is unusable ({err}); the file was read as a stream")
         stream.seek(0)
         rec = _read_stream(path, stream, size, store, selectors, fast, progress)
+    if summary is None and not any(w.startswith("damaged MCAP file") for w in rec.warnings):
+        warnings.append("the MCAP file has no summary section (an interrupted recording?); it was read as a stream")
     return Recording(rec.path, rec.format, rec.topics, rec.channels, rec.first_ns, (*warnings, *rec.warnings))
 
 
@@ -320,6 +317,8 @@ def _read_stream(
     count, last = 0, None
     try:
         for schema, channel, message in _messages(reader, path):
+            if message.log_time > MAX_NS:
+                raise LogError(f"{path}: damaged MCAP file (a log time beyond 2^63 ns)")
             count += 1
             info = topics.get(channel.topic)
             if info is None:
@@ -331,21 +330,18 @@ def _read_stream(
                     "end": message.log_time,
                     "fields": topic_fields(codecs, channel.topic, message.data, warnings),
                 }
-                collector.bind(channel.topic)
+                if collector.bind(channel.topic):
+                    collector.check_decodable(path)
                 if isinstance(codec, str):
                     warnings.append(f"topic {channel.topic}: {codec}")
             info["count"] += 1
             info["start"] = min(info["start"], message.log_time)
             info["end"] = max(info["end"], message.log_time)
-            if message.log_time > MAX_NS:
-                raise LogError(f"{path}: damaged MCAP file (a log time beyond 2^63 ns)")
             last = message.log_time if last is None else max(last, message.log_time)
             if channel.topic in collector.by_topic:
-                collector.check_decodable(path)
                 collector.add(channel.topic, message.log_time, message.data)
             if progress is not None and count % 20000 == 0:
                 progress(stream.tell() / size)
-        warnings.append("the MCAP file has no summary section (an interrupted recording?); it was read as a stream")
     except LogError as err:
         if not topics:
             raise

@@ -12,7 +12,7 @@ import numpy as np
 from rosbags.typesys import Stores, get_typestore
 
 from suspscan.errors import SuspscanError
-from suspscan.formats.base import Targets, guarded, labels_due, library_call
+from suspscan.formats.base import Fields, Targets, guarded, labels_due, library_call
 from suspscan.formats.decode import Codec, get_path, is_number, kind_of, register_definition, ros_codec, set_path
 from suspscan.selectors import FieldPath, format_field_path, resolve, split_for_writing
 
@@ -129,7 +129,7 @@ def copy_bag(
     writer: Any,
     conns: dict[int, Any],
     ros_version: int,
-    fields: dict[str, tuple[str, FieldPath]],
+    fields: Fields,
     replacements: dict[str, np.ndarray],
     labels: list,
     path: Path,

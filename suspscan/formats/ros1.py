@@ -14,10 +14,9 @@ from rosbags.rosbag1.reader import Header, RecordType, decompressors
 
 from suspscan.datatypes import Recording, SensorLog, Topic
 from suspscan.errors import SuspscanError
-from suspscan.formats.base import Targets, guarded, library_call
+from suspscan.formats.base import Fields, Targets, guarded, library_call
 from suspscan.formats.decode import ChannelCollector, Codec, topic_fields
 from suspscan.formats.ros import LABEL_TOPIC, bag_targets, connection_codec, copy_bag, log_store, write_bag
-from suspscan.selectors import FieldPath
 
 COMPRESSION = {"none": None, "lz4": Writer.CompressionFormat.LZ4, "bz2": Writer.CompressionFormat.BZ2}
 
@@ -88,12 +87,7 @@ def _compression_of(reader: Reader) -> Any:
 
 
 def rewrite(
-    path: Path,
-    out: Path,
-    fields: dict[str, tuple[str, FieldPath]],
-    replacements: dict[str, np.ndarray],
-    labels: list,
-    label_encoding: str,
+    path: Path, out: Path, fields: Fields, replacements: dict[str, np.ndarray], labels: list, label_encoding: str
 ) -> None:
     """Copy a bag, replacing the target fields and the label topic; every other message
     is copied byte for byte with its connection's definition, md5, caller id and latching."""

@@ -14,10 +14,10 @@ from ruamel.yaml import YAML, YAMLError
 from suspscan.datatypes import Channel, Recording, SensorLog, Topic
 from suspscan.errors import SuspscanError
 from suspscan.formats import mcaplog
-from suspscan.formats.base import LogError, Targets, library_call, reason
+from suspscan.formats.base import Fields, LogError, Targets, library_call, reason
 from suspscan.formats.decode import ChannelCollector, Codec, register_definition, ros_codec, topic_fields
 from suspscan.formats.ros import LABEL_TOPIC, bag_targets, copy_bag, log_store, typestore, write_bag
-from suspscan.selectors import FieldPath, resolve
+from suspscan.selectors import resolve
 
 STORAGE = {"sqlite3": StoragePlugin.SQLITE3, "mcap": StoragePlugin.MCAP}
 
@@ -45,12 +45,7 @@ def read_targets(path: Path, channels: dict[str, str]) -> Targets:
 
 
 def rewrite(
-    path: Path,
-    out: Path,
-    fields: dict[str, tuple[str, FieldPath]],
-    replacements: dict[str, np.ndarray],
-    labels: list,
-    label_encoding: str,
+    path: Path, out: Path, fields: Fields, replacements: dict[str, np.ndarray], labels: list, label_encoding: str
 ) -> None:
     """Copy a ROS 2 bag, replacing the target fields and the label topic; every other
     message is copied byte for byte with its connection's type, definition, hash,
