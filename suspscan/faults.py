@@ -2,7 +2,9 @@
 
 A fault spec reads ``SENSOR:KIND[:MAGNITUDE]@START[-END]``, e.g. ``sprung:bias:0.5@5``,
 ``unsprung:loss@7-15`` or ``unsprung:noise:2.0@12``; times are seconds from the first
-sample. Each fault marks the samples from its start to its end (or the end of the log)
+sample. A noise level is a standard deviation at the log's rate, or with ``/rtHz`` a
+density that does not depend on the rate: ``unsprung:noise:0.13/rtHz@12`` is 2 m/s^2 at
+500 Hz (0.13 x sqrt(500 / 2)). Each fault marks the samples from its start to its end (or the end of the log)
 as faulty: that is the per-sample ground truth.
 """
 
@@ -17,6 +19,8 @@ from suspscan.errors import SuspscanError
 from suspscan.vehicle import STANDARD_GRAVITY
 
 SENSORS = ("sprung", "unsprung")
+DENSITY_SUFFIX = "/rtHz"
+"""Marks a noise level as a density [m/s^2/sqrt(Hz)] in a fault spec."""
 GRAVITY_FREE_ZERO = -STANDARD_GRAVITY
 """What a gravity-free channel reads when its sensor outputs nothing: the logger took g
 off a zero reading. [m/s^2]"""
@@ -60,6 +64,11 @@ def _drift(x, t, active, m, rng, zero):
 
 def _gain(x, t, active, m, rng, zero):
     return np.where(active, x * m, x)
+
+
+def _inversion(x, t, active, m, rng, zero):
+    # A swapped connector or a sensor mounted upside down: the sign flips, gravity too.
+    return np.where(active, -x, x)
 
 
 def _stuck(x, t, active, m, rng, zero):
@@ -106,6 +115,7 @@ FAULTS: dict[str, FaultKind] = {
         FaultKind("stuck", "-", None, "output frozen at the last value before the start", _stuck),
         FaultKind("spikes", "m/s^2", 20.0, "one-sample spikes of this size, 2 per second", _spikes),
         FaultKind("dropout", "-", 0.3, "intermittent 50-200 ms losses over this fraction of the time", _dropout),
+        FaultKind("inversion", "-", None, "sign flipped (a swapped connector, a sensor upside down)", _inversion),
     )
 }
 """Fault registry: kind -> :class:`FaultKind`. A new fault is one new entry."""
@@ -113,17 +123,20 @@ FAULTS: dict[str, FaultKind] = {
 
 @dataclass(frozen=True)
 class Fault:
-    """One fault on one sensor: kind, magnitude, start and optional end [s]."""
+    """One fault on one sensor: kind, magnitude, start and optional end [s]; with
+    ``density`` a noise magnitude is a density [m/s^2/sqrt(Hz)], not a standard
+    deviation at the log's rate."""
 
     sensor: str
     kind: str
     magnitude: float | None
     start_s: float
     end_s: float | None = None
+    density: bool = False
 
     @property
     def spec(self) -> str:
-        mag = "" if self.magnitude is None else f":{self.magnitude:g}"
+        mag = "" if self.magnitude is None else f":{self.magnitude:g}{DENSITY_SUFFIX if self.density else ''}"
         end = "" if self.end_s is None else f"-{self.end_s:g}"
         return f"{self.sensor}:{self.kind}{mag}@{self.start_s:g}{end}"
 
@@ -135,6 +148,7 @@ class Fault:
         return active
 
     def to_dict(self) -> dict[str, object]:
+        # "density" appears only when set, so that labels files stay as they were.
         return {
             "sensor": self.sensor,
             "kind": self.kind,
@@ -142,7 +156,7 @@ class Fault:
             "start_s": self.start_s,
             "end_s": self.end_s,
             "spec": self.spec,
-        }
+        } | ({"density": True} if self.density else {})
 
 
 def parse_fault(spec: str) -> Fault:
@@ -161,11 +175,17 @@ def parse_fault(spec: str) -> Fault:
         raise SuspscanError(f"fault {spec!r}: unknown fault kind {kind!r}; kinds: {', '.join(FAULTS)}")
     fk = FAULTS[kind]
     magnitude: float | None = fk.default
+    density = False
     if len(parts) == 3:
         if fk.default is None:
             raise SuspscanError(f"fault {spec!r}: a {kind} fault takes no magnitude")
+        text = parts[2]
+        if text.lower().endswith(DENSITY_SUFFIX.lower()):
+            if kind != "noise":
+                raise SuspscanError(f"fault {spec!r}: only a noise level can be a density ({DENSITY_SUFFIX})")
+            text, density = text[: -len(DENSITY_SUFFIX)], True
         try:
-            magnitude = float(parts[2])
+            magnitude = float(text)
         except ValueError:
             raise SuspscanError(f"fault {spec!r}: magnitude must be a number [{fk.unit}]") from None
     start_text, dash, end_text = when.partition("-")
@@ -176,7 +196,7 @@ def parse_fault(spec: str) -> Fault:
         raise SuspscanError(f"fault {spec!r}: START and END must be seconds, e.g. @7-15") from None
     if start < 0 or (end is not None and end <= start):
         raise SuspscanError(f"fault {spec!r}: need 0 <= START < END")
-    return Fault(sensor=sensor, kind=kind, magnitude=magnitude, start_s=start, end_s=end)
+    return Fault(sensor=sensor, kind=kind, magnitude=magnitude, start_s=start, end_s=end, density=density)
 
 
 def check_fault_times(faults: list[Fault], duration_s: float) -> None:
@@ -209,7 +229,11 @@ def fault_signal(
     truth = np.zeros(len(out), dtype=bool)
     for fault in faults:
         active = fault.mask(t)
-        out = FAULTS[fault.kind].apply(out, t, active, fault.magnitude or 0.0, rng, zero)
+        magnitude = fault.magnitude or 0.0
+        if fault.density and len(t) > 1:
+            # White noise of density D has the standard deviation D sqrt(fs / 2) at rate fs.
+            magnitude *= float(np.sqrt(0.5 / np.median(np.diff(t))))
+        out = FAULTS[fault.kind].apply(out, t, active, magnitude, rng, zero)
 
         truth |= active
     if full_scale is not None:

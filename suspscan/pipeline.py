@@ -20,6 +20,7 @@ import numpy as np
 from suspscan.baselines import LimitCheck, limit_check, residual_threshold
 from suspscan.conditioning import Signals, condition, gravity_reading
 from suspscan.datatypes import Recording, SensorLog
+from suspscan.detectors import hold_flags, min_noise_rate_hz, noise_density, spike_flags
 from suspscan.errors import SuspscanError
 from suspscan.evaluator import Evaluator, IntervalRule, design_warnings, intervals_from_indicator, load_model
 from suspscan.faults import (
@@ -45,6 +46,7 @@ from suspscan.verdict import (
     SensorVerdict,
     VerdictInput,
     decided_intervals,
+    fault_kind,
     judge,
     union,
     verdict_intervals,
@@ -217,6 +219,7 @@ class Diagnosis:
     metrics: dict[str, Any] | None = None  # every detector scored against the labels, if any
     warnings: list[str] = field(default_factory=list)
     model_warnings: list[str] = field(default_factory=list)  # why the SVM extrapolates, if it does
+    verdict_input: VerdictInput | None = None  # what the verdict detectors looked at
 
     @property
     def duration_s(self) -> float:
@@ -373,10 +376,30 @@ def diagnose(
     clock.lap("evaluator")
     checks = limit_check(signals, (vehicle.sprung_range, vehicle.unsprung_range))
     threshold = residual_threshold(low)
-    intervals = verdict_intervals(VerdictInput(features.time_s, indicators, signals.time_s, checks, rule))
+    noise = noise_density(signals, vehicle.natural_frequencies_hz()[1])
+    verdict_input = VerdictInput(
+        window_time_s=features.time_s,
+        indicators=indicators,
+        sample_time_s=signals.time_s,
+        limit_checks=checks,
+        rule=rule,
+        noise=noise,
+        noise_limits=(vehicle.sprung_noise_limit, vehicle.unsprung_noise_limit),
+        spikes=spike_flags(signals),
+        holds=hold_flags(signals),
+        accel=signals.accel,
+        judged=judged,
+        settle_s=feature_pipeline.warmup_s,
+        gravity_removed=(SENSORS[0] in signals.gravity_removed, SENSORS[1] in signals.gravity_removed),
+    )
+    intervals = verdict_intervals(verdict_input)
     decided = {s: [] if undecided else decided_intervals(features, k) for k, s in enumerate(SENSORS)}
     duration = float(signals.time_s[-1]) if len(signals.time_s) else 0.0
     verdicts = judge(intervals, decided, duration, undecided)
+    for sensor, v in verdicts.items():
+        if v.status == "fault":
+            kind, size, unit = fault_kind(verdict_input, intervals, sensor)
+            verdicts[sensor] = replace(v, kind=kind, size=size, size_unit=unit)
     intervals |= {
         "verdict": {s: union([intervals[name][s] for name in VERDICT_DETECTORS]) for s in SENSORS},
         "limit_check": {
@@ -389,6 +412,11 @@ def diagnose(
     }
     clock.lap("baselines")
     warnings = list(rec.warnings) + notes + checks_warnings + list(signals.warnings)
+    if not noise.judged:
+        warnings.append(
+            f"the noise test did not run: at {signals.sample_rate:g} Hz the band above the wheel hop is too "
+            f"narrow; it needs {min_noise_rate_hz(vehicle.natural_frequencies_hz()[1]):.0f} Hz or more on this vehicle"
+        )
     for sensor, v in verdicts.items():
         if v.status == "undecided":
             warnings.append(f"{sensor} sensor undecided: {v.undecided_reason}")
@@ -417,6 +445,7 @@ def diagnose(
         metrics=metrics,
         warnings=warnings,
         model_warnings=model_warnings,
+        verdict_input=verdict_input,
     )
 
 

@@ -63,6 +63,7 @@ class Scenario:
     rate_hz: float = RATE
     start_s: float = 0.0  # the log starts this far into the simulated run [s]
     case: str = ""  # the held-out case the run belongs to
+    gravity: bool = False  # the sensors report +g at rest
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -79,7 +80,7 @@ class Scenario:
             "rate_hz": self.rate_hz,
             "start_s": self.start_s,
             "case": self.case,
-        }
+        } | ({"gravity": True} if self.gravity else {})
 
 
 def drive_events(i: int, road: str) -> str:
@@ -209,8 +210,8 @@ PAPER_SCENARIOS = [
         False,
         {"compression": "bz2"},
     ),
-    ("fig16_sweep_sprung_noise.csv", "csv", "sweep", 20, 500, "skyhook", ["sprung:noise:40@12"], False, {}),
-    ("fig17_sine_unsprung_noise.mcap", "mcap", "sine", 20, 500, "skyhook", ["unsprung:noise:40@12"], True, {}),
+    ("fig16_sweep_sprung_noise.csv", "csv", "sweep", 20, 500, "skyhook", ["sprung:noise:0.5@12"], False, {}),
+    ("fig17_sine_unsprung_noise.mcap", "mcap", "sine", 20, 500, "skyhook", ["unsprung:noise:2@12"], True, {}),
     ("healthy_sine", "ros2-sqlite3", "sine", 20, 100, "skyhook", [], False, {}),
     ("healthy_sweep_json.mcap", "mcap-json", "sweep", 20, 500, "skyhook", [], True, {}),
     ("healthy_rect", "ros2-mcap", "rect", 20, 100, "skyhook", [], False, {}),
@@ -325,7 +326,7 @@ def run_scenario(s: Scenario, vehicles: dict[str, Vehicle]) -> tuple[np.ndarray,
     v = vehicles[s.vehicle]
     sensors = tuple(
         replace(m, noise_std=m.noise_std * s.noise, bias=bias, tilt_deg=tilt)
-        for m, bias, tilt in zip(default_sensors(v), s.offsets, s.tilt_deg, strict=True)
+        for m, bias, tilt in zip(default_sensors(v, s.gravity), s.offsets, s.tilt_deg, strict=True)
     )
     sim = simulate(
         v,

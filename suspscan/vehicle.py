@@ -68,6 +68,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "unsprung_range": Key("number", True, "m/s^2", "full-scale range of the wheel accelerometer"),
         "sprung_gravity": Key("string", False, "-", 'body channel at rest: "+g", "-g", "none" or "auto" (default)'),
         "unsprung_gravity": Key("string", False, "-", 'wheel channel at rest: "+g", "-g", "none" or "auto" (default)'),
+        "sprung_noise_limit": Key("number", False, "m/s^2/sqrt(Hz)", "body noise density flagged; default 0.01"),
+        "unsprung_noise_limit": Key("number", False, "m/s^2/sqrt(Hz)", "wheel noise density flagged; default 0.06"),
     },
     "observer": {
         "eigenvalues": Key("pair", False, "1/s", "Lambda = diag(l1, l2), both < 0; default [-1, -0.35]"),
@@ -131,6 +133,11 @@ class Vehicle:
         What each channel reads at rest (:data:`GRAVITY_READINGS`): ``+g`` (axis up,
         gravity included), ``-g`` (axis down, gravity included), ``none``
         (gravity-free), or ``auto`` to decide from the log's first seconds.
+    sprung_noise_limit, unsprung_noise_limit : float
+        White-noise density above which the noise test flags a channel
+        (:mod:`suspscan.detectors`). The defaults sit 8x and 5x above the simulated
+        sensors' floors (0.02 and 0.2 m/s^2 at 500 Hz) and 3x and 2x below the noise the
+        test is meant to find (0.032 on the body, 0.13 on the wheel). [m/s^2/sqrt(Hz)]
     eigenvalues : tuple[float, float]
         Observer eigenvalues Lambda. [1/s]
     post_gain : tuple[float, float]
@@ -150,6 +157,8 @@ class Vehicle:
     unsprung_range: float
     sprung_gravity: str = "auto"
     unsprung_gravity: str = "auto"
+    sprung_noise_limit: float = 0.01
+    unsprung_noise_limit: float = 0.06
     eigenvalues: tuple[float, float] = (-1.0, -0.35)
     post_gain: tuple[float, float] = (1.0, 1.0)
     band_hz: tuple[float, float] = (0.2, 20.0)
@@ -300,6 +309,8 @@ def parse_vehicle(text: str, origin: str = "<config>") -> Vehicle:
         unsprung_range=get("sensors", "unsprung_range"),
         sprung_gravity=get("sensors", "sprung_gravity", "auto"),
         unsprung_gravity=get("sensors", "unsprung_gravity", "auto"),
+        sprung_noise_limit=get("sensors", "sprung_noise_limit", 0.01),
+        unsprung_noise_limit=get("sensors", "unsprung_noise_limit", 0.06),
         eigenvalues=get("observer", "eigenvalues", (-1.0, -0.35)),
         post_gain=get("observer", "post_gain", (1.0, 1.0)),
         band_hz=get("observer", "band_hz", (0.2, 20.0)),
@@ -405,6 +416,8 @@ def _check_values(v: Vehicle, origin: str) -> None:
         ("quarter_car.tire_stiffness", v.tire_stiffness),
         ("sensors.sprung_range", v.sprung_range),
         ("sensors.unsprung_range", v.unsprung_range),
+        ("sensors.sprung_noise_limit", v.sprung_noise_limit),
+        ("sensors.unsprung_noise_limit", v.unsprung_noise_limit),
     ):
         if value <= 0:
             fail(where, f"must be positive, found {value:g}")

@@ -2,8 +2,9 @@
 the time that was actually judged.
 
 - The verdict detectors form one registry, :data:`VERDICT_DETECTORS`: the FIO with the
-  SVM, and the signal-integrity checks of limit checking (flat line, full scale, rate of
-  change). A new detector is one new entry. The fixed residual threshold and limit
+  SVM, the signal-integrity checks of limit checking (flat line, full scale, rate of
+  change), and the noise, spike and dropout tests of :mod:`suspscan.detectors`. A new
+  detector is one new entry. The fixed residual threshold and limit
   checking as one combined baseline stay comparisons; they are not in the verdict.
 - Coverage is the time in which the FIO + SVM decided: the runs of windows after each
   residual's warm-up, on valid data, at a sample rate the detectors were validated at.
@@ -20,8 +21,10 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from suspscan.baselines import LimitCheck
+from suspscan.detectors import NoiseEstimate
 from suspscan.evaluator import IntervalRule, intervals_from_indicator
 from suspscan.features import WindowFeatures
+from suspscan.vehicle import STANDARD_GRAVITY
 
 SENSORS = ("sprung", "unsprung")
 MIN_COVERAGE = 0.5
@@ -34,45 +37,86 @@ Intervals = list[tuple[float, float]]
 
 @dataclass(frozen=True)
 class VerdictInput:
-    """What the verdict detectors look at: the SVM's window indicators and the limit
-    checks' per-sample flags, with their time bases [s]."""
+    """What the verdict detectors look at: the SVM's window indicators, the limit
+    checks' and the spike and hold tests' per-sample flags, the noise test's readings
+    and its limits [m/s^2/sqrt(Hz)], with their time bases [s]; and, for the kind and
+    size of a fault, the conditioned accelerations and the judged residuals [m/s^2]."""
 
     window_time_s: np.ndarray
     indicators: np.ndarray  # (n_windows, 2) F_s, F_u
     sample_time_s: np.ndarray
     limit_checks: tuple[LimitCheck, LimitCheck]
     rule: IntervalRule
+    noise: NoiseEstimate
+    noise_limits: tuple[float, float]
+    spikes: np.ndarray  # (N, 2)
+    holds: np.ndarray  # (N, 2)
+    accel: np.ndarray  # (N, 2) conditioned a_s, a_u
+    judged: np.ndarray  # (N, 2) in m/s^2 of equivalent bias
+    settle_s: tuple[float, float]  # how long each judged residual takes to settle on a step, 3/|lambda_k| [s]
+    gravity_removed: tuple[bool, bool]
+
+
+RECURRING_HOLD_S = 2.0
+"""Spikes and dropouts come at random times (2 a second in the fault library): events up
+to this far apart make one interval, which counts once it lasts the rule's minimum. [s]"""
+
+Flags = tuple[np.ndarray, np.ndarray]  # (times [s], booleans)
 
 
 @dataclass(frozen=True)
 class VerdictDetector:
     """One detector of the headline verdict: a name for the JSON, a label for people,
-    and the function from a :class:`VerdictInput` to each sensor's flagged intervals."""
+    and the function from a :class:`VerdictInput` to a sensor's flags with their times.
+
+    ``recurring`` detectors flag single samples (limit checks, spikes, holds): the
+    interval rule merges those first (:class:`IntervalRule`), over at least ``hold_s``.
+    """
 
     name: str
     label: str
-    detect: Callable[[VerdictInput, int], Intervals]
+    flags: Callable[[VerdictInput, int], Flags]
+    recurring: bool = False
+    hold_s: float = 0.0
+
+    def rule(self, v: VerdictInput) -> IntervalRule:
+        if not self.recurring:
+            return v.rule
+        return replace(v.rule, recurring=True, hold_s=max(v.rule.hold_s, self.hold_s))
+
+    def detect(self, v: VerdictInput, k: int) -> Intervals:
+        """Sensor k's flagged intervals [(start, end)] [s]."""
+        return intervals_from_indicator(*self.flags(v, k), self.rule(v))
+
+    def confirmed_s(self, v: VerdictInput, k: int, start_s: float) -> float:
+        """When the interval starting at ``start_s`` became one: its first flag at least
+        the rule's minimum duration after its start. A decision is known only then, so
+        detection delays count to here. [s]"""
+        t, flags = self.flags(v, k)
+        later = t[flags & (t >= start_s + self.rule(v).min_duration_s - 1e-9)]
+        return float(later[0]) if later.size else start_s
 
 
-def _svm(v: VerdictInput, k: int) -> Intervals:
-    return intervals_from_indicator(v.window_time_s, v.indicators[:, k], v.rule)
+def _check(attribute: str) -> Callable[[VerdictInput, int], Flags]:
+    return lambda v, k: (v.sample_time_s, getattr(v.limit_checks[k], attribute))
 
 
-def _check(attribute: str) -> Callable[[VerdictInput, int], Intervals]:
-    def detect(v: VerdictInput, k: int) -> Intervals:
-        flags = getattr(v.limit_checks[k], attribute)
-        return intervals_from_indicator(v.sample_time_s, flags, replace(v.rule, recurring=True))
-
-    return detect
+def _samples(attribute: str) -> Callable[[VerdictInput, int], Flags]:
+    return lambda v, k: (v.sample_time_s, getattr(v, attribute)[:, k])
 
 
 VERDICT_DETECTORS: dict[str, VerdictDetector] = {
     d.name: d
     for d in (
-        VerdictDetector("svm", "FIO + SVM", _svm),
-        VerdictDetector("flat_line", "flat line", _check("flatline")),
-        VerdictDetector("full_scale", "full scale", _check("range")),
-        VerdictDetector("rate_of_change", "rate of change", _check("rate")),
+        VerdictDetector("svm", "FIO + SVM", lambda v, k: (v.window_time_s, v.indicators[:, k] > 0)),
+        VerdictDetector("flat_line", "flat line", _check("flatline"), recurring=True),
+        VerdictDetector("full_scale", "full scale", _check("range"), recurring=True),
+        VerdictDetector("rate_of_change", "rate of change", _check("rate"), recurring=True),
+        VerdictDetector(
+            "noise", "noise test", lambda v, k: (v.noise.time_s, v.noise.density[:, k] > v.noise_limits[k])
+        ),
+        VerdictDetector("spikes", "spike test", _samples("spikes"), recurring=True, hold_s=RECURRING_HOLD_S),
+        VerdictDetector("dropout", "dropout test", _samples("holds"), recurring=True, hold_s=RECURRING_HOLD_S),
     )
 }
 """The verdict-detector registry: name -> :class:`VerdictDetector`."""
@@ -101,7 +145,9 @@ class SensorVerdict:
 
     ``decided`` are the intervals the FIO + SVM judged and ``decided_fraction`` their
     share of the log; ``detected_by`` names the verdict detectors that flagged the
-    sensor; ``onset_s``, ``kind`` and ``size`` stay None until an estimator gives them.
+    sensor. For a fault, ``kind`` is the most likely fault kind (:func:`fault_kind`) and
+    ``size`` its estimated size in ``size_unit``, where one is estimated; ``onset_s``
+    stays None until an estimator gives it.
     """
 
     status: str
@@ -113,6 +159,7 @@ class SensorVerdict:
     onset_s: float | None = None
     kind: str | None = None
     size: float | None = None
+    size_unit: str | None = None
 
     @property
     def decided_s(self) -> float:
@@ -158,11 +205,100 @@ def judge(
     return out
 
 
+LOSS_TOLERANCE = 0.5
+"""A flat line within this of -g is a lost signal, else a stuck one. [m/s^2]"""
+INVERSION_TOLERANCE = 0.25
+"""A bias within this fraction of -2 g on a channel that carried gravity is an
+inversion (the sign flip turned +g into -g). [-]"""
+DRIFT_MIN_RATE = 0.01
+"""A bias whose level grows by at least this over its first interval is a drift. [m/s^2/s]"""
+DRIFT_FIT_S = 10.0
+"""The drift rate is fitted from the first detection over the residual's settling time
+and this long after it. [s]"""
+
+
+def fault_kind(
+    v: VerdictInput, intervals: dict[str, dict[str, Intervals]], sensor: str
+) -> tuple[str, float | None, str | None]:
+    """The most likely kind of a flagged sensor's fault, with its size and unit.
+
+    The detectors that name a kind by themselves come first (dropout, flat line, spikes,
+    noise); a fault only the FIO + SVM saw is a bias, a drift when its level grows, or an
+    inversion when it is -2 g on a channel that carried gravity; a fault only the range
+    or rate checks saw is a saturation or jumps. A gain is not told from a bias or from
+    the damping: see the README.
+    """
+    k = SENSORS.index(sensor)
+    t = v.sample_time_s
+
+    def first(name: str) -> tuple[float, float] | None:
+        spans = intervals[name][sensor]
+        return spans[0] if spans else None
+
+    def inside(span: tuple[float, float]) -> np.ndarray:
+        return (t >= span[0]) & (t <= span[1])
+
+    if span := first("dropout"):
+        return "dropout", None, None
+    if span := first("flat_line"):
+        level = float(np.nanmedian(v.accel[inside(span), k]))
+        return ("loss", None, None) if abs(level + STANDARD_GRAVITY) < LOSS_TOLERANCE else ("stuck", level, "m/s^2")
+    if span := first("spikes"):
+        x = v.accel[:, k]
+        hit = v.spikes[:, k] & inside(span)
+        i = np.flatnonzero(hit)
+        i = i[(i > 0) & (i < len(x) - 1)]
+        size = float(np.median(np.abs(x[i] - 0.5 * (x[i - 1] + x[i + 1])))) if i.size else None
+        return "spikes", size, "m/s^2"
+    if span := first("noise"):
+        rows = (v.noise.time_s >= span[0]) & (v.noise.time_s <= span[1])
+        return "noise", float(np.median(v.noise.density[rows, k])), "m/s^2/sqrt(Hz)"
+    if span := first("svm"):
+        level = v.judged[:, k]
+        near = inside(span) & np.isfinite(level)
+        bias = float(np.median(level[near])) if near.any() else float("nan")
+        reading = float(np.nanmedian(v.accel[inside(span), k]))
+        if v.gravity_removed[k] and abs(reading + 2 * STANDARD_GRAVITY) < INVERSION_TOLERANCE * 2 * STANDARD_GRAVITY:
+            return "inversion", None, None
+        fit = _level_fit(t, level, span[0], v.settle_s[k])
+        if fit is None:
+            # Too short to settle: the level at the end of the first interval, a lower bound.
+            last = near & (t >= span[1] - 1.0)
+            return "bias", float(np.median(level[last])) if last.any() else bias, "m/s^2"
+        settled, rate = fit
+        if abs(rate) >= DRIFT_MIN_RATE and np.sign(rate) == np.sign(settled):
+            return "drift", rate, "m/s^2/s"
+        return "bias", settled, "m/s^2"
+    if first("full_scale"):
+        return "saturation", None, None
+    return "jumps", None, None
+
+
+def _level_fit(t: np.ndarray, level: np.ndarray, start_s: float, settle_s: float) -> tuple[float, float] | None:
+    """The settled level a [m/s^2] and growth rate b [m/s^2/s] of a judged residual from
+    ``start_s``, fitted as a + b t + c exp(lambda (t - start)), so that a step still
+    settling (at the residual's eigenvalue lambda = -3 / settle_s, (9)) is neither read
+    as a drift nor sized by its rise; None when less than the settling time and 2 s of
+    data follow."""
+    fit = (t >= start_s) & (t <= start_s + settle_s + DRIFT_FIT_S) & np.isfinite(level)
+    if fit.sum() < 10 or t[fit][-1] - t[fit][0] < settle_s + 2.0:
+        return None  # the settled level would be an extrapolation
+    dt = t[fit] - start_s
+    design = np.column_stack([np.ones_like(dt), dt, np.exp(-3.0 * dt / settle_s)])
+    a, b, _ = np.linalg.lstsq(design, level[fit], rcond=None)[0]
+    return float(a), float(b)
+
+
 def verdict_text(v: SensorVerdict, duration_s: float) -> str:
     """A sensor's verdict in a few words, the same in the terminal, the HTML and the PDF."""
     labels = ", ".join(VERDICT_DETECTORS[name].label for name in v.detected_by)
     if v.status == "fault":
-        return f"FAULT since {v.first_detection_s:.2f} s (by {labels})"
+        what = ""
+        if v.kind:
+            signed = "+" if v.kind in ("bias", "drift", "stuck") else ""
+            size = f"{v.size:{signed}.3g} {v.size_unit}" if v.size is not None and v.size_unit else ""
+            what = f": {v.kind}" + (f" {'at' if v.kind == 'stuck' else 'of about'} {size}" if size else "")
+        return f"FAULT{what} since {v.first_detection_s:.2f} s (by {labels})"
     if v.status == "undecided":
         return f"UNDECIDED: {v.undecided_reason}"
     start, end = v.decided[0][0], v.decided[-1][1]

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 import subprocess
 from pathlib import Path
@@ -193,7 +194,7 @@ def test_html_renders_in_headless_chromium_without_external_requests(report, tmp
     assert all(u.startswith(("file:", "data:")) for u in requests), requests
     pixels = matplotlib.image.imread(shot)
     assert pixels.std() > 0.05  # not a blank page
-    assert "FAULT since 5.40 s" in text or "FAULT since" in text
+    assert re.search(r"FAULT: bias of about \+0\.[45]\d* m/s\^2 since", text)
 
 
 def test_pdf_has_three_searchable_pages_with_the_verdicts(report):
@@ -203,7 +204,8 @@ def test_pdf_has_three_searchable_pages_with_the_verdicts(report):
     text = subprocess.run(
         ["pdftotext", str(report / "report.pdf"), "-"], capture_output=True, text=True, check=True
     ).stdout
-    assert "sprung-mass sensor: FAULT since" in text and "unsprung-mass sensor: FAULT since" in text
+    for sensor in ("sprung", "unsprung"):
+        assert re.search(sensor + r"-mass sensor: FAULT: bias of about \+0\.[45]\d* m/s\^2 since", text)
 
 
 def test_letter_paper(tmp_path):

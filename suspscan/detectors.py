@@ -1,0 +1,165 @@
+"""Signal detectors beside the FIO + SVM, each isolated by construction: it looks at one
+raw channel only, so a fault on one sensor cannot raise it on the other.
+
+- **Noise.** Above the suspension's dynamics the two channels are independent: noise on
+  the body sensor is on the body sensor. In the band from ``NOISE_BAND_FACTOR`` times the
+  wheel-hop frequency to 0.45 times the sample rate (at most ``NOISE_TOP_HZ``), what the
+  road drives falls with frequency (a road of waviness 2 gives a wheel acceleration
+  density falling as 1/f above the wheel hop, and the body sees that through the
+  suspension, falling faster), while white sensor noise is flat. Each short frame's
+  power in the band's upper half, less what the lower half's power predicts for a 1/f
+  fall, reads the white part: a noise density [m/s^2/sqrt(Hz)] that does not depend on
+  the sample rate. The median over the frames of a window keeps impacts (a bump, a
+  pothole: a few frames) out of it. A window is flagged when that density exceeds the
+  sensor's limit (``[sensors] sprung_noise_limit`` / ``unsprung_noise_limit``).
+- **Spikes.** A sample far off the straight line through its neighbours, by more than
+  ``SPIKE_SIGMAS`` robust standard deviations of that prediction error over its second
+  and by at least ``SPIKE_MIN``, with its neighbours on one level.
+- **Dropouts.** The channel held at exactly one value for ``HOLD_MIN_S`` (at least
+  ``HOLD_MIN_SAMPLES`` samples) but shorter than the flat-line check's window. A moving
+  accelerometer never repeats a value that long.
+
+Spikes and holds are per sample and count as recurring: the interval rule merges them
+first, so that a single one never makes an interval.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.signal
+
+from suspscan.baselines import FLATLINE_S
+from suspscan.conditioning import Signals
+
+NOISE_BAND_FACTOR = 3.0
+"""The noise band starts at this multiple of the wheel-hop frequency. [-]"""
+NOISE_TOP_HZ = 250.0
+"""The noise band ends at ``NYQUIST_SHARE`` times the sample rate, at most here. [Hz]"""
+NYQUIST_SHARE = 0.45  # below the Nyquist frequency, clear of the anti-alias filter's edge
+NOISE_FRAME_S = 0.064
+"""Length of one spectral frame of the noise test (at least 32 samples). [s]"""
+NOISE_WINDOW_S = 1.0
+"""The noise test decides once per ``NOISE_HOP_S`` on the frames of the last second. [s]"""
+NOISE_HOP_S = 0.5
+MIN_NOISE_BAND_RATIO = 2.5
+"""The band must span this ratio of frequencies for the two halves to tell a 1/f fall
+from a flat floor: about 190 Hz of sample rate on Table I. [-]"""
+SPIKE_SIGMAS = 8.0
+SPIKE_MIN = 3.0  # [m/s^2]
+SPIKE_SYMMETRY = 0.5  # the neighbours differ by at most this share of the spike [-]
+HOLD_MIN_S = 0.02  # [s]
+HOLD_MIN_SAMPLES = 5
+
+
+@dataclass(frozen=True)
+class NoiseEstimate:
+    """The noise test's readings.
+
+    Attributes
+    ----------
+    time_s : array (n,)
+        Decision time of each window: its last frame's end. [s]
+    density : array (n, 2)
+        White-noise density read on each channel; NaN where not judged. [m/s^2/sqrt(Hz)]
+    band_hz : (float, float)
+        The band the test looks at; (nan, nan) when the sample rate is too low. [Hz]
+    """
+
+    time_s: np.ndarray
+    density: np.ndarray
+    band_hz: tuple[float, float]
+
+    @property
+    def judged(self) -> bool:
+        return bool(np.isfinite(self.band_hz[0]))
+
+
+def noise_band(sample_rate: float, wheel_hop_hz: float) -> tuple[float, float] | None:
+    """The noise test's band [Hz], or None when the sample rate leaves too little room."""
+    low, high = NOISE_BAND_FACTOR * wheel_hop_hz, min(NYQUIST_SHARE * sample_rate, NOISE_TOP_HZ)
+    return (low, high) if high >= MIN_NOISE_BAND_RATIO * low else None
+
+
+def min_noise_rate_hz(wheel_hop_hz: float) -> float:
+    """The lowest sample rate at which the noise test runs. [Hz]"""
+    return MIN_NOISE_BAND_RATIO * NOISE_BAND_FACTOR * wheel_hop_hz / NYQUIST_SHARE
+
+
+def noise_density(signals: Signals, wheel_hop_hz: float) -> NoiseEstimate:
+    """The white-noise density of each channel, window by window (see the module)."""
+    fs = signals.sample_rate
+    band = noise_band(fs, wheel_hop_hz)
+    if band is None:
+        return NoiseEstimate(np.empty(0), np.empty((0, 2)), (math.nan, math.nan))
+    frame = max(32, 2 ** round(math.log2(NOISE_FRAME_S * fs)))
+    split = math.sqrt(band[0] * band[1])
+    times, rows = [], []
+    for start, stop in signals.segments:
+        if stop - start < fs * NOISE_WINDOW_S:
+            continue
+        f, tau, p = scipy.signal.spectrogram(
+            signals.accel[start:stop].T, fs, window="hann", nperseg=frame, noverlap=frame // 2, detrend="linear"
+        )
+        lower, upper = (f >= band[0]) & (f < split), (f >= split) & (f <= band[1])
+        # A 1/f density fall from the lower half's mean frequency to the upper half's.
+        fall = (f[lower].mean() / f[upper].mean()) ** 2
+        p_low, p_up = p[:, lower].mean(axis=1), p[:, upper].mean(axis=1)  # (2, frames)
+        frame_end = tau + frame / (2 * fs)
+        t0 = float(signals.time_s[start])
+        for end in np.arange(NOISE_WINDOW_S, (stop - start) / fs + 1e-9, NOISE_HOP_S):
+            inside = (frame_end > end - NOISE_WINDOW_S) & (frame_end <= end + 1e-9)
+            if not inside.any():
+                continue
+            white = (np.median(p_up[:, inside], axis=1) - fall * np.median(p_low[:, inside], axis=1)) / (1 - fall)
+            times.append(t0 + end - 1.0 / fs)
+            rows.append(np.sqrt(np.clip(white, 0.0, None)))
+    density = np.array(rows).reshape(-1, 2)
+    return NoiseEstimate(np.array(times), density, band)
+
+
+def spike_flags(signals: Signals) -> np.ndarray:
+    """True at samples off the line through their neighbours (see the module), (N, 2)."""
+    out = np.zeros(signals.accel.shape, dtype=bool)
+    n_block = max(8, int(round(signals.sample_rate)))
+    for start, stop in signals.segments:
+        x = signals.accel[start:stop]
+        if len(x) < 3:
+            continue
+        e = np.zeros_like(x)
+        e[1:-1] = x[1:-1] - 0.5 * (x[:-2] + x[2:])
+        # Robust spread of the prediction error per second of data, by the median
+        # absolute deviation. A one-sample spike leaves its neighbours on one level
+        # (|x[n+1] - x[n-1]| small beside e[n]); a step in acceleration, as at a rig
+        # profile's corner, does not.
+        blocks = np.arange(len(x)) // n_block
+        sigma = np.empty_like(e)
+        for b in np.unique(blocks):
+            rows = blocks == b
+            sigma[rows] = 1.4826 * np.median(np.abs(e[rows]), axis=0)
+        across = np.full_like(e, np.inf)
+        across[1:-1] = np.abs(x[2:] - x[:-2])
+        big = np.abs(e) > np.maximum(SPIKE_SIGMAS * sigma, SPIKE_MIN)
+        out[start:stop] = big & (across < SPIKE_SYMMETRY * np.abs(e))
+    return out
+
+
+def hold_flags(signals: Signals) -> np.ndarray:
+    """True on runs of exactly repeated values from ``HOLD_MIN_S`` up to the flat-line
+    window (see the module), (N, 2)."""
+    fs = signals.sample_rate
+    shortest = max(HOLD_MIN_SAMPLES, int(math.ceil(HOLD_MIN_S * fs)))
+    longest = int(round(FLATLINE_S * fs))
+    out = np.zeros(signals.accel.shape, dtype=bool)
+    for start, stop in signals.segments:
+        for k in range(2):
+            x = signals.accel[start:stop, k]
+            same = np.concatenate([[False], x[1:] == x[:-1], [False]])
+            edges = np.diff(same.astype(np.int8))
+            # A run of m equal differences is m + 1 equal samples from one before the first.
+            for a, b in zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1), strict=True):
+                if shortest <= b - a + 1 < longest:
+                    out[start + a - 1 : start + b, k] = True
+    return out
