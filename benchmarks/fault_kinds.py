@@ -15,7 +15,8 @@ before the onset); the *delay* runs from the
 onset to when the first such interval was confirmed (its first flag the interval
 rule's minimum duration after its start, :meth:`VerdictDetector.confirmed_s`); *named*
 when the verdict's kind is the fault's; *isolated* when no verdict detector flagged the
-healthy sensor at all. For a drift the delay counts from when its offset reaches 0.25
+healthy sensor at all; the *onset error* is the estimated onset's distance from the true
+one. For a drift the delay counts from when its offset reaches 0.25
 m/s^2 (5 s at 0.05 m/s^2/s).
 
 Writes ``benchmarks/results/fault_kinds.json`` and ``fault_kinds.md``.
@@ -157,6 +158,7 @@ def one(args: tuple[Case, Scenario, str]) -> dict[str, Any]:
         "detected": detected,
         "delay_s": (min(confirmed) - ONSET_S - case.delay_from_s) if detected else None,
         "kind": v.kind,
+        "onset_error_s": (v.onset_s - ONSET_S) if detected and v.onset_s is not None else None,
         "size": v.size,
         "size_unit": v.size_unit,
         "detected_by": list(v.detected_by),
@@ -174,9 +176,12 @@ def summarise(case: Case, runs: list[dict[str, Any]]) -> dict[str, Any]:
     for rate in RATES:
         mine = [r for r in runs if r["scenario"]["rate_hz"] == rate]
         by_rate[f"{rate:g}"] = sum(1 for r in mine if r["detected"] and r["delay_s"] <= case.within_s)
+    errors = [abs(r["onset_error_s"]) for r in runs if r["onset_error_s"] is not None]
     return {
         "case": case.name,
         "runs": n,
+        "onset_error_median_s": float(np.median(errors)) if errors else None,
+        "onset_error_p95_s": float(np.percentile(errors, 95)) if errors else None,
         "detected": len(delays),
         "in_time": in_time,
         "within_s": case.within_s,
@@ -192,15 +197,20 @@ def summarise(case: Case, runs: list[dict[str, Any]]) -> dict[str, Any]:
 def table(rows: list[dict[str, Any]]) -> str:
     lines = [
         "| case | runs | detected | in time (target) | 100 / 500 / 1000 Hz in time | named right | isolated "
-        "| delay median / max [s] | kinds named |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| delay median / max [s] | onset error median / p95 [s] | kinds named |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         per = " / ".join(str(r["in_time_by_rate"][f"{x:g}"]) for x in RATES)
         med = "-" if r["delay_median_s"] is None else f"{r['delay_median_s']:.2f} / {r['delay_max_s']:.2f}"
+        err = (
+            "-"
+            if r["onset_error_median_s"] is None
+            else f"{r['onset_error_median_s']:.2f} / {r['onset_error_p95_s']:.2f}"
+        )
         lines.append(
             f"| {r['case']} | {r['runs']} | {r['detected']} | {r['in_time']} (<= {r['within_s']:g} s) | {per} | "
-            f"{r['named']} | {r['isolated']} | {med} | {', '.join(r['kinds_named'])} |"
+            f"{r['named']} | {r['isolated']} | {med} | {err} | {', '.join(r['kinds_named'])} |"
         )
     return "\n".join(lines)
 

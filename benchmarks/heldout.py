@@ -34,6 +34,7 @@ from suspscan.metrics import pool
 from suspscan.pipeline import DETECTORS, diagnose
 from suspscan.training import Scenario, heldout_scenarios, run_scenario
 from suspscan.vehicle import load_vehicle
+from suspscan.verdict import VERDICT_DETECTORS
 
 RESULTS = Path(__file__).parent / "results"
 SENSORS = ("sprung", "unsprung")
@@ -63,6 +64,8 @@ def one(args: tuple[int, Scenario, str, str | None]) -> dict[str, Any]:
         "duration_s": d.duration_s,
         "metrics": d.metrics,
         "status": {k: v.status for k, v in d.verdicts.items()},
+        # Intervals per verdict detector: on a healthy run, each is a false alarm.
+        "intervals": {k: {name: len(d.intervals[name][k]) for name in VERDICT_DETECTORS} for k in SENSORS},
         "first_decided_s": {k: (v.decided[0][0] if v.decided else None) for k, v in d.verdicts.items()},
     }
 
@@ -197,6 +200,18 @@ def markdown(doc: dict[str, Any]) -> str:
     ]
     for t in doc["targets"]:
         lines.append(f"| {t['target']} | {t['measured']} | {'yes' if t['met'] else 'no'} |")
+    drives = [r for r in doc["per_run"] if r["case"] == "healthy drive"]
+    hours = sum(r["duration_s"] for r in drives) / 3600
+    lines += [
+        "",
+        f"## Intervals per verdict detector on the {len(drives)} healthy drives ({hours:.1f} h): each a false alarm",
+        "",
+        "| detector | sprung | unsprung |",
+        "|---|---|---|",
+    ]
+    for name in VERDICT_DETECTORS:
+        counts = [sum(r["intervals"][k][name] for r in drives) for k in SENSORS]
+        lines.append(f"| {name} | {counts[0]} | {counts[1]} |")
     lines += [
         "",
         "## Per case",

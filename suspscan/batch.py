@@ -23,8 +23,9 @@ from suspscan.errors import SuspscanError
 
 SCHEMA = "suspscan.batch/2"
 COLUMNS = (
-    "log", "status", "error", "sprung_status", "sprung_first_s", "unsprung_status", "unsprung_first_s",
-    "svm_intervals", "limit_check_intervals", "residual_threshold_intervals", "svm_vs_limit_check", "report",
+    "log", "status", "error", "sprung_status", "sprung_first_s", "sprung_kind", "unsprung_status",
+    "unsprung_first_s", "unsprung_kind", "svm_intervals", "limit_check_intervals", "residual_threshold_intervals",
+    "svm_vs_limit_check", "report",
 )  # fmt: skip
 
 
@@ -233,8 +234,10 @@ def _flat(row: dict[str, Any]) -> dict[str, Any]:
         "error": row.get("error", ""),
         "sprung_status": sensors.get("sprung", {}).get("status"),
         "sprung_first_s": sensors.get("sprung", {}).get("first_detection_s"),
+        "sprung_kind": sensors.get("sprung", {}).get("kind"),
         "unsprung_status": sensors.get("unsprung", {}).get("status"),
         "unsprung_first_s": sensors.get("unsprung", {}).get("first_detection_s"),
+        "unsprung_kind": sensors.get("unsprung", {}).get("kind"),
         "svm_intervals": intervals.get("svm"),
         "limit_check_intervals": intervals.get("limit_check"),
         "residual_threshold_intervals": intervals.get("residual_threshold"),

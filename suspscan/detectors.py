@@ -71,6 +71,7 @@ class NoiseEstimate:
     time_s: np.ndarray
     density: np.ndarray
     band_hz: tuple[float, float]
+    window_s: float = NOISE_WINDOW_S
 
     @property
     def judged(self) -> bool:
@@ -134,11 +135,11 @@ def spike_flags(signals: Signals) -> np.ndarray:
         # absolute deviation. A one-sample spike leaves its neighbours on one level
         # (|x[n+1] - x[n-1]| small beside e[n]); a step in acceleration, as at a rig
         # profile's corner, does not.
-        blocks = np.arange(len(x)) // n_block
-        sigma = np.empty_like(e)
-        for b in np.unique(blocks):
-            rows = blocks == b
-            sigma[rows] = 1.4826 * np.median(np.abs(e[rows]), axis=0)
+        n_full = -(-len(e) // n_block) * n_block
+        padded = np.full((n_full, 2), np.nan)
+        padded[: len(e)] = np.abs(e)
+        mad = np.nanmedian(padded.reshape(-1, n_block, 2), axis=1)  # (blocks, 2)
+        sigma = 1.4826 * np.repeat(mad, n_block, axis=0)[: len(e)]
         across = np.full_like(e, np.inf)
         across[1:-1] = np.abs(x[2:] - x[:-2])
         big = np.abs(e) > np.maximum(SPIKE_SIGMAS * sigma, SPIKE_MIN)

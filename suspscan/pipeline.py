@@ -48,6 +48,7 @@ from suspscan.verdict import (
     decided_intervals,
     fault_kind,
     judge,
+    onset,
     union,
     verdict_intervals,
 )
@@ -390,6 +391,7 @@ def diagnose(
         accel=signals.accel,
         judged=judged,
         settle_s=feature_pipeline.warmup_s,
+        step_response=_step_response(fio, feature_pipeline, signals.sample_rate),
         gravity_removed=(SENSORS[0] in signals.gravity_removed, SENSORS[1] in signals.gravity_removed),
     )
     intervals = verdict_intervals(verdict_input)
@@ -399,7 +401,8 @@ def diagnose(
     for sensor, v in verdicts.items():
         if v.status == "fault":
             kind, size, unit = fault_kind(verdict_input, intervals, sensor)
-            verdicts[sensor] = replace(v, kind=kind, size=size, size_unit=unit)
+            start = onset(verdict_input, intervals, sensor, kind)
+            verdicts[sensor] = replace(v, kind=kind, size=size, size_unit=unit, onset_s=start)
     intervals |= {
         "verdict": {s: union([intervals[name][s] for name in VERDICT_DETECTORS]) for s in SENSORS},
         "limit_check": {
@@ -447,6 +450,19 @@ def diagnose(
         model_warnings=model_warnings,
         verdict_input=verdict_input,
     )
+
+
+def _step_response(fio: Any, feature_pipeline: FeaturePipeline, sample_rate: float) -> np.ndarray:
+    """Column k: the low-passed scaled residual k after a unit bias on sensor k at t = 0,
+    over the longer design warm-up, from rest (the template of :func:`verdict.onset`)."""
+    n = int(round(max(feature_pipeline.warmup_s) * sample_rate)) + 1
+    out = np.empty((n, 2))
+    for k in range(2):
+        y = np.zeros((n, 2))
+        y[1:, k] = 1.0
+        r = residuals(fio, y, sample_rate, "zero")
+        out[:, k] = feature_pipeline.lowpassed(feature_pipeline.scaled(r), sample_rate)[:, k]
+    return out
 
 
 LATCH_PASSES = 4

@@ -245,6 +245,7 @@ def summary(d: Any, check: Any, generated_at: str) -> dict[str, Any]:
             "first_detection_s": v.first_detection_s,
             "kind": v.kind,
             "size": v.size,
+            "size_unit": v.size_unit,
             "coverage": {
                 "decided": [[a, b] for a, b in v.decided],
                 "decided_s": v.decided_s,

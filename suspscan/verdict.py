@@ -54,6 +54,7 @@ class VerdictInput:
     accel: np.ndarray  # (N, 2) conditioned a_s, a_u
     judged: np.ndarray  # (N, 2) in m/s^2 of equivalent bias
     settle_s: tuple[float, float]  # how long each judged residual takes to settle on a step, 3/|lambda_k| [s]
+    step_response: np.ndarray  # (n, 2) judged residual k after a unit bias on sensor k at 0, at the sample rate [-]
     gravity_removed: tuple[bool, bool]
 
 
@@ -145,9 +146,9 @@ class SensorVerdict:
 
     ``decided`` are the intervals the FIO + SVM judged and ``decided_fraction`` their
     share of the log; ``detected_by`` names the verdict detectors that flagged the
-    sensor. For a fault, ``kind`` is the most likely fault kind (:func:`fault_kind`) and
-    ``size`` its estimated size in ``size_unit``, where one is estimated; ``onset_s``
-    stays None until an estimator gives it.
+    sensor. For a fault, ``kind`` is the most likely fault kind (:func:`fault_kind`),
+    ``size`` its estimated size in ``size_unit`` where one is estimated, and ``onset_s``
+    its estimated start (:func:`onset`).
     """
 
     status: str
@@ -274,6 +275,57 @@ def fault_kind(
     return "jumps", None, None
 
 
+ONSET_SEARCH_S = 5.0
+"""The onset of a bias is searched from this long plus the residual's settling time
+before its first detection. [s]"""
+ONSET_FIT_HZ = 50.0
+"""The judged residual is low-passed below 1 Hz: the change-point fit samples it at this
+rate. [Hz]"""
+
+
+def onset(v: VerdictInput, intervals: dict[str, dict[str, Intervals]], sensor: str, kind: str) -> float | None:
+    """The estimated start of a flagged sensor's fault [s].
+
+    A per-sample detector dates its first flag, and that is the onset (a flat line from
+    its first flat sample). The noise test decides on the last second's frames by their
+    median, so more than half of them are noisy: the onset is half a window before its
+    first flag. A bias, drift or inversion seen by the FIO + SVM shows in the judged
+    residual only through its dynamics (9): the onset is the change point t0 whose step
+    response a + b s_k(t - t0) fits the residual best up to the first detection (for a
+    drift, the same fit is of a ramp).
+    """
+    k = SENSORS.index(sensor)
+    first = {name: spans[sensor][0][0] for name, spans in intervals.items() if spans[sensor]}
+    for name in ("flat_line", "dropout", "spikes", "full_scale", "rate_of_change"):
+        if name in first and (name != "rate_of_change" or kind == "jumps"):
+            return first[name]
+    if "noise" in first and kind == "noise":
+        return max(0.0, first["noise"] - 0.5 * v.noise.window_s)
+    if "svm" not in first:
+        return None
+    detected = first["svm"]
+    t, level = v.sample_time_s, v.judged[:, k]
+    fs = 1.0 / float(np.median(np.diff(t))) if len(t) > 1 else 1.0
+    step = max(1, int(round(fs / ONSET_FIT_HZ)))
+    use = (t >= detected - v.settle_s[k] - ONSET_SEARCH_S - 2.0) & (t <= detected) & np.isfinite(level)
+    ts, ys = t[use][::step], level[use][::step]
+    if ts.size < 10:
+        return None
+    response = v.step_response[:, k]
+    if kind == "drift":
+        response = np.cumsum(response) / fs  # a unit ramp's response
+    best, at = np.inf, None
+    for t0 in ts[ts >= detected - v.settle_s[k] - ONSET_SEARCH_S]:
+        i = np.clip(np.round((ts - t0) * fs).astype(int), -1, len(response) - 1)
+        model = np.where(i >= 0, response[np.maximum(i, 0)], 0.0)
+        design = np.column_stack([np.ones_like(ts), model])
+        coef, *_ = np.linalg.lstsq(design, ys, rcond=None)
+        sse = float(np.sum((design @ coef - ys) ** 2))
+        if sse < best:
+            best, at = sse, float(t0)
+    return at
+
+
 def _level_fit(t: np.ndarray, level: np.ndarray, start_s: float, settle_s: float) -> tuple[float, float] | None:
     """The settled level a [m/s^2] and growth rate b [m/s^2/s] of a judged residual from
     ``start_s``, fitted as a + b t + c exp(lambda (t - start)), so that a step still
@@ -298,7 +350,8 @@ def verdict_text(v: SensorVerdict, duration_s: float) -> str:
             signed = "+" if v.kind in ("bias", "drift", "stuck") else ""
             size = f"{v.size:{signed}.3g} {v.size_unit}" if v.size is not None and v.size_unit else ""
             what = f": {v.kind}" + (f" {'at' if v.kind == 'stuck' else 'of about'} {size}" if size else "")
-        return f"FAULT{what} since {v.first_detection_s:.2f} s (by {labels})"
+        began = f", began at about {v.onset_s:.1f} s" if v.onset_s is not None else ""
+        return f"FAULT{what}{began} (detected at {v.first_detection_s:.2f} s by {labels})"
     if v.status == "undecided":
         return f"UNDECIDED: {v.undecided_reason}"
     start, end = v.decided[0][0], v.decided[-1][1]

@@ -22,6 +22,9 @@ ROOT = Path(__file__).parents[1]
 FIXTURES = ROOT / "fixtures"
 PUBLIC = ROOT / "tests" / "data" / "public"
 runner = CliRunner()
+BIAS_VERDICT = (
+    r"FAULT: bias of about \+0\.[45]\d* m/s\^2, began at about [\d.]+ s \(detected at [\d.]+ s by FIO \+ SVM\)"
+)
 
 
 def need(tool: str) -> str:
@@ -194,7 +197,7 @@ def test_html_renders_in_headless_chromium_without_external_requests(report, tmp
     assert all(u.startswith(("file:", "data:")) for u in requests), requests
     pixels = matplotlib.image.imread(shot)
     assert pixels.std() > 0.05  # not a blank page
-    assert re.search(r"FAULT: bias of about \+0\.[45]\d* m/s\^2 since", text)
+    assert re.search(BIAS_VERDICT, text)
 
 
 def test_pdf_has_three_searchable_pages_with_the_verdicts(report):
@@ -205,7 +208,7 @@ def test_pdf_has_three_searchable_pages_with_the_verdicts(report):
         ["pdftotext", str(report / "report.pdf"), "-"], capture_output=True, text=True, check=True
     ).stdout
     for sensor in ("sprung", "unsprung"):
-        assert re.search(sensor + r"-mass sensor: FAULT: bias of about \+0\.[45]\d* m/s\^2 since", text)
+        assert re.search(f"{sensor}-mass sensor: {BIAS_VERDICT}", text)
 
 
 def test_letter_paper(tmp_path):

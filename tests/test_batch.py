@@ -89,6 +89,7 @@ def test_batch_takes_the_channel_time_gravity_and_unit_options_of_analyze(tmp_pa
     assert result.exit_code == 0, result.output
     row = json.loads((out / "summary.json").read_text())["rows"][0]
     assert (row["sprung_status"], row["unsprung_status"]) == ("fault", "fault")
+    assert (row["sprung_kind"], row["unsprung_kind"]) == ("bias", "bias")
     assert row["sprung_first_s"] == pytest.approx(verdicts_of_fixture("fig09_rect_bias.csv"), abs=0.02)
     # Other options: analysed again, not skipped as current.
     result = runner.invoke(app, [*args, "--unit", "sprung=g,unsprung=m/s^2", "--gravity", "none"])
