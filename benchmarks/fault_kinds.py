@@ -5,8 +5,8 @@ A case is one (kind, sensor, level). Each case has 24 runs with their own seeds:
 roads (ISO A-D, bumps, and the paper's Table II rig roads sine, sweep and rect) at 100
 Hz, 500 Hz and 1 kHz, cycling over the built-in vehicles and the four controllers.
 Drives start mid-drive; rig runs start at rest. Each run is 30 s with the fault from
-10 s, written as a labelled CSV log and analysed whole. Seeds count from 40000, apart
-from training's and the other held-out sets'.
+10 s, written as a labelled CSV log and analysed whole. Seeds count from
+``FIRST_SEED``, apart from training's and the other held-out sets'.
 
 Per run: *detected* when the headline verdict of the faulty sensor is ``fault`` with a
 verdict-detector interval starting at or after the onset (a flat line from 0.25 s
@@ -38,11 +38,9 @@ from typing import Any
 
 import numpy as np
 
-from suspscan.datatypes import SensorLog
-from suspscan.faults import SENSORS, fault_intervals, label_events, parse_fault
-from suspscan.formats import write_log
+from suspscan.faults import SENSORS, parse_fault
 from suspscan.pipeline import diagnose
-from suspscan.training import MID_DRIVE_S, Scenario, run_scenario
+from suspscan.training import MID_DRIVE_S, Scenario, write_scenario_log
 from suspscan.vehicle import builtin_vehicles, load_vehicle
 from suspscan.verdict import VERDICT_DETECTORS
 
@@ -51,6 +49,10 @@ ROADS = ("iso:A@100", "iso:B@80", "iso:C@60", "iso:D@40", "bumps@40", "sine", "s
 RATES = (100.0, 500.0, 1000.0)
 CONTROLLERS = ("passive", "skyhook", "groundhook", "random")
 ONSET_S = 10.0
+FIRST_SEED = 50000
+"""Seeds count from here. The first run, from 40000 at commit c773084, showed the spike
+test firing on rig-profile corners at 100 Hz; the floor it then got (``SPIKE_JERK``) is
+judged on these fresh seeds."""
 EARLY_S = 0.25  # a flat line is dated from its first flat sample: a stuck sensor holds the one before the onset [s]
 
 
@@ -120,25 +122,8 @@ def scenarios(case: Case, first_seed: int) -> list[Scenario]:
 def one(args: tuple[Case, Scenario, str]) -> dict[str, Any]:
     case, s, workdir = args
     vehicle = load_vehicle(s.vehicle)
-    t, y, truth = run_scenario(s, {s.vehicle: vehicle})
     path = Path(workdir) / f"run{s.seed}.csv"
-    intervals = fault_intervals(list(s.faults))
-    log = SensorLog(t, y, truth, s.to_dict())
-    doc = {
-        "schema": "suspscan.labels/1",
-        "start_ns": log.start_ns,
-        "intervals": {k: [[a, b] for a, b in v] for k, v in intervals.items()},
-        "faults": [f.to_dict() for f in s.faults],
-        "meta": s.to_dict(),
-    }
-    write_log(
-        path,
-        log,
-        {"sprung": "sprung_accel", "unsprung": "unsprung_accel"},
-        label_events(log.start_ns, intervals),
-        doc,
-        "csv",
-    )
+    write_scenario_log(s, vehicle, path)
     d = diagnose(path, vehicle)
     path.unlink()
     faulty = s.faults[0].sensor
@@ -224,7 +209,7 @@ def main() -> None:
     jobs = []
     for i, case in enumerate(cases()):
         if args.only is None or args.only in case.name:
-            jobs += [(case, s) for s in scenarios(case, 40000 + 100 * i)]
+            jobs += [(case, s) for s in scenarios(case, FIRST_SEED + 100 * i)]
     with tempfile.TemporaryDirectory() as workdir, ProcessPoolExecutor(args.workers) as executor:
         runs = list(executor.map(one, [(c, s, workdir) for c, s in jobs], chunksize=4))
     rows = [

@@ -26,13 +26,10 @@ from typing import Any
 
 import numpy as np
 
-from suspscan.datatypes import SensorLog
 from suspscan.evaluator import load_model
-from suspscan.faults import fault_intervals, label_events
-from suspscan.formats import write_log
 from suspscan.metrics import pool
 from suspscan.pipeline import DETECTORS, diagnose
-from suspscan.training import Scenario, heldout_scenarios, run_scenario
+from suspscan.training import Scenario, heldout_scenarios, write_scenario_log
 from suspscan.vehicle import load_vehicle
 from suspscan.verdict import VERDICT_DETECTORS
 
@@ -43,19 +40,8 @@ SENSORS = ("sprung", "unsprung")
 def one(args: tuple[int, Scenario, str, str | None]) -> dict[str, Any]:
     i, s, workdir, model = args
     vehicle = load_vehicle(s.vehicle)
-    t, y, truth = run_scenario(s, {s.vehicle: vehicle})
     path = Path(workdir) / f"run{i:03d}.csv"
-    intervals = fault_intervals(list(s.faults))
-    log = SensorLog(t, y, truth, s.to_dict())
-    doc = {
-        "schema": "suspscan.labels/1",
-        "start_ns": log.start_ns,
-        "intervals": {k: [[a, b] for a, b in v] for k, v in intervals.items()},
-        "faults": [f.to_dict() for f in s.faults],
-        "meta": s.to_dict(),
-    }
-    channels = {"sprung": "sprung_accel", "unsprung": "unsprung_accel"}
-    write_log(path, log, channels, label_events(log.start_ns, intervals), doc, "csv")
+    write_scenario_log(s, vehicle, path)
     d = diagnose(path, vehicle, load_model(model))
     path.unlink()
     return {

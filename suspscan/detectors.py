@@ -13,11 +13,13 @@ raw channel only, so a fault on one sensor cannot raise it on the other.
   pothole: a few frames) out of it. A window is flagged when that density exceeds the
   sensor's limit (``[sensors] sprung_noise_limit`` / ``unsprung_noise_limit``).
 - **Spikes.** A sample far off the straight line through its neighbours, by more than
-  ``SPIKE_SIGMAS`` robust standard deviations of that prediction error over its second
-  and by at least ``SPIKE_MIN``, with its neighbours on one level.
+  ``SPIKE_SIGMAS`` robust standard deviations of that prediction error over its second,
+  by at least ``SPIKE_MIN`` and by more than real motion can bend it between samples
+  (``SPIKE_JERK``), with its neighbours on one level.
 - **Dropouts.** The channel held at exactly one value for ``HOLD_MIN_S`` (at least
-  ``HOLD_MIN_SAMPLES`` samples) but shorter than the flat-line check's window. A moving
-  accelerometer never repeats a value that long.
+  ``HOLD_MIN_SAMPLES`` samples) but shorter than the flat-line check's window, away from
+  the sensor's full scale (a saturated sensor holds its limit). A moving accelerometer
+  never repeats a value that long.
 
 Spikes and holds are per sample and count as recurring: the interval rule merges them
 first, so that a single one never makes an interval.
@@ -49,6 +51,10 @@ MIN_NOISE_BAND_RATIO = 2.5
 from a flat floor: about 190 Hz of sample rate on Table I. [-]"""
 SPIKE_SIGMAS = 8.0
 SPIKE_MIN = 3.0  # [m/s^2]
+SPIKE_JERK = 1000.0
+"""Real motion bends a sampled acceleration by at most about its jerk times the sample
+interval: a rig profile's corners reach 6 m/s^2 at 100 Hz in simulation (600 m/s^3). A
+spike must stand further off than this jerk times the interval. [m/s^3]"""
 SPIKE_SYMMETRY = 0.5  # the neighbours differ by at most this share of the spike [-]
 HOLD_MIN_S = 0.02  # [s]
 HOLD_MIN_SAMPLES = 5
@@ -142,7 +148,8 @@ def spike_flags(signals: Signals) -> np.ndarray:
         sigma = 1.4826 * np.repeat(mad, n_block, axis=0)[: len(e)]
         across = np.full_like(e, np.inf)
         across[1:-1] = np.abs(x[2:] - x[:-2])
-        big = np.abs(e) > np.maximum(SPIKE_SIGMAS * sigma, SPIKE_MIN)
+        floor = max(SPIKE_MIN, SPIKE_JERK / signals.sample_rate)
+        big = np.abs(e) > np.maximum(SPIKE_SIGMAS * sigma, floor)
         out[start:stop] = big & (across < SPIKE_SYMMETRY * np.abs(e))
     return out
 
@@ -163,4 +170,4 @@ def hold_flags(signals: Signals) -> np.ndarray:
             for a, b in zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1), strict=True):
                 if shortest <= b - a + 1 < longest:
                     out[start + a - 1 : start + b, k] = True
-    return out
+    return out & ~signals.clipped

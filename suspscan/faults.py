@@ -4,8 +4,8 @@ A fault spec reads ``SENSOR:KIND[:MAGNITUDE]@START[-END]``, e.g. ``sprung:bias:0
 ``unsprung:loss@7-15`` or ``unsprung:noise:2.0@12``; times are seconds from the first
 sample. A noise level is a standard deviation at the log's rate, or with ``/rtHz`` a
 density that does not depend on the rate: ``unsprung:noise:0.13/rtHz@12`` is 2 m/s^2 at
-500 Hz (0.13 x sqrt(500 / 2)). Each fault marks the samples from its start to its end (or the end of the log)
-as faulty: that is the per-sample ground truth.
+500 Hz (0.13 x sqrt(500 / 2)). Each fault marks the samples from its start to its end
+(or the end of the log) as faulty: that is the per-sample ground truth.
 """
 
 from __future__ import annotations

@@ -29,14 +29,17 @@ import itertools
 import json
 from collections.abc import Callable
 from dataclasses import dataclass, replace
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from suspscan import __version__
+from suspscan.datatypes import SensorLog
 from suspscan.evaluator import DEFAULT_KERNEL, KERNELS, Evaluator, fit_classifier
-from suspscan.faults import SENSORS, Fault, parse_fault
+from suspscan.faults import SENSORS, Fault, fault_intervals, label_events, parse_fault
 from suspscan.features import FeaturePipeline
+from suspscan.formats import write_log
 from suspscan.observer import design_for_vehicle, residuals
 from suspscan.pipeline import faulty_measurements
 from suspscan.simulation import default_sensors, parse_road, simulate
@@ -347,6 +350,23 @@ def run_scenario(s: Scenario, vehicles: dict[str, Vehicle]) -> tuple[np.ndarray,
     ]
     y, truth = faulty_measurements(sim, sensors, faults, np.random.default_rng([s.seed, 7]))
     return sim.time_s[keep] - s.start_s, y[keep], truth[keep]
+
+
+def write_scenario_log(s: Scenario, vehicle: Vehicle, path: Path) -> None:
+    """Simulate a scenario and write it as a CSV log with its labels (columns and
+    sidecar), as the held-out benchmarks analyse it."""
+    t, y, truth = run_scenario(s, {s.vehicle: vehicle})
+    intervals = fault_intervals(list(s.faults))
+    log = SensorLog(t, y, truth, s.to_dict())
+    doc = {
+        "schema": "suspscan.labels/1",
+        "start_ns": log.start_ns,
+        "intervals": {k: [[a, b] for a, b in v] for k, v in intervals.items()},
+        "faults": [f.to_dict() for f in s.faults],
+        "meta": s.to_dict(),
+    }
+    channels = {"sprung": "sprung_accel", "unsprung": "unsprung_accel"}
+    write_log(path, log, channels, label_events(log.start_ns, intervals), doc, "csv")
 
 
 SETTLE_TIME_CONSTANTS = (0.5, 3.0)  # c_k of the module doc [-]

@@ -286,8 +286,8 @@ rate. [Hz]"""
 def onset(v: VerdictInput, intervals: dict[str, dict[str, Intervals]], sensor: str, kind: str) -> float | None:
     """The estimated start of a flagged sensor's fault [s].
 
-    A per-sample detector dates its first flag, and that is the onset (a flat line from
-    its first flat sample). The noise test decides on the last second's frames by their
+    A per-sample detector dates its first flag, and the earliest of them is the onset
+    (a flat line from its first flat sample). The noise test decides on the last second's frames by their
     median, so more than half of them are noisy: the onset is half a window before its
     first flag. A bias, drift or inversion seen by the FIO + SVM shows in the judged
     residual only through its dynamics (9): the onset is the change point t0 whose step
@@ -296,11 +296,13 @@ def onset(v: VerdictInput, intervals: dict[str, dict[str, Intervals]], sensor: s
     """
     k = SENSORS.index(sensor)
     first = {name: spans[sensor][0][0] for name, spans in intervals.items() if spans[sensor]}
-    for name in ("flat_line", "dropout", "spikes", "full_scale", "rate_of_change"):
-        if name in first and (name != "rate_of_change" or kind == "jumps"):
-            return first[name]
-    if "noise" in first and kind == "noise":
+    if kind == "noise":
         return max(0.0, first["noise"] - 0.5 * v.noise.window_s)
+    if kind not in ("bias", "drift", "inversion"):
+        dated = [
+            first[name] for name in ("flat_line", "dropout", "spikes", "full_scale", "rate_of_change") if name in first
+        ]
+        return min(dated) if dated else None
     if "svm" not in first:
         return None
     detected = first["svm"]

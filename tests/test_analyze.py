@@ -207,6 +207,7 @@ def test_pdf_has_three_searchable_pages_with_the_verdicts(report):
     text = subprocess.run(
         ["pdftotext", str(report / "report.pdf"), "-"], capture_output=True, text=True, check=True
     ).stdout
+    text = " ".join(text.split())  # the PDF wraps long verdicts
     for sensor in ("sprung", "unsprung"):
         assert re.search(f"{sensor}-mass sensor: {BIAS_VERDICT}", text)
 
