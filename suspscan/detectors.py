@@ -13,9 +13,10 @@ raw channel only, so a fault on one sensor cannot raise it on the other.
   pothole: a few frames) out of it. A window is flagged when that density exceeds the
   sensor's limit (``[sensors] sprung_noise_limit`` / ``unsprung_noise_limit``).
 - **Spikes.** A sample far off the straight line through its neighbours, by more than
-  ``SPIKE_SIGMAS`` robust standard deviations of that prediction error over its second,
-  by at least ``SPIKE_MIN`` and by more than real motion can bend it between samples
-  (``SPIKE_JERK``), with its neighbours on one level.
+  ``SPIKE_SIGMAS`` robust standard deviations of that prediction error over its second
+  and by at least ``SPIKE_MIN`` and ``SPIKE_JERK`` times the sample interval, with its
+  neighbours on one level and the signal around them moving in steps well below the
+  spike (``SPIKE_STEPS``).
 - **Dropouts.** The channel held at exactly one value for ``HOLD_MIN_S`` (at least
   ``HOLD_MIN_SAMPLES`` samples) but shorter than the flat-line check's window, away from
   the sensor's full scale (a saturated sensor holds its limit). A moving accelerometer
@@ -52,9 +53,13 @@ from a flat floor: about 190 Hz of sample rate on Table I. [-]"""
 SPIKE_SIGMAS = 8.0
 SPIKE_MIN = 3.0  # [m/s^2]
 SPIKE_JERK = 1000.0
-"""Real motion bends a sampled acceleration by at most about its jerk times the sample
-interval: a rig profile's corners reach 6 m/s^2 at 100 Hz in simulation (600 m/s^3). A
-spike must stand further off than this jerk times the interval. [m/s^3]"""
+"""Real motion bends a sampled acceleration by about its jerk times the sample interval:
+a rig profile's corners reach 6 m/s^2 at 100 Hz in simulation (600 m/s^3). A spike
+stands further off than this jerk times the interval. [m/s^3]"""
+SPIKE_STEPS = 2.0
+"""A spike stands off by more than this many times the larger sample-to-sample step just
+before and just after it: real motion bends a sampled acceleration by at most its own
+steps (a cusp where a tyre lifts off or lands, a rig profile's corner). [-]"""
 SPIKE_SYMMETRY = 0.5  # the neighbours differ by at most this share of the spike [-]
 HOLD_MIN_S = 0.02  # [s]
 HOLD_MIN_SAMPLES = 5
@@ -148,9 +153,13 @@ def spike_flags(signals: Signals) -> np.ndarray:
         sigma = 1.4826 * np.repeat(mad, n_block, axis=0)[: len(e)]
         across = np.full_like(e, np.inf)
         across[1:-1] = np.abs(x[2:] - x[:-2])
+        # The steps into and out of the pair of neighbours: a cusp (a tyre leaving or
+        # meeting the road, a bump stop) bends the signal by at most these steps.
+        steps = np.full_like(e, np.inf)
+        steps[2:-2] = np.maximum(np.abs(x[1:-3] - x[:-4]), np.abs(x[4:] - x[3:-1]))
         floor = max(SPIKE_MIN, SPIKE_JERK / signals.sample_rate)
         big = np.abs(e) > np.maximum(SPIKE_SIGMAS * sigma, floor)
-        out[start:stop] = big & (across < SPIKE_SYMMETRY * np.abs(e))
+        out[start:stop] = big & (across < SPIKE_SYMMETRY * np.abs(e)) & (np.abs(e) > SPIKE_STEPS * steps)
     return out
 
 
@@ -164,10 +173,10 @@ def hold_flags(signals: Signals) -> np.ndarray:
     for start, stop in signals.segments:
         for k in range(2):
             x = signals.accel[start:stop, k]
-            same = np.concatenate([[False], x[1:] == x[:-1], [False]])
+            same = np.concatenate([[False], x[1:] == x[:-1], [False]])  # same[m]: x[m] == x[m - 1]
             edges = np.diff(same.astype(np.int8))
-            # A run of m equal differences is m + 1 equal samples from one before the first.
+            # Edges at a and b: x[a] == x[a + 1] == ... == x[b], b - a + 1 samples.
             for a, b in zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1), strict=True):
                 if shortest <= b - a + 1 < longest:
-                    out[start + a - 1 : start + b, k] = True
+                    out[start + a : start + b + 1, k] = True
     return out & ~signals.clipped

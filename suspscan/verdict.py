@@ -287,9 +287,9 @@ def onset(v: VerdictInput, intervals: dict[str, dict[str, Intervals]], sensor: s
     """The estimated start of a flagged sensor's fault [s].
 
     A per-sample detector dates its first flag, and the earliest of them is the onset
-    (a flat line from its first flat sample). The noise test decides on the last second's frames by their
-    median, so more than half of them are noisy: the onset is half a window before its
-    first flag. A bias, drift or inversion seen by the FIO + SVM shows in the judged
+    (a flat line from its first flat sample). The noise test decides on the last
+    second's frames by their median, so more than half of them are noisy: the onset is
+    half a window before its first flag. A bias, drift or inversion seen by the FIO + SVM shows in the judged
     residual only through its dynamics (9): the onset is the change point t0 whose step
     response a + b s_k(t - t0) fits the residual best up to the first detection (for a
     drift, the same fit is of a ramp).

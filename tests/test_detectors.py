@@ -9,7 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from suspscan.detectors import min_noise_rate_hz, noise_band
+from suspscan.conditioning import Signals
+from suspscan.detectors import hold_flags, min_noise_rate_hz, noise_band, spike_flags
 from suspscan.faults import Fault, fault_signal, parse_fault
 from suspscan.pipeline import diagnose, simulate_log
 from suspscan.simulation import parse_road
@@ -113,3 +114,37 @@ def test_the_onset_is_dated_before_the_detection(tmp_path, genesis):
     bias, loss = d.verdicts["sprung"], d.verdicts["unsprung"]
     assert bias.onset_s == pytest.approx(8.0, abs=1.0) and bias.onset_s < bias.first_detection_s - 0.5
     assert loss.kind == "loss" and loss.onset_s == pytest.approx(12.0, abs=0.01)
+
+
+def _signals(x: np.ndarray, rate: float) -> Signals:
+    n = len(x)
+    accel = np.column_stack([x, np.zeros(n)])
+    return Signals(
+        time_s=np.arange(n) / rate,
+        accel=accel,
+        valid=np.ones(n, dtype=bool),
+        clipped=np.zeros((n, 2), dtype=bool),
+        sample_rate=rate,
+        segments=[(0, n)],
+        channels={"sprung": "a", "unsprung": "b"},
+    )
+
+
+def test_a_spike_is_flagged_and_a_cusp_is_not():
+    # A tyre that lands turns the wheel's acceleration round in one sample (a cusp); a
+    # spike leaves the signal around it where it was.
+    rate = 500.0
+    t = np.arange(0, 2, 1 / rate)
+    x = 0.2 * np.random.default_rng(1).standard_normal(len(t))
+    x[500] += 20.0
+    assert np.flatnonzero(spike_flags(_signals(x, rate))[:, 0]).tolist() == [500]
+    cusp = 90.0 - 4000.0 * np.abs(t - 1.0)  # slopes of +-4000 m/s^3 meeting at 1 s
+    assert not spike_flags(_signals(cusp, rate)).any()
+
+
+def test_a_hold_is_flagged_on_exactly_its_samples():
+    x = np.sin(np.arange(1000) * 0.05)
+    x[300:320] = x[300]  # 20 equal samples
+    x[600:603] = x[600]  # 3: too short to be a dropout
+    flags = hold_flags(_signals(x, 500.0))[:, 0]
+    assert np.flatnonzero(flags).tolist() == list(range(300, 320))
