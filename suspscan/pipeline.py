@@ -37,7 +37,7 @@ from suspscan.formats import input_format, output_format, read_labels, read_targ
 from suspscan.formats.ros import LABEL_TOPIC
 from suspscan.ingest import acceleration_problem, read_log, select_channels
 from suspscan.metrics import score
-from suspscan.observer import design_for_vehicle, residuals, start_from_data
+from suspscan.observer import FaultIsolationObserver, design_for_vehicle, residuals, start_from_data
 from suspscan.selectors import resolve
 from suspscan.simulation import Road, SensorModel, Simulation, default_sensors, simulate
 from suspscan.vehicle import Vehicle
@@ -452,7 +452,7 @@ def diagnose(
     )
 
 
-def _step_response(fio: Any, feature_pipeline: FeaturePipeline, sample_rate: float) -> np.ndarray:
+def _step_response(fio: FaultIsolationObserver, feature_pipeline: FeaturePipeline, sample_rate: float) -> np.ndarray:
     """Column k: the low-passed scaled residual k after a unit bias on sensor k at t = 0,
     over the longer design warm-up, from rest (the template of :func:`verdict.onset`)."""
     n = int(round(max(feature_pipeline.warmup_s) * sample_rate)) + 1
