@@ -176,7 +176,12 @@ def hold_flags(signals: Signals) -> np.ndarray:
             same = np.concatenate([[False], x[1:] == x[:-1], [False]])  # same[m]: x[m] == x[m - 1]
             edges = np.diff(same.astype(np.int8))
             # Edges at a and b: x[a] == x[a + 1] == ... == x[b], b - a + 1 samples.
-            for a, b in zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1), strict=True):
-                if shortest <= b - a + 1 < longest:
-                    out[start + a : start + b + 1, k] = True
+            a, b = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+            keep = (b - a + 1 >= shortest) & (b - a + 1 < longest)
+            # Mark the kept runs without a loop over them (a coarsely quantised log has
+            # many short ones): +1 at each start, -1 after each end, summed.
+            marks = np.zeros(len(x) + 1, dtype=np.int64)
+            np.add.at(marks, a[keep], 1)
+            np.add.at(marks, b[keep] + 1, -1)
+            out[start:stop, k] = np.cumsum(marks[:-1]) > 0
     return out & ~signals.clipped
