@@ -144,6 +144,7 @@ def one(args: tuple[Case, Scenario, str]) -> dict[str, Any]:
         "delay_s": (min(confirmed) - ONSET_S - case.delay_from_s) if detected else None,
         "kind": v.kind,
         "onset_error_s": (v.onset_s - ONSET_S) if detected and v.onset_s is not None else None,
+        "onset_uncertainty_s": v.onset_uncertainty_s,
         "size": v.size,
         "size_unit": v.size_unit,
         "detected_by": list(v.detected_by),
@@ -161,12 +162,15 @@ def summarise(case: Case, runs: list[dict[str, Any]]) -> dict[str, Any]:
     for rate in RATES:
         mine = [r for r in runs if r["scenario"]["rate_hz"] == rate]
         by_rate[f"{rate:g}"] = sum(1 for r in mine if r["detected"] and r["delay_s"] <= case.within_s)
-    errors = [abs(r["onset_error_s"]) for r in runs if r["onset_error_s"] is not None]
+    dated = [r for r in runs if r["onset_error_s"] is not None]
+    errors = [abs(r["onset_error_s"]) for r in dated]
     return {
         "case": case.name,
         "runs": n,
         "onset_error_median_s": float(np.median(errors)) if errors else None,
         "onset_error_p95_s": float(np.percentile(errors, 95)) if errors else None,
+        "onset_dated": len(dated),
+        "onset_within_stated": sum(1 for r in dated if abs(r["onset_error_s"]) <= r["onset_uncertainty_s"] + 1e-9),
         "detected": len(delays),
         "in_time": in_time,
         "within_s": case.within_s,
@@ -182,8 +186,8 @@ def summarise(case: Case, runs: list[dict[str, Any]]) -> dict[str, Any]:
 def table(rows: list[dict[str, Any]]) -> str:
     lines = [
         "| case | runs | detected | in time (target) | 100 / 500 / 1000 Hz in time | named right | isolated "
-        "| delay median / max [s] | onset error median / p95 [s] | kinds named |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| delay median / max [s] | onset error median / p95 [s] | onset within its stated ± | kinds named |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         per = " / ".join(str(r["in_time_by_rate"][f"{x:g}"]) for x in RATES)
@@ -195,7 +199,8 @@ def table(rows: list[dict[str, Any]]) -> str:
         )
         lines.append(
             f"| {r['case']} | {r['runs']} | {r['detected']} | {r['in_time']} (<= {r['within_s']:g} s) | {per} | "
-            f"{r['named']} | {r['isolated']} | {med} | {err} | {', '.join(r['kinds_named'])} |"
+            f"{r['named']} | {r['isolated']} | {med} | {err} | {r['onset_within_stated']}/{r['onset_dated']} | "
+            f"{', '.join(r['kinds_named'])} |"
         )
     return "\n".join(lines)
 

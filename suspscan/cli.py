@@ -530,8 +530,8 @@ def analyze(
     if as_json:
         _json(s)
     elif not quiet:
-        for name, sensor in s["sensors"].items():
-            err.print(f"{name}: {sensor['verdict']}", markup=False, soft_wrap=True)
+        for sensor in s["sensors"].values():
+            err.print(f"{sensor['name']}: {sensor['verdict']}", markup=False, soft_wrap=True)
         err.print(f"wrote {', '.join(files)} to {folder}", markup=False)
     if _fails(s["sensors"], fail_on_fault, fail_on_undecided):
         raise typer.Exit(1)

@@ -393,6 +393,7 @@ def diagnose(
         settle_s=feature_pipeline.warmup_s,
         step_response=_step_response(fio, feature_pipeline, signals.sample_rate),
         gravity_removed=(SENSORS[0] in signals.gravity_removed, SENSORS[1] in signals.gravity_removed),
+        judged_lowpass_hz=feature_pipeline.lowpass_hz,
     )
     intervals = verdict_intervals(verdict_input)
     decided = {s: [] if undecided else decided_intervals(features, k) for k, s in enumerate(SENSORS)}
@@ -401,8 +402,10 @@ def diagnose(
     for sensor, v in verdicts.items():
         if v.status == "fault":
             kind, size, unit = fault_kind(verdict_input, intervals, sensor)
-            start = onset(verdict_input, intervals, sensor, kind)
-            verdicts[sensor] = replace(v, kind=kind, size=size, size_unit=unit, onset_s=start)
+            start, spread = onset(verdict_input, intervals, sensor, kind)
+            verdicts[sensor] = replace(
+                v, kind=kind, size=size, size_unit=unit, onset_s=start, onset_uncertainty_s=spread
+            )
     intervals |= {
         "verdict": {s: union([intervals[name][s] for name in VERDICT_DETECTORS]) for s in SENSORS},
         "limit_check": {

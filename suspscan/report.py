@@ -7,6 +7,7 @@ and no GUI backend, so they render the same headless, in CI and in a worker.
 from __future__ import annotations
 
 import base64
+import datetime
 import io
 from typing import Any
 
@@ -19,7 +20,7 @@ from matplotlib.figure import Figure
 from suspscan import __version__
 from suspscan.observer import EigenvalueSearch
 from suspscan.vehicle import Vehicle
-from suspscan.verdict import VERDICT_DETECTORS, verdict_text
+from suspscan.verdict import ADVICE, SENSOR_NAMES, VERDICT_DETECTORS, verdict_text
 
 
 def figure_bytes(fig: Figure, fmt: str) -> bytes:
@@ -236,13 +237,18 @@ def summary(d: Any, check: Any, generated_at: str) -> dict[str, Any]:
     for sensor in SENSORS:
         v = d.verdicts[sensor]
         sensors[sensor] = {
+            "name": SENSOR_NAMES[sensor],
             "status": v.status,
             "verdict": verdict_text(v, d.duration_s),
+            "advice": ADVICE.get(v.kind) if v.status == "fault" else None,
             "undecided_reason": v.undecided_reason,
             "faulty": d.faulty(sensor),
             "detected_by": list(v.detected_by),
             "onset_s": v.onset_s,
+            "onset_uncertainty_s": v.onset_uncertainty_s,
+            "onset_utc": _utc(d.log.first_ns, v.onset_s),
             "first_detection_s": v.first_detection_s,
+            "first_detection_utc": _utc(d.log.first_ns, v.first_detection_s),
             "kind": v.kind,
             "size": v.size,
             "size_unit": v.size_unit,
@@ -267,6 +273,7 @@ def summary(d: Any, check: Any, generated_at: str) -> dict[str, Any]:
             "sample_rate_hz": d.signals.sample_rate,
             "channels": dict(d.signals.channels),
             "time_source": d.signals.time_source,
+            "start_utc": _utc(d.log.first_ns, 0.0),
         },
         "vehicle": {
             "name": v.name,
@@ -295,6 +302,21 @@ def summary(d: Any, check: Any, generated_at: str) -> dict[str, Any]:
         "metrics": d.metrics,
         "warnings": list(d.warnings),
     }
+
+
+EARLIEST_ABSOLUTE_NS = 946_684_800 * 10**9
+"""2000-01-01T00:00:00Z: earlier log times count from a boot or a run start, not from
+the epoch, and get no wall-clock time. [ns]"""
+
+
+def _utc(first_ns: int, t_s: float | None) -> str | None:
+    """The wall-clock time (ISO 8601, UTC, ms) of a time from the log's first message,
+    when the log's times are absolute; else None."""
+    if t_s is None or first_ns < EARLIEST_ABSOLUTE_NS:
+        return None
+    ns = first_ns + int(round(t_s * 1e9))
+    stamp = datetime.datetime.fromtimestamp(ns // 10**9, datetime.timezone.utc)
+    return stamp.strftime("%Y-%m-%dT%H:%M:%S") + f".{(ns % 10**9) // 10**6:03d}Z"
 
 
 def _decisions_start(model: dict[str, Any]) -> str:
@@ -329,8 +351,8 @@ def render_pdf(s: dict[str, Any], figure: Figure, paper: str = "a4") -> bytes:
     buf = io.BytesIO()
     with PdfPages(buf, metadata={"Creator": None, "Producer": None, "CreationDate": None}) as pdf:
         lines = ["Suspension accelerometer diagnosis", ""]
-        for name, sensor in s["sensors"].items():
-            lines.append(f"{name}-mass sensor: {sensor['verdict']}")
+        for sensor in s["sensors"].values():
+            lines.append(f"{sensor['name']}: {sensor['verdict']}")
         lines += [
             "",
             f"Log: {s['log']['path']} ({s['log']['format']}, {s['log']['duration_s']:.1f} s at "

@@ -56,6 +56,7 @@ class VerdictInput:
     settle_s: tuple[float, float]  # how long each judged residual takes to settle on a step, 3/|lambda_k| [s]
     step_response: np.ndarray  # (n, 2) judged residual k after a unit bias on sensor k at 0, at the sample rate [-]
     gravity_removed: tuple[bool, bool]
+    judged_lowpass_hz: float  # the judged residuals' low-pass corner (features.py) [Hz]
 
 
 RECURRING_HOLD_S = 2.0
@@ -148,7 +149,7 @@ class SensorVerdict:
     share of the log; ``detected_by`` names the verdict detectors that flagged the
     sensor. For a fault, ``kind`` is the most likely fault kind (:func:`fault_kind`),
     ``size`` its estimated size in ``size_unit`` where one is estimated, and ``onset_s``
-    its estimated start (:func:`onset`).
+    its estimated start, within ``onset_uncertainty_s`` either side (:func:`onset`).
     """
 
     status: str
@@ -161,6 +162,7 @@ class SensorVerdict:
     kind: str | None = None
     size: float | None = None
     size_unit: str | None = None
+    onset_uncertainty_s: float | None = None
 
     @property
     def decided_s(self) -> float:
@@ -283,49 +285,66 @@ ONSET_FIT_HZ = 50.0
 rate. [Hz]"""
 
 
-def onset(v: VerdictInput, intervals: dict[str, dict[str, Intervals]], sensor: str, kind: str) -> float | None:
-    """The estimated start of a flagged sensor's fault [s].
+CHI2_95 = 3.841
+"""95 % point of chi-squared with one degree of freedom: the likelihood-ratio interval
+of a change point."""
+
+
+def onset(
+    v: VerdictInput, intervals: dict[str, dict[str, Intervals]], sensor: str, kind: str
+) -> tuple[float | None, float | None]:
+    """The estimated start of a flagged sensor's fault and its uncertainty, half the
+    width of a 95 % interval [s].
 
     A per-sample detector dates its first flag, and the earliest of them is the onset
-    (a flat line from its first flat sample). The noise test decides on the last
-    second's frames by their median, so more than half of them are noisy: the onset is
-    half a window before its first flag. A bias, drift or inversion seen by the FIO + SVM shows in the judged
-    residual only through its dynamics (9): the onset is the change point t0 whose step
-    response a + b s_k(t - t0) fits the residual best up to the first detection (for a
-    drift, the same fit is of a ramp).
+    (a flat line from its first flat sample), to a sample period. The noise test decides
+    on the last second's frames by their median, so more than half of them are noisy:
+    the onset is half a window before its first flag, to half a window. A bias, drift
+    or inversion seen by the FIO + SVM shows in the judged residual only through its
+    dynamics (9): the onset is the change point t0 whose step response a + b s_k(t - t0)
+    fits the residual best up to the first detection (for a drift, the same fit is of a
+    ramp). Its interval holds the t0 whose fit is within the likelihood-ratio bound,
+    with the 2 f_c T independent samples that a residual low-passed at f_c carries over
+    the fitted T seconds, and is at least the low-pass's delay.
     """
     k = SENSORS.index(sensor)
+    t = v.sample_time_s
     first = {name: spans[sensor][0][0] for name, spans in intervals.items() if spans[sensor]}
     if kind == "noise":
-        return max(0.0, first["noise"] - 0.5 * v.noise.window_s)
+        return max(0.0, first["noise"] - 0.5 * v.noise.window_s), 0.5 * v.noise.window_s
+    fs = 1.0 / float(np.median(np.diff(t))) if len(t) > 1 else 1.0
     if kind not in ("bias", "drift", "inversion"):
         dated = [
             first[name] for name in ("flat_line", "dropout", "spikes", "full_scale", "rate_of_change") if name in first
         ]
-        return min(dated) if dated else None
+        return (min(dated), 1.0 / fs) if dated else (None, None)
     if "svm" not in first:
-        return None
+        return None, None
     detected = first["svm"]
-    t, level = v.sample_time_s, v.judged[:, k]
-    fs = 1.0 / float(np.median(np.diff(t))) if len(t) > 1 else 1.0
+    level = v.judged[:, k]
     step = max(1, int(round(fs / ONSET_FIT_HZ)))
     use = (t >= detected - v.settle_s[k] - ONSET_SEARCH_S - 2.0) & (t <= detected) & np.isfinite(level)
     ts, ys = t[use][::step], level[use][::step]
     if ts.size < 10:
-        return None
+        return None, None
     response = v.step_response[:, k]
     if kind == "drift":
         response = np.cumsum(response) / fs  # a unit ramp's response
-    best, at = np.inf, None
-    for t0 in ts[ts >= detected - v.settle_s[k] - ONSET_SEARCH_S]:
+    candidates = ts[ts >= detected - v.settle_s[k] - ONSET_SEARCH_S]
+    sse = np.empty(len(candidates))
+    for j, t0 in enumerate(candidates):
         i = np.clip(np.round((ts - t0) * fs).astype(int), -1, len(response) - 1)
         model = np.where(i >= 0, response[np.maximum(i, 0)], 0.0)
         design = np.column_stack([np.ones_like(ts), model])
         coef, *_ = np.linalg.lstsq(design, ys, rcond=None)
-        sse = float(np.sum((design @ coef - ys) ** 2))
-        if sse < best:
-            best, at = sse, float(t0)
-    return at
+        sse[j] = float(np.sum((design @ coef - ys) ** 2))
+    best = int(np.argmin(sse))
+    n_eff = max(2.0, 2.0 * v.judged_lowpass_hz * float(ts[-1] - ts[0]))
+    near = n_eff * np.log(np.maximum(sse, 1e-300) / max(sse[best], 1e-300)) <= CHI2_95
+    spread = float(np.max(np.abs(candidates[near] - candidates[best])))
+    # The 2nd-order Butterworth low-pass delays any change by sqrt(2) / (2 pi f_c) at
+    # DC; the fit cannot date the change more finely than that.
+    return float(candidates[best]), max(spread, np.sqrt(2.0) / (2.0 * np.pi * v.judged_lowpass_hz))
 
 
 def _level_fit(t: np.ndarray, level: np.ndarray, start_s: float, settle_s: float) -> tuple[float, float] | None:
@@ -343,17 +362,64 @@ def _level_fit(t: np.ndarray, level: np.ndarray, start_s: float, settle_s: float
     return float(a), float(b)
 
 
+SENSOR_NAMES = {"sprung": "Body sensor (sprung mass)", "unsprung": "Wheel sensor (unsprung mass)"}
+"""What people read for each sensor; the JSON keeps ``sprung`` / ``unsprung``."""
+
+UNITS = {"m/s^2": "m/s²", "m/s^2/s": "m/s²/s", "m/s^2/sqrt(Hz)": "m/s²/√Hz"}
+
+KIND_WORDS = {
+    "bias": ("An offset", "of about"),
+    "drift": ("A drift", "of about"),
+    "stuck": ("The reading stuck", "at"),
+    "loss": ("A signal loss (the reading flat at -g)", ""),
+    "noise": ("Noise", "of about"),
+    "spikes": ("Spikes", "of about"),
+    "dropout": ("Dropouts (the reading held for short spells)", ""),
+    "inversion": ("A polarity inversion (the reading's sign flipped)", ""),
+    "saturation": ("Readings at the sensor's full scale", ""),
+    "jumps": ("Jumps faster than the sensor's rate-of-change limit", ""),
+}
+"""How a fault of each kind reads in the verdict: its words, and those that lead to its
+estimated size."""
+
+ADVICE = {
+    "bias": "check the sensor's mounting and alignment, then its supply; replace the sensor if the offset stays",
+    "drift": "check the sensor's supply and temperature; replace the sensor if the drift stays",
+    "stuck": "check the connector and the wiring, then the sensor's supply; replace the sensor if it stays frozen",
+    "loss": "check the connector and the wiring for an open circuit, then the sensor's supply",
+    "noise": "check the mounting (a loose bracket), the wiring's shield and ground, and the supply",
+    "spikes": "check the connector for an intermittent contact and the wiring's shield and ground",
+    "dropout": "check the connector for an intermittent contact, then the bus or logger for lost messages",
+    "inversion": "check the connector's pin-out and the sensor's orientation (mounted upside down)",
+    "saturation": "check the sensor's range setting against the drive; check the mounting for impacts",
+    "jumps": "check the connector for an intermittent contact and the mounting for impacts",
+}
+"""What to check next for each fault kind: guidance for the workshop, not a finding."""
+
+
+def _kind_words(v: SensorVerdict) -> str:
+    if v.kind is None:
+        return "A fault"
+    words, lead = KIND_WORDS[v.kind]
+    if v.size is None or not v.size_unit or not lead:
+        return words
+    signed = "+" if v.kind in ("bias", "drift", "stuck") else ""
+    return f"{words} {lead} {v.size:{signed}.2g} {UNITS.get(v.size_unit, v.size_unit)}"
+
+
 def verdict_text(v: SensorVerdict, duration_s: float) -> str:
-    """A sensor's verdict in a few words, the same in the terminal, the HTML and the PDF."""
+    """A sensor's verdict in plain words, the same in the terminal, the HTML and the
+    PDF, e.g. ``FAULT. An offset of about +0.5 m/s² began at about 4.6 s (± 0.4 s)
+    (detected at 6.10 s, by FIO + SVM)``."""
     labels = ", ".join(VERDICT_DETECTORS[name].label for name in v.detected_by)
     if v.status == "fault":
-        what = ""
-        if v.kind:
-            signed = "+" if v.kind in ("bias", "drift", "stuck") else ""
-            size = f"{v.size:{signed}.3g} {v.size_unit}" if v.size is not None and v.size_unit else ""
-            what = f": {v.kind}" + (f" {'at' if v.kind == 'stuck' else 'of about'} {size}" if size else "")
-        began = f", began at about {v.onset_s:.1f} s" if v.onset_s is not None else ""
-        return f"FAULT{what}{began} (detected at {v.first_detection_s:.2f} s by {labels})"
+        began = ""
+        if v.onset_s is not None:
+            spread = f" (± {v.onset_uncertainty_s:.2g} s)" if v.onset_uncertainty_s is not None else ""
+            began = f" began at about {v.onset_s:.1f} s{spread}"
+        else:
+            began = " was found"
+        return f"FAULT. {_kind_words(v)}{began} (detected at {v.first_detection_s:.2f} s, by {labels})"
     if v.status == "undecided":
         return f"UNDECIDED: {v.undecided_reason}"
     start, end = v.decided[0][0], v.decided[-1][1]

@@ -17,13 +17,15 @@ from typer.testing import CliRunner
 
 from suspscan.cli import app
 from suspscan.formats.ros import imu_messages
+from suspscan.verdict import SENSOR_NAMES
 
 ROOT = Path(__file__).parents[1]
 FIXTURES = ROOT / "fixtures"
 PUBLIC = ROOT / "tests" / "data" / "public"
 runner = CliRunner()
 BIAS_VERDICT = (
-    r"FAULT: bias of about \+0\.[45]\d* m/s\^2, began at about [\d.]+ s \(detected at [\d.]+ s by FIO \+ SVM\)"
+    r"FAULT\. An offset of about \+0\.[45]\d* m/s² began at about [\d.]+ s \(± [\d.]+ s\) "
+    r"\(detected at [\d.]+ s, by FIO \+ SVM\)"
 )
 
 
@@ -209,7 +211,7 @@ def test_pdf_has_three_searchable_pages_with_the_verdicts(report):
     ).stdout
     text = " ".join(text.split())  # the PDF wraps long verdicts
     for sensor in ("sprung", "unsprung"):
-        assert re.search(f"{sensor}-mass sensor: {BIAS_VERDICT}", text)
+        assert re.search(re.escape(SENSOR_NAMES[sensor]) + ": " + BIAS_VERDICT, text)
 
 
 def test_letter_paper(tmp_path):

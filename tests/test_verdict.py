@@ -68,7 +68,9 @@ def test_a_dead_sensor_is_a_fault_by_the_flat_line_check(tmp_path, genesis):
         assert v.status == "fault" and "flat_line" in v.detected_by and v.first_detection_s == 0.0
         assert "svm" not in v.detected_by  # the FIO + SVM does not see an all-zero pair
     text = verdict_text(d.verdicts["sprung"], d.duration_s)
-    assert text == "FAULT: stuck at +0 m/s^2, began at about 0.0 s (detected at 0.00 s by flat line)"
+    assert text == (
+        "FAULT. The reading stuck at +0 m/s² began at about 0.0 s (± 0.005 s) (detected at 0.00 s, by flat line)"
+    )
 
 
 def test_the_summary_and_exit_codes_carry_the_three_states(tmp_path, genesis):
