@@ -5,14 +5,17 @@
    ``sensor_msgs/msg/Imu`` topics (zstd chunks). In a fresh process, it times the
    stages of the analysis (ingest, residuals, evaluator, baselines, report) and records
    the peak resident memory.
-2. Writes 20 ten-minute logs (500 Hz; one simulated drive, each log with its own sensor
+2. Simulates another hour at 1 kHz with 50 one-second stuck spells, analyses it, and
+   opens its HTML report 3 times in Debian's headless Chromium: the file size, and the
+   median time to the load event and to the plot holding its samples.
+3. Writes 20 ten-minute logs (500 Hz; one simulated drive, each log with its own sensor
    noise and half of them with a fault) and times ``batch`` with 1 and 2 local workers,
    then on a local Dask cluster (scheduler and 2 workers on loopback) and checks that
    its summary equals the local one.
 
 Writes ``benchmarks/results/analyze.json``.
 
-    python benchmarks/bench_analyze.py [--workdir DIR] [--skip-batch]
+    python benchmarks/bench_analyze.py [--workdir DIR] [--skip-batch] [--html-only]
 """
 
 from __future__ import annotations
@@ -60,7 +63,9 @@ def mcap_log(path: Path, t: np.ndarray, y: np.ndarray, labels: dict | None = Non
         path.with_name(path.name + ".labels.json").write_text(json.dumps(labels))
 
 
-def simulate(duration: float, rate: float, bias_at: float | None, seed: int) -> tuple[np.ndarray, np.ndarray]:
+def simulate(
+    duration: float, rate: float, bias_at: float | None, seed: int, faults: list | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     from suspscan import load_vehicle
     from suspscan.faults import Fault, fault_signal
     from suspscan.simulation import default_sensors, parse_road, simulate
@@ -68,7 +73,7 @@ def simulate(duration: float, rate: float, bias_at: float | None, seed: int) -> 
     v = load_vehicle("genesis_coupe")
     sensors = default_sensors(v)
     sim = simulate(v, parse_road("iso:C@60"), duration, rate, "skyhook", sensors=sensors, seed=seed)
-    faults = [Fault("sprung", "bias", 0.5, bias_at)] if bias_at is not None else []
+    faults = list(faults or []) + ([Fault("sprung", "bias", 0.5, bias_at)] if bias_at is not None else [])
     y = np.empty_like(sim.analog)
     rng = np.random.default_rng(seed)
     for k, sensor in enumerate(("sprung", "unsprung")):
@@ -141,10 +146,69 @@ def one_hour(big: Path, work: Path, doc: dict) -> None:
     print(json.dumps(doc["analyze_one_hour"], indent=1), flush=True)
 
 
+BROWSER_RUNS = 3
+
+
+def browser_load(html: Path) -> dict:
+    """Chromium (Debian's, headless) opens the report BROWSER_RUNS times: the load event
+    and the moment the plot holds its samples, in ms from navigation start; medians."""
+    import shutil as sh
+
+    from playwright.sync_api import sync_playwright
+
+    load, ready, requests = [], [], []
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=sh.which("chromium"), args=["--no-sandbox", "--disable-gpu"])
+        for _ in range(BROWSER_RUNS):
+            page = browser.new_page(viewport={"width": 1300, "height": 1000})
+            page.on("request", lambda r: requests.append(r.url))
+            page.goto(html.as_uri(), wait_until="load")
+            page.wait_for_function("document.body.dataset.plotReadyMs !== undefined", timeout=60_000)
+            load.append(page.evaluate("performance.getEntriesByType('navigation')[0].loadEventStart"))
+            ready.append(float(page.evaluate("document.body.dataset.plotReadyMs")))
+            page.close()
+        browser.close()
+    return {
+        "load_event_ms": load,
+        "load_event_median_ms": float(np.median(load)),
+        "plot_ready_ms": ready,
+        "plot_ready_median_ms": float(np.median(ready)),
+        "external_requests": [u for u in requests if not u.startswith(("file:", "data:"))],
+    }
+
+
+def html_one_hour(work: Path, doc: dict) -> None:
+    """One hour at 1 kHz with 50 flagged intervals: 50 one-second stuck spells, every
+    70 s from 60 s, on the body and the wheel sensor in turn."""
+    from suspscan.faults import Fault
+
+    log = work / "hour-50.mcap"
+    if not log.exists():
+        faults = [Fault(("sprung", "unsprung")[i % 2], "stuck", None, 60.0 + 70 * i, 61.0 + 70 * i) for i in range(50)]
+        t, y = simulate(3600.0, 1000.0, None, seed=3, faults=faults)
+        mcap_log(log, t, y)
+    out = work / "hour-50-report"
+    result = subprocess.run(
+        [sys.executable, __file__, "--child", str(log), str(out)], check=True, capture_output=True, text=True
+    )
+    one = json.loads(result.stdout.strip().splitlines()[-1])
+    summary = json.loads((out / "summary.json").read_text())
+    flagged = [i for i in summary["intervals"] if i["detector"] in ("flat_line",)]
+    doc["html_one_hour_50_intervals"] = {
+        "flat_line_intervals": len(flagged),
+        "html_mb": one["html_mb"],
+        "pdf_mb": (out / "report.pdf").stat().st_size / 1e6,
+        "report_s": one["timings_s"]["report"],
+        **browser_load(out / "report.html"),
+    }
+    print(json.dumps(doc["html_one_hour_50_intervals"], indent=1), flush=True)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--workdir", type=Path, default=None)
     parser.add_argument("--skip-batch", action="store_true")
+    parser.add_argument("--html-only", action="store_true", help="only the one-hour, 50-interval HTML report")
     parser.add_argument("--batch-only", action="store_true", help="only the batch part, reusing --workdir logs")
     parser.add_argument("--child", nargs=2, help=argparse.SUPPRESS)
     args = parser.parse_args()
@@ -155,16 +219,16 @@ def main() -> None:
     work.mkdir(parents=True, exist_ok=True)
     doc = json.loads(RESULTS.read_text()) if RESULTS.exists() else {}
     big = work / "hour.mcap"
-    if args.batch_only:
-        pass
-    elif not big.exists():
-        start = time.perf_counter()
-        t, y = simulate(3600.0, 1000.0, 1800.0, seed=1)
-        mcap_log(big, t, y)
-        print(f"one hour simulated and written in {time.perf_counter() - start:.0f} s", flush=True)
-    if not args.batch_only:
+    if not args.batch_only and not args.html_only:
+        if not big.exists():
+            start = time.perf_counter()
+            t, y = simulate(3600.0, 1000.0, 1800.0, seed=1)
+            mcap_log(big, t, y)
+            print(f"one hour simulated and written in {time.perf_counter() - start:.0f} s", flush=True)
         one_hour(big, work, doc)
-    if not args.skip_batch:
+    if not args.batch_only:
+        html_one_hour(work, doc)
+    if not args.skip_batch and not args.html_only:
         logs = []
         t, base = simulate(600.0, 500.0, None, seed=2) if not (work / "drive19.mcap").exists() else (None, None)
         for i in range(20):

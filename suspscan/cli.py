@@ -25,6 +25,7 @@ from suspscan.batch import expand, run_batch
 from suspscan.check import VehicleCheck, check_vehicle
 from suspscan.errors import SuspscanError
 from suspscan.evaluator import load_model
+from suspscan.export import export_mcap
 from suspscan.faults import FAULTS, Fault, parse_fault
 from suspscan.files import write_files
 from suspscan.formats import FORMATS, input_format, labels_path, read_labels
@@ -495,6 +496,13 @@ def analyze(
     force_channel: ForceChannelOption = False,
     quiet: Annotated[bool, typer.Option(help="No progress and no messages.")] = False,
     as_json: Annotated[bool, typer.Option("--json", help="Print the summary JSON on stdout.")] = False,
+    export: Annotated[
+        Path | None,
+        typer.Option(
+            help="Also write the residuals, features, indicators, intervals and verdict to this MCAP file, on the "
+            "log's own log times, to open beside the log in Foxglove or PlotJuggler."
+        ),
+    ] = None,
 ) -> None:
     """Diagnose the two accelerometers in a log and write HTML, PDF and JSON reports.
 
@@ -527,6 +535,15 @@ def analyze(
 
         folder = out_dir or Path(f"suspscan-report-{log.name.split('.')[0] or 'log'}")
         s, files = write_reports(d, check_vehicle(v), folder, formats, paper)
+        if export is not None:
+            if export.resolve() == log.resolve():
+                raise SuspscanError(f"--export {export}: would overwrite the input log; choose another file")
+            with _progress("exporting", quiet) as progress:
+                try:
+                    export_mcap(d, s, export, progress)
+                except OSError as e:
+                    raise SuspscanError(f"--export {export}: cannot write it: {e.strerror or e}") from e
+            files.append(str(export))
     if as_json:
         _json(s)
     elif not quiet:

@@ -75,6 +75,12 @@ class _Clean:
     step: float  # median step [s]
 
 
+def message_times(ch: Channel, source: str, first_ns: int) -> np.ndarray:
+    """The times of a channel's messages on the grid's time base (``source`` log or
+    header, as :class:`Signals` ``time_source`` says) [s from the log's first message]."""
+    return _times(ch, source, first_ns, ch.selector, [])[0]
+
+
 def _times(ch: Channel, source: str, first_ns: int, name: str, warnings: list[str]) -> tuple[np.ndarray, str]:
     use_header = source == "header" or (source == "auto" and ch.header_ns is not None)
     if use_header:

@@ -533,7 +533,15 @@ def write_reports(
     ``formats``) and write each atomically into ``folder``. Returns the summary and the
     names written. The log itself is never a target."""
     from suspscan.files import write_files
-    from suspscan.report import figure_bytes, plot_diagnosis, render_html, render_pdf, summary
+    from suspscan.report import (
+        decisions_start,
+        figure_bytes,
+        plot_diagnosis,
+        render_html,
+        summary,
+        time_reference,
+        zoom_figures,
+    )
 
     generated = datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
     s = summary(d, check, generated)
@@ -541,11 +549,17 @@ def write_reports(
     if "json" in formats:
         files["summary.json"] = (json.dumps(s, indent=2, allow_nan=False) + "\n").encode()
     if "html" in formats or "pdf" in formats:
-        fig = plot_diagnosis(d)
+        png = figure_bytes(plot_diagnosis(d), "png")
         if "html" in formats:
-            files["report.html"] = render_html(s, figure_bytes(fig, "png")).encode()
+            from suspscan.report_html import interactive_plot
+
+            files["report.html"] = render_html(s, png, interactive_plot(d)).encode()
         if "pdf" in formats:
-            files["report.pdf"] = render_pdf(s, fig, paper)
+            from suspscan.report_pdf import render_pdf
+
+            files["report.pdf"] = render_pdf(
+                s, png, zoom_figures(d), time_reference(s), decisions_start(s["model"]), paper
+            )
     log = Path(d.log.path).resolve()
     if any((folder / name).resolve() == log for name in files):
         raise SuspscanError(f"--out {folder}: would overwrite the input log; choose another folder")

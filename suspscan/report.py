@@ -144,6 +144,15 @@ DETECTOR_STYLE = {
     "limit_check": ("limit checking", "#1f77b4"),
     "residual_threshold": ("residual threshold", "#2ca02c"),
 }
+DETECTOR_LABELS = {
+    "verdict": "headline verdict",
+    **{name: d.label for name, d in VERDICT_DETECTORS.items()},
+    "limit_check": "limit checking (baseline)",
+    "residual_threshold": "residual threshold (baseline)",
+}
+"""Every detector name of the summary as people read it."""
+SHORT_NAMES = {"sprung": "body (sprung)", "unsprung": "wheel (unsprung)"}
+"""The sensors in table cells."""
 MAX_PLOT_POINTS = 4000
 
 
@@ -205,7 +214,8 @@ def plot_diagnosis(d: Any) -> Figure:
     handles.append(matplotlib.lines.Line2D([], [], color="#1f77b4", label="|r| as judged, common motion out"))
     if d.truth:
         handles.append(matplotlib.lines.Line2D([], [], color="k", ls="--", label="labelled fault onset"))
-    axes[0].legend(handles=handles, loc="upper right", fontsize=7, ncol=4)
+    # Above the axes, so that it covers no interval.
+    fig.legend(handles=handles, loc="outside upper center", fontsize=7, ncol=len(handles))
     return fig
 
 
@@ -319,7 +329,7 @@ def _utc(first_ns: int, t_s: float | None) -> str | None:
     return stamp.strftime("%Y-%m-%dT%H:%M:%S") + f".{(ns % 10**9) // 10**6:03d}Z"
 
 
-def _decisions_start(model: dict[str, Any]) -> str:
+def decisions_start(model: dict[str, Any]) -> str:
     """When decisions start in a segment, in words, for the HTML and the PDF."""
     design = model["warmup_s"]
     bound = f"at most {design['sprung']:.1f} s (body) and {design['unsprung']:.1f} s (wheel)"
@@ -331,80 +341,91 @@ def _decisions_start(model: dict[str, Any]) -> str:
     return f"Decisions start {span} into {segments}, once the observer's fitted start settles ({bound})."
 
 
-def render_html(s: dict[str, Any], figure_png: bytes) -> str:
-    """The self-contained HTML report: every string escaped, the figure embedded."""
+def render_html(s: dict[str, Any], figure_png: bytes, plot: dict[str, str]) -> str:
+    """The self-contained HTML report: every string escaped, the static figure and the
+    interactive plot (:func:`suspscan.report_html.interactive_plot`) embedded."""
+    from suspscan.report_html import DETAIL_PAD_S
+
     return (
         _environment()
         .get_template("report.html.j2")
-        .render(s=s, figure=base64.b64encode(figure_png).decode("ascii"), decisions_start=_decisions_start(s["model"]))
+        .render(
+            s=s,
+            figure=base64.b64encode(figure_png).decode("ascii"),
+            plot=plot,
+            decisions_start=decisions_start(s["model"]),
+            time_reference=time_reference(s),
+            utc_words=utc_words,
+            short_names=SHORT_NAMES,
+            detector_labels=DETECTOR_LABELS,
+            pad_s=DETAIL_PAD_S,
+        )
     )
 
 
-PAPER = {"a4": (8.27, 11.69), "letter": (8.5, 11.0)}
+def time_reference(s: dict[str, Any]) -> str:
+    """The one sentence that says what every time in a report counts from."""
+    start = s["log"]["start_utc"]
+    if start is None:
+        return "Times are seconds from the log's first message; the log's stamps are not wall-clock times."
+    return f"Times are seconds from the log's first message, at {utc_words(start)}."
 
 
-def render_pdf(s: dict[str, Any], figure: Figure, paper: str = "a4") -> bytes:
-    """The PDF report: the same content on printable pages, with searchable text."""
-    from matplotlib.backends.backend_pdf import PdfPages
+def utc_words(stamp: str) -> str:
+    """An ISO 8601 UTC stamp as people read it: ``2023-11-14 22:13:20.000 UTC``."""
+    return stamp.replace("T", " ").removesuffix("Z") + " UTC"
 
-    width, height = PAPER[paper]
-    buf = io.BytesIO()
-    with PdfPages(buf, metadata={"Creator": None, "Producer": None, "CreationDate": None}) as pdf:
-        lines = ["Suspension accelerometer diagnosis", ""]
-        for sensor in s["sensors"].values():
-            lines.append(f"{sensor['name']}: {sensor['verdict']}")
-        lines += [
-            "",
-            f"Log: {s['log']['path']} ({s['log']['format']}, {s['log']['duration_s']:.1f} s at "
-            f"{s['log']['sample_rate_hz']:.6g} Hz)",
-            f"Sprung channel: {s['log']['channels']['sprung']}",
-            f"Unsprung channel: {s['log']['channels']['unsprung']}",
-            f"Vehicle: {s['vehicle']['name']}",
-            f"Model: {s['model']['id']}" + (" (extrapolating)" if s["model"]["extrapolating"] else ""),
-            _decisions_start(s["model"]),
-            f"suspscan {s['suspscan_version']}",
-            "",
-            "Vehicle parameters (Table I)",
+
+MAX_ZOOMS = 20
+"""At most this many flagged intervals get a zoomed figure in the PDF: the longest."""
+ZOOM_PAD_S = 5.0
+"""A zoomed figure shows this much either side of its interval. [s]"""
+
+
+def zoom_figures(d: Any) -> list[tuple[str, bytes]]:
+    """A (caption, PNG) per verdict interval, in time order: the longest
+    :data:`MAX_ZOOMS`, the first caption saying so when there are more."""
+    spans = [(sensor, a, b) for sensor, per in d.intervals["verdict"].items() for a, b in per]
+    kept = sorted(sorted(spans, key=lambda x: x[2] - x[1], reverse=True)[:MAX_ZOOMS], key=lambda x: x[1])
+    out = []
+    for sensor, a, b in kept:
+        names = [
+            VERDICT_DETECTORS[name].label
+            for name in VERDICT_DETECTORS
+            if any(x <= b and y >= a for x, y in d.intervals[name][sensor])
         ]
-        lines += [
-            f"  {p['symbol']:<9} {p['quantity']:<36} {p['value']:>10g} {p['unit']}" for p in s["vehicle"]["params"]
-        ]
-        lines += ["", "Comparison with the traditional detectors"]
-        for c in s["comparison"]:
-            parts = [
-                f"{x}: " + (f"flagged from {c[x]['first_s']:.2f} s" if c[x]["flagged"] else "nothing")
-                for x in ("sprung", "unsprung")
-            ]
-            lines.append(f"  {c['detector']:<20} " + "; ".join(parts))
-        _text_page(pdf, lines, width, height)
-        figure.set_size_inches(width, height * 0.8)
-        pdf.savefig(figure)
-        rows = ["Flagged intervals", ""]
-        rows += [
-            f"  {i['sensor']:<9} {i['detector']:<20} {i['start_s']:9.2f} s - {i['end_s']:9.2f} s  "
-            f"peak {i['peak_scaled_residual']:.3f} m/s^2"
-            for i in s["intervals"]
-        ] or ["  none"]
-        if s["metrics"]:
-            rows += ["", "Against the labels"]
-            for det, per in s["metrics"].items():
-                for sensor, m in per.items():
-                    rows.append(
-                        f"  {det:<20} {sensor:<9} F0.5 {m['f0_5']:.3f}  false alarms {m['false_alarms']}  "
-                        f"missed {m['missed']}/{m['faults']}"
-                    )
-        rows += ["", "Warnings"] + [f"  {w}" for w in s["warnings"]] if s["warnings"] else ["", "Warnings: none"]
-        _text_page(pdf, rows, width, height)
-    return buf.getvalue()
+        caption = f"{SENSOR_NAMES[sensor]}: {a:.2f}-{b:.2f} s, flagged by {', '.join(names)}"
+        out.append((caption, figure_bytes(plot_zoom(d, sensor, a, b), "png")))
+    if len(spans) > len(kept):
+        out[0] = (f"The longest {len(kept)} of {len(spans)} flagged intervals are shown. " + out[0][0], out[0][1])
+    return out
 
 
-def _text_page(pdf: Any, lines: list[str], width: float, height: float) -> None:
-    """Lines of text on as many pages as they need, wrapped to the page width."""
-    import textwrap
+def plot_zoom(d: Any, sensor: str, start_s: float, end_s: float) -> Figure:
+    """One flagged interval at full resolution, ``ZOOM_PAD_S`` either side: both raw
+    accelerations and the flagged sensor's judged residual, the interval shaded."""
+    t = d.signals.time_s
+    sel = (t >= start_s - ZOOM_PAD_S) & (t <= end_s + ZOOM_PAD_S)
+    k = 0 if sensor == "sprung" else 1
+    fig = Figure(figsize=(10, 3.6), layout="constrained")
+    axes = fig.subplots(3, 1, sharex=True)
+    series = [
+        (d.signals.accel[sel, 0], "a_s [m/s²]"),
+        (d.signals.accel[sel, 1], "a_u [m/s²]"),
+        (np.abs(d.judged[sel, k]), f"|r{k + 1}| judged [m/s²]"),
+    ]
+    v = d.verdicts[sensor]
+    for ax, (x, label) in zip(axes, series, strict=True):
+        ax.plot(t[sel], x, lw=0.6, color="0.2")
+        ax.axvspan(start_s, end_s, color=DETECTOR_STYLE["svm"][1], alpha=0.2, lw=0)
+        if v.onset_s is not None and start_s - ZOOM_PAD_S <= v.onset_s <= end_s:
+            ax.axvline(v.onset_s, color="k", ls="--", lw=0.8)
+            ax.axvspan(v.onset_s - v.onset_uncertainty_s, v.onset_s + v.onset_uncertainty_s, color="0.5", alpha=0.2)
+        ax.set_ylabel(label, fontsize=8)
+        ax.grid(alpha=0.3)
+    axes[-1].set_xlabel("time from the first message [s]; dashed: estimated onset, grey: its 95 % interval")
+    return fig
 
-    wrapped = [part for line in lines for part in (textwrap.wrap(line, 95, subsequent_indent="    ") or [""])]
-    per_page = 62
-    for start in range(0, len(wrapped), per_page):
-        fig = Figure(figsize=(width, height))
-        fig.text(0.07, 0.95, "\n".join(wrapped[start : start + per_page]), va="top", family="monospace", fontsize=8)
-        pdf.savefig(fig)
+
+PAPER = ("a4", "letter")
+"""The PDF's paper sizes (:mod:`suspscan.report_pdf`)."""

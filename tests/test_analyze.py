@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import os
-import re
 import shutil
 import subprocess
 from pathlib import Path
@@ -17,7 +16,6 @@ from typer.testing import CliRunner
 
 from suspscan.cli import app
 from suspscan.formats.ros import imu_messages
-from suspscan.verdict import SENSOR_NAMES
 
 ROOT = Path(__file__).parents[1]
 FIXTURES = ROOT / "fixtures"
@@ -158,60 +156,6 @@ def test_html_escapes_log_strings(tmp_path):
     html = (out / "report.html").read_text()
     assert "<script>alert(1)" not in html
     assert "&lt;script&gt;alert(1)&lt;/script&gt;" in html
-
-
-@pytest.fixture(scope="module")
-def report(tmp_path_factory):
-    tmp = tmp_path_factory.mktemp("rep")
-    result, out = analyze(tmp, FIXTURES / "fig07_sine_bias.mcap")
-    assert result.exit_code == 0, result.output
-    return out
-
-
-def test_html_renders_in_headless_chromium_without_external_requests(report, tmp_path):
-    chromium = need("chromium")
-    playwright = pytest.importorskip("playwright.sync_api")
-    import matplotlib.image
-
-    html = report / "report.html"
-    assert html.stat().st_size < 5_000_000
-    requests = []
-    with playwright.sync_playwright() as p:
-        browser = p.chromium.launch(
-            executable_path=chromium,
-            args=[
-                "--no-sandbox",
-                "--disable-gpu",
-                "--disable-quic",
-                "--no-first-run",
-                "--disable-background-networking",
-                "--disable-component-update",
-                "--disable-sync",
-            ],
-        )
-        page = browser.new_page(viewport={"width": 1200, "height": 1600})
-        page.on("request", lambda r: requests.append(r.url))
-        page.goto(html.as_uri())
-        shot = tmp_path / "shot.png"
-        page.screenshot(path=str(shot), full_page=True)
-        text = page.inner_text("body")
-        browser.close()
-    assert all(u.startswith(("file:", "data:")) for u in requests), requests
-    pixels = matplotlib.image.imread(shot)
-    assert pixels.std() > 0.05  # not a blank page
-    assert re.search(BIAS_VERDICT, text)
-
-
-def test_pdf_has_three_searchable_pages_with_the_verdicts(report):
-    need("pdftotext")
-    info = subprocess.run(["pdfinfo", str(report / "report.pdf")], capture_output=True, text=True, check=True).stdout
-    assert "Pages:           3" in info and "A4" in info
-    text = subprocess.run(
-        ["pdftotext", str(report / "report.pdf"), "-"], capture_output=True, text=True, check=True
-    ).stdout
-    text = " ".join(text.split())  # the PDF wraps long verdicts
-    for sensor in ("sprung", "unsprung"):
-        assert re.search(re.escape(SENSOR_NAMES[sensor]) + ": " + BIAS_VERDICT, text)
 
 
 def test_letter_paper(tmp_path):

@@ -1,0 +1,241 @@
+"""The typeset PDF report: a title block, the verdicts in colour, the figures, a zoom on
+each flagged interval, the tables, page numbers; A4 or Letter.
+
+Built with reportlab's page layout (platypus). The text is real text in an embedded
+DejaVu Sans (shipped with matplotlib), so it is selectable and searchable and carries
+m/s², √Hz and ±. Everything from a log or a config is escaped before it reaches
+reportlab's paragraph markup.
+"""
+
+from __future__ import annotations
+
+import io
+import os
+from typing import Any
+from xml.sax.saxutils import escape
+
+import matplotlib
+from reportlab.lib import colors
+from reportlab.lib.pagesizes import A4, LETTER
+from reportlab.lib.styles import ParagraphStyle
+from reportlab.lib.units import mm
+from reportlab.lib.utils import ImageReader
+from reportlab.pdfbase import pdfmetrics
+from reportlab.pdfbase.ttfonts import TTFont
+from reportlab.platypus import Image, KeepTogether, PageBreak, Paragraph, SimpleDocTemplate, Spacer, Table, TableStyle
+
+from suspscan.report import DETECTOR_LABELS, SHORT_NAMES, utc_words
+
+PAGES = {"a4": A4, "letter": LETTER}
+STATUS_COLOURS = {
+    "ok": ("#e3f4e3", "#2e7d32"),
+    "fault": ("#fde4e4", "#c62828"),
+    "undecided": ("#fff4d6", "#b7791f"),
+}
+MARGIN = 16 * mm
+
+
+def _fonts() -> tuple[str, str]:
+    """DejaVu Sans, regular and bold, registered once from matplotlib's own copy."""
+    if "DejaVuSans" not in pdfmetrics.getRegisteredFontNames():
+        folder = os.path.join(matplotlib.get_data_path(), "fonts", "ttf")
+        pdfmetrics.registerFont(TTFont("DejaVuSans", os.path.join(folder, "DejaVuSans.ttf")))
+        pdfmetrics.registerFont(TTFont("DejaVuSans-Bold", os.path.join(folder, "DejaVuSans-Bold.ttf")))
+    return "DejaVuSans", "DejaVuSans-Bold"
+
+
+def _styles() -> dict[str, ParagraphStyle]:
+    regular, bold = _fonts()
+    body = ParagraphStyle("body", fontName=regular, fontSize=9, leading=11.5)
+    return {
+        "title": ParagraphStyle("title", parent=body, fontName=bold, fontSize=16, leading=20, spaceAfter=4),
+        "h2": ParagraphStyle("h2", parent=body, fontName=bold, fontSize=11.5, leading=14, spaceBefore=8, spaceAfter=4),
+        "body": body,
+        "small": ParagraphStyle("small", parent=body, fontSize=7.5, leading=9.5, textColor=colors.HexColor("#555555")),
+        "cell": ParagraphStyle("cell", parent=body, fontSize=7.5, leading=9),
+        "verdict": ParagraphStyle("verdict", parent=body, fontSize=10.5, leading=13.5),
+    }
+
+
+def _p(text: object, style: ParagraphStyle) -> Paragraph:
+    return Paragraph(escape(str(text)), style)
+
+
+def _table(rows: list[list[object]], style: ParagraphStyle, widths: list[float] | None = None) -> Table:
+    """A grid with a grey header row; every cell an escaped paragraph, so long text wraps."""
+    cells = [[c if isinstance(c, Paragraph) else _p(c, style) for c in row] for row in rows]
+    table = Table(cells, colWidths=widths, repeatRows=1, hAlign="LEFT")
+    table.setStyle(
+        TableStyle(
+            [
+                ("GRID", (0, 0), (-1, -1), 0.4, colors.HexColor("#bbbbbb")),
+                ("BACKGROUND", (0, 0), (-1, 0), colors.HexColor("#eeeeee")),
+                ("VALIGN", (0, 0), (-1, -1), "TOP"),
+                ("TOPPADDING", (0, 0), (-1, -1), 1.5),
+                ("BOTTOMPADDING", (0, 0), (-1, -1), 1.5),
+            ]
+        )
+    )
+    return table
+
+
+def _image(png: bytes, width: float, max_height: float | None = None) -> Image:
+    """A PNG at ``width``, or smaller to stay within ``max_height``, its aspect kept."""
+    w, h = ImageReader(io.BytesIO(png)).getSize()
+    scale = min(width / w, (max_height or float("inf")) / h)
+    return Image(io.BytesIO(png), width=w * scale, height=h * scale)
+
+
+def _verdict_box(sensor: dict[str, Any], st: dict[str, ParagraphStyle], width: float) -> Table:
+    fill, edge = STATUS_COLOURS[sensor["status"]]
+    lines = [Paragraph(f"<b>{escape(sensor['name'])}: {escape(sensor['verdict'])}</b>", st["verdict"])]
+    if sensor["onset_utc"] or sensor["first_detection_utc"]:
+        when = "; ".join(
+            f"{label} {utc_words(sensor[key])}"
+            for label, key in (("onset", "onset_utc"), ("first detection", "first_detection_utc"))
+            if sensor[key]
+        )
+        lines.append(_p(f"Wall clock: {when}.", st["small"]))
+    if sensor["advice"]:
+        lines.append(_p(f"What to check next (guidance, not a finding): {sensor['advice']}.", st["body"]))
+    box = Table([[lines]], colWidths=[width])
+    box.setStyle(
+        TableStyle(
+            [
+                ("BACKGROUND", (0, 0), (-1, -1), colors.HexColor(fill)),
+                ("BOX", (0, 0), (-1, -1), 1.5, colors.HexColor(edge)),
+                ("LEFTPADDING", (0, 0), (-1, -1), 8),
+                ("TOPPADDING", (0, 0), (-1, -1), 6),
+                ("BOTTOMPADDING", (0, 0), (-1, -1), 6),
+            ]
+        )
+    )
+    return box
+
+
+def _first_s(x: float | None) -> str:
+    return "-" if x is None else f"{x:.2f}"
+
+
+def render_pdf(
+    s: dict[str, Any],
+    figure_png: bytes,
+    zooms: list[tuple[str, bytes]],
+    time_reference: str,
+    decisions_start: str,
+    paper: str = "a4",
+) -> bytes:
+    """The PDF report of a summary ``s``: ``figure_png`` is the whole-log figure,
+    ``zooms`` a (caption, PNG) per zoomed interval, ``time_reference`` the sentence that
+    states what the times count from."""
+    st = _styles()
+    page = PAGES[paper]
+    width = page[0] - 2 * MARGIN
+    log, vehicle, model = s["log"], s["vehicle"], s["model"]
+    story: list[Any] = [_p("Suspension accelerometer diagnosis", st["title"])]
+    story.append(
+        _table(
+            [
+                ["Log", f"{log['path']} ({log['format']}, {log['duration_s']:.1f} s, {log['sample_rate_hz']:.6g} Hz)"],
+                ["Body channel", log["channels"]["sprung"]],
+                ["Wheel channel", log["channels"]["unsprung"]],
+                ["Vehicle", f"{vehicle['name']}: {vehicle['description']}"],
+                ["Analysed", f"{s['generated_at']} by suspscan {s['suspscan_version']}"],
+                [
+                    "Model",
+                    f"{model['id']} (sha256 {model['sha256'][:16]}...)"
+                    + ("; extrapolating to this vehicle" if model["extrapolating"] else ""),
+                ],
+            ],
+            st["cell"],
+            [26 * mm, width - 26 * mm],
+        )
+    )
+    story += [Spacer(1, 4), _p(time_reference, st["small"]), Spacer(1, 6)]
+    for sensor in s["sensors"].values():
+        story += [_verdict_box(sensor, st, width), Spacer(1, 5)]
+    story += [_p(decisions_start, st["small"]), _p("Signals, residuals and fault indicators", st["h2"])]
+    story.append(_image(figure_png, width, 0.47 * page[1]))
+
+    story.append(PageBreak())
+    story.append(_p(f"Flagged intervals ({len(s['intervals'])})", st["h2"]))
+    rows: list[list[object]] = [["Sensor", "Detector", "Start [s]", "End [s]", "Duration [s]", "Peak residual [m/s²]"]]
+    rows += [
+        [
+            SHORT_NAMES[i["sensor"]],
+            DETECTOR_LABELS[i["detector"]],
+            f"{i['start_s']:.2f}",
+            f"{i['end_s']:.2f}",
+            f"{i['duration_s']:.2f}",
+            f"{i['peak_scaled_residual']:.3f}",
+        ]
+        for i in s["intervals"]
+    ]
+    story.append(_table(rows, st["cell"]) if s["intervals"] else _p("No detector flagged anything.", st["body"]))
+
+    story.append(_p("Comparison of the detectors", st["h2"]))
+    rows = [["Detector", "Body: flagged", "Body: first [s]", "Wheel: flagged", "Wheel: first [s]"]]
+    rows += [
+        [
+            DETECTOR_LABELS[c["detector"]],
+            "yes" if c["sprung"]["flagged"] else "no",
+            _first_s(c["sprung"]["first_s"]),
+            "yes" if c["unsprung"]["flagged"] else "no",
+            _first_s(c["unsprung"]["first_s"]),
+        ]
+        for c in s["comparison"]
+    ]
+    story.append(_table(rows, st["cell"]))
+    if s["metrics"]:
+        story.append(_p("Against the log's labels", st["h2"]))
+        rows = [["Detector", "Sensor", "F0.5", "False alarms", "Delays [s]", "Missed"]]
+        rows += [
+            [
+                DETECTOR_LABELS[det],
+                SHORT_NAMES[sensor],
+                f"{m['f0_5']:.3f}",
+                m["false_alarms"],
+                ", ".join(f"{x:.2f}" for x in m["delays_s"]) or "-",
+                f"{m['missed']}/{m['faults']}",
+            ]
+            for det, per in s["metrics"].items()
+            for sensor, m in per.items()
+        ]
+        story.append(_table(rows, st["cell"]))
+
+    story.append(_p("Vehicle parameters (Table I) and findings", st["h2"]))
+    rows = [["Symbol", "Quantity", "Value", "Unit"]]
+    rows += [[p["symbol"], p["quantity"], f"{p['value']:g}", p["unit"]] for p in vehicle["params"]]
+    story.append(_table(rows, st["cell"], [22 * mm, 80 * mm, 28 * mm, 25 * mm]))
+    findings = [f"{f['level']}: {f['message']}" for f in vehicle["findings"]]
+    story += [_p(x, st["body"]) for x in findings] or [_p("The vehicle check found nothing to report.", st["body"])]
+    story.append(_p("Warnings", st["h2"]))
+    story += [_p(w, st["body"]) for w in s["warnings"]] or [_p("None.", st["body"])]
+
+    if zooms:
+        story += [PageBreak(), _p("Flagged intervals, zoomed (±5 s around each)", st["h2"])]
+        story += [KeepTogether([_p(caption, st["body"]), _image(png, width), Spacer(1, 6)]) for caption, png in zooms]
+
+    buf = io.BytesIO()
+    footer = f"suspscan {s['suspscan_version']} · {log['path']}"
+
+    def number(canvas: Any, doc: Any) -> None:
+        canvas.saveState()
+        canvas.setFont(_fonts()[0], 7.5)
+        canvas.drawString(MARGIN, 9 * mm, footer[:110])
+        canvas.drawRightString(page[0] - MARGIN, 9 * mm, f"page {doc.page}")
+        canvas.restoreState()
+
+    doc = SimpleDocTemplate(
+        buf,
+        pagesize=page,
+        leftMargin=MARGIN,
+        rightMargin=MARGIN,
+        topMargin=MARGIN,
+        bottomMargin=MARGIN,
+        title=f"suspscan: {log['path']}",
+        author="suspscan",
+        invariant=True,  # no creation date or random id: the same summary gives the same bytes
+    )
+    doc.build(story, onFirstPage=number, onLaterPages=number)
+    return buf.getvalue()

@@ -1,0 +1,217 @@
+"""The reports: the HTML, the PDF text and the JSON agree on every fixture; the HTML plot
+zooms to an interval in a real Chromium; the results export reads back with the mcap
+library."""
+
+from __future__ import annotations
+
+import json
+import re
+import subprocess
+from html.parser import HTMLParser
+from pathlib import Path
+
+import jsonschema
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+from test_analyze import BIAS_VERDICT, FIXTURES, LABELLED, analyze, need, runner
+
+from suspscan.cli import app
+from suspscan.export import SCHEMAS, TOPICS
+from suspscan.report_html import DETAIL_PAD_S, detail_mask, envelope_indices, pack
+
+ROOT = Path(__file__).parents[1]
+
+
+class _Text(HTMLParser):
+    """The text a reader sees (no script or style), and the zoomable interval rows."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.parts: list[str] = []
+        self.rows = 0
+        self._skip = 0
+
+    def handle_starttag(self, tag, attrs):
+        if tag in ("script", "style"):
+            self._skip += 1
+        if tag == "tr" and ("class", "zoom") in attrs:
+            self.rows += 1
+
+    def handle_endtag(self, tag):
+        if tag in ("script", "style"):
+            self._skip -= 1
+
+    def handle_data(self, data):
+        if not self._skip:
+            self.parts.append(data)
+
+
+def _words(text: str) -> str:
+    return " ".join(text.split())
+
+
+@pytest.fixture(scope="module")
+def reports(tmp_path_factory):
+    """Each fixture analysed once, into HTML, PDF and JSON."""
+    done: dict[str, Path] = {}
+
+    def get(name: str) -> Path:
+        if name not in done:
+            result, done[name] = analyze(tmp_path_factory.mktemp("reports"), FIXTURES / name)
+            assert result.exit_code == 0, result.output
+        return done[name]
+
+    return get
+
+
+@pytest.mark.parametrize("name", LABELLED)
+def test_html_pdf_and_json_give_the_same_verdicts_onsets_and_interval_counts(reports, name):
+    need("pdftotext")
+    out = reports(name)
+    s = json.loads((out / "summary.json").read_text())
+    page = _Text()
+    page.feed((out / "report.html").read_text())
+    html = _words(" ".join(page.parts))
+    pdf = _words(subprocess.run(["pdftotext", str(out / "report.pdf"), "-"], capture_output=True, text=True).stdout)
+    for sensor in s["sensors"].values():
+        assert _words(f"{sensor['name']} {sensor['verdict']}") in html
+        assert _words(f"{sensor['name']}: {sensor['verdict']}") in pdf
+        if sensor["onset_s"] is not None:
+            began = f"began at about {sensor['onset_s']:.1f} s"
+            assert began in sensor["verdict"] and began in html and began in pdf
+        if sensor["advice"]:
+            assert _words(sensor["advice"]) in html and _words(sensor["advice"]) in pdf
+    count = len(s["intervals"])
+    assert f"Flagged intervals ({count})" in html and f"Flagged intervals ({count})" in pdf
+    assert page.rows == count
+
+
+def test_the_pdf_is_typeset_with_a_page_per_part_and_searchable_text(reports):
+    need("pdfinfo")
+    out = reports("fig07_sine_bias.mcap")
+    info = subprocess.run(["pdfinfo", str(out / "report.pdf")], capture_output=True, text=True, check=True).stdout
+    # Page 1: title block, verdicts, figure; 2: the tables; 3: a zoom on each of the two intervals.
+    assert re.search(r"Pages:\s+3\b", info) and "A4" in info
+    text = subprocess.run(["pdftotext", str(out / "report.pdf"), "-"], capture_output=True, text=True).stdout
+    assert "fig07_sine_bias.mcap" in text and "genesis_coupe" in text and "suspscan 0.1.0" in text
+    assert "Times are seconds from the log's first message, at 2023-11-14 22:13:20.000 UTC." in _words(text)
+    assert "page 3" in text and "Vehicle parameters (Table I)" in text and "Flagged intervals, zoomed" in text
+    for name in ("Body sensor (sprung mass)", "Wheel sensor (unsprung mass)"):
+        assert re.search(re.escape(name) + ": " + BIAS_VERDICT, _words(text))
+    fonts = subprocess.run(["pdffonts", str(out / "report.pdf")], capture_output=True, text=True).stdout
+    assert "DejaVuSans" in fonts and "Type 3" not in fonts  # real, embedded text fonts
+
+
+def test_the_html_plot_zooms_to_a_clicked_interval_without_network(reports):
+    chromium = need("chromium")
+    playwright = pytest.importorskip("playwright.sync_api")
+    out = reports("fig07_sine_bias.mcap")
+    s = json.loads((out / "summary.json").read_text())
+    requests, errors = [], []
+    with playwright.sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=chromium, args=["--no-sandbox", "--disable-gpu"])
+        page = browser.new_page(viewport={"width": 1300, "height": 1200})
+        page.on("request", lambda r: requests.append(r.url))
+        page.on("pageerror", lambda e: errors.append(str(e)))
+        page.goto((out / "report.html").as_uri())
+        page.wait_for_function("document.body.dataset.plotReadyMs !== undefined", timeout=30_000)
+        x_range = "(r => [r.start, r.end])(Bokeh.documents[0].get_model_by_name('time'))"
+        before = page.evaluate(x_range)
+        n = page.evaluate("Bokeh.documents[0].get_model_by_name('samples').data.t.length")
+        row = page.locator("tr.zoom").nth(1)
+        start, end = float(row.get_attribute("data-start")), float(row.get_attribute("data-end"))
+        row.click()
+        after = page.evaluate(x_range)
+        browser.close()
+    assert not errors, errors
+    assert all(u.startswith(("file:", "data:")) for u in requests), requests
+    assert before == pytest.approx([0.0, s["log"]["duration_s"]], abs=0.01)
+    assert after == pytest.approx([max(0.0, start - DETAIL_PAD_S), min(before[1], end + DETAIL_PAD_S)])
+    assert n > 0.9 * s["log"]["duration_s"] * s["log"]["sample_rate_hz"]  # full resolution near the intervals
+
+
+def test_the_plot_keeps_every_sample_near_an_interval_and_the_column_extremes_elsewhere():
+    t = np.arange(0, 100, 0.001)
+    x = np.sin(t)
+    x[70_000] = 50.0  # a spike far from the interval
+    near = detail_mask(t, [(10.0, 12.0)])
+    assert near.sum() == pytest.approx(12_000, abs=2)
+    columns = envelope_indices(t, x, 100)
+    assert 70_000 in columns and len(columns) == 200
+
+
+def test_the_packed_samples_decode_to_within_a_quantum():
+    """The Python half of the page's decoder: the steps add up to the codes."""
+    t = np.r_[np.arange(0, 5, 0.002), 6.0]
+    x = np.r_[np.random.default_rng(0).normal(0, 3, len(t) - 1), np.nan]
+    meta, blob = pack(t, {"x": x})
+    import base64
+    import zlib
+
+    raw = zlib.decompress(base64.b64decode(blob))
+    n = meta["n"]
+    micro = np.cumsum(np.frombuffer(raw[: 8 * n], "<i8"))
+    codes = (np.cumsum(np.frombuffer(raw[8 * n :], "<i2").astype(np.int64)) + 32768) % 65536 - 32768
+    lo, step = np.repeat(np.array(meta["scales"]["x"]), meta["chunk"], axis=0)[:n].T
+    back = np.where(codes == -32768, np.nan, lo + (codes + 32767) * step)
+    np.testing.assert_allclose(micro / 1e6, t, atol=1e-6)
+    np.testing.assert_allclose(back[:-1], x[:-1], atol=step.max())
+    assert np.isnan(back[-1])
+
+
+def test_export_reads_back_with_the_topics_counts_schemas_and_log_times(tmp_path):
+    log = FIXTURES / "fig07_sine_bias.mcap"
+    export = tmp_path / "results.mcap"
+    result = runner.invoke(
+        app, ["analyze", str(log), "--out", str(tmp_path / "r"), "--format", "json", "--export", str(export), "--quiet"]
+    )
+    assert result.exit_code == 0, result.output
+    s = json.loads((tmp_path / "r" / "summary.json").read_text())
+    with open(log, "rb") as f:
+        source = [m.log_time for _, _, m in make_reader(f).iter_messages()]
+    messages: dict[str, list] = {t: [] for t in TOPICS}
+    with open(export, "rb") as f:
+        reader = make_reader(f)
+        for schema, channel, message in reader.iter_messages():
+            assert channel.message_encoding == "json" and schema.encoding == "jsonschema"
+            messages[channel.topic].append((message.log_time, json.loads(message.data)))
+    samples = round(s["log"]["duration_s"] * s["log"]["sample_rate_hz"])
+    assert len(messages["/suspscan/residuals"]) == samples
+    assert len(messages["/suspscan/features"]) == len(messages["/suspscan/indicators"]) > 100
+    assert len(messages["/suspscan/intervals"]) == len(s["intervals"])
+    assert len(messages["/suspscan/verdict"]) == 2
+    for topic, got in messages.items():
+        validator = jsonschema.Draft202012Validator(json.loads(SCHEMAS[topic]))
+        for _, m in got[:: max(1, len(got) // 50)]:
+            validator.validate(m)
+    # On the source log's clock: the first residual at its first message, the last
+    # within a sample of its last.
+    times = [ns for ns, _ in messages["/suspscan/residuals"]]
+    assert times[0] == min(source) and abs(times[-1] - max(source)) <= 1e6
+    verdict = messages["/suspscan/verdict"][0][1]
+    assert verdict["sprung"]["verdict"] == s["sensors"]["sprung"]["verdict"]
+    # The log's messages carry header stamps (the analysis ran on them): so do the results.
+    assert all("header_stamp_ns" in m for _, m in messages["/suspscan/residuals"][:10])
+
+
+def test_the_foxglove_layout_shows_exported_topics():
+    layout = json.loads((ROOT / "docs" / "foxglove_layout.json").read_text())
+    paths = [p["value"] for c in layout["configById"].values() for p in c.get("paths", [])]
+    paths += [c["topicPath"] for c in layout["configById"].values() if "topicPath" in c]
+    ours = [p for p in paths if p.startswith("/suspscan/")]
+    assert ours and all(p.split(".")[0] in TOPICS for p in ours)
+    fields = {f for c in layout["configById"].values() for p in c.get("paths", []) for f in [p["value"]]}
+    for path in fields:
+        topic, _, field = path.partition(".")
+        if topic in TOPICS:
+            assert field in json.loads(SCHEMAS[topic])["properties"], path
+
+
+def test_export_refuses_to_overwrite_the_log(tmp_path):
+    log = tmp_path / "drive.csv"
+    log.write_bytes((FIXTURES / "fig09_rect_bias.csv").read_bytes())
+    before = log.read_bytes()
+    result, _ = analyze(tmp_path, log, "--format", "json", "--export", str(log))
+    assert result.exit_code == 2 and "would overwrite the input log" in result.stderr
+    assert log.read_bytes() == before
