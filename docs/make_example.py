@@ -1,7 +1,8 @@
 """Regenerate the example report pictures in docs/ (shown in the README).
 
-Runs ``suspscan analyze`` on the committed Fig. 7 fixture, then takes a picture of the
-top of the HTML report with headless Chromium (playwright) and of the PDF's first page
+Runs ``suspscan analyze`` on the committed Fig. 7 fixture, then takes pictures of the
+top of the HTML report and of its plot zoomed to the wheel sensor's interval (a click on
+its row of the table) with headless Chromium (playwright), and of the PDF's first page
 with poppler's ``pdftoppm``. Needs the test extras, Debian's ``chromium`` and
 ``poppler-utils``::
 
@@ -35,7 +36,11 @@ def main() -> None:
             browser = p.chromium.launch(executable_path=chromium, args=CHROMIUM_ARGS)
             page = browser.new_page(viewport={"width": 1100, "height": 1500})
             page.goto((out / "report.html").as_uri())
+            page.wait_for_function("document.body.dataset.plotReadyMs !== undefined")
             page.screenshot(path=str(HERE / "example_report_html.png"))
+            page.locator("tr.zoom", has_text="wheel").filter(has_text="FIO + SVM").first.click()
+            page.wait_for_timeout(500)
+            page.locator("#plot").screenshot(path=str(HERE / "example_report_zoom.png"))
             browser.close()
         page1 = Path(tmp) / "page1"
         subprocess.run(
@@ -43,7 +48,8 @@ def main() -> None:
             check=True,
         )
         shutil.copyfile(page1.with_suffix(".png"), HERE / "example_report_pdf_page1.png")
-    print(f"wrote {HERE / 'example_report_html.png'} and {HERE / 'example_report_pdf_page1.png'}")
+    names = ("example_report_html.png", "example_report_zoom.png", "example_report_pdf_page1.png")
+    print("wrote " + ", ".join(str(HERE / n) for n in names))
 
 
 if __name__ == "__main__":

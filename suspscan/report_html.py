@@ -165,7 +165,7 @@ def interactive_plot(d: Any) -> dict[str, str]:
     from bokeh.embed import components
     from bokeh.embed.bundle import bundle_for_objs_and_resources
     from bokeh.layouts import gridplot
-    from bokeh.models import ColumnDataSource, Legend, LegendItem, Range1d
+    from bokeh.models import ColumnDataSource, Legend, LegendItem, Range1d, Span
     from bokeh.plotting import figure
     from bokeh.resources import INLINE
 
@@ -198,6 +198,13 @@ def interactive_plot(d: Any) -> dict[str, str]:
                 x0=[a for a, _ in spans], x1=[b for _, b in spans], fill_color=colour, fill_alpha=0.2, line_width=0
             )
             legend_items.setdefault(det, []).append(strips)
+        v = d.verdicts[sensor]
+        if v.onset_s is not None:
+            # The estimated onset, dashed, with its 95 % interval in grey.
+            spread = v.onset_uncertainty_s or 0.0
+            band = {"fill_color": "#777777", "fill_alpha": 0.2, "line_color": None}
+            p.vstrip(x0=[v.onset_s - spread], x1=[v.onset_s + spread], **band)
+            p.add_layout(Span(location=v.onset_s, dimension="height", line_dash="dashed", line_color="black"))
         p.line("t", name, source=source, line_width=0.8, color="#333333")
         p.toolbar.logo = None
         plots.append(p)
