@@ -297,7 +297,9 @@ def onset(
     width of a 95 % interval [s].
 
     A per-sample detector dates its first flag, and the earliest of them is the onset
-    (a flat line from its first flat sample), to a sample period. The noise test decides
+    (a flat line from its first flat sample), to a sample period; spikes and dropouts
+    come at random times, so their first flag is dated to three mean spacings of the
+    events. The noise test decides
     on the last second's frames by their median, so more than half of them are noisy:
     the onset is half a window before its first flag, to half a window. A bias, drift
     or inversion seen by the FIO + SVM shows in the judged residual only through its
@@ -317,7 +319,17 @@ def onset(
         dated = [
             first[name] for name in ("flat_line", "dropout", "spikes", "full_scale", "rate_of_change") if name in first
         ]
-        return (min(dated), 1.0 / fs) if dated else (None, None)
+        if not dated:
+            return None, None
+        if kind not in ("spikes", "dropout"):
+            return min(dated), 1.0 / fs
+        # Random events: the first one flagged follows the onset by an exponential wait,
+        # which exceeds three mean spacings 5 % of the time.
+        times, flags = VERDICT_DETECTORS[kind].flags(v, k)
+        a, b = intervals[kind][sensor][0]
+        inside = flags & (times >= a) & (times <= b)
+        events = int(inside[0]) + int(np.count_nonzero(inside[1:] & ~inside[:-1]))
+        return min(dated), 3.0 * (b - a) / max(events - 1, 1)
     if "svm" not in first:
         return None, None
     detected = first["svm"]

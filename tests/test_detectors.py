@@ -114,6 +114,17 @@ def test_the_onset_is_dated_before_the_detection(tmp_path, genesis):
     bias, loss = d.verdicts["sprung"], d.verdicts["unsprung"]
     assert bias.onset_s == pytest.approx(8.0, abs=1.0) and bias.onset_s < bias.first_detection_s - 0.5
     assert loss.kind == "loss" and loss.onset_s == pytest.approx(12.0, abs=0.01)
+    assert loss.onset_uncertainty_s == pytest.approx(1 / 500)  # a flat line is dated to a sample
+    assert bias.onset_uncertainty_s >= 0.45  # at least the 0.5 Hz low-pass's delay
+
+
+def test_random_events_are_dated_to_three_of_their_spacings(tmp_path, genesis):
+    """Spikes come at random times (2 a second): the first one flagged only bounds the
+    onset, by an exponential wait of mean 0.5 s."""
+    d = analysed(tmp_path, genesis, ["sprung:spikes:20@10"])
+    v = d.verdicts["sprung"]
+    assert v.kind == "spikes" and v.onset_s >= 10.0
+    assert 0.5 < v.onset_uncertainty_s < 5.0 and v.onset_s - v.onset_uncertainty_s < 10.0
 
 
 def _signals(x: np.ndarray, rate: float) -> Signals:
