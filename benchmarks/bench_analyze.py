@@ -194,6 +194,30 @@ def html_one_hour(work: Path, doc: dict) -> None:
     one = json.loads(result.stdout.strip().splitlines()[-1])
     summary = json.loads((out / "summary.json").read_text())
     flagged = [i for i in summary["intervals"] if i["detector"] in ("flat_line",)]
+    # The same analysis with the results exported to MCAP (3.6 million residual messages).
+    export = work / "hour-50.results.mcap"
+    start = time.perf_counter()
+    subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "suspscan",
+            "analyze",
+            str(log),
+            "--out",
+            str(work / "hour-50-json"),
+            "--format",
+            "json",
+            "--export",
+            str(export),
+            "--quiet",
+        ],
+        check=True,
+    )
+    doc["export_one_hour"] = {
+        "analyze_json_and_export_s": time.perf_counter() - start,
+        "export_mb": export.stat().st_size / 1e6,
+    }
     doc["html_one_hour_50_intervals"] = {
         "flat_line_intervals": len(flagged),
         "html_mb": one["html_mb"],
@@ -201,7 +225,7 @@ def html_one_hour(work: Path, doc: dict) -> None:
         "report_s": one["timings_s"]["report"],
         **browser_load(out / "report.html"),
     }
-    print(json.dumps(doc["html_one_hour_50_intervals"], indent=1), flush=True)
+    print(json.dumps({k: doc[k] for k in ("html_one_hour_50_intervals", "export_one_hour")}, indent=1), flush=True)
 
 
 def main() -> None:

@@ -29,6 +29,9 @@ from suspscan.conditioning import message_times
 from suspscan.files import produce_atomic
 
 NUMBER = {"type": ["number", "null"]}
+STAMP = {"t_s": {"type": "number"}, "header_stamp_ns": {"type": "integer"}}
+"""Every per-sample and per-window message: its time from the log's first message [s]
+and, when the analysis ran on header stamps, the header stamp [ns]."""
 
 
 def _schema(title: str, properties: dict[str, Any]) -> bytes:
@@ -46,13 +49,12 @@ RESIDUAL_FIELDS = ("r1", "r2", "r1_scaled_lowpassed", "r2_scaled_lowpassed", "r1
 SCHEMAS = {
     "/suspscan/residuals": _schema(
         "suspscan.Residuals",
-        {"t_s": {"type": "number"}, "header_stamp_ns": {"type": "integer"}, **dict.fromkeys(RESIDUAL_FIELDS, NUMBER)},
+        {**STAMP, **dict.fromkeys(RESIDUAL_FIELDS, NUMBER)},
     ),
     "/suspscan/features": _schema(
         "suspscan.Features",
         {
-            "t_s": {"type": "number"},
-            "header_stamp_ns": {"type": "integer"},
+            **STAMP,
             **{f"{name}_{k}": NUMBER for name in ("mean", "std") for k in ("r1", "r2")},
             "decided_r1": {"type": "boolean"},
             "decided_r2": {"type": "boolean"},
@@ -60,7 +62,7 @@ SCHEMAS = {
     ),
     "/suspscan/indicators": _schema(
         "suspscan.Indicators",
-        {"t_s": {"type": "number"}, "header_stamp_ns": {"type": "integer"}, "F_s": NUMBER, "F_u": NUMBER},
+        {**STAMP, "F_s": NUMBER, "F_u": NUMBER},
     ),
     "/suspscan/intervals": _schema(
         "suspscan.Interval",

@@ -42,6 +42,7 @@ from suspscan.selectors import resolve
 from suspscan.simulation import Road, SensorModel, Simulation, default_sensors, simulate
 from suspscan.vehicle import Vehicle
 from suspscan.verdict import (
+    SENSOR_NAMES,
     VERDICT_DETECTORS,
     SensorVerdict,
     VerdictInput,
@@ -425,7 +426,7 @@ def diagnose(
         )
     for sensor, v in verdicts.items():
         if v.status == "undecided":
-            warnings.append(f"{sensor} sensor undecided: {v.undecided_reason}")
+            warnings.append(f"{SENSOR_NAMES[sensor]} undecided: {v.undecided_reason}")
     model_warnings = design_warnings(evaluator, vehicle)
     warnings += model_warnings
     truth = read_truth(path, rec, time_column, time_unit)

@@ -24,9 +24,10 @@ from suspscan.verdict import ADVICE, SENSOR_NAMES, VERDICT_DETECTORS, verdict_te
 
 
 def figure_bytes(fig: Figure, fmt: str) -> bytes:
-    """Render a figure to PNG or SVG bytes."""
+    """Render a figure to PNG or SVG bytes. Every figure here has a constrained layout,
+    so it is rendered once, with no tight-box pass."""
     buf = io.BytesIO()
-    fig.savefig(buf, format=fmt, dpi=120, bbox_inches="tight", metadata=_reproducible_metadata(fmt))
+    fig.savefig(buf, format=fmt, dpi=120, metadata=_reproducible_metadata(fmt))
     return buf.getvalue()
 
 

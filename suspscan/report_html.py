@@ -180,18 +180,17 @@ def interactive_plot(d: Any) -> dict[str, str]:
         ("r1", "sprung", "|r1| judged [m/s²]"),
         ("r2", "unsprung", "|r2| judged [m/s²]"),
     ]
+    # The panels share the time axis and the tools: pan and wheel-zoom in time.
+    shared = {
+        "sizing_mode": "stretch_width",
+        "x_range": x_range,
+        "tools": "xpan,xwheel_zoom,box_zoom,reset,save",
+        "active_scroll": "xwheel_zoom",
+    }
     plots = []
     legend_items: dict[str, list[Any]] = {}
     for name, sensor, label in panels:
-        p = figure(
-            height=150,
-            sizing_mode="stretch_width",
-            x_range=x_range,
-            tools="xpan,xwheel_zoom,box_zoom,reset,save",
-            active_scroll="xwheel_zoom",
-            y_axis_label=label,
-            output_backend="canvas",
-        )
+        p = figure(height=150, y_axis_label=label, **shared)
         for det, colour in COLOURS.items():
             spans = d.intervals[det][sensor]
             strips = p.vstrip(
@@ -206,25 +205,17 @@ def interactive_plot(d: Any) -> dict[str, str]:
             p.vstrip(x0=[v.onset_s - spread], x1=[v.onset_s + spread], **band)
             p.add_layout(Span(location=v.onset_s, dimension="height", line_dash="dashed", line_color="black"))
         p.line("t", name, source=source, line_width=0.8, color="#333333")
-        p.toolbar.logo = None
         plots.append(p)
     ft = d.features.time_s
     shown = np.where(d.features.valid, d.indicators, np.nan).astype(float)
     flags = ColumnDataSource({"t": ft.astype(float), "fs": shown[:, 0] + 1.5, "fu": shown[:, 1]})
-    p = figure(
-        height=110,
-        sizing_mode="stretch_width",
-        x_range=x_range,
-        tools="xpan,xwheel_zoom,box_zoom,reset,save",
-        active_scroll="xwheel_zoom",
-    )
+    p = figure(height=110, **shared)
     p.step("t", "fs", source=flags, mode="after", color=COLOURS["verdict"], legend_label="F_s (body)")
     p.step("t", "fu", source=flags, mode="after", color="#9467bd", legend_label="F_u (wheel)")
     p.yaxis.ticker = [0, 1, 1.5, 2.5]
     p.yaxis.major_label_overrides = {0: "F_u=0", 1: "F_u=1", 1.5: "F_s=0", 2.5: "F_s=1"}
     p.xaxis.axis_label = "time from the log's first message [s]"
     p.legend.location = "top_left"
-    p.toolbar.logo = None
     plots.append(p)
     names = {"verdict": "verdict interval", "limit_check": "limit checking", "residual_threshold": "residual threshold"}
     legend = Legend(
@@ -235,6 +226,7 @@ def interactive_plot(d: Any) -> dict[str, str]:
     plots[0].add_layout(legend, "above")
     # One toolbar for the five panels, which share the time axis.
     layout = gridplot([[p] for p in plots], sizing_mode="stretch_width", merge_tools=True, toolbar_location="right")
+    layout.toolbar.logo = None
     script, div = components(layout)
     script += f"<script>{DECODE_JS}</script>"
     bundle = bundle_for_objs_and_resources([layout], INLINE)
