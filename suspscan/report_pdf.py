@@ -22,6 +22,7 @@ from reportlab.lib.units import mm
 from reportlab.lib.utils import ImageReader
 from reportlab.pdfbase import pdfmetrics
 from reportlab.pdfbase.ttfonts import TTFont
+from reportlab.pdfgen.canvas import Canvas
 from reportlab.platypus import Image, KeepTogether, PageBreak, Paragraph, SimpleDocTemplate, Spacer, Table, TableStyle
 
 from suspscan.report import DETECTOR_LABELS, SHORT_NAMES, utc_words
@@ -218,14 +219,6 @@ def render_pdf(
 
     buf = io.BytesIO()
     footer = f"suspscan {s['suspscan_version']} · {log['path']}"
-
-    def number(canvas: Any, doc: Any) -> None:
-        canvas.saveState()
-        canvas.setFont(_fonts()[0], 7.5)
-        canvas.drawString(MARGIN, 9 * mm, footer[:110])
-        canvas.drawRightString(page[0] - MARGIN, 9 * mm, f"page {doc.page}")
-        canvas.restoreState()
-
     doc = SimpleDocTemplate(
         buf,
         pagesize=page,
@@ -237,5 +230,32 @@ def render_pdf(
         author="suspscan",
         invariant=True,  # no creation date or random id: the same summary gives the same bytes
     )
-    doc.build(story, onFirstPage=number, onLaterPages=number)
+    doc.build(story, canvasmaker=_numbered(footer[:110], page[0]))
     return buf.getvalue()
+
+
+def _numbered(footer: str, page_width: float) -> type[Canvas]:
+    """A canvas that holds its pages until the end, so that each footer can say
+    "page k of n"."""
+
+    class NumberedCanvas(Canvas):
+        def __init__(self, *args: Any, **kwargs: Any) -> None:
+            super().__init__(*args, **kwargs)
+            self._held: list[dict[str, Any]] = []
+
+        def showPage(self) -> None:
+            self._held.append(dict(self.__dict__))
+            self._startPage()
+
+        def save(self) -> None:
+            for k, state in enumerate(self._held, 1):
+                self.__dict__.update(state)
+                self.saveState()
+                self.setFont(_fonts()[0], 7.5)
+                self.drawString(MARGIN, 9 * mm, footer)
+                self.drawRightString(page_width - MARGIN, 9 * mm, f"page {k} of {len(self._held)}")
+                self.restoreState()
+                super().showPage()
+            super().save()
+
+    return NumberedCanvas

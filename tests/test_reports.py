@@ -96,7 +96,7 @@ def test_the_pdf_is_typeset_with_a_page_per_part_and_searchable_text(reports):
     text = subprocess.run(["pdftotext", str(out / "report.pdf"), "-"], capture_output=True, text=True).stdout
     assert "fig07_sine_bias.mcap" in text and "genesis_coupe" in text and "suspscan 0.1.0" in text
     assert "Times are seconds from the log's first message, at 2023-11-14 22:13:20.000 UTC." in _words(text)
-    assert "page 3" in text and "Vehicle parameters (Table I)" in text and "Flagged intervals, zoomed" in text
+    assert "page 3 of 3" in text and "Vehicle parameters (Table I)" in text and "Flagged intervals, zoomed" in text
     for name in ("Body sensor (sprung mass)", "Wheel sensor (unsprung mass)"):
         assert re.search(re.escape(name) + ": " + BIAS_VERDICT, _words(text))
     fonts = subprocess.run(["pdffonts", str(out / "report.pdf")], capture_output=True, text=True).stdout
