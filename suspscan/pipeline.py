@@ -391,6 +391,7 @@ def diagnose(
         holds=hold_flags(signals),
         accel=signals.accel,
         judged=judged,
+        lowpassed=low,
         settle_s=feature_pipeline.warmup_s,
         step_response=_step_response(fio, feature_pipeline, signals.sample_rate),
         gravity_removed=(SENSORS[0] in signals.gravity_removed, SENSORS[1] in signals.gravity_removed),
@@ -457,7 +458,7 @@ def diagnose(
 
 
 def _step_response(fio: FaultIsolationObserver, feature_pipeline: FeaturePipeline, sample_rate: float) -> np.ndarray:
-    """Column k: the low-passed scaled residual k after a unit bias on sensor k at t = 0,
+    """Column k: the scaled low-passed residual k after a unit bias on sensor k at t = 0,
     over the longer design warm-up, from rest (the template of :func:`verdict.onset`)."""
     n = int(round(max(feature_pipeline.warmup_s) * sample_rate)) + 1
     out = np.empty((n, 2))

@@ -53,8 +53,9 @@ class VerdictInput:
     holds: np.ndarray  # (N, 2)
     accel: np.ndarray  # (N, 2) conditioned a_s, a_u
     judged: np.ndarray  # (N, 2) in m/s^2 of equivalent bias
+    lowpassed: np.ndarray  # (N, 2) the scaled low-passed residuals before the common-motion step [m/s^2]
     settle_s: tuple[float, float]  # how long each judged residual takes to settle on a step, 3/|lambda_k| [s]
-    step_response: np.ndarray  # (n, 2) judged residual k after a unit bias on sensor k at 0, at the sample rate [-]
+    step_response: np.ndarray  # (n, 2) low-passed residual k after a unit bias on sensor k at 0, at the sample rate [-]
     gravity_removed: tuple[bool, bool]
     judged_lowpass_hz: float  # the judged residuals' low-pass corner (features.py) [Hz]
 
@@ -302,12 +303,14 @@ def onset(
     events. The noise test decides
     on the last second's frames by their median, so more than half of them are noisy:
     the onset is half a window before its first flag, to half a window. A bias, drift
-    or inversion seen by the FIO + SVM shows in the judged residual only through its
-    dynamics (9): the onset is the change point t0 whose step response a + b s_k(t - t0)
-    fits the residual best up to the first detection (for a drift, the same fit is of a
-    ramp). Its interval holds the t0 whose fit is within the likelihood-ratio bound,
-    with the 2 f_c T independent samples that a residual low-passed at f_c carries over
-    the fitted T seconds, and is at least the low-pass's delay.
+    or inversion seen by the FIO + SVM shows in the residual only through its dynamics
+    (9): the onset is the change point t0 whose step response a + b s_k(t - t0) fits the
+    scaled low-passed residual best up to the first detection (for a drift, the same fit
+    is of a ramp). It is fitted before the common-motion step, whose clipping and
+    latching the linear template does not model. Its interval holds the t0 whose fit is
+    within the likelihood-ratio bound, with the 2 f_c T independent samples that a
+    residual low-passed at f_c carries over the fitted T seconds, and is at least the
+    low-pass's delay.
     """
     k = SENSORS.index(sensor)
     t = v.sample_time_s
@@ -333,7 +336,7 @@ def onset(
     if "svm" not in first:
         return None, None
     detected = first["svm"]
-    level = v.judged[:, k]
+    level = v.lowpassed[:, k]
     step = max(1, int(round(fs / ONSET_FIT_HZ)))
     use = (t >= detected - v.settle_s[k] - ONSET_SEARCH_S - 2.0) & (t <= detected) & np.isfinite(level)
     ts, ys = t[use][::step], level[use][::step]
