@@ -146,16 +146,19 @@ def script_topic_log(path: Path) -> None:
         w.finish()
 
 
-def test_html_escapes_log_strings(tmp_path):
+def test_html_and_pdf_escape_log_strings(tmp_path):
     log = tmp_path / "xss.mcap"
     script_topic_log(log)
     result, out = analyze(
-        tmp_path, log, "--sprung", "<script>alert(1)</script>.linear_acceleration.z", "--format", "html"
+        tmp_path, log, "--sprung", "<script>alert(1)</script>.linear_acceleration.z", "--format", "html,pdf"
     )
     assert result.exit_code == 0, result.output
     html = (out / "report.html").read_text()
     assert "<script>alert(1)" not in html
     assert "&lt;script&gt;alert(1)&lt;/script&gt;" in html
+    need("pdftotext")
+    text = subprocess.run(["pdftotext", str(out / "report.pdf"), "-"], capture_output=True, text=True).stdout
+    assert "<script>alert(1)</script>.linear_acceleration.z" in text  # printed as text, not read as markup
 
 
 def test_letter_paper(tmp_path):
