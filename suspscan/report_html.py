@@ -4,8 +4,10 @@ shaded, and a table of intervals that zooms the plot to each.
 
 What the plot holds, so that a one-hour log stays light:
 
-- every sample within :data:`DETAIL_PAD_S` of a flagged interval of the verdict (the
-  longest :data:`MAX_DETAIL` of them);
+- every sample within :data:`DETAIL_PAD_S` of a flagged interval of the verdict; of a
+  long interval, its first and last :data:`DETAIL_EDGE_S` (a 30-minute bias keeps its
+  onset and its end, not 30 minutes of samples); the longest :data:`MAX_DETAIL`
+  intervals, as long as they hold :data:`MAX_DETAIL_POINTS` samples in all;
 - elsewhere, the minimum and the maximum sample of each of :data:`PLOT_COLUMNS` equal
   time columns, in their order, so that spikes and clipping stay visible.
 
@@ -33,6 +35,10 @@ MAX_DETAIL = 50
 """At most this many flagged intervals get full resolution: the longest."""
 DETAIL_PAD_S = 5.0
 """Full resolution this far either side of a flagged interval. [s]"""
+DETAIL_EDGE_S = 10.0
+"""Of a longer interval, full resolution over its first and last this long. [s]"""
+MAX_DETAIL_POINTS = 1_000_000
+"""At most this many samples at full resolution (1000 s at 1 kHz): the HTML's size."""
 CHUNK = 4096
 """Points per quantisation block."""
 NAN_CODE = -32768
@@ -40,11 +46,22 @@ NAN_CODE = -32768
 COLOURS = {"verdict": "#d62728", "limit_check": "#1f77b4", "residual_threshold": "#2ca02c"}
 
 
-def detail_mask(time_s: np.ndarray, spans: list[tuple[float, float]]) -> np.ndarray:
-    """True for the samples within :data:`DETAIL_PAD_S` of any of ``spans``."""
-    keep = np.zeros(len(time_s), dtype=bool)
+def detail_windows(spans: list[tuple[float, float]]) -> list[tuple[float, float]]:
+    """The time windows of full resolution for flagged intervals ``spans`` [s]."""
+    out = []
     for a, b in spans:
-        lo, hi = np.searchsorted(time_s, [a - DETAIL_PAD_S, b + DETAIL_PAD_S])
+        if b - a <= 2 * DETAIL_EDGE_S:
+            out.append((a - DETAIL_PAD_S, b + DETAIL_PAD_S))
+        else:
+            out += [(a - DETAIL_PAD_S, a + DETAIL_EDGE_S), (b - DETAIL_EDGE_S, b + DETAIL_PAD_S)]
+    return out
+
+
+def detail_mask(time_s: np.ndarray, windows: list[tuple[float, float]]) -> np.ndarray:
+    """True for the samples within any of ``windows``."""
+    keep = np.zeros(len(time_s), dtype=bool)
+    for a, b in windows:
+        lo, hi = np.searchsorted(time_s, [a, b])
         keep[lo:hi] = True
     return keep
 
@@ -68,9 +85,16 @@ def envelope_indices(time_s: np.ndarray, x: np.ndarray, columns: int) -> np.ndar
 
 def detail_spans(d: Any) -> tuple[list[tuple[float, float]], int]:
     """The verdict's flagged intervals of both sensors that get full resolution (the
-    longest :data:`MAX_DETAIL`), and how many there are in all."""
+    longest :data:`MAX_DETAIL`, within :data:`MAX_DETAIL_POINTS`), and how many there
+    are in all."""
     spans = [span for per in d.intervals["verdict"].values() for span in per]
-    return sorted(spans, key=lambda s: s[1] - s[0], reverse=True)[:MAX_DETAIL], len(spans)
+    kept, points = [], 0
+    for span in sorted(spans, key=lambda s: s[1] - s[0], reverse=True)[:MAX_DETAIL]:
+        points += sum(b - a for a, b in detail_windows([span])) * d.signals.sample_rate
+        if points > MAX_DETAIL_POINTS:
+            break
+        kept.append(span)
+    return kept, len(spans)
 
 
 def plot_series(d: Any) -> tuple[np.ndarray, dict[str, np.ndarray]]:
@@ -84,7 +108,7 @@ def plot_series(d: Any) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         "r2": np.abs(d.judged[:, 1]),
     }
     spans, _ = detail_spans(d)
-    keep = detail_mask(t, spans)
+    keep = detail_mask(t, detail_windows(spans))
     for x in full.values():
         keep[envelope_indices(t, x, PLOT_COLUMNS)] = True
     rows = np.flatnonzero(keep)
@@ -232,12 +256,10 @@ def interactive_plot(d: Any) -> dict[str, str]:
     bundle = bundle_for_objs_and_resources([layout], INLINE)
     js = "".join("<script>" + raw.replace("</script", "<\\/script") + "</script>\n" for raw in bundle.js_raw)
     spans, total = detail_spans(d)
+    which = "every flagged interval" if total == len(spans) else f"the longest {len(spans)} of {total} intervals"
     note = (
-        f"Full resolution around the longest {len(spans)} of {total} flagged intervals; elsewhere the plot shows "
-        f"each of {PLOT_COLUMNS} time columns' minimum and maximum."
-        if total > len(spans)
-        else f"Full resolution within {DETAIL_PAD_S:g} s of every flagged interval; elsewhere the plot shows each "
-        f"of {PLOT_COLUMNS} time columns' minimum and maximum."
+        f"Every sample within {DETAIL_PAD_S:g} s of {which} (of a longer one, over its first and last "
+        f"{DETAIL_EDGE_S:g} s); elsewhere each of {PLOT_COLUMNS} time columns' minimum and maximum sample."
     )
     # Only numbers and fixed names in the description; "<" is escaped all the same.
     return {

@@ -18,7 +18,7 @@ from test_analyze import BIAS_VERDICT, FIXTURES, LABELLED, analyze, need, runner
 
 from suspscan.cli import app
 from suspscan.export import SCHEMAS, TOPICS
-from suspscan.report_html import DETAIL_PAD_S, detail_mask, envelope_indices, pack
+from suspscan.report_html import DETAIL_PAD_S, detail_mask, detail_windows, envelope_indices, pack
 
 ROOT = Path(__file__).parents[1]
 
@@ -135,8 +135,10 @@ def test_the_plot_keeps_every_sample_near_an_interval_and_the_column_extremes_el
     t = np.arange(0, 100, 0.001)
     x = np.sin(t)
     x[70_000] = 50.0  # a spike far from the interval
-    near = detail_mask(t, [(10.0, 12.0)])
+    near = detail_mask(t, detail_windows([(10.0, 12.0)]))
     assert near.sum() == pytest.approx(12_000, abs=2)
+    long = detail_mask(t, detail_windows([(20.0, 80.0)]))  # its first and last 10 s, 5 s either side
+    assert long.sum() == pytest.approx(30_000, abs=4) and not long[(t > 31) & (t < 69)].any()
     columns = envelope_indices(t, x, 100)
     assert 70_000 in columns and len(columns) == 200
 
