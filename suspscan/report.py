@@ -381,6 +381,8 @@ MAX_ZOOMS = 20
 """At most this many flagged intervals get a zoomed figure in the PDF: the longest."""
 ZOOM_PAD_S = 5.0
 """A zoomed figure shows this much either side of its interval. [s]"""
+MAX_ZOOM_S = 20.0
+"""Of a longer interval, a zoomed figure shows the first this long: the onset. [s]"""
 
 
 def zoom_figures(d: Any) -> list[tuple[str, bytes]]:
@@ -396,7 +398,9 @@ def zoom_figures(d: Any) -> list[tuple[str, bytes]]:
             if any(x <= b and y >= a for x, y in d.intervals[name][sensor])
         ]
         caption = f"{SENSOR_NAMES[sensor]}: {a:.2f}-{b:.2f} s, flagged by {', '.join(names)}"
-        out.append((caption, figure_bytes(plot_zoom(d, sensor, a, b), "png")))
+        if b - a > MAX_ZOOM_S:
+            caption += f" (its first {MAX_ZOOM_S:g} s)"
+        out.append((caption, figure_bytes(plot_zoom(d, sensor, a, min(b, a + MAX_ZOOM_S)), "png")))
     if len(spans) > len(kept):
         out[0] = (f"The longest {len(kept)} of {len(spans)} flagged intervals are shown. " + out[0][0], out[0][1])
     return out

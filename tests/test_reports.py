@@ -217,3 +217,18 @@ def test_export_refuses_to_overwrite_the_log(tmp_path):
     result, _ = analyze(tmp_path, log, "--format", "json", "--export", str(log))
     assert result.exit_code == 2 and "would overwrite the input log" in result.stderr
     assert log.read_bytes() == before
+
+
+def test_a_long_interval_is_zoomed_on_its_first_seconds(tmp_path, genesis):
+    from suspscan.faults import parse_fault
+    from suspscan.pipeline import diagnose, simulate_log
+    from suspscan.report import MAX_ZOOM_S, zoom_figures
+    from suspscan.simulation import parse_road
+
+    log = tmp_path / "long.csv"
+    simulate_log(genesis, parse_road("sine"), log, 40.0, 200.0, faults=[parse_fault("sprung:bias:1@5")], seed=1)
+    d = diagnose(log, genesis)
+    (a, b), *_ = d.intervals["verdict"]["sprung"]
+    assert b - a > MAX_ZOOM_S
+    (caption, png), *_ = zoom_figures(d)
+    assert caption.endswith(f"(its first {MAX_ZOOM_S:g} s)") and png.startswith(b"\x89PNG")
