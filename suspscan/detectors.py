@@ -108,7 +108,8 @@ def noise_density(signals: Signals, wheel_hop_hz: float) -> NoiseEstimate:
         return NoiseEstimate(np.empty(0), np.empty((0, 2)), (math.nan, math.nan))
     frame = max(32, 2 ** round(math.log2(NOISE_FRAME_S * fs)))
     split = math.sqrt(band[0] * band[1])
-    times, rows = [], []
+    times: list[np.ndarray] = []
+    rows: list[np.ndarray] = []
     for start, stop in signals.segments:
         if stop - start < fs * NOISE_WINDOW_S:
             continue
@@ -120,16 +121,25 @@ def noise_density(signals: Signals, wheel_hop_hz: float) -> NoiseEstimate:
         fall = (f[lower].mean() / f[upper].mean()) ** 2
         p_low, p_up = p[:, lower].mean(axis=1), p[:, upper].mean(axis=1)  # (2, frames)
         frame_end = tau + frame / (2 * fs)
-        t0 = float(signals.time_s[start])
-        for end in np.arange(NOISE_WINDOW_S, (stop - start) / fs + 1e-9, NOISE_HOP_S):
-            inside = (frame_end > end - NOISE_WINDOW_S) & (frame_end <= end + 1e-9)
-            if not inside.any():
+        ends = np.arange(NOISE_WINDOW_S, (stop - start) / fs + 1e-9, NOISE_HOP_S)
+        # Window w holds frames lo[w]..hi[w]-1; windows with as many frames take their
+        # medians together.
+        lo = np.searchsorted(frame_end, ends - NOISE_WINDOW_S, side="right")
+        hi = np.searchsorted(frame_end, ends + 1e-9, side="right")
+        white = np.full((len(ends), 2), np.nan)
+        for count in np.unique(hi - lo):
+            if count == 0:
                 continue
-            white = (np.median(p_up[:, inside], axis=1) - fall * np.median(p_low[:, inside], axis=1)) / (1 - fall)
-            times.append(t0 + end - 1.0 / fs)
-            rows.append(np.sqrt(np.clip(white, 0.0, None)))
-    density = np.array(rows).reshape(-1, 2)
-    return NoiseEstimate(np.array(times), density, band)
+            w = np.flatnonzero(hi - lo == count)
+            frames = lo[w, None] + np.arange(count)
+            up, low = np.median(p_up[:, frames], axis=2), np.median(p_low[:, frames], axis=2)  # (2, windows)
+            white[w] = ((up - fall * low) / (1 - fall)).T
+        keep = hi > lo
+        times.append(float(signals.time_s[start]) + ends[keep] - 1.0 / fs)
+        rows.append(np.sqrt(np.clip(white[keep], 0.0, None)))
+    if not times:
+        return NoiseEstimate(np.empty(0), np.empty((0, 2)), band)
+    return NoiseEstimate(np.concatenate(times), np.concatenate(rows), band)
 
 
 def spike_flags(signals: Signals) -> np.ndarray:

@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import json
+import struct
 import zlib
 from collections.abc import Iterator
 from pathlib import Path
@@ -16,7 +17,7 @@ from mcap.data_stream import ReadDataStream
 from mcap.exceptions import EndOfFile
 from mcap.reader import make_reader
 from mcap.records import Channel as McapChannel
-from mcap.records import Chunk, Message, MessageIndex, Schema
+from mcap.records import Chunk, Message, Schema
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
@@ -414,17 +415,25 @@ def _indexed_messages(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(log times, payload starts, payload lengths) of one channel's messages in a chunk.
 
-    The mcap library parses the chunk's MessageIndex; each entry points at a Message
-    record (opcode 0x05, u64 length, u16 channel, u32 sequence, u64 log and publish
-    times, then the payload). The opcode, channel, log time and length of every record
-    are checked against the index and the chunk before a payload is used.
+    The chunk's MessageIndex record (opcode 0x07, u64 length, u16 channel, then an array
+    of (u64 log time, u64 offset) pairs behind its u32 byte length) is read as one numpy
+    array: the mcap library's parser reads it a field at a time, which took most of the
+    ingest of a one-hour log. Each entry points at a Message record (opcode 0x05, u64
+    length, u16 channel, u32 sequence, u64 log and publish times, then the payload). The
+    opcode, channel, log time and length of every record are checked against the index
+    and the chunk before a payload is used.
     """
-    try:
-        stream.seek(index.message_index_offsets[channel_id] + 1 + 8)
-        records = MessageIndex.read(ReadDataStream(stream)).records
-    except Exception as err:  # noqa: BLE001 - the mcap library's errors on a damaged index
-        raise _BadIndexError(f"a message index does not parse: {reason(err)}") from err
-    entries = np.array(records, dtype=np.uint64).reshape(-1, 2)
+    stream.seek(index.message_index_offsets[channel_id])
+    head = stream.read(1 + 8 + 2 + 4)
+    if len(head) < 15 or head[0] != 0x07:
+        raise _BadIndexError("a message index does not parse: no MessageIndex record at its offset")
+    length, channel, size = struct.unpack_from("<QHI", head, 1)
+    if channel != channel_id or size % 16 or size + 6 > length:
+        raise _BadIndexError("a message index does not parse: its channel or lengths do not match")
+    body = stream.read(size)
+    if len(body) < size:
+        raise _BadIndexError("a message index does not parse: the file ends inside it")
+    entries = np.frombuffer(body, dtype="<u8").reshape(-1, 2)
     if entries.size and entries.max() > MAX_NS:
         raise _BadIndexError("a message index holds a time or offset beyond 2^63")
     times, offsets = entries[:, 0].astype(np.int64), entries[:, 1].astype(np.int64)
