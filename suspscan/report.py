@@ -157,21 +157,31 @@ SHORT_NAMES = {"sprung": "body (sprung)", "unsprung": "wheel (unsprung)"}
 MAX_PLOT_POINTS = 4000
 
 
+def envelope_indices(time_s: np.ndarray, x: np.ndarray, columns: int) -> np.ndarray:
+    """The indices, sorted, of the minimum and of the maximum of ``x`` in each of
+    ``columns`` equal time columns (NaN ignored; a column with no finite value gives its
+    first index)."""
+    if len(time_s) == 0:
+        return np.empty(0, dtype=int)
+    edges = np.linspace(time_s[0], time_s[-1], columns + 1)
+    column = np.clip(np.searchsorted(edges, time_s, side="right") - 1, 0, columns - 1)
+    starts = np.flatnonzero(np.r_[True, column[1:] != column[:-1]])
+    finite = np.isfinite(x)
+    low = np.where(finite, x, np.inf)
+    high = np.where(finite, x, -np.inf)
+    out = []
+    for a, b in zip(starts, np.r_[starts[1:], len(x)], strict=True):
+        out += [a + int(np.argmin(low[a:b])), a + int(np.argmax(high[a:b]))]
+    return np.sort(np.asarray(out, dtype=int))
+
+
 def envelope(t: np.ndarray, x: np.ndarray, points: int = MAX_PLOT_POINTS) -> tuple[np.ndarray, np.ndarray]:
-    """A min/max envelope of a long series for plotting: every bin keeps its extremes,
-    so spikes and clipping stay visible while a one-hour log stays light."""
-    n = len(t)
-    if n <= points:
+    """A min/max envelope of a long series for plotting: every time column keeps its
+    extremes, so spikes and clipping stay visible while a one-hour log stays light."""
+    if len(t) <= points:
         return t, x
-    size = int(np.ceil(n / (points / 2)))
-    m = (n // size) * size
-    tb = t[:m].reshape(-1, size)
-    xb = x[:m].reshape(-1, size)
-    lo, hi = np.nanmin(xb, axis=1), np.nanmax(xb, axis=1)
-    tt = np.repeat(tb[:, 0], 2)
-    xx = np.empty(2 * len(lo))
-    xx[0::2], xx[1::2] = lo, hi
-    return tt, xx
+    keep = envelope_indices(t, x, points // 2)
+    return t[keep], x[keep]
 
 
 def plot_diagnosis(d: Any) -> Figure:

@@ -27,6 +27,8 @@ from typing import Any
 
 import numpy as np
 
+from suspscan.report import envelope_indices
+
 SERIES = ("a_s", "a_u", "r1", "r2")
 """The sample-rate series of the plot: raw accelerations and the judged residuals' |r|."""
 PLOT_COLUMNS = 1600
@@ -64,23 +66,6 @@ def detail_mask(time_s: np.ndarray, windows: list[tuple[float, float]]) -> np.nd
         lo, hi = np.searchsorted(time_s, [a, b])
         keep[lo:hi] = True
     return keep
-
-
-def envelope_indices(time_s: np.ndarray, x: np.ndarray, columns: int) -> np.ndarray:
-    """The index of the minimum and of the maximum of ``x`` in each of ``columns`` equal
-    time columns (NaN ignored; a column with no finite value gives its first index)."""
-    if len(time_s) == 0:
-        return np.empty(0, dtype=int)
-    edges = np.linspace(time_s[0], time_s[-1], columns + 1)
-    column = np.clip(np.searchsorted(edges, time_s, side="right") - 1, 0, columns - 1)
-    starts = np.flatnonzero(np.r_[True, column[1:] != column[:-1]])
-    finite = np.isfinite(x)
-    low = np.where(finite, x, np.inf)
-    high = np.where(finite, x, -np.inf)
-    out = []
-    for a, b in zip(starts, np.r_[starts[1:], len(x)], strict=True):
-        out += [a + int(np.argmin(low[a:b])), a + int(np.argmax(high[a:b]))]
-    return np.asarray(out, dtype=int)
 
 
 def detail_spans(d: Any) -> tuple[list[tuple[float, float]], int]:

@@ -18,7 +18,8 @@ from test_analyze import BIAS_VERDICT, FIXTURES, LABELLED, analyze, need, runner
 
 from suspscan.cli import app
 from suspscan.export import SCHEMAS, TOPICS
-from suspscan.report_html import DETAIL_PAD_S, detail_mask, detail_windows, envelope_indices, pack
+from suspscan.report import envelope_indices
+from suspscan.report_html import DETAIL_PAD_S, detail_mask, detail_windows, pack
 
 ROOT = Path(__file__).parents[1]
 
