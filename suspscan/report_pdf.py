@@ -62,9 +62,19 @@ def _p(text: object, style: ParagraphStyle) -> Paragraph:
     return Paragraph(escape(str(text)), style)
 
 
+MAX_CELL = 400
+"""A table cell shows at most this many characters (a row must fit on a page); the JSON
+summary has the whole text."""
+
+
+def _cell(text: object) -> str:
+    text = str(text)
+    return text if len(text) <= MAX_CELL else text[: MAX_CELL - 1] + "…"
+
+
 def _table(rows: list[list[object]], style: ParagraphStyle, widths: list[float] | None = None) -> Table:
     """A grid with a grey header row; every cell an escaped paragraph, so long text wraps."""
-    cells = [[c if isinstance(c, Paragraph) else _p(c, style) for c in row] for row in rows]
+    cells = [[c if isinstance(c, Paragraph) else _p(_cell(c), style) for c in row] for row in rows]
     table = Table(cells, colWidths=widths, repeatRows=1, hAlign="LEFT")
     table.setStyle(
         TableStyle(

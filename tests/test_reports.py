@@ -104,6 +104,21 @@ def test_the_pdf_is_typeset_with_a_page_per_part_and_searchable_text(reports):
     assert "DejaVuSans" in fonts and "Type 3" not in fonts  # real, embedded text fonts
 
 
+def test_the_pdf_lays_out_any_log_string(reports):
+    """Control characters, markup and a 5000-character name with no space to break at
+    (the PDF's title block shortens it; the JSON keeps it whole)."""
+    from suspscan.report import decisions_start, time_reference
+    from suspscan.report_pdf import render_pdf
+
+    s = json.loads((reports("fig07_sine_bias.mcap") / "summary.json").read_text())
+    png = (ROOT / "docs" / "example_report_zoom.png").read_bytes()
+    for weird in ["a\x00b\x1bc", "<b>unclosed &amp; ]]>", "x" * 5000]:
+        s["log"]["path"] = s["log"]["channels"]["sprung"] = weird
+        s["warnings"] = [weird]
+        pdf = render_pdf(s, png, [], time_reference(s), decisions_start(s["model"]))
+        assert pdf.startswith(b"%PDF")
+
+
 def test_the_html_plot_zooms_to_a_clicked_interval_without_network(reports):
     chromium = need("chromium")
     playwright = pytest.importorskip("playwright.sync_api")
