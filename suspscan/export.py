@@ -100,6 +100,17 @@ def _clock(d: Any) -> tuple[Callable[[np.ndarray], np.ndarray], Callable[[np.nda
     return through(ch.log_ns), (through(ch.header_ns) if ch.header_ns is not None else None)
 
 
+def _residual_messages(t: np.ndarray, header: np.ndarray | None, columns: np.ndarray) -> list[bytes]:
+    """One JSON object per sample, the numbers formatted as whole arrays (json.dumps per
+    message took most of an hour's export): 6 decimals, null where not finite."""
+    text = np.where(np.isfinite(columns), np.round(columns, 6).astype(str), "null")
+    fields = ["t_s", *(["header_stamp_ns"] if header is not None else []), *RESIDUAL_FIELDS]
+    template = "{" + ", ".join(f'"{name}": %s' for name in fields) + "}"
+    stamps = [np.round(t, 6).astype(str)] + ([header.astype(str)] if header is not None else [])
+    rows = np.column_stack([*stamps, text]).tolist()
+    return [(template % tuple(row)).encode() for row in rows]
+
+
 def _number(x: float) -> float | None:
     return None if not np.isfinite(x) else round(float(x), 6)
 
@@ -126,8 +137,9 @@ def export_mcap(
                 for topic, schema in SCHEMAS.items()
             }
 
-            def put(topic: str, ns: int, message: dict[str, Any]) -> None:
-                w.add_message(ids[topic], log_time=int(ns), data=json.dumps(message).encode(), publish_time=int(ns))
+            def put(topic: str, ns: int, message: dict[str, Any] | bytes) -> None:
+                data = message if isinstance(message, bytes) else json.dumps(message).encode()
+                w.add_message(ids[topic], log_time=int(ns), data=data, publish_time=int(ns))
                 counts[topic] += 1
 
             def stamped(times: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
@@ -137,11 +149,7 @@ def export_mcap(
             ns, hs = stamped(t)
             columns = np.column_stack([d.residuals, d.scaled_lowpassed, d.judged])  # RESIDUAL_FIELDS' order
             step = max(1, len(t) // 100)
-            for i in range(len(t)):
-                message = {"t_s": round(float(t[i]), 6)}
-                if hs is not None:
-                    message["header_stamp_ns"] = int(hs[i])
-                message.update(zip(RESIDUAL_FIELDS, map(_number, columns[i]), strict=True))
+            for i, message in enumerate(_residual_messages(t, hs, columns)):
                 put("/suspscan/residuals", ns[i], message)
                 if progress is not None and i % step == 0:
                     progress(0.9 * i / len(t))
