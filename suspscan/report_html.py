@@ -200,10 +200,21 @@ def interactive_plot(d: Any) -> dict[str, str]:
     legend_items: dict[str, list[Any]] = {}
     for name, sensor, label in panels:
         p = figure(height=150, y_axis_label=label, **shared)
-        for det, colour in COLOURS.items():
+        # Each detector's intervals fill their own third of the panel's height (as in the
+        # static figure), on a range of their own, so that they neither overlap nor move
+        # the data's autoscale.
+        p.extra_y_ranges = {"strips": Range1d(0, len(COLOURS))}
+        for k, (det, colour) in enumerate(COLOURS.items()):
             spans = d.intervals[det][sensor]
-            strips = p.vstrip(
-                x0=[a for a, _ in spans], x1=[b for _, b in spans], fill_color=colour, fill_alpha=0.2, line_width=0
+            strips = p.quad(
+                left=[a for a, _ in spans],
+                right=[b for _, b in spans],
+                bottom=k,
+                top=k + 1,
+                y_range_name="strips",
+                fill_color=colour,
+                fill_alpha=0.25,
+                line_width=0,
             )
             legend_items.setdefault(det, []).append(strips)
         v = d.verdicts[sensor]
@@ -213,7 +224,8 @@ def interactive_plot(d: Any) -> dict[str, str]:
             band = {"fill_color": "#777777", "fill_alpha": 0.2, "line_color": None}
             p.vstrip(x0=[v.onset_s - spread], x1=[v.onset_s + spread], **band)
             p.add_layout(Span(location=v.onset_s, dimension="height", line_dash="dashed", line_color="black"))
-        p.line("t", name, source=source, line_width=0.8, color="#333333")
+        line = p.line("t", name, source=source, line_width=0.8, color="#333333")
+        p.y_range.renderers = [line]  # the data's autoscale: not the strips
         plots.append(p)
     ft = d.features.time_s
     shown = np.where(d.features.valid, d.indicators, np.nan).astype(float)
