@@ -86,7 +86,7 @@ TOPICS = tuple(SCHEMAS)
 def _clock(d: Any) -> tuple[Callable[[np.ndarray], np.ndarray], Callable[[np.ndarray], np.ndarray] | None]:
     """Functions from grid times [s] to the source log's log times and header stamps
     [ns], interpolated between the body sensor's messages; None for the header stamps
-    when its messages have none."""
+    unless the analysis ran on them."""
     ch = d.log.channels[d.signals.channels["sprung"]]
     t = message_times(ch, d.signals.time_source, d.log.first_ns)
     order = np.argsort(t, kind="stable")
@@ -97,7 +97,8 @@ def _clock(d: Any) -> tuple[Callable[[np.ndarray], np.ndarray], Callable[[np.nda
         rel = (stamps[order] - d.log.first_ns).astype(float)
         return lambda x: d.log.first_ns + np.round(np.interp(x, t, rel)).astype(np.int64)
 
-    return through(ch.log_ns), (through(ch.header_ns) if ch.header_ns is not None else None)
+    header = ch.header_ns is not None and d.signals.time_source == "header"
+    return through(ch.log_ns), (through(ch.header_ns) if header else None)
 
 
 def _residual_messages(t: np.ndarray, header: np.ndarray | None, columns: np.ndarray) -> list[bytes]:
@@ -124,8 +125,6 @@ def export_mcap(
     from mcap.writer import CompressionType, Writer
 
     log_ns, header_ns = _clock(d)
-    if d.signals.time_source != "header":
-        header_ns = None
     counts = dict.fromkeys(TOPICS, 0)
 
     def produce(tmp: Path) -> None:

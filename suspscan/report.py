@@ -366,7 +366,7 @@ def render_html(s: dict[str, Any], figure_png: bytes, plot: dict[str, str]) -> s
             plot=plot,
             decisions_start=decisions_start(s["model"]),
             time_reference=time_reference(s),
-            utc_words=utc_words,
+            wall_clock=wall_clock,
             short_names=SHORT_NAMES,
             detector_labels=DETECTOR_LABELS,
             pad_s=DETAIL_PAD_S,
@@ -380,6 +380,17 @@ def time_reference(s: dict[str, Any]) -> str:
     if start is None:
         return "Times are seconds from the log's first message; the log's stamps are not wall-clock times."
     return f"Times are seconds from the log's first message, at {utc_words(start)}."
+
+
+def wall_clock(sensor: dict[str, Any]) -> str | None:
+    """A summary sensor's onset and first detection as wall-clock times, in words; None
+    when the log's stamps are not wall-clock times."""
+    when = [
+        f"{label} {utc_words(sensor[key])}"
+        for label, key in (("onset", "onset_utc"), ("first detection", "first_detection_utc"))
+        if sensor[key]
+    ]
+    return f"Wall clock: {'; '.join(when)}." if when else None
 
 
 def utc_words(stamp: str) -> str:

@@ -27,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from suspscan.report import envelope_indices
+from suspscan.report import DETECTOR_LABELS, DETECTOR_STYLE, envelope_indices
 
 SERIES = ("a_s", "a_u", "r1", "r2")
 """The sample-rate series of the plot: raw accelerations and the judged residuals' |r|."""
@@ -45,7 +45,12 @@ CHUNK = 4096
 """Points per quantisation block."""
 NAN_CODE = -32768
 """The 16-bit code of a missing value (a gap, a warm-up)."""
-COLOURS = {"verdict": "#d62728", "limit_check": "#1f77b4", "residual_threshold": "#2ca02c"}
+COLOURS = {
+    "verdict": DETECTOR_STYLE["svm"][1],
+    "limit_check": DETECTOR_STYLE["limit_check"][1],
+    "residual_threshold": DETECTOR_STYLE["residual_threshold"][1],
+}
+"""The shaded detectors, from the bottom third up, in the static figure's colours."""
 
 
 def detail_windows(spans: list[tuple[float, float]]) -> list[tuple[float, float]]:
@@ -238,9 +243,8 @@ def interactive_plot(d: Any) -> dict[str, str]:
     p.xaxis.axis_label = "time from the log's first message [s]"
     p.legend.location = "top_left"
     plots.append(p)
-    names = {"verdict": "verdict interval", "limit_check": "limit checking", "residual_threshold": "residual threshold"}
     legend = Legend(
-        items=[LegendItem(label=names[det], renderers=r) for det, r in legend_items.items()],
+        items=[LegendItem(label=DETECTOR_LABELS[det], renderers=r) for det, r in legend_items.items()],
         orientation="horizontal",
         click_policy="hide",
     )

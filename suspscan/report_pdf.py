@@ -25,7 +25,7 @@ from reportlab.pdfbase.ttfonts import TTFont
 from reportlab.pdfgen.canvas import Canvas
 from reportlab.platypus import Image, KeepTogether, PageBreak, Paragraph, SimpleDocTemplate, Spacer, Table, TableStyle
 
-from suspscan.report import DETECTOR_LABELS, SHORT_NAMES, utc_words
+from suspscan.report import DETECTOR_LABELS, SHORT_NAMES, wall_clock
 
 PAGES = {"a4": A4, "letter": LETTER}
 STATUS_COLOURS = {
@@ -100,13 +100,8 @@ def _image(png: bytes, width: float, max_height: float | None = None) -> Image:
 def _verdict_box(sensor: dict[str, Any], st: dict[str, ParagraphStyle], width: float) -> Table:
     fill, edge = STATUS_COLOURS[sensor["status"]]
     lines = [Paragraph(f"<b>{escape(sensor['name'])}: {escape(sensor['verdict'])}</b>", st["verdict"])]
-    if sensor["onset_utc"] or sensor["first_detection_utc"]:
-        when = "; ".join(
-            f"{label} {utc_words(sensor[key])}"
-            for label, key in (("onset", "onset_utc"), ("first detection", "first_detection_utc"))
-            if sensor[key]
-        )
-        lines.append(_p(f"Wall clock: {when}.", st["small"]))
+    if when := wall_clock(sensor):
+        lines.append(_p(when, st["small"]))
     if sensor["advice"]:
         lines.append(_p(f"What to check next (guidance, not a finding): {sensor['advice']}.", st["body"]))
     box = Table([[lines]], colWidths=[width])
