@@ -22,6 +22,15 @@ raw channel only, so a fault on one sensor cannot raise it on the other.
   the sensor's full scale (a saturated sensor holds its limit). A moving accelerometer
   never repeats a value that long.
 
+- **Level.** The FIO + SVM judges the low-passed residual, which approaches a bias at
+  the observer's eigenvalue (9): on Table I the wheel residual at lambda_2 = -0.35 /s
+  takes 2 s to reach half of it. The level test retimes each judged residual to at
+  least ``LEVEL_EIGENVALUE`` (:func:`suspscan.features.retimed`, DC gain 1, so a bias
+  still reads at its size), averages it over ``LEVEL_MEAN_S`` and flags it beyond
+  ``LEVEL_LIMIT``, above the +-0.1 m/s^2 in-spec offsets and the common motion that
+  stays after the common-motion step. Faster retiming lifts the road's share of the
+  residual faster than it shortens the delay (``benchmarks/level_test.py``).
+
 Spikes and holds are per sample and count as recurring: the interval rule merges them
 first, so that a single one never makes an interval.
 """
@@ -36,6 +45,7 @@ import scipy.signal
 
 from suspscan.baselines import FLATLINE_S
 from suspscan.conditioning import Signals
+from suspscan.features import retimed
 
 NOISE_BAND_FACTOR = 3.0
 """The noise band starts at this multiple of the wheel-hop frequency. [-]"""
@@ -61,6 +71,13 @@ SPIKE_STEPS = 2.0
 before and just after it: real motion bends a sampled acceleration by at most its own
 steps (a cusp where a tyre lifts off or lands, a rig profile's corner). [-]"""
 SPIKE_SYMMETRY = 0.5  # the neighbours differ by at most this share of the spike [-]
+LEVEL_EIGENVALUE = -0.5
+"""The level test retimes a residual that settles slower than this to it. [1/s]"""
+LEVEL_MEAN_S = 0.5
+"""The level test averages the retimed residual over this long. [s]"""
+LEVEL_LIMIT = 0.3
+"""The level test flags a retimed residual beyond this, the fault bound of 0.25 m/s^2
+with room for the healthy residual's own excursions. [m/s^2]"""
 HOLD_MIN_S = 0.02  # [s]
 HOLD_MIN_SAMPLES = 5
 
@@ -195,3 +212,27 @@ def hold_flags(signals: Signals) -> np.ndarray:
             np.add.at(marks, b[keep] + 1, -1)
             out[start:stop, k] = np.cumsum(marks[:-1]) > 0
     return out & ~signals.clipped
+
+
+def level_flags(
+    judged: np.ndarray,
+    sample_rate: float,
+    segments: list[tuple[int, int]],
+    eigenvalues: tuple[float, float],
+    warmups_s: list[tuple[float, float]],
+) -> np.ndarray:
+    """True where a judged residual (N, 2) [m/s^2], retimed and averaged, lies beyond
+    ``LEVEL_LIMIT``; each segment from its warm-up ``warmups_s`` [s] on (see the module)."""
+    out = np.zeros(judged.shape, dtype=bool)
+    n = max(1, int(round(LEVEL_MEAN_S * sample_rate)))
+    for (start, stop), warmup in zip(segments, warmups_s, strict=True):
+        for k in range(2):
+            x = judged[start:stop, k]
+            first = max(n, int(round(warmup[k] * sample_rate)))
+            if len(x) <= first:
+                continue
+            y = retimed(x, sample_rate, eigenvalues[k], min(eigenvalues[k], LEVEL_EIGENVALUE))
+            c = np.concatenate([[0.0], np.cumsum(y)])
+            mean = (c[first:] - c[first - n : len(y) + 1 - n]) / n  # mean of y[i - n + 1 .. i] for i >= first - 1
+            out[start + first - 1 : stop, k] = np.abs(mean) > LEVEL_LIMIT
+    return out

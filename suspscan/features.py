@@ -150,7 +150,7 @@ class FeaturePipeline:
         out = np.empty_like(low)
         bound = self.common_mode_bound
         for k, j in ((0, 1), (1, 0)):
-            other = _retimed(low[:, j], sample_rate, self.eigenvalues[j], self.eigenvalues[k])
+            other = retimed(low[:, j], sample_rate, self.eigenvalues[j], self.eigenvalues[k])
             if faulty_since[j] is not None and faulty_since[j] < len(other):
                 # The bias level follows the difference while residual j settles (three
                 # time constants), then holds: causal, and common motion cancels in it.
@@ -236,7 +236,7 @@ class FeaturePipeline:
         return WindowFeatures(np.concatenate(times), np.concatenate(means), np.concatenate(stds), np.concatenate(valid))
 
 
-def _retimed(x: np.ndarray, sample_rate: float, lam_from: float, lam_to: float) -> np.ndarray:
+def retimed(x: np.ndarray, sample_rate: float, lam_from: float, lam_to: float) -> np.ndarray:
     """x filtered by (s - lam_from) / (s - lam_to) * lam_to / lam_from (bilinear), from
     steady state: a first-order response at lam_from becomes one at lam_to."""
     if lam_from == lam_to:

@@ -20,7 +20,7 @@ import numpy as np
 from suspscan.baselines import LimitCheck, limit_check, residual_threshold
 from suspscan.conditioning import Signals, condition, gravity_reading
 from suspscan.datatypes import Recording, SensorLog
-from suspscan.detectors import hold_flags, min_noise_rate_hz, noise_density, spike_flags
+from suspscan.detectors import hold_flags, level_flags, min_noise_rate_hz, noise_density, spike_flags
 from suspscan.errors import SuspscanError
 from suspscan.evaluator import Evaluator, IntervalRule, design_warnings, intervals_from_indicator, load_model
 from suspscan.faults import (
@@ -389,6 +389,10 @@ def diagnose(
         noise_limits=(vehicle.sprung_noise_limit, vehicle.unsprung_noise_limit),
         spikes=spike_flags(signals),
         holds=hold_flags(signals),
+        # Decided where the FIO + SVM decides: not below its validated sample rate.
+        levels=np.zeros_like(signals.clipped)
+        if undecided
+        else level_flags(judged, signals.sample_rate, signals.segments, feature_pipeline.eigenvalues, warmups),
         accel=signals.accel,
         judged=judged,
         lowpassed=low,

@@ -3,7 +3,7 @@ the time that was actually judged.
 
 - The verdict detectors form one registry, :data:`VERDICT_DETECTORS`: the FIO with the
   SVM, the signal-integrity checks of limit checking (flat line, full scale, rate of
-  change), and the noise, spike and dropout tests of :mod:`suspscan.detectors`. A new
+  change), and the level, noise, spike and dropout tests of :mod:`suspscan.detectors`. A new
   detector is one new entry. The fixed residual threshold and limit
   checking as one combined baseline stay comparisons; they are not in the verdict.
 - Coverage is the time in which the FIO + SVM decided: the runs of windows after each
@@ -51,6 +51,7 @@ class VerdictInput:
     noise_limits: tuple[float, float]
     spikes: np.ndarray  # (N, 2)
     holds: np.ndarray  # (N, 2)
+    levels: np.ndarray  # (N, 2) the level test's flags
     accel: np.ndarray  # (N, 2) conditioned a_s, a_u
     judged: np.ndarray  # (N, 2) in m/s^2 of equivalent bias
     lowpassed: np.ndarray  # (N, 2) the scaled low-passed residuals before the common-motion step [m/s^2]
@@ -112,6 +113,7 @@ VERDICT_DETECTORS: dict[str, VerdictDetector] = {
     d.name: d
     for d in (
         VerdictDetector("svm", "FIO + SVM", lambda v, k: (v.window_time_s, v.indicators[:, k] > 0)),
+        VerdictDetector("level", "level test", _samples("levels")),
         VerdictDetector("flat_line", "flat line", _check("flatline"), recurring=True),
         VerdictDetector("full_scale", "full scale", _check("range"), recurring=True),
         VerdictDetector("rate_of_change", "rate of change", _check("rate"), recurring=True),
@@ -209,6 +211,9 @@ def judge(
     return out
 
 
+RESIDUAL_DETECTORS = ("svm", "level")
+"""The verdict detectors that judge the FIO's residuals: the faults they see first are
+biases, drifts or inversions."""
 LOSS_TOLERANCE = 0.5
 """A flat line within this of -g is a lost signal, else a stuck one. [m/s^2]"""
 INVERSION_TOLERANCE = 0.25
@@ -227,7 +232,7 @@ def fault_kind(
     """The most likely kind of a flagged sensor's fault, with its size and unit.
 
     The detectors that name a kind by themselves come first (dropout, flat line, spikes,
-    noise); a fault only the FIO + SVM saw is a bias, a drift when its level grows, or an
+    noise); a fault only the residual tests (FIO + SVM, level test) saw is a bias, a drift when its level grows, or an
     inversion when it is -2 g on a channel that carried gravity; a fault only the range
     or rate checks saw is a saturation or jumps. A gain is not told from a bias or from
     the damping: see the README.
@@ -235,9 +240,8 @@ def fault_kind(
     k = SENSORS.index(sensor)
     t = v.sample_time_s
 
-    def first(name: str) -> tuple[float, float] | None:
-        spans = intervals[name][sensor]
-        return spans[0] if spans else None
+    def first(*names: str) -> tuple[float, float] | None:
+        return min((intervals[name][sensor][0] for name in names if intervals[name][sensor]), default=None)
 
     def inside(span: tuple[float, float]) -> np.ndarray:
         return (t >= span[0]) & (t <= span[1])
@@ -257,7 +261,7 @@ def fault_kind(
     if span := first("noise"):
         rows = (v.noise.time_s >= span[0]) & (v.noise.time_s <= span[1])
         return "noise", float(np.median(v.noise.density[rows, k])), "m/s^2/sqrt(Hz)"
-    if span := first("svm"):
+    if span := first(*RESIDUAL_DETECTORS):
         level = v.judged[:, k]
         near = inside(span) & np.isfinite(level)
         bias = float(np.median(level[near])) if near.any() else float("nan")
@@ -303,7 +307,7 @@ def onset(
     events. The noise test decides
     on the last second's frames by their median, so more than half of them are noisy:
     the onset is half a window before its first flag, to half a window. A bias, drift
-    or inversion seen by the FIO + SVM shows in the residual only through its dynamics
+    or inversion seen by the residual tests shows in the residual only through its dynamics
     (9): the onset is the change point t0 whose step response a + b s_k(t - t0) fits the
     scaled low-passed residual best up to the first detection (for a drift, the same fit
     is of a ramp). It is fitted before the common-motion step, whose clipping and
@@ -333,9 +337,9 @@ def onset(
         inside = flags & (times >= a) & (times <= b)
         events = int(inside[0]) + int(np.count_nonzero(inside[1:] & ~inside[:-1]))
         return min(dated), 3.0 * (b - a) / max(events - 1, 1)
-    if "svm" not in first:
+    if not any(name in first for name in RESIDUAL_DETECTORS):
         return None, None
-    detected = first["svm"]
+    detected = min(first[name] for name in RESIDUAL_DETECTORS if name in first)
     level = v.lowpassed[:, k]
     step = max(1, int(round(fs / ONSET_FIT_HZ)))
     use = (t >= detected - v.settle_s[k] - ONSET_SEARCH_S - 2.0) & (t <= detected) & np.isfinite(level)
