@@ -1,8 +1,8 @@
 """Signal conditioning: two recorded channels into :class:`Signals` on one uniform grid.
 
-Per channel: pick the time source, drop NaNs, sort and de-duplicate stamps, convert the
-unit, mark clipping at the sensor range, and remove standard gravity where the channel
-carries it. Gravity is removed as the exact constant g, never as the mean, which would
+Per channel: pick the time source, read an Imu's vertical along gravity where its other
+axes show a mount tilt, drop NaNs, sort and de-duplicate stamps, convert the unit, mark
+clipping at the sensor range, and remove standard gravity where the channel carries it. Gravity is removed as the exact constant g, never as the mean, which would
 hide a bias fault. Both channels are then resampled onto one grid at the faster native
 rate. Gaps (a step over 3x the median step) are not bridged: grid samples inside a gap
 are invalid, and the analysis runs on the valid segments. Every such event becomes a
@@ -98,6 +98,63 @@ def _times(ch: Channel, source: str, first_ns: int, name: str, warnings: list[st
     return (ch.log_ns - first_ns) / 1e9, "log"
 
 
+MAX_TILT_DEG = 20.0
+"""A mount tilt beyond this is taken for a wrong axis or a vehicle not at rest, and not
+compensated. [deg]"""
+MIN_TILT_DEG = 0.05
+"""Below this the tilt's leak (under 0.01 m/s^2 at 1 g) is left alone. [deg]"""
+
+
+def imu_axes(selector: str) -> list[str]:
+    """The x and y selectors beside an Imu z-axis selector (``...linear_acceleration.z``
+    or ``.../linear_acceleration/z``); empty for any other selector."""
+    for sep in (".", "/"):
+        end = f"linear_acceleration{sep}z"
+        if selector.endswith(end):
+            return [f"{selector[: -len(end)]}linear_acceleration{sep}{axis}" for axis in ("x", "y")]
+    return []
+
+
+def vertical_along_gravity(
+    t: np.ndarray, z: np.ndarray, x: np.ndarray, y: np.ndarray, name: str, warnings: list[str]
+) -> np.ndarray:
+    """An Imu's vertical acceleration read along gravity instead of along its z axis
+    [m/s^2, in z's unit and sign].
+
+    A sensor pitched or rolled on its mount by theta reads on z the vertical
+    acceleration times cos(theta) plus a share sin(theta) of the longitudinal or lateral
+    one: braking at 0.8 g through 2 deg leaks 0.27 m/s^2, which reads as a bias. At rest
+    the three axes measure gravity alone, so their mean over the first
+    ``GRAVITY_HEAD_S`` is the vertical in the sensor's frame, and the projection on it
+    takes the leak out. Causal: only the head is used. Limits: the vehicle must stand or
+    roll on level ground in the head (a 5 % grade reads as a 2.9 deg tilt), and the
+    channel must carry gravity; on a gravity-free channel the tilt is not known, and a
+    leak up to 0.1 m/s^2 stays healthy.
+    """
+    if len(t) == 0:
+        return z
+    head = t <= t[0] + GRAVITY_HEAD_S
+    m = np.array([np.mean(x[head]), np.mean(y[head]), np.mean(z[head])])
+    norm = float(np.linalg.norm(m))
+    if not np.all(np.isfinite(m)) or abs(norm - STANDARD_GRAVITY) > GRAVITY_WINDOW:
+        return z  # no gravity to go by: the channel is gravity-free or not at rest
+    tilt = float(np.degrees(np.arccos(min(1.0, abs(m[2]) / norm))))
+    if tilt < MIN_TILT_DEG:
+        return z
+    if tilt > MAX_TILT_DEG:
+        warnings.append(
+            f"{name}: the Imu's axes read gravity {tilt:.1f} deg off its z axis in the first {GRAVITY_HEAD_S:g} s; "
+            "not compensated (check the selected axis)"
+        )
+        return z
+    warnings.append(
+        f"{name}: the Imu's x and y axes show a mount tilt of {tilt:.2f} deg in the first {GRAVITY_HEAD_S:g} s; "
+        "the vertical is read along gravity"
+    )
+    u = m / norm * np.sign(m[2])  # keep the z axis's sign: +g stays +g, a down axis stays down
+    return x * u[0] + y * u[1] + z * u[2]
+
+
 def _clean(
     ch: Channel,
     name: str,
@@ -107,8 +164,12 @@ def _clean(
     full_scale: float | None,
     warnings: list[str],
     removed: dict[str, str],
+    axes: tuple[Channel, Channel] | None = None,
 ) -> _Clean:
     x = np.asarray(ch.values, dtype=float) * UNITS[unit]
+    if axes is not None and all(len(a.values) == len(x) for a in axes):
+        # The same messages carry all three axes: one sample of each per stamp.
+        x = vertical_along_gravity(t, x, *(np.asarray(a.values, dtype=float) * UNITS[unit] for a in axes), name, warnings)
     ok = np.isfinite(x) & np.isfinite(t)
     if not ok.all():
         warnings.append(f"{name}: {int((~ok).sum())} samples are NaN or infinite and are dropped")
@@ -134,7 +195,7 @@ def _clean(
                 f"{name}: {int(clipped.sum())} samples ({clipped.mean():.1%}) at the sensor range "
                 f"+-{full_scale:g} m/s^2 (clipped)"
             )
-    reading = _gravity_decision(t, x, name, gravity, warnings)
+    reading = _gravity_decision(t, x, name, gravity, warnings, expected_reading(ch))
     if reading == "-g":
         # The axis points down: flip it, then take off g like an upward axis.
         x = -x - STANDARD_GRAVITY
@@ -167,11 +228,53 @@ def gravity_reading(t: np.ndarray, x: np.ndarray, tail: bool = False) -> tuple[s
     return "none", median
 
 
-def _gravity_decision(t: np.ndarray, x: np.ndarray, name: str, mode: str, warnings: list[str]) -> str:
-    """The reading to undo: ``mode`` when it states one (config, ``--gravity none``),
-    else the head's; a tail that disagrees is a warning, never a change."""
+IMU_TYPES = ("sensor_msgs/msg/Imu", "sensor_msgs/Imu")
+
+
+def expected_reading(ch: Channel) -> str | None:
+    """What a channel reads at rest by its message type and frame, or None where they
+    do not say: an Imu's ``linear_acceleration`` includes gravity (REP 145), so its z
+    axis reads +g in the usual z-up frame and -g in a frame named ``*_ned`` (z down,
+    REP 103); its x and y axes read none."""
+    if ch.msgtype not in IMU_TYPES:
+        return None
+    path = ch.selector.replace("/", ".")
+    if path.endswith(("linear_acceleration.x", "linear_acceleration.y")):
+        return "none"
+    if not path.endswith("linear_acceleration.z"):
+        return None
+    return "-g" if (ch.frame_id or "").lower().endswith("_ned") else "+g"
+
+
+def _gravity_decision(
+    t: np.ndarray, x: np.ndarray, name: str, mode: str, warnings: list[str], expected: str | None = None
+) -> str:
+    """The reading to undo: ``mode`` when it states one (config, ``--gravity none``);
+    else the message type's ``expected`` reading, unless the head reads about 0 (a
+    publisher that took gravity out already); else the head's. A tail that disagrees is
+    a warning, never a change."""
     head, head_median = gravity_reading(t, x)
-    if mode == "auto":
+    if mode == "auto" and expected in ("+g", "-g"):
+        if head == "none" and abs(head_median) < GRAVITY_WINDOW:
+            # The type's direction cannot be wrong, but the publisher may have taken
+            # gravity out (a filter's output in an Imu message): only that is read
+            # from the data, never the sign, so an inverted sensor stays a fault.
+            reading = "none"
+            source = f"its first {GRAVITY_HEAD_S:g} s (median {head_median:.2f} m/s^2)"
+            warnings.append(
+                f"{name}: an Imu's acceleration reads {expected} at rest (REP 145), but the first "
+                f"{GRAVITY_HEAD_S:g} s read {head_median:.2f} m/s^2: taken as gravity-free; set "
+                f"sensors.{name}_gravity to say so"
+            )
+        else:
+            reading, source = expected, "the message type (an Imu reports gravity, REP 145) and its frame"
+            if head != expected:
+                warnings.append(
+                    f"{name}: the message type says the axis reads {expected} at rest, but its first "
+                    f"{GRAVITY_HEAD_S:g} s have a median of {head_median:.2f} m/s^2 (an inverted or faulty "
+                    f"sensor); the type's reading is kept; set sensors.{name}_gravity if the mounting differs"
+                )
+    elif mode == "auto":
         reading, source = head, f"its first {GRAVITY_HEAD_S:g} s (median {head_median:.2f} m/s^2)"
     elif mode == "remove":
         reading, source = ("-g" if head_median < 0 else "+g"), "--gravity remove"
@@ -213,6 +316,7 @@ def condition(
     units: tuple[str, str] = ("m/s^2", "m/s^2"),
     gravity: str | tuple[str, str] = "auto",
     ranges: tuple[float, float] | None = None,
+    axes: dict[str, tuple[Channel, Channel]] | None = None,
 ) -> Signals:
     """Condition two channels into :class:`Signals`.
 
@@ -232,6 +336,9 @@ def condition(
         it anyway; ``+g``, ``-g`` and ``none`` state the reading (from a config).
     ranges : (float, float), optional
         Sensor full-scale ranges, for clipping. [m/s^2]
+    axes : dict, optional
+        Per sensor, the x and y channels of an Imu whose z axis is the sensor: its
+        vertical is then read along gravity (:func:`vertical_along_gravity`).
     """
     if time not in ("auto", "header", "log"):
         raise SuspscanError(f"--time: expected header, log or a CSV column, found {time!r}")
@@ -250,7 +357,7 @@ def condition(
         t, source = _times(ch, time, first_ns, name, warnings)
         sources.add(source)
         scale = None if ranges is None else ranges[k]
-        cleaned.append(_clean(ch, name, t, units[k], modes[k], scale, warnings, removed))
+        cleaned.append(_clean(ch, name, t, units[k], modes[k], scale, warnings, removed, (axes or {}).get(name)))
     s, u = cleaned
     start, stop = max(s.t[0], u.t[0]), min(s.t[-1], u.t[-1])
     if stop <= start:

@@ -112,6 +112,7 @@ class Channel:
 
     ``log_ns`` are the log (receive) times and ``header_ns`` the message header stamps
     where the type has a header [ns]; ``values`` are as recorded, in the log's unit.
+    ``frame_id`` is the first message's header frame, where it has one.
     """
 
     selector: str
@@ -119,6 +120,7 @@ class Channel:
     log_ns: np.ndarray
     values: np.ndarray
     header_ns: np.ndarray | None = None
+    frame_id: str | None = None
 
 
 @dataclass(frozen=True)

@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from suspscan.baselines import LimitCheck, limit_check, residual_threshold
-from suspscan.conditioning import Signals, condition, gravity_reading
+from suspscan.conditioning import IMU_TYPES, Signals, condition, gravity_reading, imu_axes
 from suspscan.datatypes import Recording, SensorLog
 from suspscan.detectors import hold_flags, level_flags, min_noise_rate_hz, noise_density, spike_flags
 from suspscan.errors import SuspscanError
@@ -331,15 +331,20 @@ def diagnose(
         # One pass when the channels are named (flags or config); the listing pass below
         # (detection, did-you-mean) runs only when they are not in the log.
         try:
-            rec = read_log(path, [named["sprung"], named["unsprung"]], progress=progress, **options)
+            rec = _read_with_axes(path, named, progress, options)
             chosen = named
         except SuspscanError:
             rec = None
     if rec is None:
         listing = read_log(path, **options)
         chosen, notes = select_channels(listing, vehicle, sprung, unsprung)
-        rec = read_log(path, [chosen["sprung"], chosen["unsprung"]], progress=progress, **options)
+        rec = _read_with_axes(path, chosen, progress, options)
     checks_warnings = _channel_checks(path, rec, chosen, force_channel)
+    axes = {}
+    for sensor, sel in chosen.items():
+        xy = imu_axes(sel)
+        if rec.channels[sel].msgtype in IMU_TYPES and xy and all(a in rec.channels for a in xy):
+            axes[sensor] = (rec.channels[xy[0]], rec.channels[xy[1]])
     signals = condition(
         rec.channels[chosen["sprung"]],
         rec.channels[chosen["unsprung"]],
@@ -349,6 +354,7 @@ def diagnose(
         # --gravity auto defers to the config's reading of each channel.
         gravity=(vehicle.sprung_gravity, vehicle.unsprung_gravity) if gravity == "auto" else gravity,
         ranges=(vehicle.sprung_range, vehicle.unsprung_range),
+        axes=axes,
     )
     clock.lap("ingest")
     fio, _, _ = design_for_vehicle(vehicle)
@@ -506,6 +512,21 @@ def _judge_residuals(
             break
         since = first
     return features, indicators, series
+
+
+def _read_with_axes(
+    path: Path, chosen: dict[str, str], progress: Callable[[float], None] | None, options: dict
+) -> Recording:
+    """The two chosen channels, with an Imu's x and y axes beside each z axis where the
+    topic has them (for its mount tilt, :func:`~suspscan.conditioning.vertical_along_gravity`)."""
+    selectors = [chosen["sprung"], chosen["unsprung"]]
+    extra = [a for sel in selectors for a in imu_axes(sel)]
+    if extra:
+        try:
+            return read_log(path, selectors + extra, progress=progress, **options)
+        except SuspscanError:
+            pass  # a type with a z axis alone: read what was asked for
+    return read_log(path, selectors, progress=progress, **options)
 
 
 def _channel_checks(path: Path, rec: Recording, chosen: dict[str, str], force: bool) -> list[str]:

@@ -23,7 +23,7 @@ PUBLIC = ROOT / "tests" / "data" / "public"
 runner = CliRunner()
 BIAS_VERDICT = (
     r"FAULT\. An offset of about \+0\.[45]\d* m/s² began at about [\d.]+ s \(± [\d.]+ s\) "
-    r"\(detected at [\d.]+ s, by FIO \+ SVM\)"
+    r"\(detected at [\d.]+ s, by FIO \+ SVM, level test\)"
 )
 
 

@@ -63,6 +63,50 @@ def test_a_stated_gravity_reading_is_used_and_a_contradicting_head_or_tail_is_a_
     assert any("sprung: the last 2 s read a median of -9.81" in w for w in sig.warnings)
 
 
+def imu(t_s, x, name, frame="body_imu", field="linear_acceleration.z"):
+    ns = T0 + np.round(np.asarray(t_s) * 1e9).astype(np.int64)
+    return Channel(f"/{name}/imu.{field}", "sensor_msgs/msg/Imu", ns, np.asarray(x, dtype=float), ns, frame)
+
+
+def test_an_imu_reports_gravity_by_its_type_and_its_frame_gives_the_axis_direction():
+    # REP 145: an Imu's z axis reads +g at rest; in a frame named *_ned it points down.
+    sig = condition(imu(T, G + np.sin(T), "s"), imu(T, -G + np.cos(T), "u", frame="wheel_ned"), T0)
+    np.testing.assert_allclose(sig.accel[:, 0], np.sin(T), atol=1e-12)
+    np.testing.assert_allclose(sig.accel[:, 1], -np.cos(T), atol=1e-12)
+    assert sig.gravity_removed == {"sprung": "removed", "unsprung": "flipped"}
+    assert any("the message type" in w for w in sig.warnings)
+    # The sign is never read from the data: an Imu upside down from the start reads
+    # -2 g after conditioning, a fault, instead of being flipped silently.
+    sig = condition(imu(T, -G + np.sin(T), "s"), imu(T, np.sin(T), "u", field="linear_acceleration.x"), T0)
+    np.testing.assert_allclose(sig.accel[:, 0], np.sin(T) - 2 * G, atol=1e-12)
+    assert any("sprung: the message type says the axis reads +g" in w for w in sig.warnings)
+    # A horizontal axis reads no gravity; the head confirms it, with no warning.
+    np.testing.assert_allclose(sig.accel[:, 1], np.sin(T), atol=1e-12)
+    assert not any(w.startswith("unsprung") for w in sig.warnings)
+    # Only whether gravity was taken out is read from the data, with a warning.
+    sig = condition(imu(T, np.sin(T), "s"), imu(T, np.cos(T), "u"), T0)
+    np.testing.assert_allclose(sig.accel[:, 0], np.sin(T), atol=1e-12)
+    assert sig.gravity_removed == {}
+    assert any("sprung: an Imu's acceleration reads +g at rest (REP 145)" in w for w in sig.warnings)
+    # A stated reading still wins over the type.
+    sig = condition(imu(T, -G + np.sin(T), "s"), imu(T, np.cos(T), "u"), T0, gravity=("-g", "none"))
+    np.testing.assert_allclose(sig.accel[:, 0], -np.sin(T), atol=1e-12)
+
+
+def test_the_reader_keeps_the_header_frame(tmp_path):
+    from suspscan.datatypes import SensorLog
+    from suspscan.formats import write_log
+
+    t = np.arange(0, 2, 0.01)
+    log = SensorLog(t, np.column_stack([G + np.sin(t), np.cos(t)]), np.zeros((len(t), 2), bool), {})
+    channels = {"sprung": "/body/imu.linear_acceleration.z", "unsprung": "/wheel/imu.linear_acceleration.z"}
+    path = tmp_path / "a.mcap"
+    write_log(path, log, channels, [], {}, "mcap")
+    rec = read_log(path, list(channels.values()))
+    ch = rec.channels[channels["sprung"]]
+    assert (ch.msgtype, ch.frame_id) == ("sensor_msgs/msg/Imu", "sprung_imu")
+
+
 def test_units_in_g():
     sig = two(T, 1.0 + 0.1 * np.sin(T), 0.05 * np.sin(T), units=("g", "g"))
     np.testing.assert_allclose(sig.accel[:, 0], 0.1 * G * np.sin(T), atol=1e-9)

@@ -181,3 +181,62 @@ def test_the_isolation_limit_a_small_bias_against_a_curve(tmp_path, genesis):
     assert d.verdicts["unsprung"].status == "fault"
     assert all(a >= 24 for a, b in d.intervals["svm"]["sprung"])
     assert d.intervals["svm"]["unsprung"][-1][1] >= 39
+
+
+def write_three_axis_imu_mcap(path: Path, t: np.ndarray, axes: list[dict[str, np.ndarray]]) -> None:
+    """An MCAP file of ROS 2 Imu messages, all three axes, one topic per sensor, written
+    with the mcap writer and rosbags' CDR serialiser."""
+    from mcap.writer import Writer
+
+    from suspscan.formats.ros import IMU, imu_messages, typestore
+
+    ts = typestore(2)
+    stamps = (1_700_000_000 * 10**9 + np.round(t * 1e9)).astype(np.int64)
+    with open(path, "wb") as stream:
+        writer = Writer(stream)
+        writer.start(profile="ros2", library="suspscan tests")
+        text, _ = ts.generate_msgdef(IMU, ros_version=2)
+        schema = writer.register_schema(IMU, "ros2msg", text.encode())
+        streams = []
+        for name, xyz in zip(("body", "wheel"), axes, strict=True):
+            channel = writer.register_channel(f"/{name}/imu", "cdr", schema)
+            others = {"x": xyz["x"], "y": xyz["y"]}
+            streams.append((channel, imu_messages(2, stamps, xyz["z"], "z", f"{name}_imu", others)))
+        for ns in stamps.tolist():
+            for channel, msgs in streams:
+                writer.add_message(channel, ns, bytes(ts.serialize_cdr(next(msgs), IMU)), ns)
+        writer.finish()
+
+
+def test_braking_through_a_large_mount_tilt_is_compensated_from_the_imu_axes(tmp_path, genesis):
+    # 3 deg of pitch on the body Imu under 0.8 g of braking: 0.41 m/s^2 leaks into its z
+    # axis, a fault-sized offset for 3 s. The Imu's x axis carries the same tilt in
+    # gravity at rest, so the vertical read along gravity takes the leak out.
+    from suspscan.simulation import simulate
+
+    g, tilt = 9.80665, np.radians(3.0)
+    road = parse_road("iso:B@90+brake:7.8@10-13")
+    sim = simulate(genesis, road, 30.0, 500.0, "skyhook", seed=4)
+    a_x = road.longitudinal(sim.time_s)
+    noise = np.random.default_rng(5).normal(0.0, 0.02, (len(sim.time_s), 3))
+    # The body sensor pitched by 3 deg: specific force (a_x, 0, a_z + g) rotated about y.
+    f_z = sim.true_accel[:, 0] + g
+    body = {
+        "x": a_x * np.cos(tilt) - f_z * np.sin(tilt) + noise[:, 0],
+        "y": noise[:, 1],
+        "z": f_z * np.cos(tilt) + a_x * np.sin(tilt) + noise[:, 2],
+    }
+    wheel = {"x": a_x, "y": np.zeros_like(a_x), "z": sim.measured[:, 1] + g}
+    channels = ["--sprung", "/body/imu.linear_acceleration.z", "--unsprung", "/wheel/imu.linear_acceleration.z"]
+    statuses = {}
+    for name, horizontal in (("three_axes", True), ("z_only", False)):
+        log = tmp_path / f"{name}.mcap"
+        shown = body if horizontal else body | {"x": np.zeros_like(a_x), "y": np.zeros_like(a_x)}
+        write_three_axis_imu_mcap(log, sim.time_s, [shown, wheel])
+        d = diagnose(log, genesis, sprung=channels[1], unsprung=channels[3])
+        statuses[name] = {s: v.status for s, v in d.verdicts.items()}
+        if horizontal:
+            assert any("mount tilt of 3.00 deg" in w for w in d.warnings), d.warnings
+    assert statuses["three_axes"] == {"sprung": "ok", "unsprung": "ok"}
+    # The same z axis without its x and y axes: the leak reads as a fault.
+    assert statuses["z_only"]["sprung"] == "fault"

@@ -392,6 +392,13 @@ def has_header_stamp(msg: Any) -> bool:
     return header is not None and hasattr(getattr(header, "stamp", None), "sec")
 
 
+def header_frame(msg: Any) -> str | None:
+    """A message's ``header.frame_id``, or None when it has none."""
+    header = msg.get("header") if isinstance(msg, dict) else getattr(msg, "header", None)
+    frame = header.get("frame_id") if isinstance(header, dict) else getattr(header, "frame_id", None)
+    return frame if isinstance(frame, str) else None
+
+
 class ChannelCollector:
     """Accumulates one log's messages topic by topic and extracts the selected fields in
     batches, so that memory stays bounded by the batch, not the log.
@@ -418,6 +425,7 @@ class ChannelCollector:
         self._parts: dict[str, list[list[np.ndarray]]] = {}
         self._extractors: dict[str, FieldExtractor] = {}
         self._stamped: dict[str, bool] = {}
+        self._frames: dict[str, str | None] = {}
 
     def bind_all(self, topics: Sequence[str]) -> None:
         """Bind selectors knowing every topic name: the longest matching topic wins."""
@@ -505,6 +513,7 @@ class ChannelCollector:
                         "not a number; `suspscan channels` lists the numeric fields"
                     )
             self._stamped[topic] = has_header_stamp(msg)
+            self._frames[topic] = header_frame(msg)
             paths = [p for _, p in self.by_topic[topic]] + (list(STAMP_PATHS) if self._stamped[topic] else [])
             self._extractors[topic] = FieldExtractor(codec, paths, self.fast)
         try:
@@ -539,7 +548,7 @@ class ChannelCollector:
                     np.int64
                 )
             for k, (sel, _) in enumerate(sels):
-                out[sel] = Channel(sel, msgtype, log_ns, cols[k], header_ns)
+                out[sel] = Channel(sel, msgtype, log_ns, cols[k], header_ns, self._frames.get(topic))
         return out
 
     def warnings(self) -> list[str]:

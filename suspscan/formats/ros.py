@@ -49,10 +49,16 @@ def _stamp(types: dict[str, Any], ns: int) -> Any:
 
 
 def imu_messages(
-    ros_version: int, stamps_ns: np.ndarray, values: np.ndarray, axis: str, frame_id: str
+    ros_version: int,
+    stamps_ns: np.ndarray,
+    values: np.ndarray,
+    axis: str,
+    frame_id: str,
+    others: dict[str, np.ndarray] | None = None,
 ) -> Iterator[Any]:
-    """Imu messages carrying ``values`` [m/s^2] on one linear-acceleration axis, with
-    orientation unknown (covariance[0] = -1, as REP 145 asks)."""
+    """Imu messages carrying ``values`` [m/s^2] on one linear-acceleration axis (and
+    ``others`` on the other axes, else 0), with orientation unknown (covariance[0] = -1,
+    as REP 145 asks)."""
     types = typestore(ros_version).types
     vector3, quaternion, header = (
         types["geometry_msgs/msg/Vector3"],
@@ -68,7 +74,7 @@ def imu_messages(
             if ros_version == 1
             else header(stamp=_stamp(types, ns), frame_id=frame_id)
         )
-        accel = {"x": 0.0, "y": 0.0, "z": 0.0}
+        accel = {"x": 0.0, "y": 0.0, "z": 0.0} | {a: float(v[seq]) for a, v in (others or {}).items()}
         accel[axis] = value
         yield imu(
             header=head,

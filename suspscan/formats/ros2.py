@@ -143,6 +143,7 @@ def _merge(path: Path, parts: list[Recording], fmt: str) -> Recording:
             np.concatenate([c.log_ns for c in pieces]),
             np.concatenate([c.values for c in pieces]),
             header,
+            pieces[0].frame_id,
         )
     return Recording(
         str(path),
