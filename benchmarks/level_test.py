@@ -46,7 +46,7 @@ def scenarios() -> list[Scenario]:
     out = []
     roads = ["iso:A@70", "iso:B@60", "iso:C@45", "iso:D@35", "iso:E@20", "bumps@30"]
     controllers = ["passive", "skyhook", "groundhook", "random"]
-    for vehicle, road, rep in itertools.product(builtin_vehicles(), roads, range(2)):
+    for vehicle, road, _ in itertools.product(builtin_vehicles(), roads, range(2)):
         i = len(out)
         rng = np.random.default_rng([60000, i])
         out.append(
@@ -155,9 +155,7 @@ def main() -> None:
         cells = []
         for limit in LIMITS:
             c = row[f"limit_{limit:g}"]
-            cells.append(
-                f"{c['median_s']:.2f} / {c['p95_s']:.2f} ({c['found']}/{c['runs']})" if c["found"] else "none"
-            )
+            cells.append(f"{c['median_s']:.2f} / {c['p95_s']:.2f} ({c['found']}/{c['runs']})" if c["found"] else "none")
         lines.append(
             f"| {row['sensor']} | {row['eigenvalue']:g} | {row['mean_s']:g} | {row['healthy_peak']:.3f} | "
             + " | ".join(cells)

@@ -2,8 +2,9 @@
 
 Per channel: pick the time source, read an Imu's vertical along gravity where its other
 axes show a mount tilt, drop NaNs, sort and de-duplicate stamps, convert the unit, mark
-clipping at the sensor range, and remove standard gravity where the channel carries it. Gravity is removed as the exact constant g, never as the mean, which would
-hide a bias fault. Both channels are then resampled onto one grid at the faster native
+clipping at the sensor range, and remove standard gravity where the channel carries it.
+Gravity is removed as the exact constant g, never as the mean, which would hide a bias
+fault. Both channels are then resampled onto one grid at the faster native
 rate. Gaps (a step over 3x the median step) are not bridged: grid samples inside a gap
 are invalid, and the analysis runs on the valid segments. Every such event becomes a
 warning.
@@ -169,7 +170,8 @@ def _clean(
     x = np.asarray(ch.values, dtype=float) * UNITS[unit]
     if axes is not None and all(len(a.values) == len(x) for a in axes):
         # The same messages carry all three axes: one sample of each per stamp.
-        x = vertical_along_gravity(t, x, *(np.asarray(a.values, dtype=float) * UNITS[unit] for a in axes), name, warnings)
+        horizontal = (np.asarray(a.values, dtype=float) * UNITS[unit] for a in axes)
+        x = vertical_along_gravity(t, x, *horizontal, name, warnings)
     ok = np.isfinite(x) & np.isfinite(t)
     if not ok.all():
         warnings.append(f"{name}: {int((~ok).sum())} samples are NaN or infinite and are dropped")
