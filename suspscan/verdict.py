@@ -429,7 +429,7 @@ def _kind_words(v: SensorVerdict) -> str:
 def verdict_text(v: SensorVerdict, duration_s: float) -> str:
     """A sensor's verdict in plain words, the same in the terminal, the HTML and the
     PDF, e.g. ``FAULT. An offset of about +0.5 m/s² began at about 4.6 s (± 0.4 s)
-    (detected at 6.10 s, by FIO + SVM)``."""
+    (detected at 5.92 s, by FIO + SVM, level test)``."""
     labels = ", ".join(VERDICT_DETECTORS[name].label for name in v.detected_by)
     if v.status == "fault":
         began = ""
