@@ -319,6 +319,7 @@ def condition(
     gravity: str | tuple[str, str] = "auto",
     ranges: tuple[float, float] | None = None,
     axes: dict[str, tuple[Channel, Channel]] | None = None,
+    bridge_s: float = 0.0,
 ) -> Signals:
     """Condition two channels into :class:`Signals`.
 
@@ -341,6 +342,9 @@ def condition(
     axes : dict, optional
         Per sensor, the x and y channels of an Imu whose z axis is the sensor: its
         vertical is then read along gravity (:func:`vertical_along_gravity`).
+    bridge_s : float
+        Gaps up to this long are bridged by the straight line between their ends, so
+        that the observer carries on across them; longer ones split the analysis. [s]
     """
     if time not in ("auto", "header", "log"):
         raise SuspscanError(f"--time: expected header, log or a CSV column, found {time!r}")
@@ -389,10 +393,18 @@ def condition(
         right = np.clip(np.searchsorted(c.t, grid, side="left"), 1, len(c.t) - 1)
         span = c.t[right] - c.t[right - 1]
         exact = np.isclose(c.t[right], grid, rtol=0, atol=1e-9) | np.isclose(c.t[right - 1], grid, rtol=0, atol=1e-9)
-        in_gap = (span > GAP_FACTOR * c.step) & ~exact
-        gaps = np.flatnonzero(np.diff(c.t) > GAP_FACTOR * c.step)
+        long_gap = max(GAP_FACTOR * c.step, bridge_s)
+        in_gap = (span > long_gap) & ~exact
+        steps = np.diff(c.t)
+        bridged = np.flatnonzero((steps > GAP_FACTOR * c.step) & (steps <= long_gap))
+        if bridged.size:
+            warnings.append(
+                f"{name}: {bridged.size} short gaps (up to {bridge_s * 1e3:.0f} ms, the first at "
+                f"{c.t[bridged[0]]:.3f} s) bridged by a straight line; the observer carries on across them"
+            )
+        gaps = np.flatnonzero(steps > long_gap)
         if gaps.size:
-            lost = float(np.sum(np.diff(c.t)[gaps]))
+            lost = float(np.sum(steps[gaps]))
             warnings.append(
                 f"{name}: {gaps.size} gaps in the data ({lost:.3f} s in all, the first at {c.t[gaps[0]]:.3f} s); "
                 "the analysis splits at them"

@@ -181,6 +181,11 @@ DETECTORS = ("verdict", "svm", "limit_check", "residual_threshold")
 """The detectors ``evaluate`` scores: the headline verdict, the FIO + SVM, and the two
 baselines."""
 DEFAULT_RULE = IntervalRule()
+BRIDGE_WHEEL_HOP_SHARE = 0.25
+"""Gaps up to this share of the wheel-hop period (22 ms on Table I) are bridged and the
+observer carries on; a straight line across a longer one misses the wheel's motion, and
+the residuals' transient then reads as a fault (bridging 0.1-0.3 s gaps raised false
+alarms in 10 of 18 ISO C-E runs), so longer gaps restart the observer. [-]"""
 MIN_SAMPLE_RATE_HZ = 100.0
 """Lowest sample rate at which the FIO + SVM was trained and validated. [Hz]
 
@@ -355,6 +360,7 @@ def diagnose(
         gravity=(vehicle.sprung_gravity, vehicle.unsprung_gravity) if gravity == "auto" else gravity,
         ranges=(vehicle.sprung_range, vehicle.unsprung_range),
         axes=axes,
+        bridge_s=BRIDGE_WHEEL_HOP_SHARE / vehicle.natural_frequencies_hz()[1],
     )
     clock.lap("ingest")
     fio, _, _ = design_for_vehicle(vehicle)

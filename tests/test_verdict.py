@@ -58,6 +58,24 @@ def test_a_log_with_a_gap_every_6_s_is_decided_between_the_gaps(tmp_path, genesi
     assert d.verdicts["sprung"].status == "ok"
 
 
+@pytest.mark.parametrize("faults", [[], ["unsprung:bias:0.5@20"]])
+def test_short_gaps_are_bridged_and_the_observer_carries_on(tmp_path, genesis, faults):
+    # 15 ms lost every 2 s (3 of 200 Hz samples, under a quarter of the 88 ms wheel-hop
+    # period) on a rough road: one segment, decided throughout, no alarm, the bias found.
+    log = simulated(tmp_path, genesis, "short_gaps.csv", 40.0, faults, road="iso:D@45")
+    rows = list(csv.reader(log.read_text().splitlines()))
+    kept = [rows[0]] + [r for r in rows[1:] if not (0.0 < float(r[0]) % 2.0 < 0.016 and float(r[0]) > 1)]
+    log.write_text("\n".join(",".join(r) for r in kept) + "\n")
+    d = diagnose(log, genesis)
+    assert len(d.signals.segments) == 1 and not any("gaps in the data" in w for w in d.warnings)
+    assert any("19 short gaps (up to 22 ms" in w for w in d.warnings), d.warnings
+    assert all(len(v.decided) == 1 for v in d.verdicts.values())
+    want = {"sprung": "ok", "unsprung": "fault" if faults else "ok"}
+    assert {s: v.status for s, v in d.verdicts.items()} == want
+    if faults:
+        assert d.verdicts["unsprung"].first_detection_s > 20.0
+
+
 def test_a_dead_sensor_is_a_fault_by_the_flat_line_check(tmp_path, genesis):
     log = tmp_path / "dead.csv"
     t = np.arange(0, 20, 0.005)
