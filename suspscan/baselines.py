@@ -2,7 +2,9 @@
 
 Limit checking, as automotive practice does it, on the conditioned signals:
 
-- range: the sample sits at the sensor's full scale (marked by conditioning);
+- range: the sample sits at the sensor's full scale (marked by conditioning); beyond it
+  (``beyond``, conditioning's ``over_range``) is what a healthy sensor cannot output,
+  which the headline verdict counts as a fault;
 - flat line: the signal moves less than ``flatline_tolerance`` over ``flatline_s``
   (a stuck or lost sensor; real accelerometers always show some noise);
 - rate of change: consecutive samples differ by more than ``rate_limit`` x dt, a
@@ -31,11 +33,13 @@ RATE_FULL_SCALES_PER_S = 100.0
 
 @dataclass(frozen=True)
 class LimitCheck:
-    """Per-sample results of limit checking for one sensor."""
+    """Per-sample results of limit checking for one sensor: at full scale (``range``),
+    beyond it (``beyond``), a flat line and a rate of change beyond the limit."""
 
     range: np.ndarray
     flatline: np.ndarray
     rate: np.ndarray
+    beyond: np.ndarray
 
     @property
     def any(self) -> np.ndarray:
@@ -68,7 +72,8 @@ def limit_check(signals: Signals, ranges: tuple[float, float]) -> tuple[LimitChe
         rate = np.zeros(len(x), dtype=bool)
         jump = np.abs(np.diff(x)) * fs > RATE_FULL_SCALES_PER_S * ranges[k]
         rate[1:] = jump & valid[1:] & valid[:-1]
-        out.append(LimitCheck(range=signals.clipped[:, k].copy(), flatline=flat & valid, rate=rate))
+        beyond = np.zeros(len(x), dtype=bool) if signals.over_range is None else signals.over_range[:, k].copy()
+        out.append(LimitCheck(signals.clipped[:, k].copy(), flat & valid, rate, beyond))
     return out[0], out[1]
 
 

@@ -24,6 +24,9 @@ SENSORS = ("sprung", "unsprung")
 UNITS = {"m/s^2": 1.0, "g": STANDARD_GRAVITY}
 GAP_FACTOR = 3.0  # a step over this many median steps is a gap
 CLIP_FRACTION = 0.999  # a sample at or beyond this fraction of the range is clipped
+BEYOND_FULL_SCALE = 1.01
+"""A reading over this share of the full scale is beyond what the sensor can output
+(1 % for a range stated in rounded units, 2 g as 19.6 m/s^2). [-]"""
 GRAVITY_WINDOW = 0.35 * STANDARD_GRAVITY  # auto gravity: the median within this of +-g [m/s^2]
 GRAVITY_MODES = ("auto", "remove", "+g", "-g", "none")
 
@@ -42,6 +45,9 @@ class Signals:
         True where both channels have data (outside gaps).
     clipped : array (N, 2) of bool
         True where a channel sat at its sensor range.
+    over_range : array (N, 2) of bool, optional
+        True where a channel read beyond ``BEYOND_FULL_SCALE`` times its range, before
+        gravity was taken off: what no healthy sensor outputs.
     sample_rate : float
         Grid rate. [Hz]
     segments : list of (start, stop)
@@ -62,6 +68,7 @@ class Signals:
     warnings: list[str] = field(default_factory=list)
     time_source: str = "log"
     gravity_removed: dict[str, str] = field(default_factory=dict)
+    over_range: np.ndarray | None = None
 
     @property
     def duration_s(self) -> float:
@@ -74,6 +81,7 @@ class _Clean:
     x: np.ndarray  # [m/s^2]
     clipped: np.ndarray
     step: float  # median step [s]
+    over_range: np.ndarray
 
 
 def message_times(ch: Channel, source: str, first_ns: int) -> np.ndarray:
@@ -190,8 +198,10 @@ def _clean(
     if len(t) < 2:
         raise SuspscanError(f"{ch.selector}: fewer than two distinct time stamps for the {name} sensor")
     clipped = np.zeros(len(x), dtype=bool)
+    over_range = clipped
     if full_scale is not None:
         clipped = np.abs(x) >= CLIP_FRACTION * full_scale
+        over_range = np.abs(x) > BEYOND_FULL_SCALE * full_scale
         if clipped.any():
             warnings.append(
                 f"{name}: {int(clipped.sum())} samples ({clipped.mean():.1%}) at the sensor range "
@@ -205,7 +215,7 @@ def _clean(
     elif reading == "+g":
         x = x - STANDARD_GRAVITY
         removed[name] = "removed"
-    return _Clean(t, x, clipped, float(np.median(np.diff(t))))
+    return _Clean(t, x, clipped, float(np.median(np.diff(t))), over_range)
 
 
 GRAVITY_HEAD_S = 2.0
@@ -387,6 +397,7 @@ def condition(
     accel = np.empty((n, 2))
     valid = np.ones(n, dtype=bool)
     clipped = np.zeros((n, 2), dtype=bool)
+    over_range = np.zeros((n, 2), dtype=bool)
     for k, (name, c) in enumerate(zip(SENSORS, cleaned, strict=True)):
         accel[:, k] = np.interp(grid, c.t, c.x)
         # Grid points between two source samples further apart than a gap are invalid.
@@ -411,12 +422,14 @@ def condition(
             )
         valid &= ~in_gap
         clipped[:, k] = c.clipped[right] | c.clipped[right - 1]
+        over_range[:, k] = c.over_range[right] | c.over_range[right - 1]
     accel[~valid] = np.nan
     return Signals(
         time_s=grid,
         accel=accel,
         valid=valid,
         clipped=clipped & valid[:, None],
+        over_range=over_range & valid[:, None],
         sample_rate=rate,
         segments=_segments(valid),
         channels={"sprung": sprung.selector, "unsprung": unsprung.selector},
@@ -424,6 +437,25 @@ def condition(
         time_source="/".join(sorted(sources)),
         gravity_removed=removed,
     )
+
+
+SATURATION_MIN_S = 0.005
+"""A clipped run this long or longer (at least 2 samples) is motion beyond the sensor's
+range; a single clipped sample is an impulse (a spike) the low-pass takes out. [s]"""
+
+
+def saturated(signals: Signals) -> np.ndarray:
+    """True (N,) in every run of clipped samples, on either channel, of at least
+    ``SATURATION_MIN_S``: there the residuals, which use both channels, are not judged."""
+    clipped = signals.clipped.any(axis=1)
+    edges = np.diff(np.concatenate([[0], clipped.astype(np.int8), [0]]))
+    a, b = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+    longest = max(2, int(np.ceil(SATURATION_MIN_S * signals.sample_rate - 1e-9)))
+    marks = np.zeros(len(clipped) + 1, dtype=np.int64)
+    keep = b - a >= longest
+    np.add.at(marks, a[keep], 1)
+    np.add.at(marks, b[keep], -1)
+    return np.cumsum(marks[:-1]) > 0
 
 
 def _segments(valid: np.ndarray) -> list[tuple[int, int]]:

@@ -106,6 +106,12 @@ class FeaturePipeline:
     def to_dict(self) -> dict[str, object]:
         return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()}
 
+    @property
+    def settle_s(self) -> float:
+        """How long a disturbance stays in the low-passed residual: one period of the
+        low-pass corner (2 s at 0.5 Hz). [s]"""
+        return 1.0 / self.lowpass_hz
+
     def scaled(self, r: np.ndarray) -> np.ndarray:
         """Residuals in m/s^2 of equivalent sensor bias."""
         return r / np.asarray(self.dc_gain)
@@ -212,9 +218,13 @@ class FeaturePipeline:
         time_s: np.ndarray,
         segments: list[tuple[int, int]],
         warmups_s: list[tuple[float, float]] | None = None,
+        excluded: np.ndarray | None = None,
     ) -> WindowFeatures:
-        """Window features of a :meth:`judged` series (step 4 of the module docstring)."""
+        """Window features of a :meth:`judged` series (step 4 of the module docstring).
+        A window is not valid where an ``excluded`` sample (N,) of bool (a clipped one)
+        lies in it or within :meth:`settle_s` before it."""
         w = max(2, int(round(self.window_s * sample_rate)))
+        touched = None if excluded is None else recently(excluded, w + int(round(self.settle_s * sample_rate)))
         hop = max(1, int(round(self.hop_s * sample_rate)))
         times, means, stds, valid = [], [], [], []
         for i, (start, stop) in enumerate(segments):
@@ -230,7 +240,10 @@ class FeaturePipeline:
             means.append(mean)
             stds.append(np.sqrt(np.maximum(_window_mean(low**2, ends, w) - mean**2, 0)))
             times.append(time_s[start + ends - 1])
-            valid.append(ends[:, None] >= warmup[None, :])
+            ok = ends[:, None] >= warmup[None, :]
+            if touched is not None:
+                ok &= ~touched[start + ends - 1, None]
+            valid.append(ok)
         if not times:
             return WindowFeatures(np.zeros(0), np.zeros((0, 2)), np.zeros((0, 2)), np.zeros((0, 2), dtype=bool))
         return WindowFeatures(np.concatenate(times), np.concatenate(means), np.concatenate(stds), np.concatenate(valid))
@@ -245,6 +258,13 @@ def retimed(x: np.ndarray, sample_rate: float, lam_from: float, lam_to: float) -
     b = b * lam_to / lam_from
     zi = scipy.signal.lfilter_zi(b, a) * x[0]
     return scipy.signal.lfilter(b, a, x, zi=zi)[0]
+
+
+def recently(mask: np.ndarray, n: int) -> np.ndarray:
+    """True where ``mask`` (N,) holds at this sample or any of the n - 1 before it."""
+    c = np.concatenate([[0], np.cumsum(mask, dtype=np.int64)])
+    i = np.arange(1, len(mask) + 1)
+    return (c[i] - c[np.maximum(i - n, 0)]) > 0
 
 
 def _window_mean(x: np.ndarray, ends: np.ndarray, w: int) -> np.ndarray:

@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from suspscan.baselines import LimitCheck, limit_check, residual_threshold
-from suspscan.conditioning import IMU_TYPES, Signals, condition, gravity_reading, imu_axes
+from suspscan.conditioning import IMU_TYPES, Signals, condition, gravity_reading, imu_axes, saturated
 from suspscan.datatypes import Recording, SensorLog
 from suspscan.detectors import hold_flags, level_flags, min_noise_rate_hz, noise_density, spike_flags
 from suspscan.errors import SuspscanError
@@ -32,7 +32,7 @@ from suspscan.faults import (
     fault_signal,
     label_events,
 )
-from suspscan.features import FeaturePipeline, WindowFeatures
+from suspscan.features import FeaturePipeline, WindowFeatures, recently
 from suspscan.formats import input_format, output_format, read_labels, read_targets, rewrite_log, write_log
 from suspscan.formats.ros import LABEL_TOPIC
 from suspscan.ingest import acceleration_problem, read_log, select_channels
@@ -404,7 +404,8 @@ def diagnose(
         # Decided where the FIO + SVM decides: not below its validated sample rate.
         levels=np.zeros_like(signals.clipped)
         if undecided
-        else level_flags(judged, signals.sample_rate, signals.segments, feature_pipeline.eigenvalues, warmups),
+        else level_flags(judged, signals.sample_rate, signals.segments, feature_pipeline.eigenvalues, warmups)
+        & ~recently(saturated(signals), int(round(feature_pipeline.settle_s * signals.sample_rate)))[:, None],
         accel=signals.accel,
         judged=judged,
         lowpassed=low,
@@ -508,7 +509,8 @@ def _judge_residuals(
     fs, t, segments = signals.sample_rate, signals.time_s, signals.segments
     for _ in range(LATCH_PASSES):
         series = feature_pipeline.judged(r, fs, t, segments, since)
-        features = feature_pipeline.windows(series, fs, t, segments, warmups)
+        # Saturated spans (either sensor feeds both residuals) are not decided on.
+        features = feature_pipeline.windows(series, fs, t, segments, warmups, saturated(signals))
         indicators = evaluator.indicators(features)
         first = tuple(
             spans[0][0] if (spans := intervals_from_indicator(features.time_s, indicators[:, k], rule)) else None

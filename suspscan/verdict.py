@@ -2,7 +2,7 @@
 the time that was actually judged.
 
 - The verdict detectors form one registry, :data:`VERDICT_DETECTORS`: the FIO with the
-  SVM, the signal-integrity checks of limit checking (flat line, full scale, rate of
+  SVM, the signal-integrity checks of limit checking (flat line, beyond full scale, rate of
   change), and the level, noise, spike and dropout tests of :mod:`suspscan.detectors`. A new
   detector is one new entry. The fixed residual threshold and limit
   checking as one combined baseline stay comparisons; they are not in the verdict.
@@ -115,7 +115,7 @@ VERDICT_DETECTORS: dict[str, VerdictDetector] = {
         VerdictDetector("svm", "FIO + SVM", lambda v, k: (v.window_time_s, v.indicators[:, k] > 0)),
         VerdictDetector("level", "level test", _samples("levels")),
         VerdictDetector("flat_line", "flat line", _check("flatline"), recurring=True),
-        VerdictDetector("full_scale", "full scale", _check("range"), recurring=True),
+        VerdictDetector("full_scale", "beyond full scale", _check("beyond"), recurring=True),
         VerdictDetector("rate_of_change", "rate of change", _check("rate"), recurring=True),
         VerdictDetector(
             "noise", "noise test", lambda v, k: (v.noise.time_s, v.noise.density[:, k] > v.noise_limits[k])
@@ -232,9 +232,10 @@ def fault_kind(
     """The most likely kind of a flagged sensor's fault, with its size and unit.
 
     The detectors that name a kind by themselves come first (dropout, flat line, spikes,
-    noise); a fault only the residual tests (FIO + SVM, level test) saw is a bias, a drift when its level grows, or an
-    inversion when it is -2 g on a channel that carried gravity; a fault only the range
-    or rate checks saw is a saturation or jumps. A gain is not told from a bias or from
+    noise, a reading beyond full scale); a fault only the residual tests (FIO + SVM,
+    level test) saw is a bias, a drift when its level grows, or an
+    inversion when it is -2 g on a channel that carried gravity; a fault only the rate
+    of change check saw is jumps. A gain is not told from a bias or from
     the damping: see the README.
     """
     k = SENSORS.index(sensor)
@@ -261,6 +262,8 @@ def fault_kind(
     if span := first("noise"):
         rows = (v.noise.time_s >= span[0]) & (v.noise.time_s <= span[1])
         return "noise", float(np.median(v.noise.density[rows, k])), "m/s^2/sqrt(Hz)"
+    if first("full_scale"):
+        return "over_range", None, None  # no healthy sensor reads beyond its range
     if span := first(*RESIDUAL_DETECTORS):
         level = v.judged[:, k]
         near = inside(span) & np.isfinite(level)
@@ -277,8 +280,6 @@ def fault_kind(
         if abs(rate) >= DRIFT_MIN_RATE and np.sign(rate) == np.sign(settled):
             return "drift", rate, "m/s^2/s"
         return "bias", settled, "m/s^2"
-    if first("full_scale"):
-        return "saturation", None, None
     return "jumps", None, None
 
 
@@ -395,7 +396,7 @@ KIND_WORDS = {
     "spikes": ("Spikes", "of about"),
     "dropout": ("Dropouts (the reading held for short spells)", ""),
     "inversion": ("A polarity inversion (the reading's sign flipped)", ""),
-    "saturation": ("Readings at the sensor's full scale", ""),
+    "over_range": ("Readings beyond the sensor's full scale", ""),
     "jumps": ("Jumps faster than the sensor's rate-of-change limit", ""),
 }
 """How a fault of each kind reads in the verdict: its words, and those that lead to its
@@ -410,7 +411,7 @@ ADVICE = {
     "spikes": "check the connector for an intermittent contact and the wiring's shield and ground",
     "dropout": "check the connector for an intermittent contact, then the bus or logger for lost messages",
     "inversion": "check the connector's pin-out and the sensor's orientation (mounted upside down)",
-    "saturation": "check the sensor's range setting against the drive; check the mounting for impacts",
+    "over_range": "check the configured range against the sensor's data sheet, then the wiring for interference",
     "jumps": "check the connector for an intermittent contact and the mounting for impacts",
 }
 """What to check next for each fault kind: guidance for the workshop, not a finding."""

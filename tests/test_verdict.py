@@ -76,6 +76,35 @@ def test_short_gaps_are_bridged_and_the_observer_carries_on(tmp_path, genesis, f
         assert d.verdicts["unsprung"].first_detection_s > 20.0
 
 
+def test_saturation_is_not_decided_and_a_reading_beyond_full_scale_is_a_fault(tmp_path, genesis):
+    # Impacts that drive the body sensor into its +-2 g range for about 25 ms: real
+    # motion beyond the range, so the sensor is not at fault, but the clipped spans
+    # (and the low-pass's 2 s after them) are not decided.
+    log = simulated(tmp_path, genesis, "saturated.csv", 30.0, [])
+    rows = list(csv.reader(log.read_text().splitlines()))
+    col = rows[0].index("sprung_accel")
+    for r in rows[1:]:
+        t = float(r[0])
+        for hit in (8.0, 16.0):
+            if hit <= t < hit + 0.06:
+                r[col] = f"{min(float(r[col]) + 25.0 * np.sin(np.pi * (t - hit) / 0.06), genesis.sprung_range):.6f}"
+    log.write_text("\n".join(",".join(r) for r in rows) + "\n")
+    d = diagnose(log, genesis)
+    v = d.verdicts["sprung"]
+    assert v.status == "ok" and not d.intervals["full_scale"]["sprung"], v
+    for hit in (8.0, 16.0):
+        assert not any(a <= hit + 1.0 <= b for a, b in v.decided)
+    assert any(a <= 12.0 <= b for a, b in v.decided)
+    # A reading 1.5 times the full scale is one no healthy sensor outputs.
+    rng = np.random.default_rng(0)
+    for r in rows[1:]:
+        if 20.0 <= float(r[0]) < 20.5:
+            r[col] = f"{1.5 * genesis.sprung_range + rng.normal(0, 0.1):.6f}"
+    log.write_text("\n".join(",".join(r) for r in rows) + "\n")
+    v = diagnose(log, genesis).verdicts["sprung"]
+    assert v.status == "fault" and "full_scale" in v.detected_by and v.kind == "over_range", v
+
+
 def test_a_dead_sensor_is_a_fault_by_the_flat_line_check(tmp_path, genesis):
     log = tmp_path / "dead.csv"
     t = np.arange(0, 20, 0.005)
