@@ -69,7 +69,7 @@ DEFAULT_OPTIONS: dict[str, Any] = {
     "time": "auto",
     "time_unit": None,
     "gravity": "auto",
-    "units": ["m/s^2", "m/s^2"],
+    "units": ["auto", "auto"],
     "force_channel": False,
 }
 """The diagnosis options of a batch, as ``analyze`` defaults them."""

@@ -17,6 +17,7 @@ from typing import Annotated, Any
 import numpy as np
 import typer
 from rich.console import Console
+from rich.markup import escape
 from rich.progress import BarColumn, Progress, TaskProgressColumn, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
@@ -104,7 +105,7 @@ def _matrix(title: str, M: np.ndarray, rows: list[str], cols: list[str]) -> Tabl
 
 def _print_check(result: VehicleCheck) -> None:
     v = result.vehicle
-    out.print(f"[bold]{v.name}[/bold]  {v.description}", markup=True)
+    out.print(f"[bold]{escape(v.name)}[/bold]  {escape(v.description)}", markup=True)
     if v.source:
         out.print(f"source: {v.source}", markup=False)
     params = Table(title="Quarter-car parameters (Table I)", title_justify="left")
@@ -178,7 +179,7 @@ def _print_check(result: VehicleCheck) -> None:
     for col in ("Level", "Code", "Message"):
         findings.add_column(col)
     for f in result.findings:
-        findings.add_row(f.level, f.code, f.message)
+        findings.add_row(f.level, f.code, escape(f.message))
     if not result.findings:
         findings.add_row("-", "-", "none")
     out.print(findings)
@@ -431,12 +432,15 @@ def channels(
             }
         )
         return
-    table = Table(title=f"{log} ({rec.format})", title_justify="left")
+    # Names and types come from the log: escaped, so that "[15]" is text, not markup.
+    table = Table(title=escape(f"{log} ({rec.format})"), title_justify="left")
     for col in ("Topic" if rec.format != "csv" else "Column", "Type", "Count", "Rate [Hz]", "Duration [s]", "Fields"):
         table.add_column(col, justify="right" if col in ("Count", "Rate [Hz]", "Duration [s]") else "left")
     for t in rec.topics:
         rate = "-" if t.rate_hz is None else f"{t.rate_hz:.1f}"
-        table.add_row(t.name, t.msgtype, str(t.count), rate, f"{t.duration_s:.2f}", _field_summary(t))
+        table.add_row(
+            escape(t.name), escape(t.msgtype), str(t.count), rate, f"{t.duration_s:.2f}", escape(_field_summary(t))
+        )
     out.print(table)
     for w in _listing_warnings(rec):
         err.print(f"warning: {w}", markup=False, soft_wrap=True)
@@ -452,7 +456,7 @@ def _units(text: str) -> tuple[str, str]:
     """``g`` for both channels, or ``sprung=g,unsprung=m/s^2``."""
     if "=" not in text:
         return text, text
-    units = {"sprung": "m/s^2", "unsprung": "m/s^2"}
+    units = {"sprung": "auto", "unsprung": "auto"}
     for part in text.split(","):
         name, _, unit = part.partition("=")
         if name.strip() not in units:
@@ -469,7 +473,10 @@ TimeUnitOption = Annotated[
     str | None, typer.Option(help="Unit of a CSV time column: s, ms, us or ns [default: detected].")
 ]
 GravityOption = Annotated[str, typer.Option(help="auto, remove or none.")]
-UnitOption = Annotated[str, typer.Option("--unit", help="m/s^2 or g, or sprung=g,unsprung=m/s^2.")]
+UnitOption = Annotated[
+    str,
+    typer.Option("--unit", help="auto (the unit the log gives, else m/s^2), m/s^2, g or mg; or sprung=g,unsprung=mg."),
+]
 ForceChannelOption = Annotated[
     bool, typer.Option(help="Use a channel even when its name or type says it is not an acceleration.")
 ]
@@ -484,7 +491,7 @@ def analyze(
     time: TimeOption = "auto",
     time_unit: TimeUnitOption = None,
     gravity: GravityOption = "auto",
-    unit: UnitOption = "m/s^2",
+    unit: UnitOption = "auto",
     model: Annotated[Path | None, typer.Option(help="A model.json from suspscan train [default: built-in].")] = None,
     out_dir: Annotated[
         Path | None, typer.Option("--out", help="Report folder [default: ./suspscan-report-LOGNAME].")
@@ -669,7 +676,7 @@ def batch(
     time: TimeOption = "auto",
     time_unit: TimeUnitOption = None,
     gravity: GravityOption = "auto",
-    unit: UnitOption = "m/s^2",
+    unit: UnitOption = "auto",
     force_channel: ForceChannelOption = False,
     quiet: Annotated[bool, typer.Option(help="No progress bar.")] = False,
 ) -> None:

@@ -21,7 +21,13 @@ from suspscan.errors import SuspscanError
 from suspscan.vehicle import STANDARD_GRAVITY
 
 SENSORS = ("sprung", "unsprung")
-UNITS = {"m/s^2": 1.0, "g": STANDARD_GRAVITY}
+UNITS = {"m/s^2": 1.0, "g": STANDARD_GRAVITY, "mg": STANDARD_GRAVITY / 1000}
+LOG_UNITS = {
+    **dict.fromkeys(("m/s^2", "m/s²", "m/s/s", "m/s2", "m s-2", "m/(s^2)", "m/sec^2", "m/s**2"), "m/s^2"),
+    **dict.fromkeys(("g", "gn", "g0"), "g"),
+    "mg": "mg",
+}
+"""Acceleration units as logs spell them (MDF unit metadata), to suspscan's."""
 GAP_FACTOR = 3.0  # a step over this many median steps is a gap
 CLIP_FRACTION = 0.999  # a sample at or beyond this fraction of the range is clipped
 BEYOND_FULL_SCALE = 1.01
@@ -164,6 +170,23 @@ def vertical_along_gravity(
     return x * u[0] + y * u[1] + z * u[2]
 
 
+def _log_unit(ch: Channel, name: str, warnings: list[str]) -> str:
+    """The unit the log states for a channel, else m/s^2."""
+    if ch.unit is None:
+        return "m/s^2"
+    stated = ch.unit.strip()
+    unit = LOG_UNITS.get(stated) or LOG_UNITS.get(stated.lower())
+    if unit is None:
+        warnings.append(
+            f"{name}: the log gives the unit {stated!r}, not an acceleration unit; read as m/s^2 "
+            "(give --unit m/s^2, g or mg to say so)"
+        )
+        return "m/s^2"
+    if unit != "m/s^2":
+        warnings.append(f"{name}: read in {unit}, the unit the log gives")
+    return unit
+
+
 def _clean(
     ch: Channel,
     name: str,
@@ -175,6 +198,8 @@ def _clean(
     removed: dict[str, str],
     axes: tuple[Channel, Channel] | None = None,
 ) -> _Clean:
+    if unit == "auto":
+        unit = _log_unit(ch, name, warnings)
     x = np.asarray(ch.values, dtype=float) * UNITS[unit]
     if axes is not None and all(len(a.values) == len(x) for a in axes):
         # The same messages carry all three axes: one sample of each per stamp.
@@ -325,7 +350,7 @@ def condition(
     unsprung: Channel,
     first_ns: int,
     time: str = "auto",
-    units: tuple[str, str] = ("m/s^2", "m/s^2"),
+    units: tuple[str, str] = ("auto", "auto"),
     gravity: str | tuple[str, str] = "auto",
     ranges: tuple[float, float] | None = None,
     axes: dict[str, tuple[Channel, Channel]] | None = None,
@@ -342,7 +367,8 @@ def condition(
     time : "auto", "header" or "log"
         Time source; auto takes header stamps where the messages have them.
     units : (str, str)
-        Unit of each channel, ``m/s^2`` or ``g``.
+        Unit of each channel: ``m/s^2``, ``g`` or ``mg``, or ``auto``, the unit the log
+        gives (MDF), else m/s^2.
     gravity : str or (str, str)
         Per channel (or one for both): ``auto`` removes g where the median of the
         channel's first 2 s lies within 0.35 g (3.4 m/s^2) of +-g; ``remove`` removes
@@ -363,8 +389,8 @@ def condition(
         if mode not in GRAVITY_MODES:
             raise SuspscanError(f"--gravity: expected auto, remove or none, found {mode!r}")
     for unit in units:
-        if unit not in UNITS:
-            raise SuspscanError(f"--unit: expected m/s^2 or g, found {unit!r}")
+        if unit not in UNITS and unit != "auto":
+            raise SuspscanError(f"--unit: expected auto, m/s^2, g or mg, found {unit!r}")
     warnings: list[str] = []
     removed: dict[str, str] = {}
     cleaned = []

@@ -112,7 +112,8 @@ class Channel:
 
     ``log_ns`` are the log (receive) times and ``header_ns`` the message header stamps
     where the type has a header [ns]; ``values`` are as recorded, in the log's unit.
-    ``frame_id`` is the first message's header frame, where it has one.
+    ``frame_id`` is the first message's header frame, where it has one; ``unit`` the
+    unit the log states for the values (MDF), where it states one.
     """
 
     selector: str
@@ -121,6 +122,7 @@ class Channel:
     values: np.ndarray
     header_ns: np.ndarray | None = None
     frame_id: str | None = None
+    unit: str | None = None
 
 
 @dataclass(frozen=True)
@@ -138,3 +140,9 @@ class Recording:
     channels: dict[str, Channel]
     first_ns: int
     warnings: tuple[str, ...] = ()
+
+    @property
+    def flat(self) -> bool:
+        """True when the log's sources are channels without fields (CSV columns, MDF
+        channels), so that a selector is a name, not ``TOPIC.FIELD``."""
+        return self.format == "csv" or self.format.startswith("mdf")

@@ -19,7 +19,7 @@ from suspscan.datatypes import Recording
 from suspscan.errors import SuspscanError
 from suspscan.formats import input_format
 from suspscan.formats.decode import FieldError
-from suspscan.selectors import format_field_path, resolve
+from suspscan.selectors import FieldPath, format_field_path, parse_selector, resolve
 from suspscan.vehicle import Vehicle
 
 SENSORS = ("sprung", "unsprung")
@@ -66,17 +66,29 @@ def read_log(
 
 def candidates(rec: Recording) -> list[str]:
     """Every numeric selector of a recording: ``TOPIC.FIELD`` or a CSV column."""
-    if rec.format == "csv":
+    if rec.flat:
         return [t.name for t in rec.topics]
     return [f"{t.name}.{f}" for t in rec.topics for f in t.fields]
+
+
+def _source(selector: str, rec: Recording) -> tuple[str, FieldPath] | None:
+    """The source (and field path) a selector names in a recording's listing."""
+    names = [t.name for t in rec.topics]
+    if not rec.format.startswith("mdf"):
+        return resolve(selector, names, rec.format == "csv")
+    # An MDF channel: its name, quoted or not, with @GROUP where the name repeats.
+    sel = parse_selector(selector)
+    base = sel.source if sel.source is not None else sel.rest
+    found = next((n for n in (selector, base, f"{base}@{sel.group}") if n in names), None)
+    return None if found is None else (found, ())
 
 
 def _unknown(selector: str, rec: Recording) -> str:
     names = candidates(rec)
     close = difflib.get_close_matches(selector, names, n=3, cutoff=0.5)
-    found = resolve(selector, [t.name for t in rec.topics], rec.format == "csv")
+    found = _source(selector, rec)
     topic = next((t for t in rec.topics if found is not None and t.name == found[0]), None)
-    if topic is not None and not topic.fields and rec.format != "csv":
+    if topic is not None and not topic.fields and not rec.flat:
         return f"selector {selector!r}: topic {topic.name} ({topic.msgtype}) has no numeric fields suspscan can read"
     hint = f"did you mean {', '.join(repr(c) for c in close)}?" if close else "run `suspscan channels` to list them"
     return f"no channel {selector!r} in the log; {hint}"
@@ -97,7 +109,7 @@ def select_channels(
         ch = vehicle.channels
         config = (
             {"sprung": ch.sprung_column, "unsprung": ch.unsprung_column}
-            if rec.format == "csv"
+            if rec.flat
             else {"sprung": ch.sprung, "unsprung": ch.unsprung}
         )
     chosen: dict[str, str] = {}
@@ -134,11 +146,11 @@ def select_channels(
 
 
 def _resolves(selector: str, rec: Recording) -> bool:
-    found = resolve(selector, [t.name for t in rec.topics], rec.format == "csv")
+    found = _source(selector, rec)
     if found is None:
         return False
     topic = next(t for t in rec.topics if t.name == found[0])
-    return rec.format == "csv" or format_field_path(found[1]) in topic.fields
+    return rec.flat or format_field_path(found[1]) in topic.fields
 
 
 _NOT_ACCELERATION = re.compile(
@@ -164,14 +176,16 @@ def acceleration_problem(selector: str, msgtype: str) -> str | None:
     hit = _NOT_ACCELERATION.search(selector) or _NOT_ACCELERATION.search(msgtype)
     if hit is None:
         return None
-    what = f"a field of {msgtype}" if msgtype != "csv" else "a CSV column"
+    what = {"csv": "a CSV column"}.get(
+        msgtype, "an MDF channel" if msgtype.startswith("MDF") else f"a field of {msgtype}"
+    )
     return f"{selector!r} is {what} whose name says {hit.group(0).lower()!r}, not an acceleration"
 
 
 def _detect(sensor: str, rec: Recording, names: list[str]) -> list[str]:
     other = _KEYWORDS["unsprung" if sensor == "sprung" else "sprung"]
     mine = _KEYWORDS[sensor]
-    if rec.format == "csv":
+    if rec.flat:
         hits = [n for n in names if mine.search(n) and not (sensor == "sprung" and other.search(n))]
         preferred = [n for n in hits if "acc" in n.lower()]
         return preferred or hits

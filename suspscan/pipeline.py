@@ -309,7 +309,7 @@ def diagnose(
     unsprung: str | None = None,
     time: str = "auto",
     gravity: str = "auto",
-    units: tuple[str, str] = ("m/s^2", "m/s^2"),
+    units: tuple[str, str] = ("auto", "auto"),
     rule: IntervalRule = DEFAULT_RULE,
     progress: Callable[[float], None] | None = None,
     timings: dict[str, float] | None = None,
@@ -551,7 +551,7 @@ def _channel_checks(path: Path, rec: Recording, chosen: dict[str, str], force: b
             )
         if problem:
             warnings.append(f"the {sensor} channel {problem}; used anyway (--force-channel)")
-    if rec.format != "csv":
+    if rec.format.startswith(("mcap", "ros")):
         topics = [resolve(chosen[s], [t.name for t in rec.topics]) for s in SENSORS]
         if topics[0] and topics[1] and topics[0][0] == topics[1][0]:
             warnings.append(

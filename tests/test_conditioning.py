@@ -169,7 +169,7 @@ def test_header_time_source():
 def test_bad_options():
     with pytest.raises(SuspscanError, match="--gravity: expected auto, remove or none"):
         two(T, T, T, gravity="maybe")
-    with pytest.raises(SuspscanError, match="--unit: expected m/s\\^2 or g"):
+    with pytest.raises(SuspscanError, match="--unit: expected auto, m/s\\^2, g or mg"):
         two(T, T, T, units=("ft/s^2", "g"))
 
 

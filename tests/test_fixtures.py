@@ -72,7 +72,7 @@ def test_fixture_sizes_are_within_the_limits():
 
 def test_every_format_is_among_the_fixtures_and_each_has_labels():
     formats = {input_format(p).name for p in logs()}
-    assert formats >= {"csv", "ros1", "ros2-sqlite3", "ros2-mcap"}
+    assert formats >= {"csv", "ros1", "ros2-sqlite3", "ros2-mcap", "mdf4"}
     assert {read_labels(p)["format"] for p in logs()} == {
         "csv",
         "mcap",
@@ -80,6 +80,7 @@ def test_every_format_is_among_the_fixtures_and_each_has_labels():
         "ros1",
         "ros2-sqlite3",
         "ros2-mcap",
+        "mdf4",
     }
 
 

@@ -37,6 +37,8 @@ NAMES = {
     "ros1": "x.bag",
     "ros2-sqlite3": "x",
     "ros2-mcap": "x",
+    "mdf4": "x.mf4",
+    "mdf3": "x.mdf",
 }
 
 
@@ -89,7 +91,7 @@ def label_data(msg):
 def test_the_libraries_read_back_the_same_samples(tmp_path, fmt):
     log, faults = sample_log()
     path = tmp_path / NAMES[fmt]
-    channels = COLUMNS if fmt == "csv" else CHANNELS
+    channels = COLUMNS if fmt in ("csv", "mdf4", "mdf3") else CHANNELS
     events = label_events(log.start_ns, fault_intervals(faults))
     write_log(path, log, channels, events, {"schema": "suspscan.labels/1", "faults": []}, fmt)
     if fmt == "csv":
@@ -99,6 +101,17 @@ def test_the_libraries_read_back_the_same_samples(tmp_path, fmt):
         np.testing.assert_array_equal([float(r["unsprung_accel"]) for r in rows], log.accel[:, 1])
         np.testing.assert_array_equal([int(r["sprung_fault"]) for r in rows], log.truth[:, 0])
         np.testing.assert_allclose([float(r["time_s"]) for r in rows], log.time_s, atol=5e-7)
+        return
+    if fmt.startswith("mdf"):  # asammdf reads what it wrote: float32 samples, the file's own time base
+        from asammdf import MDF
+
+        mdf = MDF(path)
+        for col, name in enumerate(COLUMNS.values()):
+            signal = mdf.get(name)
+            np.testing.assert_array_equal(signal.samples, log.accel[:, col].astype(np.float32))
+            np.testing.assert_allclose(signal.timestamps, log.time_s, atol=1e-9)
+        assert mdf.header.start_time.timestamp() * 1e9 == pytest.approx(log.start_ns, abs=1e3)
+        mdf.close()
         return
     if fmt.startswith("mcap"):
         topics = mcap_values(path)

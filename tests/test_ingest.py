@@ -136,7 +136,7 @@ def test_mcap_chunk_compressions_and_an_unchunked_file(tmp_path, compression):
 )
 def test_fast_path_equals_the_generic_decode_on_every_fixture(name):
     path = FIXTURES / name
-    selectors = list(COLUMNS.values()) if name.endswith(".csv") else SEL
+    selectors = list(COLUMNS.values()) if name.endswith((".csv", ".mf4")) else SEL
     fast, generic = read_log(path, selectors), read_log(path, selectors, fast=False)
     for sel in selectors:
         a, b = fast.channels[sel], generic.channels[sel]

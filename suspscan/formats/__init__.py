@@ -20,7 +20,7 @@ import numpy as np
 from suspscan.datatypes import Recording, SensorLog
 from suspscan.errors import SuspscanError
 from suspscan.files import produce_atomic
-from suspscan.formats import csvlog, mcaplog, ros1, ros2
+from suspscan.formats import csvlog, mcaplog, mdflog, ros1, ros2
 from suspscan.formats.base import Targets
 
 SENSORS = ("sprung", "unsprung")
@@ -52,11 +52,17 @@ FORMATS: dict[str, LogFormat] = {
             "ros2-sqlite3", partial(ros2.write, storage="sqlite3"), ros2.read_targets, ros2.rewrite, ros2.read, True
         ),
         LogFormat("ros2-mcap", partial(ros2.write, storage="mcap"), ros2.read_targets, ros2.rewrite, ros2.read, True),
+        *(
+            LogFormat(
+                name, partial(mdflog.write, version=v), mdflog.read_targets, mdflog.rewrite, mdflog.read, columns=True
+            )
+            for name, v in (("mdf4", "4.10"), ("mdf3", "3.30"))
+        ),
     )
 }
 """Format registry: name -> :class:`LogFormat`."""
 
-SUFFIXES = {".csv": "csv", ".mcap": "mcap", ".bag": "ros1"}
+SUFFIXES = {".csv": "csv", ".mcap": "mcap", ".bag": "ros1", ".mf4": "mdf4", ".mdf": "mdf3"}
 
 
 def output_format(path: Path, fmt: str | None) -> LogFormat:
@@ -68,7 +74,7 @@ def output_format(path: Path, fmt: str | None) -> LogFormat:
     if path.suffix.lower() in SUFFIXES:
         return FORMATS[SUFFIXES[path.suffix.lower()]]
     raise SuspscanError(
-        f"{path}: cannot tell the log format from the name; use a .csv, .mcap or .bag suffix, "
+        f"{path}: cannot tell the log format from the name; use a .csv, .mcap, .bag, .mf4 or .mdf suffix, "
         "or --format (a ROS 2 bag is a folder: --format ros2-sqlite3 or ros2-mcap)"
     )
 
@@ -87,7 +93,8 @@ def input_format(path: Path) -> LogFormat:
     if suffix == ".db3":
         return FORMATS["ros2-sqlite3"]
     raise SuspscanError(
-        f"{path}: unsupported log {suffix or '(no suffix)'!r}; expected .csv, .mcap, .bag, .db3 or a ROS 2 bag folder"
+        f"{path}: unsupported log {suffix or '(no suffix)'!r}; expected .csv, .mcap, .bag, .db3, .mf4, .mdf "
+        "or a ROS 2 bag folder"
     )
 
 

@@ -1,0 +1,177 @@
+"""ASAM MDF logs (MDF 4 ``.mf4`` and MDF 3 ``.mdf``), read and written with asammdf.
+
+A measurement tool writes each ECU or device cycle as a channel group with its own time
+base (the group's master channel, in seconds from the file's start time). A channel is
+named by its name alone, or ``NAME@GROUP`` where several groups hold that name. Values
+come through the file's conversion (linear, rational, table), in the unit the file
+states; conversions to text (value tables) are not numbers and are not listed. Opening
+a file reads its metadata only; asammdf then reads the data blocks of the groups that
+hold the selected channels, not the whole file.
+"""
+
+from __future__ import annotations
+
+import gc
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from suspscan.datatypes import Channel, Recording, SensorLog, Topic
+from suspscan.errors import SuspscanError
+from suspscan.formats.base import LogError, library_call, reason
+from suspscan.selectors import parse_selector
+
+TEXT_CONVERSIONS = (7, 8, 10, 11)  # value to text, value range to text, text to value, text to text
+MASTER_TYPES = (2, 3)  # master, virtual master
+LAST_NUMERIC_TYPE = 5  # data types 0-5 are integers and floats of either byte order
+
+
+def _asammdf() -> Any:
+    try:
+        import asammdf
+    except ImportError as err:
+        raise SuspscanError("reading or writing MDF needs asammdf: pip install 'suspscan[mdf]'") from err
+    return asammdf
+
+
+def _open(path: Path) -> Any:
+    mdf_class = _asammdf().MDF
+    # On a damaged file asammdf raises from inside its constructor, and the half-built
+    # object then fails again in __del__, which Python would print as a traceback; that
+    # second failure says nothing the first did not, so it is silenced while the first
+    # one's traceback (which holds the object) is dropped.
+    hook = sys.unraisablehook
+    sys.unraisablehook = lambda _: None
+    try:
+        try:
+            return mdf_class(path)
+        except Exception as err:  # noqa: BLE001 - asammdf raises many types on bad bytes
+            failure = reason(err)
+        gc.collect()  # the half-built object sits in a reference cycle
+    finally:
+        sys.unraisablehook = hook
+    raise LogError(f"{path}: not a readable MDF file ({failure})")
+
+
+def _start_ns(mdf: Any) -> int:
+    return int(round(mdf.header.start_time.timestamp() * 1e9))
+
+
+def _numeric(mdf: Any) -> dict[tuple[int, int], str]:
+    """(group, index) -> name of every numeric channel."""
+    out = {}
+    for g, group in enumerate(mdf.groups):
+        for i, ch in enumerate(group.channels):
+            conversion = getattr(ch.conversion, "conversion_type", None)
+            if ch.channel_type in MASTER_TYPES or ch.data_type > LAST_NUMERIC_TYPE or conversion in TEXT_CONVERSIONS:
+                continue
+            out[(g, i)] = ch.name
+    return out
+
+
+def _listed_names(numeric: dict[tuple[int, int], str]) -> dict[tuple[int, int], str]:
+    """The name ``channels`` lists: NAME, or NAME@GROUP where the name is in several groups."""
+    groups: dict[str, set[int]] = {}
+    for (g, _), name in numeric.items():
+        groups.setdefault(name, set()).add(g)
+    return {(g, i): (name if len(groups[name]) == 1 else f"{name}@{g}") for (g, i), name in numeric.items()}
+
+
+def _find(path: Path, sel: str, numeric: dict[tuple[int, int], str]) -> tuple[int, int] | None:
+    """The (group, index) a selector names, or None when no numeric channel has its name."""
+    parsed = parse_selector(sel)
+    name = parsed.source if parsed.source is not None else parsed.rest
+    if parsed.source is not None and parsed.rest:
+        raise SuspscanError(f"selector {sel!r}: an MDF channel has no fields; drop {parsed.rest!r}")
+    hits = [(g, i) for (g, i), n in numeric.items() if n == name and parsed.group in (None, g)]
+    if len(hits) > 1:
+        groups = ", ".join(str(g) for g, _ in hits)
+        raise SuspscanError(f"{path}: channel {name!r} is in groups {groups}; add @GROUP, e.g. {name}@{hits[0][0]}")
+    return hits[0] if hits else None
+
+
+def read(
+    path: Path, selectors: list[str] | None = None, fast: bool = True, progress: Any = None, **_: Any
+) -> Recording:
+    """Read an MDF file: every numeric channel as a topic, the ``selectors`` as channels."""
+    mdf = _open(path)
+    start = _start_ns(mdf)
+    numeric = _numeric(mdf)
+    listed = _listed_names(numeric)
+    spans: dict[int, tuple[int, int]] = {}
+    with library_call(path, "damaged MDF channel group"):
+        for g in sorted({g for g, _ in numeric}):
+            t = mdf.get_master(g)
+            if len(t):
+                spans[g] = (start + int(round(float(t[0]) * 1e9)), start + int(round(float(t[-1]) * 1e9)))
+    topics = []
+    for (g, i), name in listed.items():
+        a, b = spans.get(g, (start, start))
+        count = int(mdf.groups[g].channel_group.cycles_nr)
+        unit = mdf.get_channel_unit(numeric[(g, i)], g, i) or "no unit"
+        topics.append(Topic(name, f"MDF {mdf.version} channel ({unit})", count, a, b))
+    channels = {}
+    for k, sel in enumerate(selectors or []):
+        where = _find(path, sel, numeric)
+        if where is None:
+            continue
+        with library_call(path, f"channel {sel!r} does not read"):
+            signal = mdf.get(numeric[where], group=where[0], index=where[1])
+        values = np.asarray(signal.samples)
+        if values.ndim != 1 or values.dtype.kind not in "iufb":
+            raise SuspscanError(f"{path}: channel {sel!r} holds {values.dtype} samples, not one number per cycle")
+        log_ns = start + np.round(np.asarray(signal.timestamps, dtype=float) * 1e9).astype(np.int64)
+        unit = str(signal.unit or "").strip() or None
+        channels[sel] = Channel(sel, f"MDF {mdf.version}", log_ns, values.astype(float), unit=unit)
+        if progress is not None:
+            progress((k + 1) / len(selectors or [1]))
+    first = min((a for a, _ in spans.values()), default=start)
+    return Recording(str(path), f"mdf{mdf.version[0]}", tuple(sorted(topics, key=lambda t: t.name)), channels, first)
+
+
+def write(path: Path, log: SensorLog, channels: dict[str, str], labels: list, version: str = "4.10") -> None:
+    """Write a :class:`SensorLog` as an MDF file: one channel group of the two
+    accelerations in m/s^2 as float32, named by the selectors, as a measurement tool's
+    float channels are stored. The labels stay in the sidecar."""
+    asammdf = _asammdf()
+    mdf = asammdf.MDF(version=version)
+    mdf.header.start_time = _utc(log.start_ns)
+    signals = [
+        asammdf.Signal(log.accel[:, k].astype(np.float32), log.time_s, name=_plain_name(channels[sensor]), unit="m/s^2")
+        for k, sensor in enumerate(("sprung", "unsprung"))
+    ]
+    with library_call(path, "asammdf could not write the file"):
+        mdf.append(signals, comment="suspscan simulate")
+        if version >= "4":
+            # One history entry dated at the log's start, not at the time of writing:
+            # the same run gives the same bytes.
+            from asammdf.blocks.v4_blocks import FileHistory
+
+            history = FileHistory()
+            history.abs_time = int(log.start_ns)
+            history.comment = "<FHcomment><TX>written by suspscan</TX><tool_id>suspscan</tool_id></FHcomment>"
+            mdf.file_history.append(history)
+        mdf.save(path, overwrite=True, compression=2, add_history_block=False)
+
+
+def _plain_name(selector: str) -> str:
+    parsed = parse_selector(selector)
+    if parsed.group is not None or parsed.bus is not None:
+        raise SuspscanError(f"selector {selector!r}: name an MDF channel to write without @GROUP or BUS:")
+    return parsed.source if parsed.source is not None else parsed.rest
+
+
+def _utc(ns: int) -> Any:
+    from datetime import datetime, timezone
+
+    return datetime.fromtimestamp(ns / 1e9, tz=timezone.utc)
+
+
+def read_targets(path: Path, channels: dict[str, str]) -> Any:
+    raise SuspscanError(f"{path}: inject does not rewrite MDF files yet; write the run with simulate --format mdf4")
+
+
+def rewrite(*_: Any, **__: Any) -> None:
+    raise SuspscanError("inject does not rewrite MDF files yet")

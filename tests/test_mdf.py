@@ -1,0 +1,112 @@
+"""ASAM MDF logs: written and read with asammdf, through the reader registry."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from asammdf import MDF, Signal
+from typer.testing import CliRunner
+
+from suspscan.cli import app
+from suspscan.conditioning import condition
+from suspscan.datatypes import LOG_START_NS
+from suspscan.ingest import read_log
+from suspscan.pipeline import simulate_log
+from suspscan.simulation import parse_road
+
+PUBLIC = Path(__file__).parent / "data" / "public" / "asammdf" / "ASAP2_Demo_V171.mf4"
+runner = CliRunner()
+
+
+@pytest.mark.parametrize("suffix", [".mf4", ".mdf"])
+def test_a_simulated_run_reads_back_to_the_format_resolution(tmp_path, genesis, suffix):
+    names = ["sprung_accel", "unsprung_accel"]
+    logs = {fmt: tmp_path / f"run{fmt}" for fmt in (suffix, ".csv")}
+    for log in logs.values():
+        simulate_log(genesis, parse_road("sine"), log, 5.0, 200.0, seed=1)
+    rec, ref = read_log(logs[suffix], names), read_log(logs[".csv"], names)
+    assert rec.format == ("mdf4" if suffix == ".mf4" else "mdf3")
+    for name in names:
+        ch, want = rec.channels[name], ref.channels[name]
+        assert ch.unit == "m/s^2"
+        # float32 samples: the CSV's values to float32's resolution, on the same stamps.
+        np.testing.assert_array_equal(ch.values, want.values.astype(np.float32))
+        np.testing.assert_allclose((ch.log_ns - ch.log_ns[0]) - (want.log_ns - want.log_ns[0]), 0, atol=1000)
+        assert ch.log_ns[0] == LOG_START_NS  # the file's start time: absolute, unlike the CSV's time_s
+
+
+def two_groups(path: Path, units: tuple[str, str] = ("m/s^2", "m/s^2")) -> np.ndarray:
+    """An MDF 4 file as a logger writes one: two channel groups at their own rates, a
+    repeated channel name, a channel in g, and unrelated channels."""
+    t1, t2 = np.arange(0, 4, 0.002), np.arange(0, 4, 0.001)
+    body = np.sin(2 * np.pi * t1)
+    mdf = MDF(version="4.10")
+    mdf.append(
+        [
+            Signal(body.astype(np.float32), t1, name="Accel_Body_FL", unit=units[0]),
+            Signal(np.full(len(t1), 25.0), t1, name="Temp", unit="degC"),
+        ]
+    )
+    mdf.append(
+        [
+            Signal(np.cos(2 * np.pi * t2), t2, name="Accel_Wheel_FL", unit=units[1]),
+            Signal(np.zeros(len(t2)), t2, name="Temp", unit="degC"),
+        ]
+    )
+    mdf.save(path, overwrite=True)
+    return body
+
+
+def test_channels_are_named_with_a_group_where_names_repeat_and_keep_their_units(tmp_path):
+    log = tmp_path / "logger.mf4"
+    two_groups(log, ("g", "mg"))
+    result = runner.invoke(app, ["channels", str(log), "--json"])
+    assert result.exit_code == 0, result.output
+    topics = {t["name"]: t for t in json.loads(result.output)["topics"]}
+    assert set(topics) == {"Accel_Body_FL", "Accel_Wheel_FL", "Temp@0", "Temp@1"}
+    assert topics["Accel_Body_FL"]["rate_hz"] == pytest.approx(500.0)
+    assert topics["Accel_Wheel_FL"]["rate_hz"] == pytest.approx(1000.0)
+    assert "(mg)" in topics["Accel_Wheel_FL"]["type"]
+    rec = read_log(log, ["Temp@1"])
+    assert np.all(rec.channels["Temp@1"].values == 0.0)
+    result = runner.invoke(app, ["analyze", str(log), "--vehicle", "genesis_coupe", "--sprung", "Temp"])
+    assert result.exit_code == 2 and "in groups 0, 1; add @GROUP" in result.output
+    # The units the file gives are used unless --unit says otherwise.
+    rec = read_log(log, ["Accel_Body_FL", "Accel_Wheel_FL"])
+    ch = rec.channels
+    signals = condition(ch["Accel_Body_FL"], ch["Accel_Wheel_FL"], rec.first_ns, gravity="none")
+    assert np.nanmax(signals.accel[:, 0]) == pytest.approx(9.80665, rel=1e-3)
+    assert np.nanmax(signals.accel[:, 1]) == pytest.approx(9.80665e-3, rel=1e-3)
+    assert any("read in g, the unit the log gives" in w for w in signals.warnings)
+    signals = condition(ch["Accel_Body_FL"], ch["Accel_Wheel_FL"], rec.first_ns, units=("m/s^2", "m/s^2"))
+    assert np.nanmax(signals.accel[:, 0]) == pytest.approx(1.0, rel=1e-3)
+
+
+def test_the_public_demo_file_lists_its_numeric_channels_and_analyze_ends_cleanly(tmp_path):
+    result = runner.invoke(app, ["channels", str(PUBLIC), "--json"])
+    assert result.exit_code == 0, result.output
+    names = {t["name"] for t in json.loads(result.output)["topics"]}
+    assert "ASAM.M.SCALAR.UBYTE.FORM_X_PLUS_4" in names  # a rational conversion: a number
+    assert "ASAM.M.SCALAR.UBYTE.VTAB_RANGE_NO_DEFAULT_VALUE" not in names  # a value table: text
+    assert "ASAM_[15].M.MATRIX_DIM_16.UBYTE.IDENTICAL" in names
+    result = runner.invoke(app, ["channels", str(PUBLIC)])
+    assert result.exit_code == 0 and "ASAM_[15].M.MATRIX_DIM_16.UBYTE.IDENTICAL" in result.output
+    # No accelerometer in it: a one-line error, or a result with --force-channel.
+    result = runner.invoke(app, ["analyze", str(PUBLIC), "--vehicle", "genesis_coupe", "--out", str(tmp_path)])
+    assert result.exit_code == 2 and result.output.count("\n") == 1 and result.output.startswith("error:")
+    args = ["--sprung", '"ASAM.M.SCALAR.FLOAT64.IDENTICAL"', "--unsprung", '"ASAM.M.SCALAR.FLOAT32.IDENTICAL"']
+    result = runner.invoke(
+        app, ["analyze", str(PUBLIC), "--vehicle", "genesis_coupe", "--out", str(tmp_path), *args, "--force-channel"]
+    )
+    assert result.exit_code in (0, 1, 2) and "Traceback" not in result.output, result.output
+
+
+def test_a_damaged_mdf_file_is_a_one_line_error(tmp_path):
+    log = tmp_path / "cut.mf4"
+    log.write_bytes(PUBLIC.read_bytes()[:5000])
+    result = runner.invoke(app, ["analyze", str(log), "--vehicle", "genesis_coupe", "--out", str(tmp_path / "r")])
+    assert result.exit_code == 2, result.output
+    assert result.output.startswith(f"error: {log}") and result.output.count("\n") == 1, result.output
