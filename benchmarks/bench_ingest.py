@@ -10,7 +10,11 @@ process each:
 - ``suspscan``: :func:`suspscan.ingest.read_log` with the two selectors.
 
 The same drive as a CSV file (one row per sample) is read by ``read_log`` and by
-``numpy.loadtxt``, the target being within 2x of the latter.
+``numpy.loadtxt``, the target being within 2x of the latter. As an ASAM MDF 4 file
+(``mdf4``: the two accelerations as float32 in one channel group, beside 50 other channels
+at 100 Hz in five more groups, as a measurement tool logs them) it is read by
+``read_log`` and by asammdf's own ``MDF.get`` of the two channels (issue 17's targets:
+1.5 s, 1.2 times asammdf, and resident memory growing by at most twice the two arrays).
 
 It checks that both give identical values and stamps, and records wall time and peak
 resident memory (ru_maxrss) in ``benchmarks/results/ingest.json``.
@@ -170,6 +174,38 @@ def make_csv(workdir: Path, seconds: float, rate: float) -> Path:
     return path
 
 
+MDF_OTHER_GROUPS, MDF_OTHER_PER_GROUP, MDF_OTHER_RATE = 5, 10, 100.0
+
+
+def make_mdf(workdir: Path, seconds: float, rate: float) -> Path:
+    """The same drive as an MDF 4 file with 50 other channels in five more groups."""
+    from asammdf import MDF, Signal
+
+    n = int(seconds * rate)
+    t = np.arange(n) / rate
+    values = np.column_stack([np.sin(2 * np.pi * 1.3 * t), 3 * np.sin(2 * np.pi * 11 * t)]).astype(np.float32)
+    mdf = MDF(version="4.10")
+    mdf.append([Signal(values[:, k], t, name=c, unit="m/s^2") for k, c in enumerate(CSV_COLUMNS)])
+    t_other = np.arange(int(seconds * MDF_OTHER_RATE)) / MDF_OTHER_RATE
+    for g in range(MDF_OTHER_GROUPS):
+        mdf.append(
+            [
+                Signal(np.sin(t_other * (g + 1) + c).astype(np.float32), t_other, name=f"ECU{g}_signal{c}", unit="-")
+                for c in range(MDF_OTHER_PER_GROUP)
+            ]
+        )
+    path = workdir / "drive.mf4"
+    mdf.save(path, overwrite=True)
+    return path
+
+
+def run_asammdf(path: str, out: str) -> None:
+    from asammdf import MDF
+
+    mdf = MDF(path)
+    np.savez(out, **{f"{c}|value": mdf.get(c).samples for c in CSV_COLUMNS})
+
+
 def run_loadtxt(path: str, out: str) -> None:
     data = np.loadtxt(path, delimiter=",", skiprows=1)
     np.savez(out, **{f"{c}|value": data[:, k + 1] for k, c in enumerate(CSV_COLUMNS)})
@@ -178,7 +214,7 @@ def run_loadtxt(path: str, out: str) -> None:
 def run_suspscan(path: str, out: str) -> None:
     from suspscan.ingest import read_log
 
-    if path.endswith(".csv"):
+    if path.endswith((".csv", ".mf4")):
         rec = read_log(path, list(CSV_COLUMNS))
         np.savez(out, **{f"{c}|value": rec.channels[c].values for c in CSV_COLUMNS})
         return
@@ -205,10 +241,24 @@ def _child(kind: str, path: str, out: str) -> None:
 
     import suspscan.ingest  # noqa: F401
 
+    if path.endswith(".mf4"):
+        import asammdf  # noqa: F401
+    baseline = _rss_mb()
     start = time.perf_counter()
-    {"anyreader": run_anyreader, "loadtxt": run_loadtxt, "suspscan": run_suspscan}[kind](path, out)
+    {"anyreader": run_anyreader, "loadtxt": run_loadtxt, "suspscan": run_suspscan, "asammdf": run_asammdf}[kind](
+        path, out
+    )
     wall = time.perf_counter() - start
-    print(json.dumps({"wall_s": wall, "peak_rss_mb": _peak_rss_mb()}))
+    peak = _peak_rss_mb()
+    print(json.dumps({"wall_s": wall, "peak_rss_mb": peak, "rss_growth_mb": peak - baseline}))
+
+
+def _rss_mb() -> float:
+    """This process's resident set now. [MB]"""
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) / 1024
+    return 0.0
 
 
 def measure(kind: str, path: Path, out: Path) -> dict[str, float]:
@@ -242,11 +292,14 @@ def main() -> None:
             "ros2-sqlite3": workdir / "bag_db3",
         }
         paths["csv"] = workdir / "drive.csv"
+        paths["mdf4"] = workdir / "drive.mf4"
     else:
-        wanted = set(args.only or ("ros2-mcap-zstd", "ros1", "ros2-sqlite3", "csv"))
-        paths = make_logs(workdir, args.seconds, args.rate) if wanted - {"csv"} else {}
+        wanted = set(args.only or ("ros2-mcap-zstd", "ros1", "ros2-sqlite3", "csv", "mdf4"))
+        paths = make_logs(workdir, args.seconds, args.rate) if wanted - {"csv", "mdf4"} else {}
         if "csv" in wanted:
             paths["csv"] = make_csv(workdir, args.seconds, args.rate)
+        if "mdf4" in wanted:
+            paths["mdf4"] = make_mdf(workdir, args.seconds, args.rate)
         print(f"wrote the logs in {time.perf_counter() - start:.0f} s", flush=True)
     previous = json.loads(args.out.read_text())["results"] if args.only and args.out.exists() else {}
     results = {}
@@ -257,16 +310,16 @@ def main() -> None:
             continue
 
         size = path.stat().st_size if path.is_file() else sum(p.stat().st_size for p in path.rglob("*"))
-        other = "loadtxt" if name == "csv" else "anyreader"
+        other = {"csv": "loadtxt", "mdf4": "asammdf"}.get(name, "anyreader")
         ours = measure("suspscan", path, workdir / "ours.npz")
         theirs = measure(other, path, workdir / "theirs.npz")
         a, b = np.load(workdir / "ours.npz"), np.load(workdir / "theirs.npz")
         identical = all(np.array_equal(a[k], b[k]) for k in b.files)
         results[name] = {
             "file_mb": size / 1e6,
-            "messages": int(args.seconds * args.rate) if name == "csv" else int(2 * args.seconds * args.rate),
+            "messages": int(args.seconds * args.rate) if name in ("csv", "mdf4") else int(2 * args.seconds * args.rate),
             "suspscan": ours,
-            ("numpy_loadtxt" if name == "csv" else "anyreader_deserialize"): theirs,
+            {"csv": "numpy_loadtxt", "mdf4": "asammdf_get"}.get(name, "anyreader_deserialize"): theirs,
             "speedup": theirs["wall_s"] / ours["wall_s"],
             "identical_values_and_stamps": identical,
         }

@@ -100,9 +100,12 @@ def read(
     start = _start_ns(mdf)
     numeric = _numeric(mdf)
     listed = _listed_names(numeric)
+    wanted = {w for sel in selectors or [] if (w := _find(path, sel, numeric)) is not None}
     spans: dict[int, tuple[int, int]] = {}
     with library_call(path, "damaged MDF channel group"):
-        for g in sorted({g for g, _ in numeric}):
+        # A listing reads every group's time base for its span; a read of selected
+        # channels leaves the other groups' data unread (their spans stay unknown).
+        for g in sorted({g for g, _ in (wanted if selectors else numeric)}):
             t = mdf.get_master(g)
             if len(t):
                 spans[g] = (start + int(round(float(t[0]) * 1e9)), start + int(round(float(t[-1]) * 1e9)))
@@ -113,6 +116,7 @@ def read(
         unit = mdf.get_channel_unit(numeric[(g, i)], g, i) or "no unit"
         topics.append(Topic(name, f"MDF {mdf.version} channel ({unit})", count, a, b))
     channels = {}
+    times: dict[int, np.ndarray] = {}  # one array of log times per group, shared by its channels
     for k, sel in enumerate(selectors or []):
         where = _find(path, sel, numeric)
         if where is None:
@@ -122,13 +126,15 @@ def read(
         values = np.asarray(signal.samples)
         if values.ndim != 1 or values.dtype.kind not in "iufb":
             raise SuspscanError(f"{path}: channel {sel!r} holds {values.dtype} samples, not one number per cycle")
-        log_ns = start + np.round(np.asarray(signal.timestamps, dtype=float) * 1e9).astype(np.int64)
+        if where[0] not in times:
+            times[where[0]] = start + np.round(np.asarray(signal.timestamps, dtype=float) * 1e9).astype(np.int64)
+        log_ns = times[where[0]]
         unit = str(signal.unit or "").strip() or None
         channels[sel] = Channel(sel, f"MDF {mdf.version}", log_ns, values.astype(float), unit=unit)
         if progress is not None:
             progress((k + 1) / len(selectors or [1]))
-    first = min((a for a, _ in spans.values()), default=start)
-    return Recording(str(path), f"mdf{mdf.version[0]}", tuple(sorted(topics, key=lambda t: t.name)), channels, first)
+    # Times count from the measurement's start, the zero of every group's time base.
+    return Recording(str(path), f"mdf{mdf.version[0]}", tuple(sorted(topics, key=lambda t: t.name)), channels, start)
 
 
 def write(path: Path, log: SensorLog, channels: dict[str, str], labels: list, version: str = "4.10") -> None:
