@@ -15,6 +15,7 @@ Input ``k`` of a format is rebuilt from (format, k) alone, so a failure reproduc
 
 from __future__ import annotations
 
+import re
 import shutil
 import signal
 import struct
@@ -35,7 +36,7 @@ from suspscan.ingest import read_log
 from suspscan.pipeline import diagnose
 from suspscan.report import summary
 
-FORMATS = ("mcap", "mcap-json", "ros1-none", "ros1-lz4", "ros1-bz2", "ros2-sqlite3", "ros2-mcap", "csv")
+FORMATS = ("mcap", "mcap-json", "ros1-none", "ros1-lz4", "ros1-bz2", "ros2-sqlite3", "ros2-mcap", "csv", "mdf4")
 CHANNELS = {
     "sprung": "/suspension/sprung_imu.linear_acceleration.z",
     "unsprung": "/suspension/unsprung_imu.linear_acceleration.z",
@@ -70,12 +71,14 @@ def make_seeds(workdir: Path, duration: float = 3.0, rate: float = 200.0) -> dic
     seeds = {}
     for fmt in FORMATS:
         base, _, compression = fmt.partition("-") if fmt.startswith("ros1") else (fmt, "", "")
-        name = {"csv": "seed.csv", "ros1": "seed.bag"}.get(base, "seed.mcap" if base.startswith("mcap") else "seed")
+        name = {"csv": "seed.csv", "ros1": "seed.bag", "mdf4": "seed.mf4"}.get(
+            base, "seed.mcap" if base.startswith("mcap") else "seed"
+        )
         out = workdir / fmt / name
         out.parent.mkdir(parents=True, exist_ok=True)
         events = label_events(log.start_ns, fault_intervals(faults))
         options = {"compression": compression} if base == "ros1" else {}
-        channels = COLUMNS if fmt == "csv" else CHANNELS
+        channels = COLUMNS if fmt in ("csv", "mdf4") else CHANNELS
         write_log(out, log, channels, events, {"schema": "suspscan.labels/1"}, base, **options)
         if out.is_dir():
             storage = next(p for p in out.iterdir() if p.name != "metadata.yaml")
@@ -147,6 +150,14 @@ def _structural(fmt: str, data: bytearray, rng: np.random.Generator) -> None:
             inside = at + 4 + int(rng.integers(max(header, 1)))
             if inside < len(data):
                 data[inside] = int(rng.integers(256))
+    elif fmt == "mdf4":  # an MDF block (##XX, reserved, length, link count): its length or a link
+        blocks = [m.start() for m in re.finditer(rb"##[A-Z]{2}", bytes(data))]
+        if not blocks:
+            return
+        at = blocks[rng.integers(len(blocks))]
+        field = at + int(rng.choice([8, 16, 24, 32]))
+        if field + 8 <= len(data):
+            struct.pack_into("<Q", data, field, int(rng.choice([0, 1, 7, 2**31, 2**63 - 1, int(rng.integers(2**32))])))
     elif fmt == "ros2-sqlite3":
         page = 4096 * int(rng.integers(max(len(data) // 4096, 1)))
         for _ in range(int(rng.integers(1, 16))):
