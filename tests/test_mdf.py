@@ -110,3 +110,23 @@ def test_a_damaged_mdf_file_is_a_one_line_error(tmp_path):
     result = runner.invoke(app, ["analyze", str(log), "--vehicle", "genesis_coupe", "--out", str(tmp_path / "r")])
     assert result.exit_code == 2, result.output
     assert result.output.startswith(f"error: {log}") and result.output.count("\n") == 1, result.output
+
+
+def test_inject_changes_the_two_channels_and_keeps_every_other_one(tmp_path):
+    src, out = tmp_path / "logger.mf4", tmp_path / "injected.mf4"
+    body = two_groups(src)
+    args = ["--sprung", "Accel_Body_FL", "--unsprung", "Accel_Wheel_FL", "--fault", "sprung:bias:0.5@2", "--out"]
+    result = runner.invoke(app, ["inject", str(src), *args, str(out)])
+    assert result.exit_code == 0, result.output
+    a, b = MDF(src), MDF(out)
+    for group in (0, 1):
+        x, y = a.get("Temp", group=group, raw=True), b.get("Temp", group=group, raw=True)
+        np.testing.assert_array_equal(x.samples, y.samples)
+        np.testing.assert_array_equal(x.timestamps, y.timestamps)
+        assert y.unit == "degC"
+    got = b.get("Accel_Body_FL")
+    t = got.timestamps
+    np.testing.assert_allclose(got.samples, body.astype(np.float32) + 0.5 * (t >= 2.0), atol=1e-6)
+    np.testing.assert_array_equal(b.get("Accel_Wheel_FL").samples, a.get("Accel_Wheel_FL").samples)
+    a.close()
+    b.close()

@@ -20,7 +20,7 @@ import numpy as np
 
 from suspscan.datatypes import Channel, Recording, SensorLog, Topic
 from suspscan.errors import SuspscanError
-from suspscan.formats.base import LogError, library_call, reason
+from suspscan.formats.base import Fields, LogError, Targets, library_call, reason
 from suspscan.selectors import parse_selector
 
 TEXT_CONVERSIONS = (7, 8, 10, 11)  # value to text, value range to text, text to value, text to text
@@ -175,9 +175,59 @@ def _utc(ns: int) -> Any:
     return datetime.fromtimestamp(ns / 1e9, tz=timezone.utc)
 
 
-def read_targets(path: Path, channels: dict[str, str]) -> Any:
-    raise SuspscanError(f"{path}: inject does not rewrite MDF files yet; write the run with simulate --format mdf4")
+def read_targets(path: Path, channels: dict[str, str]) -> Targets:
+    """The two accelerometer channels of an MDF file, for ``inject``; each target is
+    named ``NAME@GROUP`` in ``fields``, with its channel index as the field path."""
+    mdf = _open(path)
+    numeric = _numeric(mdf)
+    series, fields = {}, {}
+    for sensor, sel in channels.items():
+        where = _find(path, sel, numeric)
+        if where is None:
+            raise SuspscanError(f"{path}: no numeric channel {sel!r}; `suspscan channels` lists them")
+        with library_call(path, f"channel {sel!r} does not read"):
+            signal = mdf.get(numeric[where], group=where[0], index=where[1])
+        start = _start_ns(mdf)
+        log_ns = start + np.round(np.asarray(signal.timestamps, dtype=float) * 1e9).astype(np.int64)
+        series[sensor] = (log_ns, np.asarray(signal.samples, dtype=float))
+        fields[sensor] = (f"{numeric[where]}@{where[0]}", (where[1],))
+    return Targets(_start_ns(mdf), series, fields, "mdf")
 
 
-def rewrite(*_: Any, **__: Any) -> None:
-    raise SuspscanError("inject does not rewrite MDF files yet")
+def rewrite(
+    path: Path, out: Path, fields: Fields, replacements: dict[str, np.ndarray], labels: list, label_encoding: str
+) -> None:
+    """Copy an MDF file with new values in the target channels. Every other channel
+    keeps its raw samples, conversion, unit and comment, group by group on its own time
+    base; the targets are stored as physical float64 values. The labels stay in the
+    sidecar."""
+    asammdf = _asammdf()
+    mdf = _open(path)
+    targets = {(int(name.rsplit("@", 1)[1]), int(index[0])): sensor for sensor, (name, index) in fields.items()}
+    copy = asammdf.MDF(version=mdf.version)
+    copy.header.start_time = mdf.header.start_time
+    with library_call(path, "asammdf could not copy the file"):
+        for g, group in enumerate(mdf.groups):
+            signals = []
+            for i, ch in enumerate(group.channels):
+                if ch.channel_type in MASTER_TYPES:
+                    continue
+                if (g, i) in targets:
+                    signal = mdf.get(ch.name, group=g, index=i)
+                    signals.append(_replaced(signal, replacements[targets[(g, i)]]))
+                else:
+                    signals.append(mdf.get(ch.name, group=g, index=i, raw=True))
+            if signals:
+                copy.append(signals, comment=group.channel_group.comment or "")
+        copy.save(out, overwrite=True, compression=2)
+
+
+def _replaced(signal: Any, values: np.ndarray) -> Any:
+    """The signal with new physical samples and no conversion."""
+    return type(signal)(
+        np.asarray(values, dtype=float),
+        signal.timestamps,
+        name=signal.name,
+        unit=signal.unit,
+        comment=signal.comment,
+    )
