@@ -143,7 +143,8 @@ class FeaturePipeline:
         into ``low``), the roles are known. Its own residual is then judged as it is,
         so that a curve cannot hide its bias. For the other residual, the faulty one is
         a reference once its bias is taken off: their difference (in which the common
-        motion cancels), followed while the faulty residual settles and then held. So a
+        motion cancels), in the faulty residual's own time, followed while it settles
+        and then held, before the retiming. So a
         second bias on the other sensor later is still seen, and a curve after a first
         fault is still taken for motion, as long as the first fault stays a constant
         bias.
@@ -155,18 +156,21 @@ class FeaturePipeline:
         """
         out = np.empty_like(low)
         bound = self.common_mode_bound
+        lam = self.eigenvalues
         for k, j in ((0, 1), (1, 0)):
-            other = retimed(low[:, j], sample_rate, self.eigenvalues[j], self.eigenvalues[k])
-            if faulty_since[j] is not None and faulty_since[j] < len(other):
-                # The bias level follows the difference while residual j settles (three
-                # time constants), then holds: causal, and common motion cancels in it.
+            reference = low[:, j].copy()
+            if faulty_since[j] is not None and faulty_since[j] < len(low):
+                # Residual j's bias, in j's own time: the difference from residual k
+                # (retimed to j), in which common motion cancels, followed while j
+                # settles (three time constants) and then held; causal. It comes off
+                # before the retiming, so that none of j's approach to its bias is left
+                # to reach k at k's slower rate.
                 i0 = int(faulty_since[j])
-                n = max(
-                    1, min(len(other) - i0, int(round(WARMUP_TIME_CONSTANTS / abs(self.eigenvalues[j]) * sample_rate)))
-                )
-                level = other[i0:] - low[i0:, k]
+                n = max(1, min(len(low) - i0, int(round(WARMUP_TIME_CONSTANTS / abs(lam[j]) * sample_rate))))
+                level = reference[i0:] - retimed(low[:, k], sample_rate, lam[k], lam[j])[i0:]
                 level[n:] = level[n - 1]
-                other[i0:] -= level
+                reference[i0:] -= level
+            other = retimed(reference, sample_rate, lam[j], lam[k])
             common = np.clip(np.where(np.abs(low[:, k]) <= np.abs(other), low[:, k], other), -bound, bound)
             if faulty_since[k] is not None:
                 common[int(faulty_since[k]) :] = 0.0  # k is faulty: judged as it is from then on

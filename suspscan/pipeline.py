@@ -379,7 +379,7 @@ def diagnose(
         r[start:stop] = residuals(fio, y, signals.sample_rate, x0)
         low[start:stop] = feature_pipeline.lowpassed(feature_pipeline.scaled(r[start:stop]), signals.sample_rate)
     clock.lap("residuals")
-    features, indicators, judged = _judge_residuals(evaluator, feature_pipeline, r, signals, warmups, rule)
+    features, indicators, judged, levels = _judge_residuals(evaluator, feature_pipeline, r, signals, warmups, rule)
     undecided = None
     if signals.sample_rate < MIN_SAMPLE_RATE_HZ:
         undecided = (
@@ -402,10 +402,7 @@ def diagnose(
         spikes=spike_flags(signals),
         holds=hold_flags(signals),
         # Decided where the FIO + SVM decides: not below its validated sample rate.
-        levels=np.zeros_like(signals.clipped)
-        if undecided
-        else level_flags(judged, signals.sample_rate, signals.segments, feature_pipeline.eigenvalues, warmups)
-        & ~recently(saturated(signals), int(round(feature_pipeline.settle_s * signals.sample_rate)))[:, None],
+        levels=np.zeros_like(levels) if undecided else levels,
         accel=signals.accel,
         judged=judged,
         lowpassed=low,
@@ -499,27 +496,41 @@ def _judge_residuals(
     signals: Signals,
     warmups: list[tuple[float, float]],
     rule: IntervalRule,
-) -> tuple[WindowFeatures, np.ndarray, np.ndarray]:
-    """Window features, SVM indicators, and the judged series they come from
-    (:meth:`FeaturePipeline.judged`). A sensor the SVM finds faulty is the other's
-    common-mode reference only with its bias taken off, from its first flagged
-    interval on (:meth:`FeaturePipeline.common_mode_free`); that can reveal a fault on
-    the other sensor, and so on: repeat until the first detections settle."""
+) -> tuple[WindowFeatures, np.ndarray, np.ndarray, np.ndarray]:
+    """Window features, SVM indicators, the judged series they come from
+    (:meth:`FeaturePipeline.judged`) and the level test's flags on it. A sensor the SVM
+    or the level test finds faulty is the other's common-mode reference only with its
+    bias taken off, from its first flagged interval on
+    (:meth:`FeaturePipeline.common_mode_free`); that can reveal a fault on the other
+    sensor, and so on: repeat until the first detections settle."""
     since: tuple[float | None, float | None] = (None, None)
     fs, t, segments = signals.sample_rate, signals.time_s, signals.segments
+    # Saturated spans (either sensor feeds both residuals) are not decided on.
+    excluded = saturated(signals)
+    near_saturation = recently(excluded, int(round(feature_pipeline.settle_s * fs)))[:, None]
     for _ in range(LATCH_PASSES):
         series = feature_pipeline.judged(r, fs, t, segments, since)
-        # Saturated spans (either sensor feeds both residuals) are not decided on.
-        features = feature_pipeline.windows(series, fs, t, segments, warmups, saturated(signals))
+        features = feature_pipeline.windows(series, fs, t, segments, warmups, excluded)
         indicators = evaluator.indicators(features)
+        levels = level_flags(series, fs, segments, feature_pipeline.eigenvalues, warmups) & ~near_saturation
         first = tuple(
-            spans[0][0] if (spans := intervals_from_indicator(features.time_s, indicators[:, k], rule)) else None
+            min(
+                (
+                    spans[0][0]
+                    for spans in (
+                        intervals_from_indicator(features.time_s, indicators[:, k], rule),
+                        intervals_from_indicator(t, levels[:, k], rule),
+                    )
+                    if spans
+                ),
+                default=None,
+            )
             for k in range(2)
         )
         if first == since:
             break
         since = first
-    return features, indicators, series
+    return features, indicators, series, levels
 
 
 def _read_with_axes(
