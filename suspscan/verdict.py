@@ -2,9 +2,9 @@
 the time that was actually judged.
 
 - The verdict detectors form one registry, :data:`VERDICT_DETECTORS`: the FIO with the
-  SVM, the signal-integrity checks of limit checking (flat line, beyond full scale, rate of
-  change), and the level, noise, spike and dropout tests of :mod:`suspscan.detectors`. A new
-  detector is one new entry. The fixed residual threshold and limit
+  SVM, the signal-integrity checks of limit checking (flat line, beyond full scale, rate
+  of change), and the level, noise, spike and dropout tests of
+  :mod:`suspscan.detectors`. A new detector is one new entry. The fixed residual threshold and limit
   checking as one combined baseline stay comparisons; they are not in the verdict.
 - Coverage is the time in which the FIO + SVM decided: the runs of windows after each
   residual's warm-up, on valid data, at a sample rate the detectors were validated at.
@@ -233,10 +233,9 @@ def fault_kind(
 
     The detectors that name a kind by themselves come first (dropout, flat line, spikes,
     noise, a reading beyond full scale); a fault only the residual tests (FIO + SVM,
-    level test) saw is a bias, a drift when its level grows, or an
-    inversion when it is -2 g on a channel that carried gravity; a fault only the rate
-    of change check saw is jumps. A gain is not told from a bias or from
-    the damping: see the README.
+    level test) saw is a bias, a drift when its level grows, or an inversion when it is
+    -2 g on a channel that carried gravity; a fault only the rate-of-change check saw is
+    jumps. A gain is not told from a bias or from the damping: see the README.
     """
     k = SENSORS.index(sensor)
     t = v.sample_time_s
