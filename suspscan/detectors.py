@@ -12,6 +12,9 @@ raw channel only, so a fault on one sensor cannot raise it on the other.
   the sample rate. The median over the frames of a window keeps impacts (a bump, a
   pothole: a few frames) out of it. A window is flagged when that density exceeds the
   sensor's limit (``[sensors] sprung_noise_limit`` / ``unsprung_noise_limit``).
+  Below ``min_noise_rate_hz`` the band is too narrow to split (100 Hz on Table I leaves
+  34-45 Hz): the test then reads the band's whole density, road included, against the
+  higher ``WHOLE_BAND_LIMITS``, so it finds only heavy noise there.
 - **Spikes.** A sample far off the straight line through its neighbours, by more than
   ``SPIKE_SIGMAS`` robust standard deviations of that prediction error over its second
   and by at least ``SPIKE_MIN`` and ``SPIKE_JERK`` times the sample interval, with its
@@ -60,6 +63,11 @@ NOISE_HOP_S = 0.5
 MIN_NOISE_BAND_RATIO = 2.5
 """The band must span this ratio of frequencies for the two halves to tell a 1/f fall
 from a flat floor: about 190 Hz of sample rate on Table I. [-]"""
+WHOLE_BAND_LIMITS = (0.15, 2.5)
+"""Body and wheel limits of the whole-band reading below ``min_noise_rate_hz``, about
+2.3 times the largest healthy band density of the built-in vehicles at 100 Hz (0.066 and
+1.10 m/s^2/sqrt(Hz) over 8 roads and 3 controllers, ``benchmarks/noise_low_rate.py``).
+[m/s^2/sqrt(Hz)]"""
 SPIKE_SIGMAS = 8.0
 SPIKE_MIN = 3.0  # [m/s^2]
 SPIKE_JERK = 1000.0
@@ -93,13 +101,16 @@ class NoiseEstimate:
     density : array (n, 2)
         White-noise density read on each channel; NaN where not judged. [m/s^2/sqrt(Hz)]
     band_hz : (float, float)
-        The band the test looks at; (nan, nan) when the sample rate is too low. [Hz]
+        The band the test looks at; (nan, nan) when the sample rate leaves none. [Hz]
+    whole_band : bool
+        True when the band was too narrow to split and its whole density was read. [-]
     """
 
     time_s: np.ndarray
     density: np.ndarray
     band_hz: tuple[float, float]
     window_s: float = NOISE_WINDOW_S
+    whole_band: bool = False
 
     @property
     def judged(self) -> bool:
@@ -121,8 +132,11 @@ def noise_density(signals: Signals, wheel_hop_hz: float) -> NoiseEstimate:
     """The white-noise density of each channel, window by window (see the module)."""
     fs = signals.sample_rate
     band = noise_band(fs, wheel_hop_hz)
-    if band is None:
-        return NoiseEstimate(np.empty(0), np.empty((0, 2)), (math.nan, math.nan))
+    whole = band is None
+    if whole:
+        band = (NOISE_BAND_FACTOR * wheel_hop_hz, min(NYQUIST_SHARE * fs, NOISE_TOP_HZ))
+        if band[1] <= band[0]:
+            return NoiseEstimate(np.empty(0), np.empty((0, 2)), (math.nan, math.nan))
     frame = max(32, 2 ** round(math.log2(NOISE_FRAME_S * fs)))
     split = math.sqrt(band[0] * band[1])
     times: list[np.ndarray] = []
@@ -134,8 +148,11 @@ def noise_density(signals: Signals, wheel_hop_hz: float) -> NoiseEstimate:
             signals.accel[start:stop].T, fs, window="hann", nperseg=frame, noverlap=frame // 2, detrend="linear"
         )
         lower, upper = (f >= band[0]) & (f < split), (f >= split) & (f <= band[1])
-        # A 1/f density fall from the lower half's mean frequency to the upper half's.
-        fall = (f[lower].mean() / f[upper].mean()) ** 2
+        if whole or not lower.any() or not upper.any():
+            lower = upper = (f >= band[0]) & (f <= band[1])
+        # A 1/f density fall from the lower half's mean frequency to the upper half's;
+        # none for the whole band (up - fall * low below then reads the band's power).
+        fall = 0.0 if whole else (f[lower].mean() / f[upper].mean()) ** 2
         p_low, p_up = p[:, lower].mean(axis=1), p[:, upper].mean(axis=1)  # (2, frames)
         frame_end = tau + frame / (2 * fs)
         ends = np.arange(NOISE_WINDOW_S, (stop - start) / fs + 1e-9, NOISE_HOP_S)
@@ -155,8 +172,8 @@ def noise_density(signals: Signals, wheel_hop_hz: float) -> NoiseEstimate:
         times.append(float(signals.time_s[start]) + ends[keep] - 1.0 / fs)
         rows.append(np.sqrt(np.clip(white[keep], 0.0, None)))
     if not times:
-        return NoiseEstimate(np.empty(0), np.empty((0, 2)), band)
-    return NoiseEstimate(np.concatenate(times), np.concatenate(rows), band)
+        return NoiseEstimate(np.empty(0), np.empty((0, 2)), band, whole_band=whole)
+    return NoiseEstimate(np.concatenate(times), np.concatenate(rows), band, whole_band=whole)
 
 
 def spike_flags(signals: Signals) -> np.ndarray:

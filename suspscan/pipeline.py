@@ -20,7 +20,14 @@ import numpy as np
 from suspscan.baselines import LimitCheck, limit_check, residual_threshold
 from suspscan.conditioning import IMU_TYPES, Signals, condition, gravity_reading, imu_axes, saturated
 from suspscan.datatypes import Recording, SensorLog
-from suspscan.detectors import hold_flags, level_flags, min_noise_rate_hz, noise_density, spike_flags
+from suspscan.detectors import (
+    WHOLE_BAND_LIMITS,
+    hold_flags,
+    level_flags,
+    min_noise_rate_hz,
+    noise_density,
+    spike_flags,
+)
 from suspscan.errors import SuspscanError
 from suspscan.evaluator import Evaluator, IntervalRule, design_warnings, intervals_from_indicator, load_model
 from suspscan.faults import (
@@ -398,7 +405,14 @@ def diagnose(
         limit_checks=checks,
         rule=rule,
         noise=noise,
-        noise_limits=(vehicle.sprung_noise_limit, vehicle.unsprung_noise_limit),
+        noise_limits=(
+            (
+                max(vehicle.sprung_noise_limit, WHOLE_BAND_LIMITS[0]),
+                max(vehicle.unsprung_noise_limit, WHOLE_BAND_LIMITS[1]),
+            )
+            if noise.whole_band
+            else (vehicle.sprung_noise_limit, vehicle.unsprung_noise_limit)
+        ),
         spikes=spike_flags(signals),
         holds=hold_flags(signals),
         # Decided where the FIO + SVM decides: not below its validated sample rate.
@@ -434,10 +448,18 @@ def diagnose(
     }
     clock.lap("baselines")
     warnings = list(rec.warnings) + notes + checks_warnings + list(signals.warnings)
+    needed = f"{min_noise_rate_hz(vehicle.natural_frequencies_hz()[1]):.0f} Hz"
     if not noise.judged:
         warnings.append(
-            f"the noise test did not run: at {signals.sample_rate:g} Hz the band above the wheel hop is too "
-            f"narrow; it needs {min_noise_rate_hz(vehicle.natural_frequencies_hz()[1]):.0f} Hz or more on this vehicle"
+            f"the noise test did not run: at {signals.sample_rate:g} Hz there is no band above the wheel hop; "
+            f"it needs {needed} or more on this vehicle"
+        )
+    elif noise.whole_band:
+        warnings.append(
+            f"the noise test ran at reduced sensitivity: at {signals.sample_rate:g} Hz the band above the wheel hop "
+            f"({noise.band_hz[0]:.0f}-{noise.band_hz[1]:.0f} Hz) is too narrow to tell road from noise, so only noise "
+            f"above {verdict_input.noise_limits[0]:g} (body) and {verdict_input.noise_limits[1]:g} (wheel) "
+            f"m/s^2/sqrt(Hz) is found; log at {needed} or more for the full test"
         )
     for sensor, v in verdicts.items():
         if v.status == "undecided":

@@ -82,12 +82,24 @@ def test_the_noise_verdict_does_not_depend_on_the_sample_rate(tmp_path, genesis)
     assert max(levels) / min(levels) < 1.2, levels
 
 
-def test_below_its_rate_the_noise_test_says_it_did_not_run(tmp_path, genesis):
+def test_heavy_body_noise_gets_the_same_verdict_at_100_500_and_1000_hz(tmp_path, genesis):
+    # At 100 Hz the band above the wheel hop (34-45 Hz) is too narrow to split road from
+    # noise: the whole band is read against higher limits, and the report says so.
     hop = genesis.natural_frequencies_hz()[1]
     assert noise_band(100.0, hop) is None and noise_band(200.0, hop) is not None
     assert 150.0 < min_noise_rate_hz(hop) < 200.0
-    d = analysed(tmp_path, genesis, [], road="sine", rate=100.0)
-    assert any("the noise test did not run" in w for w in d.warnings)
+    levels = []
+    for rate in (100.0, 500.0, 1000.0):
+        d = analysed(tmp_path, genesis, ["sprung:noise:0.32/rtHz@10"], road="iso:C@60", rate=rate)
+        v = d.verdicts["sprung"]
+        assert v.status == "fault" and v.kind == "noise" and "noise" in v.detected_by, (rate, v)
+        assert d.verdicts["unsprung"].status == "ok" and not d.intervals["verdict"]["unsprung"]
+        assert any("reduced sensitivity" in w for w in d.warnings) == (rate == 100.0)
+        levels.append(v.size)
+    assert max(levels) / min(levels) < 1.2, levels
+    # The same rates, healthy: no alarm from the whole-band reading on a rough road.
+    d = analysed(tmp_path, genesis, [], road="iso:D@45", rate=100.0)
+    assert {s: v.status for s, v in d.verdicts.items()} == {"sprung": "ok", "unsprung": "ok"}
 
 
 def test_a_density_spec_is_a_standard_deviation_at_the_log_rate():
