@@ -302,11 +302,10 @@ def main() -> None:
             paths["mdf4"] = make_mdf(workdir, args.seconds, args.rate)
         print(f"wrote the logs in {time.perf_counter() - start:.0f} s", flush=True)
     previous = json.loads(args.out.read_text())["results"] if args.only and args.out.exists() else {}
-    results = {}
+    # With --only, the other containers keep their earlier results.
+    results = {name: r for name, r in previous.items() if name not in (args.only or ())}
     for name, path in paths.items():
         if args.only is not None and name not in args.only:
-            if name in previous:
-                results[name] = previous[name]
             continue
 
         size = path.stat().st_size if path.is_file() else sum(p.stat().st_size for p in path.rglob("*"))

@@ -115,24 +115,25 @@ def read(
         count = int(mdf.groups[g].channel_group.cycles_nr)
         unit = mdf.get_channel_unit(numeric[(g, i)], g, i) or "no unit"
         topics.append(Topic(name, f"MDF {mdf.version} channel ({unit})", count, a, b))
+    found = {sel: where for sel in selectors or [] if (where := _find(path, sel, numeric)) is not None}
+    places = sorted(set(found.values()))
+    with library_call(path, "the selected channels do not read"):
+        # One pass over the groups' data; the channels of a group share its time base.
+        signals = dict(zip(places, mdf.select([(numeric[w], *w) for w in places], copy_master=False), strict=True))
+    times: dict[int, np.ndarray] = {}  # one array of log times per group
     channels = {}
-    times: dict[int, np.ndarray] = {}  # one array of log times per group, shared by its channels
-    for k, sel in enumerate(selectors or []):
-        where = _find(path, sel, numeric)
-        if where is None:
-            continue
-        with library_call(path, f"channel {sel!r} does not read"):
-            signal = mdf.get(numeric[where], group=where[0], index=where[1])
+    for sel, where in found.items():
+        signal = signals[where]
         values = np.asarray(signal.samples)
         if values.ndim != 1 or values.dtype.kind not in "iufb":
             raise SuspscanError(f"{path}: channel {sel!r} holds {values.dtype} samples, not one number per cycle")
         if where[0] not in times:
-            times[where[0]] = start + np.round(np.asarray(signal.timestamps, dtype=float) * 1e9).astype(np.int64)
-        log_ns = times[where[0]]
+            ns = np.asarray(signal.timestamps, dtype=float) * 1e9
+            times[where[0]] = start + np.rint(ns, out=ns).astype(np.int64)
         unit = str(signal.unit or "").strip() or None
-        channels[sel] = Channel(sel, f"MDF {mdf.version}", log_ns, values.astype(float), unit=unit)
-        if progress is not None:
-            progress((k + 1) / len(selectors or [1]))
+        channels[sel] = Channel(sel, f"MDF {mdf.version}", times[where[0]], values, unit=unit)
+    if progress is not None:
+        progress(1.0)
     # Times count from the measurement's start, the zero of every group's time base.
     return Recording(str(path), f"mdf{mdf.version[0]}", tuple(sorted(topics, key=lambda t: t.name)), channels, start)
 
