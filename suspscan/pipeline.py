@@ -398,6 +398,9 @@ def diagnose(
     checks = limit_check(signals, (vehicle.sprung_range, vehicle.unsprung_range))
     threshold = residual_threshold(low)
     noise = noise_density(signals, vehicle.natural_frequencies_hz()[1])
+    noise_limits = (vehicle.sprung_noise_limit, vehicle.unsprung_noise_limit)
+    if noise.whole_band:  # the band's whole density, road included: the higher limits
+        noise_limits = (max(noise_limits[0], WHOLE_BAND_LIMITS[0]), max(noise_limits[1], WHOLE_BAND_LIMITS[1]))
     verdict_input = VerdictInput(
         window_time_s=features.time_s,
         indicators=indicators,
@@ -405,14 +408,7 @@ def diagnose(
         limit_checks=checks,
         rule=rule,
         noise=noise,
-        noise_limits=(
-            (
-                max(vehicle.sprung_noise_limit, WHOLE_BAND_LIMITS[0]),
-                max(vehicle.unsprung_noise_limit, WHOLE_BAND_LIMITS[1]),
-            )
-            if noise.whole_band
-            else (vehicle.sprung_noise_limit, vehicle.unsprung_noise_limit)
-        ),
+        noise_limits=noise_limits,
         spikes=spike_flags(signals),
         holds=hold_flags(signals),
         # Decided where the FIO + SVM decides: not below its validated sample rate.
@@ -458,7 +454,7 @@ def diagnose(
         warnings.append(
             f"the noise test ran at reduced sensitivity: at {signals.sample_rate:g} Hz the band above the wheel hop "
             f"({noise.band_hz[0]:.0f}-{noise.band_hz[1]:.0f} Hz) is too narrow to tell road from noise, so only noise "
-            f"above {verdict_input.noise_limits[0]:g} (body) and {verdict_input.noise_limits[1]:g} (wheel) "
+            f"above {noise_limits[0]:g} (body) and {noise_limits[1]:g} (wheel) "
             f"m/s^2/sqrt(Hz) is found; log at {needed} or more for the full test"
         )
     for sensor, v in verdicts.items():
@@ -535,24 +531,17 @@ def _judge_residuals(
         features = feature_pipeline.windows(series, fs, t, segments, warmups, excluded)
         indicators = evaluator.indicators(features)
         levels = level_flags(series, fs, segments, feature_pipeline.eigenvalues, warmups) & ~near_saturation
-        first = tuple(
-            min(
-                (
-                    spans[0][0]
-                    for spans in (
-                        intervals_from_indicator(features.time_s, indicators[:, k], rule),
-                        intervals_from_indicator(t, levels[:, k], rule),
-                    )
-                    if spans
-                ),
-                default=None,
-            )
-            for k in range(2)
-        )
+        first = tuple(_first_flagged(rule, (features.time_s, indicators[:, k]), (t, levels[:, k])) for k in range(2))
         if first == since:
             break
         since = first
     return features, indicators, series, levels
+
+
+def _first_flagged(rule: IntervalRule, *flags: tuple[np.ndarray, np.ndarray]) -> float | None:
+    """The earliest start of an interval among (times [s], flags) series, or None."""
+    starts = [spans[0][0] for t, f in flags if (spans := intervals_from_indicator(t, f, rule))]
+    return min(starts, default=None)
 
 
 def _read_with_axes(
