@@ -181,6 +181,7 @@ def read_targets(path: Path, channels: dict[str, str]) -> Targets:
     named ``NAME@GROUP`` in ``fields``, with its channel index as the field path."""
     mdf = _open(path)
     numeric = _numeric(mdf)
+    start = _start_ns(mdf)
     series, fields = {}, {}
     for sensor, sel in channels.items():
         where = _find(path, sel, numeric)
@@ -188,11 +189,10 @@ def read_targets(path: Path, channels: dict[str, str]) -> Targets:
             raise SuspscanError(f"{path}: no numeric channel {sel!r}; `suspscan channels` lists them")
         with library_call(path, f"channel {sel!r} does not read"):
             signal = mdf.get(numeric[where], group=where[0], index=where[1])
-        start = _start_ns(mdf)
         log_ns = start + np.round(np.asarray(signal.timestamps, dtype=float) * 1e9).astype(np.int64)
         series[sensor] = (log_ns, np.asarray(signal.samples, dtype=float))
         fields[sensor] = (f"{numeric[where]}@{where[0]}", (where[1],))
-    return Targets(_start_ns(mdf), series, fields, "mdf")
+    return Targets(start, series, fields, "mdf")
 
 
 def rewrite(
