@@ -296,7 +296,9 @@ FaultOption = Annotated[
 
 @app.command()
 def simulate(
-    out: Annotated[Path, typer.Option("--out", help="Log to write: .csv, .mcap, .bag, or a folder with --format.")],
+    out: Annotated[
+        Path, typer.Option("--out", help="Log to write: .csv, .mcap, .bag, .mf4, .mdf, or a folder with --format.")
+    ],
     vehicle: Annotated[str, typer.Option(help="Built-in vehicle or .toml path.")] = "genesis_coupe",
     road: Annotated[
         str,
@@ -404,7 +406,7 @@ def _listing_warnings(rec: Any) -> list[str]:
 
 @app.command()
 def channels(
-    log: Annotated[Path, typer.Argument(help="Log: .csv, .mcap, .bag, .db3 or a ROS 2 bag folder.")],
+    log: Annotated[Path, typer.Argument(help="Log: .csv, .mcap, .bag, .db3, .mf4, .mdf or a ROS 2 bag folder.")],
     as_json: Annotated[bool, typer.Option("--json", help="Print the listing as JSON on stdout.")] = False,
 ) -> None:
     """List the topics or columns of a log: type, count, rate, duration and numeric fields."""
@@ -484,7 +486,7 @@ ForceChannelOption = Annotated[
 
 @app.command()
 def analyze(
-    log: Annotated[Path, typer.Argument(help="Log: .csv, .mcap, .bag, .db3 or a ROS 2 bag folder.")],
+    log: Annotated[Path, typer.Argument(help="Log: .csv, .mcap, .bag, .db3, .mf4, .mdf or a ROS 2 bag folder.")],
     vehicle: Annotated[str, typer.Option(help="Built-in vehicle or .toml path.")] = "genesis_coupe",
     sprung: SprungOption = None,
     unsprung: UnsprungOption = None,
