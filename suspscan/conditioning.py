@@ -476,11 +476,17 @@ def saturated(signals: Signals) -> np.ndarray:
     clipped = signals.clipped.any(axis=1)
     edges = np.diff(np.concatenate([[0], clipped.astype(np.int8), [0]]))
     a, b = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
-    longest = max(2, int(np.ceil(SATURATION_MIN_S * signals.sample_rate - 1e-9)))
-    marks = np.zeros(len(clipped) + 1, dtype=np.int64)
-    keep = b - a >= longest
-    np.add.at(marks, a[keep], 1)
-    np.add.at(marks, b[keep], -1)
+    shortest = max(2, int(np.ceil(SATURATION_MIN_S * signals.sample_rate - 1e-9)))
+    keep = b - a >= shortest
+    return runs_mask(len(clipped), a[keep], b[keep])
+
+
+def runs_mask(n: int, starts: np.ndarray, stops: np.ndarray) -> np.ndarray:
+    """True (n,) on every run [starts[i], stops[i]), without a loop over the runs (a
+    coarsely quantised log has many short ones): +1 at each start, -1 at each stop, summed."""
+    marks = np.zeros(n + 1, dtype=np.int64)
+    np.add.at(marks, starts, 1)
+    np.add.at(marks, stops, -1)
     return np.cumsum(marks[:-1]) > 0
 
 

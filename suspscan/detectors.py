@@ -47,7 +47,7 @@ import numpy as np
 import scipy.signal
 
 from suspscan.baselines import FLATLINE_S
-from suspscan.conditioning import Signals
+from suspscan.conditioning import Signals, runs_mask
 from suspscan.features import retimed
 
 NOISE_BAND_FACTOR = 3.0
@@ -222,12 +222,7 @@ def hold_flags(signals: Signals) -> np.ndarray:
             # Edges at a and b: x[a] == x[a + 1] == ... == x[b], b - a + 1 samples.
             a, b = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
             keep = (b - a + 1 >= shortest) & (b - a + 1 < longest)
-            # Mark the kept runs without a loop over them (a coarsely quantised log has
-            # many short ones): +1 at each start, -1 after each end, summed.
-            marks = np.zeros(len(x) + 1, dtype=np.int64)
-            np.add.at(marks, a[keep], 1)
-            np.add.at(marks, b[keep] + 1, -1)
-            out[start:stop, k] = np.cumsum(marks[:-1]) > 0
+            out[start:stop, k] = runs_mask(len(x), a[keep], b[keep] + 1)
     return out & ~signals.clipped
 
 
