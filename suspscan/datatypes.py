@@ -10,6 +10,13 @@ import numpy as np
 SENSORS = ("sprung", "unsprung")
 """A corner's two accelerometers: the body (sprung mass) and the wheel (unsprung mass)."""
 
+DEFLECTION = "deflection"
+"""A corner's ride-height sensor: the suspension deflection z_s - z_u. [m]"""
+
+OUTPUTS = (*SENSORS, DEFLECTION)
+"""Every sensor a corner may carry, in the order of the observer's outputs: the body and
+wheel accelerations [m/s^2] and the suspension deflection [m]."""
+
 
 @dataclass(frozen=True)
 class Finding:

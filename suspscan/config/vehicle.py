@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from suspscan.config.schema import BUILTIN_FOLDER, Key, builtin_names, config_text, parse_toml, typed
-from suspscan.datatypes import SENSORS, Finding
+from suspscan.datatypes import OUTPUTS, SENSORS, Finding
 from suspscan.errors import ConfigError, did_you_mean
 from suspscan.selectors import SelectorError, parse_selector
 
@@ -54,18 +54,23 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "unsprung_gravity": Key("string", False, "-", 'wheel channel at rest: "+g", "-g", "none" or "auto" (default)'),
         "sprung_noise_limit": Key("number", False, "m/s^2/sqrt(Hz)", "body noise density flagged; default 0.01"),
         "unsprung_noise_limit": Key("number", False, "m/s^2/sqrt(Hz)", "wheel noise density flagged; default 0.06"),
-        "fitted": Key("sensors", False, "-", 'the accelerometers fitted, of "sprung" and "unsprung"; default both'),
+        "fitted": Key("sensors", False, "-", 'sensors fitted: "sprung", "unsprung", "deflection"; default the first two'),
+        "deflection_range": Key("number", False, "m", "ride-height travel either side of its static value; default 0.1"),
     },
     "observer": {
         "eigenvalues": Key("pair", False, "1/s", "Lambda = diag(l1, l2), both < 0; default [-1, -0.35]"),
         "post_gain": Key("pair", False, "-", "diagonal of M; default [1, 1]"),
         "band_hz": Key("pair", False, "Hz", "band of the H-/Hinf index; default [0.2, 20]"),
+        "deflection_eigenvalue": Key("number", False, "1/s", "eigenvalue of the ride-height residual, < 0; default -1"),
     },
     "channels": {
         "sprung": Key("string", False, "-", "ROS/MCAP selector of the body acceleration"),
         "unsprung": Key("string", False, "-", "ROS/MCAP selector of the wheel acceleration"),
         "sprung_column": Key("string", False, "-", "CSV column or MDF channel of the body acceleration"),
         "unsprung_column": Key("string", False, "-", "CSV column or MDF channel of the wheel acceleration"),
+        "deflection": Key("string", False, "-", "ROS/MCAP selector of the ride height (suspension deflection)"),
+        "deflection_column": Key("string", False, "-", "CSV column or MDF channel of the ride height"),
+        "deflection_signal": Key("string", False, "-", "CAN signal MESSAGE.SIGNAL of the ride height"),
         "sprung_signal": Key("string", False, "-", "CAN signal MESSAGE.SIGNAL of the body acceleration"),
         "unsprung_signal": Key("string", False, "-", "CAN signal MESSAGE.SIGNAL of the wheel acceleration"),
         "dbc": Key("string", False, "-", "DBC file of the CAN signals, relative to this config"),
@@ -89,6 +94,9 @@ class Channels:
     unsprung_column: str | None = None
     sprung_signal: str | None = None
     unsprung_signal: str | None = None
+    deflection: str | None = None
+    deflection_column: str | None = None
+    deflection_signal: str | None = None
     dbc: str | None = None
     """The DBC's path, resolved against the config's folder when it is relative."""
 
@@ -125,8 +133,13 @@ class Vehicle:
         gravity included), ``-g`` (axis down, gravity included), ``none``
         (gravity-free), or ``auto`` to decide from the log's first seconds.
     fitted : tuple[str, ...]
-        The accelerometers this corner carries, of :data:`~suspscan.datatypes.SENSORS`:
-        both (the FIO + SVM judges them), or one, which the integrity checks judge alone.
+        The sensors this corner carries, of :data:`~suspscan.datatypes.OUTPUTS`: both
+        accelerometers (the FIO + SVM judges them), or another set (an FIO of those
+        outputs and the integrity checks; see :mod:`suspscan.diagnosis.layout`).
+    deflection_range : float
+        Travel of the ride-height sensor either side of its static reading. [m]
+    deflection_eigenvalue : float
+        Observer eigenvalue of the ride-height residual. [1/s]
     sprung_noise_limit, unsprung_noise_limit : float
         White-noise density above which the noise test flags a channel
         (:mod:`suspscan.diagnosis.detectors`). The defaults sit 8x and 5x above the simulated
@@ -152,6 +165,8 @@ class Vehicle:
     sprung_gravity: str = "auto"
     unsprung_gravity: str = "auto"
     fitted: tuple[str, ...] = SENSORS
+    deflection_range: float = 0.1
+    deflection_eigenvalue: float = -1.0
     sprung_noise_limit: float = 0.01
     unsprung_noise_limit: float = 0.06
     eigenvalues: tuple[float, float] = (-1.0, -0.35)
@@ -297,6 +312,8 @@ def vehicle_from_data(data: dict[str, Any], origin: str) -> Vehicle:
         sprung_gravity=get("sensors", "sprung_gravity", "auto"),
         unsprung_gravity=get("sensors", "unsprung_gravity", "auto"),
         fitted=fitted_sensors(data.get("sensors", {}).get("fitted", list(SENSORS)), f"{origin}: sensors.fitted"),
+        deflection_range=get("sensors", "deflection_range", 0.1),
+        deflection_eigenvalue=get("observer", "deflection_eigenvalue", -1.0),
         sprung_noise_limit=get("sensors", "sprung_noise_limit", 0.01),
         unsprung_noise_limit=get("sensors", "unsprung_noise_limit", 0.06),
         eigenvalues=get("observer", "eigenvalues", (-1.0, -0.35)),
@@ -313,10 +330,10 @@ def vehicle_from_data(data: dict[str, Any], origin: str) -> Vehicle:
 
 
 def fitted_sensors(value: Any, where: str) -> tuple[str, ...]:
-    """A config's list of fitted accelerometers, in the order of :data:`SENSORS`."""
-    if not isinstance(value, list) or not value or set(value) - set(SENSORS) or len(set(value)) != len(value):
-        raise ConfigError(f'{where}: expected a list of "sprung" and "unsprung", found {value!r}')
-    return tuple(s for s in SENSORS if s in value)
+    """A config's list of fitted sensors, in the order of :data:`~suspscan.datatypes.OUTPUTS`."""
+    if not isinstance(value, list) or not value or set(value) - set(OUTPUTS) or len(set(value)) != len(value):
+        raise ConfigError(f'{where}: expected a list of "sprung", "unsprung" and "deflection", found {value!r}')
+    return tuple(s for s in OUTPUTS if s in value)
 
 
 def _dbc_path(dbc: str | None, origin: str) -> str | None:
@@ -367,7 +384,7 @@ def _check_values(v: Vehicle, origin: str) -> None:
     def fail(where: str, message: str) -> None:
         raise ConfigError(f"{origin}: {where}: {message}")
 
-    for key in ("sprung", "unsprung", "sprung_column", "unsprung_column", "sprung_signal", "unsprung_signal"):
+    for key in (f"{o}{suffix}" for o in OUTPUTS for suffix in ("", "_column", "_signal")):
         text = getattr(v.channels, key)
         if text:
             try:
@@ -388,6 +405,7 @@ def _check_values(v: Vehicle, origin: str) -> None:
         ("sensors.unsprung_range", v.unsprung_range),
         ("sensors.sprung_noise_limit", v.sprung_noise_limit),
         ("sensors.unsprung_noise_limit", v.unsprung_noise_limit),
+        ("sensors.deflection_range", v.deflection_range),
     ):
         if value <= 0:
             fail(where, f"must be positive, found {value:g}")
@@ -431,6 +449,10 @@ def _check_values(v: Vehicle, origin: str) -> None:
                 f"{value:g} N s/m is a body damping ratio of {value / critical:.1e}; "
                 "it looks like N s/mm: multiply by 1000",
             )
+    if v.deflection_range > 2.0:
+        fail("sensors.deflection_range", f"{v.deflection_range:g} m is implausible; it looks like mm: give m")
+    if v.deflection_eigenvalue >= 0:
+        fail("observer.deflection_eigenvalue", f"must be negative, found {v.deflection_eigenvalue:g}")
     f1, f2 = v.band_hz
     if not 0 < f1 < f2:
         fail("observer.band_hz", f"expected [low, high] with 0 < low < high, found [{f1:g}, {f2:g}]")

@@ -11,11 +11,13 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg
+import scipy.optimize
 import scipy.signal
 
 from suspscan.config.vehicle import Vehicle
+from suspscan.datatypes import SENSORS
 from suspscan.errors import DesignError
-from suspscan.model.quarter_car import DISTURBANCES, FaultModel, LTIModel, fault_model, lti_model
+from suspscan.model.quarter_car import FaultModel, LTIModel, fault_model, lti_model
 
 STEADY_START_S = 0.5
 """The observer starts in the equilibrium of the mean input over this first span. [s]"""
@@ -43,20 +45,22 @@ class FaultIsolationObserver:
 
     Attributes
     ----------
-    A, C : arrays (4, 4), (2, 4)
-        The design model (4).
-    L : array (4, 2)
+    A, C : arrays (4, 4), (p, 4)
+        The design model (4), with p sensors (the paper's two accelerometers, p = 2).
+    L : array (4, p)
         Observer gain (11).
-    V : array (2, 2)
+    V : array (p, p)
         Post filter (12).
-    E_f : array (4, 2)
+    E_f : array (4, p)
         Pseudo-actuator fault matrix (7).
-    J : array (4, 2)
+    J : array (4, p)
         The right inverse of C used in E_f = A J.
-    eigenvalues : tuple[float, float]
-        Lambda, the assigned eigenvalues. [1/s]
-    post_gain : tuple[float, float]
+    eigenvalues : tuple[float, ...]
+        Lambda, the assigned eigenvalues, one per sensor. [1/s]
+    post_gain : tuple[float, ...]
         Diagonal of M. [-]
+    outputs : tuple[str, ...]
+        The sensor of each measurement and residual, of :data:`~suspscan.datatypes.OUTPUTS`.
     """
 
     A: np.ndarray
@@ -65,8 +69,9 @@ class FaultIsolationObserver:
     V: np.ndarray
     E_f: np.ndarray
     J: np.ndarray
-    eigenvalues: tuple[float, float]
-    post_gain: tuple[float, float]
+    eigenvalues: tuple[float, ...]
+    post_gain: tuple[float, ...]
+    outputs: tuple[str, ...] = SENSORS
 
     @property
     def error_dynamics(self) -> np.ndarray:
@@ -98,9 +103,10 @@ class FaultIsolationObserver:
     def fault_transfer(self, s: np.ndarray) -> np.ndarray:
         """G_rf(s) = V C (sI - (A + L C))^-1 E_f of (10) at complex frequencies ``s``.
 
-        Returns an array (len(s), 2, 2).
+        Returns an array (len(s), p, p).
         """
-        return transfer(self.error_dynamics, self.E_f, self.V @ self.C, np.zeros((2, 2)), s)
+        p = self.C.shape[0]
+        return transfer(self.error_dynamics, self.E_f, self.V @ self.C, np.zeros((p, p)), s)
 
     def residuals(self, y: np.ndarray, sample_rate: float, initial: str = "steady") -> np.ndarray:
         """Run the observer on sampled accelerations; see :func:`residuals`."""
@@ -138,6 +144,10 @@ def _rank(M: np.ndarray, scale: float | None = None) -> int:
     return int(np.sum(sv > max(M.shape) * np.finfo(float).eps * 1e3 * max(ref, 1e-300)))
 
 
+MIN_PHASE_TOLERANCE = 1e-9
+"""Invariant zeros with real part above -this x max(1, |z|) count as on the axis. [-]"""
+
+
 def check_assumptions(A: np.ndarray, C: np.ndarray, E_f: np.ndarray) -> list[Assumption]:
     """Assumptions 1-4 of Theorem 1 for the system (A, E_f, C, 0)."""
     n = A.shape[0]
@@ -152,7 +162,7 @@ def check_assumptions(A: np.ndarray, C: np.ndarray, E_f: np.ndarray) -> list[Ass
         not unobservable,
         "PBH rank test passes at every eigenvalue of A"
         if not unobservable
-        else f"modes at {_fmt_complex(unobservable)} 1/s are not seen by the two accelerometers",
+        else f"modes at {_fmt_complex(unobservable)} 1/s are not seen by the sensors",
     )
     rank_c = _rank(C)
     a2 = Assumption(
@@ -171,7 +181,9 @@ def check_assumptions(A: np.ndarray, C: np.ndarray, E_f: np.ndarray) -> list[Ass
     )
     if rank_p == q and p == q:
         zeros = invariant_zeros(A, E_f, C, np.zeros((p, q)))
-        unstable = zeros[zeros.real >= 0]
+        # A zero on the imaginary axis computes as +-1e-16 off it: count it as not in the
+        # open left half-plane (the observer's error would not decay through it).
+        unstable = zeros[zeros.real >= -MIN_PHASE_TOLERANCE * np.maximum(1.0, np.abs(zeros))]
         a4 = Assumption(
             4,
             "(A, E_f, C, 0) is minimum phase",
@@ -195,32 +207,34 @@ def _fmt_complex(values: np.ndarray | list[complex]) -> str:
 def design_observer(
     model: LTIModel,
     fault: FaultModel,
-    eigenvalues: tuple[float, float] = (-1.0, -0.35),
-    post_gain: tuple[float, float] = (1.0, 1.0),
+    eigenvalues: tuple[float, ...] = (-1.0, -0.35),
+    post_gain: tuple[float, ...] = (1.0, 1.0),
 ) -> FaultIsolationObserver:
     """Design the FIO by Theorem 1.
 
     Parameters
     ----------
     model : LTIModel
-        The design model (4).
+        The design model (4), with p sensors.
     fault : FaultModel
         The pseudo-actuator fault model (7), which fixes J.
-    eigenvalues : (float, float)
-        Lambda = diag(lambda_1, lambda_2), both negative. [1/s]
-    post_gain : (float, float)
-        M = diag(m_1, m_2), both non-zero. [-]
+    eigenvalues : tuple of p floats
+        Lambda = diag(lambda_1, ..., lambda_p), all negative. [1/s]
+    post_gain : tuple of p floats
+        M = diag(m_1, ..., m_p), all non-zero. [-]
 
     Raises
     ------
     DesignError
         A condition of Theorem 1 fails; the message gives the reason.
     """
+    p = model.C.shape[0]
     lam = np.asarray(eigenvalues, dtype=float)
-    if lam.shape != (2,) or not np.all(lam < 0):
-        raise DesignError(f"observer.eigenvalues: Theorem 1 needs two negative eigenvalues, found {list(lam)}")
+    if lam.shape != (p,) or not np.all(lam < 0):
+        count = {1: "one", 2: "two", 3: "three"}.get(p, str(p))
+        raise DesignError(f"observer.eigenvalues: Theorem 1 needs {count} negative eigenvalues, found {list(lam)}")
     m = np.asarray(post_gain, dtype=float)
-    if m.shape != (2,) or np.any(m == 0):
+    if m.shape != (p,) or np.any(m == 0):
         raise DesignError(f"observer.post_gain: M must be diagonal with non-zero entries, found {list(m)}")
     failed = [a for a in check_assumptions(model.A, model.C, fault.E_f) if not a.holds]
     if failed:
@@ -240,19 +254,113 @@ def design_observer(
         V=V,
         E_f=fault.E_f,
         J=fault.J,
-        eigenvalues=(float(lam[0]), float(lam[1])),
-        post_gain=(float(m[0]), float(m[1])),
+        eigenvalues=tuple(float(x) for x in lam),
+        post_gain=tuple(float(x) for x in m),
+        outputs=model.outputs,
     )
 
 
 def design_for_vehicle(
     vehicle: Vehicle, eigenvalues: tuple[float, float] | None = None
 ) -> tuple[FaultIsolationObserver, LTIModel, FaultModel]:
-    """Design the FIO of a vehicle at its configured (or the given) eigenvalues."""
+    """Design the FIO of a vehicle's two accelerometers at its configured (or the given)
+    eigenvalues: the paper's observer."""
     model = lti_model(vehicle)
     fault = fault_model(model)
     fio = design_observer(model, fault, eigenvalues or vehicle.eigenvalues, vehicle.post_gain)
     return fio, model, fault
+
+
+def output_settings(vehicle: Vehicle, outputs: tuple[str, ...]) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    """Each output's eigenvalue [1/s] and post gain [-]: the config's lambda_1, m_1 for the
+    body accelerometer, lambda_2, m_2 for the wheel's, and ``deflection_eigenvalue`` with
+    a unit gain for a ride-height sensor."""
+    eigenvalue = {"sprung": vehicle.eigenvalues[0], "unsprung": vehicle.eigenvalues[1]}
+    gain = {"sprung": vehicle.post_gain[0], "unsprung": vehicle.post_gain[1]}
+    eigenvalue["deflection"], gain["deflection"] = vehicle.deflection_eigenvalue, 1.0
+    return tuple(eigenvalue[o] for o in outputs), tuple(gain[o] for o in outputs)
+
+
+_DESIGNS: dict[tuple, tuple[FaultIsolationObserver, LTIModel, FaultModel]] = {}
+
+
+def design_for_outputs(
+    vehicle: Vehicle, outputs: tuple[str, ...]
+) -> tuple[FaultIsolationObserver, LTIModel, FaultModel]:
+    """Design the FIO of a corner measured by ``outputs`` (any of
+    :data:`~suspscan.datatypes.OUTPUTS`), at each output's configured eigenvalue.
+
+    The two accelerometers give the paper's observer (J = pinv(C)). Another set may need
+    another right inverse J of C for Theorem 1 to apply: a ride-height sensor reads a
+    position, so with J = pinv(C) its pseudo-actuator fault reaches it through two
+    integrations and C E_f loses rank (assumption 3); with both accelerometers and a
+    ride-height sensor the same happens. :func:`theorem_1_inverse` then picks one.
+
+    Raises
+    ------
+    DesignError
+        No right inverse meets Theorem 1, or the settings are invalid.
+    """
+    eigenvalues, post_gain = output_settings(vehicle, outputs)
+    plant = (vehicle.sprung_mass, vehicle.unsprung_mass, vehicle.spring_stiffness, vehicle.tire_stiffness)
+    key = (plant, vehicle.nominal_damping, vehicle.control_damping, tuple(outputs), eigenvalues, post_gain)
+    key += (vehicle.band_hz,)
+    if key not in _DESIGNS:
+        model = lti_model(vehicle, outputs=tuple(outputs))
+        J = theorem_1_inverse(model, eigenvalues, post_gain, vehicle.band_hz)
+        fault = fault_model(model, J)
+        _DESIGNS[key] = (design_observer(model, fault, eigenvalues, post_gain), model, fault)
+    return _DESIGNS[key]
+
+
+J_STARTS = 24
+"""Seeded random starts per scale of the search for J in :func:`theorem_1_inverse`."""
+
+
+def theorem_1_inverse(
+    model: LTIModel, eigenvalues: tuple[float, ...], post_gain: tuple[float, ...], band_hz: tuple[float, float]
+) -> np.ndarray:
+    """A right inverse J of C (C J = I) for which Theorem 1 applies, the best by the index.
+
+    J = pinv(C) where Theorem 1 applies with it (the paper's two accelerometers). Else J
+    = pinv(C) + N W, with N a basis of the null space of C, so that C J = I for every W;
+    W is chosen to maximise the worst residual's H-/H-infinity ratio (14)-(15) among
+    those for which assumptions 3 and 4 hold: seeded random starts at four scales, the
+    best polished by Nelder-Mead. G_rf (13) is M (sI - Lambda)^-1 whatever J is, so
+    this minimises the road's and the damper's reach into the residuals.
+    """
+    p = model.C.shape[0]
+    J0 = np.linalg.pinv(model.C)
+    if all(a.holds for a in check_assumptions(model.A, model.C, model.A @ J0)):
+        return J0
+    N = scipy.linalg.null_space(model.C)
+    if N.shape[1] == 0:
+        raise DesignError(f"Theorem 1 does not apply to the sensors {', '.join(model.outputs)}, whatever J")
+
+    def cost(w: np.ndarray) -> float:
+        J = J0 + N @ w.reshape(N.shape[1], p)
+        if not all(a.holds for a in check_assumptions(model.A, model.C, model.A @ J)):
+            return np.inf
+        fault = fault_model(model, J)
+        fio = design_observer(model, fault, eigenvalues, post_gain)
+        # The invariant zeros are poles of the error dynamics too (Theorem 1): none may be
+        # slower than the slowest assigned eigenvalue, or the residual's start-up and its
+        # response to the road would outlast the design's warm-up.
+        if np.max(fio.poles.real) > max(eigenvalues) + 1e-9:
+            return np.inf
+        return -float(performance_index(fio, fault, band_hz, points=40).ratio_residual.min())
+
+    rng = np.random.default_rng(0)
+    starts = [rng.normal(scale=scale, size=N.shape[1] * p) for scale in (0.01, 0.1, 1.0, 10.0) for _ in range(J_STARTS)]
+    scored = sorted((c, i) for i, w in enumerate(starts) if np.isfinite(c := cost(w)))
+    if not scored:
+        raise DesignError(
+            f"Theorem 1 does not apply to the sensors {', '.join(model.outputs)}: no right inverse J of C found "
+            "for which C E_f has full rank and (A, E_f, C, 0) is minimum phase"
+        )
+    best = scipy.optimize.minimize(cost, starts[scored[0][1]], method="Nelder-Mead", options={"maxiter": 300})
+    w = best.x if best.fun <= scored[0][0] else starts[scored[0][1]]
+    return J0 + N @ w.reshape(N.shape[1], p)
 
 
 # ---------------------------------------------------------------- performance index
@@ -278,20 +386,20 @@ class PerformanceIndex:
     h_minus: float
     h_inf: float
     ratio: float
-    h_minus_residual: np.ndarray  # (2,)
-    h_inf_residual: np.ndarray  # (2,)
-    ratio_residual: np.ndarray  # (2,)
+    h_minus_residual: np.ndarray  # (p,)
+    h_inf_residual: np.ndarray  # (p,)
+    ratio_residual: np.ndarray  # (p,)
 
 
 def disturbance_transfer(
     fio: FaultIsolationObserver, fault: FaultModel, s: np.ndarray, disturbances: tuple[str, ...] = DEFAULT_DISTURBANCES
 ) -> np.ndarray:
     """G_rd(s) from the chosen entries of d_aug to r, from (9):
-    V C (sI - (A + L C))^-1 (E_aug + L F_aug) + V F_aug. Returns (len(s), 2, k)."""
-    unknown = [d for d in disturbances if d not in DISTURBANCES]
+    V C (sI - (A + L C))^-1 (E_aug + L F_aug) + V F_aug. Returns (len(s), p, k)."""
+    unknown = [d for d in disturbances if d not in fault.disturbances]
     if unknown:
-        raise ValueError(f"unknown disturbance channels {unknown}; choose from {DISTURBANCES}")
-    cols = [DISTURBANCES.index(d) for d in disturbances]
+        raise ValueError(f"unknown disturbance channels {unknown}; choose from {fault.disturbances}")
+    cols = [fault.disturbances.index(d) for d in disturbances]
     B = (fault.E_aug + fio.L @ fault.F_aug)[:, cols]
     D = (fio.V @ fault.F_aug)[:, cols]
     return transfer(fio.error_dynamics, B, fio.V @ fio.C, D, s)
@@ -317,7 +425,8 @@ def performance_index(
     sv_d = np.linalg.svd(grd, compute_uv=False)
     h_minus = float(sv_f[:, -1].min())
     h_inf = float(sv_d[:, 0].max())
-    hm_i = np.abs(grf[:, [0, 1], [0, 1]]).min(axis=0)
+    diagonal = np.arange(grf.shape[1])
+    hm_i = np.abs(grf[:, diagonal, diagonal]).min(axis=0)
     hi_i = np.linalg.norm(grd, axis=2).max(axis=0)
     return PerformanceIndex(
         band_hz=(float(band_hz[0]), float(band_hz[1])),
@@ -483,7 +592,7 @@ def start_from_data(
     unknown start-up error e0 = x - xhat: on a rough road r2 begins 0.4-2 m/s^2 off and
     decays as exp(lambda_2 t) (9). The residuals are linear in the initial state, so
     r(t) = r_steady(t) - V C Phi(t) delta, and delta is fitted by least squares over the
-    first T seconds, jointly for both residuals, with one constant per residual besides
+    first T seconds, jointly for all residuals, with one constant per residual besides
     (a bias present from the start is a constant, not a decaying mode, and survives the
     fit). The fit is tried every ``START_FIT_STEP_S`` from ``START_FIT_MIN_S``, with only
     the data up to T; it has settled at the first T at which it predicts the residuals,
@@ -501,7 +610,8 @@ def start_from_data(
     r = run_discrete(sys, y[:n], x_steady) / np.diag(fio.sensor_bias_dc_gain())
     # Psi[i] = V C Phi^i in m/s^2 of bias: how each initial-state entry shows in r.
     phi = scipy.linalg.expm(Ao / sample_rate)
-    psi = np.empty((n, 2, Ao.shape[0]))
+    p = Co.shape[0]
+    psi = np.empty((n, p, Ao.shape[0]))
     psi[0] = (fio.V @ fio.C) / np.diag(fio.sensor_bias_dc_gain())[:, None]
     done, power = 1, phi  # power = Phi^done: each pass doubles the rows filled
     while done < n:
@@ -512,10 +622,11 @@ def start_from_data(
     lag = int(round(0.5 / START_FIT_STEP_S))
     for j, T in enumerate(np.arange(0.5, n / sample_rate + 1e-9, START_FIT_STEP_S)):
         m = int(round(T * sample_rate))
-        X = np.zeros((2 * m, Ao.shape[0] + 2))
-        X[:m, : Ao.shape[0]], X[m:, : Ao.shape[0]] = psi[:m, 0], psi[:m, 1]
-        X[:m, -2], X[m:, -1] = 1.0, 1.0
-        coef = np.linalg.lstsq(X, np.concatenate([r[:m, 0], r[:m, 1]]), rcond=None)[0]
+        X = np.zeros((p * m, Ao.shape[0] + p))
+        for k in range(p):
+            X[k * m : (k + 1) * m, : Ao.shape[0]] = psi[:m, k]
+            X[k * m : (k + 1) * m, Ao.shape[0] + k] = 1.0
+        coef = np.linalg.lstsq(X, r[:m].T.reshape(-1), rcond=None)[0]
         fits[j] = coef[: Ao.shape[0]]
         if T >= START_FIT_MIN_S - 1e-9 and j - lag in fits:
             change = psi[m - 1] @ (fits[j] - fits[j - lag])
@@ -541,8 +652,9 @@ def residuals(
     ----------
     fio : FaultIsolationObserver
         The designed observer.
-    y : array (N, 2)
-        Gravity-free accelerations [a_s, a_u] on a uniform grid. [m/s^2]
+    y : array (N, p)
+        The observer's measurements on a uniform grid, in the order of ``fio.outputs``:
+        gravity-free accelerations [a_s, a_u] [m/s^2] (and a deflection [m]).
     sample_rate : float
         Sampling rate of ``y``. [Hz]
     initial : "steady", "zero" or array (4,)
@@ -553,14 +665,15 @@ def residuals(
 
     Returns
     -------
-    array (N, 2)
-        Residuals r1 (sprung sensor) and r2 (unsprung sensor). [m/s^2]
+    array (N, p)
+        Residuals r1 (sprung sensor) and r2 (unsprung sensor), one per output. [m/s^2]
     """
     y = np.asarray(y, dtype=float)
-    if y.ndim != 2 or y.shape[1] != 2:
-        raise ValueError(f"y must have shape (N, 2), found {y.shape}")
+    p = fio.C.shape[0]
+    if y.ndim != 2 or y.shape[1] != p:
+        raise ValueError(f"y must have shape (N, {p}), found {y.shape}")
     if len(y) == 0:
-        return np.zeros((0, 2))
+        return np.zeros((0, p))
     Ao, Bo, Co, Do = fio.state_space()
     sys = discretize(Ao, Bo, Co, Do, sample_rate)
     if not isinstance(initial, str):
