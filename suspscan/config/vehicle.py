@@ -54,8 +54,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "unsprung_gravity": Key("string", False, "-", 'wheel channel at rest: "+g", "-g", "none" or "auto" (default)'),
         "sprung_noise_limit": Key("number", False, "m/s^2/sqrt(Hz)", "body noise density flagged; default 0.01"),
         "unsprung_noise_limit": Key("number", False, "m/s^2/sqrt(Hz)", "wheel noise density flagged; default 0.06"),
-        "fitted": Key("sensors", False, "-", 'sensors fitted: "sprung", "unsprung", "deflection"; default the first two'),
-        "deflection_range": Key("number", False, "m", "ride-height travel either side of its static value; default 0.1"),
+        "fitted": Key("sensors", False, "-", 'of "sprung", "unsprung", "deflection"; default the first two'),
+        "deflection_range": Key("number", False, "m", "ride-height travel either side of static; default 0.1"),
     },
     "observer": {
         "eigenvalues": Key("pair", False, "1/s", "Lambda = diag(l1, l2), both < 0; default [-1, -0.35]"),
