@@ -17,7 +17,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from suspscan.config.vehicle import Vehicle
-from suspscan.datatypes import SENSORS, Recording
+from suspscan.datatypes import OUTPUTS, SENSORS, Recording
 from suspscan.errors import SuspscanError
 from suspscan.formats import LogFormat, canlog, format_of, input_format
 from suspscan.formats.decode import FieldError
@@ -227,18 +227,24 @@ def config_channels(vehicle: Vehicle, fmt: LogFormat) -> dict[str, tuple[str, ..
         keys = ("{}_column", "{}_signal") if fmt.dbc else ("{}_column",)
     else:
         keys = ("{}",)
-    return {sensor: tuple(name for key in keys if (name := getattr(ch, key.format(sensor)))) for sensor in SENSORS}
+    return {sensor: tuple(name for key in keys if (name := getattr(ch, key.format(sensor)))) for sensor in OUTPUTS}
 
 
 DEFAULT_CHANNELS = {
-    "signal": {"sprung": "SUSP_ACCEL.BodyAccelZ", "unsprung": "SUSP_ACCEL.WheelAccelZ"},
-    "column": {"sprung": "sprung_accel", "unsprung": "unsprung_accel"},
+    "signal": {
+        "sprung": "SUSP_ACCEL.BodyAccelZ",
+        "unsprung": "SUSP_ACCEL.WheelAccelZ",
+        "deflection": "SUSP_HEIGHT.RideHeight",
+    },
+    "column": {"sprung": "sprung_accel", "unsprung": "unsprung_accel", "deflection": "deflection"},
     "topic": {
         "sprung": "/suspension/sprung_imu.linear_acceleration.z",
         "unsprung": "/suspension/unsprung_imu.linear_acceleration.z",
+        "deflection": "/suspension/ride_height.data",
     },
 }
-"""suspscan's own channel names (those ``simulate`` writes), where a config names none."""
+"""suspscan's own channel names (those ``simulate`` writes), where a config names none; a
+ride height is a ``std_msgs/msg/Float64`` topic in ROS and MCAP logs."""
 
 
 def default_channels(vehicle: Vehicle, fmt: LogFormat) -> dict[str, str]:
@@ -247,7 +253,14 @@ def default_channels(vehicle: Vehicle, fmt: LogFormat) -> dict[str, str]:
     bus-logging signal, a ROS selector), with suspscan's defaults where the config names none."""
     family = "signal" if fmt.signals else "column" if fmt.columns else "topic"
     named = config_channels(vehicle, fmt)
-    return {sensor: (named[sensor] or (DEFAULT_CHANNELS[family][sensor],))[0] for sensor in SENSORS}
+    return {sensor: (named[sensor] or (DEFAULT_CHANNELS[family][sensor],))[0] for sensor in logged_sensors(vehicle)}
+
+
+def logged_sensors(vehicle: Vehicle) -> tuple[str, ...]:
+    """The sensors whose channels a vehicle's logs are read and written with: the two
+    accelerometers (a one-sensor rig's simulated log holds both), and a ride-height
+    sensor where one is fitted."""
+    return tuple(o for o in OUTPUTS if o in SENSORS or o in vehicle.fitted)
 
 
 def vehicle_channels(vehicle: Vehicle, rec: Recording) -> dict[str, str]:
@@ -255,7 +268,7 @@ def vehicle_channels(vehicle: Vehicle, rec: Recording) -> dict[str, str]:
     :func:`config_channels` that the log holds, else :func:`default_channels`'."""
     defaults = default_channels(vehicle, format_of(rec))
     named = config_channels(vehicle, format_of(rec))
-    return {sensor: next((sel for sel in named[sensor] if resolves(sel, rec)), defaults[sensor]) for sensor in SENSORS}
+    return {sensor: next((sel for sel in named[sensor] if resolves(sel, rec)), defaults[sensor]) for sensor in defaults}
 
 
 def vehicle_dbc(vehicle: Vehicle) -> list[Path]:
