@@ -24,6 +24,7 @@ from rich.table import Table
 from suspscan import api
 from suspscan.batch import expand, run_batch
 from suspscan.config.vehicle import builtin_vehicles
+from suspscan.datatypes import OUTPUT_SYMBOLS
 from suspscan.errors import SuspscanError
 from suspscan.evaluation.training import results_markdown
 from suspscan.formats import FORMATS, format_of, input_suffix_text, output_suffixes
@@ -116,14 +117,17 @@ def _print_check(result: VehicleCheck) -> None:
 
     fio = result.observer
     if fio is not None:
-        out.print(f"Lambda = diag{tuple(fio.eigenvalues)}, M = diag{tuple(fio.post_gain)}, J = pinv(C)")
-        out.print(_matrix("Observer gain L (11)", fio.L, ["x1", "x2", "x3", "x4"], ["a_s", "a_u"]))
-        out.print(_matrix("Post filter V (12)", fio.V, ["r1", "r2"], ["a_s", "a_u"]))
+        measured = [OUTPUT_SYMBOLS[o] for o in fio.outputs]
+        residual_names = [f"r{k + 1}" for k in range(len(fio.outputs))]
+        j = "pinv(C)" if np.allclose(fio.J, np.linalg.pinv(fio.C)) else "pinv(C) + N W, chosen for Theorem 1"
+        out.print(f"Outputs: {', '.join(measured)}")
+        out.print(f"Lambda = diag{tuple(fio.eigenvalues)}, M = diag{tuple(fio.post_gain)}, J = {j}")
+        out.print(_matrix("Observer gain L (11)", fio.L, ["x1", "x2", "x3", "x4"], measured))
+        out.print(_matrix("Post filter V (12)", fio.V, residual_names, measured))
         poles = ", ".join(f"{p.real:.4g}" + (f"{p.imag:+.4g}j" if abs(p.imag) > 1e-9 else "") for p in fio.poles)
         out.print(f"Poles of A + L C [1/s]: {poles}")
-        out.print(
-            _matrix("Steady-state gain, sensor bias -> residual", result.fault_dc_gain, ["r1", "r2"], ["b_s", "b_u"])
-        )
+        biases = [f"b_{m}" for m in measured]
+        out.print(_matrix("Steady-state gain, sensor bias -> residual", result.fault_dc_gain, residual_names, biases))
         idx = result.index
         index = Table(
             title=f"Performance index over {idx.band_hz[0]:g}-{idx.band_hz[1]:g} Hz "
@@ -132,7 +136,7 @@ def _print_check(result: VehicleCheck) -> None:
         )
         for col in ("", "H- (14)", "H-inf (15)", "H-/H-inf"):
             index.add_column(col, justify="right")
-        for k in range(2):
+        for k in range(len(fio.outputs)):
             index.add_row(
                 f"residual {k + 1}",
                 f"{idx.h_minus_residual[k]:.4g}",

@@ -17,6 +17,9 @@ OUTPUTS = (*SENSORS, DEFLECTION)
 """Every sensor a corner may carry, in the order of the observer's outputs: the body and
 wheel accelerations [m/s^2] and the suspension deflection [m]."""
 
+OUTPUT_SYMBOLS = {"sprung": "a_s", "unsprung": "a_u", "deflection": "d"}
+"""Each sensor's measurement as the tables print it: ddz_s, ddz_u and d = z_s - z_u."""
+
 
 @dataclass(frozen=True)
 class Finding:

@@ -23,10 +23,11 @@ import numpy as np
 
 from suspscan.config.car import Car, Corner
 from suspscan.config.vehicle import Vehicle
-from suspscan.datatypes import SENSORS, Recording
+from suspscan.datatypes import DEFLECTION, SENSORS, Recording
 from suspscan.diagnosis.conditioning import IMU_TYPES, condition, imu_axes
 from suspscan.diagnosis.corner import DEFAULT_RULE, bridge_s, diagnose, read_options, read_with_axes
 from suspscan.diagnosis.evaluator import Evaluator, IntervalRule, intervals_from_indicator, load_model
+from suspscan.diagnosis.layout import DEFLECTION_DETECTORS, about_static, observable, observe
 from suspscan.diagnosis.parity import isolate, parity_flags, parity_residual, parity_weights
 from suspscan.diagnosis.types import CarDiagnosis, Diagnosis, ParityCheck, SensorCheck
 from suspscan.diagnosis.verdict import VERDICT_DETECTORS, prepare_verdict, verdict_context
@@ -67,7 +68,7 @@ def diagnose_car(
     if channels and len(car.corners) > 1:
         raise SuspscanError(f"{car.path}: channels name one corner's; this car has {len(car.corners)}")
     named = channels or {}
-    both = [n for n, c in car.corners.items() if set(c.sensors) == set(SENSORS)]
+    both = [n for n, c in car.corners.items() if set(SENSORS) <= set(c.sensors)]
     # One pass over the log for every corner's channels; a corner whose channels it
     # lacks reads (and detects) its own, and says what is missing.
     first = next(iter(car.corners.values())).vehicle
@@ -82,17 +83,6 @@ def diagnose_car(
         recording = read_with_axes(Path(path), selectors, progress, reading)
     except SuspscanError:
         recording = None
-    alone = {}
-    for name, corner in car.corners.items():
-        if name in both:
-            continue
-        if recording is None:
-            recording = read_with_axes(Path(path), selectors, None, reading)  # says which channel is missing
-        for sensor in corner.sensors:
-            with _named_errors(car, name):
-                alone[f"{name}.{sensor}"] = check_alone(
-                    recording, selector(corner, sensor), name, sensor, corner.vehicle, rule
-                )
     corners = {}
     for name in both:
         # A corner read alone (the one of a rig) reports its own read's progress when
@@ -103,6 +93,17 @@ def diagnose_car(
                 path, car.corners[name].vehicle, evaluator, named.get("sprung"), named.get("unsprung"),
                 rule=rule, progress=own, recording=recording, **options,
             )  # fmt: skip
+    alone = {}
+    for name, corner in car.corners.items():
+        # The sensors outside a corner's accelerometer pair: a lone accelerometer, a ride height.
+        others = [s for s in corner.sensors if name not in both or s not in SENSORS]
+        if not others:
+            continue
+        if recording is None:
+            recording = read_with_axes(Path(path), selectors, None, reading)  # says which channel is missing
+        with _named_errors(car, name):
+            checks = {s: check_alone(recording, selector(corner, s), name, s, corner.vehicle, rule) for s in others}
+            alone |= {f"{name}.{s}": c for s, c in _observed(corner, checks, corners.get(name), rule).items()}
     parity = None
     body = tuple(n for n, c in car.corners.items() if "sprung" in c.sensors)
     if len(body) == 4:
@@ -127,11 +128,16 @@ def check_alone(
     """The integrity checks of one sensor on its own channel: the verdict detectors that
     work alone (:func:`~suspscan.diagnosis.verdict.alone_detectors`: flat line, beyond
     full scale, rate of change, noise, spikes and dropouts), with the corner's settings
-    of this sensor (range, gravity, noise limit)."""
-    k = SENSORS.index(sensor)
+    of this sensor (range, gravity, noise limit). A ride-height channel gets those of
+    :data:`~suspscan.diagnosis.layout.DEFLECTION_DETECTORS`, on its reading about the
+    static ride height (:func:`~suspscan.diagnosis.layout.about_static`)."""
+    ride_height = sensor == DEFLECTION
+    k = 0 if ride_height else SENSORS.index(sensor)
     channel = recording.channels[selector]
+    if ride_height:
+        channel = about_static(channel)
     full_scale = getattr(vehicle, f"{sensor}_range")
-    gravity = getattr(vehicle, f"{sensor}_gravity")
+    gravity = "none" if ride_height else getattr(vehicle, f"{sensor}_gravity")
     # condition() and the detectors take a corner's two channels: the one channel goes
     # in as both, read with this sensor's own settings, and its own column k is kept.
     # An Imu's x and y, read beside its z, check the axis against gravity as a corner's do.
@@ -145,21 +151,41 @@ def check_alone(
         channel,
         recording.first_ns,
         gravity=(gravity, gravity),
+        # A ride height is in m already; no acceleration unit applies to it.
+        units=("m/s^2", "m/s^2") if ride_height else ("auto", "auto"),
         ranges=(full_scale, full_scale),
         bridge_s=bridge_s(vehicle),
         axes=axes,
     )
-    limit = getattr(vehicle, f"{sensor}_noise_limit")
+    limit = np.inf if ride_height else getattr(vehicle, f"{sensor}_noise_limit")
     context = verdict_context(
         signals, (full_scale, full_scale), (limit, limit), vehicle.natural_frequencies_hz()[1], rule
     )
     checks = prepare_verdict(context)  # no residuals: the detectors that work alone
-    intervals = {name: VERDICT_DETECTORS[name].detect(checks, k) for name in checks.prepared}
+    names = [n for n in checks.prepared if not ride_height or n in DEFLECTION_DETECTORS]
+    intervals = {name: VERDICT_DETECTORS[name].detect(checks, k) for name in names}
     other = SENSORS[1 - k]
     warnings = [w for w in signals.warnings if not w.startswith(f"{other}:")]
+    if ride_height:
+        warnings = [f"{DEFLECTION}:{w.removeprefix('sprung:')}".replace("m/s^2", "m") for w in warnings]
     return SensorCheck(
         corner, sensor, selector, signals.time_s, signals.accel[:, k], signals.sample_rate, intervals, warnings
     )
+
+
+def _observed(
+    corner: Corner, checks: dict[str, SensorCheck], d: Diagnosis | None, rule: IntervalRule
+) -> dict[str, SensorCheck]:
+    """The sensors checked alone of one corner, with the FIO of the corner's own outputs
+    (:func:`~suspscan.diagnosis.layout.observe`) where one applies; with both
+    accelerometers (``d``, their diagnosis) it confirms them through the third sensor."""
+    if observable(corner.vehicle, corner.sensors) is not None:
+        return checks
+    series = {s: (c.time_s, c.accel) for s, c in checks.items()}
+    if d is not None:
+        series |= {s: (d.signals.time_s, d.signals.accel[:, k]) for k, s in enumerate(SENSORS)}
+    found = observe(series, corner.vehicle, rule)
+    return {s: replace(c, observer=found) for s, c in checks.items()}
 
 
 def _parity(

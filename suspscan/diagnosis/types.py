@@ -84,12 +84,34 @@ class ParityCheck:
 
 
 @dataclass(frozen=True)
-class SensorCheck:
-    """A sensor whose corner lacks the other one, judged by the integrity checks alone.
+class ObserverCheck:
+    """The FIO of a corner's own outputs and its level test.
 
-    ``time_s``, ``accel`` and ``sample_rate`` are its conditioned signal [s, m/s^2,
-    Hz]; ``intervals`` the flagged intervals of each of :func:`~suspscan.diagnosis.verdict.alone_detectors`
-    [(start, end), s].
+    ``judged`` is each residual in units of its sensor's bias [m/s^2, or m for a
+    ride-height sensor], low-passed and averaged over ``window_s`` [s], on ``time_s``
+    [s]; ``limits`` the level test's limits in the same units; ``intervals`` each
+    sensor's flagged intervals [(start, end), s]; ``ratio`` each residual's H-/H-infinity
+    index (14)-(15) over the config's band.
+    """
+
+    outputs: tuple[str, ...]
+    time_s: np.ndarray
+    judged: np.ndarray
+    limits: tuple[float, ...]
+    window_s: float
+    intervals: dict[str, Intervals]
+    ratio: tuple[float, ...]
+
+
+@dataclass(frozen=True)
+class SensorCheck:
+    """A sensor outside its corner's accelerometer pair (a lone accelerometer, a ride
+    height), judged by the integrity checks and, where its corner's sensors allow one, the
+    FIO of those sensors (``observer``).
+
+    ``time_s``, ``accel`` and ``sample_rate`` are its conditioned signal [s, m/s^2 (m for
+    a ride height), Hz]; ``intervals`` the flagged intervals of each of
+    :func:`~suspscan.diagnosis.verdict.alone_detectors` [(start, end), s].
     """
 
     corner: str
@@ -100,12 +122,18 @@ class SensorCheck:
     sample_rate: float
     intervals: dict[str, Intervals]
     warnings: list[str]
+    observer: ObserverCheck | None = None
+
+    @property
+    def observed(self) -> Intervals:
+        """The intervals the FIO of the corner's own outputs flags on this sensor."""
+        return self.observer.intervals[self.sensor] if self.observer is not None else []
 
     @property
     def flagged(self) -> Intervals:
         from suspscan.diagnosis.verdict import union  # at call time: this module stays a leaf
 
-        return union(list(self.intervals.values()))
+        return union([*self.intervals.values(), self.observed])
 
 
 @dataclass(frozen=True)

@@ -18,7 +18,7 @@ import scipy.optimize
 
 from suspscan.config.car import Car, body_findings
 from suspscan.config.vehicle import PublishedDesign, Vehicle, plausibility_findings
-from suspscan.datatypes import Finding
+from suspscan.datatypes import SENSORS, Finding
 from suspscan.errors import DesignError, SuspscanError
 from suspscan.model.observer import (
     Assumption,
@@ -27,6 +27,7 @@ from suspscan.model.observer import (
     PerformanceIndex,
     band_frequencies,
     check_assumptions,
+    design_for_outputs,
     design_observer,
     index_at,
     performance_index,
@@ -113,8 +114,9 @@ class VehicleCheck:
             },
             "findings": [f.__dict__ for f in self.findings],
             "assumptions": [a.__dict__ for a in self.assumptions],
-            "eigenvalues": list(v.eigenvalues),
-            "post_gain": list(v.post_gain),
+            "outputs": list(fio.outputs) if fio else list(v.fitted),
+            "eigenvalues": list(fio.eigenvalues) if fio else list(v.eigenvalues),
+            "post_gain": list(fio.post_gain) if fio else list(v.post_gain),
             "J": fio.J.tolist() if fio else None,
             "L": fio.L.tolist() if fio else None,
             "V": fio.V.tolist() if fio else None,
@@ -163,18 +165,24 @@ def _index_dict(idx: PerformanceIndex) -> dict[str, Any]:
 def check_vehicle(vehicle: Vehicle, against: Vehicle | None = None) -> VehicleCheck:
     """Check a vehicle config and its observer design; optionally compare with another."""
     findings = plausibility_findings(vehicle)
-    model = lti_model(vehicle)
+    model = lti_model(vehicle, outputs=vehicle.fitted)
     fault = fault_model(model)
     assumptions = check_assumptions(model.A, model.C, fault.E_f)
     fio = index = dc = published = comparison = None
     try:
-        fio = design_observer(model, fault, vehicle.eigenvalues, vehicle.post_gain)
+        if vehicle.fitted == SENSORS:
+            fio = design_observer(model, fault, vehicle.eigenvalues, vehicle.post_gain)
+        else:
+            # Another sensor set: the right inverse J that Theorem 1 needs (design_for_outputs).
+            fio, model, fault = design_for_outputs(vehicle, vehicle.fitted)
+            assumptions = check_assumptions(model.A, model.C, fault.E_f)
     except DesignError as err:
         findings.append(Finding("error", "design_refused", str(err), "observer"))
     if fio is not None:
         index = performance_index(fio, fault, vehicle.band_hz)
         dc = fio.sensor_bias_dc_gain()
-        off = max(abs(dc[0, 1]), abs(dc[1, 0])) / min(abs(dc[0, 0]), abs(dc[1, 1]))
+        diagonal = np.abs(np.diag(dc))
+        off = np.max(np.abs(dc - np.diag(np.diag(dc))), initial=0.0) / diagonal.min()
         if off > ISOLATION_TOLERANCE:
             findings.append(
                 Finding(
@@ -195,7 +203,7 @@ def check_vehicle(vehicle: Vehicle, against: Vehicle | None = None) -> VehicleCh
                     "observer.eigenvalues",
                 )
             )
-        if vehicle.published_design is not None:
+        if vehicle.published_design is not None and vehicle.fitted == SENSORS:
             published = compare_published(fio, model, vehicle.published_design)
             worst = max(published.column_error_L[0], published.column_error_V[0])
             findings.append(
@@ -209,7 +217,7 @@ def check_vehicle(vehicle: Vehicle, against: Vehicle | None = None) -> VehicleCh
                     "published_design",
                 )
             )
-        if against is not None:
+        if against is not None and vehicle.fitted == SENSORS:
             comparison = compare_against(fio, vehicle, against)
             if not comparison.isolating:
                 findings.append(

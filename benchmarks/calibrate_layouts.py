@@ -1,0 +1,88 @@
+"""Calibrate the level test of every sensor layout other than the paper's pair.
+
+Healthy simulated drives of every training vehicle (ISO 8608 A-E at 30-120 km/h and
+bumps, passive and skyhook control, body load 0.8-1.2, 30 s at 500 Hz, seeds
+1000+), each measured by the default accelerometers and a ride-height sensor of
+0.2 mm rms noise. For each layout and sensor the peak |judged residual|
+(:func:`suspscan.diagnosis.layout.judged_residuals`) over all drives, times
+:data:`MARGIN`, is the limit. The seeds are disjoint from those of
+``benchmarks/layouts_heldout.py`` (1-999).
+
+    python benchmarks/calibrate_layouts.py   # writes suspscan/diagnosis/models/layout_limits.json
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+from pathlib import Path
+
+import numpy as np
+
+from suspscan.config.vehicle import load_vehicle
+from suspscan.datatypes import OUTPUTS, SENSORS
+from suspscan.diagnosis.layout import LOWPASS_HZ, WINDOW_S, judged_residuals, layout_key
+from suspscan.evaluation.training import TRAINING_VEHICLES
+from suspscan.simulation.quarter_car import simulate
+from suspscan.simulation.roads import parse_road
+
+RATE = 500.0
+DURATION_S = 30.0
+MARGIN = 1.5
+"""Limit = this x the calibration's healthy peak: room for drives rougher than the set."""
+DEFLECTION_NOISE_M = 2e-4
+ROADS = ("iso:A@120", "iso:B@100", "iso:B@60", "iso:C@80", "iso:C@40", "iso:D@50", "iso:D@30", "iso:E@30", "bumps@30")
+LOADS = (0.8, 1.0, 1.2)
+CONTROLLERS = ("passive", "skyhook")
+LAYOUTS = [c for k in (1, 2, 3) for c in itertools.combinations(OUTPUTS, k) if set(c) != set(SENSORS)]
+OUT = Path(__file__).resolve().parents[1] / "suspscan" / "diagnosis" / "models" / "layout_limits.json"
+
+
+def healthy_outputs(vehicle_name: str, road: str, load: float, controller: str, seed: int) -> dict[str, np.ndarray]:
+    """One healthy drive's measured outputs: the two accelerometers [m/s^2] and the
+    ride height about static [m]."""
+    vehicle = load_vehicle(vehicle_name)
+    sim = simulate(vehicle, parse_road(road), DURATION_S, RATE, controller, sprung_mass_scale=load, seed=seed)
+    rng = np.random.default_rng([seed, 7])
+    deflection = sim.state[:, 0] + DEFLECTION_NOISE_M * rng.standard_normal(len(sim.time_s))
+    return {"sprung": sim.measured[:, 0], "unsprung": sim.measured[:, 1], "deflection": deflection}
+
+
+def main() -> None:
+    peaks = {layout_key(lay): dict.fromkeys(lay, 0.0) for lay in LAYOUTS}
+    seed = 1000
+    for name, road, load, controller in itertools.product(TRAINING_VEHICLES, ROADS, LOADS, CONTROLLERS):
+        seed += 1
+        y = healthy_outputs(name, road, load, controller, seed)
+        vehicle = load_vehicle(name)
+        for lay in LAYOUTS:
+            judged = judged_residuals(vehicle, lay, np.column_stack([y[o] for o in lay]), RATE)
+            for k, o in enumerate(lay):
+                peaks[layout_key(lay)][o] = max(peaks[layout_key(lay)][o], float(np.nanmax(np.abs(judged[:, k]))))
+        print(name, road, load, controller, flush=True)
+    doc = {
+        "window_s": WINDOW_S,
+        "lowpass_hz": LOWPASS_HZ,
+        "margin": MARGIN,
+        "limits": {k: {o: round(MARGIN * p, 6) for o, p in v.items()} for k, v in peaks.items()},
+        "healthy_peaks": {k: {o: round(p, 6) for o, p in v.items()} for k, v in peaks.items()},
+        "units": {"sprung": "m/s^2", "unsprung": "m/s^2", "deflection": "m"},
+        "provenance": {
+            "script": "benchmarks/calibrate_layouts.py",
+            "vehicles": list(TRAINING_VEHICLES),
+            "roads": list(ROADS),
+            "loads": list(LOADS),
+            "controllers": list(CONTROLLERS),
+            "duration_s": DURATION_S,
+            "rate_hz": RATE,
+            "seeds": [1001, seed],
+            "deflection_noise_m": DEFLECTION_NOISE_M,
+            "drives": seed - 1000,
+        },
+    }
+    OUT.write_text(json.dumps(doc, indent=1) + "\n", encoding="utf-8")
+    print(json.dumps(doc["limits"], indent=1))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,163 @@
+"""The sensor sets real corners carry: the FIO of a corner's own outputs, and what each
+layout of a car can decide.
+
+The paper's observer takes a corner's two accelerometers, and the frozen SVM judges its
+two residuals. A production corner may carry one accelerometer, a ride-height sensor
+(suspension deflection z_s - z_u, in m) beside one or both, or a ride-height sensor
+alone. Theorem 1 applies to each of these sets (:func:`~suspscan.model.observer.design_for_outputs`),
+so each gets an FIO of its own outputs, one residual per sensor, diagonal in the faults
+(13). No SVM was trained on those residuals, so they are judged by a level test: the
+residual in units of its sensor's bias (divided by its DC gain -m_k / lambda_k),
+low-passed as the SVM's features are, averaged over ``window_s``, against a limit per
+layout and sensor calibrated on healthy simulated drives
+(``benchmarks/calibrate_layouts.py`` writes ``models/layout_limits.json``). A sensor so
+judged is a fault when its test or an integrity check flags it, and otherwise
+undecided: a limit calibrated in simulation alone does not make it ok.
+
+A ride-height reading is its static ride height plus the deflection; the static part
+is the median of its first :data:`STATIC_S` and is taken off before anything else, so
+a ride-height bias present from the start is not seen (the load sets the static
+height, and the config does not state it).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+from functools import cache
+from importlib import resources
+from typing import Any
+
+import numpy as np
+import scipy.signal
+
+from suspscan.config.vehicle import Vehicle
+from suspscan.datatypes import OUTPUTS, SENSORS, Channel
+from suspscan.diagnosis.evaluator import IntervalRule, intervals_from_indicator
+from suspscan.diagnosis.types import ObserverCheck
+from suspscan.errors import DesignError, SuspscanError
+from suspscan.model.observer import design_for_outputs, performance_index, residuals, start_from_data
+
+STATIC_S = 2.0
+"""A ride-height channel's static reading is its median over this first span. [s]"""
+
+DEFLECTION_DETECTORS = ("flat_line", "full_scale", "spikes", "dropout")
+"""The integrity checks that apply to a ride-height channel; the rate-of-change and
+noise limits are set in accelerations."""
+
+LOWPASS_HZ = 0.5
+"""The judged residual's low-pass, causal 2nd-order Butterworth: the SVM features' own
+(:class:`~suspscan.diagnosis.features.FeaturePipeline`). [Hz]"""
+
+WINDOW_S = 1.0
+"""The level test's mean: long enough to average the road's body bounce out (1.2-1.5 Hz),
+short enough to date a bias within a second. [s]"""
+
+WARMUP_TIME_CONSTANTS = 3.0
+"""Residual k is judged from 3 / |lambda_k| into the run, the features' warm-up rule. [-]"""
+
+
+def about_static(channel: Channel) -> Channel:
+    """A ride-height channel's readings about its static ride height: the median of its
+    first :data:`STATIC_S` by log time taken off. [m]"""
+    values = np.asarray(channel.values, dtype=float)
+    head = channel.log_ns <= channel.log_ns.min() + STATIC_S * 1e9 if len(values) else np.zeros(0, dtype=bool)
+    finite = head & np.isfinite(values)
+    static = float(np.median(values[finite])) if finite.any() else 0.0
+    return replace(channel, values=values - static)
+
+
+def layout_key(outputs: tuple[str, ...]) -> str:
+    """The name of a corner's sensor set, e.g. ``sprung+deflection``."""
+    return "+".join(outputs)
+
+
+@cache
+def layout_limits() -> dict[str, Any]:
+    """The committed calibration of the level test per layout (``models/layout_limits.json``),
+    refused when it was made for another test."""
+    text = (resources.files("suspscan.diagnosis") / "models" / "layout_limits.json").read_text(encoding="utf-8")
+    doc = json.loads(text)
+    if (doc.get("window_s"), doc.get("lowpass_hz")) != (WINDOW_S, LOWPASS_HZ):
+        raise SuspscanError(
+            "suspscan/diagnosis/models/layout_limits.json was calibrated for another level test; "
+            "rerun benchmarks/calibrate_layouts.py"
+        )
+    return doc
+
+
+def judged_residuals(vehicle: Vehicle, outputs: tuple[str, ...], y: np.ndarray, sample_rate: float) -> np.ndarray:
+    """The FIO of ``outputs`` run over ``y`` (N, p) [m/s^2 and m, static ride height off],
+    each residual in units of its sensor's bias, low-passed and averaged over the
+    calibrated window; NaN within each residual's warm-up. [m/s^2 or m]"""
+    fio, _, _ = design_for_outputs(vehicle, outputs)
+    warmup = WARMUP_TIME_CONSTANTS / np.abs(np.array(fio.eigenvalues))
+    x0, _ = start_from_data(fio, y, sample_rate, float(warmup.max()))
+    r = residuals(fio, y, sample_rate, x0) / np.diag(fio.sensor_bias_dc_gain())
+    sos = scipy.signal.butter(2, LOWPASS_HZ, fs=sample_rate, output="sos")
+    low = scipy.signal.sosfilt(sos, r, axis=0)
+    n = max(1, int(round(WINDOW_S * sample_rate)))
+    c = np.concatenate([np.zeros((1, len(outputs))), np.cumsum(low, axis=0)])
+    mean = np.full(low.shape, np.nan)
+    mean[n - 1 :] = (c[n:] - c[:-n]) / n
+    for k, w in enumerate(warmup):
+        mean[: int(round(w * sample_rate)), k] = np.nan
+    return mean
+
+
+def observe(
+    series: dict[str, tuple[np.ndarray, np.ndarray]], vehicle: Vehicle, rule: IntervalRule
+) -> ObserverCheck:
+    """The FIO of a corner's sensors and its level test.
+
+    ``series`` maps each sensor to its conditioned (times [s], values [m/s^2 or m]); they
+    are put on the grid of the first (in the order of :data:`~suspscan.datatypes.OUTPUTS`).
+
+    Raises
+    ------
+    DesignError
+        Theorem 1 does not apply to this set of sensors.
+    SuspscanError
+        No level-test limit was calibrated for this set.
+    """
+    outputs = tuple(o for o in OUTPUTS if o in series)
+    key = layout_key(outputs)
+    calibrated = layout_limits()["limits"]
+    if key not in calibrated:
+        raise SuspscanError(f"no level-test limits were calibrated for a corner of {key}; see docs/site/layouts.md")
+    t = series[outputs[0]][0]
+    sample_rate = 1.0 / float(np.median(np.diff(t))) if len(t) > 1 else 0.0
+    y = np.column_stack([_on_grid(t, *series[o]) for o in outputs])
+    fio, _, fault = design_for_outputs(vehicle, outputs)
+    ratio = performance_index(fio, fault, vehicle.band_hz).ratio_residual
+    judged = judged_residuals(vehicle, outputs, y, sample_rate)
+    limits = tuple(float(calibrated[key][o]) for o in outputs)
+    intervals = {
+        o: intervals_from_indicator(t, np.nan_to_num(np.abs(judged[:, k])) > limits[k], rule)
+        for k, o in enumerate(outputs)
+    }
+    return ObserverCheck(outputs, t, judged, limits, WINDOW_S, intervals, tuple(float(x) for x in ratio))
+
+
+def _on_grid(t: np.ndarray, time_s: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """``x`` at ``t``, across its gaps (NaN) by a straight line; the same grid as is."""
+    if len(time_s) == len(t) and np.array_equal(time_s, t) and np.all(np.isfinite(x)):
+        return x
+    ok = np.isfinite(x)
+    if not ok.any():
+        raise SuspscanError("a sensor's channel has no finite sample")
+    return np.interp(t, time_s[ok], x[ok])
+
+
+def observable(vehicle: Vehicle, outputs: tuple[str, ...]) -> str | None:
+    """Why no FIO of ``outputs`` is run (None: it is): the paper's pair has its own FIO +
+    SVM, and a set Theorem 1 does not apply to, or without calibrated limits, has none."""
+    if set(outputs) == set(SENSORS):
+        return "the two accelerometers have the paper's FIO + SVM"
+    if layout_key(outputs) not in layout_limits()["limits"]:
+        return f"no level-test limits were calibrated for {layout_key(outputs)}"
+    try:
+        design_for_outputs(vehicle, outputs)
+    except DesignError as err:
+        return str(err)
+    return None
