@@ -24,6 +24,7 @@ from suspscan.config.vehicle import Vehicle
 from suspscan.datatypes import Recording, Topic
 from suspscan.diagnosis.car import diagnose_car
 from suspscan.diagnosis.evaluator import Evaluator, load_model
+from suspscan.diagnosis.layout import decisions
 from suspscan.diagnosis.types import CarDiagnosis
 from suspscan.errors import SuspscanError
 from suspscan.evaluation.scores import Evaluation, evaluate_logs
@@ -34,7 +35,7 @@ from suspscan.model.check import CarCheck, EigenvalueDesign, check_car, design_e
 from suspscan.report.common import PAPER
 from suspscan.report.export import export_mcap
 from suspscan.report.write import write_design, write_reports, write_training
-from suspscan.simulation.faults import Fault, parse_fault
+from suspscan.simulation.faults import FAULTS, Fault, parse_fault
 from suspscan.simulation.logs import inject as inject_faults
 from suspscan.simulation.logs import parse_faults, parse_tilt, simulate_log
 from suspscan.simulation.roads import Road, parse_road
@@ -323,7 +324,15 @@ def check(vehicle: VehicleSpec, *, against: VehicleSpec | None = None) -> CarChe
     gains and index, and a car's body; ``against`` compares a rig with another one-corner
     parameter set. :meth:`CarCheck.to_dict` is the ``--json`` document."""
     other = corner_vehicle(against) if against else None
-    return check_car(as_car(vehicle), other)
+    car = as_car(vehicle)
+    return replace(check_car(car, other), layout=layout_table(car))
+
+
+def layout_table(car: Car) -> list[dict[str, Any]]:
+    """What a car's (or a rig's) sensors can decide: every sensor against every fault
+    kind of the fault library, with the detectors that find it and whether they isolate
+    it (:func:`suspscan.diagnosis.layout.decisions`)."""
+    return [d.to_dict() for d in decisions(car, tuple(FAULTS))]
 
 
 def design(

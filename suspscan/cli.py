@@ -202,8 +202,24 @@ def check(
             if result.body is not None:
                 out.rule(f"corner {name}")
             _print_check(corner)
+        _print_layout(result.layout)
     if not result.ok:
         raise typer.Exit(1)
+
+
+def _print_layout(rows: list[dict[str, Any]]) -> None:
+    """The layout table: per sensor, each fault kind, what finds it and whether it names the sensor."""
+    table = Table(title="What this layout can decide", title_justify="left")
+    for col in ("Sensor", "Fault kind", "Found by", "Isolated"):
+        table.add_column(col)
+    previous = None
+    for r in rows:
+        sensor = f"{r['corner']}.{r['sensor']}"
+        found = ", ".join(r["detectors"]) or "not detected"
+        isolated = ("yes" if r["isolated"] else "no: one of several") if r["detectors"] else "-"
+        table.add_row(sensor if sensor != previous else "", r["kind"], found, isolated)
+        previous = sensor
+    out.print(table)
 
 
 def _print_body(result: CarCheck) -> None:

@@ -23,7 +23,7 @@ height, and the config does not state it).
 from __future__ import annotations
 
 import json
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from functools import cache
 from importlib import resources
 from typing import Any
@@ -31,10 +31,12 @@ from typing import Any
 import numpy as np
 import scipy.signal
 
+from suspscan.config.car import Car
 from suspscan.config.vehicle import Vehicle
-from suspscan.datatypes import OUTPUTS, SENSORS, Channel
+from suspscan.datatypes import DEFLECTION, OUTPUTS, SENSORS, Channel
 from suspscan.diagnosis.evaluator import IntervalRule, intervals_from_indicator
 from suspscan.diagnosis.types import ObserverCheck
+from suspscan.diagnosis.verdict import VERDICT_DETECTORS
 from suspscan.errors import DesignError, SuspscanError
 from suspscan.model.observer import design_for_outputs, performance_index, residuals, start_from_data
 
@@ -105,9 +107,7 @@ def judged_residuals(vehicle: Vehicle, outputs: tuple[str, ...], y: np.ndarray, 
     return mean
 
 
-def observe(
-    series: dict[str, tuple[np.ndarray, np.ndarray]], vehicle: Vehicle, rule: IntervalRule
-) -> ObserverCheck:
+def observe(series: dict[str, tuple[np.ndarray, np.ndarray]], vehicle: Vehicle, rule: IntervalRule) -> ObserverCheck:
     """The FIO of a corner's sensors and its level test.
 
     ``series`` maps each sensor to its conditioned (times [s], values [m/s^2 or m]); they
@@ -161,3 +161,89 @@ def observable(vehicle: Vehicle, outputs: tuple[str, ...]) -> str | None:
     except DesignError as err:
         return str(err)
     return None
+
+
+OBSERVER_KINDS = ("bias", "drift")
+"""What the level test of a corner's own FIO names: a step, or a ramp once it passes the limit."""
+PARITY_KINDS = ("bias",)
+"""What the parity check of four body sensors finds: a bias (:mod:`suspscan.diagnosis.parity`)."""
+
+
+@dataclass(frozen=True)
+class Decision:
+    """What a layout can decide about one fault kind on one sensor: the detectors that
+    can find it (the verdict detectors by registry name, ``observer`` for the FIO of the
+    corner's own outputs, ``parity`` for the parity check), and whether the finding names
+    this sensor (isolated) or only says that one of several is faulty."""
+
+    corner: str
+    sensor: str
+    kind: str
+    detectors: tuple[str, ...]
+    isolated: bool
+
+    @property
+    def detected(self) -> bool:
+        return bool(self.detectors)
+
+    def to_dict(self) -> dict[str, Any]:
+        """The JSON row of the layout table."""
+        return {
+            "corner": self.corner,
+            "sensor": self.sensor,
+            "kind": self.kind,
+            "detectors": list(self.detectors),
+            "isolated": self.isolated,
+        }
+
+
+def sensor_detectors(car: Car, corner: str, sensor: str) -> dict[str, tuple[str, ...]]:
+    """Each detector that judges ``sensor`` of ``corner`` in this layout, with the fault
+    kinds it names: derived from the corner's sensors, Theorem 1 and the registries."""
+    c = car.corners[corner]
+    out: dict[str, tuple[str, ...]] = {}
+    pair = set(SENSORS) <= set(c.sensors) and sensor in SENSORS
+    for name, d in VERDICT_DETECTORS.items():
+        usable = pair if not d.alone else sensor != DEFLECTION or name in DEFLECTION_DETECTORS
+        if usable:
+            out[name] = tuple(k.name for k in d.kinds)
+    if (not pair or sensor == DEFLECTION) and observable(c.vehicle, c.sensors) is None:
+        out["observer"] = OBSERVER_KINDS
+    if sensor == "sprung" and len(body_corners(car)) == 4:
+        out["parity"] = PARITY_KINDS
+    return out
+
+
+def body_corners(car: Car) -> tuple[str, ...]:
+    """The corners with a body accelerometer, in the car's order."""
+    return tuple(n for n, c in car.corners.items() if "sprung" in c.sensors)
+
+
+def has_bias_estimate(car: Car, corner: str) -> bool:
+    """Whether a corner's body sensor has an FIO bias estimate for the parity check's
+    isolation: the paper's FIO of the pair, or the FIO of the corner's own outputs."""
+    c = car.corners[corner]
+    return set(SENSORS) <= set(c.sensors) or observable(c.vehicle, c.sensors) is None
+
+
+def decisions(car: Car, kinds: tuple[str, ...]) -> list[Decision]:
+    """The layout table: every sensor of ``car`` against every fault kind of ``kinds``
+    (the fault library's).
+
+    A detector on the sensor's own signal or residual isolates by construction (the
+    FIO's fault transfer is diagonal, (13)). The parity check alone isolates a body
+    sensor through the corners' FIO bias estimates (:func:`~suspscan.diagnosis.parity.isolate`):
+    it names the sensor when its corner has an estimate, or when it is the only body
+    corner without one.
+    """
+    without = [n for n in body_corners(car) if not has_bias_estimate(car, n)]
+    rows = []
+    for name, c in car.corners.items():
+        for sensor in c.sensors:
+            available = sensor_detectors(car, name, sensor)
+            for kind in kinds:
+                found = tuple(d for d, named in available.items() if kind in named)
+                own = [d for d in found if d != "parity"]
+                isolated = bool(own) or (bool(found) and (name not in without or len(without) == 1))
+                rows.append(Decision(name, sensor, kind, found, isolated))
+    return rows

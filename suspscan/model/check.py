@@ -337,6 +337,9 @@ class CarCheck:
     car: Car
     corners: dict[str, VehicleCheck]
     body: BodyCheck | None
+    layout: list[dict[str, Any]] = field(default_factory=list)
+    """What the layout can decide: one row per sensor and fault kind (corner, sensor,
+    kind, detectors, isolated), from :func:`suspscan.diagnosis.layout.decisions`."""
 
     @property
     def ok(self) -> bool:
@@ -345,9 +348,10 @@ class CarCheck:
 
     def to_dict(self) -> dict[str, Any]:
         """The ``--json`` document: ``suspscan.check/1`` of a rig's one corner, or
-        ``suspscan.check_car/1`` of a car (the body, then every corner's check) [SI units]."""
+        ``suspscan.check_car/1`` of a car (the body, then every corner's check), each with
+        the layout table [SI units]."""
         if self.body is None:
-            return next(iter(self.corners.values())).to_dict()
+            return next(iter(self.corners.values())).to_dict() | {"layout": self.layout}
         car = self.car
         return {
             "schema": "suspscan.check_car/1",
@@ -363,6 +367,7 @@ class CarCheck:
                 name: {"sensors": list(c.sensors), "x_m": c.x, "y_m": c.y, "check": self.corners[name].to_dict()}
                 for name, c in car.corners.items()
             },
+            "layout": self.layout,
         }
 
 
