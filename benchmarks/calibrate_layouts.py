@@ -3,9 +3,10 @@
 Healthy simulated drives of every training vehicle (ISO 8608 A-E at 30-120 km/h and
 bumps, passive and skyhook control, body load 0.8-1.2, 30 s at 500 Hz, seeds
 1000+), each measured by the default accelerometers and a ride-height sensor of
-0.2 mm rms noise. For each layout and sensor the peak |judged residual|
-(:func:`suspscan.diagnosis.layout.judged_residuals`) over all drives, times
-:data:`MARGIN`, is the limit. The seeds are disjoint from those of
+0.2 mm rms noise. For each layout and sensor, the peak over all drives and samples of
+|judged residual| / excitation (:func:`suspscan.diagnosis.layout.judged_residuals`,
+:func:`~suspscan.diagnosis.layout.excitation`), times :data:`MARGIN`, is the factor c_k
+of the level test's limit c_k e_k(t). The seeds are disjoint from those of
 ``benchmarks/layouts_heldout.py`` (1-999).
 
     python benchmarks/calibrate_layouts.py   # writes suspscan/diagnosis/models/layout_limits.json
@@ -21,7 +22,7 @@ import numpy as np
 
 from suspscan.config.vehicle import load_vehicle
 from suspscan.datatypes import OUTPUTS, SENSORS
-from suspscan.diagnosis.layout import LOWPASS_HZ, WINDOW_S, judged_residuals, layout_key
+from suspscan.diagnosis.layout import excitation, judged_residuals, layout_key, test_settings
 from suspscan.evaluation.training import TRAINING_VEHICLES
 from suspscan.simulation.quarter_car import simulate
 from suspscan.simulation.roads import parse_road
@@ -29,7 +30,7 @@ from suspscan.simulation.roads import parse_road
 RATE = 500.0
 DURATION_S = 30.0
 MARGIN = 1.5
-"""Limit = this x the calibration's healthy peak: room for drives rougher than the set."""
+"""c_k = this x the calibration's healthy peak ratio: room for drives unlike the set's."""
 DEFLECTION_NOISE_M = 2e-4
 ROADS = ("iso:A@120", "iso:B@100", "iso:B@60", "iso:C@80", "iso:C@40", "iso:D@50", "iso:D@30", "iso:E@30", "bumps@30")
 LOADS = (0.8, 1.0, 1.2)
@@ -56,17 +57,16 @@ def main() -> None:
         y = healthy_outputs(name, road, load, controller, seed)
         vehicle = load_vehicle(name)
         for lay in LAYOUTS:
-            judged = judged_residuals(vehicle, lay, np.column_stack([y[o] for o in lay]), RATE)
+            signals = np.column_stack([y[o] for o in lay])
+            ratio = np.abs(judged_residuals(vehicle, lay, signals, RATE)) / excitation(lay, signals, RATE)
             for k, o in enumerate(lay):
-                peaks[layout_key(lay)][o] = max(peaks[layout_key(lay)][o], float(np.nanmax(np.abs(judged[:, k]))))
+                peaks[layout_key(lay)][o] = max(peaks[layout_key(lay)][o], float(np.nanmax(ratio[:, k])))
         print(name, road, load, controller, flush=True)
     doc = {
-        "window_s": WINDOW_S,
-        "lowpass_hz": LOWPASS_HZ,
+        "test": test_settings(),
         "margin": MARGIN,
         "limits": {k: {o: round(MARGIN * p, 6) for o, p in v.items()} for k, v in peaks.items()},
-        "healthy_peaks": {k: {o: round(p, 6) for o, p in v.items()} for k, v in peaks.items()},
-        "units": {"sprung": "m/s^2", "unsprung": "m/s^2", "deflection": "m"},
+        "healthy_peak_ratios": {k: {o: round(p, 6) for o, p in v.items()} for k, v in peaks.items()},
         "provenance": {
             "script": "benchmarks/calibrate_layouts.py",
             "vehicles": list(TRAINING_VEHICLES),

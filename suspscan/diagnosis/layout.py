@@ -8,9 +8,14 @@ alone. Theorem 1 applies to each of these sets (:func:`~suspscan.model.observer.
 so each gets an FIO of its own outputs, one residual per sensor, diagonal in the faults
 (13). No SVM was trained on those residuals, so they are judged by a level test: the
 residual in units of its sensor's bias (divided by its DC gain -m_k / lambda_k),
-low-passed as the SVM's features are, averaged over ``window_s``, against a limit per
-layout and sensor calibrated on healthy simulated drives
-(``benchmarks/calibrate_layouts.py`` writes ``models/layout_limits.json``). A sensor so
+low-passed as the SVM's features are and averaged over :data:`WINDOW_S`, against a
+limit that follows the road's excitation, in the spirit of the paper's reference [21]:
+limit_k(t) = c_k max(e_k(t), e_min,k), with e_k the running rms over
+:data:`EXCITATION_S` of sensor k's own signal above :data:`EXCITATION_HIGHPASS_HZ` (a bias
+does not move it) and c_k per layout and sensor calibrated on healthy simulated drives
+(``benchmarks/calibrate_layouts.py`` writes ``models/layout_limits.json``). On healthy
+drives the judged residual's peak grows with the road (ISO A to E: 0.7 to 5.6 mm on a
+ride-height sensor alone), in proportion to that rms within a factor of two. A sensor so
 judged is a fault when its test or an integrity check flags it, and otherwise
 undecided: a limit calibrated in simulation alone does not make it ok.
 
@@ -55,6 +60,14 @@ WINDOW_S = 1.0
 """The level test's mean: long enough to average the road's body bounce out (1.2-1.5 Hz),
 short enough to date a bias within a second. [s]"""
 
+EXCITATION_S = 5.0
+"""The excitation e_k is the rms of sensor k's signal over this last span. [s]"""
+EXCITATION_HIGHPASS_HZ = 0.5
+"""... high-passed (causal 2nd-order Butterworth) here, so that a bias leaves it alone. [Hz]"""
+EXCITATION_FLOOR = {"sprung": 0.1, "unsprung": 0.5, "deflection": 0.001}
+"""e_min,k: the least excitation a limit is set from, about five times each default
+sensor's noise, so that a smooth road does not make the limit vanish. [m/s^2, m/s^2, m]"""
+
 WARMUP_TIME_CONSTANTS = 3.0
 """Residual k is judged from 3 / |lambda_k| into the run, the features' warm-up rule. [-]"""
 
@@ -80,12 +93,36 @@ def layout_limits() -> dict[str, Any]:
     refused when it was made for another test."""
     text = (resources.files("suspscan.diagnosis") / "models" / "layout_limits.json").read_text(encoding="utf-8")
     doc = json.loads(text)
-    if (doc.get("window_s"), doc.get("lowpass_hz")) != (WINDOW_S, LOWPASS_HZ):
+    if doc.get("test") != test_settings():
         raise SuspscanError(
             "suspscan/diagnosis/models/layout_limits.json was calibrated for another level test; "
             "rerun benchmarks/calibrate_layouts.py"
         )
     return doc
+
+
+def test_settings() -> dict[str, Any]:
+    """The settings a calibration of the level test holds for: it is refused for others."""
+    return {
+        "window_s": WINDOW_S,
+        "lowpass_hz": LOWPASS_HZ,
+        "excitation_s": EXCITATION_S,
+        "excitation_highpass_hz": EXCITATION_HIGHPASS_HZ,
+        "excitation_floor": EXCITATION_FLOOR,
+    }
+
+
+def excitation(outputs: tuple[str, ...], y: np.ndarray, sample_rate: float) -> np.ndarray:
+    """e_k(t) of each sensor: the running rms of its high-passed signal over the last
+    :data:`EXCITATION_S`, at least its floor. [m/s^2 or m]"""
+    sos = scipy.signal.butter(2, EXCITATION_HIGHPASS_HZ, btype="highpass", fs=sample_rate, output="sos")
+    high = scipy.signal.sosfilt(sos, y - y[:1], axis=0)
+    n = max(1, int(round(EXCITATION_S * sample_rate)))
+    c = np.concatenate([np.zeros((1, y.shape[1])), np.cumsum(high**2, axis=0)])
+    count = np.minimum(np.arange(1, len(y) + 1), n)[:, None]
+    start = np.maximum(np.arange(len(y)) + 1 - n, 0)
+    rms = np.sqrt((c[1:] - c[start]) / count)
+    return np.maximum(rms, np.array([EXCITATION_FLOOR[o] for o in outputs]))
 
 
 def judged_residuals(vehicle: Vehicle, outputs: tuple[str, ...], y: np.ndarray, sample_rate: float) -> np.ndarray:
@@ -131,12 +168,13 @@ def observe(series: dict[str, tuple[np.ndarray, np.ndarray]], vehicle: Vehicle, 
     fio, _, fault = design_for_outputs(vehicle, outputs)
     ratio = performance_index(fio, fault, vehicle.band_hz).ratio_residual
     judged = judged_residuals(vehicle, outputs, y, sample_rate)
-    limits = tuple(float(calibrated[key][o]) for o in outputs)
+    slopes = np.array([float(calibrated[key][o]) for o in outputs])
+    limit = slopes * excitation(outputs, y, sample_rate)
     intervals = {
-        o: intervals_from_indicator(t, np.nan_to_num(np.abs(judged[:, k])) > limits[k], rule)
+        o: intervals_from_indicator(t, np.nan_to_num(np.abs(judged[:, k])) > limit[:, k], rule)
         for k, o in enumerate(outputs)
     }
-    return ObserverCheck(outputs, t, judged, limits, WINDOW_S, intervals, tuple(float(x) for x in ratio))
+    return ObserverCheck(outputs, t, judged, limit, tuple(slopes), WINDOW_S, intervals, tuple(float(x) for x in ratio))
 
 
 def _on_grid(t: np.ndarray, time_s: np.ndarray, x: np.ndarray) -> np.ndarray:

@@ -85,11 +85,13 @@ class ParityCheck:
 
 @dataclass(frozen=True)
 class ObserverCheck:
-    """The FIO of a corner's own outputs and its level test.
+    """The FIO of a corner's own outputs and its level test
+    (:mod:`suspscan.diagnosis.layout`).
 
-    ``judged`` is each residual in units of its sensor's bias [m/s^2, or m for a
+    ``judged`` is each residual (N, p) in units of its sensor's bias [m/s^2, or m for a
     ride-height sensor], low-passed and averaged over ``window_s`` [s], on ``time_s``
-    [s]; ``limits`` the level test's limits in the same units; ``intervals`` each
+    [s]; ``limit`` (N, p) the level test's limit at each sample in the same units, and
+    ``slopes`` its calibrated factors c_k on the excitation [-]; ``intervals`` each
     sensor's flagged intervals [(start, end), s]; ``ratio`` each residual's H-/H-infinity
     index (14)-(15) over the config's band.
     """
@@ -97,7 +99,8 @@ class ObserverCheck:
     outputs: tuple[str, ...]
     time_s: np.ndarray
     judged: np.ndarray
-    limits: tuple[float, ...]
+    limit: np.ndarray
+    slopes: tuple[float, ...]
     window_s: float
     intervals: dict[str, Intervals]
     ratio: tuple[float, ...]

@@ -549,7 +549,11 @@ def _level_fit(t: np.ndarray, level: np.ndarray, start_s: float, settle_s: float
     return float(a), float(b)
 
 
-SENSOR_NAMES = {"sprung": "Body sensor (sprung mass)", "unsprung": "Wheel sensor (unsprung mass)"}
+SENSOR_NAMES = {
+    "sprung": "Body sensor (sprung mass)",
+    "unsprung": "Wheel sensor (unsprung mass)",
+    "deflection": "Ride-height sensor (suspension deflection)",
+}
 """What people read for each sensor; the JSON keeps ``sprung`` / ``unsprung``."""
 
 UNITS = {"m/s^2": "m/s²", "m/s^2/s": "m/s²/s", "m/s^2/sqrt(Hz)": "m/s²/√Hz"}

@@ -172,7 +172,7 @@ def detector_labels() -> dict[str, str]:
 
 SHORT_NAMES = {"sprung": "body (sprung)", "unsprung": "wheel (unsprung)"}
 """The sensors in table cells."""
-SENSOR_WORDS = {"sprung": "body", "unsprung": "wheel"}
+SENSOR_WORDS = {"sprung": "body", "unsprung": "wheel", "deflection": "ride height"}
 """The sensors in one word, beside a corner's name."""
 MAX_PLOT_POINTS = 4000
 

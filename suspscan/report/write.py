@@ -15,11 +15,13 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
 
-from suspscan.datatypes import SENSORS
+from suspscan.datatypes import DEFLECTION, SENSORS
 from suspscan.diagnosis.evaluator import Evaluator
+from suspscan.diagnosis.layout import decisions
 from suspscan.diagnosis.parity import PARITY_LIMIT
 from suspscan.diagnosis.types import CarDiagnosis, SensorCheck
 from suspscan.diagnosis.verdict import VERDICT_DETECTORS
@@ -43,6 +45,7 @@ from suspscan.report.common import (
     wall_clock,
     zoom_figures,
 )
+from suspscan.simulation.faults import FAULTS
 from suspscan.version import __version__
 
 STATUS_COLOURS = {"ok": "#2e7d32", "fault": "#c62828", "undecided": "#9e9e9e"}
@@ -59,8 +62,10 @@ def summary(cd: CarDiagnosis, corners: dict[str, dict[str, Any]], generated_at: 
             key = f"{name}.{sensor}"
             status = cd.status(name, sensor)
             if key in cd.alone:
-                entry = {"verdict": alone_verdict(cd, cd.alone[key]), "judged_by": "integrity checks"}
-                entry |= {"channel": cd.alone[key].channel, "first_detection_s": None, "kind": None}
+                check = cd.alone[key]
+                judged_by = "integrity checks" if check.observer is None else "integrity checks and the corner's FIO"
+                entry = {"verdict": alone_verdict(cd, check), "judged_by": judged_by}
+                entry |= {"channel": check.channel, "first_detection_s": None, "kind": None}
             else:
                 own = corners[name]["sensors"][sensor]
                 verdict = own["verdict"]
@@ -101,9 +106,11 @@ def summary(cd: CarDiagnosis, corners: dict[str, dict[str, Any]], generated_at: 
                 "channel": a.channel,
                 "intervals": {det: [[x, y] for x, y in spans] for det, spans in a.intervals.items()},
                 "warnings": a.warnings,
+                "observer": observer_summary(a),
             }
             for key, a in cd.alone.items()
         },
+        "layout": [d.to_dict() for d in decisions(cd.car, tuple(FAULTS))],
         "corners": corners,
     }
 
@@ -111,18 +118,45 @@ def summary(cd: CarDiagnosis, corners: dict[str, dict[str, Any]], generated_at: 
 PARITY_FAULT = "FAULT. The parity check of the four body sensors puts a bias on this sensor."
 
 
+def observer_summary(check: SensorCheck) -> dict[str, Any] | None:
+    """The FIO of a sensor's corner and its level test on this sensor, for the JSON."""
+    o = check.observer
+    if o is None:
+        return None
+    k = o.outputs.index(check.sensor)
+    peak = np.nanmax(np.abs(o.judged[:, k])) if np.isfinite(o.judged[:, k]).any() else 0.0
+    return {
+        "outputs": list(o.outputs),
+        "slope": o.slopes[k],
+        "limit_range": [float(o.limit[:, k].min()), float(o.limit[:, k].max())] if len(o.limit) else [0.0, 0.0],
+        "unit": "m" if check.sensor == DEFLECTION else "m/s^2",
+        "window_s": o.window_s,
+        "peak": float(peak),
+        "intervals": [[a, b] for a, b in o.intervals[check.sensor]],
+    }
+
+
 def alone_verdict(cd: CarDiagnosis, check: SensorCheck) -> str:
     """The verdict of a sensor checked alone, in words: what flagged it, or why it is
     not ok."""
     if cd.status(check.corner, check.sensor) == "fault":
         found = [VERDICT_DETECTORS[n].label for n, spans in check.intervals.items() if spans]
-        first = min((a for spans in check.intervals.values() for a, _ in spans), default=None)
+        found += ["the level test of the corner's FIO"] if check.observed else []
+        first = min((a for spans in [*check.intervals.values(), check.observed] for a, _ in spans), default=None)
         words = f"FAULT: {', '.join(found)} from {first:.2f} s." if found else PARITY_FAULT
         if found and cd.parity is not None and check.corner in cd.parity.isolated and check.sensor == "sprung":
             words += " The parity check puts a bias on it too."
         return words
-    other = SENSOR_WORDS[SENSORS[1 - SENSORS.index(check.sensor)]]
     also = " and the parity check" if cd.parity is not None and check.sensor == "sprung" else ""
+    if check.observer is not None:
+        return (
+            f"UNDECIDED: no SVM was trained on this corner's sensors ({', '.join(check.observer.outputs)}); the "
+            f"level test of their FIO, calibrated in simulation, and the integrity checks{also} found nothing, "
+            "which does not make it ok."
+        )
+    if check.sensor == DEFLECTION:
+        return f"UNDECIDED: no FIO applies to this corner's sensors; the integrity checks{also} found nothing."
+    other = SENSOR_WORDS[SENSORS[1 - SENSORS.index(check.sensor)]]
     return (
         f"UNDECIDED: this corner has no {other} sensor, so no FIO + SVM; the integrity checks{also} "
         "found nothing, which does not make it ok."
