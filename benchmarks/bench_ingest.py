@@ -126,6 +126,42 @@ def make_logs(workdir: Path, seconds: float, rate: float) -> dict[str, Path]:
     return paths
 
 
+def make_mcap(workdir: Path, seconds: float, rate: float) -> Path:
+    """The ROS 2 drive of :func:`make_logs` as one plain MCAP file, written with the mcap
+    library in 4 MB zstd chunks (as :func:`suspscan.formats.mcaplog.recompress` writes the
+    bag's storage file), without the two other containers: for the decompression floor."""
+    from mcap.writer import CompressionType, Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    n = int(seconds * rate)
+    t0 = 1_700_000_000_000_000_000
+    rng = np.random.default_rng(0)
+    t = np.arange(n) / rate
+    values = [
+        np.sin(2 * np.pi * 1.2 * t) + 0.05 * rng.normal(size=n),
+        8 * np.sin(2 * np.pi * 11 * t) + rng.normal(size=n),
+    ]
+    ts = get_typestore(Stores.ROS2_HUMBLE)
+    path = workdir / "drive.mcap"
+    step = 200_000
+    with open(path, "wb") as f:
+        w = Writer(f, compression=CompressionType.ZSTD, chunk_size=4 * 1024 * 1024)
+        w.start(profile="ros2", library="bench")
+        text, _ = ts.generate_msgdef("sensor_msgs/msg/Imu", ros_version=2)
+        sid = w.register_schema("sensor_msgs/msg/Imu", "ros2msg", text.encode())
+        ids = [w.register_channel(topic, "cdr", sid) for topic in TOPICS]
+        for start in range(0, n, step):
+            stop = min(n, start + step)
+            t_start = t0 + round(start * 1e9 / rate)
+            parts = [imu_block(ts, 2, stop - start, t_start, rate, v[start:stop]) for v in values]
+            stamps = parts[0][1].tolist()
+            for i, ns in enumerate(stamps):
+                for cid, (block, _) in zip(ids, parts, strict=True):
+                    w.add_message(cid, ns, block[i].tobytes(), ns)
+        w.finish()
+    return path
+
+
 def run_anyreader(path: str, out: str) -> None:
     from rosbags.highlevel import AnyReader
 
@@ -277,6 +313,55 @@ def run_suspscan(path: str, out: str) -> dict[str, float] | None:
     np.savez(out, **arrays)
 
 
+def zstd_floor(path: str, workers: int) -> float:
+    """Wall time to decompress every chunk of an MCAP file on ``workers`` threads, the
+    compressed bytes read beforehand (the floor an ingest cannot beat). [s]"""
+    import zstandard
+    from mcap.reader import make_reader
+
+    with open(path, "rb") as f:
+        summary = make_reader(f).get_summary()
+        blobs = []
+        for index in sorted(summary.chunk_indexes, key=lambda i: i.chunk_start_offset):
+            f.seek(index.chunk_start_offset + 1 + 8 + 8 + 8 + 8 + 4)
+            name = f.read(int.from_bytes(f.read(4), "little"))
+            assert name == b"zstd"
+            blobs.append((f.read(int.from_bytes(f.read(8), "little")), index.uncompressed_size))
+
+    def inflate(blob: tuple[bytes, int]) -> int:
+        return len(zstandard.ZstdDecompressor().decompress(blob[0], max_output_size=blob[1]))
+
+    start = time.perf_counter()
+    if workers == 1:
+        total = sum(map(inflate, blobs))
+    else:
+        from concurrent.futures import ThreadPoolExecutor
+
+        with ThreadPoolExecutor(workers) as pool:
+            total = sum(pool.map(inflate, blobs))
+    assert total == sum(n for _, n in blobs)
+    return time.perf_counter() - start
+
+
+def run_floor(path: str, repeats: int = 3) -> dict:
+    """The 1- and 2-thread zstd floors and suspscan's ingest of one MCAP file, taken in
+    turn ``repeats`` times in this run (the best of each kept: the machine may be busy)."""
+    floors: dict[str, list[float]] = {"zstd_1_thread_s": [], "zstd_2_threads_s": [], "suspscan_read_log_s": []}
+    for _ in range(repeats):
+        floors["zstd_1_thread_s"].append(zstd_floor(path, 1))
+        floors["zstd_2_threads_s"].append(zstd_floor(path, 2))
+        floors["suspscan_read_log_s"].append(measure("suspscan", Path(path), Path(path).with_suffix(".npz"))["wall_s"])
+    best = {k: min(v) for k, v in floors.items()}
+    return {
+        "file_mb": Path(path).stat().st_size / 1e6,
+        **best,
+        "runs": floors,
+        "ingest_over_2_thread_floor": best["suspscan_read_log_s"] / best["zstd_2_threads_s"],
+        "ingest_over_1_thread_floor": best["suspscan_read_log_s"] / best["zstd_1_thread_s"],
+        "target_ratio": 2.0,
+    }
+
+
 def _peak_rss_mb() -> float:
     """This process's resident-set high-water mark (VmHWM, reset at exec). [MB]"""
     for line in Path("/proc/self/status").read_text().splitlines():
@@ -333,6 +418,11 @@ def main() -> None:
     parser.add_argument("--child", nargs=3, help=argparse.SUPPRESS)
     parser.add_argument("--reuse", action="store_true", help="reuse the logs already in --workdir")
     parser.add_argument("--only", nargs="*", default=None, help="measure only these containers")
+    parser.add_argument(
+        "--floor",
+        action="store_true",
+        help="only the zstd decompression floor against suspscan's ingest of one plain MCAP file (key mcap-floor)",
+    )
 
     args = parser.parse_args()
     if args.child:
@@ -340,6 +430,16 @@ def main() -> None:
         return
     workdir = args.workdir or Path(tempfile.mkdtemp(prefix="suspscan-bench-"))
     workdir.mkdir(parents=True, exist_ok=True)
+    if args.floor:
+        mcap_path = workdir / "drive.mcap"
+        if not (args.reuse and mcap_path.exists()):
+            make_mcap(workdir, args.seconds, args.rate)
+        doc = json.loads(args.out.read_text()) if args.out.exists() else {"results": {}}
+        doc["results"]["mcap-floor"] = {"messages": int(2 * args.seconds * args.rate), **run_floor(str(mcap_path))}
+        doc["results"]["mcap-floor"]["machine_note"] = "shared 2-core machine, other jobs running; best of 3 in turn"
+        print(json.dumps(doc["results"]["mcap-floor"], indent=2))
+        args.out.write_text(json.dumps(doc, indent=2) + "\n")
+        return
     start = time.perf_counter()
     if args.reuse:
         paths = {

@@ -277,6 +277,47 @@ def _probe(raw: bytes, codec: Codec, path: FieldPath) -> tuple[int, str] | None:
     return None
 
 
+def gather(buf: np.ndarray, at: np.ndarray, dtype: Any) -> np.ndarray:
+    """The values of ``dtype`` that start at the byte offsets ``at`` of a contiguous
+    uint8 buffer (no alignment needed; each must leave room for its value, else
+    IndexError).
+
+    Records of one length lie on a lattice: each run of offsets with one step is copied
+    as one strided view, about fifteen times faster than a gather of unaligned values,
+    which is the fallback for offsets with no such runs.
+    """
+    dt = np.dtype(dtype)
+    n = len(at)
+    if n == 0:
+        return np.zeros(0, dt)
+    if at.min() < 0 or at.max() > buf.size - dt.itemsize:
+        raise IndexError("an offset past the end of the buffer")
+    runs = _runs(at)
+    if runs is None:
+        # A view with a one-byte stride: element i is the value at byte i.
+        return np.ndarray((buf.size - dt.itemsize + 1,), dt, buffer=buf, strides=(1,))[at]
+    out = np.empty(n, dt)
+    for i, j in runs:  # elements i..j-1, equally spaced
+        step = int(at[i + 1] - at[i]) if j - i > 1 else 1
+        out[i:j] = np.ndarray((j - i,), dt, buffer=buf, offset=int(at[i]), strides=(step,))
+    return out
+
+
+def _runs(at: np.ndarray) -> list[tuple[int, int]] | None:
+    """[i, j) ranges of ``at`` with one positive step each, or None when there are too
+    many of them to be worth it."""
+    n = len(at)
+    if n < 3:
+        return [(0, n)] if n < 2 or at[1] > at[0] else None
+    step = np.diff(at)
+    # A new run starts after each change of step (the element shared by two runs goes to the first).
+    cuts = np.flatnonzero(step[1:] != step[:-1]) + 2
+    if len(cuts) > n // 16 or step.min() <= 0:
+        return None
+    edges = [0, *cuts.tolist(), n]
+    return [(i, j) for i, j in zip(edges[:-1], edges[1:], strict=True) if j > i]
+
+
 class FieldExtractor:
     """Pulls numeric fields out of batches of one topic's serialised messages.
 
@@ -325,49 +366,68 @@ class FieldExtractor:
         """One float64 array per field path, in message order, for the messages at
         ``starts`` with ``lengths`` in one byte buffer ``buf`` (a decompressed chunk, say)."""
         n = len(starts)
-        out = [np.full(n, np.nan) for _ in self.paths]
         if n == 0:
-            return out
+            return [np.full(0, np.nan) for _ in self.paths]
 
         def raw(i: int) -> bytes:
             return buf[starts[i] : starts[i] + lengths[i]].tobytes()
 
         todo = np.ones(n, dtype=bool)
+        out: list[np.ndarray] = []
         if self.fast:
-            for length in np.unique(lengths):
-                idx = np.flatnonzero(lengths == length)
-                layout = self._layout(raw(idx[0]))
-                if layout is None:
+            # Nearly always one length per block: no sort then.
+            sizes = lengths[:1] if lengths.min() == lengths.max() else np.unique(lengths)
+            for length in sizes:
+                idx = np.arange(n) if len(sizes) == 1 else np.flatnonzero(lengths == length)
+                fast = self._fast_values(buf, starts, idx, raw)
+                if fast is None:
                     continue
-                header, offsets = layout
-                base = starts[idx][:, None]
-                if header:
-                    # Messages whose encapsulation header differs (another byte order) go
-                    # to the generic decode.
-                    same = np.all(buf[base + np.arange(len(header))] == np.frombuffer(header, np.uint8), axis=1)
-                    idx, base = idx[same], base[same]
-                    if not idx.size:
-                        continue
-                values = [
-                    buf[base + (at + np.arange(np.dtype(dt).itemsize))].view(dt)[:, 0].astype(float)
-                    for at, dt in offsets
-                ]
-                if not self._verified(raw, idx, values):
-                    self._layouts[int(length)] = None
-                    continue
-                for k, v in enumerate(values):
-                    out[k][idx] = v
+                idx, values = fast
+                if len(idx) == n:
+                    out = values  # every message by the fast path: the gathered arrays are the output
+                else:
+                    out = out or [np.full(n, np.nan) for _ in self.paths]
+                    for k, v in enumerate(values):
+                        out[k][idx] = v
                 todo[idx] = False
                 self.fast_count += len(idx)
-        for i in np.flatnonzero(todo):
+        out = out or [np.full(n, np.nan) for _ in self.paths]
+        rest = np.flatnonzero(todo)
+        for i in rest:
             values = self.decode_values(raw(i))
             if values is None:
                 self.damaged += 1
                 continue
             for k, v in enumerate(values):
                 out[k][i] = v
-        self.generic_count += int(todo.sum())
+        self.generic_count += len(rest)
         return out
+
+    def _fast_values(
+        self, buf: np.ndarray, starts: np.ndarray, idx: np.ndarray, raw: Callable[[int], bytes]
+    ) -> tuple[np.ndarray, list[np.ndarray]] | None:
+        """The fields of the messages ``idx`` (all of one length) read at their probed
+        offsets, verified against the generic decode: (the messages read, one array per
+        field), or None when the layout has no probe or fails the check."""
+        layout = self._layout(raw(int(idx[0])))
+        if layout is None:
+            return None
+        header, offsets = layout
+        base = starts[idx]
+        if header:
+            # Messages whose encapsulation header differs (another byte order) go to the
+            # generic decode.
+            kind = f"V{len(header)}"
+            same = gather(buf, base, kind) == np.frombuffer(header, kind)[0]
+            if not same.all():
+                idx, base = idx[same], base[same]
+                if not idx.size:
+                    return None
+        values = [gather(buf, base + at, dt).astype(float) for at, dt in offsets]
+        if not self._verified(raw, idx, values):
+            self._layouts[len(raw(int(idx[0])))] = None
+            return None
+        return idx, values
 
     def _verified(self, raw: Callable[[int], bytes], idx: np.ndarray, values: list[np.ndarray]) -> bool:
         # The first block of a layout checks 18 messages, every later block its first

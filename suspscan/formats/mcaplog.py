@@ -5,9 +5,13 @@ file's own descriptor sets (:mod:`suspscan.formats.protobuf`)."""
 from __future__ import annotations
 
 import json
+import os
 import struct
 import zlib
+from collections import deque
 from collections.abc import Iterator
+from concurrent.futures import Future, ThreadPoolExecutor
+from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any
 
@@ -30,6 +34,7 @@ from suspscan.formats.base import Fields, LogError, Targets, guarded, labels_due
 from suspscan.formats.decode import (
     ChannelCollector,
     Codec,
+    gather,
     register_definition,
     ros_codec,
     set_path,
@@ -343,8 +348,12 @@ def read(
     selectors: list[str] | None = None,
     fast: bool = True,
     progress: Any = None,
+    workers: int | None = None,
 ) -> Recording:
     """Read an MCAP file: its topics and, when ``selectors`` are given, those fields.
+
+    ``workers`` threads decompress the indexed chunks (default :func:`default_workers`;
+    1 decompresses in the calling thread); the result does not depend on it.
 
     Through the summary's chunk and message indexes where they are sound; a chunk that
     does not decompress or fails its CRC is skipped with a warning. A file whose summary
@@ -366,7 +375,9 @@ def read(
             summary = None
         if summary is not None and summary.chunk_indexes and summary.statistics is not None:
             try:
-                return _read_indexed(path, stream, summary, store, selectors, fast, progress)
+                return _read_indexed(
+                    path, stream, summary, store, selectors, fast, progress, workers or default_workers()
+                )
             except _BadIndexError as err:
                 warnings.append(f"the MCAP index is unusable ({err}); the file was read as a stream")
         stream.seek(0)
@@ -460,39 +471,47 @@ class _BadIndexError(Exception):
     """The summary's chunk and message indexes do not describe the file."""
 
 
-def _chunk_data(path: Path, stream: IO[bytes], index: Any) -> np.ndarray:
-    """The decompressed records of one chunk, through the mcap library's Chunk record,
-    checked against its CRC."""
+def _chunk_record(path: Path, stream: IO[bytes], index: Any) -> Chunk:
+    """The Chunk record (compressed) that a chunk index points at, through the mcap library."""
     with library_call(path, f"damaged MCAP chunk at byte {index.chunk_start_offset}"):
         stream.seek(index.chunk_start_offset + 1 + 8)
-        chunk = Chunk.read(ReadDataStream(stream))
+        return Chunk.read(ReadDataStream(stream))
+
+
+def _inflate(path: Path, offset: int, chunk: Chunk) -> bytes:
+    """The decompressed records of a chunk, checked against its size and CRC.
+
+    Safe in a worker thread: it touches no file, and zstandard, lz4 and zlib.crc32
+    release the GIL while they work.
+    """
+    with library_call(path, f"damaged MCAP chunk at byte {offset}"):
         if chunk.compression == "zstd":
             data = zstandard.ZstdDecompressor().decompress(chunk.data, max_output_size=chunk.uncompressed_size)
         elif chunk.compression == "lz4":
             data = lz4.frame.decompress(chunk.data)
         elif chunk.compression == "":
-            data = chunk.data
+            data = bytes(chunk.data)
         else:
             raise SuspscanError(
                 f"{path}: MCAP chunk compression {chunk.compression!r} is not supported (zstd and lz4 are)"
             )
     if len(data) != chunk.uncompressed_size or (chunk.uncompressed_crc and zlib.crc32(data) != chunk.uncompressed_crc):
-        raise LogError(f"{path}: damaged MCAP chunk at byte {index.chunk_start_offset} (CRC or size mismatch)")
-    return np.frombuffer(data, dtype=np.uint8)
+        raise LogError(f"{path}: damaged MCAP chunk at byte {offset} (CRC or size mismatch)")
+    return data
 
 
-def _indexed_messages(
-    path: Path, stream: IO[bytes], index: Any, channel_id: int, data: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(log times, payload starts, payload lengths) of one channel's messages in a chunk.
+def _chunk_data(path: Path, stream: IO[bytes], index: Any) -> np.ndarray:
+    """The decompressed records of one chunk, checked against its CRC."""
+    return np.frombuffer(_inflate(path, index.chunk_start_offset, _chunk_record(path, stream, index)), np.uint8)
 
-    The chunk's MessageIndex record (opcode 0x07, u64 length, u16 channel, then an array
-    of (u64 log time, u64 offset) pairs behind its u32 byte length) is read as one numpy
-    array: the mcap library's parser reads it a field at a time, which took most of the
-    ingest of a one-hour log. Each entry points at a Message record (opcode 0x05, u64
-    length, u16 channel, u32 sequence, u64 log and publish times, then the payload). The
-    opcode, channel, log time and length of every record are checked against the index
-    and the chunk before a payload is used.
+
+def _message_index(stream: IO[bytes], index: Any, channel_id: int) -> tuple[np.ndarray, np.ndarray]:
+    """(log times [ns], record offsets [B]) of one channel's MessageIndex record in a chunk.
+
+    The record (opcode 0x07, u64 length, u16 channel, then an array of (u64 log time, u64
+    offset) pairs behind its u32 byte length) is read as one numpy array: the mcap
+    library's parser reads it a field at a time, which took most of the ingest of a
+    one-hour log.
     """
     stream.seek(index.message_index_offsets[channel_id])
     head = stream.read(1 + 8 + 2 + 4)
@@ -507,23 +526,28 @@ def _indexed_messages(
     entries = np.frombuffer(body, dtype="<u8").reshape(-1, 2)
     if entries.size and entries.max() > MAX_NS:
         raise _BadIndexError("a message index holds a time or offset beyond 2^63")
-    times, offsets = entries[:, 0].astype(np.int64), entries[:, 1].astype(np.int64)
+    return entries[:, 0].astype(np.int64), entries[:, 1].astype(np.int64)
+
+
+def _records(
+    data: np.ndarray, channel_id: int, times: np.ndarray, offsets: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(log times, payload starts, payload lengths) of the Message records that a
+    channel's index entries point at in a decompressed chunk.
+
+    Each entry must point at a Message record (opcode 0x05, u64 length, u16 channel, u32
+    sequence, u64 log and publish times, then the payload) of that channel and log time
+    whose payload ends inside the chunk; each field is one gather over all records.
+    """
     if offsets.size == 0:
         return times, offsets, offsets
     if offsets.min() < 0 or offsets.max() + 31 > data.size:
         raise _BadIndexError("a message index points past its chunk")
-
-    # The 23 bytes up to the log time of every record, in one gather.
-    head = data[offsets[:, None] + np.arange(23)]
-
-    def u(at: int, dtype: str) -> np.ndarray:
-        return np.ascontiguousarray(head[:, at : at + np.dtype(dtype).itemsize]).view(dtype)[:, 0]
-
-    lengths = u(1, "<u8").astype(np.int64) - 22
+    lengths = gather(data, offsets + 1, "<u8").astype(np.int64) - 22
     if not (
-        np.all(head[:, 0] == 0x05)
-        and np.all(u(9, "<u2") == channel_id)
-        and np.array_equal(u(15, "<u8").astype(np.int64), times)
+        np.all(gather(data, offsets, "u1") == 0x05)
+        and np.all(gather(data, offsets + 9, "<u2") == channel_id)
+        and np.array_equal(gather(data, offsets + 15, "<u8").astype(np.int64), times)
         and np.all(lengths >= 0)
         and np.all(offsets + 31 + lengths <= data.size)
     ):
@@ -531,25 +555,88 @@ def _indexed_messages(
     return times, offsets + 31, lengths
 
 
-GROUP_BYTES = 8 << 20
-"""Decompressed chunk bytes decoded together (:func:`_read_indexed`). [B]"""
+def _indexed_messages(
+    path: Path, stream: IO[bytes], index: Any, channel_id: int, data: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(log times, payload starts, payload lengths) of one channel's messages in a chunk."""
+    return _records(data, channel_id, *_message_index(stream, index, channel_id))
 
 
-def _add_group(
-    collector: ChannelCollector,
-    wanted: dict[int, str],
-    group: list[tuple[np.ndarray, dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]]]],
-) -> None:
-    """Hand a group of chunks to the collector as one block per channel, in log order."""
-    if not group:
-        return
-    data = np.concatenate([d for d, _ in group]) if len(group) > 1 else group[0][0]
-    bases = np.cumsum([0] + [len(d) for d, _ in group[:-1]])
-    for cid in dict.fromkeys(cid for _, blocks in group for cid in blocks):
-        parts = [(blocks[cid], base) for (_, blocks), base in zip(group, bases, strict=True) if cid in blocks]
-        times = np.concatenate([t for (t, _, _), _ in parts])
-        starts = np.concatenate([s + base for (_, s, _), base in parts])
-        lengths = np.concatenate([n for (_, _, n), _ in parts])
+GROUP_BYTES = 4 << 20
+"""Decompressed chunk bytes decoded together (:func:`_collect_indexed`). [B]"""
+
+Blocks = dict[int, list[tuple[np.ndarray, np.ndarray, np.ndarray]]]
+"""Per channel id, its messages in a group's records: (log times, payload starts, lengths)."""
+
+
+@dataclass
+class _Job:
+    """A group of consecutive chunks, read from the file, to be decoded together.
+
+    ``chunks`` holds each chunk's offset, its Chunk record (or why it could not be read)
+    and the wanted channels' index entries (or why they do not parse, raised only when
+    the chunk itself is sound, as a serial read would).
+    """
+
+    chunks: list[tuple[int, Chunk | LogError, dict[int, tuple[np.ndarray, np.ndarray] | _BadIndexError]]]
+    last: int  # the position of the group's last chunk among the file's chunks
+
+
+def _read_job(path: Path, stream: IO[bytes], group: list[tuple[int, Any]], wanted: dict[int, str]) -> _Job:
+    """Read a group's chunk records and message indexes (in the calling thread: the file
+    is not shared with the workers)."""
+    job = _Job([], group[-1][0])
+    for _, index in group:
+        entries: dict[int, tuple[np.ndarray, np.ndarray] | _BadIndexError] = {}
+        try:
+            chunk: Chunk | LogError = _chunk_record(path, stream, index)
+        except LogError as err:
+            chunk = err
+        else:
+            for cid in index.message_index_offsets:
+                if cid in wanted:
+                    try:
+                        entries[cid] = _message_index(stream, index, cid)
+                    except _BadIndexError as err:
+                        entries[cid] = err
+        job.chunks.append((index.chunk_start_offset, chunk, entries))
+    return job
+
+
+def _decode_job(path: Path, job: _Job) -> tuple[np.ndarray, Blocks, list[tuple[int, str]]]:
+    """Decompress and check a group of chunks (in a worker thread): their records one
+    after the other, each wanted channel's messages in them, and the damaged chunks
+    with their reasons."""
+    parts: list[bytes] = []
+    blocks: Blocks = {}
+    damaged: list[tuple[int, str]] = []
+    base = 0
+    for offset, chunk, entries in job.chunks:
+        try:
+            if isinstance(chunk, LogError):
+                raise chunk
+            raw = _inflate(path, offset, chunk)
+        except LogError as err:
+            damaged.append((offset, str(err).removeprefix(f"{path}: ")))
+            continue
+        data = np.frombuffer(raw, np.uint8)
+        for cid, found in entries.items():
+            if isinstance(found, _BadIndexError):
+                raise found
+            times, starts, lengths = _records(data, cid, *found)
+            blocks.setdefault(cid, []).append((times, starts + base, lengths))
+        parts.append(raw)
+        base += len(raw)
+    # One buffer per group (bytes.join copies without the GIL).
+    return np.frombuffer(parts[0] if len(parts) == 1 else b"".join(parts), np.uint8), blocks, damaged
+
+
+def _add_group(collector: ChannelCollector, wanted: dict[int, str], data: np.ndarray, blocks: Blocks) -> None:
+    """Hand a decoded group to the collector as one block per channel, in log order."""
+    for cid, parts in blocks.items():
+        times = np.concatenate([t for t, _, _ in parts])
+        starts = np.concatenate([s for _, s, _ in parts])
+        lengths = np.concatenate([n for _, _, n in parts])
         collector.add_block(wanted[cid], times, data, starts, lengths)
 
 
@@ -628,6 +715,28 @@ def _indexed_topics(
     return topics, codecs
 
 
+def _groups(summary: Any, wanted: dict[int, str]) -> list[list[tuple[int, Any]]]:
+    """The chunks that hold wanted channels, in file order, in groups of about
+    GROUP_BYTES decompressed, each chunk with its position among all chunks."""
+    chunks = sorted(summary.chunk_indexes, key=lambda i: i.chunk_start_offset)
+    groups: list[list[tuple[int, Any]]] = [[]]
+    size = 0
+    for k, index in enumerate(chunks):
+        if not any(cid in wanted for cid in index.message_index_offsets):
+            continue
+        if size >= GROUP_BYTES:
+            groups.append([])
+            size = 0
+        groups[-1].append((k, index))
+        size += index.uncompressed_size
+    return [g for g in groups if g]
+
+
+def default_workers() -> int:
+    """Threads that decompress MCAP chunks: two, or one on a one-core machine."""
+    return min(2, os.cpu_count() or 1)
+
+
 def _collect_indexed(
     path: Path,
     stream: IO[bytes],
@@ -636,30 +745,57 @@ def _collect_indexed(
     wanted: dict[int, str],
     damaged: dict[int, str],
     progress: Any,
+    workers: int,
 ) -> None:
-    """Hand the wanted channels' messages to the collector, chunk by chunk in file order."""
-    chunks = sorted(summary.chunk_indexes, key=lambda i: i.chunk_start_offset)
-    # Chunks are decoded in groups of GROUP_BYTES: with many topics a chunk holds few
-    # messages of each, and every block handed to the collector costs a fixed amount.
-    group: list[tuple[np.ndarray, dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]]]] = []
-    for k, index in enumerate(chunks):
-        present = [cid for cid in index.message_index_offsets if cid in wanted]
-        if not present:
-            continue
-        data = _safe_chunk(path, stream, index, damaged)
-        if data is None:
-            continue
-        group.append((data, {cid: _indexed_messages(path, stream, index, cid, data) for cid in present}))
-        if sum(len(d) for d, _ in group) >= GROUP_BYTES:
-            _add_group(collector, wanted, group)
-            group = []
+    """Hand the wanted channels' messages to the collector, chunk by chunk in file order.
+
+    Chunks are decoded in groups of GROUP_BYTES: with many topics a chunk holds few
+    messages of each, and every block handed to the collector costs a fixed amount.
+    With ``workers`` > 1 the groups are decompressed on that many threads while this
+    one reads the file and extracts the fields; at most ``workers + 1`` groups are in
+    flight, so memory stays bounded, and they are handed on in file order.
+    """
+    groups = _groups(summary, wanted)
+    total = len(summary.chunk_indexes)
+
+    def consume(decoded: tuple[np.ndarray, Blocks, list[tuple[int, str]]], last: int) -> None:
+        data, blocks, bad = decoded
+        damaged.update(bad)
+        _add_group(collector, wanted, data, blocks)
         if progress is not None:
-            progress((k + 1) / len(chunks))
-    _add_group(collector, wanted, group)
+            progress((last + 1) / total)
+
+    if workers <= 1:
+        for group in groups:
+            job = _read_job(path, stream, group, wanted)
+            consume(_decode_job(path, job), job.last)
+        return
+    pool = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="suspscan-mcap")
+    try:
+        pending: deque[tuple[Future, int]] = deque()
+        for group in groups:
+            job = _read_job(path, stream, group, wanted)
+            pending.append((pool.submit(_decode_job, path, job), job.last))
+            if len(pending) > workers:
+                future, last = pending.popleft()
+                consume(future.result(), last)
+        while pending:
+            future, last = pending.popleft()
+            consume(future.result(), last)
+    finally:
+        # On an error, the groups not yet started are dropped, the running ones awaited.
+        pool.shutdown(wait=True, cancel_futures=True)
 
 
 def _read_indexed(
-    path: Path, stream: IO[bytes], summary: Any, store: Any, selectors: list[str] | None, fast: bool, progress: Any
+    path: Path,
+    stream: IO[bytes],
+    summary: Any,
+    store: Any,
+    selectors: list[str] | None,
+    fast: bool,
+    progress: Any,
+    workers: int,
 ) -> Recording:
     """Read an MCAP file through its summary: chunk indexes and message indexes."""
     warnings: list[str] = []
@@ -676,7 +812,7 @@ def _read_indexed(
         collector.bind_all([t.name for t in topics])
         collector.check_decodable(path)
         wanted = {cid: topic for topic in collector.topics for cid in by_topic[topic]}
-        _collect_indexed(path, stream, summary, collector, wanted, damaged, progress)
+        _collect_indexed(path, stream, summary, collector, wanted, damaged, progress, workers)
         channels = collector.finish()
         warnings += collector.warnings()
     warnings += [f"{why}: its messages are skipped" for why in damaged.values()]

@@ -1,0 +1,128 @@
+"""MCAP chunks decompressed on worker threads give exactly the Recording of the serial
+read: values, log times, header stamps, topics and warnings, on every MCAP fixture, on
+logs written with the mcap library in each chunk compression, and on a damaged file."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+from mcap.writer import CompressionType, Writer
+from rosbags.typesys import Stores, get_typestore
+
+from suspscan.datatypes import Recording
+from suspscan.formats import mcaplog
+from suspscan.formats.decode import gather
+
+FIXTURES = Path(__file__).resolve().parent.parent / "fixtures"
+IMU = "sensor_msgs/msg/Imu"
+
+
+def assert_same(a: Recording, b: Recording) -> None:
+    assert a.topics == b.topics and a.first_ns == b.first_ns and a.warnings == b.warnings
+    assert a.channels.keys() == b.channels.keys()
+    for name, ca in a.channels.items():
+        cb = b.channels[name]
+        assert ca.values.tobytes() == cb.values.tobytes(), name  # bit for bit, NaN included
+        np.testing.assert_array_equal(ca.log_ns, cb.log_ns)
+        assert (ca.header_ns is None) == (cb.header_ns is None)
+        if ca.header_ns is not None:
+            np.testing.assert_array_equal(ca.header_ns, cb.header_ns)
+
+
+def selectors(path: Path) -> list[str]:
+    """Up to two numeric fields of every topic, stamps too where a topic has them."""
+    rec = mcaplog.read(path)
+    return [f"{t.name}.{f}" for t in rec.topics for f in t.fields[:2]]
+
+
+@pytest.fixture
+def small_groups(monkeypatch):
+    # Many groups in flight even for small files, so that two workers overlap.
+    monkeypatch.setattr(mcaplog, "GROUP_BYTES", 8 << 10)
+
+
+@pytest.mark.parametrize("name", sorted(p.name for p in FIXTURES.glob("*.mcap")))
+def test_every_mcap_fixture_reads_the_same_on_one_and_two_workers(name, small_groups):
+    path = FIXTURES / name
+    sels = selectors(path)
+    assert sels
+    assert_same(mcaplog.read(path, sels, workers=1), mcaplog.read(path, sels, workers=2))
+
+
+def write_imus(path: Path, compression: CompressionType, n: int = 3000, chunk: int = 20_000) -> None:
+    """Three Imu topics interleaved, one of them at a third of the rate, in small chunks
+    that straddle the channels; lengths vary with the frame id."""
+    ts = get_typestore(Stores.ROS2_HUMBLE)
+    imu = ts.types[IMU]
+    hdr, stamp = ts.types["std_msgs/msg/Header"], ts.types["builtin_interfaces/msg/Time"]
+    vec, quat = ts.types["geometry_msgs/msg/Vector3"], ts.types["geometry_msgs/msg/Quaternion"]
+    zeros = np.zeros(9)
+    rng = np.random.default_rng(3)
+    with open(path, "wb") as f:
+        w = Writer(f, compression=compression, chunk_size=chunk)
+        w.start(profile="ros2", library="test")
+        text, _ = ts.generate_msgdef(IMU, ros_version=2)
+        sid = w.register_schema(IMU, "ros2msg", text.encode())
+        ids = [w.register_channel(f"/imu{k}", "cdr", sid) for k in range(3)]
+        for i in range(n):
+            ns = 1_700_000_000_000_000_000 + i * 1_000_000
+            for k, cid in enumerate(ids):
+                if k == 2 and i % 3:
+                    continue
+                msg = imu(
+                    hdr(stamp(ns // 10**9, ns % 10**9 + k), "imu" + "x" * (i % 5 if k == 1 else 0)),
+                    quat(0.0, 0.0, 0.0, 1.0),
+                    zeros,
+                    vec(0.0, 0.0, float(k)),
+                    zeros,
+                    vec(float(i), float(rng.normal()), 9.81 + rng.normal()),
+                    zeros,
+                )
+                w.add_message(cid, ns, bytes(ts.serialize_cdr(msg, IMU)), ns)
+        w.finish()
+
+
+SELS = ["/imu0.linear_acceleration.z", "/imu1.linear_acceleration.x", "/imu2.linear_acceleration.y"]
+
+
+@pytest.mark.parametrize("compression", [CompressionType.ZSTD, CompressionType.LZ4, CompressionType.NONE])
+def test_a_written_log_reads_the_same_on_one_and_two_workers(tmp_path, compression, small_groups):
+    path = tmp_path / "imus.mcap"
+    write_imus(path, compression)
+    one, two = mcaplog.read(path, SELS, workers=1), mcaplog.read(path, SELS, workers=2)
+    assert_same(one, two)
+    assert not one.warnings
+    # And the values are the ones written, stamps included.
+    np.testing.assert_array_equal(two.channels[SELS[1]].values, np.arange(3000.0))
+    assert len(two.channels[SELS[2]].values) == 1000
+    sprung = two.channels[SELS[0]]
+    np.testing.assert_array_equal(sprung.header_ns, sprung.log_ns)
+    np.testing.assert_array_equal(two.channels[SELS[2]].header_ns, two.channels[SELS[2]].log_ns + 2)
+
+
+def test_a_damaged_chunk_gives_the_same_warnings_on_one_and_two_workers(tmp_path, small_groups):
+    path = tmp_path / "imus.mcap"
+    write_imus(path, CompressionType.ZSTD)
+    with open(path, "rb") as f:
+        offsets = sorted(i.chunk_start_offset for i in make_reader(f).get_summary().chunk_indexes)
+    data = bytearray(path.read_bytes())
+    for at in (offsets[4] + 120, offsets[9] + 120):  # inside two chunks' compressed bytes
+        data[at : at + 32] = bytes(32)
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(bytes(data))
+    one, two = mcaplog.read(bad, SELS, workers=1), mcaplog.read(bad, SELS, workers=2)
+    assert_same(one, two)
+    assert sum("damaged MCAP chunk" in w and "skipped" in w for w in two.warnings) == 2
+    assert 0 < len(two.channels[SELS[0]].values) < 3000
+
+
+def test_gather_reads_unaligned_values_in_runs_and_scattered():
+    buf = np.frombuffer(np.random.default_rng(0).bytes(4096), np.uint8)
+    for at in (np.arange(0, 4000, 37), np.array([5, 3000, 7, 7, 1]), np.r_[np.arange(9, 900, 9), np.arange(3, 90, 5)]):
+        expected = np.array([buf[a : a + 8].view("<u8")[0] for a in at])
+        np.testing.assert_array_equal(gather(buf, at, "<u8"), expected)
+    with pytest.raises(IndexError):
+        gather(buf, np.array([4090]), "<u8")
