@@ -1,0 +1,143 @@
+"""The sensor sets real cars carry: the FIO of each layout, `check` of it, and the layout
+table of what each can decide (issue 28)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from suspscan import api
+from suspscan.config.car import load_car, rig_car
+from suspscan.config.vehicle import load_vehicle
+from suspscan.diagnosis.layout import decisions, layout_limits, observable
+from suspscan.model.observer import check_assumptions, design_for_outputs, design_for_vehicle
+from suspscan.simulation.faults import FAULTS
+
+FIXTURES = Path(__file__).resolve().parents[1] / "fixtures"
+LAYOUTS = [
+    ("sprung",),
+    ("unsprung",),
+    ("deflection",),
+    ("sprung", "deflection"),
+    ("unsprung", "deflection"),
+    ("sprung", "unsprung", "deflection"),
+]
+
+
+@pytest.fixture(scope="module")
+def genesis():
+    return load_vehicle("genesis_coupe")
+
+
+@pytest.mark.parametrize("outputs", LAYOUTS, ids="+".join)
+def test_theorem_1_applies_to_every_layout_and_the_fault_transfer_is_diagonal(genesis, outputs):
+    fio, model, fault = design_for_outputs(genesis, outputs)
+    assert fio.outputs == outputs and fio.L.shape == (4, len(outputs))
+    np.testing.assert_allclose(fio.C @ fio.J, np.eye(len(outputs)), atol=1e-9)  # J is a right inverse of C
+    assert all(a.holds for a in check_assumptions(model.A, model.C, fault.E_f))
+    assert np.all(fio.poles.real < 0)
+    # (13): a bias on sensor k moves residual k alone, by -m_k / lambda_k in steady state.
+    dc = fio.sensor_bias_dc_gain()
+    np.testing.assert_allclose(dc, np.diag(-np.array(fio.post_gain) / np.array(fio.eigenvalues)), atol=1e-6)
+
+
+def test_the_pair_keeps_the_papers_observer(genesis):
+    paper, _, _ = design_for_vehicle(genesis)
+    same, _, _ = design_for_outputs(genesis, ("sprung", "unsprung"))
+    np.testing.assert_allclose(same.L, paper.L)
+    np.testing.assert_allclose(same.J, np.linalg.pinv(same.C))
+
+
+def test_a_ride_height_sensor_needs_another_right_inverse_than_pinv(genesis):
+    # With J = pinv(C) its pseudo-actuator fault reaches the deflection through two
+    # integrations: C E_f loses rank (assumption 3), which the chosen J restores.
+    fio, model, _ = design_for_outputs(genesis, ("sprung", "unsprung", "deflection"))
+    pinv = np.linalg.pinv(model.C)
+    assert not check_assumptions(model.A, model.C, model.A @ pinv)[2].holds
+    assert not np.allclose(fio.J, pinv)
+
+
+@pytest.mark.parametrize("name", ["body_only_rig", "ride_height_rig", "ride_height_corner"])
+def test_check_of_a_layout_prints_its_own_observer(name, capsys):
+    from suspscan.cli import app
+    from typer.testing import CliRunner
+
+    result = CliRunner().invoke(app, ["check", str(FIXTURES / f"{name}.toml"), "--json"])
+    assert result.exit_code == 0, result.output
+    doc = json.loads(result.output)
+    fitted = load_vehicle(FIXTURES / f"{name}.toml").fitted
+    assert doc["outputs"] == list(fitted)
+    assert np.array(doc["L"]).shape == (4, len(fitted)) and np.array(doc["V"]).shape == (len(fitted),) * 2
+    assert all(a["holds"] for a in doc["assumptions"])
+    assert {(r["sensor"], r["kind"]) for r in doc["layout"]} == {(s, k) for s in fitted for k in FAULTS}
+
+
+def rows(car, sensor):
+    return {(r.corner, r.kind): r for r in decisions(car, tuple(FAULTS)) if r.sensor == sensor}
+
+
+def test_the_layout_table_of_the_papers_pair(genesis):
+    table = rows(rig_car(genesis), "sprung")
+    assert table[("rig", "bias")].detectors == ("svm", "level") and table[("rig", "bias")].isolated
+    assert table[("rig", "stuck")].detectors == ("flat_line",)
+    assert not table[("rig", "gain")].detected  # no detector names a gain
+
+
+def test_the_layout_table_of_a_body_sensor_alone():
+    car = rig_car(load_vehicle(FIXTURES / "body_only_rig.toml"))
+    table = rows(car, "sprung")
+    # A body accelerometer alone: Theorem 1 holds for its one output, so its own FIO's
+    # level test finds a bias; no SVM and no parity.
+    assert observable(car.corners["rig"].vehicle, ("sprung",)) is None
+    assert table[("rig", "bias")].detectors == ("observer",)
+    assert "svm" not in {d for r in table.values() for d in r.detectors}
+
+
+def test_the_layout_table_of_three_body_and_two_front_wheel_sensors():
+    car = load_car(FIXTURES / "three_plus_two_car.toml")
+    assert list(car.corners) == ["FL", "FR", "RL"]
+    body = rows(car, "sprung")
+    # Three body sensors fix heave, pitch and roll exactly: no parity. The front corners
+    # have the paper's FIO + SVM; the rear body sensor its own one-output FIO.
+    assert body[("FL", "bias")].detectors == ("svm", "level")
+    assert body[("RL", "bias")].detectors == ("observer",)
+    assert all("parity" not in r.detectors for r in body.values())
+    assert set(rows(car, "unsprung")) == {(c, k) for c in ("FL", "FR") for k in FAULTS}
+
+
+def test_four_body_sensors_add_parity_and_it_isolates_through_the_corners_fio():
+    car = load_car("genesis_coupe_car")
+    body = rows(car, "sprung")
+    assert body[("RR", "bias")].detectors == ("svm", "level", "parity") and body[("RR", "bias")].isolated
+
+
+def test_the_layout_table_of_a_ride_height_corner():
+    car = rig_car(load_vehicle(FIXTURES / "ride_height_corner.toml"))
+    height = rows(car, "deflection")
+    assert height[("rig", "bias")].detectors == ("observer",)
+    assert height[("rig", "stuck")].detectors == ("flat_line",)
+    # The noise and rate-of-change limits are accelerations': not applied to a ride height.
+    assert not height[("rig", "noise")].detected
+    assert rows(car, "sprung")[("rig", "bias")].detectors == ("svm", "level")
+
+
+def test_the_calibration_is_refused_for_another_level_test(monkeypatch):
+    import suspscan.diagnosis.layout as layout
+    from suspscan.errors import SuspscanError
+
+    layout_limits.cache_clear()
+    monkeypatch.setattr(layout, "WINDOW_S", 2.0)
+    with pytest.raises(SuspscanError, match="calibrated for another level test"):
+        layout_limits()
+    layout_limits.cache_clear()
+
+
+def test_every_layout_has_calibrated_limits_with_provenance():
+    doc = layout_limits()
+    for outputs in LAYOUTS:
+        limits = doc["limits"]["+".join(outputs)]
+        assert set(limits) == set(outputs) and all(v > 0 for v in limits.values())
+    assert doc["provenance"]["script"] == "benchmarks/calibrate_layouts.py" and doc["provenance"]["drives"] > 100
