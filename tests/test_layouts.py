@@ -39,9 +39,9 @@ def test_theorem_1_applies_to_every_layout_and_the_fault_transfer_is_diagonal(ge
     np.testing.assert_allclose(fio.C @ fio.J, np.eye(len(outputs)), atol=1e-9)  # J is a right inverse of C
     assert all(a.holds for a in check_assumptions(model.A, model.C, fault.E_f))
     assert np.all(fio.poles.real < 0)
-    # (13): a bias on sensor k moves residual k alone, by -m_k / lambda_k in steady state.
+    # (13): a bias on sensor k moves residual k alone, by m_k / lambda_k in steady state.
     dc = fio.sensor_bias_dc_gain()
-    np.testing.assert_allclose(dc, np.diag(-np.array(fio.post_gain) / np.array(fio.eigenvalues)), atol=1e-6)
+    np.testing.assert_allclose(dc, np.diag(np.array(fio.post_gain) / np.array(fio.eigenvalues)), atol=1e-6)
 
 
 def test_the_pair_keeps_the_papers_observer(genesis):

@@ -7,7 +7,7 @@ two residuals. A production corner may carry one accelerometer, a ride-height se
 alone. Theorem 1 applies to each of these sets (:func:`~suspscan.model.observer.design_for_outputs`),
 so each gets an FIO of its own outputs, one residual per sensor, diagonal in the faults
 (13). No SVM was trained on those residuals, so they are judged by a level test: the
-residual in units of its sensor's bias (divided by its DC gain -m_k / lambda_k),
+residual in units of its sensor's bias (divided by its DC gain m_k / lambda_k),
 low-passed as the SVM's features are and averaged over :data:`WINDOW_S`, against a
 limit that follows the road's excitation, in the spirit of the paper's reference [21]:
 limit_k(t) = c_k max(e_k(t), e_min,k), with e_k the running rms over
