@@ -1,0 +1,404 @@
+"""A sequential test for a step (bias) or a ramp (drift) in each judged residual.
+
+The judged residual (:meth:`suspscan.diagnosis.features.FeaturePipeline.judged`, in m/s^2
+of equivalent sensor bias) answers a bias b on its own sensor from time tau with
+b g(t - tau), g the residual's unit step response (the observer (8) settling at its
+eigenvalue (9), then the 0.5 Hz low-pass; g -> 1, the DC gain of the scaling), and a
+drift of rate a [m/s^2/s] with a h(t - tau), h(t) = int_0^t g (the response to a unit
+ramp). Both templates come from the observer itself (:func:`fault_templates`).
+
+The test is a window-limited GLR (Lai 1998). At each time t and for each candidate onset
+tau = t - L on a grid of window lengths L (``WINDOWS_S``), the least-squares size of
+the change in the window is
+
+    b_L(t) = sum_j g_j (x_{t-L+j} - m(t)) / sum_j g_j^2   (and a_L(t) likewise with h),
+
+where m(t) is the log's own baseline: the mean of the residual over ``BASELINE_S``
+ending ``max(WINDOWS_S)`` before t, so a wheel residual's static offset (in spec) and
+its slow healthy level are not read as a change. The healthy residual is coloured (low-
+passed at 0.5 Hz, and driven by the road): rather than whiten it, each window's estimate
+is normalised by its own healthy spread sigma_L (its rms on calibration
+drives, which carries the correlation time: the effective sample count of a window),
+and the statistic is the Gaussian log-likelihood ratio max_L z_L^2 / 2, z_L = b_L /
+sigma_L. It alarms beyond h, set for a target false-alarm rate per sensor on healthy
+calibration drives (``models/sequential_thresholds.json``, written by
+``benchmarks/calibrate_sequential.py``). The maximising window dates the change (its
+onset) and gives its size (and a drift's rate).
+
+Once a sensor alarms its baseline is frozen at its value at the alarm's onset, so the
+fault does not become the new baseline and the alarm lasts as long as the change does.
+
+It runs at ``RATE_HZ`` (the judged residual holds nothing above its 0.5 Hz low-pass),
+each window's sum is one FFT correlation over the whole segment: an hour at 50 Hz takes
+about 1.5 s of CPU per sensor and pass.
+
+Limits: a change is tested only from ``max(WINDOWS_S) + MIN_BASELINE_S`` after the
+warm-up (a fault present from the start is the level test's); a drift slower than its
+noise over ``max(WINDOWS_S)`` is partly taken into the moving baseline.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import scipy.signal
+
+from suspscan.datatypes import SENSORS
+from suspscan.diagnosis.features import FeaturePipeline
+from suspscan.model.observer import FaultIsolationObserver, residuals
+
+SCHEMA = "suspscan.sequential/1"
+RATE_HZ = 50.0
+"""The test's rate: the judged residual is low-passed at 0.5 Hz, so 50 Hz keeps it whole. [Hz]"""
+WINDOWS_S = tuple(float(w) for w in np.concatenate([np.arange(0.25, 4.0, 0.25), np.arange(4.0, 12.01, 0.5)]))
+"""Candidate onsets: the change began this long before the decision. [s]"""
+BASELINE_S = 20.0
+"""The baseline is the residual's mean over this long, ending max(WINDOWS_S) back. [s]"""
+MIN_BASELINE_S = 5.0
+"""The test starts once this much baseline lies behind the longest window. [s]"""
+SIZE_S = 3.0
+"""The size (and rate) is fitted on the data from the onset to this long after the alarm:
+at the alarm itself the evidence has only just sufficed, so its estimate is rough. [s]"""
+HOLD_S = 1.0
+"""Alarm runs at most this far apart are one alarm (the interval rule's hold). [s]"""
+KINDS = ("step", "ramp")
+
+
+@dataclass(frozen=True)
+class Templates:
+    """The judged residual's response to a unit bias (``step``, [-]) and to a unit drift
+    (``ramp``, [s]: m/s^2 of residual per m/s^2/s of drift) on its own sensor, (n, 2) at
+    ``rate_hz``, the first sample at the onset."""
+
+    step: np.ndarray
+    ramp: np.ndarray
+    rate_hz: float
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """Each window's healthy spread (per sensor and kind, [m/s^2] for a step,
+    [m/s^2/s] for a ramp) and the alarm threshold h on max_L z_L^2/2 [-]."""
+
+    windows_s: tuple[float, ...]
+    scale: dict[str, dict[str, np.ndarray]]
+    threshold: dict[str, dict[str, float]]
+    target_per_h: float = float("nan")
+    doc: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Alarm:
+    """One alarm of one sensor: its kind, when it was raised and when it ended [s], the
+    change's onset [s], its size [m/s^2] and, for a drift, its rate [m/s^2/s], fitted
+    on the data from the onset to ``sized_s`` (``SIZE_S`` after the alarm), and the GLR
+    statistic at the alarm [-]. Kind and onset are read at ``sized_s`` too."""
+
+    kind: str
+    alarm_s: float
+    end_s: float
+    onset_s: float
+    size: float
+    rate: float | None
+    statistic: float
+    sized_s: float
+
+
+@dataclass(frozen=True)
+class SequentialResult:
+    """The test on one sensor: its statistic per kind at ``time_s`` (NaN where not
+    tested), the alarm flags (either kind) and the alarms in time order."""
+
+    sensor: str
+    time_s: np.ndarray
+    statistic: dict[str, np.ndarray]
+    flags: np.ndarray
+    alarms: list[Alarm]
+
+    @property
+    def first(self) -> Alarm | None:
+        return self.alarms[0] if self.alarms else None
+
+
+def fault_templates(
+    fio: FaultIsolationObserver, pipeline: FeaturePipeline, sample_rate: float, rate_hz: float = RATE_HZ
+) -> Templates:
+    """The responses of the scaled low-passed residual k to a unit bias and a unit drift
+    on sensor k, from rest, computed at the log's ``sample_rate`` [Hz] and taken at
+    ``rate_hz``. The FIO isolates (its DC gain is diagonal), so the common-motion step of
+    :meth:`FeaturePipeline.common_mode_free` leaves the faulty residual as it is."""
+    q = max(1, int(round(sample_rate / rate_hz)))
+    n = int(round(max(WINDOWS_S) * sample_rate)) + q
+    t = np.arange(n) / sample_rate
+    step, ramp = np.empty((n, 2)), np.empty((n, 2))
+    sos = scipy.signal.butter(2, pipeline.lowpass_hz, fs=sample_rate, output="sos")  # as FeaturePipeline.lowpassed
+    for k in range(2):
+        for out, shape in ((step, np.ones(n)), (ramp, t)):
+            y = np.zeros((n, 2))
+            y[:, k] = shape
+            r = pipeline.scaled(residuals(fio, y, sample_rate, "zero"))
+            out[:, k] = scipy.signal.sosfilt(sos, r[:, k])  # from rest, not from the first 0.5 s's mean
+    return Templates(step[::q], ramp[::q], sample_rate / q)
+
+
+def window_estimates(x: np.ndarray, template: np.ndarray, windows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Least-squares sizes of a change with ``template`` (m,) starting L samples back,
+    for each window length L in ``windows``, in ``x`` (n,) with its baseline already
+    taken off: (len(windows), n), NaN where the window does not fit; and the first
+    index at which the longest window fits."""
+    out = np.full((len(windows), len(x)), np.nan)
+    for i, L in enumerate(windows):
+        g = template[:L]
+        if len(x) >= L:
+            # sum_j g_j x_{t-L+1+j} for every t >= L-1: one correlation (FFT).
+            out[i, L - 1 :] = scipy.signal.correlate(x, g, mode="valid", method="fft") / float(g @ g)
+    return out, int(windows.max()) - 1
+
+
+def _moving_baseline(x: np.ndarray, lag: int, span: int) -> np.ndarray:
+    """Mean of x over [t - lag - span, t - lag) (shorter at the start; NaN before it holds
+    ``MIN_BASELINE_S``, enforced by the caller), by cumulative sums."""
+    c = np.concatenate([[0.0], np.cumsum(x)])
+    t = np.arange(len(x))
+    hi = np.clip(t - lag, 0, len(x))
+    lo = np.clip(t - lag - span, 0, len(x))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return (c[hi] - c[lo]) / (hi - lo)
+
+
+def _estimates(x: np.ndarray, baseline: np.ndarray, template: np.ndarray, windows: np.ndarray) -> np.ndarray:
+    """Window estimates of x less a per-sample ``baseline`` (the baseline of the window's
+    end): sum g (x - m_t) = sum g x - m_t sum g."""
+    raw, _ = window_estimates(x, template, windows)
+    gain = np.array([template[:L].sum() / float(template[:L] @ template[:L]) for L in windows])
+    return raw - gain[:, None] * baseline[None, :]
+
+
+def segment_estimates(
+    x: np.ndarray, templates: Templates, k: int, frozen: tuple[int, float] | None = None
+) -> dict[str, np.ndarray]:
+    """Window estimates (len(WINDOWS_S), n) per kind of a decimated residual x (n,) of
+    sensor k from its warm-up on, against its moving baseline, NaN where not tested; with
+    ``frozen`` = (i, m), the baseline is m from sample i on."""
+    fs = templates.rate_hz
+    windows = np.maximum(1, np.round(np.asarray(WINDOWS_S) * fs).astype(int))
+    lag = int(windows.max())
+    baseline = _moving_baseline(x, lag, int(round(BASELINE_S * fs)))
+    baseline[: lag + int(round(MIN_BASELINE_S * fs))] = np.nan
+    if frozen is not None:
+        baseline[frozen[0] :] = frozen[1]
+    out = {}
+    for kind, template in (("step", templates.step[:, k]), ("ramp", templates.ramp[:, k])):
+        out[kind] = _estimates(x, baseline, template, windows)
+    return out
+
+
+def _statistic(est: np.ndarray, scale: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """max_L z_L^2 / 2 (the GLR of a Gaussian change of unknown size) and its window."""
+    z2 = (est / scale[:, None]) ** 2 / 2
+    z2 = np.where(np.isfinite(z2), z2, -1.0)
+    best = np.argmax(z2, axis=0)
+    stat = z2[best, np.arange(z2.shape[1])]
+    return np.where(stat < 0, np.nan, stat), best
+
+
+def _extended(templates: Templates, k: int, kind: str, n: int) -> np.ndarray:
+    """The template of ``kind`` over n samples: past its end a step's response stays at its
+    settled value and a drift's grows at its rate (both DC gain 1)."""
+    tpl = templates.step[:, k] if kind == "step" else templates.ramp[:, k]
+    if n <= len(tpl):
+        return tpl[:n]
+    tail = np.arange(1, n - len(tpl) + 1) / templates.rate_hz if kind == "ramp" else np.zeros(n - len(tpl))
+    return np.concatenate([tpl, tpl[-1] + tail])
+
+
+def _fit_change(y: np.ndarray, templates: Templates, k: int) -> tuple[str, int, float, float]:
+    """The least-squares change in y (the baseline taken off, zero before the change):
+    kind, onset index, value (a bias [m/s^2] or a rate [m/s^2/s]) and the fault's size at y's
+    end [m/s^2], over every onset in y and both kinds, by their sum of squared errors
+    on the same span (the GLR's decision between two templates, each with its onset)."""
+    best: tuple[float, str, int, float, float] = (np.inf, "step", 0, 0.0, 0.0)
+    n = len(y)
+    for kind in KINDS:
+        g = _extended(templates, k, kind, n)
+        for o in range(n - 1):
+            h = g[: n - o]
+            value = float(h @ y[o:]) / float(h @ h)
+            sse = float(y[:o] @ y[:o]) + float(np.sum((y[o:] - value * h) ** 2))
+            if sse < best[0]:
+                # The size is the fault's own at y's end, not the residual's: a bias is its
+                # value, a drift its rate times the time since its onset.
+                best = (sse, kind, o, value, value if kind == "step" else value * (n - o) / templates.rate_hz)
+    return best[1], best[2], best[3], best[4]
+
+
+def _runs(flags: np.ndarray, hold: int = 0) -> list[tuple[int, int]]:
+    """[start, stop) of the runs of flags, those at most ``hold`` samples apart merged."""
+    edges = np.diff(np.concatenate([[0], flags.astype(np.int8), [0]]))
+    runs: list[tuple[int, int]] = []
+    for a, b in zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1), strict=True):
+        if runs and a - runs[-1][1] <= hold:
+            runs[-1] = (runs[-1][0], int(b))
+        else:
+            runs.append((int(a), int(b)))
+    return runs
+
+
+def _test_segment(
+    x: np.ndarray, t: np.ndarray, templates: Templates, k: int, cal: Calibration
+) -> tuple[dict[str, np.ndarray], np.ndarray, list[Alarm]]:
+    """Both kinds on one decimated segment of sensor k; the baseline frozen at the first
+    alarm's onset and the test run again from there (see the module)."""
+    sensor, fs = SENSORS[k], templates.rate_hz
+    windows = np.maximum(1, np.round(np.asarray(WINDOWS_S) * fs).astype(int))
+    frozen: tuple[int, float] | None = None
+    for _ in range(2):
+        est = segment_estimates(x, templates, k, frozen)
+        stats, best = {}, {}
+        for kind in KINDS:
+            stats[kind], best[kind] = _statistic(est[kind], cal.scale[sensor][kind])
+        over = {kind: np.nan_to_num(stats[kind]) > cal.threshold[sensor][kind] for kind in KINDS}
+        flags = over["step"] | over["ramp"]
+        if frozen is not None or not flags.any():
+            break
+        i = int(np.argmax(flags))
+        base = _moving_baseline(x, int(windows.max()), int(round(BASELINE_S * fs)))
+        frozen = (i, float(base[i]))  # the baseline the alarm was raised against, kept from then on
+    alarms = []
+    lag = int(windows.max())
+    for a, b in _runs(flags, int(round(HOLD_S * fs))):
+        end = min(len(x), a + int(round(SIZE_S * fs)) + 1)
+        y = x[max(0, a - lag) : end] - (frozen[1] if frozen else 0.0)
+        kind, onset, value, size = _fit_change(y, templates, k)
+        onset += max(0, a - lag)
+        rate = value if kind == "ramp" else None
+        alarms.append(
+            Alarm(
+                kind,
+                float(t[a]),
+                float(t[b - 1]),
+                float(t[onset]),
+                size,
+                rate,
+                float(stats[kind][a]),
+                float(t[end - 1]),
+            )
+        )
+    return stats, flags, alarms
+
+
+def sequential_test(
+    judged: np.ndarray,
+    time_s: np.ndarray,
+    segments: list[tuple[int, int]],
+    warmups_s: list[tuple[float, float]],
+    templates: Templates,
+    calibration: Calibration | None = None,
+    sample_rate: float | None = None,
+) -> list[SequentialResult]:
+    """The test on each sensor's judged residual (N, 2) [m/s^2] at ``time_s`` [s], each
+    segment [start, stop) from its warm-up ``warmups_s`` [s] on; at ``templates.rate_hz``."""
+    cal = calibration or load_calibration()
+    fs = sample_rate or 1.0 / float(np.median(np.diff(time_s)))
+    q = max(1, int(round(fs / templates.rate_hz)))
+    out = []
+    for k, sensor in enumerate(SENSORS):
+        times, stats, flags, alarms = [], {c: [] for c in KINDS}, [], []
+        for (start, stop), warmup in zip(segments, warmups_s, strict=True):
+            first = start + int(round(warmup[k] * fs))
+            x, t = judged[first:stop:q, k], time_s[first:stop:q]
+            if len(x) == 0:
+                continue
+            s, f, a = _test_segment(x, t, templates, k, cal)
+            times.append(t)
+            flags.append(f)
+            alarms += a
+            for c in KINDS:
+                stats[c].append(s[c])
+        cat = lambda v: np.concatenate(v) if v else np.zeros(0)  # noqa: E731
+        out.append(SequentialResult(sensor, cat(times), {c: cat(v) for c, v in stats.items()},
+                                    cat(flags).astype(bool), alarms))  # fmt: skip
+    return out
+
+
+def calibration_path() -> Path:
+    return Path(str(resources.files("suspscan.diagnosis") / "models" / "sequential_thresholds.json"))
+
+
+def calibration_from_dict(doc: dict[str, Any]) -> Calibration:
+    """A :class:`Calibration` from the thresholds file's document; checks its schema,
+    its window grid against ``WINDOWS_S`` and that every scale and threshold is positive."""
+    if doc.get("schema") != SCHEMA:
+        raise ValueError(f"sequential thresholds: schema {doc.get('schema')!r}, expected {SCHEMA!r}")
+    windows = tuple(float(w) for w in doc["windows_s"])
+    if len(windows) != len(WINDOWS_S) or not np.allclose(windows, WINDOWS_S):
+        raise ValueError("sequential thresholds: the window grid differs from WINDOWS_S; rerun the calibration")
+    scale, threshold = {}, {}
+    for sensor in SENSORS:
+        entry = doc["sensors"][sensor]
+        scale[sensor] = {c: np.asarray(entry[c]["scale"], dtype=float) for c in KINDS}
+        threshold[sensor] = {c: float(entry[c]["threshold"]) for c in KINDS}
+        for c in KINDS:
+            if scale[sensor][c].shape != (len(windows),) or not np.all(scale[sensor][c] > 0):
+                raise ValueError(f"sequential thresholds: bad {sensor} {c} scales")
+            if not threshold[sensor][c] > 0:
+                raise ValueError(f"sequential thresholds: bad {sensor} {c} threshold")
+    return Calibration(windows, scale, threshold, float(doc.get("target_per_h", float("nan"))), doc)
+
+
+def load_calibration(path: Path | None = None) -> Calibration:
+    """The committed thresholds (``models/sequential_thresholds.json``) or those at ``path``."""
+    return calibration_from_dict(json.loads((path or calibration_path()).read_text(encoding="utf-8")))
+
+
+def healthy_scales(estimates: list[np.ndarray], every: int = 5) -> np.ndarray:
+    """Each window's healthy spread, the root mean square of window estimates
+    (len(WINDOWS_S), n) pooled over healthy runs (every ``every``-th sample: neighbours
+    are nearly equal). Not a median: the common-motion step zeroes the smaller of the two
+    healthy residuals much of the time (:meth:`FeaturePipeline.common_mode_free`), so
+    the median of a body window is often 0; bumps and curves are what the threshold then
+    has to clear."""
+    pooled = np.concatenate([e[:, ::every] for e in estimates], axis=1)
+    return np.sqrt(np.nanmean(pooled**2, axis=1))
+
+
+def episodes(stat: np.ndarray, level: float, merge: int) -> int:
+    """How many alarm episodes the statistic (n,) makes beyond ``level``: runs above it,
+    those at most ``merge`` samples apart counted once (one excursion, one alarm)."""
+    runs = _runs(np.nan_to_num(stat) > level)
+    if not runs:
+        return 0
+    gaps = np.array([b2 - a1 for (_, a1), (b2, _) in zip(runs[:-1], runs[1:], strict=True)])
+    return 1 + int(np.sum(gaps > merge))
+
+
+def threshold_for_rate(
+    stats: list[np.ndarray], hours: float, target_per_h: float, rate_hz: float = RATE_HZ
+) -> dict[str, Any]:
+    """The threshold h at which healthy runs' statistics make ``target_per_h`` alarm
+    episodes per hour. For a Gaussian z the rate of excursions of z^2/2 beyond u falls as
+    exp(-u) (Rice), so log(rate) is fitted as a line in u over the tail (the levels
+    crossed at least 3 and at most 30 times) and extrapolated when the target lies below
+    the rates these hours can show. Returns h, the fit and the counts."""
+    peak = max(float(np.nanmax(s)) for s in stats if s.size and np.isfinite(s).any())
+    merge = int(round(max(WINDOWS_S) * rate_hz))
+    levels = np.linspace(0.0, peak, 60)[1:]
+    counts = np.array([sum(episodes(s, u, merge) for s in stats) for u in levels])
+    tail = (counts >= 3) & (counts <= 30)
+    if tail.sum() < 3:
+        tail = counts >= 1
+    slope, intercept = np.polyfit(levels[tail], np.log(counts[tail] / hours), 1)
+    h = (np.log(target_per_h) - intercept) / slope if slope < 0 else 2 * peak
+    return {
+        "threshold": float(max(h, peak)),  # never below the healthy peak of these hours
+        "extrapolated": float(h),
+        "healthy_peak": float(peak),
+        "fit": {"slope_per_unit": float(slope), "intercept_log_per_h": float(intercept)},
+        "levels": [round(float(u), 3) for u in levels[tail]],
+        "episodes": [int(c) for c in counts[tail]],
+    }
