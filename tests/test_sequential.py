@@ -163,3 +163,25 @@ def test_committed_thresholds_load_and_are_sane() -> None:
         calibration_from_dict(bad)
     with pytest.raises(ValueError, match="schema"):
         calibration_from_dict(dict(doc, schema="x"))
+
+
+@pytest.mark.slow
+def test_on_a_diagnosis_a_wheel_bias_is_found_on_its_sensor(tmp_path) -> None:
+    """Through the product: a simulated drive with a 0.3 m/s^2 wheel bias at 30 s
+    (seed 90001, apart from calibration and benchmark), analysed by diagnose; the
+    committed thresholds find it on the wheel within 6 s, dated to 1 s, and not on the body."""
+    from suspscan.diagnosis.corner import diagnose
+    from suspscan.evaluation.training import Scenario, write_scenario_log
+    from suspscan.simulation.faults import Fault
+
+    vehicle = load_vehicle("ctms_bus")
+    s = Scenario("ctms_bus", "iso:B@60", "passive", 1.0, 1.0, (Fault("unsprung", "bias", 0.3, 30.0),), 90001, 40.0,
+                 offsets=(0.05, -0.08), start_s=10.0)  # fmt: skip
+    write_scenario_log(s, vehicle, tmp_path / "run.csv")
+    d = diagnose(tmp_path / "run.csv", vehicle)
+    fio, _, _ = design_for_vehicle(vehicle)
+    tpl = fault_templates(fio, d.feature_pipeline, d.signals.sample_rate)
+    body, wheel = sequential_test(d.judged, d.signals.time_s, d.signals.segments, d.warmups_s, tpl)
+    assert body.first is None
+    assert wheel.first is not None and 30.0 < wheel.first.alarm_s <= 36.0, wheel.first
+    assert abs(wheel.first.onset_s - 30.0) <= 1.0 and abs(wheel.first.size - 0.3) <= 0.1, wheel.first
