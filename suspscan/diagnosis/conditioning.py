@@ -4,7 +4,9 @@ Per channel: pick the time source, read an Imu's vertical along gravity where it
 axes show a mount tilt, drop NaNs, sort and de-duplicate stamps, convert the unit, mark
 clipping at the sensor range, and remove standard gravity where the channel carries it.
 Gravity is removed as the exact constant g, never as the mean, which would hide a bias
-fault. Both channels are then resampled onto one grid at the faster native
+fault. Each channel's quantum (its converter's step) is read from its samples before
+they are resampled, where they still lie on the converter's lattice
+(:func:`quantum`). Both channels are then resampled onto one grid at the faster native
 rate. Gaps (a step over 3x the median step) are not bridged: grid samples inside a gap
 are invalid, and the analysis runs on the valid segments. Every such event becomes a
 warning.
@@ -61,6 +63,9 @@ class Signals:
         Selector of each sensor.
     warnings : list of str
         Everything conditioning changed or worked around.
+    quanta : (float or None, float or None)
+        Each channel's quantum, the step of its converter read from its recorded
+        samples (:func:`quantum`); None for a channel with no common step. [m/s^2]
     """
 
     time_s: np.ndarray
@@ -74,6 +79,7 @@ class Signals:
     time_source: str = "log"
     gravity_removed: dict[str, str] = field(default_factory=dict)
     over_range: np.ndarray | None = None
+    quanta: tuple[float | None, float | None] = (None, None)
 
     @property
     def duration_s(self) -> float:
@@ -87,6 +93,7 @@ class _Clean:
     clipped: np.ndarray
     step: float  # median step [s]
     over_range: np.ndarray
+    quantum: float | None  # [m/s^2]
 
 
 def message_times(ch: Channel, source: str, first_ns: int) -> np.ndarray:
@@ -242,7 +249,48 @@ def _clean(
     elif reading == "+g":
         x = x - STANDARD_GRAVITY
         removed[name] = "removed"
-    return _Clean(t, x, clipped, float(np.median(np.diff(t))), over_range)
+    return _Clean(t, x, clipped, float(np.median(np.diff(t))), over_range, quantum(x))
+
+
+QUANTUM_MIN_STEPS = 20
+"""A quantum is read from at least this many non-zero steps between samples. [-]"""
+QUANTUM_ROUNDING = 1e-9
+"""Float rounding allowed on a step, as a share of the channel's largest magnitude: a
+scaled integer (a DBC factor, g to m/s^2, g taken off) is off its lattice by about
+1e-16 of it; a float channel's steps are off by a share of the step itself. [-]"""
+QUANTUM_SHARE = 0.999
+"""This share of the non-zero steps must be whole multiples of the quantum (a rare
+odd sample, a value the logger filled in, is allowed). [-]"""
+QUANTUM_DIVISORS = 4
+"""The quantum is the smallest step or a fraction of it, down to 1/4: a channel that
+never steps by a single quantum (it moves fast) still has a common step. [-]"""
+
+
+def quantum(x: np.ndarray) -> float | None:
+    """The step of the converter behind the samples ``x`` [m/s^2]: the largest q, the
+    smallest non-zero step between samples divided by 1 to :data:`QUANTUM_DIVISORS`,
+    of which all but a ``1 - QUANTUM_SHARE`` share of the non-zero steps are whole
+    multiples, to within float rounding (:data:`QUANTUM_ROUNDING` of the channel's
+    largest magnitude). None for a float channel (no common step) or one with fewer than
+    :data:`QUANTUM_MIN_STEPS` non-zero steps."""
+    x = np.asarray(x, dtype=float)
+    x = x[np.isfinite(x)]
+    if len(x) < 2:
+        return None
+    tolerance = QUANTUM_ROUNDING * float(np.max(np.abs(x)))
+    steps = np.abs(np.diff(x))
+    steps = steps[steps > tolerance]
+    if len(steps) < QUANTUM_MIN_STEPS:
+        return None
+    smallest = float(steps.min())
+    for divisor in range(1, QUANTUM_DIVISORS + 1):
+        q = smallest / divisor
+        if q <= 1e3 * tolerance:  # every step would be near a multiple of so fine a step
+            return None
+        off = np.abs(steps - np.round(steps / q) * q)
+        if np.mean(off <= tolerance * (1 + steps / q)) >= QUANTUM_SHARE:
+            return q
+    return None
 
 
 GRAVITY_HEAD_S = 2.0
@@ -506,6 +554,7 @@ def condition(
         warnings=warnings,
         time_source="/".join(sorted(sources)),
         gravity_removed=removed,
+        quanta=(s.quantum, u.quantum),
     )
 
 

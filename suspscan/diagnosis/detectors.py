@@ -22,8 +22,16 @@ raw channel only, so a fault on one sensor cannot raise it on the other.
   spike (``SPIKE_STEPS``).
 - **Dropouts.** The channel held at exactly one value for ``HOLD_MIN_S`` (at least
   ``HOLD_MIN_SAMPLES`` samples) but shorter than the flat-line check's window, away from
-  the sensor's full scale (a saturated sensor holds its limit). A moving accelerometer
-  never repeats a value that long.
+  the sensor's full scale (a saturated sensor holds its limit), where the signal around
+  the run makes the repeat unlikely at the channel's quantum (:func:`unlikely_runs`).
+  A float channel (no quantum) never repeats a value while it moves: every such run is
+  a dropout there. A coarse converter (a 10-bit IMU on CAN, 0.125 m/s^2) repeats
+  values as a matter of course: a signal that moves less than a quantum over the run
+  stays on one level.
+- **Flat line on a quantised channel.** The same judgement on the flat-line check's
+  runs (at least ``FLATLINE_S``): a still vehicle and a stuck sensor both hold one level
+  when the signal around moves less than a quantum, and no test on the one channel can
+  tell them apart. Such a run is not flagged; a note says so (:func:`flat_line_notes`).
 
 - **Level.** The FIO + SVM judges the low-passed residual, which approaches a bias at
   the observer's eigenvalue (9): on Table I the wheel residual at lambda_2 = -0.35 /s
@@ -45,8 +53,10 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.signal
+import scipy.special
 
-from suspscan.diagnosis.baselines import FLATLINE_S
+from suspscan.datatypes import SENSORS
+from suspscan.diagnosis.baselines import FLATLINE_S, FLATLINE_TOLERANCE, LimitCheck
 from suspscan.diagnosis.conditioning import Signals, runs_mask
 from suspscan.diagnosis.features import retimed
 
@@ -88,6 +98,20 @@ LEVEL_LIMIT = 0.3
 with room for the healthy residual's own excursions. [m/s^2]"""
 HOLD_MIN_S = 0.02  # [s]
 HOLD_MIN_SAMPLES = 5
+HOLD_FALSE_ALARM = 1e-4
+"""Each of the two rules of :func:`unlikely_runs` calls a healthy run a dropout with at
+most this probability. A coarse channel holds some hundreds of runs an hour (the
+CANedge IMU logs: 103 runs of 5 samples or more in 10 min at 100 Hz), so a healthy log
+gets well under one false flag, and a recurring detector needs several for an interval.
+[-]"""
+HOLD_SIGMAS = float(-scipy.special.ndtri(HOLD_FALSE_ALARM / 2))
+"""Two-sided Gaussian tail of :data:`HOLD_FALSE_ALARM`: 3.89. [-]"""
+HOLD_NEIGHBOURS_S = 0.5
+"""The signal within this of a run, on each side (at least ``HOLD_MIN_SAMPLES``
+samples), tells how fast it moves there: a whole period of the body mode (about 1 Hz)
+around the run, so that its fastest phase is in view. At 0.1 s a healthy run at 100 Hz
+on an ISO A road left with a step of 5 quanta after neighbours of at most 2 (1 of 209
+runs over 10 seeds); at 0.5 s none of 209 did. [s]"""
 
 
 @dataclass(frozen=True)
@@ -265,23 +289,157 @@ def spike_flags(signals: Signals) -> np.ndarray:
     return out
 
 
-def hold_flags(signals: Signals) -> np.ndarray:
-    """True on runs of exactly repeated values from ``HOLD_MIN_S`` up to the flat-line
-    window (see the module), (N, 2)."""
+def repeat_runs(x: np.ndarray, shortest: int) -> tuple[np.ndarray, np.ndarray]:
+    """The runs of at least ``shortest`` exactly equal samples of ``x``: their first and
+    last indices (inclusive)."""
+    same = np.concatenate([[False], x[1:] == x[:-1], [False]])  # same[m]: x[m] == x[m - 1]
+    edges = np.diff(same.astype(np.int8))
+    # Edges at a and b: x[a] == x[a + 1] == ... == x[b], b - a + 1 samples.
+    a, b = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+    keep = b - a + 1 >= shortest
+    return a[keep], b[keep]
+
+
+def _neighbour_scale(
+    x: np.ndarray, ordinary: np.ndarray, curve: np.ndarray, window: np.ndarray, q: float
+) -> tuple[float, float]:
+    """The largest step [m/s^2] and a lower bound on the noise sigma [m/s^2] around a
+    run, over the steps and second differences at ``window`` (indices) that touch no
+    run. For white noise of sigma a second difference has the deviation sqrt(6) sigma,
+    so its median magnitude is 0.6745 sqrt(6) sigma; the quantisation errors (within a
+    width of q each) move a second difference by under 2 q, so the signal's median is at
+    least the samples' less 2 q. A quantised channel cannot tell noise much below its
+    quantum: the bound is 0 there (a signal that flickers between two levels)."""
+    steps = window[window < len(x) - 1]
+    step = np.abs(x[steps + 1] - x[steps])[ordinary[steps]]
+    inner = window[(window >= 1) & (window <= len(x) - 2)]
+    second = curve[inner - 1][ordinary[inner - 1] & ordinary[inner]]
+    largest = float(step.max()) if step.size else 0.0
+    if second.size < 3:
+        return largest, 0.0
+    return largest, max(float(np.median(np.abs(second))) - 2 * q, 0.0) / (0.6745 * math.sqrt(6.0))
+
+
+def unlikely_runs(x: np.ndarray, starts: np.ndarray, ends: np.ndarray, q: float | None, fs: float) -> np.ndarray:
+    """For each run of equal samples ``x[starts[i]..ends[i]]`` of a channel with quantum
+    ``q`` [m/s^2] at ``fs`` [Hz]: True where the signal around it makes it unlikely,
+    each rule below wrong on a healthy run with at most :data:`HOLD_FALSE_ALARM`.
+    Every run is unlikely on a float channel (``q`` None).
+
+    Around the run (``HOLD_NEIGHBOURS_S`` each side, on samples outside every run) the
+    largest step D and a lower bound on the noise sigma, from the median of the second
+    differences less what quantisation can add to them (:func:`_neighbour_scale`),
+    describe the signal; the model is a smooth signal s plus white Gaussian noise of
+    sigma, quantised with an error within a width of q per sample (rounding or
+    truncation). A lower bound on sigma makes both rules below err towards "healthy".
+
+    - **Noise.** A sample of noise sigma falls in one quantum bin with a probability of
+      at most q / (sigma sqrt(2 pi)) (the density's peak times the bin), whatever the
+      smooth part: n equal samples then come with at most (q / (sigma sqrt(2 pi)))^(n-1).
+      The noise seen within m samples of the run (m those of ``HOLD_NEIGHBOURS_S``)
+      speaks for no more of it (a car may come to rest), so n - 1 is taken at most m.
+      The run is a dropout when that bound is under :data:`HOLD_FALSE_ALARM`. For
+      sigma well below q (a still car, a coarse converter) the bound is 1: repeats are
+      the norm.
+    - **Movement.** A healthy run ends as the signal leaves the level: the step into it
+      and the step out of it are steps of the signal like those around it. A quantised
+      step differs from the signal's own by under q, so, when the signal moves no faster
+      at the run's edges than within ``HOLD_NEIGHBOURS_S`` of them, an edge step exceeds
+      D by under 2 q plus the two samples' noise increments (deviation 2 sigma in all).
+      A step to another run is that run's evidence, not this one's, and is not read.
+      The run is a dropout when an edge step exceeds D + 2 q + ``HOLD_SIGMAS`` 2 sigma
+      (D, the largest of the neighbours' steps, carries their noise at its largest too):
+      the signal moved while the channel held (a logger repeating its last value while
+      the signal goes on, or a reading that drops to another level, -g on a loss).
+    """
+    out = np.ones(len(starts), dtype=bool)
+    if q is None:
+        return out
+    in_run = runs_mask(len(x), starts, ends + 1)
+    ordinary = ~in_run[:-1] & ~in_run[1:]  # step x[i] -> x[i + 1] touches no run
+    curve = x[2:] - 2 * x[1:-1] + x[:-2]  # centred at 1 .. n - 2
+    m = max(HOLD_MIN_SAMPLES, int(round(HOLD_NEIGHBOURS_S * fs)))
+    for i, (a, b) in enumerate(zip(starts.tolist(), ends.tolist(), strict=True)):
+        window = np.concatenate([np.arange(max(0, a - m - 1), a - 1), np.arange(b + 1, min(len(x), b + 1 + m))])
+        largest, sigma = _neighbour_scale(x, ordinary, curve, window, q)
+        # A step into a neighbouring run is that run's too (a loss just before): it tells nothing here.
+        before = abs(x[a] - x[a - 1]) if a > 0 and not in_run[a - 1] else 0.0
+        after = abs(x[b + 1] - x[b]) if b + 1 < len(x) and not in_run[b + 1] else 0.0
+        edge = max(before, after)
+        moved = edge > largest + 2 * q + HOLD_SIGMAS * 2 * sigma
+        # The noise seen within m samples of the run speaks for as many of its samples:
+        # beyond, the signal may have calmed (a car that comes to rest).
+        repeats = min(b - a, m)
+        noisy = sigma > 0 and repeats * math.log(q / (sigma * math.sqrt(2 * math.pi))) < math.log(HOLD_FALSE_ALARM)
+        out[i] = moved or noisy
+    return out
+
+
+def _judged_runs(signals: Signals, k: int, start: int, stop: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Channel k's runs of equal samples in one segment (at least ``HOLD_MIN_S``), as
+    first and last indices in the segment, and whether each is unlikely."""
     fs = signals.sample_rate
     shortest = max(HOLD_MIN_SAMPLES, int(math.ceil(HOLD_MIN_S * fs)))
-    longest = int(round(FLATLINE_S * fs))
+    x = signals.accel[start:stop, k]
+    a, b = repeat_runs(x, shortest)
+    return a, b, unlikely_runs(x, a, b, signals.quanta[k], fs)
+
+
+def hold_flags(signals: Signals) -> np.ndarray:
+    """True on runs of exactly repeated values from ``HOLD_MIN_S`` up to the flat-line
+    window that the signal around them makes unlikely at the channel's quantum (see the
+    module), (N, 2)."""
+    longest = int(round(FLATLINE_S * signals.sample_rate))
     out = np.zeros(signals.accel.shape, dtype=bool)
     for start, stop in signals.segments:
         for k in range(2):
-            x = signals.accel[start:stop, k]
-            same = np.concatenate([[False], x[1:] == x[:-1], [False]])  # same[m]: x[m] == x[m - 1]
-            edges = np.diff(same.astype(np.int8))
-            # Edges at a and b: x[a] == x[a + 1] == ... == x[b], b - a + 1 samples.
-            a, b = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
-            keep = (b - a + 1 >= shortest) & (b - a + 1 < longest)
-            out[start:stop, k] = runs_mask(len(x), a[keep], b[keep] + 1)
+            a, b, unlikely = _judged_runs(signals, k, start, stop)
+            keep = (b - a + 1 < longest) & unlikely
+            out[start:stop, k] = runs_mask(stop - start, a[keep], b[keep] + 1)
     return out & ~signals.clipped
+
+
+def _natural_flat_runs(signals: Signals, k: int) -> list[tuple[int, int]]:
+    """Channel k's runs of one value at least ``FLATLINE_S`` long that its quantum
+    explains (:func:`unlikely_runs` says no), as [start, stop) on the grid; none on a
+    channel without a quantum or one finer than the flat-line tolerance."""
+    q = signals.quanta[k]
+    if q is None or q < FLATLINE_TOLERANCE:
+        return []
+    longest = int(round(FLATLINE_S * signals.sample_rate))
+    out = []
+    for start, stop in signals.segments:
+        a, b, unlikely = _judged_runs(signals, k, start, stop)
+        keep = (b - a + 1 >= longest) & ~unlikely
+        out += [(start + int(i), start + int(j) + 1) for i, j in zip(a[keep], b[keep], strict=True)]
+    return out
+
+
+def flat_line_flags(signals: Signals, checks: tuple[LimitCheck, LimitCheck]) -> np.ndarray:
+    """The flat-line check's flags (N, 2), less the runs of one value that a channel's
+    quantum explains (see the module)."""
+    out = np.column_stack([check.flatline for check in checks])
+    for k in range(2):
+        for start, stop in _natural_flat_runs(signals, k):
+            out[start:stop, k] = False
+    return out
+
+
+def flat_line_notes(signals: Signals) -> list[str]:
+    """What the flat-line test says of the runs it left to the quantum: per channel, how
+    many, the longest [s] and the quantum [m/s^2]."""
+    notes = []
+    for k, name in enumerate(SENSORS):
+        runs = _natural_flat_runs(signals, k)
+        if runs:
+            longest = max(stop - start for start, stop in runs) / signals.sample_rate
+            notes.append(
+                f"{name}: held one value {len(runs)} times for {FLATLINE_S:g} s or more (up to {longest:.1f} s) "
+                f"while the signal around moved less than its quantum of {signals.quanta[k]:.4g} m/s^2; "
+                "a still vehicle and a stuck sensor look alike at this resolution, so the flat-line test "
+                "did not judge these"
+            )
+    return notes
 
 
 def level_flags(

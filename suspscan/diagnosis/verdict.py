@@ -29,7 +29,15 @@ from suspscan.config.vehicle import STANDARD_GRAVITY
 from suspscan.datatypes import SENSORS
 from suspscan.diagnosis.baselines import LimitCheck, limit_check
 from suspscan.diagnosis.conditioning import Signals
-from suspscan.diagnosis.detectors import NoiseReading, hold_flags, noise_reading, noise_warnings, spike_flags
+from suspscan.diagnosis.detectors import (
+    NoiseReading,
+    flat_line_flags,
+    flat_line_notes,
+    hold_flags,
+    noise_reading,
+    noise_warnings,
+    spike_flags,
+)
 from suspscan.diagnosis.evaluator import IntervalRule, intervals_from_indicator
 from suspscan.diagnosis.features import WindowFeatures
 
@@ -613,7 +621,7 @@ VERDICT_DETECTORS: dict[str, VerdictDetector] = {
         VerdictDetector(
             "flat_line",
             "flat line",
-            _limit("flatline"),
+            lambda c: (c.sample_time_s, flat_line_flags(c.signals, c.limit_checks)),
             (
                 FaultKind(
                     "stuck",
@@ -635,6 +643,7 @@ VERDICT_DETECTORS: dict[str, VerdictDetector] = {
             onset=_sample_onset,
             alone=True,
             recurring=True,
+            notes=lambda r, c: flat_line_notes(c.signals),  # runs a coarse quantum explains
         ),
         VerdictDetector(
             "full_scale",
