@@ -13,6 +13,7 @@ from typer.testing import CliRunner
 
 from suspscan.cli import app
 from suspscan.config.vehicle import Channels, load_vehicle
+from suspscan.diagnosis.conditioning import condition
 from suspscan.errors import SuspscanError
 from suspscan.formats import FORMATS
 from suspscan.formats.ingest import config_channels, default_channels, read_log, select_channels, vehicle_channels
@@ -116,9 +117,22 @@ def test_analyze_each_canedge_log_with_its_imu_as_the_body_sensor(tmp_path, name
     if name.startswith("94C49784"):
         # No IMU frame in it: an error, never a verdict.
         assert result.exit_code == 2 and ("gnss_imu" in result.stderr or "none; 24 empty" in result.stderr)
-    elif result.exit_code == 0:
-        summary = json.loads((tmp_path / "summary.json").read_text())
-        assert summary["sensors"]["FL.sprung"]["channel"] == IMU
+    else:
+        # A car's IMU on CAN, 10 bit at 0.125 m/s^2: the coarse quantum makes repeats
+        # ordinary, and none of them is a dropout or a flat line (issue 28); no noise flag
+        # either. Without a wheel sensor the verdict stays undecided, never a fault.
+        assert result.exit_code == 0, result.output
+        sensor = json.loads((tmp_path / "summary.json").read_text())["sensors"]["FL.sprung"]
+        assert sensor["channel"] == IMU
+        assert sensor["status"] == "undecided" and sensor["kind"] is None and sensor["first_detection_s"] is None
+
+
+@pytest.mark.parametrize("name", [n for n in LOGS if not n.startswith("94C49784")])
+def test_the_imu_quantum_is_read_from_each_canedge_log(name):
+    recording = read_log(CANEDGE / name, [IMU], dbc=[DBC / d for d in LOGS[name]])
+    imu = recording.channels[IMU]
+    signals = condition(imu, imu, recording.first_ns)
+    assert signals.quanta == (pytest.approx(0.125), pytest.approx(0.125))
 
 
 def test_both_channels_named_give_a_verdict_on_the_short_car_log(tmp_path):
