@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -32,7 +33,7 @@ from suspscan.config.vehicle import STANDARD_GRAVITY, load_vehicle
 from suspscan.datatypes import Channel
 from suspscan.diagnosis.conditioning import Signals, condition
 from suspscan.diagnosis.corner import DEFAULT_RULE
-from suspscan.diagnosis.detectors import repeat_runs, unlikely_runs
+from suspscan.diagnosis.detectors import HOLD_MIN_S, HOLD_MIN_SAMPLES, repeat_runs, unlikely_runs
 from suspscan.diagnosis.verdict import VERDICT_DETECTORS, prepare_verdict, verdict_context
 from suspscan.formats.ingest import read_log
 from suspscan.simulation.faults import fault_signal, parse_fault
@@ -64,11 +65,13 @@ def intervals(signals: Signals) -> dict[str, int]:
 
 
 def runs(signals: Signals) -> dict[str, int]:
-    """The body column's runs of 5 or more equal samples and those judged unlikely."""
+    """The body column's runs of equal samples the dropout test looks at (at least
+    ``HOLD_MIN_S``) and those judged unlikely."""
     total = unlikely = 0
+    shortest = max(HOLD_MIN_SAMPLES, math.ceil(HOLD_MIN_S * signals.sample_rate))
     for start, stop in signals.segments:
         x = signals.accel[start:stop, 0]
-        a, b = repeat_runs(x, 5)
+        a, b = repeat_runs(x, shortest)
         total += len(a)
         unlikely += int(unlikely_runs(x, a, b, signals.quanta[0], signals.sample_rate).sum())
     return {"runs": total, "unlikely": unlikely}

@@ -200,3 +200,21 @@ def test_a_sensor_stuck_while_driving_is_a_flat_line_on_a_quantised_channel(rate
     flags = flat_line_flags(s, limit_check(s, (RANGE, RANGE)))[:, 0]
     stuck = (t >= start + FLATLINE_S) & (t < start + 1.0)
     assert flags[stuck].all()
+
+
+def test_a_step_between_two_runs_is_blamed_on_the_run_off_the_signal():
+    # A slow staircase (natural runs of 60 samples at 1 kHz) with a loss to -g that begins
+    # and ends right on natural runs: the loss is unlikely, its neighbours are not.
+    x = Q * (np.arange(3000) // 60).astype(float)
+    x[1530:1590] = -STANDARD_GRAVITY
+    a, b = repeat_runs(x, 20)
+    unlikely = unlikely_runs(x, a, b, Q, 1000.0)
+    assert a[unlikely].tolist() == [1530] and b[unlikely].tolist() == [1589]
+    assert (a == 1590).any() and (b == 1529).any()  # the neighbours are runs of their own
+    # A logger holding its last value just before a natural run: the step of 4 q between
+    # them may be either's (neither leaves the signal on its other side): both are flagged.
+    y = Q * (np.arange(3000) // 60).astype(float)
+    y[1530:1770] = y[1530]
+    a, b = repeat_runs(y, 20)
+    unlikely = unlikely_runs(y, a, b, Q, 1000.0)
+    assert a[unlikely].tolist() == [1500, 1770] and b[unlikely].tolist() == [1769, 1799]

@@ -346,7 +346,9 @@ def unlikely_runs(x: np.ndarray, starts: np.ndarray, ends: np.ndarray, q: float 
       step differs from the signal's own by under q, so, when the signal moves no faster
       at the run's edges than within ``HOLD_NEIGHBOURS_S`` of them, an edge step exceeds
       D by under 2 q plus the two samples' noise increments (deviation 2 sigma in all).
-      A step to another run is that run's evidence, not this one's, and is not read.
+      A step shared with a neighbouring run is that run's alone when its other step is
+      big too (a loss, off the signal on both sides); else both runs are flagged, since
+      which of them held cannot be told.
       The run is a dropout when an edge step exceeds D + 2 q + ``HOLD_SIGMAS`` 2 sigma
       (D, the largest of the neighbours' steps, carries their noise at its largest too):
       the signal moved while the channel held (a logger repeating its last value while
@@ -359,20 +361,26 @@ def unlikely_runs(x: np.ndarray, starts: np.ndarray, ends: np.ndarray, q: float 
     ordinary = ~in_run[:-1] & ~in_run[1:]  # step x[i] -> x[i + 1] touches no run
     curve = x[2:] - 2 * x[1:-1] + x[:-2]  # centred at 1 .. n - 2
     m = max(HOLD_MIN_SAMPLES, int(round(HOLD_NEIGHBOURS_S * fs)))
+    big = np.zeros((len(starts), 2), dtype=bool)  # the step into the run, the step out of it
     for i, (a, b) in enumerate(zip(starts.tolist(), ends.tolist(), strict=True)):
         window = np.concatenate([np.arange(max(0, a - m - 1), a - 1), np.arange(b + 1, min(len(x), b + 1 + m))])
         largest, sigma = _neighbour_scale(x, ordinary, curve, window, q)
-        # A step into a neighbouring run is that run's too (a loss just before): it tells nothing here.
-        before = abs(x[a] - x[a - 1]) if a > 0 and not in_run[a - 1] else 0.0
-        after = abs(x[b + 1] - x[b]) if b + 1 < len(x) and not in_run[b + 1] else 0.0
-        edge = max(before, after)
-        moved = edge > largest + 2 * q + HOLD_SIGMAS * 2 * sigma
+        limit = largest + 2 * q + HOLD_SIGMAS * 2 * sigma
+        big[i] = (a > 0 and abs(x[a] - x[a - 1]) > limit, b + 1 < len(x) and abs(x[b + 1] - x[b]) > limit)
         # The noise seen within m samples of the run speaks for as many of its samples:
         # beyond, the signal may have calmed (a car that comes to rest).
         repeats = min(b - a, m)
-        noisy = sigma > 0 and repeats * math.log(q / (sigma * math.sqrt(2 * math.pi))) < math.log(HOLD_FALSE_ALARM)
-        out[i] = moved or noisy
-    return out
+        out[i] = sigma > 0 and repeats * math.log(q / (sigma * math.sqrt(2 * math.pi))) < math.log(HOLD_FALSE_ALARM)
+    # A step shared with the next run (no sample between) is the next run's alone when
+    # its other step is big too (a loss: off the signal on both sides); else both runs'.
+    # The same backwards.
+    touch = np.zeros(len(starts), dtype=bool)
+    touch[:-1] = ends[:-1] + 1 == starts[1:]
+    after = big[:, 1].copy()
+    after[:-1] &= ~touch[:-1] | ~big[1:, 1]
+    before = big[:, 0].copy()
+    before[1:] &= ~touch[:-1] | ~big[:-1, 0]
+    return out | before | after
 
 
 def _judged_runs(signals: Signals, k: int, start: int, stop: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
