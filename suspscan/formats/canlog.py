@@ -22,6 +22,7 @@ import numpy as np
 
 from suspscan.datatypes import Channel, Recording, SensorLog, Topic
 from suspscan.errors import SuspscanError
+from suspscan.formats import blf
 from suspscan.formats.base import Fields, LogError, Targets, guarded, library_call, reason
 from suspscan.formats.canframes import (
     DbcSignal,
@@ -84,6 +85,58 @@ def scan(path: Path, container: str, wanted: set[int] | None) -> _Scan:
     ``wanted`` (all when None). A damaged tail ends the read with a warning."""
     if not path.is_file() or path.stat().st_size == 0:
         raise SuspscanError(f"{path}: the file is empty" if path.is_file() else f"{path}: no such log file")
+    if container == "blf":
+        return _scan_blf(path, wanted)
+    return _scan_frames(path, container, wanted)
+
+
+def _scan_blf(path: Path, wanted: set[int] | None) -> _Scan:
+    """:func:`scan` of a BLF file with :mod:`~suspscan.formats.blf`: the same frames and
+    warnings as python-can's reader gives, as arrays."""
+    got = blf.read(path)
+    data = ~got.remote
+    count, errors, remote = int(np.count_nonzero(data)), got.errors, int(np.count_nonzero(got.remote))
+    warnings = list(got.notes)
+    if got.damage is not None:
+        if not count:
+            raise LogError(f"{path}: damaged BLF file ({got.damage})")
+        t = got.t_s[data]
+        warnings.append(
+            f"damaged BLF file: read {count + errors + remote} frames, {t[-1] - t[0]:.3f} s, "
+            f"before the damage ({got.damage}); the rest is lost"
+        )
+    if not count:
+        raise SuspscanError(f"{path}: the BLF file holds no data frames ({errors} error frames)")
+    channel = got.channel[data]
+    # Buses numbered in the order their first frame comes, as the frame-by-frame read does.
+    seen, first, index = np.unique(channel, return_index=True, return_inverse=True)
+    order = np.argsort(first, kind="stable")
+    rank = np.empty(len(order), dtype=np.int16)
+    rank[order] = np.arange(len(order), dtype=np.int16)
+    every = Frames(
+        t_ns=np.rint(got.t_s[data] * 1e9).astype(np.int64),
+        can_id=got.can_id[data],
+        extended=got.extended[data],
+        bus=rank[index.ravel()],
+        length=got.length[data],
+        data=np.zeros((0, 0), dtype=np.uint8),
+        buses=tuple(bus_name(int(c)) for c in seen[order]),
+    )
+    rows = np.arange(count) if wanted is None else np.flatnonzero(np.isin(keys(every), sorted(wanted)))
+    frames = Frames(
+        t_ns=every.t_ns[rows],
+        can_id=every.can_id[rows],
+        extended=every.extended[rows],
+        bus=every.bus[rows],
+        length=every.length[rows],
+        data=got.rows(np.flatnonzero(data)[rows]),
+        buses=every.buses,
+    )
+    return _Scan(frames, frame_counts(every), errors, remote, warnings)
+
+
+def _scan_frames(path: Path, container: str, wanted: set[int] | None) -> _Scan:
+    """:func:`scan` through python-can's reader, one message at a time."""
     reader = _reader(path, container)
     # Plain arrays, a few bytes a frame: every frame's time, identifier, bus and length,
     # and the payloads of the wanted ones only.

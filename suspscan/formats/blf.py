@@ -1,0 +1,310 @@
+"""Vector BLF files read with numpy: every CAN frame of the file as arrays, no Python
+object per frame.
+
+A BLF file is a 144-byte file header (``LOGG``) and a chain of objects, each a 16-byte
+base header (``LOBJ``, header size, header version, object size, object type) and its
+body, padded by ``object size % 4`` bytes. The top-level objects are LOG_CONTAINERs whose
+bodies (zlib or uncompressed) joined end to end hold the inner objects; an inner object
+may straddle two containers. The inner objects that carry frames are CAN_MESSAGE (1),
+CAN_MESSAGE2 (86), CAN_FD_MESSAGE (100), CAN_FD_MESSAGE_64 (101) and CAN_ERROR_EXT (73),
+each after an object header v1 (16 bytes) or v2 (24 bytes) with its flags and timestamp.
+
+The containers are walked in Python (one step per ~128 kB container); the inner objects
+are found by a numpy search for ``LOBJ``, chained by their sizes, and their fields are
+gathered with fancy indexing. The result matches python-can's ``BLFReader`` frame for
+frame, timestamps to the bit (python-can's float seconds), and ends where python-can
+would end or fail on a damaged file, without its hang on an object of size zero.
+"""
+
+from __future__ import annotations
+
+import struct
+import zlib
+from dataclasses import dataclass, field
+from datetime import datetime, timezone
+from decimal import Decimal
+from pathlib import Path
+
+import numpy as np
+
+from suspscan.formats.base import LogError, reason
+
+FILE_HEADER = struct.Struct("<4sL8BQQLL8H8H")  # signature, header size, versions, sizes, counts, start, stop
+BASE = struct.Struct("<4sHHLL")  # signature, header size, header version, object size, object type
+CONTAINER = struct.Struct("<H6xL4x")  # compression method, uncompressed size
+LOBJ = int.from_bytes(b"LOBJ", "little")
+
+LOG_CONTAINER = 10
+CAN_MESSAGE, CAN_MESSAGE2, CAN_ERROR_EXT, CAN_FD_MESSAGE, CAN_FD_MESSAGE_64 = 1, 86, 73, 100, 101
+BODY = {CAN_MESSAGE: 16, CAN_MESSAGE2: 16, CAN_ERROR_EXT: 32, CAN_FD_MESSAGE: 84, CAN_FD_MESSAGE_64: 40}
+"""The fixed part of each frame object's body after its object header [bytes]."""
+HEADER = {1: 16, 2: 24}  # object header version -> its size after the base header [bytes]
+TEN_MICROSECONDS = 1  # the object header flag of timestamps in 10 us steps (else ns)
+EXTENDED = 0x80000000  # the 29-bit identifier flag in a frame's identifier field
+REMOTE = 0x80  # the remote-frame bit of a CAN_MESSAGE's or CAN_FD_MESSAGE's flags
+REMOTE_FD64 = 0x10  # the same bit in a CAN_FD_MESSAGE_64's flags
+WINDOW = 4  # the next object starts at most this many bytes after the previous one ends
+SLACK = 128  # zero bytes after the stream, so that a field read near its end stays inside
+
+# What ends the chain of inner objects at an object (see _states).
+NEXT, END_AFTER, END_BEFORE, DAMAGE_AFTER, DAMAGE_BEFORE = range(5)
+
+
+@dataclass(frozen=True)
+class BlfFrames:
+    """The frames of a BLF file in file order, as python-can reads them.
+
+    ``t_s`` python-can's timestamps [s] (float); ``channel`` python-can's channel number
+    (0 for the file's channel 1); ``can_id`` the 11- or 29-bit identifier; ``extended``
+    whether it is 29-bit; ``remote`` remote frames; ``length`` the payload [bytes].
+    ``errors`` counts the error frames (CAN_ERROR_EXT), which carry no data.
+    ``damage`` is why the read stopped early (None at the file's end); ``notes`` what
+    was skipped on the way.
+    """
+
+    t_s: np.ndarray
+    channel: np.ndarray
+    can_id: np.ndarray
+    extended: np.ndarray
+    remote: np.ndarray
+    length: np.ndarray
+    errors: int
+    damage: str | None
+    notes: list[str]
+    stream: np.ndarray = field(repr=False)  # the joined inner objects and SLACK zeros, uint8
+    source: np.ndarray = field(repr=False)  # where each frame's payload starts in the stream
+    present: np.ndarray = field(repr=False)  # how many payload bytes the object holds (the rest is zero)
+
+    def rows(self, which: np.ndarray) -> np.ndarray:
+        """The payloads of frames ``which`` as zero-padded rows (width: the longest, at least 1)."""
+        length, present, source = self.length[which], self.present[which], self.source[which]
+        width = int(length.max(initial=0))
+        if width and np.all(present == width):
+            return _gather(self.stream, source, width)  # every payload whole and of one length
+        data = np.zeros((len(which), max(width, 1)), dtype=np.uint8)
+        row, col = np.nonzero(np.arange(data.shape[1]) < present[:, None])
+        data[row, col] = self.stream[source[row] + col]
+        return data
+
+
+def _gather(stream: np.ndarray, at: np.ndarray, width: int) -> np.ndarray:
+    """``width`` bytes from each offset ``at`` as rows, through an integer view where the
+    offsets share an alignment (no per-byte index array)."""
+    kinds = {8: "<u8", 4: "<u4", 2: "<u2"}
+    if width in kinds:
+        return _field(stream, at, kinds[width]).view(np.uint8).reshape(-1, width)
+    return stream[at[:, None] + np.arange(width)]
+
+
+def _field(stream: np.ndarray, at: np.ndarray, dtype: str) -> np.ndarray:
+    """The little-endian integers of ``dtype`` at byte offsets ``at`` of ``stream``."""
+    size = np.dtype(dtype).itemsize
+    out = np.empty(len(at), dtype=dtype)
+    phase = at % size
+    for k in np.unique(phase).tolist():
+        view = stream[k : k + (len(stream) - k) // size * size].view(dtype)
+        pick = phase == k
+        out[pick] = view[(at[pick] - k) // size]
+    return out
+
+
+def _start_time(header: tuple) -> float:
+    """The file's start (its SYSTEMTIME: year, month, weekday, day, h, min, s, ms) as
+    python-can takes it: UTC seconds, 0 when it is no date."""
+    year, month, _, day, hour, minute, second, ms = header[14:22]
+    try:
+        return datetime(year, month, day, hour, minute, second, ms * 1000, tzinfo=timezone.utc).timestamp()
+    except ValueError:
+        return 0
+
+
+def _containers(raw: bytes, at: int, notes: list[str]) -> tuple[list[bytes], str | None]:
+    """The inner-object bytes of every LOG_CONTAINER from byte ``at`` on, and why the walk
+    stopped early (None at the end). A container cut short gives what it holds."""
+    parts, end = [], len(raw)
+    skipped: dict[int, int] = {}
+    while at < end:
+        if end - at < BASE.size:
+            return parts, f"an object header cut short at byte {at}"
+        signature, _, _, size, kind = BASE.unpack_from(raw, at)
+        if signature != b"LOBJ":
+            return parts, f"no object at byte {at}"
+        # An object size below its header reads to the end of the file, as python-can does.
+        stop = end if size < BASE.size else min(at + size, end)
+        body, at = raw[at + BASE.size : stop], stop + size % 4
+        if kind != LOG_CONTAINER:
+            continue
+        if len(body) < CONTAINER.size:
+            return parts, f"a container header cut short at byte {stop - len(body)}"
+        method = CONTAINER.unpack_from(body)[0]
+        if method == 0:
+            parts.append(body[CONTAINER.size :])
+        elif method == 2:
+            try:
+                parts.append(zlib.decompressobj().decompress(body[CONTAINER.size :]))
+            except zlib.error as err:
+                return parts, f"a container that does not inflate at byte {stop - len(body) - BASE.size} ({err})"
+        else:
+            skipped[method] = skipped.get(method, 0) + 1
+    for method, n in skipped.items():
+        notes.append(f"{n} BLF containers of unknown compression method {method} skipped (python-can skips them too)")
+    return parts, None
+
+
+def _candidates(stream: np.ndarray) -> np.ndarray:
+    """Every byte offset where ``LOBJ`` starts, in order (some may be inside payloads)."""
+    found = []
+    for k in range(4):
+        words = stream[k : k + (len(stream) - k) // 4 * 4].view("<u4")
+        found.append(np.flatnonzero(words == LOBJ) * 4 + k)
+    hits = np.concatenate(found)
+    return np.sort(hits, kind="stable") if len(found[0]) != len(hits) else hits
+
+
+@dataclass(frozen=True)
+class _Objects:
+    """The fields of every ``LOBJ`` candidate and how the chain goes on from it; ``n`` is
+    the stream's length without its slack [bytes]."""
+
+    n: int
+    at: np.ndarray
+    version: np.ndarray
+    size: np.ndarray
+    kind: np.ndarray
+    state: np.ndarray
+    succ: np.ndarray
+
+
+def _states(stream: np.ndarray, n: int, at: np.ndarray) -> _Objects:
+    """Each candidate's base header, and what follows it as a chain member: the index of
+    the next object (NEXT), or the end of the chain after or before it, quietly (END_*: the
+    data ends, as python-can ends there) or at a damage (DAMAGE_*)."""
+    count = len(at)
+    whole = at + BASE.size <= n  # a cut header reads into the slack, then is set apart
+    version = _field(stream, at + 6, "<u2").astype(np.int64)
+    size = _field(stream, at + 8, "<u4").astype(np.int64)
+    kind = _field(stream, at + 12, "<u4").astype(np.int64)
+    header = np.select([version == 1, version == 2], [HEADER[1], HEADER[2]], 0)
+    body = np.zeros(count, dtype=np.int64)
+    for k, b in BODY.items():
+        body[kind == k] = b
+    need = BASE.size + header + np.where(header > 0, body, 0)
+    nxt = at + size
+    j = np.searchsorted(at, nxt)
+    found = (j < count) & (at[np.minimum(j, count - 1)] <= nxt + WINDOW)
+    state = np.select(
+        [~whole | (nxt > n), size < need, found, nxt + 8 > n],
+        [END_BEFORE, DAMAGE_BEFORE, NEXT, END_AFTER],
+        DAMAGE_AFTER,
+    )
+    return _Objects(n, at, version, size, kind, state, np.where(state == NEXT, j, -1))
+
+
+def _chain(objects: _Objects) -> tuple[np.ndarray, str | None]:
+    """The indices of the candidates that are the chain of objects from the first, and
+    the damage that ends it (None at the data's end). The loop runs once per break of
+    the candidate order (a ``LOBJ`` inside a payload, the end), not once per object."""
+    count = len(objects.at)
+    if not count or objects.at[0] > WINDOW:
+        # python-can looks for the first object in the first 8 bytes, and waits for more if there are fewer.
+        return np.zeros(0, dtype=np.int64), "no object at the start of the data" if objects.n >= 8 else None
+    breaks = np.flatnonzero((objects.state != NEXT) | (objects.succ != np.arange(count) + 1))
+    runs, i = [], 0
+    while True:
+        b = int(breaks[np.searchsorted(breaks, i)])  # the last candidate always breaks
+        state = int(objects.state[b])
+        runs.append(np.arange(i, b + (state != END_BEFORE and state != DAMAGE_BEFORE)))
+        if state != NEXT:
+            break
+        i = int(objects.succ[b])
+    at = int(objects.at[b])
+    damage = {
+        DAMAGE_BEFORE: f"an object of {int(objects.size[b])} bytes at byte {at}, too small for its type",
+        DAMAGE_AFTER: f"no object where the one at byte {at} ends",
+    }.get(state)
+    return np.concatenate(runs), damage
+
+
+def _stamps(stream: np.ndarray, header_at: np.ndarray, start: float) -> np.ndarray:
+    """python-can's timestamps [s] of objects whose object header starts at ``header_at``:
+    the 10 us or 1 ns count as float, plus the file's start."""
+    flags = _field(stream, header_at, "<u4")
+    ticks = _field(stream, header_at + 8, "<u8")
+    per = np.where(flags == TEN_MICROSECONDS, 1e5, 1e9)
+    t = ticks.astype(np.float64) / per  # IEEE division rounds as float(Decimal(ticks) * 1e-9) does
+    for k in np.flatnonzero(ticks >= 1 << 53).tolist():  # beyond 2**53 the float of the count rounds
+        t[k] = float(Decimal(int(ticks[k])) * (Decimal("1e-5") if flags[k] == TEN_MICROSECONDS else Decimal("1e-9")))
+    return t + start
+
+
+def read(path: Path) -> BlfFrames:
+    """Every CAN frame of a BLF file. Raises :class:`LogError` when the file header is not
+    a BLF file's; a damage further on ends the frames there (``damage`` says why)."""
+    try:
+        raw = path.read_bytes()
+    except OSError as err:
+        raise LogError(f"{path}: not a readable BLF file ({reason(err)})") from err
+    if len(raw) < FILE_HEADER.size:
+        raise LogError(f"{path}: not a readable BLF file (its header is cut short: {len(raw)} bytes)")
+    header = FILE_HEADER.unpack_from(raw)
+    if header[0] != b"LOGG":
+        raise LogError(f"{path}: not a readable BLF file (no LOGG signature)")
+    notes: list[str] = []
+    # A header size below the fixed part makes python-can read the rest of the file as header.
+    parts, damage = _containers(raw, header[1] if header[1] >= FILE_HEADER.size else len(raw), notes)
+    del raw
+    parts.append(bytes(SLACK))
+    stream = np.frombuffer(b"".join(parts), dtype=np.uint8)
+    n = len(stream) - SLACK
+    objects = _states(stream, n, _candidates(stream))
+    members, inner = _chain(objects)
+    return _frames(stream, objects, members, _start_time(header), inner or damage, notes)
+
+
+def _frames(
+    stream: np.ndarray, objects: _Objects, members: np.ndarray, start: float, damage: str | None, notes: list[str]
+) -> BlfFrames:
+    """The frame arrays of the chain's objects."""
+    version, kind = objects.version[members], objects.kind[members]
+    known = (version == 1) | (version == 2)
+    odd = int(np.count_nonzero(~known))
+    if odd:
+        notes.append(f"{odd} BLF objects of an unknown header version skipped (python-can skips them too)")
+    errors = int(np.count_nonzero(known & (kind == CAN_ERROR_EXT)))
+    classic = (kind == CAN_MESSAGE) | (kind == CAN_MESSAGE2)
+    fd, fd64 = kind == CAN_FD_MESSAGE, kind == CAN_FD_MESSAGE_64
+    pick = known & (classic | fd | fd64)
+    at, version, classic, fd, fd64 = members[pick], version[pick], classic[pick], fd[pick], fd64[pick]
+    base = objects.at[at]
+    size = objects.size[at]
+    body = base + BASE.size + np.where(version == 1, HEADER[1], HEADER[2])
+    # FD64 packs its fields differently: one-byte channel, dlc and length, flags at 12, data at 40.
+    channel = np.where(fd64, _field(stream, body, "<u2") & 0xFF, _field(stream, body, "<u2")).astype(np.int64) - 1
+    ident = _field(stream, body + 4, "<u4")
+    flags = np.where(fd64, _field(stream, body + 12, "<u4") & REMOTE_FD64, _field(stream, body + 2, "<u2") & REMOTE)
+    dlc = stream[body + 3].astype(np.int64)
+    valid = stream[np.where(fd64, body + 2, body + 14)].astype(np.int64)
+    length = np.where(classic, np.minimum(dlc, 8), np.where(fd, np.minimum(valid, 64), valid))
+    source = np.where(classic, body + 8, np.where(fd, body + 20, body + 40))
+    present = length.copy()
+    if fd64.any():
+        # python-can takes the bytes up to the extended data (or the object's end) and pads with zeros.
+        k = np.flatnonzero(fd64)
+        header_size = _field(stream, base[k] + 4, "<u2").astype(np.int64)
+        ext = stream[body[k] + 35].astype(np.int64)
+        field_len = np.minimum(valid[k], np.where(ext > 0, ext, size[k]) - header_size - BODY[CAN_FD_MESSAGE_64])
+        present[k] = np.clip(np.minimum(field_len, objects.n - source[k]), 0, None)
+    return BlfFrames(
+        t_s=_stamps(stream, base + BASE.size, start),
+        channel=channel,
+        can_id=(ident & 0x1FFFFFFF).astype(np.uint32),
+        extended=(ident & EXTENDED) != 0,
+        remote=flags != 0,
+        length=length.astype(np.int16),
+        errors=errors,
+        damage=damage,
+        notes=notes,
+        stream=stream,
+        source=source,
+        present=present,
+    )
