@@ -294,12 +294,14 @@ def _frames(
         ext = stream[body[k] + 35].astype(np.int64)
         field_len = np.minimum(valid[k], np.where(ext > 0, ext, size[k]) - header_size - BODY[CAN_FD_MESSAGE_64])
         present[k] = np.clip(np.minimum(field_len, objects.n - source[k]), 0, None)
+    remote = flags != 0
+    length, present = np.where(remote, 0, length), np.where(remote, 0, present)  # python-can drops their data
     return BlfFrames(
         t_s=_stamps(stream, base + BASE.size, start),
         channel=channel,
         can_id=(ident & 0x1FFFFFFF).astype(np.uint32),
         extended=(ident & EXTENDED) != 0,
-        remote=flags != 0,
+        remote=remote,
         length=length.astype(np.int16),
         errors=errors,
         damage=damage,

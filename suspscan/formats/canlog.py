@@ -87,7 +87,7 @@ def scan(path: Path, container: str, wanted: set[int] | None) -> _Scan:
         raise SuspscanError(f"{path}: the file is empty" if path.is_file() else f"{path}: no such log file")
     if container == "blf":
         return _scan_blf(path, wanted)
-    return _scan_frames(path, container, wanted)
+    return scan_python_can(path, container, wanted)
 
 
 def _scan_blf(path: Path, wanted: set[int] | None) -> _Scan:
@@ -135,7 +135,7 @@ def _scan_blf(path: Path, wanted: set[int] | None) -> _Scan:
     return _Scan(frames, frame_counts(every), errors, remote, warnings)
 
 
-def _scan_frames(path: Path, container: str, wanted: set[int] | None) -> _Scan:
+def scan_python_can(path: Path, container: str, wanted: set[int] | None) -> _Scan:
     """:func:`scan` through python-can's reader, one message at a time."""
     reader = _reader(path, container)
     # Plain arrays, a few bytes a frame: every frame's time, identifier, bus and length,
