@@ -99,12 +99,15 @@ def _gather(stream: np.ndarray, at: np.ndarray, width: int) -> np.ndarray:
 def _field(stream: np.ndarray, at: np.ndarray, dtype: str) -> np.ndarray:
     """The little-endian integers of ``dtype`` at byte offsets ``at`` of ``stream``."""
     size = np.dtype(dtype).itemsize
+    shift = size.bit_length() - 1  # sizes are powers of two: shifts, not divisions
+    phase = at & (size - 1)
+    if not len(at) or not phase.any():  # all aligned, the usual case: one view
+        return stream[: len(stream) >> shift << shift].view(dtype)[at >> shift]
     out = np.empty(len(at), dtype=dtype)
-    phase = at % size
-    for k in np.unique(phase).tolist():
-        view = stream[k : k + (len(stream) - k) // size * size].view(dtype)
+    for k in np.flatnonzero(np.bincount(phase, minlength=size)).tolist():
+        view = stream[k : k + ((len(stream) - k) >> shift << shift)].view(dtype)
         pick = phase == k
-        out[pick] = view[(at[pick] - k) // size]
+        out[pick] = view[(at[pick] - k) >> shift]
     return out
 
 
@@ -151,14 +154,33 @@ def _containers(raw: bytes, at: int, notes: list[str]) -> tuple[list[bytes], str
     return parts, None
 
 
-def _candidates(stream: np.ndarray) -> np.ndarray:
-    """Every byte offset where ``LOBJ`` starts, in order (some may be inside payloads)."""
+def _candidates(stream: np.ndarray, phases: range) -> np.ndarray:
+    """Every byte offset of these phases (offset % 4) where ``LOBJ`` starts, in order
+    (some may be inside payloads)."""
     found = []
-    for k in range(4):
+    for k in phases:
         words = stream[k : k + (len(stream) - k) // 4 * 4].view("<u4")
         found.append(np.flatnonzero(words == LOBJ) * 4 + k)
     hits = np.concatenate(found)
     return np.sort(hits, kind="stable") if len(found[0]) != len(hits) else hits
+
+
+def _walk(stream: np.ndarray, n: int) -> tuple[_Objects, np.ndarray, str | None]:
+    """The candidates, the chain of objects and its damage (see :func:`_chain`).
+
+    Objects whose sizes are multiples of 4 (all that python-can writes for CAN and CAN FD)
+    start at offsets that are multiples of 4: the chain is first sought among those
+    candidates alone. It stands if each object is followed right where it ends and the
+    chain ends quietly, for then no candidate of another phase could come first.
+    """
+    objects = _states(stream, n, _candidates(stream, range(1)))
+    members, state, damage = _chain(objects)
+    step = members[objects.state[members] == NEXT]
+    if state != DAMAGE_AFTER and np.array_equal(objects.at[objects.succ[step]], objects.at[step] + objects.size[step]):
+        return objects, members, damage
+    objects = _states(stream, n, _candidates(stream, range(4)))
+    members, _, damage = _chain(objects)
+    return objects, members, damage
 
 
 @dataclass(frozen=True)
@@ -181,16 +203,20 @@ def _states(stream: np.ndarray, n: int, at: np.ndarray) -> _Objects:
     data ends, as python-can ends there) or at a damage (DAMAGE_*)."""
     count = len(at)
     whole = at + BASE.size <= n  # a cut header reads into the slack, then is set apart
-    version = _field(stream, at + 6, "<u2").astype(np.int64)
-    size = _field(stream, at + 8, "<u4").astype(np.int64)
-    kind = _field(stream, at + 12, "<u4").astype(np.int64)
+    # Two gathers for three fields: each pass over a large stream costs more than the unpacking.
+    version = (_field(stream, at + 4, "<u4") >> 16).astype(np.int64)
+    word = _field(stream, at + 8, "<u8")
+    size, kind = (word & 0xFFFFFFFF).astype(np.int64), (word >> 32).astype(np.int64)
     header = np.select([version == 1, version == 2], [HEADER[1], HEADER[2]], 0)
     body = np.zeros(count, dtype=np.int64)
     for k, b in BODY.items():
         body[kind == k] = b
     need = BASE.size + header + np.where(header > 0, body, 0)
     nxt = at + size
-    j = np.searchsorted(at, nxt)
+    # The next object is nearly always the next candidate: search only for the others.
+    j = np.arange(1, count + 1)
+    other = np.flatnonzero(at[np.minimum(j, count - 1)] != nxt)
+    j[other] = np.searchsorted(at, nxt[other])
     found = (j < count) & (at[np.minimum(j, count - 1)] <= nxt + WINDOW)
     state = np.select(
         [~whole | (nxt > n), size < need, found, nxt + 8 > n],
@@ -200,14 +226,19 @@ def _states(stream: np.ndarray, n: int, at: np.ndarray) -> _Objects:
     return _Objects(n, at, version, size, kind, state, np.where(state == NEXT, j, -1))
 
 
-def _chain(objects: _Objects) -> tuple[np.ndarray, str | None]:
-    """The indices of the candidates that are the chain of objects from the first, and
-    the damage that ends it (None at the data's end). The loop runs once per break of
+def _chain(objects: _Objects) -> tuple[np.ndarray, int, str | None]:
+    """The indices of the candidates that are the chain of objects from the first, the
+    state that ends it, and its damage (None at the data's end). The loop runs once per break of
     the candidate order (a ``LOBJ`` inside a payload, the end), not once per object."""
     count = len(objects.at)
     if not count or objects.at[0] > WINDOW:
         # python-can looks for the first object in the first 8 bytes, and waits for more if there are fewer.
-        return np.zeros(0, dtype=np.int64), "no object at the start of the data" if objects.n >= 8 else None
+        quiet = objects.n < 8
+        return (
+            np.zeros(0, dtype=np.int64),
+            END_AFTER if quiet else DAMAGE_AFTER,
+            None if quiet else "no object at the start of the data",
+        )
     breaks = np.flatnonzero((objects.state != NEXT) | (objects.succ != np.arange(count) + 1))
     runs, i = [], 0
     while True:
@@ -222,7 +253,7 @@ def _chain(objects: _Objects) -> tuple[np.ndarray, str | None]:
         DAMAGE_BEFORE: f"an object of {int(objects.size[b])} bytes at byte {at}, too small for its type",
         DAMAGE_AFTER: f"no object where the one at byte {at} ends",
     }.get(state)
-    return np.concatenate(runs), damage
+    return np.concatenate(runs), state, damage
 
 
 def _stamps(stream: np.ndarray, header_at: np.ndarray, start: float) -> np.ndarray:
@@ -230,7 +261,8 @@ def _stamps(stream: np.ndarray, header_at: np.ndarray, start: float) -> np.ndarr
     the 10 us or 1 ns count as float, plus the file's start."""
     flags = _field(stream, header_at, "<u4")
     ticks = _field(stream, header_at + 8, "<u8")
-    per = np.where(flags == TEN_MICROSECONDS, 1e5, 1e9)
+    tens = flags == TEN_MICROSECONDS
+    per = np.where(tens, 1e5, 1e9) if tens.any() else 1e9
     t = ticks.astype(np.float64) / per  # IEEE division rounds as float(Decimal(ticks) * 1e-9) does
     for k in np.flatnonzero(ticks >= 1 << 53).tolist():  # beyond 2**53 the float of the count rounds
         t[k] = float(Decimal(int(ticks[k])) * (Decimal("1e-5") if flags[k] == TEN_MICROSECONDS else Decimal("1e-9")))
@@ -256,8 +288,7 @@ def read(path: Path) -> BlfFrames:
     parts.append(bytes(SLACK))
     stream = np.frombuffer(b"".join(parts), dtype=np.uint8)
     n = len(stream) - SLACK
-    objects = _states(stream, n, _candidates(stream))
-    members, inner = _chain(objects)
+    objects, members, inner = _walk(stream, n)
     return _frames(stream, objects, members, _start_time(header), inner or damage, notes)
 
 
@@ -276,26 +307,34 @@ def _frames(
     pick = known & (classic | fd | fd64)
     at, version, classic, fd, fd64 = members[pick], version[pick], classic[pick], fd[pick], fd64[pick]
     base = objects.at[at]
-    size = objects.size[at]
-    body = base + BASE.size + np.where(version == 1, HEADER[1], HEADER[2])
-    # FD64 packs its fields differently: one-byte channel, dlc and length, flags at 12, data at 40.
-    channel = np.where(fd64, _field(stream, body, "<u2") & 0xFF, _field(stream, body, "<u2")).astype(np.int64) - 1
-    ident = _field(stream, body + 4, "<u4")
-    flags = np.where(fd64, _field(stream, body + 12, "<u4") & REMOTE_FD64, _field(stream, body + 2, "<u2") & REMOTE)
-    dlc = stream[body + 3].astype(np.int64)
-    valid = stream[np.where(fd64, body + 2, body + 14)].astype(np.int64)
-    length = np.where(classic, np.minimum(dlc, 8), np.where(fd, np.minimum(valid, 64), valid))
-    source = np.where(classic, body + 8, np.where(fd, body + 20, body + 40))
+    body = base + BASE.size + (HEADER[1] if not (version == 2).any() else np.where(version == 1, HEADER[1], HEADER[2]))
+    # channel (u16), flags (u8), dlc (u8), identifier (u32): one 8-byte word.
+    word = _field(stream, body, "<u8")
+    channel = (word & 0xFFFF).astype(np.int64)
+    ident = (word >> 32).astype(np.uint32)
+    flags = ((word >> 16) & REMOTE).astype(np.uint8)
+    length = np.minimum((word >> 24) & 0xFF, 8).astype(np.int64)
+    source = body + 8
+    if fd.any():
+        k = np.flatnonzero(fd)
+        length[k], source[k] = np.minimum(stream[body[k] + 14], 64), body[k] + 20
     present = length.copy()
     if fd64.any():
+        # FD64 packs its fields differently: one-byte channel and length, flags at 12, data at 40;
         # python-can takes the bytes up to the extended data (or the object's end) and pads with zeros.
         k = np.flatnonzero(fd64)
+        channel[k] = stream[body[k]]
+        flags[k] = (_field(stream, body[k] + 12, "<u4") & REMOTE_FD64) != 0
+        valid = stream[body[k] + 2].astype(np.int64)
+        length[k], source[k] = valid, body[k] + 40
         header_size = _field(stream, base[k] + 4, "<u2").astype(np.int64)
         ext = stream[body[k] + 35].astype(np.int64)
-        field_len = np.minimum(valid[k], np.where(ext > 0, ext, size[k]) - header_size - BODY[CAN_FD_MESSAGE_64])
-        present[k] = np.clip(np.minimum(field_len, objects.n - source[k]), 0, None)
+        size = np.where(ext > 0, ext, objects.size[at[k]]) - header_size - BODY[CAN_FD_MESSAGE_64]
+        present[k] = np.clip(np.minimum(np.minimum(valid, size), objects.n - source[k]), 0, None)
+    channel -= 1
     remote = flags != 0
-    length, present = np.where(remote, 0, length), np.where(remote, 0, present)  # python-can drops their data
+    if remote.any():  # python-can drops their data
+        length[remote], present[remote] = 0, 0
     return BlfFrames(
         t_s=_stamps(stream, base + BASE.size, start),
         channel=channel,

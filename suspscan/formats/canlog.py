@@ -107,20 +107,15 @@ def _scan_blf(path: Path, wanted: set[int] | None) -> _Scan:
         )
     if not count:
         raise SuspscanError(f"{path}: the BLF file holds no data frames ({errors} error frames)")
-    channel = got.channel[data]
-    # Buses numbered in the order their first frame comes, as the frame-by-frame read does.
-    seen, first, index = np.unique(channel, return_index=True, return_inverse=True)
-    order = np.argsort(first, kind="stable")
-    rank = np.empty(len(order), dtype=np.int16)
-    rank[order] = np.arange(len(order), dtype=np.int16)
+    bus, buses = _buses(got.channel[data])
     every = Frames(
         t_ns=np.rint(got.t_s[data] * 1e9).astype(np.int64),
         can_id=got.can_id[data],
         extended=got.extended[data],
-        bus=rank[index.ravel()],
+        bus=bus,
         length=got.length[data],
         data=np.zeros((0, 0), dtype=np.uint8),
-        buses=tuple(bus_name(int(c)) for c in seen[order]),
+        buses=buses,
     )
     rows = np.arange(count) if wanted is None else np.flatnonzero(np.isin(keys(every), sorted(wanted)))
     frames = Frames(
@@ -133,6 +128,18 @@ def _scan_blf(path: Path, wanted: set[int] | None) -> _Scan:
         buses=every.buses,
     )
     return _Scan(frames, frame_counts(every), errors, remote, warnings)
+
+
+def _buses(channel: np.ndarray) -> tuple[np.ndarray, tuple[str, ...]]:
+    """Each frame's bus index and the bus names, numbered in the order their first frame
+    comes, as the frame-by-frame read numbers them."""
+    if not (channel != channel[0]).any():  # one bus, the usual log: no sort
+        return np.zeros(len(channel), dtype=np.int16), (bus_name(int(channel[0])),)
+    seen, first, index = np.unique(channel, return_index=True, return_inverse=True)
+    order = np.argsort(first, kind="stable")
+    rank = np.empty(len(order), dtype=np.int16)
+    rank[order] = np.arange(len(order), dtype=np.int16)
+    return rank[index.ravel()], tuple(bus_name(int(c)) for c in seen[order])
 
 
 def scan_python_can(path: Path, container: str, wanted: set[int] | None) -> _Scan:

@@ -1,0 +1,150 @@
+"""One hour of BLF read and decoded: suspscan's numpy BLF reader against python-can.
+
+    python benchmarks/bench_can.py [--seconds 3600] [--rate 1000] [--repeats 3] [--workdir DIR] [--reuse]
+
+The log is ``bench_ingest.make_blf``'s (one 8-byte SUSP_ACCEL frame per sample on CAN1,
+written by ``canlog.write`` through python-can's BLFWriter: 3.6 M frames for one hour at
+1 kHz). Timed, in this process, interleaved ``--repeats`` times so that a busy machine
+slows all of them alike:
+
+* ``python_can_iterate_s``: ``for msg in can.BLFReader(path)``, no work per frame (the reference);
+* ``read_s``: ``canlog.scan`` (the numpy reader, the frames of SUSP_ACCEL kept);
+* ``decode_s``: ``canlog.decode_signals`` of the two accelerations;
+* ``inflate_s``: zlib alone over the file's containers, the floor of any reader.
+
+Once: ``canlog.scan_python_can``, the frame-by-frame scan the numpy reader replaces, and a
+check that both give the same frames and counts. Each figure is written absolute and as a
+ratio to python-can's iteration in the same round, to ``benchmarks/results/can.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import shutil
+import struct
+import subprocess
+import sys
+import tempfile
+import time
+import zlib
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+from bench_ingest import make_blf  # noqa: E402
+
+NAMES = ["SUSP_ACCEL.BodyAccelZ", "SUSP_ACCEL.WheelAccelZ"]
+
+
+def inflate(path: Path) -> float:
+    """Seconds to inflate every container of a BLF file, nothing else."""
+    raw = path.read_bytes()
+    start, at = time.perf_counter(), struct.unpack_from("<L", raw, 4)[0]
+    while at + 16 <= len(raw):
+        size = struct.unpack_from("<L", raw, at + 8)[0]
+        zlib.decompressobj().decompress(raw[at + 32 : at + size])
+        at += size + size % 4
+    return time.perf_counter() - start
+
+
+def one_round(path: Path) -> dict[str, float]:
+    import can
+
+    from suspscan.formats import canframes, canlog
+
+    signals = canframes.dbc_signals(canframes.load_dbcs([canlog.DEFAULT_DBC]))
+    start = time.perf_counter()
+    for _ in can.BLFReader(str(path)):
+        pass
+    iterate_s = time.perf_counter() - start
+    start = time.perf_counter()
+    found = canlog.scan(path, "blf", canlog.wanted_ids(signals, NAMES))
+    read_s = time.perf_counter() - start
+    start = time.perf_counter()
+    canlog.decode_signals(path, found.frames, found.counts, signals, NAMES)
+    decode_s = time.perf_counter() - start
+    return {"python_can_iterate_s": iterate_s, "read_s": read_s, "decode_s": decode_s, "inflate_s": inflate(path)}
+
+
+def same_as_python_can(path: Path) -> tuple[bool, float, int]:
+    """Whether the numpy scan equals the frame-by-frame one; that one's seconds; frames."""
+    from suspscan.formats import canframes, canlog
+
+    wanted = canlog.wanted_ids(canframes.dbc_signals(canframes.load_dbcs([canlog.DEFAULT_DBC])), NAMES)
+    ours = canlog.scan(path, "blf", wanted)
+    start = time.perf_counter()
+    theirs = canlog.scan_python_can(path, "blf", wanted)
+    seconds = time.perf_counter() - start
+    same = all(
+        np.array_equal(getattr(ours.frames, f), getattr(theirs.frames, f))
+        for f in ("t_ns", "can_id", "extended", "bus", "length", "data")
+    ) and (ours.counts, ours.errors, ours.remote, ours.frames.buses) == (
+        theirs.counts,
+        theirs.errors,
+        theirs.remote,
+        theirs.frames.buses,
+    )
+    return same, seconds, len(theirs.frames.t_ns)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seconds", type=float, default=3600.0)
+    parser.add_argument("--rate", type=float, default=1000.0)
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--workdir", type=Path, default=None)
+    parser.add_argument("--reuse", action="store_true", help="reuse the drive.blf already in --workdir")
+    parser.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "can.json")
+    args = parser.parse_args()
+    workdir = args.workdir or Path(tempfile.mkdtemp(prefix="suspscan-bench-can-"))
+    workdir.mkdir(parents=True, exist_ok=True)
+    path = workdir / "drive.blf"
+    if not (args.reuse and path.exists()):
+        started = time.perf_counter()
+        make_blf(workdir, args.seconds, args.rate)
+        print(f"wrote {path} in {time.perf_counter() - started:.0f} s", flush=True)
+    rounds = []
+    for k in range(args.repeats):
+        row = one_round(path)
+        row["read_decode_s"] = row["read_s"] + row["decode_s"]
+        for key in ("read_s", "decode_s", "read_decode_s", "inflate_s"):
+            row[key.removesuffix("_s") + "_per_python_can_iterate"] = row[key] / row["python_can_iterate_s"]
+        rounds.append(row)
+        print(f"round {k + 1}: " + json.dumps({key: round(v, 3) for key, v in row.items()}), flush=True)
+    same, old_s, frames = same_as_python_can(path)
+    best = min(rounds, key=lambda r: r["read_decode_s"])
+    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True)
+    doc = {
+        "schema": "suspscan.bench.can/1",
+        "benchmark": "one hour of BLF: canlog.scan (numpy BLF reader) + decode_signals vs python-can's iteration",
+        "command": "python benchmarks/bench_can.py " + " ".join(sys.argv[1:]),
+        "commit": commit.stdout.strip() or "unknown",
+        "note": "timed on a shared 2-core machine with other jobs running: compare the ratios, not the seconds",
+        "duration_s": args.seconds,
+        "rate_hz": args.rate,
+        "file_mb": path.stat().st_size / 1e6,
+        "frames": frames,
+        "rounds": rounds,
+        "best_round": best,
+        "frame_by_frame_scan_s": old_s,
+        "frame_by_frame_scan_per_python_can_iterate": old_s / best["python_can_iterate_s"],
+        "identical_frames_to_frame_by_frame_scan": same,
+        "target_read_decode_s": 1.5,
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "machine": platform.machine(),
+    }
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(doc, indent=2) + "\n")
+    print(json.dumps({k: v for k, v in doc.items() if k != "rounds"}, indent=2))
+    if args.workdir is None:
+        shutil.rmtree(workdir, ignore_errors=True)
+
+
+if __name__ == "__main__":
+    main()
