@@ -1,12 +1,16 @@
 """The long fuzz campaign of the log readers: 10,000 mutated inputs per format.
 
-    python benchmarks/fuzz_readers.py [--inputs 10000] [--workers 2]
+    python benchmarks/fuzz_readers.py [--inputs 10000] [--workers 2] [--formats blf blf-raw ...]
 
 Each input is read and analysed in-process as ``analyze`` does, with a 10 s watchdog
 (``tests/fuzzing.py`` has the seeds, the mutations and the runner). Writes
 ``benchmarks/results/fuzz.json`` and ``fuzz.md``: per format the inputs, how many ended
 in exit 0 and exit 2, the internal errors and hangs (each with its input number, which
 rebuilds it: ``fuzzing.mutate(seed, k)``), and the slowest input.
+
+``blf-raw`` is the BLF seed rewritten without compression, so that the object mutations
+reach the inner CAN objects (in the zlib seed they reach only the containers); its inputs
+are the ``blf`` mutations drawn for the same numbers.
 """
 
 from __future__ import annotations
@@ -16,6 +20,7 @@ import json
 import platform
 import subprocess
 import sys
+import tempfile
 import time
 import warnings
 from concurrent.futures import ProcessPoolExecutor
@@ -24,14 +29,52 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))
 
-from fuzzing import FORMATS, campaign  # noqa: E402
+from fuzzing import FORMATS, Seed, analyse, campaign, make_seeds, mutate, run_one  # noqa: E402
 
 BLOCK = 500
+EXTRA = ("blf-raw",)
+
+
+def _raw_blf(seed: Seed, folder: Path) -> Seed:
+    """The BLF seed's frames written again by python-can without compression."""
+    import can
+
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / "zlib.blf").write_bytes(seed.data)
+    writer = can.BLFWriter(str(folder / "raw.blf"), compression_level=0)
+    for msg in can.BLFReader(str(folder / "zlib.blf")):
+        writer.on_message_received(msg)
+    writer.stop()
+    return Seed("blf", (folder / "raw.blf").read_bytes(), seed.name)
+
+
+def _raw_campaign(start: int, count: int, limit_s: float = 10.0) -> dict:
+    """``fuzzing.campaign`` of the ``blf-raw`` format."""
+    from suspscan.config.vehicle import load_vehicle
+    from suspscan.diagnosis.evaluator import load_model
+    from suspscan.model.check import check_vehicle
+
+    vehicle, evaluator = load_vehicle("genesis_coupe"), load_model()
+    check = check_vehicle(vehicle)
+    with tempfile.TemporaryDirectory() as tmp:
+        seed = _raw_blf(make_seeds(Path(tmp) / "seeds")["blf"], Path(tmp) / "raw")
+        tally = {"ok": 0, "error": 0, "internal": 0, "hang": 0}
+        failures, slowest = [], (0.0, -1)
+        for k in range(start, start + count):
+            outcome, seconds, detail = run_one(
+                seed, mutate(seed, k), Path(tmp) / "input", lambda p: analyse(p, vehicle, evaluator, check), limit_s
+            )
+            tally[outcome] += 1
+            slowest = max(slowest, (seconds, k))
+            if outcome in ("internal", "hang"):
+                failures.append({"input": k, "outcome": outcome, "detail": detail})
+    return {"format": "blf-raw", "inputs": count, **tally, "slowest_s": slowest[0], "slowest_input": slowest[1],
+            "failures": failures}  # fmt: skip
 
 
 def _block(args: tuple[str, int, int]) -> dict:
     warnings.simplefilter("ignore")  # numpy overflow warnings on absurd values are expected here
-    return campaign(*args)
+    return _raw_campaign(*args[1:]) if args[0] == "blf-raw" else campaign(*args)
 
 
 def main() -> None:
@@ -39,8 +82,11 @@ def main() -> None:
     parser.add_argument("--inputs", type=int, default=10_000, help="mutated inputs per format")
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results")
+    parser.add_argument("--formats", nargs="*", choices=FORMATS + EXTRA, default=list(FORMATS + EXTRA))
     args = parser.parse_args()
-    jobs = [(fmt, start, min(BLOCK, args.inputs - start)) for fmt in FORMATS for start in range(0, args.inputs, BLOCK)]
+    jobs = [
+        (fmt, start, min(BLOCK, args.inputs - start)) for fmt in args.formats for start in range(0, args.inputs, BLOCK)
+    ]
     started = time.perf_counter()
     per: dict[str, dict] = {}
     with ProcessPoolExecutor(args.workers) as pool:
@@ -57,7 +103,7 @@ def main() -> None:
                 row["slowest_s"], row["slowest_input"] = part["slowest_s"], part["slowest_input"]
             print(f"{done}/{len(jobs)} blocks ({part['format']})", flush=True)
     seconds = time.perf_counter() - started
-    rows = [per[f] for f in FORMATS]
+    rows = [per[f] for f in args.formats]
     commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True)
     doc = {
         "schema": "suspscan.bench.fuzz/1",

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import struct
 import zlib
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from decimal import Decimal
@@ -109,6 +110,26 @@ def _field(stream: np.ndarray, at: np.ndarray, dtype: str) -> np.ndarray:
         pick = phase == k
         out[pick] = view[(at[pick] - k) >> shift]
     return out
+
+
+Fields = Callable[[int, str], np.ndarray]
+"""The field at this offset of every object, as integers of this dtype."""
+
+
+def _fields(stream: np.ndarray, at: np.ndarray, size: int) -> Fields:
+    """The fields of the objects at ``at``: strided column views when they lie back to back
+    with one ``size`` (most files: one message type, so one object size), gathers otherwise."""
+    count = len(at)
+    gather: Fields = lambda offset, dtype: _field(stream, at + offset, dtype)  # noqa: E731
+    if count < 2 or at[-1] + size > len(stream) or at[-1] - at[0] != size * (count - 1) or (np.diff(at) - size).any():
+        return gather
+    block = stream[int(at[0]) : int(at[0]) + size * count].reshape(count, size)
+
+    def column(offset: int, dtype: str) -> np.ndarray:
+        end = offset + np.dtype(dtype).itemsize
+        return block[:, offset:end].view(dtype)[:, 0] if end <= size else gather(offset, dtype)
+
+    return column
 
 
 def _start_time(header: tuple) -> float:
@@ -203,9 +224,11 @@ def _states(stream: np.ndarray, n: int, at: np.ndarray) -> _Objects:
     data ends, as python-can ends there) or at a damage (DAMAGE_*)."""
     count = len(at)
     whole = at + BASE.size <= n  # a cut header reads into the slack, then is set apart
-    # Two gathers for three fields: each pass over a large stream costs more than the unpacking.
-    version = (_field(stream, at + 4, "<u4") >> 16).astype(np.int64)
-    word = _field(stream, at + 8, "<u8")
+    first = int(_field(stream, at[:1] + 8, "<u4")[0]) if count else 0
+    get = _fields(stream, at, first)
+    # Two reads for three fields: each pass over a large stream costs more than the unpacking.
+    version = (get(4, "<u4") >> 16).astype(np.int64)
+    word = get(8, "<u8")
     size, kind = (word & 0xFFFFFFFF).astype(np.int64), (word >> 32).astype(np.int64)
     header = np.select([version == 1, version == 2], [HEADER[1], HEADER[2]], 0)
     body = np.zeros(count, dtype=np.int64)
@@ -256,11 +279,11 @@ def _chain(objects: _Objects) -> tuple[np.ndarray, int, str | None]:
     return np.concatenate(runs), state, damage
 
 
-def _stamps(stream: np.ndarray, header_at: np.ndarray, start: float) -> np.ndarray:
-    """python-can's timestamps [s] of objects whose object header starts at ``header_at``:
-    the 10 us or 1 ns count as float, plus the file's start."""
-    flags = _field(stream, header_at, "<u4")
-    ticks = _field(stream, header_at + 8, "<u8")
+def _stamps(get: Fields, start: float) -> np.ndarray:
+    """python-can's timestamps [s] of objects (``get`` their fields): the 10 us or 1 ns
+    count of their object header as float, plus the file's start."""
+    flags = get(BASE.size, "<u4")
+    ticks = get(BASE.size + 8, "<u8")
     tens = flags == TEN_MICROSECONDS
     per = np.where(tens, 1e5, 1e9) if tens.any() else 1e9
     t = ticks.astype(np.float64) / per  # IEEE division rounds as float(Decimal(ticks) * 1e-9) does
@@ -307,9 +330,15 @@ def _frames(
     pick = known & (classic | fd | fd64)
     at, version, classic, fd, fd64 = members[pick], version[pick], classic[pick], fd[pick], fd64[pick]
     base = objects.at[at]
-    body = base + BASE.size + (HEADER[1] if not (version == 2).any() else np.where(version == 1, HEADER[1], HEADER[2]))
+    v2 = version == 2
+    if v2.any() and not v2.all():
+        get = _fields(stream, base, 0)  # two header sizes: the body fields by gathers
+        head = np.where(v2, HEADER[2], HEADER[1])
+    else:
+        get, head = _fields(stream, base, int(objects.size[at[0]]) if len(at) else 0), HEADER[2 if v2.any() else 1]
+    body = base + BASE.size + head
     # channel (u16), flags (u8), dlc (u8), identifier (u32): one 8-byte word.
-    word = _field(stream, body, "<u8")
+    word = get(BASE.size + head, "<u8") if np.isscalar(head) else _field(stream, body, "<u8")
     channel = (word & 0xFFFF).astype(np.int64)
     ident = (word >> 32).astype(np.uint32)
     flags = ((word >> 16) & REMOTE).astype(np.uint8)
@@ -336,7 +365,7 @@ def _frames(
     if remote.any():  # python-can drops their data
         length[remote], present[remote] = 0, 0
     return BlfFrames(
-        t_s=_stamps(stream, base + BASE.size, start),
+        t_s=_stamps(get, start),
         channel=channel,
         can_id=(ident & 0x1FFFFFFF).astype(np.uint32),
         extended=(ident & EXTENDED) != 0,
