@@ -47,6 +47,13 @@ REMOTE_FD64 = 0x10  # the same bit in a CAN_FD_MESSAGE_64's flags
 WINDOW = 4  # the next object starts at most this many bytes after the previous one ends
 SLACK = 128  # zero bytes after the stream, so that a field read near its end stays inside
 
+NEED = np.full((4, 128), BASE.size, dtype=np.int64)
+"""The least size of an object [bytes] by header version (0, 3: unknown) and type (127: any other)."""
+for _version, _header in HEADER.items():
+    NEED[_version] += _header
+    for _kind, _body in BODY.items():
+        NEED[_version, _kind] += _body
+
 # What ends the chain of inner objects at an object (see _states).
 NEXT, END_AFTER, END_BEFORE, DAMAGE_AFTER, DAMAGE_BEFORE = range(5)
 
@@ -230,22 +237,21 @@ def _states(stream: np.ndarray, n: int, at: np.ndarray) -> _Objects:
     version = (get(4, "<u4") >> 16).astype(np.int64)
     word = get(8, "<u8")
     size, kind = (word & 0xFFFFFFFF).astype(np.int64), (word >> 32).astype(np.int64)
-    header = np.select([version == 1, version == 2], [HEADER[1], HEADER[2]], 0)
-    body = np.zeros(count, dtype=np.int64)
-    for k, b in BODY.items():
-        body[kind == k] = b
-    need = BASE.size + header + np.where(header > 0, body, 0)
+    need = NEED[np.minimum(version, 3), np.minimum(kind, len(NEED[0]) - 1)]
     nxt = at + size
     # The next object is nearly always the next candidate: search only for the others.
+    following = np.append(at[1:], -1)
+    found = following == nxt
     j = np.arange(1, count + 1)
-    other = np.flatnonzero(at[np.minimum(j, count - 1)] != nxt)
+    other = np.flatnonzero(~found)
     j[other] = np.searchsorted(at, nxt[other])
-    found = (j < count) & (at[np.minimum(j, count - 1)] <= nxt + WINDOW)
-    state = np.select(
-        [~whole | (nxt > n), size < need, found, nxt + 8 > n],
-        [END_BEFORE, DAMAGE_BEFORE, NEXT, END_AFTER],
-        DAMAGE_AFTER,
-    )
+    found[other] = (j[other] < count) & (at[np.minimum(j[other], count - 1)] <= nxt[other] + WINDOW)
+    # Later assignments win: a cut object before a too-small one before a found successor.
+    state = np.full(count, DAMAGE_AFTER, dtype=np.int8)
+    state[nxt + 8 > n] = END_AFTER
+    state[found] = NEXT
+    state[size < need] = DAMAGE_BEFORE
+    state[~whole | (nxt > n)] = END_BEFORE
     return _Objects(n, at, version, size, kind, state, np.where(state == NEXT, j, -1))
 
 
