@@ -1,11 +1,13 @@
-"""CAN bus logs: Vector BLF and ASC, and candump ``-L`` files, through python-can; their
-signals through a DBC (cantools) and :mod:`~suspscan.formats.canframes`.
+"""CAN bus logs: Vector BLF (read by :mod:`~suspscan.formats.blf` with numpy), ASC and
+candump ``-L`` files (through python-can); their signals through a DBC (cantools) and
+:mod:`~suspscan.formats.canframes`.
 
 A signal is selected as ``MESSAGE.SIGNAL``, with ``BUS:`` in front where the message is
 on several buses (``CAN2:SUSP_ACCEL.BodyAccelZ``). Buses are named ``CAN1``, ``CAN2``, ...
 as Vector tools count channels, and by their interface (``can0``) in candump files.
-Without a DBC the log is listed by frame identifier. python-can reads the container
-frame by frame; the signals are then decoded with numpy, all frames of a message at once.
+Without a DBC the log is listed by frame identifier. python-can reads an ASC or candump
+file frame by frame (and writes every container); the signals are then decoded with
+numpy, all frames of a message at once.
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ import numpy as np
 
 from suspscan.datatypes import Channel, Recording, SensorLog, Topic
 from suspscan.errors import SuspscanError
+from suspscan.formats import blf
 from suspscan.formats.base import Fields, LogError, Targets, guarded, library_call, reason
 from suspscan.formats.canframes import (
     DbcSignal,
@@ -84,6 +87,65 @@ def scan(path: Path, container: str, wanted: set[int] | None) -> _Scan:
     ``wanted`` (all when None). A damaged tail ends the read with a warning."""
     if not path.is_file() or path.stat().st_size == 0:
         raise SuspscanError(f"{path}: the file is empty" if path.is_file() else f"{path}: no such log file")
+    if container == "blf":
+        return _scan_blf(path, wanted)
+    return scan_python_can(path, container, wanted)
+
+
+def _scan_blf(path: Path, wanted: set[int] | None) -> _Scan:
+    """:func:`scan` of a BLF file with :mod:`~suspscan.formats.blf`: the same frames and
+    warnings as python-can's reader gives, as arrays."""
+    got = blf.read(path)
+    data = ~got.remote
+    count, errors, remote = int(np.count_nonzero(data)), got.errors, int(np.count_nonzero(got.remote))
+    warnings = list(got.notes)
+    if got.damage is not None:
+        if not count:
+            raise LogError(f"{path}: damaged BLF file ({got.damage})")
+        t = got.t_s[data]
+        warnings.append(
+            f"damaged BLF file: read {count + errors + remote} frames, {t[-1] - t[0]:.3f} s, "
+            f"before the damage ({got.damage}); the rest is lost"
+        )
+    if not count:
+        raise SuspscanError(f"{path}: the BLF file holds no data frames ({errors} error frames)")
+    bus, buses = _buses(got.channel[data])
+    every = Frames(
+        t_ns=np.rint(got.t_s[data] * 1e9).astype(np.int64),
+        can_id=got.can_id[data],
+        extended=got.extended[data],
+        bus=bus,
+        length=got.length[data],
+        data=np.zeros((0, 0), dtype=np.uint8),
+        buses=buses,
+    )
+    rows = np.arange(count) if wanted is None else np.flatnonzero(np.isin(keys(every), sorted(wanted)))
+    frames = Frames(
+        t_ns=every.t_ns[rows],
+        can_id=every.can_id[rows],
+        extended=every.extended[rows],
+        bus=every.bus[rows],
+        length=every.length[rows],
+        data=got.rows(np.flatnonzero(data)[rows]),
+        buses=every.buses,
+    )
+    return _Scan(frames, frame_counts(every), errors, remote, warnings)
+
+
+def _buses(channel: np.ndarray) -> tuple[np.ndarray, tuple[str, ...]]:
+    """Each frame's bus index and the bus names, numbered in the order their first frame
+    comes, as the frame-by-frame read numbers them."""
+    if not (channel != channel[0]).any():  # one bus, the usual log: no sort
+        return np.zeros(len(channel), dtype=np.int16), (bus_name(int(channel[0])),)
+    seen, first, index = np.unique(channel, return_index=True, return_inverse=True)
+    order = np.argsort(first, kind="stable")
+    rank = np.empty(len(order), dtype=np.int16)
+    rank[order] = np.arange(len(order), dtype=np.int16)
+    return rank[index.ravel()], tuple(bus_name(int(c)) for c in seen[order])
+
+
+def scan_python_can(path: Path, container: str, wanted: set[int] | None) -> _Scan:
+    """:func:`scan` through python-can's reader, one message at a time."""
     reader = _reader(path, container)
     # Plain arrays, a few bytes a frame: every frame's time, identifier, bus and length,
     # and the payloads of the wanted ones only.
