@@ -1,27 +1,49 @@
-"""Results for the viewers people already have: an MCAP file of JSON messages that lines
-up with the source log in Foxglove or PlotJuggler.
+"""Results for the viewers people already have: an MCAP file that lines up with the source
+log in Foxglove.
 
-Every message's log time is the source log's own log time of the moment it describes
-[ns since the Unix epoch]: the grid's sample times mapped back through the sensor
-messages' log times (and, with ``--time header``, their header stamps, which each message
-carries as ``header_stamp_ns`` too). Topics, each with a JSON schema:
+Every message's log time (and publish time) is the source log's own log time of the
+moment it describes [ns since the Unix epoch]: the grid's sample times mapped back
+through the sensor messages' log times. With ``--time header`` the per-sample and
+per-window messages also carry a ``std_msgs/Header header`` whose stamp is the source
+messages' header stamp of that moment. Topics:
 
-- ``/suspscan/residuals``: per sample, the FIO's residuals r1, r2 (8), the scaled and
-  low-passed residuals and the judged ones the SVM sees [m/s^2];
-- ``/suspscan/features``: per window, the SVM's features (mean, standard deviation of the
-  low-passed scaled residuals) and whether the window is decided;
-- ``/suspscan/indicators``: per window, the fault indicators F_s, F_u;
-- ``/suspscan/intervals``: one message per flagged interval, at its start;
-- ``/suspscan/verdict``: the verdict of both sensors, at the log's first message and
-  again at its last, so that a viewer shows it over the whole drive.
+- ``/suspscan/residuals`` (ROS 2 CDR, ``suspscan/msg/Residuals``): per sample, its time
+  from the log's first message ``t_s`` [s], the FIO's residuals r1, r2 (8), the scaled
+  and low-passed residuals and the judged ones the SVM sees [m/s^2];
+- ``/suspscan/features`` (CDR, ``suspscan/msg/Features``): per window, ``t_s`` [s], the
+  SVM's features (mean, standard deviation of the low-passed scaled residuals [m/s^2])
+  and whether the window is decided;
+- ``/suspscan/indicators`` (CDR, ``suspscan/msg/Indicators``): per window, ``t_s`` [s]
+  and the fault indicators F_s, F_u;
+- ``/suspscan/intervals`` (JSON, with a JSON schema): one message per flagged interval,
+  at its start;
+- ``/suspscan/verdict`` (JSON, with a JSON schema): the verdict of both sensors, at the
+  log's first message and again at its last, so that a viewer shows it over the whole
+  drive.
+
+Numbers are float64 as the diagnosis holds them; NaN where it has none.
+
+Why ROS 2 CDR and not protobuf: a message of float64 and bool fields (and a header with
+an empty frame id) has one fixed layout, so a whole chunk of MCAP Message records is one
+numpy structured array, filled column by column; protobuf would need the optional
+protobuf runtime to build its FileDescriptorSet and its varint-coded header stamps have
+no fixed width. The ``ros2msg`` schema is text, which rosbags and Foxglove read.
+
+Why the records are framed here: the mcap library's writer takes one Python call per
+message (3.6 million an hour); here each chunk's records are packed by numpy, zstd
+compresses the chunk in one call, and the framing (chunk, message index, summary with
+schemas, channels, statistics, chunk indexes and summary offsets) is written with
+``mcap.records``.
 """
 
 from __future__ import annotations
 
 import json
+import struct
+import zlib
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 import numpy as np
 
@@ -29,10 +51,37 @@ from suspscan.diagnosis.conditioning import message_times
 from suspscan.diagnosis.types import Diagnosis
 from suspscan.files import produce_atomic
 
-NUMBER = {"type": ["number", "null"]}
-STAMP = {"t_s": {"type": "number"}, "header_stamp_ns": {"type": "integer"}}
-"""Every per-sample and per-window message: its time from the log's first message [s]
-and, when the analysis ran on header stamps, the header stamp [ns]."""
+SAMPLES_PER_CHUNK = 40_000
+"""Residual messages per chunk (about 3.6 MB before compression; 90 chunks an hour)."""
+ZSTD_LEVEL = 3
+
+RESIDUAL_FIELDS = ("r1", "r2", "r1_scaled_lowpassed", "r2_scaled_lowpassed", "r1_judged", "r2_judged")
+FEATURE_FIELDS = ("mean_r1", "mean_r2", "std_r1", "std_r2")
+DECIDED_FIELDS = ("decided_r1", "decided_r2")
+INDICATOR_FIELDS = ("F_s", "F_u")
+BINARY = {
+    "/suspscan/residuals": ("suspscan/msg/Residuals", tuple((f, "float64") for f in ("t_s", *RESIDUAL_FIELDS))),
+    "/suspscan/features": (
+        "suspscan/msg/Features",
+        (("t_s", "float64"), *((f, "float64") for f in FEATURE_FIELDS), *((f, "bool") for f in DECIDED_FIELDS)),
+    ),
+    "/suspscan/indicators": ("suspscan/msg/Indicators", tuple((f, "float64") for f in ("t_s", *INDICATOR_FIELDS))),
+}
+"""The CDR topics: their message type and fields (name, ROS type), in layout order."""
+
+SEPARATOR = "=" * 80
+HEADER_DEFINITIONS = (
+    f"{SEPARATOR}\nMSG: std_msgs/Header\nbuiltin_interfaces/Time stamp\nstring frame_id\n"
+    f"{SEPARATOR}\nMSG: builtin_interfaces/Time\nint32 sec\nuint32 nanosec\n"
+)
+
+
+def definition(topic: str, header: bool) -> str:
+    """The ``ros2msg`` schema text of a CDR topic, with a ``std_msgs/Header header``
+    first (and the definitions it uses) when the messages carry header stamps."""
+    _, fields = BINARY[topic]
+    text = "".join(f"{kind} {name}\n" for name, kind in fields)
+    return f"std_msgs/Header header\n{text}{HEADER_DEFINITIONS}" if header else text
 
 
 def _schema(title: str, properties: dict[str, Any]) -> bytes:
@@ -46,25 +95,7 @@ def _schema(title: str, properties: dict[str, Any]) -> bytes:
     ).encode()
 
 
-RESIDUAL_FIELDS = ("r1", "r2", "r1_scaled_lowpassed", "r2_scaled_lowpassed", "r1_judged", "r2_judged")
 SCHEMAS = {
-    "/suspscan/residuals": _schema(
-        "suspscan.Residuals",
-        {**STAMP, **dict.fromkeys(RESIDUAL_FIELDS, NUMBER)},
-    ),
-    "/suspscan/features": _schema(
-        "suspscan.Features",
-        {
-            **STAMP,
-            **{f"{name}_{k}": NUMBER for name in ("mean", "std") for k in ("r1", "r2")},
-            "decided_r1": {"type": "boolean"},
-            "decided_r2": {"type": "boolean"},
-        },
-    ),
-    "/suspscan/indicators": _schema(
-        "suspscan.Indicators",
-        {**STAMP, "F_s": NUMBER, "F_u": NUMBER},
-    ),
     "/suspscan/intervals": _schema(
         "suspscan.Interval",
         {
@@ -81,7 +112,54 @@ SCHEMAS = {
         {"sprung": {"type": "object"}, "unsprung": {"type": "object"}, "log": {"type": "string"}},
     ),
 }
-TOPICS = tuple(SCHEMAS)
+"""The JSON schemas of the JSON topics."""
+TOPICS = (*BINARY, *SCHEMAS)
+FIELDS = {
+    **{topic: tuple(name for name, _ in fields) for topic, (_, fields) in BINARY.items()},
+    **{topic: tuple(json.loads(schema)["properties"]) for topic, schema in SCHEMAS.items()},
+}
+"""Every topic's top-level fields (the CDR ones without the optional header)."""
+
+CDR_LE = b"\x00\x01\x00\x00"  # the encapsulation header: plain CDR, little-endian
+ALIGN = {"float64": 8, "bool": 1}
+NUMPY = {"float64": "<f8", "bool": "u1"}
+
+
+def cdr_dtype(topic: str, header: bool) -> np.dtype:
+    """The fixed layout of one CDR message of ``topic`` as a numpy structured dtype:
+    the encapsulation header, then each field at its CDR alignment (counted from the
+    end of the encapsulation header), with no trailing padding."""
+    names, formats, offsets = ["encapsulation"], ["V4"], [0]
+    pos = 0  # offset in the CDR body, after the 4-byte encapsulation header
+    if header:
+        # std_msgs/Header: stamp (int32 sec, uint32 nanosec), frame_id "" (uint32 length 1, NUL).
+        for name, fmt in (("sec", "<i4"), ("nanosec", "<u4"), ("frame_id_length", "<u4"), ("frame_id", "u1")):
+            names.append(name), formats.append(fmt), offsets.append(4 + pos)
+            pos += np.dtype(fmt).itemsize
+    for name, kind in BINARY[topic][1]:
+        pos = -(-pos // ALIGN[kind]) * ALIGN[kind]
+        names.append(name), formats.append(NUMPY[kind]), offsets.append(4 + pos)
+        pos += np.dtype(NUMPY[kind]).itemsize
+    return np.dtype({"names": names, "formats": formats, "offsets": offsets, "itemsize": 4 + pos})
+
+
+def record_dtype(payload: np.dtype) -> np.dtype:
+    """An MCAP Message record (opcode 0x05) with a fixed-size payload, packed."""
+    return np.dtype(
+        [
+            ("opcode", "u1"),
+            ("length", "<u8"),
+            ("channel_id", "<u2"),
+            ("sequence", "<u4"),
+            ("log_time", "<u8"),
+            ("publish_time", "<u8"),
+            ("data", payload),
+        ]
+    )
+
+
+MESSAGE_RECORD_FIXED = 2 + 4 + 8 + 8
+"""A Message record's length before its payload [bytes]: channel, sequence, two times."""
 
 
 def _clock(d: Diagnosis) -> tuple[Callable[[np.ndarray], np.ndarray], Callable[[np.ndarray], np.ndarray] | None]:
@@ -102,91 +180,267 @@ def _clock(d: Diagnosis) -> tuple[Callable[[np.ndarray], np.ndarray], Callable[[
     return through(ch.log_ns), (through(ch.header_ns) if header else None)
 
 
-def _residual_messages(t: np.ndarray, header: np.ndarray | None, columns: np.ndarray) -> list[bytes]:
-    """One JSON object per sample, the numbers formatted as whole arrays (json.dumps per
-    message took most of an hour's export): 6 decimals, null where not finite."""
-    text = np.where(np.isfinite(columns), np.round(columns, 6).astype(str), "null")
-    fields = ["t_s", *(["header_stamp_ns"] if header is not None else []), *RESIDUAL_FIELDS]
-    template = "{" + ", ".join(f'"{name}": %s' for name in fields) + "}"
-    stamps = [np.round(t, 6).astype(str)] + ([header.astype(str)] if header is not None else [])
-    rows = np.column_stack([*stamps, text]).tolist()
-    return [(template % tuple(row)).encode() for row in rows]
+class Columns:
+    """One CDR topic's messages: their grid times [s], log times and header stamps [ns]
+    and their fields' values, as whole arrays."""
+
+    def __init__(
+        self, topic: str, time_s: np.ndarray, log_ns: np.ndarray, header_ns: np.ndarray | None, **values: np.ndarray
+    ) -> None:
+        self.topic, self.time_s, self.log_ns, self.header_ns, self.values = topic, time_s, log_ns, header_ns, values
+        self.dtype = record_dtype(cdr_dtype(topic, header_ns is not None))
+
+    def __len__(self) -> int:
+        return len(self.time_s)
+
+    def records(self, channel_id: int, lo: int, hi: int) -> np.ndarray:
+        """Messages ``lo`` to ``hi`` as packed MCAP Message records."""
+        rec = np.zeros(hi - lo, self.dtype)
+        rec["opcode"] = 0x05
+        rec["length"] = MESSAGE_RECORD_FIXED + self.dtype["data"].itemsize
+        rec["channel_id"] = channel_id
+        rec["sequence"] = np.arange(lo, hi, dtype=np.uint32)
+        rec["log_time"] = rec["publish_time"] = self.log_ns[lo:hi]
+        data = rec["data"]
+        data["encapsulation"] = np.frombuffer(CDR_LE, "V4")[0]
+        if self.header_ns is not None:
+            sec, nanosec = np.divmod(self.header_ns[lo:hi], 1_000_000_000)
+            data["sec"], data["nanosec"], data["frame_id_length"] = sec, nanosec, 1
+        data["t_s"] = self.time_s[lo:hi]
+        for name, value in self.values.items():
+            data[name] = value[lo:hi]
+        return rec
 
 
-def _number(x: float) -> float | None:
-    return None if not np.isfinite(x) else round(float(x), 6)
+def _message_index(channel_id: int, log_ns: np.ndarray, offsets: np.ndarray) -> bytes:
+    """A MessageIndex record (opcode 0x07): (log time, offset in the chunk) per message,
+    in log-time order."""
+    order = np.argsort(log_ns, kind="stable")
+    entries = np.empty(len(log_ns), [("log_time", "<u8"), ("offset", "<u8")])
+    entries["log_time"], entries["offset"] = log_ns[order], offsets[order]
+    body = entries.tobytes()
+    return struct.pack("<BQHI", 0x07, 2 + 4 + len(body), channel_id, len(body)) + body
+
+
+class McapOut:
+    """An MCAP file written record by record: chunks packed by the caller, the summary
+    (schemas, channels, statistics, chunk indexes, summary offsets) collected here."""
+
+    def __init__(self, f: IO[bytes]):
+        import zstandard
+        from mcap.data_stream import RecordBuilder
+        from mcap.records import Header, Statistics
+        from mcap.writer import MCAP0_MAGIC
+
+        self.f, self.builder = f, RecordBuilder
+        self.schemas: list[Any] = []
+        self.channels: list[Any] = []
+        self.chunk_indexes: list[Any] = []
+        self.stats = Statistics(
+            attachment_count=0,
+            channel_count=0,
+            channel_message_counts={},
+            chunk_count=0,
+            message_count=0,
+            message_end_time=0,
+            message_start_time=0,
+            metadata_count=0,
+            schema_count=0,
+        )
+        self.compressor = zstandard.ZstdCompressor(level=ZSTD_LEVEL)
+        f.write(MCAP0_MAGIC)
+        self._put(Header(profile="ros2", library="suspscan"))
+
+    def _put(self, *records: Any) -> None:
+        b = self.builder()
+        for r in records:
+            r.write(b)
+        self.f.write(b.end())
+
+    def channel(self, topic: str, schema_name: str, schema_encoding: str, schema: bytes, encoding: str) -> int:
+        """A new schema and its channel, written now; the channel's id."""
+        from mcap.records import Channel, Schema
+
+        self.schemas.append(Schema(id=len(self.schemas) + 1, name=schema_name, encoding=schema_encoding, data=schema))
+        self.channels.append(
+            Channel(
+                id=len(self.channels) + 1,
+                topic=topic,
+                message_encoding=encoding,
+                schema_id=len(self.schemas),
+                metadata={},
+            )
+        )
+        self._put(self.schemas[-1], self.channels[-1])
+        self.stats.channel_message_counts[len(self.channels)] = 0
+        return len(self.channels)
+
+    def chunk(self, parts: list[tuple[int, bytes, np.ndarray, np.ndarray]]) -> None:
+        """One chunk of ``parts``: (channel id, its Message records, their log times [ns]
+        and their records' offsets from the part's start), zstd-compressed in one call,
+        followed by its message indexes."""
+        from mcap.records import Chunk, ChunkIndex
+
+        parts = [p for p in parts if len(p[2])]
+        if not parts:
+            return
+        data = b"".join(p[1] for p in parts)
+        start = min(int(p[2].min()) for p in parts)
+        end = max(int(p[2].max()) for p in parts)
+        compressed = self.compressor.compress(data)
+        offset = self.f.tell()
+        self._put(
+            Chunk(
+                compression="zstd",
+                data=compressed,
+                message_start_time=start,
+                message_end_time=end,
+                uncompressed_crc=zlib.crc32(data),
+                uncompressed_size=len(data),
+            )
+        )
+        index_start = self.f.tell()
+        index_offsets, base = {}, 0
+        for channel_id, records, log_ns, offsets in parts:
+            index_offsets[channel_id] = self.f.tell()
+            self.f.write(_message_index(channel_id, log_ns, offsets + base))
+            base += len(records)
+            self.stats.channel_message_counts[channel_id] += len(log_ns)
+        self.chunk_indexes.append(
+            ChunkIndex(
+                message_start_time=start,
+                message_end_time=end,
+                chunk_start_offset=offset,
+                chunk_length=index_start - offset,
+                message_index_offsets=index_offsets,
+                message_index_length=self.f.tell() - index_start,
+                compression="zstd",
+                compressed_size=len(compressed),
+                uncompressed_size=len(data),
+            )
+        )
+        first = self.stats.message_count == 0
+        self.stats.message_start_time = start if first else min(start, self.stats.message_start_time)
+        self.stats.message_end_time = max(end, self.stats.message_end_time)
+        self.stats.message_count += sum(len(p[2]) for p in parts)
+        self.stats.chunk_count += 1
+
+    def finish(self) -> None:
+        """The data end, the summary, its offsets and the footer."""
+        from mcap.opcode import Opcode
+        from mcap.records import DataEnd, Footer, SummaryOffset
+        from mcap.writer import MCAP0_MAGIC
+
+        self._put(DataEnd(0))
+        self.stats.schema_count, self.stats.channel_count = len(self.schemas), len(self.channels)
+        summary_start = self.f.tell()
+        b = self.builder()
+        offsets = []
+        groups = (Opcode.SCHEMA, self.schemas), (Opcode.CHANNEL, self.channels), (Opcode.STATISTICS, [self.stats])
+        for opcode, group in (*groups, (Opcode.CHUNK_INDEX, self.chunk_indexes)):
+            at = b.count
+            for r in group:
+                r.write(b)
+            offsets.append(
+                SummaryOffset(group_opcode=opcode, group_start=summary_start + at, group_length=b.count - at)
+            )
+        offset_start = summary_start + b.count
+        for r in offsets:
+            r.write(b)
+        summary = b.end()
+        crc = zlib.crc32(struct.pack("<BQQQ", Opcode.FOOTER, 20, summary_start, offset_start), zlib.crc32(summary))
+        self.f.write(summary)
+        self._put(Footer(summary_start=summary_start, summary_offset_start=offset_start, summary_crc=crc))
+        self.f.write(MCAP0_MAGIC)
+
+
+def _json_records(channel_id: int, messages: list[tuple[int, dict[str, Any]]]) -> tuple[bytes, np.ndarray, np.ndarray]:
+    """JSON messages (log time [ns], object) as Message records, their log times and offsets."""
+    from mcap.data_stream import RecordBuilder
+    from mcap.records import Message
+
+    b, offsets = RecordBuilder(), []
+    for seq, (ns, m) in enumerate(messages):
+        offsets.append(b.count)
+        Message(
+            channel_id=channel_id, sequence=seq, log_time=int(ns), publish_time=int(ns), data=json.dumps(m).encode()
+        ).write(b)
+    return b.end(), np.array([ns for ns, _ in messages], np.int64), np.array(offsets, np.int64)
+
+
+def _cdr_columns(d: Diagnosis) -> list[Columns]:
+    """The three CDR topics of ``d`` on the source log's clock."""
+    log_ns, header_ns = _clock(d)
+
+    def cols(topic: str, t: np.ndarray, **values: np.ndarray) -> Columns:
+        return Columns(topic, t, log_ns(t), header_ns(t) if header_ns is not None else None, **values)
+
+    f_ = d.features
+    r = np.column_stack([d.residuals, d.scaled_lowpassed, d.judged])  # RESIDUAL_FIELDS' order
+    return [
+        cols("/suspscan/residuals", d.signals.time_s, **{name: r[:, k] for k, name in enumerate(RESIDUAL_FIELDS)}),
+        cols(
+            "/suspscan/features",
+            f_.time_s,
+            mean_r1=f_.mean[:, 0],
+            mean_r2=f_.mean[:, 1],
+            std_r1=f_.std[:, 0],
+            std_r2=f_.std[:, 1],
+            decided_r1=f_.valid[:, 0],
+            decided_r2=f_.valid[:, 1],
+        ),
+        cols("/suspscan/indicators", f_.time_s, F_s=d.indicators[:, 0], F_u=d.indicators[:, 1]),
+    ]
 
 
 def export_mcap(
     d: Diagnosis, summary: dict[str, Any], path: Path, progress: Callable[[float], None] | None = None
 ) -> dict[str, int]:
     """Write the results of a diagnosis ``d`` (with its ``summary``) to the MCAP file
-    ``path``, whole or not at all. When the analysis ran on header stamps, each message
-    carries its header stamp too. Returns the number of messages per topic."""
-    from mcap.writer import CompressionType, Writer
-
+    ``path``, whole or not at all. When the analysis ran on header stamps, each CDR
+    message carries its header stamp too. Returns the number of messages per topic."""
     log_ns, header_ns = _clock(d)
-    counts = dict.fromkeys(TOPICS, 0)
+    columns = _cdr_columns(d)
+    t = d.signals.time_s
+    # Chunk k holds samples [k K, (k+1) K) and the windows of that span, so that chunks
+    # do not overlap in time and a viewer loads only the chunks of what it shows.
+    starts = t[SAMPLES_PER_CHUNK::SAMPLES_PER_CHUNK]
+    bounds = [np.concatenate([[0], np.searchsorted(c.time_s, starts), [len(c)]]) for c in columns]
+    intervals = [
+        (int(log_ns(np.array([i["start_s"]]))[0]), {k: i[k] for k in FIELDS["/suspscan/intervals"]})
+        for i in summary["intervals"]
+    ]
+    verdict = {"log": summary["log"]["path"], **summary["sensors"]}
+    ends = log_ns(np.array([0.0, float(t[-1]) if len(t) else 0.0]))
+    verdicts = [(end, verdict) for end in dict.fromkeys(ends.tolist())]
 
     def produce(tmp: Path) -> None:
         with open(tmp, "wb") as f:
-            w = Writer(f, compression=CompressionType.ZSTD)
-            w.start(profile="", library="suspscan")
-            ids = {
-                topic: w.register_channel(topic, "json", w.register_schema(topic[1:], "jsonschema", schema))
-                for topic, schema in SCHEMAS.items()
-            }
-
-            def put(topic: str, ns: int, message: dict[str, Any] | bytes) -> None:
-                data = message if isinstance(message, bytes) else json.dumps(message).encode()
-                w.add_message(ids[topic], log_time=int(ns), data=data, publish_time=int(ns))
-                counts[topic] += 1
-
-            def stamped(times: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
-                return log_ns(times), (header_ns(times) if header_ns is not None else None)
-
-            t = d.signals.time_s
-            ns, hs = stamped(t)
-            columns = np.column_stack([d.residuals, d.scaled_lowpassed, d.judged])  # RESIDUAL_FIELDS' order
-            step = max(1, len(t) // 100)
-            for i, message in enumerate(_residual_messages(t, hs, columns)):
-                put("/suspscan/residuals", ns[i], message)
-                if progress is not None and i % step == 0:
-                    progress(0.9 * i / len(t))
-            f_ = d.features
-            ns, hs = stamped(f_.time_s)
-            for i in range(len(f_.time_s)):
-                base: dict[str, Any] = {"t_s": round(float(f_.time_s[i]), 6)}
-                if hs is not None:
-                    base["header_stamp_ns"] = int(hs[i])
-                put(
-                    "/suspscan/features",
-                    ns[i],
-                    {
-                        **base,
-                        "mean_r1": _number(f_.mean[i, 0]),
-                        "mean_r2": _number(f_.mean[i, 1]),
-                        "std_r1": _number(f_.std[i, 0]),
-                        "std_r2": _number(f_.std[i, 1]),
-                        "decided_r1": bool(f_.valid[i, 0]),
-                        "decided_r2": bool(f_.valid[i, 1]),
-                    },
+            out = McapOut(f)
+            ids = [
+                out.channel(
+                    c.topic, BINARY[c.topic][0], "ros2msg", definition(c.topic, c.header_ns is not None).encode(), "cdr"
                 )
-                put(
-                    "/suspscan/indicators",
-                    ns[i],
-                    {**base, "F_s": _number(d.indicators[i, 0]), "F_u": _number(d.indicators[i, 1])},
-                )
-            for interval in summary["intervals"]:
-                fields = ("sensor", "detector", "in_verdict", "start_s", "end_s", "duration_s")
-                put("/suspscan/intervals", log_ns(np.array([interval["start_s"]]))[0], {k: interval[k] for k in fields})
-            verdict = {"log": summary["log"]["path"], **summary["sensors"]}
-            ends = log_ns(np.array([0.0, float(t[-1]) if len(t) else 0.0]))
-            for end in dict.fromkeys(ends.tolist()):
-                put("/suspscan/verdict", end, verdict)
-            w.finish()
+                for c in columns
+            ]
+            json_ids = [out.channel(topic, topic[1:], "jsonschema", SCHEMAS[topic], "json") for topic in SCHEMAS]
+            for k in range(len(starts) + 1):
+                parts = []
+                for c, cid, b in zip(columns, ids, bounds, strict=True):
+                    lo, hi = int(b[k]), int(b[k + 1])
+                    offsets = np.arange(hi - lo, dtype=np.int64) * c.dtype.itemsize
+                    parts.append((cid, c.records(cid, lo, hi).tobytes(), c.log_ns[lo:hi], offsets))
+                out.chunk(parts)
+                if progress is not None:
+                    progress(0.95 * (k + 1) / (len(starts) + 1))
+            out.chunk([(cid, *_json_records(cid, m)) for cid, m in zip(json_ids, (intervals, verdicts), strict=True)])
+            out.finish()
         if progress is not None:
             progress(1.0)
 
     produce_atomic(Path(path), produce)
-    return counts
+    return {
+        **{c.topic: len(c) for c in columns},
+        "/suspscan/intervals": len(intervals),
+        "/suspscan/verdict": len(verdicts),
+    }
