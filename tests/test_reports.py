@@ -1,6 +1,6 @@
 """The reports: the HTML, the PDF text and the JSON agree on every fixture; the HTML plot
-zooms to an interval in a real Chromium; the results export reads back with the mcap
-library."""
+zooms to an interval in a real Chromium; the Foxglove layout names exported fields (the
+export itself: test_export.py)."""
 
 from __future__ import annotations
 
@@ -10,20 +10,15 @@ import subprocess
 from html.parser import HTMLParser
 from pathlib import Path
 
-import jsonschema
 import numpy as np
 import pytest
-from mcap.reader import make_reader
-from typer.testing import CliRunner
 
-from suspscan.cli import app
 from suspscan.report.common import envelope_indices
-from suspscan.report.export import SCHEMAS, TOPICS
+from suspscan.report.export import FIELDS, TOPICS
 from suspscan.report.html import DETAIL_PAD_S, detail_mask, detail_windows, pack
 
 ROOT = Path(__file__).parents[1]
 FIXTURES = ROOT / "fixtures"
-runner = CliRunner()
 BIAS_VERDICT = (
     r"FAULT\. An offset of about \+0\.[45]\d* m/s² began at about [\d.]+ s \(± [\d.]+ s\) "
     r"\(detected at [\d.]+ s, by FIO \+ SVM, level test\)"
@@ -224,41 +219,6 @@ def test_the_packed_samples_decode_to_within_a_quantum():
     assert np.isnan(back[-1])
 
 
-def test_export_reads_back_with_the_topics_counts_schemas_and_log_times(tmp_path, corner_of):
-    log = FIXTURES / "fig07_sine_bias.mcap"
-    export = tmp_path / "results.mcap"
-    result = runner.invoke(
-        app, ["analyze", str(log), "--out", str(tmp_path / "r"), "--format", "json", "--export", str(export), "--quiet"]
-    )
-    assert result.exit_code == 0, result.output
-    s = corner_of(json.loads((tmp_path / "r" / "summary.json").read_text()))
-    with open(log, "rb") as f:
-        source = [m.log_time for _, _, m in make_reader(f).iter_messages()]
-    messages: dict[str, list] = {t: [] for t in TOPICS}
-    with open(export, "rb") as f:
-        reader = make_reader(f)
-        for schema, channel, message in reader.iter_messages():
-            assert channel.message_encoding == "json" and schema.encoding == "jsonschema"
-            messages[channel.topic].append((message.log_time, json.loads(message.data)))
-    samples = round(s["log"]["duration_s"] * s["log"]["sample_rate_hz"])
-    assert len(messages["/suspscan/residuals"]) == samples
-    assert len(messages["/suspscan/features"]) == len(messages["/suspscan/indicators"]) > 100
-    assert len(messages["/suspscan/intervals"]) == len(s["intervals"])
-    assert len(messages["/suspscan/verdict"]) == 2
-    for topic, got in messages.items():
-        validator = jsonschema.Draft202012Validator(json.loads(SCHEMAS[topic]))
-        for _, m in got[:: max(1, len(got) // 50)]:
-            validator.validate(m)
-    # On the source log's clock: the first residual at its first message, the last
-    # within a sample of its last.
-    times = [ns for ns, _ in messages["/suspscan/residuals"]]
-    assert times[0] == min(source) and abs(times[-1] - max(source)) <= 1e6
-    verdict = messages["/suspscan/verdict"][0][1]
-    assert verdict["sprung"]["verdict"] == s["sensors"]["sprung"]["verdict"]
-    # The log's messages carry header stamps (the analysis ran on them): so do the results.
-    assert all("header_stamp_ns" in m for _, m in messages["/suspscan/residuals"][:10])
-
-
 def test_the_foxglove_layout_shows_exported_topics():
     layout = json.loads((ROOT / "docs" / "foxglove_layout.json").read_text())
     paths = [p["value"] for c in layout["configById"].values() for p in c.get("paths", [])]
@@ -269,7 +229,7 @@ def test_the_foxglove_layout_shows_exported_topics():
     for path in fields:
         topic, _, field = path.partition(".")
         if topic in TOPICS:
-            assert field in json.loads(SCHEMAS[topic])["properties"], path
+            assert field in FIELDS[topic], path
 
 
 def test_export_refuses_to_overwrite_the_log(tmp_path, analyze):
