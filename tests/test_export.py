@@ -126,20 +126,20 @@ def test_every_message_decodes_to_the_diagnosis_arrays(which, request):
     assert len(residuals) == len(d.signals.time_s) and len(features) == len(indicators) == len(d.features.time_s)
     r = np.column_stack([d.residuals, d.scaled_lowpassed, d.judged])
     for k, name in enumerate(export.RESIDUAL_FIELDS):
-        np.testing.assert_array_equal(_column(residuals, name), r[:, k])
+        np.testing.assert_array_equal(_column(residuals, name), r[:, k].astype(np.float32))
     np.testing.assert_array_equal(_column(residuals, "t_s"), d.signals.time_s)
     f_ = d.features
     for k in range(2):
-        np.testing.assert_array_equal(_column(features, f"mean_r{k + 1}"), f_.mean[:, k])
-        np.testing.assert_array_equal(_column(features, f"std_r{k + 1}"), f_.std[:, k])
+        np.testing.assert_array_equal(_column(features, f"mean_r{k + 1}"), f_.mean[:, k].astype(np.float32))
+        np.testing.assert_array_equal(_column(features, f"std_r{k + 1}"), f_.std[:, k].astype(np.float32))
         np.testing.assert_array_equal(_column(features, f"decided_r{k + 1}"), f_.valid[:, k])
     np.testing.assert_array_equal(_column(features, "t_s"), f_.time_s)
     np.testing.assert_array_equal(_column(indicators, "t_s"), f_.time_s)
-    np.testing.assert_array_equal(_column(indicators, "F_s"), d.indicators[:, 0])
-    np.testing.assert_array_equal(_column(indicators, "F_u"), d.indicators[:, 1])
+    np.testing.assert_array_equal(_column(indicators, "F_s"), d.indicators[:, 0].astype(np.float32))
+    np.testing.assert_array_equal(_column(indicators, "F_u"), d.indicators[:, 1].astype(np.float32))
     for topic in BINARY:
         log_time, publish, seq = (np.array(c) for c in list(zip(*got[topic], strict=True))[:3])
-        assert (log_time == publish).all() and (seq == np.arange(len(seq))).all()
+        assert (log_time == publish).all() and (seq == 0).all()
         assert (np.diff(log_time.astype(np.int64)) >= 0).all()
         # A window's message is at the log time of its grid time, as a sample's is.
         assert all(hasattr(v, "header") == (which == "stamped") for *_, v, _ in got[topic][:5])

@@ -65,7 +65,6 @@ class Diagnosis:
         return self.verdicts[sensor].status == "fault"
 
 
-
 @dataclass(frozen=True)
 class ParityCheck:
     """The parity check of four body sensors.

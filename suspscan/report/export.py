@@ -21,9 +21,11 @@ messages' header stamp of that moment. Topics:
   log's first message and again at its last, so that a viewer shows it over the whole
   drive.
 
-Numbers are float64 as the diagnosis holds them; NaN where it has none.
+Times ``t_s`` are float64; the values float32 (7 significant digits, finer than the 6
+decimals of the JSON messages this replaced; with float64 one hour was 249 MB, with
+float32 178 MB); NaN where the diagnosis has none.
 
-Why ROS 2 CDR and not protobuf: a message of float64 and bool fields (and a header with
+Why ROS 2 CDR and not protobuf: a message of float64, float32 and bool fields (and a header with
 an empty frame id) has one fixed layout, so a whole chunk of MCAP Message records is one
 numpy structured array, filled column by column; protobuf would need the optional
 protobuf runtime to build its FileDescriptorSet and its varint-coded header stamps have
@@ -53,19 +55,23 @@ from suspscan.files import produce_atomic
 
 SAMPLES_PER_CHUNK = 40_000
 """Residual messages per chunk (about 3.6 MB before compression; 90 chunks an hour)."""
-ZSTD_LEVEL = 3
+ZSTD_LEVEL = 1
+"""zstd level 1: on the residual records both faster and smaller than 3 (one hour, 1 kHz)."""
 
 RESIDUAL_FIELDS = ("r1", "r2", "r1_scaled_lowpassed", "r2_scaled_lowpassed", "r1_judged", "r2_judged")
 FEATURE_FIELDS = ("mean_r1", "mean_r2", "std_r1", "std_r2")
 DECIDED_FIELDS = ("decided_r1", "decided_r2")
 INDICATOR_FIELDS = ("F_s", "F_u")
 BINARY = {
-    "/suspscan/residuals": ("suspscan/msg/Residuals", tuple((f, "float64") for f in ("t_s", *RESIDUAL_FIELDS))),
+    "/suspscan/residuals": ("suspscan/msg/Residuals", (("t_s", "float64"), *((f, "float32") for f in RESIDUAL_FIELDS))),
     "/suspscan/features": (
         "suspscan/msg/Features",
-        (("t_s", "float64"), *((f, "float64") for f in FEATURE_FIELDS), *((f, "bool") for f in DECIDED_FIELDS)),
+        (("t_s", "float64"), *((f, "float32") for f in FEATURE_FIELDS), *((f, "bool") for f in DECIDED_FIELDS)),
     ),
-    "/suspscan/indicators": ("suspscan/msg/Indicators", tuple((f, "float64") for f in ("t_s", *INDICATOR_FIELDS))),
+    "/suspscan/indicators": (
+        "suspscan/msg/Indicators",
+        (("t_s", "float64"), *((f, "float32") for f in INDICATOR_FIELDS)),
+    ),
 }
 """The CDR topics: their message type and fields (name, ROS type), in layout order."""
 
@@ -121,8 +127,8 @@ FIELDS = {
 """Every topic's top-level fields (the CDR ones without the optional header)."""
 
 CDR_LE = b"\x00\x01\x00\x00"  # the encapsulation header: plain CDR, little-endian
-ALIGN = {"float64": 8, "bool": 1}
-NUMPY = {"float64": "<f8", "bool": "u1"}
+ALIGN = {"float64": 8, "float32": 4, "bool": 1}
+NUMPY = {"float64": "<f8", "float32": "<f4", "bool": "u1"}
 
 
 def cdr_dtype(topic: str, header: bool) -> np.dtype:
@@ -199,7 +205,7 @@ class Columns:
         rec["opcode"] = 0x05
         rec["length"] = MESSAGE_RECORD_FIXED + self.dtype["data"].itemsize
         rec["channel_id"] = channel_id
-        rec["sequence"] = np.arange(lo, hi, dtype=np.uint32)
+        rec["sequence"] = 0  # optional in MCAP; a counter here costs 8% of the compressed file
         rec["log_time"] = rec["publish_time"] = self.log_ns[lo:hi]
         data = rec["data"]
         data["encapsulation"] = np.frombuffer(CDR_LE, "V4")[0]
@@ -360,25 +366,27 @@ def _json_records(channel_id: int, messages: list[tuple[int, dict[str, Any]]]) -
     from mcap.records import Message
 
     b, offsets = RecordBuilder(), []
-    for seq, (ns, m) in enumerate(messages):
+    for ns, m in messages:
         offsets.append(b.count)
         Message(
-            channel_id=channel_id, sequence=seq, log_time=int(ns), publish_time=int(ns), data=json.dumps(m).encode()
+            channel_id=channel_id, sequence=0, log_time=int(ns), publish_time=int(ns), data=json.dumps(m).encode()
         ).write(b)
     return b.end(), np.array([ns for ns, _ in messages], np.int64), np.array(offsets, np.int64)
 
 
-def _cdr_columns(d: Diagnosis) -> list[Columns]:
-    """The three CDR topics of ``d`` on the source log's clock."""
-    log_ns, header_ns = _clock(d)
+def _cdr_columns(
+    d: Diagnosis, log_ns: Callable[[np.ndarray], np.ndarray], header_ns: Callable[[np.ndarray], np.ndarray] | None
+) -> list[Columns]:
+    """The three CDR topics of ``d`` on the source log's clock (see :func:`_clock`)."""
 
     def cols(topic: str, t: np.ndarray, **values: np.ndarray) -> Columns:
         return Columns(topic, t, log_ns(t), header_ns(t) if header_ns is not None else None, **values)
 
     f_ = d.features
-    r = np.column_stack([d.residuals, d.scaled_lowpassed, d.judged])  # RESIDUAL_FIELDS' order
+    r = [d.residuals[:, 0], d.residuals[:, 1], d.scaled_lowpassed[:, 0], d.scaled_lowpassed[:, 1], d.judged[:, 0]]
+    r.append(d.judged[:, 1])  # RESIDUAL_FIELDS' order
     return [
-        cols("/suspscan/residuals", d.signals.time_s, **{name: r[:, k] for k, name in enumerate(RESIDUAL_FIELDS)}),
+        cols("/suspscan/residuals", d.signals.time_s, **dict(zip(RESIDUAL_FIELDS, r, strict=True))),
         cols(
             "/suspscan/features",
             f_.time_s,
@@ -400,7 +408,7 @@ def export_mcap(
     ``path``, whole or not at all. When the analysis ran on header stamps, each CDR
     message carries its header stamp too. Returns the number of messages per topic."""
     log_ns, header_ns = _clock(d)
-    columns = _cdr_columns(d)
+    columns = _cdr_columns(d, log_ns, header_ns)
     t = d.signals.time_s
     # Chunk k holds samples [k K, (k+1) K) and the windows of that span, so that chunks
     # do not overlap in time and a viewer loads only the chunks of what it shows.
