@@ -7,7 +7,10 @@ with two references measured in the same run on the same machine:
 
 - ``numpy.save`` of the arrays the export holds (grid times, the six residual columns,
   the window times, features, decided flags and indicators) to the same folder;
-- one zstd call (the export's level) on those arrays' bytes.
+- one zstd call (the export's level) on those arrays' bytes;
+
+and, for the size, the six residual columns alone as float32, zstd-compressed (what any
+per-sample message of them cannot go below with zstd).
 
 The machine is shared, so each figure is recorded absolute and as a ratio to these. With
 ``--json-baseline`` the JSON export it replaces (commit dfe8584, ``git show``) is timed once
@@ -75,6 +78,9 @@ def references(d, work: Path, level: int) -> dict[str, float]:
     ref = {"numpy_save_s": timed(save), "numpy_save_mb": path.stat().st_size / 1e6}
     ref["zstd_s"] = timed(lambda: zstandard.ZstdCompressor(level=level).compress(raw))
     ref["zstd_input_mb"] = len(raw) / 1e6
+    # The floor of a row-wise export: the six residual columns alone, float32, compressed.
+    values = np.column_stack([d.residuals, d.scaled_lowpassed, d.judged]).astype(np.float32).tobytes()
+    ref["residual_values_f32_zstd_mb"] = len(zstandard.ZstdCompressor(level=level).compress(values)) / 1e6
     path.unlink()
     return ref
 
