@@ -396,7 +396,9 @@ def _field_summary(topic: Any) -> str:
 def channels(
     log: Annotated[
         Path,
-        typer.Argument(help=f"Log: {input_suffix_text()}."),
+        typer.Argument(
+            help=f"Log: {input_suffix_text()}."
+        ),
     ],
     as_json: Annotated[bool, typer.Option("--json", help="Print the listing as JSON on stdout.")] = False,
     dbc: Annotated[
@@ -468,7 +470,9 @@ ForceChannelOption = Annotated[
 def analyze(
     log: Annotated[
         Path,
-        typer.Argument(help=f"Log: {input_suffix_text()}."),
+        typer.Argument(
+            help=f"Log: {input_suffix_text()}."
+        ),
     ],
     vehicle: Annotated[str, typer.Option(help="Built-in vehicle or .toml path.")] = "genesis_coupe",
     corner: CornerOption = None,

@@ -246,7 +246,9 @@ def test_a_body_sensor_alone_gets_the_integrity_checks_and_the_parity_check(tmp_
     faults = [("RL", parse_fault("sprung:bias:0.3@6")), ("RR", parse_fault("sprung:stuck@9"))]
     for name, injected in (("faulty", faults), ("healthy", [])):
         log = tmp_path / f"{name}.mcap"
-        simulate_log(load_car("genesis_coupe_car"), parse_road("iso:C@60"), log, 16.0, 500.0, faults=injected, seed=3)
+        simulate_log(
+            load_car("genesis_coupe_car"), parse_road("iso:C@60"), log, 16.0, 500.0, faults=injected, seed=3
+        )
         out = tmp_path / name
         result = runner.invoke(app, ["analyze", str(log), "--vehicle", str(config), "--out", str(out), "--quiet"])
         assert result.exit_code == 0, result.output

@@ -65,6 +65,7 @@ class Diagnosis:
         return self.verdicts[sensor].status == "fault"
 
 
+
 @dataclass(frozen=True)
 class ParityCheck:
     """The parity check of four body sensors.

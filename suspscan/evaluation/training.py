@@ -509,7 +509,8 @@ def train(
         "sample_rate_hz": RATE,
         "train_hop_s": TRAIN_HOP_S,
         "labels": (
-            "see suspscan.evaluation.training: settle_k = c_k/|lambda_k| + window_s after onset left out, c = (0.5, 3)"
+            "see suspscan.evaluation.training: settle_k = c_k/|lambda_k| + window_s after onset left out, "
+            "c = (0.5, 3)"
         ),
     }
     evaluator = Evaluator(

@@ -251,3 +251,5 @@ def _is_number(text: str) -> bool:
     except ValueError:
         return False
     return True
+
+
