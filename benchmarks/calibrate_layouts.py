@@ -16,12 +16,13 @@ from __future__ import annotations
 
 import itertools
 import json
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
 
 from suspscan.config.vehicle import load_vehicle
-from suspscan.datatypes import OUTPUTS, SENSORS
+from suspscan.datatypes import OUTPUTS
 from suspscan.diagnosis.layout import excitation, judged_residuals, layout_key, test_settings
 from suspscan.evaluation.training import TRAINING_VEHICLES
 from suspscan.simulation.quarter_car import simulate
@@ -35,7 +36,8 @@ DEFLECTION_NOISE_M = 2e-4
 ROADS = ("iso:A@120", "iso:B@100", "iso:B@60", "iso:C@80", "iso:C@40", "iso:D@50", "iso:D@30", "iso:E@30", "bumps@30")
 LOADS = (0.8, 1.0, 1.2)
 CONTROLLERS = ("passive", "skyhook")
-LAYOUTS = [c for k in (1, 2, 3) for c in itertools.combinations(OUTPUTS, k) if set(c) != set(SENSORS)]
+LAYOUTS = [c for k in (1, 2, 3) for c in itertools.combinations(OUTPUTS, k) if "deflection" in c]
+"""The layouts with an FIO of their own: those with a ride-height sensor."""
 OUT = Path(__file__).resolve().parents[1] / "suspscan" / "diagnosis" / "models" / "layout_limits.json"
 
 
@@ -49,19 +51,26 @@ def healthy_outputs(vehicle_name: str, road: str, load: float, controller: str, 
     return {"sprung": sim.measured[:, 0], "unsprung": sim.measured[:, 1], "deflection": deflection}
 
 
+def drive_peaks(case: tuple[str, str, float, str, int]) -> dict[str, dict[str, float]]:
+    """One healthy drive's peak |judged| / excitation per layout and sensor."""
+    name, road, load, controller, seed = case
+    y = healthy_outputs(name, road, load, controller, seed)
+    vehicle = load_vehicle(name)
+    out = {}
+    for lay in LAYOUTS:
+        signals = np.column_stack([y[o] for o in lay])
+        ratio = np.abs(judged_residuals(vehicle, lay, signals, RATE)) / excitation(lay, signals, RATE)
+        out[layout_key(lay)] = {o: float(np.nanmax(ratio[:, k])) for k, o in enumerate(lay)}
+    return out
+
+
 def main() -> None:
-    peaks = {layout_key(lay): dict.fromkeys(lay, 0.0) for lay in LAYOUTS}
-    seed = 1000
-    for name, road, load, controller in itertools.product(TRAINING_VEHICLES, ROADS, LOADS, CONTROLLERS):
-        seed += 1
-        y = healthy_outputs(name, road, load, controller, seed)
-        vehicle = load_vehicle(name)
-        for lay in LAYOUTS:
-            signals = np.column_stack([y[o] for o in lay])
-            ratio = np.abs(judged_residuals(vehicle, lay, signals, RATE)) / excitation(lay, signals, RATE)
-            for k, o in enumerate(lay):
-                peaks[layout_key(lay)][o] = max(peaks[layout_key(lay)][o], float(np.nanmax(ratio[:, k])))
-        print(name, road, load, controller, flush=True)
+    grid = itertools.product(TRAINING_VEHICLES, ROADS, LOADS, CONTROLLERS)
+    cases = [(*case, 1001 + i) for i, case in enumerate(grid)]
+    with ProcessPoolExecutor(2) as pool:
+        drives = list(pool.map(drive_peaks, cases, chunksize=4))
+    peaks = {key: {o: max(d[key][o] for d in drives) for o in v} for key, v in drives[0].items()}
+    seed = cases[-1][-1]
     doc = {
         "test": test_settings(),
         "margin": MARGIN,

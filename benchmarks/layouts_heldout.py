@@ -31,7 +31,7 @@ import numpy as np
 from scipy.stats import chi2
 
 from suspscan.config.vehicle import load_vehicle
-from suspscan.datatypes import OUTPUTS, SENSORS
+from suspscan.datatypes import OUTPUTS
 from suspscan.diagnosis.layout import excitation, judged_residuals, layout_key, layout_limits
 from suspscan.evaluation.training import TRAINING_VEHICLES
 from suspscan.simulation.quarter_car import simulate
@@ -45,7 +45,7 @@ DEFLECTION_NOISE_M = 2e-4
 ROADS = ("iso:A@90", "iso:B@70", "iso:B@120", "iso:C@50", "iso:C@100", "iso:D@40", "iso:D@60", "iso:E@20", "bumps@20")
 LOADS = (0.9, 1.1)
 CONTROLLERS = ("groundhook", "random")
-LAYOUTS = [c for k in (1, 2, 3) for c in itertools.combinations(OUTPUTS, k) if set(c) != set(SENSORS)]
+LAYOUTS = [c for k in (1, 2, 3) for c in itertools.combinations(OUTPUTS, k) if "deflection" in c]
 BIAS = {"sprung": 0.5, "unsprung": 0.5, "deflection": 0.005}
 OUT = Path(__file__).resolve().parent / "results" / "layouts_heldout.json"
 

@@ -165,7 +165,8 @@ def check_alone(
     names = [n for n in checks.prepared if not ride_height or n in DEFLECTION_DETECTORS]
     intervals = {name: VERDICT_DETECTORS[name].detect(checks, k) for name in names}
     other = SENSORS[1 - k]
-    warnings = [w for w in signals.warnings if not w.startswith(f"{other}:")]
+    notes = [w for n in names if (note := VERDICT_DETECTORS[n].notes) for w in note(checks.prepared[n], context)]
+    warnings = [w for w in [*signals.warnings, *notes] if not w.startswith(f"{other}:")]
     if ride_height:
         warnings = [f"{DEFLECTION}:{w.removeprefix('sprung:')}".replace("m/s^2", "m") for w in warnings]
     return SensorCheck(

@@ -5,8 +5,9 @@ The paper's observer takes a corner's two accelerometers, and the frozen SVM jud
 two residuals. A production corner may carry one accelerometer, a ride-height sensor
 (suspension deflection z_s - z_u, in m) beside one or both, or a ride-height sensor
 alone. Theorem 1 applies to each of these sets (:func:`~suspscan.model.observer.design_for_outputs`),
-so each gets an FIO of its own outputs, one residual per sensor, diagonal in the faults
-(13). No SVM was trained on those residuals, so they are judged by a level test: the
+so each set with a ride-height sensor gets an FIO of its own outputs, one residual per
+sensor, diagonal in the faults (13). A lone accelerometer does not
+(:data:`LONE_ACCELEROMETER`). No SVM was trained on those residuals, so they are judged by a level test: the
 residual in units of its sensor's bias (divided by its DC gain m_k / lambda_k),
 low-passed as the SVM's features are and averaged over :data:`WINDOW_S`, against a
 limit that follows the road's excitation, in the spirit of the paper's reference [21]:
@@ -15,7 +16,11 @@ limit_k(t) = c_k max(e_k(t), e_min,k), with e_k the running rms over
 does not move it) and c_k per layout and sensor calibrated on healthy simulated drives
 (``benchmarks/calibrate_layouts.py`` writes ``models/layout_limits.json``). On healthy
 drives the judged residual's peak grows with the road (ISO A to E: 0.7 to 5.6 mm on a
-ride-height sensor alone), in proportion to that rms within a factor of two. A sensor so
+ride-height sensor alone), in proportion to that rms within a factor of two. The
+judged residual is taken relative to its own mean over the :data:`BASELINE_S` after its
+warm-up: a static offset within the sensor's spec (a body sensor's zero-g offset, gravity
+read through a mount tilt) is no fault, and so a bias present from the start of the log,
+or from within that span, is not seen by this test. A sensor so
 judged is a fault when its test or an integrity check flags it, and otherwise
 undecided: a limit calibrated in simulation alone does not make it ok.
 
@@ -68,6 +73,9 @@ EXCITATION_FLOOR = {"sprung": 0.1, "unsprung": 0.5, "deflection": 0.001}
 """e_min,k: the least excitation a limit is set from, about five times each default
 sensor's noise, so that a smooth road does not make the limit vanish. [m/s^2, m/s^2, m]"""
 
+BASELINE_S = 5.0
+"""Each judged residual is taken relative to its mean over this span after its warm-up. [s]"""
+
 WARMUP_TIME_CONSTANTS = 3.0
 """Residual k is judged from 3 / |lambda_k| into the run, the features' warm-up rule. [-]"""
 
@@ -80,6 +88,14 @@ def about_static(channel: Channel) -> Channel:
     finite = head & np.isfinite(values)
     static = float(np.median(values[finite])) if finite.any() else 0.0
     return replace(channel, values=values - static)
+
+
+LONE_ACCELEROMETER = (
+    "one accelerometer alone: Theorem 1 holds for its one output, but its residual cannot tell a bias from the "
+    "body's own slow motion on real logs (on the CANedge car IMU logs it flagged every healthy log), so only the "
+    "integrity checks judge it"
+)
+"""Why a corner with one accelerometer and nothing else gets no FIO of its own."""
 
 
 def layout_key(outputs: tuple[str, ...]) -> str:
@@ -105,6 +121,7 @@ def test_settings() -> dict[str, Any]:
     """The settings a calibration of the level test holds for: it is refused for others."""
     return {
         "window_s": WINDOW_S,
+        "baseline_s": BASELINE_S,
         "lowpass_hz": LOWPASS_HZ,
         "excitation_s": EXCITATION_S,
         "excitation_highpass_hz": EXCITATION_HIGHPASS_HZ,
@@ -140,7 +157,12 @@ def judged_residuals(vehicle: Vehicle, outputs: tuple[str, ...], y: np.ndarray, 
     mean = np.full(low.shape, np.nan)
     mean[n - 1 :] = (c[n:] - c[:-n]) / n
     for k, w in enumerate(warmup):
-        mean[: int(round(w * sample_rate)), k] = np.nan
+        # Judged against the log's own baseline: in-spec static offsets (a MEMS body
+        # sensor's zero-g offset, gravity read through a mount tilt) are no fault.
+        first = int(round(w * sample_rate))
+        mean[:first, k] = np.nan
+        baseline = mean[first : first + int(round(BASELINE_S * sample_rate)), k]
+        mean[:, k] -= np.nanmean(baseline) if np.isfinite(baseline).any() else 0.0
     return mean
 
 
@@ -192,6 +214,8 @@ def observable(vehicle: Vehicle, outputs: tuple[str, ...]) -> str | None:
     SVM, and a set Theorem 1 does not apply to, or without calibrated limits, has none."""
     if set(outputs) == set(SENSORS):
         return "the two accelerometers have the paper's FIO + SVM"
+    if len(outputs) == 1 and outputs[0] in SENSORS:
+        return LONE_ACCELEROMETER
     if layout_key(outputs) not in layout_limits()["limits"]:
         return f"no level-test limits were calibrated for {layout_key(outputs)}"
     try:
