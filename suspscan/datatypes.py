@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -38,8 +39,8 @@ LOG_START_NS = 1_700_000_000_000_000_000
 
 @dataclass(frozen=True)
 class SensorLog:
-    """Two accelerometer channels on one time base, with optional ground truth; what
-    the log writers take.
+    """Two accelerometer channels on one time base, an optional ride-height channel,
+    with optional ground truth; what the log writers take.
 
     Attributes
     ----------
@@ -49,6 +50,12 @@ class SensorLog:
         Sprung and unsprung accelerations as the sensors report them. [m/s^2]
     truth : array (N, 2) of bool, optional
         Ground truth: True where the sprung / unsprung sensor is faulty.
+    deflection : array (N,), optional
+        The ride-height sensor's reading (the suspension deflection z_s - z_u about
+        static, plus the sensor's static offset), where one is fitted; a car's log holds
+        one column per corner that fits one, (N, K), in its channels' order. [m]
+    deflection_truth : array (N,) of bool, optional
+        Ground truth of the ride-height sensor: True where it is faulty.
     meta : dict
         Provenance (vehicle, road, seed, faults, ...), written to the labels sidecar.
     start_ns : int
@@ -60,6 +67,35 @@ class SensorLog:
     truth: np.ndarray | None = None
     meta: dict[str, Any] = field(default_factory=dict)
     start_ns: int = LOG_START_NS
+    deflection: np.ndarray | None = None
+    deflection_truth: np.ndarray | None = None
+
+    @staticmethod
+    def is_deflection(key: str) -> bool:
+        """True for a writer's channel key that names a ride-height channel:
+        ``deflection``, or ``CORNER.deflection`` in a car's log."""
+        return key.rpartition(".")[2] == DEFLECTION
+
+    def channel_values(self, keys: Iterable[str]) -> dict[str, np.ndarray]:
+        """Each writer channel's samples, by key: the ride-height keys take the columns
+        of ``deflection`` in order [m], the others those of ``accel`` [m/s^2]."""
+        # Both kept as columns so that a rig's (N,) and a car's (N, K) read alike.
+        heights = (
+            np.empty((len(self.time_s), 0))
+            if self.deflection is None
+            else self.deflection.reshape(len(self.time_s), -1)
+        )
+        counts = {True: 0, False: 0}
+        out = {}
+        for key in keys:
+            height = self.is_deflection(key)
+            source = heights if height else self.accel
+            if counts[height] >= source.shape[1]:
+                what = "ride-height" if height else "acceleration"
+                raise ValueError(f"channel {key!r}: the log holds no {what} column for it")
+            out[key] = source[:, counts[height]]
+            counts[height] += 1
+        return out
 
     @property
     def stamps_ns(self) -> np.ndarray:

@@ -17,7 +17,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from suspscan.datatypes import SENSORS, Recording, SensorLog
+from suspscan.datatypes import OUTPUTS, Recording, SensorLog
 from suspscan.errors import SuspscanError
 from suspscan.files import produce_atomic
 from suspscan.formats import canlog, csvlog, mcaplog, mdflog, ros1, ros2
@@ -350,13 +350,14 @@ def write_log(
 
 
 def read_targets(src: Path, channels: dict[str, str], dbc: list[Path] | None = None) -> tuple[LogFormat, Targets]:
-    """The format of a log and the values of the two fields its selectors name (a CAN
-    log's through the ``dbc`` files)."""
+    """The format of a log and the values of the fields its selectors name: the two
+    accelerometers', and a ride-height sensor's where ``channels`` name one (a CAN log's
+    through the ``dbc`` files)."""
     fmt = input_format(src)
     fmt.require()
     options = {"dbc": dbc} if fmt.signals else {}  # the MDF writer and rewrite take no DBC
     try:
-        return fmt, fmt.read_targets(src, {s: channels[s] for s in SENSORS}, **options)
+        return fmt, fmt.read_targets(src, {s: channels[s] for s in OUTPUTS if s in channels}, **options)
     except SuspscanError as err:
         if str(err).startswith(str(src)):
             raise

@@ -1,5 +1,6 @@
-"""CSV logs: the canonical columns ``time_s``, ``sprung_accel``, ``unsprung_accel`` and,
-with labels, ``sprung_fault`` and ``unsprung_fault`` (0/1)."""
+"""CSV logs: the canonical columns ``time_s``, ``sprung_accel``, ``unsprung_accel``, a
+ride height's ``deflection`` [m] where one is fitted, and, with labels, ``sprung_fault`` and
+``unsprung_fault`` (0/1; a ride-height sensor's ground truth is in the labels sidecar)."""
 
 from __future__ import annotations
 
@@ -31,11 +32,11 @@ def write(path: Path, log: SensorLog, channels: dict[str, str], labels: list) ->
     """Write a :class:`SensorLog` as CSV; floats in shortest round-trip form."""
     with open(path, "w", newline="", encoding="utf-8") as f:
         w = csv.writer(f, lineterminator="\n")
-        # One column per channel, in the order of log.accel's columns; the label columns
-        # belong to a two-sensor log.
+        # One column per channel, in the order of channels; the label columns belong to a
+        # two-accelerometer log.
         labelled = log.truth is not None and log.truth.shape[1] == 2
         w.writerow([TIME, *channels.values(), *(LABEL_COLUMNS if labelled else ())])
-        columns = [log.accel[:, k].tolist() for k in range(len(channels))]
+        columns = [values.tolist() for values in log.channel_values(channels).values()]
         for k, t in enumerate(log.time_s.tolist()):
             row = [f"{t:.6f}", *(repr(c[k]) for c in columns)]
             if labelled:

@@ -36,9 +36,12 @@ from suspscan.formats.decode import (
     topic_fields,
 )
 from suspscan.formats.ros import (
+    FLOAT64,
     IMU,
     LABEL_TOPIC,
     LABELS,
+    height_messages,
+    height_topic,
     imu_field,
     imu_messages,
     label_message,
@@ -82,7 +85,7 @@ def _to_json(msg: Any) -> Any:
     return msg
 
 
-ROS1_NAMES = {IMU: "sensor_msgs/Imu", LABELS: "std_msgs/UInt8MultiArray"}
+ROS1_NAMES = {IMU: "sensor_msgs/Imu", LABELS: "std_msgs/UInt8MultiArray", FLOAT64: "std_msgs/Float64"}
 """The ROS 1 names of the types suspscan writes, as ROS 1 MCAP schemas spell them."""
 PROFILES = {"cdr": "ros2", "ros1": "ros1"}
 
@@ -95,13 +98,22 @@ def _encode(encoding: str, msg: Any, msgtype: str) -> bytes:
     return bytes(typestore(2).serialize_cdr(msg, msgtype))
 
 
-def _imu_payloads(encoding: str, log: SensorLog, col: int, axis: str, frame_id: str) -> Iterator[bytes]:
-    """The serialised Imu messages of one sensor in a message encoding."""
+def _imu_payloads(encoding: str, log: SensorLog, values: np.ndarray, axis: str, frame_id: str) -> Iterator[bytes]:
+    """The serialised Imu messages of one accelerometer's ``values`` [m/s^2] in a message encoding."""
     if encoding == "protobuf":
-        return protobuf.imu_messages(log.stamps_ns, log.accel[:, col], axis, frame_id)
+        return protobuf.imu_messages(log.stamps_ns, values, axis, frame_id)
     ros_version = 1 if encoding == "ros1" else 2
-    msgs = imu_messages(ros_version, log.stamps_ns, log.accel[:, col], axis, frame_id=frame_id)
+    msgs = imu_messages(ros_version, log.stamps_ns, values, axis, frame_id=frame_id)
     return (_encode(encoding, m, IMU) for m in msgs)
+
+
+def _height_payloads(encoding: str, values: np.ndarray) -> Iterator[bytes]:
+    """The serialised Float64 messages of a ride-height channel's ``values`` [m]."""
+    if encoding == "protobuf":
+        # suspscan's protobuf descriptor set holds its Imu and label types only.
+        raise SuspscanError("a ride-height channel is written to MCAP as ROS 2 CDR, ROS 1 or JSON, not protobuf")
+    msgs = height_messages(1 if encoding == "ros1" else 2, values)
+    return (_encode(encoding, m, FLOAT64) for m in msgs)
 
 
 def _label_payload(encoding: str, state: tuple[bool, bool]) -> bytes:
@@ -113,15 +125,21 @@ def _label_payload(encoding: str, state: tuple[bool, bool]) -> bytes:
 def write(path: Path, log: SensorLog, channels: dict[str, str], labels: list, encoding: str = "cdr") -> None:
     """Write a :class:`SensorLog` as an MCAP file, zstd chunks, Imu messages in a
     message encoding: ROS 2 CDR, ROS 1, JSON or protobuf (suspscan.Imu, laid out like
-    sensor_msgs/Imu's header and linear acceleration)."""
+    sensor_msgs/Imu's header and linear acceleration); a ride-height channel as
+    std_msgs/Float64 (not in protobuf)."""
     with open(path, "wb") as stream:
         writer = Writer(stream, compression=CompressionType.ZSTD)
         writer.start(profile=PROFILES.get(encoding, ""), library=LIBRARY)
         streams = []
-        for col, sensor in enumerate(channels):  # the columns of log.accel, in order
+        for sensor, values in log.channel_values(channels).items():  # in the order of channels
+            if SensorLog.is_deflection(sensor):
+                topic = height_topic(channels[sensor])
+                cid = writer.register_channel(topic, encoding, _schema(writer, FLOAT64, encoding))
+                streams.append((cid, _height_payloads(encoding, values)))
+                continue
             topic, axis = imu_field(channels[sensor])
             cid = writer.register_channel(topic, encoding, _schema(writer, IMU, encoding))
-            streams.append((cid, _imu_payloads(encoding, log, col, axis, f"{sensor}_imu")))
+            streams.append((cid, _imu_payloads(encoding, log, values, axis, f"{sensor}_imu")))
         label_cid = None
         if labels:
             label_cid = writer.register_channel(LABEL_TOPIC, encoding, _schema(writer, LABELS, encoding))
@@ -160,10 +178,12 @@ def recompress(path: Path, compression: CompressionType = CompressionType.ZSTD) 
 
 
 def _schema(writer: Writer, msgtype: str, encoding: str) -> int:
-    """Register the schema of one of the types suspscan writes (IMU or LABELS)."""
+    """Register the schema of one of the types suspscan writes (IMU, LABELS or FLOAT64)."""
     if encoding == "json":
         if msgtype == IMU:
             schema = _imu_json_schema()
+        elif msgtype == FLOAT64:
+            schema = {"title": msgtype, "type": "object", "properties": {"data": {"type": "number"}}}
         else:
             schema = {"title": msgtype, "type": "object"}
         return writer.register_schema(msgtype, "jsonschema", json.dumps(schema, sort_keys=True).encode())

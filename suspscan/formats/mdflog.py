@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from suspscan.datatypes import Channel, Recording, SensorLog, Topic
+from suspscan.datatypes import DEFLECTION, SENSORS, Channel, Recording, SensorLog, Topic
 from suspscan.errors import SuspscanError
 from suspscan.formats import canlog
 from suspscan.formats.base import Fields, LogError, Targets, library_call, reason
@@ -269,14 +269,21 @@ def read(
 
 def write(path: Path, log: SensorLog, channels: dict[str, str], labels: list, version: str = "4.10") -> None:
     """Write a :class:`SensorLog` as an MDF file: one channel group of the two
-    accelerations in m/s^2 as float32, named by the selectors, as a measurement tool's
-    float channels are stored. The labels stay in the sidecar."""
+    accelerations in m/s^2 (and a ride height in m, where the channels name one) as
+    float32, named by the selectors, as a measurement tool's float channels are stored.
+    The labels stay in the sidecar."""
     asammdf = _asammdf()
     mdf = asammdf.MDF(version=version)
     mdf.header.start_time = _utc(log.start_ns)
+    wanted = [*SENSORS, *([DEFLECTION] if DEFLECTION in channels else [])]
     signals = [
-        asammdf.Signal(log.accel[:, k].astype(np.float32), log.time_s, name=_plain_name(channels[sensor]), unit="m/s^2")
-        for k, sensor in enumerate(("sprung", "unsprung"))
+        asammdf.Signal(
+            values.astype(np.float32),
+            log.time_s,
+            name=_plain_name(channels[sensor]),
+            unit="m" if SensorLog.is_deflection(sensor) else "m/s^2",
+        )
+        for sensor, values in log.channel_values(wanted).items()
     ]
     with library_call(path, "asammdf could not write the file"):
         mdf.append(signals, comment="suspscan simulate")

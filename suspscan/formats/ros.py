@@ -11,12 +11,15 @@ from typing import Any
 import numpy as np
 from rosbags.typesys import Stores, get_typestore
 
+from suspscan.datatypes import SensorLog
 from suspscan.errors import SuspscanError
 from suspscan.formats.base import Fields, Targets, guarded, labels_due, library_call
 from suspscan.formats.decode import Codec, get_path, is_number, kind_of, register_definition, ros_codec, set_path
 from suspscan.selectors import FieldPath, format_field_path, resolve, split_for_writing
 
 IMU = "sensor_msgs/msg/Imu"
+FLOAT64 = "std_msgs/msg/Float64"
+"""The type of a ride-height channel suspscan writes: data = the reading. [m]"""
 LABELS = "std_msgs/msg/UInt8MultiArray"
 LABEL_TOPIC = "/suspscan/fault_labels"
 """Ground truth in a ROS log: UInt8MultiArray data = [sprung_fault, unsprung_fault],
@@ -42,6 +45,24 @@ def imu_field(selector: str) -> tuple[str, str]:
             "linear_acceleration.x, .y or .z"
         )
     return topic, str(path[1])
+
+
+def height_topic(selector: str) -> str:
+    """Topic of a ride-height selector the writers can produce (a Float64's ``data``)."""
+    topic, path = split_for_writing(selector)
+    if tuple(path) != ("data",):
+        raise SuspscanError(
+            f"selector {selector!r}: the log writers produce a ride height as std_msgs/Float64, so the field "
+            "must be data"
+        )
+    return topic
+
+
+def height_messages(ros_version: int, values: np.ndarray) -> Iterator[Any]:
+    """Float64 messages carrying a ride-height reading ``values`` [m]; the type has no
+    header, so the log time is the only stamp."""
+    float64 = typestore(ros_version).types[FLOAT64]
+    return (float64(data=v) for v in values.tolist())
 
 
 def _stamp(types: dict[str, Any], ns: int) -> Any:
@@ -95,25 +116,29 @@ def label_message(ros_version: int, state: tuple[bool, bool]) -> Any:
 
 
 def write_bag(
-    writer: Any, ros_version: int, stamps_ns: np.ndarray, accel: np.ndarray, channels: dict, labels: list
+    writer: Any, ros_version: int, stamps_ns: np.ndarray, log: SensorLog, channels: dict, labels: list
 ) -> None:
-    """Fill an open rosbags writer (ROS 1 or ROS 2) with one Imu topic per channel
-    (``channels`` in the order of ``accel``'s columns) and the fault-label topic, in
-    time order."""
+    """Fill an open rosbags writer (ROS 1 or ROS 2) with one topic per channel, in the
+    order of ``channels`` (an Imu per accelerometer, a Float64 per ride-height sensor),
+    and the fault-label topic, in time order."""
     ts = typestore(ros_version)
     serialize = ts.serialize_ros1 if ros_version == 1 else ts.serialize_cdr
     streams = []
-    for col, sensor in enumerate(channels):
+    for sensor, values in log.channel_values(channels).items():
+        if SensorLog.is_deflection(sensor):
+            conn = writer.add_connection(height_topic(channels[sensor]), FLOAT64, typestore=ts)
+            streams.append((conn, FLOAT64, height_messages(ros_version, values)))
+            continue
         topic, axis = imu_field(channels[sensor])
         conn = writer.add_connection(topic, IMU, typestore=ts)
-        streams.append((conn, imu_messages(ros_version, stamps_ns, accel[:, col], axis, f"{sensor}_imu")))
+        streams.append((conn, IMU, imu_messages(ros_version, stamps_ns, values, axis, f"{sensor}_imu")))
     label_conn = writer.add_connection(LABEL_TOPIC, LABELS, typestore=ts) if labels else None
     pending = list(labels)
     for ns in stamps_ns.tolist():
         for lns, state in labels_due(pending, ns):
             writer.write(label_conn, lns, serialize(label_message(ros_version, state), LABELS))
-        for conn, msgs in streams:
-            writer.write(conn, ns, serialize(next(msgs), IMU))
+        for conn, msgtype, msgs in streams:
+            writer.write(conn, ns, serialize(next(msgs), msgtype))
 
 
 def log_store(ros_version: int) -> Any:

@@ -22,12 +22,13 @@ COMPRESSION = {"none": None, "lz4": Writer.CompressionFormat.LZ4, "bz2": Writer.
 
 
 def write(path: Path, log: SensorLog, channels: dict[str, str], labels: list, compression: str = "lz4") -> None:
-    """Write a :class:`SensorLog` as a ROS 1 bag of sensor_msgs/Imu messages."""
+    """Write a :class:`SensorLog` as a ROS 1 bag of sensor_msgs/Imu messages (std_msgs/Float64
+    for a ride-height channel)."""
     writer = Writer(path)
     if COMPRESSION[compression] is not None:
         writer.set_compression(COMPRESSION[compression])
     with writer:
-        write_bag(writer, 1, log.stamps_ns, log.accel, channels, labels)
+        write_bag(writer, 1, log.stamps_ns, log, channels, labels)
 
 
 def _reader(path: Path, kind: type[Reader] = Reader) -> Reader:

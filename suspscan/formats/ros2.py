@@ -26,11 +26,12 @@ STORAGE = {"sqlite3": StoragePlugin.SQLITE3, "mcap": StoragePlugin.MCAP}
 def write(
     path: Path, log: SensorLog, channels: dict[str, str], labels: list, storage: str = "sqlite3", zstd: bool = False
 ) -> None:
-    """Write a :class:`SensorLog` as a ROS 2 bag folder of sensor_msgs/msg/Imu messages;
+    """Write a :class:`SensorLog` as a ROS 2 bag folder of sensor_msgs/msg/Imu messages
+    (std_msgs/msg/Float64 for a ride-height channel);
     with ``zstd``, an MCAP storage file gets zstd chunks (as rosbag2's mcap storage does
     with a compressing preset), which rosbags' writer does not write."""
     with Writer(path, version=9, storage_plugin=STORAGE[storage]) as writer:
-        write_bag(writer, 2, log.stamps_ns, log.accel, channels, labels)
+        write_bag(writer, 2, log.stamps_ns, log, channels, labels)
     if zstd and storage == "mcap":
         for storage_file in Path(path).glob("*.mcap"):
             recompress(storage_file)

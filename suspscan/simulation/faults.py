@@ -6,24 +6,35 @@ sample. A noise level is a standard deviation at the log's rate, or with ``/rtHz
 density that does not depend on the rate: ``unsprung:noise:0.13/rtHz@12`` is 2 m/s^2 at
 500 Hz (0.13 x sqrt(500 / 2)). Each fault marks the samples from its start to its end
 (or the end of the log) as faulty: that is the per-sample ground truth.
+
+Every kind also applies to a ride-height sensor, ``deflection:bias:0.005@5``, with its
+magnitudes in metres (:meth:`FaultKind.unit_for`): a bias of 5 mm, noise in m (or
+m/sqrt(Hz)), a drift in m/s. A lost ride-height signal reads 0, what a logger records
+when the sensor outputs nothing (as for an accelerometer including gravity): with a
+sensor that reports the deflection about static that is a flat line at the static
+ride height, not at an end of travel, so it shows by its flatness, not its level.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
 from suspscan.config.vehicle import STANDARD_GRAVITY
-from suspscan.datatypes import SENSORS
+from suspscan.datatypes import DEFLECTION, OUTPUTS, SENSORS
 from suspscan.errors import SuspscanError
 
 DENSITY_SUFFIX = "/rtHz"
-"""Marks a noise level as a density [m/s^2/sqrt(Hz)] in a fault spec."""
+"""Marks a noise level as a density [m/s^2/sqrt(Hz)], on a ride-height sensor
+[m/sqrt(Hz)], in a fault spec."""
 GRAVITY_FREE_ZERO = -STANDARD_GRAVITY
 """What a gravity-free channel reads when its sensor outputs nothing: the logger took g
 off a zero reading. [m/s^2]"""
+DEFLECTION_ZERO = 0.0
+"""What a ride-height channel reads when its sensor outputs nothing: no gravity is taken
+off it. [m]"""
 
 
 @dataclass(frozen=True)
@@ -32,7 +43,9 @@ class FaultKind:
 
     ``apply(signal, t, active, magnitude, rng, zero)`` returns the faulty signal;
     ``active`` is the boolean mask of the fault interval, ``t`` the sample times [s] and
-    ``zero`` what the channel reads when the sensor outputs nothing [m/s^2].
+    ``zero`` what the channel reads when the sensor outputs nothing [m/s^2, or m].
+    ``unit`` and ``default`` are the magnitude's on an accelerometer, ``height_unit``
+    and ``height_default`` on a ride-height sensor.
     """
 
     name: str
@@ -41,6 +54,16 @@ class FaultKind:
     doc: str
     apply: Callable[[np.ndarray, np.ndarray, np.ndarray, float, np.random.Generator, float], np.ndarray]
     in_paper: bool = False
+    height_unit: str = "-"
+    height_default: float | None = None
+
+    def unit_for(self, sensor: str) -> str:
+        """The magnitude's unit on ``sensor``: metres on a ride-height sensor."""
+        return self.height_unit if sensor == DEFLECTION else self.unit
+
+    def default_for(self, sensor: str) -> float | None:
+        """The magnitude when a spec gives none, on ``sensor``. [unit_for(sensor)]"""
+        return self.height_default if sensor == DEFLECTION else self.default
 
 
 def _bias(x, t, active, m, rng, zero):
@@ -105,16 +128,23 @@ def _dropout(x, t, active, m, rng, zero):
 FAULTS: dict[str, FaultKind] = {
     f.name: f
     for f in (
-        FaultKind("bias", "m/s^2", 0.5, "constant offset added to the signal", _bias, in_paper=True),
-        FaultKind(
-            "loss", "-", None, "signal lost: the sensor outputs 0 (-g on a gravity-free channel)", _loss, in_paper=True
-        ),
-        FaultKind("noise", "m/s^2", 2.0, "white noise of this standard deviation added", _noise, in_paper=True),
-        FaultKind("drift", "m/s^2/s", 0.05, "offset growing at this rate from the start", _drift),
-        FaultKind("gain", "-", 1.5, "signal multiplied by this factor", _gain),
+        FaultKind("bias", "m/s^2", 0.5, "constant offset added to the signal", _bias, True, "m", 0.005),
+        FaultKind("loss", "-", None, "signal lost: the sensor outputs 0 (-g on a gravity-free channel)", _loss, True),
+        FaultKind("noise", "m/s^2", 2.0, "white noise of this standard deviation added", _noise, True, "m", 0.002),
+        FaultKind("drift", "m/s^2/s", 0.05, "offset growing at this rate from the start", _drift, False, "m/s", 0.001),
+        FaultKind("gain", "-", 1.5, "signal multiplied by this factor", _gain, False, "-", 1.5),
         FaultKind("stuck", "-", None, "output frozen at the last value before the start", _stuck),
-        FaultKind("spikes", "m/s^2", 20.0, "one-sample spikes of this size, 2 per second", _spikes),
-        FaultKind("dropout", "-", 0.3, "intermittent 50-200 ms losses over this fraction of the time", _dropout),
+        FaultKind("spikes", "m/s^2", 20.0, "one-sample spikes of this size, 2 per second", _spikes, False, "m", 0.02),
+        FaultKind(
+            "dropout",
+            "-",
+            0.3,
+            "intermittent 50-200 ms losses over this fraction of the time",
+            _dropout,
+            False,
+            "-",
+            0.3,
+        ),
         FaultKind("inversion", "-", None, "sign flipped (a swapped connector, a sensor upside down)", _inversion),
     )
 }
@@ -123,8 +153,9 @@ FAULTS: dict[str, FaultKind] = {
 
 @dataclass(frozen=True)
 class Fault:
-    """One fault on one sensor: kind, magnitude, start and optional end [s]; with
-    ``density`` a noise magnitude is a density [m/s^2/sqrt(Hz)], not a standard
+    """One fault on one sensor (``sprung``, ``unsprung`` or ``deflection``): kind,
+    magnitude [FaultKind.unit_for(sensor)], start and optional end [s]; with ``density``
+    a noise magnitude is a density [m/s^2/sqrt(Hz), m/sqrt(Hz)], not a standard
     deviation at the log's rate."""
 
     sensor: str
@@ -172,7 +203,8 @@ def parse_corner_fault(spec: str, corners: tuple[str, ...]) -> tuple[str, Fault]
 
 
 def parse_fault(spec: str) -> Fault:
-    """Parse a fault spec such as ``sprung:bias:0.5@5`` or ``unsprung:loss@7-15``."""
+    """Parse a fault spec such as ``sprung:bias:0.5@5``, ``unsprung:loss@7-15`` or
+    ``deflection:bias:0.005@5`` (5 mm on the ride-height sensor)."""
     usage = "expected SENSOR:KIND[:MAGNITUDE]@START[-END], e.g. sprung:bias:0.5@5 or unsprung:loss@7-15"
     head, at, when = spec.strip().partition("@")
     if not at:
@@ -181,15 +213,15 @@ def parse_fault(spec: str) -> Fault:
     if len(parts) not in (2, 3):
         raise SuspscanError(f"fault {spec!r}: {usage}")
     sensor, kind = parts[0].lower(), parts[1].lower()
-    if sensor not in SENSORS:
-        raise SuspscanError(f"fault {spec!r}: sensor must be sprung or unsprung, found {sensor!r}")
+    if sensor not in OUTPUTS:
+        raise SuspscanError(f"fault {spec!r}: sensor must be sprung, unsprung or deflection, found {sensor!r}")
     if kind not in FAULTS:
         raise SuspscanError(f"fault {spec!r}: unknown fault kind {kind!r}; kinds: {', '.join(FAULTS)}")
     fk = FAULTS[kind]
-    magnitude: float | None = fk.default
+    magnitude: float | None = fk.default_for(sensor)
     density = False
     if len(parts) == 3:
-        if fk.default is None:
+        if magnitude is None:
             raise SuspscanError(f"fault {spec!r}: a {kind} fault takes no magnitude")
         text = parts[2]
         if text.lower().endswith(DENSITY_SUFFIX.lower()):
@@ -199,7 +231,7 @@ def parse_fault(spec: str) -> Fault:
         try:
             magnitude = float(text)
         except ValueError:
-            raise SuspscanError(f"fault {spec!r}: magnitude must be a number [{fk.unit}]") from None
+            raise SuspscanError(f"fault {spec!r}: magnitude must be a number [{fk.unit_for(sensor)}]") from None
     start_text, dash, end_text = when.partition("-")
     try:
         start = float(start_text)
@@ -230,12 +262,14 @@ def fault_signal(
     full_scale: float | None = None,
     zero: float = GRAVITY_FREE_ZERO,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Apply the faults of one sensor to its signal ``x`` [m/s^2] at times ``t`` [s].
+    """Apply the faults of one sensor to its signal ``x`` [m/s^2; m on a ride-height
+    sensor] at times ``t`` [s].
 
     Returns the faulty signal and the ground truth (True where a fault is active). A
     faulty sensor still saturates at ``full_scale`` [m/s^2] when given. ``zero`` is what
     the channel reads when the sensor outputs nothing: -g on a gravity-free channel
-    (the default), 0 on one that includes gravity. [m/s^2]
+    (the default), 0 on one that includes gravity [m/s^2], :data:`DEFLECTION_ZERO` on a
+    ride-height channel [m].
     """
     out = np.array(x, dtype=float, copy=True)
     truth = np.zeros(len(out), dtype=bool)
@@ -272,10 +306,11 @@ def apply_faults(
 Intervals = dict[str, list[tuple[float, float | None]]]
 
 
-def fault_intervals(faults: list[Fault]) -> Intervals:
-    """Merged fault intervals per sensor, (start [s], end [s] or None for open)."""
+def fault_intervals(faults: list[Fault], sensors: Sequence[str] = SENSORS) -> Intervals:
+    """Merged fault intervals per sensor of ``sensors`` (the two accelerometers unless a
+    ride-height sensor is logged too), (start [s], end [s] or None for open)."""
     out: Intervals = {}
-    for sensor in SENSORS:
+    for sensor in sensors:
         # An open-ended fault sorts after a closed one with the same start.
         spans = sorted(
             ((f.start_s, f.end_s) for f in faults if f.sensor == sensor),

@@ -31,7 +31,7 @@ from suspscan.simulation.dampers import SemiActiveDamper, actuator_lag, controll
 from suspscan.simulation.integrate import Derivative, RunGrid, check_run, integrate
 from suspscan.simulation.quarter_car import Simulation, run_meta
 from suspscan.simulation.roads import Road, road_tracks
-from suspscan.simulation.sensors import SensorModel, anti_alias, default_sensors, measure
+from suspscan.simulation.sensors import SensorModel, anti_alias, default_sensors, measure, true_deflection
 
 
 @dataclass(frozen=True)
@@ -41,7 +41,9 @@ class CarSimulation:
     ``true_accel``, ``analog`` and ``measured`` map a corner to its (N, 2) body and wheel
     accelerations (the body sensor's at its position) [m/s^2]; ``road`` maps a corner to
     its road height z_r [m]; ``motion`` holds the body's heave, pitch and roll
-    accelerations (N, 3) [m/s^2, rad/s^2, rad/s^2].
+    accelerations (N, 3) [m/s^2, rad/s^2, rad/s^2]; ``deflection`` maps a corner to its
+    suspension deflection z_s,i - z_u,i from static equilibrium at the wheel, after the
+    anti-alias filter [m].
     """
 
     time_s: np.ndarray
@@ -52,6 +54,7 @@ class CarSimulation:
     motion: np.ndarray
     sample_rate: float
     meta: dict[str, object] = field(default_factory=dict)
+    deflection: dict[str, np.ndarray] = field(default_factory=dict)
 
     def corner(self, name: str) -> Simulation:
         """One corner's run as a quarter-car :class:`~suspscan.simulation.quarter_car.Simulation`
@@ -67,6 +70,7 @@ class CarSimulation:
             np.full((n, 4), np.nan),
             self.sample_rate,
             {**self.meta, "corner": name},
+            self.deflection.get(name),
         )
 
 
@@ -155,12 +159,13 @@ def simulate_car(
 
     deriv = car_dynamics(car, dampers, drive)
     inputs = np.column_stack([tracks[c] for c in CORNERS])
-    rates = integrate(deriv, [0.0] * 14, inputs, grid.h, hold, "derivative", progress)
+    both = integrate(deriv, [0.0] * 14, inputs, grid.h, hold, "both", progress)
+    states, rates = both[:, :14], both[:, 14:]
     # Heave, pitch, roll and four wheels: accelerations at each step, then sampled.
     accel = anti_alias(rates[:, BODY_AND_WHEELS], grid.internal_rate, rate)
     motion = accel[:, :3]
     longitudinal = road.longitudinal(grid.output_times())
-    true, analog, measured, roads = {}, {}, {}, {}
+    true, analog, measured, roads, heights = {}, {}, {}, {}, {}
     for i, name in enumerate(CORNERS):
         corner = car.corners[name]
         # A body sensor reads the rigid body's vertical acceleration at its own position.
@@ -169,6 +174,9 @@ def simulate_car(
         own = (sensors or {}).get(name) or default_sensors(corner.vehicle)
         analog[name], measured[name] = measure(own, true[name], noise_rng, longitudinal)
         roads[name] = tracks[name][:: grid.factor]
+        # The suspension's deflection at the wheel, where the car's springs act.
+        at_wheel = states[:, 0] - xs[i] * states[:, 2] + ys[i] * states[:, 4] - states[:, 6 + i]
+        heights[name] = true_deflection(at_wheel, grid.internal_rate, rate)
     meta = run_meta(car.name, road, controller, damper, duration, grid, actuator_bandwidth_hz)
     return CarSimulation(
         time_s=grid.output_times(),
@@ -179,4 +187,5 @@ def simulate_car(
         motion=motion,
         sample_rate=float(rate),
         meta={**meta, "seed": int(seed), "model": "full car, 7 degrees of freedom"},
+        deflection=heights,
     )

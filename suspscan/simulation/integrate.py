@@ -120,7 +120,7 @@ def integrate(
     inputs: np.ndarray,
     h: float,
     hold: Callable[[int, Sequence[float]], None],
-    record: Literal["state", "derivative"] = "state",
+    record: Literal["state", "derivative", "both"] = "state",
     progress: Callable[[float], None] | None = None,
 ) -> np.ndarray:
     """Integrate x' = f(x, u) from ``x0`` with one classic RK4 step of ``h`` [s] per row of
@@ -128,12 +128,11 @@ def integrate(
 
     ``hold(k, x)`` runs before step k from state x and sets what f holds over the step.
     Returns, for every step, the state at its start or (``record="derivative"``) f there,
-    after ``hold``: (n, len(x0)). ``progress`` is called with the fraction done, about
-    every 1 % of the steps.
+    after ``hold``: (n, len(x0)); with ``record="both"`` the state then f: (n, 2 len(x0)).
+    ``progress`` is called with the fraction done, about every 1 % of the steps.
     """
     n = len(inputs)
-    out = np.empty((n, len(x0)))
-    keep_state = record == "state"
+    out = np.empty((n, 2 * len(x0) if record == "both" else len(x0)))
     step = rk4_step(len(x0))
     x: Sequence[float] = tuple(x0)
     every = max(1, n // 100)
@@ -152,7 +151,7 @@ def integrate(
                 progress(k / n)
             hold(k, x)
             after, k1 = step(f, x, u[j], mid[j], u[j + 1], h)
-            rows.append(x if keep_state else k1)
+            rows.append(x if record == "state" else k1 if record == "derivative" else (*x, *k1))
             x = after
         out[start:stop] = rows
     return out

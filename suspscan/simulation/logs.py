@@ -16,12 +16,13 @@ import numpy as np
 
 from suspscan.config.car import Car, rig_car
 from suspscan.config.vehicle import Vehicle
-from suspscan.datatypes import SensorLog
+from suspscan.datatypes import DEFLECTION, OUTPUTS, SensorLog
 from suspscan.diagnosis.conditioning import gravity_reading
 from suspscan.errors import SuspscanError
 from suspscan.formats import labels_path, output_format, read_labels, read_targets, rewrite_log, write_log
 from suspscan.formats.ingest import default_channels, vehicle_dbc
 from suspscan.simulation.faults import (
+    DEFLECTION_ZERO,
     GRAVITY_FREE_ZERO,
     SENSORS,
     Fault,
@@ -35,11 +36,14 @@ from suspscan.simulation.faults import (
 from suspscan.simulation.full_car import simulate_car
 from suspscan.simulation.quarter_car import Simulation, simulate
 from suspscan.simulation.roads import Road
-from suspscan.simulation.sensors import SensorModel, default_sensors
+from suspscan.simulation.sensors import RideHeightSensor, SensorModel, default_height_sensor, default_sensors
 
 
-def _labels_doc(channels: dict[str, str], start_ns: int, duration: float, faults: list[Fault], meta: dict) -> dict:
-    intervals = fault_intervals(faults)
+def _labels_doc(
+    channels: dict[str, str], start_ns: int, duration: float, faults: list[Fault], meta: dict, sensors=SENSORS
+) -> dict:
+    # The intervals of each sensor logged: a ride-height sensor's too where one is.
+    intervals = fault_intervals(faults, sensors)
     return {
         "schema": "suspscan.labels/1",
         "channels": channels,
@@ -66,6 +70,33 @@ def faulty_measurements(
         faulty, truth[:, col] = fault_signal(sim.analog[:, col], sim.time_s, mine, rng, zero=zero)
         accel[:, col] = model.digitize(faulty)
     return accel, truth
+
+
+def faulty_deflection(
+    sim: Simulation, sensor: RideHeightSensor, faults: list[Fault], rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray]:
+    """The ride-height channel of a simulated run with the ``deflection`` faults among
+    ``faults`` [m], and its ground truth (N,).
+
+    The sensor's noise and the faults act on its analog signal (static reading plus the
+    run's deflection), before the converter saturates and quantises; a lost signal reads
+    :data:`~suspscan.simulation.faults.DEFLECTION_ZERO`.
+    """
+    if sim.deflection is None:
+        raise SuspscanError("simulate: the run keeps no suspension deflection for a ride-height channel")
+    mine = [f for f in faults if f.sensor == DEFLECTION]
+    analog = sensor.analog(sim.deflection, rng)
+    faulty, truth = fault_signal(analog, sim.time_s, mine, rng, zero=DEFLECTION_ZERO)
+    return sensor.digitize(faulty), truth
+
+
+def check_fitted(faults: list[Fault], logged: Sequence[str], where: str) -> None:
+    """Refuse a fault on a sensor that the vehicle (``where``: its name) does not fit."""
+    for f in faults:
+        if f.sensor not in logged:
+            raise SuspscanError(
+                f"fault {f.spec!r}: {where} fits no {f.sensor} sensor; add it to [sensors] fitted in the config"
+            )
 
 
 def parse_faults(specs: Sequence[str | Fault | tuple[str, Fault]], car: Car) -> list[Any]:
@@ -183,13 +214,24 @@ def _simulate_rig(
     """:func:`simulate_log` of one corner on the quarter car."""
     check_fault_times(faults, duration)
     spec = output_format(out, fmt)
+    channels = default_channels(vehicle, spec)
+    check_fitted(faults, tuple(channels), vehicle.name)
+    if DEFLECTION in channels and spec.signals:
+        raise SuspscanError(
+            f"--out {out}: a ride-height channel is written to csv, mcap, ROS bags and MDF; not to CAN logs"
+        )
     body, wheel = default_sensors(vehicle, gravity)
     sensors = (replace(body, tilt_deg=tilt_deg[0]), replace(wheel, tilt_deg=tilt_deg[1]))
     sim = simulate(vehicle, road, duration, rate, controller, sensors=sensors, seed=seed, progress=progress, **options)
     accel, truth = faulty_measurements(sim, sensors, faults, np.random.default_rng([seed, 1]))
     log = SensorLog(sim.time_s, accel, truth, sim.meta)
-    channels = default_channels(vehicle, spec)
-    doc = _labels_doc(channels, log.start_ns, len(sim.time_s) / rate, faults, sim.meta)
+    if DEFLECTION in channels:
+        # Its own generator, so that the accelerometers' noise and faults stay those of a run without one.
+        height = default_height_sensor(vehicle)
+        deflection, deflection_truth = faulty_deflection(sim, height, faults, np.random.default_rng([seed, 2]))
+        meta = {**sim.meta, "sensors": {**sim.meta["sensors"], DEFLECTION: height.__dict__}}
+        log = replace(log, meta=meta, deflection=deflection, deflection_truth=deflection_truth)
+    doc = _labels_doc(channels, log.start_ns, len(sim.time_s) / rate, faults, log.meta, tuple(channels))
     events = label_events(log.start_ns, fault_intervals(faults))
     if spec.signals:
         writer_options = {"dbc": dbc or vehicle_dbc(vehicle), **(writer_options or {})}
@@ -218,18 +260,23 @@ def _simulate_car(
     if spec.selector_kind not in ("topic", "column"):
         raise SuspscanError(f"--out {out}: a four-corner log is written as csv, mcap or a ROS bag, not {spec.name}")
     sim = simulate_car(car, road, duration, rate, controller, seed=seed, progress=progress, **options)
-    columns, channels, corners = [], {}, {}
+    columns, heights, channels, corners = [], [], {}, {}
     for k, (name, corner) in enumerate(car.corners.items()):
         mine = [f for c, f in faults if c == name]
         check_fault_times(mine, duration)
+        chosen = default_channels(corner.vehicle, spec)
+        check_fitted(mine, tuple(chosen), f"corner {name}")
         accel, _ = faulty_measurements(
             sim.corner(name), default_sensors(corner.vehicle), mine, np.random.default_rng([seed, 1, k])
         )
-        chosen = default_channels(corner.vehicle, spec)
         for col, sensor in enumerate(SENSORS):
             channels[f"{name}.{sensor}"] = chosen[sensor]
             columns.append(accel[:, col])
-        intervals = fault_intervals(mine)
+        if DEFLECTION in chosen:  # the corner's ride height, after its accelerometers
+            channels[f"{name}.{DEFLECTION}"] = chosen[DEFLECTION]
+            height = default_height_sensor(corner.vehicle)
+            heights.append(faulty_deflection(sim.corner(name), height, mine, np.random.default_rng([seed, 2, k]))[0])
+        intervals = fault_intervals(mine, tuple(chosen))
         corners[name] = {
             "channels": chosen,
             "faults": [f.to_dict() for f in mine],
@@ -237,7 +284,9 @@ def _simulate_car(
         }
     if len(set(channels.values())) < len(channels):
         raise SuspscanError(f"{car.path}: two corners name the same channel; give [channels] a {{corner}} pattern")
-    log = SensorLog(sim.time_s, np.column_stack(columns), None, sim.meta)
+    log = SensorLog(
+        sim.time_s, np.column_stack(columns), None, sim.meta, deflection=np.column_stack(heights) if heights else None
+    )
     doc = _labels_doc({}, log.start_ns, duration, [], sim.meta) | {"corners": corners}
     write_log(out, log, channels, [], doc, spec.name, **(writer_options or {}))
     return {**doc, "log": out.name, "format": spec.name}
@@ -275,26 +324,33 @@ def inject(
     carries old and new labels; every other message is kept byte for byte. Fault times
     are seconds from the log's first message. Returns the labels document.
     """
-    fmt, found = read_targets(Path(src), channels, dbc)
+    # A ride-height channel is read (and must be in the log) only when a fault is on it.
+    targets = [*SENSORS, *([DEFLECTION] if any(f.sensor == DEFLECTION for f in faults) else [])]
+    if DEFLECTION in targets and DEFLECTION not in channels:
+        raise SuspscanError(f"{src}: a deflection fault needs the log's ride-height channel; name it in the config")
+    fmt, found = read_targets(Path(src), {s: channels[s] for s in targets}, dbc)
     ends = [t[-1] for t, _ in found.series.values() if len(t)]
     check_fault_times(faults, (max(ends) - found.first_ns) / 1e9 if ends else 0.0)
     rng = np.random.default_rng(seed)
     replacements = {}
-    for col, sensor in enumerate(SENSORS):
+    for col, sensor in enumerate(targets):
         times, values = found.series[sensor]
         if len(times) == 0:
             raise SuspscanError(f"{src}: no messages on {channels[sensor]} for the {sensor} sensor; check --{sensor}")
         mine = [f for f in faults if f.sensor == sensor]
         t = (times - found.first_ns) / 1e9
-        zero = 0.0 if gravity_reading(t, values)[0] != "none" else GRAVITY_FREE_ZERO
-        full_scale = None if ranges is None else ranges[col]
+        if sensor == DEFLECTION:  # a ride height has no gravity reading; its range is not an accelerometer's
+            zero, full_scale = DEFLECTION_ZERO, None
+        else:
+            zero = 0.0 if gravity_reading(t, values)[0] != "none" else GRAVITY_FREE_ZERO
+            full_scale = None if ranges is None else ranges[col]
         replacements[sensor], _ = fault_signal(values, t, mine, rng, full_scale, zero)
     previous = read_labels(Path(src))
     old = [Fault(**{k: v for k, v in f.items() if k != "spec"}) for f in previous["faults"]] if previous else []
     all_faults = old + list(faults)
     duration = max(float((t[-1] - found.first_ns) / 1e9) for t, _ in found.series.values())
     meta = {"injected_from": Path(src).name, "seed": seed, "source": previous["meta"] if previous else None}
-    doc = _labels_doc(channels, found.first_ns, duration, all_faults, meta)
+    doc = _labels_doc(channels, found.first_ns, duration, all_faults, meta, [s for s in OUTPUTS if s in channels])
     events = label_events(found.first_ns, fault_intervals(all_faults))
     rewrite_log(Path(src), Path(dest), fmt, found, replacements, events, doc, dbc)
     return {**doc, "log": Path(dest).name, "format": fmt.name}

@@ -21,7 +21,7 @@ from suspscan.config.vehicle import Vehicle
 from suspscan.simulation.dampers import SemiActiveDamper, actuator_lag, controller_commands
 from suspscan.simulation.integrate import RunGrid, check_run, integrate
 from suspscan.simulation.roads import Road
-from suspscan.simulation.sensors import SensorModel, anti_alias, default_sensors, measure
+from suspscan.simulation.sensors import SensorModel, anti_alias, default_sensors, measure, true_deflection
 
 
 @dataclass(frozen=True)
@@ -44,6 +44,10 @@ class Simulation:
         Total effective damping c_n + c_u. [N s/m]
     state : array (N, 4)
         x = [z_s - z_u, dz_s, z_u - z_r, dz_u]. [m, m/s, m, m/s]
+    deflection : array (N,), optional
+        The suspension deflection z_s - z_u from static equilibrium (state x[0]) after
+        the anti-alias filter, as a ride-height sensor samples it; None where a run
+        keeps none. [m]
     """
 
     time_s: np.ndarray
@@ -55,6 +59,7 @@ class Simulation:
     state: np.ndarray
     sample_rate: float
     meta: dict[str, object] = field(default_factory=dict)
+    deflection: np.ndarray | None = None
 
 
 def run_meta(
@@ -146,4 +151,5 @@ def simulate(
             "seed": int(seed),
             "sensors": {"sprung": body.__dict__, "unsprung": wheel.__dict__},
         },
+        deflection=true_deflection(states[:, 0], grid.internal_rate, rate),
     )

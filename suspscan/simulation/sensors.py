@@ -1,6 +1,7 @@
-"""The accelerometers of a simulated run: the anti-alias filter in front of the sampler,
-the sensing element (tilt, bias, gravity, noise) and the converter (saturation,
-quantisation).
+"""The sensors of a simulated run: the anti-alias filter in front of the sampler; for the
+accelerometers the sensing element (tilt, bias, gravity, noise) and the converter
+(saturation, quantisation); for a ride-height sensor its static offset, noise and
+converter.
 """
 
 from __future__ import annotations
@@ -93,3 +94,58 @@ def measure(
     body_analog = body.analog(accel[:, 0], rng, longitudinal)
     analog = np.column_stack([body_analog, wheel.analog(accel[:, 1], rng, longitudinal)])
     return analog, np.column_stack([body.digitize(analog[:, 0]), wheel.digitize(analog[:, 1])])
+
+
+@dataclass(frozen=True)
+class RideHeightSensor:
+    """A ride-height (suspension deflection) sensor: a contactless angle or linear
+    sensor on the suspension's travel, reporting its static reading plus the
+    deflection z_s - z_u from static equilibrium.
+
+    Attributes
+    ----------
+    range : float
+        Travel either side of static; the output saturates at ``static_m`` +- range,
+        the ends of travel. [m]
+    noise_std : float
+        White noise standard deviation at the output rate. [m]
+    bits : int
+        Resolution over the full travel (2 * range); 0 for no quantisation. [-]
+    static_m : float
+        The reading at static ride height: 0 (the default) for a channel that is the
+        deflection about static, else the sensor's static ride height. [m]
+    """
+
+    range: float
+    noise_std: float = 2e-4
+    bits: int = 12
+    static_m: float = 0.0
+
+    def analog(self, deflection: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """The sensing element's signal before the converter: static reading, the
+        deflection ``deflection`` and noise. [m]"""
+        return self.static_m + deflection + self.noise_std * rng.standard_normal(len(deflection))
+
+    def digitize(self, analog: np.ndarray) -> np.ndarray:
+        """The converter: saturation at the ends of travel, then quantisation. [m]"""
+        out = np.clip(analog, self.static_m - self.range, self.static_m + self.range)
+        if self.bits:
+            lsb = 2 * self.range / 2**self.bits
+            out = np.round(out / lsb) * lsb
+        return out
+
+
+def default_height_sensor(vehicle: Vehicle) -> RideHeightSensor:
+    """A ride-height sensor on the config's travel (``deflection_range``): 12 bits over
+    the travel (49 um steps on +-0.1 m) and 0.2 mm rms noise. The noise is the
+    reasoning of a typical automotive sensor, not a datasheet: Hall-effect angle
+    sensors on a linkage and potentiometers state a repeatability of about 0.1 % of
+    their span, 0.2 mm on 0.2 m of travel, about four of the 12-bit steps."""
+    return RideHeightSensor(vehicle.deflection_range)
+
+
+def true_deflection(deflection: np.ndarray, internal_rate: float, rate: float) -> np.ndarray:
+    """The deflection of the integration steps (N_steps,) as the sensor samples it: through
+    the accelerometers' anti-alias filter (:func:`anti_alias`), so that all three channels
+    share one delay. [m, Hz]"""
+    return anti_alias(deflection[:, None], internal_rate, rate)[:, 0]
