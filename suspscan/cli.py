@@ -304,8 +304,9 @@ FaultOption = Annotated[
     list[str] | None,
     typer.Option(
         "--fault",
-        help="SENSOR:KIND[:MAGNITUDE]@START[-END], repeatable; e.g. sprung:bias:0.5@5, unsprung:loss@7-15. "
-        f"Kinds: {', '.join(FAULTS)}.",
+        help="SENSOR:KIND[:MAGNITUDE]@START[-END], repeatable; SENSOR sprung, unsprung or deflection (a fitted "
+        "ride-height sensor, magnitudes in m: deflection:bias:0.005@5 is 5 mm); e.g. sprung:bias:0.5@5, "
+        f"unsprung:loss@7-15. Kinds (each on every sensor): {', '.join(FAULTS)}.",
     ),
 ]
 
