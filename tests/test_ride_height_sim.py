@@ -176,7 +176,7 @@ def test_a_deflection_fault_spec_parses_with_its_units_in_metres():
     assert [FAULTS[k].unit_for(DEFLECTION) for k in ("bias", "noise", "drift", "spikes")] == ["m", "m", "m/s", "m"]
     with pytest.raises(SuspscanError, match=r"\[m\]"):
         parse_fault("deflection:bias:five@5")
-    with pytest.raises(SuspscanError, match="sprung, unsprung or deflection"):
+    with pytest.raises(SuspscanError, match=r"sprung or unsprung \(or deflection"):
         parse_fault("height:bias@5")
 
 

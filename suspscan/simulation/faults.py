@@ -214,7 +214,9 @@ def parse_fault(spec: str) -> Fault:
         raise SuspscanError(f"fault {spec!r}: {usage}")
     sensor, kind = parts[0].lower(), parts[1].lower()
     if sensor not in OUTPUTS:
-        raise SuspscanError(f"fault {spec!r}: sensor must be sprung, unsprung or deflection, found {sensor!r}")
+        raise SuspscanError(
+            f"fault {spec!r}: sensor must be sprung or unsprung (or deflection, a ride-height sensor), found {sensor!r}"
+        )
     if kind not in FAULTS:
         raise SuspscanError(f"fault {spec!r}: unknown fault kind {kind!r}; kinds: {', '.join(FAULTS)}")
     fk = FAULTS[kind]
