@@ -40,9 +40,16 @@ from suspscan.simulation.sensors import RideHeightSensor, SensorModel, default_h
 
 
 def _labels_doc(
-    channels: dict[str, str], start_ns: int, duration: float, faults: list[Fault], meta: dict, sensors=SENSORS
+    channels: dict[str, str],
+    start_ns: int,
+    duration: float,
+    faults: list[Fault],
+    meta: dict,
+    sensors: Sequence[str] = SENSORS,
 ) -> dict:
-    # The intervals of each sensor logged: a ride-height sensor's too where one is.
+    # The intervals of each sensor logged: a ride-height sensor's too where one is. The
+    # label topic and columns in the log itself stay the two accelerometers' (their
+    # layout is [sprung, unsprung]); a ride height's ground truth is here only.
     intervals = fault_intervals(faults, sensors)
     return {
         "schema": "suspscan.labels/1",
@@ -142,7 +149,10 @@ def simulate_log(
 
     A rig (a :class:`Vehicle`, or a car of one corner) runs on the bilinear quarter car; a
     car of several corners on the full car, its log holding every corner's two channels
-    named by each corner's config channels.
+    named by each corner's config channels. A corner that fits a ride-height sensor
+    (``[sensors] fitted``) gets its deflection channel too [m]
+    (:func:`~suspscan.simulation.sensors.default_height_sensor`), in every format but the
+    CAN logs (refused).
 
     Parameters
     ----------
@@ -320,8 +330,9 @@ def inject(
     """Add faults to an existing log, writing a new log in the same format (a CAN
     log's signals through ``dbc``).
 
-    The fields named by ``channels`` get the faults; the fault-label topic (or columns)
-    carries old and new labels; every other message is kept byte for byte. Fault times
+    The fields named by ``channels`` get the faults (the ride-height one, read only when
+    a ``deflection`` fault is given, with no gravity reading: it reads 0 when lost); the
+    fault-label topic (or columns) carries old and new labels; every other message is kept byte for byte. Fault times
     are seconds from the log's first message. Returns the labels document.
     """
     # A ride-height channel is read (and must be in the log) only when a fault is on it.
