@@ -332,8 +332,9 @@ def inject(
 
     The fields named by ``channels`` get the faults (the ride-height one, read only when
     a ``deflection`` fault is given, with no gravity reading: it reads 0 when lost); the
-    fault-label topic (or columns) carries old and new labels; every other message is kept byte for byte. Fault times
-    are seconds from the log's first message. Returns the labels document.
+    fault-label topic (or columns) carries old and new labels; every other message is
+    kept byte for byte. Fault times are seconds from the log's first message. Returns
+    the labels document.
     """
     # A ride-height channel is read (and must be in the log) only when a fault is on it.
     targets = [*SENSORS, *([DEFLECTION] if any(f.sensor == DEFLECTION for f in faults) else [])]
