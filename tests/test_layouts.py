@@ -12,7 +12,7 @@ import pytest
 from suspscan import api
 from suspscan.config.car import load_car, rig_car
 from suspscan.config.vehicle import load_vehicle
-from suspscan.diagnosis.layout import decisions, layout_limits, observable
+from suspscan.diagnosis.layout import LONE_ACCELEROMETER, decisions, layout_limits, observable
 from suspscan.model.observer import check_assumptions, design_for_outputs, design_for_vehicle
 from suspscan.simulation.faults import FAULTS
 
@@ -89,11 +89,11 @@ def test_the_layout_table_of_the_papers_pair(genesis):
 def test_the_layout_table_of_a_body_sensor_alone():
     car = rig_car(load_vehicle(FIXTURES / "body_only_rig.toml"))
     table = rows(car, "sprung")
-    # A body accelerometer alone: Theorem 1 holds for its one output, so its own FIO's
-    # level test finds a bias; no SVM and no parity.
-    assert observable(car.corners["rig"].vehicle, ("sprung",)) is None
-    assert table[("rig", "bias")].detectors == ("observer",)
-    assert "svm" not in {d for r in table.values() for d in r.detectors}
+    # Theorem 1 holds for a body accelerometer alone, but its residual flagged every
+    # healthy CANedge log: the integrity checks alone judge it, and a bias is not detected.
+    assert observable(car.corners["rig"].vehicle, ("sprung",)) == LONE_ACCELEROMETER
+    assert not table[("rig", "bias")].detected and not table[("rig", "drift")].detected
+    assert table[("rig", "stuck")].detectors == ("flat_line",) and table[("rig", "noise")].detectors == ("noise",)
 
 
 def test_the_layout_table_of_three_body_and_two_front_wheel_sensors():
@@ -101,9 +101,10 @@ def test_the_layout_table_of_three_body_and_two_front_wheel_sensors():
     assert list(car.corners) == ["FL", "FR", "RL"]
     body = rows(car, "sprung")
     # Three body sensors fix heave, pitch and roll exactly: no parity. The front corners
-    # have the paper's FIO + SVM; the rear body sensor its own one-output FIO.
+    # have the paper's FIO + SVM; a rear body bias is left to the integrity checks, which
+    # do not name a bias.
     assert body[("FL", "bias")].detectors == ("svm", "level")
-    assert body[("RL", "bias")].detectors == ("observer",)
+    assert not body[("RL", "bias")].detected and body[("RL", "stuck")].detectors == ("flat_line",)
     assert all("parity" not in r.detectors for r in body.values())
     assert set(rows(car, "unsprung")) == {(c, k) for c in ("FL", "FR") for k in FAULTS}
 
@@ -135,9 +136,9 @@ def test_the_calibration_is_refused_for_another_level_test(monkeypatch):
     layout_limits.cache_clear()
 
 
-def test_every_layout_has_calibrated_limits_with_provenance():
+def test_every_layout_with_a_ride_height_sensor_has_calibrated_limits_with_provenance():
     doc = layout_limits()
-    for outputs in LAYOUTS:
+    for outputs in (o for o in LAYOUTS if "deflection" in o):
         limits = doc["limits"]["+".join(outputs)]
         assert set(limits) == set(outputs) and all(v > 0 for v in limits.values())
     assert doc["provenance"]["script"] == "benchmarks/calibrate_layouts.py" and doc["provenance"]["drives"] > 100

@@ -269,7 +269,10 @@ def parse_vehicle(text: str, origin: str = "<config>") -> Vehicle:
             f"{origin}: a four-corner config (format 2); pick one corner with --corner "
             f"({', '.join(data.get('corners', {}))}), or use suspscan.config.car.load_car"
         )
-    return vehicle_from_data(data, origin)
+    vehicle = vehicle_from_data(data, origin)
+    if not vehicle.fitted:
+        raise ConfigError(f'{origin}: sensors.fitted: a one-corner config needs a sensor, e.g. ["sprung"]')
+    return vehicle
 
 
 def vehicle_from_data(data: dict[str, Any], origin: str) -> Vehicle:
@@ -330,8 +333,9 @@ def vehicle_from_data(data: dict[str, Any], origin: str) -> Vehicle:
 
 
 def fitted_sensors(value: Any, where: str) -> tuple[str, ...]:
-    """A config's list of fitted sensors, in the order of :data:`~suspscan.datatypes.OUTPUTS`."""
-    if not isinstance(value, list) or not value or set(value) - set(OUTPUTS) or len(set(value)) != len(value):
+    """A config's list of fitted sensors, in the order of :data:`~suspscan.datatypes.OUTPUTS`;
+    empty for a car's corner without sensors (a one-corner config refuses that)."""
+    if not isinstance(value, list) or set(value) - set(OUTPUTS) or len(set(value)) != len(value):
         raise ConfigError(f'{where}: expected a list of "sprung", "unsprung" and "deflection", found {value!r}')
     return tuple(s for s in OUTPUTS if s in value)
 

@@ -165,6 +165,11 @@ def _index_dict(idx: PerformanceIndex) -> dict[str, Any]:
 def check_vehicle(vehicle: Vehicle, against: Vehicle | None = None) -> VehicleCheck:
     """Check a vehicle config and its observer design; optionally compare with another."""
     findings = plausibility_findings(vehicle)
+    if not vehicle.fitted:
+        findings.append(Finding("info", "no_sensors", "this corner carries no sensor: nothing is observed", "sensors"))
+        return VehicleCheck(
+            vehicle, findings, [], None, None, None, natural_frequencies_hz=vehicle.natural_frequencies_hz()
+        )
     model = lti_model(vehicle, outputs=vehicle.fitted)
     fault = fault_model(model)
     assumptions = check_assumptions(model.A, model.C, fault.E_f)
