@@ -33,6 +33,15 @@ def fixtures() -> list[Path]:
     return sorted(p.with_name(p.name.removesuffix(".labels.json")) for p in FIXTURES.glob("*.labels.json"))
 
 
+def fixture_vehicle(log: Path) -> str:
+    """The config a fixture was written for: a layout's example config in fixtures/
+    (its name is the log's prefix), else the built-in car or corner."""
+    for config in sorted(FIXTURES.glob("*.toml")):
+        if log.name.startswith(config.stem + "_"):
+            return f"fixtures/{config.name}"
+    return "genesis_coupe_car" if log.name.startswith("car_") else "genesis_coupe"
+
+
 def analyse(out: Path, code: Path | None = None) -> None:
     """Every fixture's summary.json into ``out``, analysed by the package under
     ``code`` (a checkout) or, by default, the one this Python imports."""
@@ -40,7 +49,7 @@ def analyse(out: Path, code: Path | None = None) -> None:
     out = out.resolve()
     out.mkdir(parents=True, exist_ok=True)
     for log in fixtures():
-        vehicle = "genesis_coupe_car" if log.name.startswith("car_") else "genesis_coupe"
+        vehicle = fixture_vehicle(log)
         folder = out / log.name
         # A path relative to the checkout, so that summaries of two checkouts compare.
         cmd = [sys.executable, "-m", "suspscan", "analyze", f"fixtures/{log.name}", "--vehicle", vehicle,

@@ -16,12 +16,15 @@ from suspscan.formats.ingest import read_log
 
 ROOT = Path(__file__).parents[1]
 FIXTURES = ROOT / "fixtures"
-SOURCES = {"make_fixtures.py", "example_rig.toml"}
+SOURCES = {"make_fixtures.py"}
+"""The fixtures' sources besides the configs (``*.toml``: the example rig and the layouts')."""
 
 
 def logs():
     return sorted(
-        p for p in FIXTURES.iterdir() if p.name not in SOURCES and not p.name.endswith((".labels.json", ".dbc"))
+        p
+        for p in FIXTURES.iterdir()
+        if p.name not in SOURCES and not p.name.endswith((".labels.json", ".dbc", ".toml"))
     )
 
 
@@ -29,7 +32,7 @@ def files(root: Path) -> dict[str, str]:
     return {
         str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest()
         for p in sorted(root.rglob("*"))
-        if p.is_file() and p.name not in SOURCES and "__pycache__" not in p.parts
+        if p.is_file() and p.name not in SOURCES and p.suffix != ".toml" and "__pycache__" not in p.parts
     }
 
 

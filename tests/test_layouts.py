@@ -98,7 +98,7 @@ def test_the_layout_table_of_a_body_sensor_alone():
 
 def test_the_layout_table_of_three_body_and_two_front_wheel_sensors():
     car = load_car(FIXTURES / "three_plus_two_car.toml")
-    assert list(car.corners) == ["FL", "FR", "RL"]
+    assert car.corners["RR"].sensors == ()  # a corner of the car, without sensors
     body = rows(car, "sprung")
     # Three body sensors fix heave, pitch and roll exactly: no parity. The front corners
     # have the paper's FIO + SVM; a rear body bias is left to the integrity checks, which
@@ -142,3 +142,53 @@ def test_every_layout_with_a_ride_height_sensor_has_calibrated_limits_with_prove
         limits = doc["limits"]["+".join(outputs)]
         assert set(limits) == set(outputs) and all(v > 0 for v in limits.values())
     assert doc["provenance"]["script"] == "benchmarks/calibrate_layouts.py" and doc["provenance"]["drives"] > 100
+
+
+def analyse(tmp_path, log: str, config: str) -> dict:
+    from suspscan.cli import app
+    from typer.testing import CliRunner
+
+    args = ["analyze", str(FIXTURES / log), "--vehicle", str(FIXTURES / config), "--out", str(tmp_path)]
+    result = CliRunner().invoke(app, [*args, "--format", "json"])
+    assert result.exit_code == 0, result.output
+    return json.loads((tmp_path / "summary.json").read_text())
+
+
+def test_a_body_sensor_alone_is_judged_by_the_integrity_checks(tmp_path):
+    summary = analyse(tmp_path, "body_only_rig_loss.mcap", "body_only_rig.toml")
+    sensor = summary["sensors"]["rig.sprung"]
+    assert sensor["status"] == "fault" and sensor["judged_by"] == "integrity checks"
+    flat = summary["checked_alone"]["rig.sprung"]["intervals"]["flat_line"]
+    assert flat and abs(flat[0][0] - 15.0) < 0.1  # the labelled loss from 15 s
+    assert summary["checked_alone"]["rig.sprung"]["observer"] is None
+
+
+def test_a_ride_height_bias_is_found_on_the_ride_height_sensor_alone(tmp_path):
+    summary = analyse(tmp_path, "ride_height_rig_bias.mf4", "ride_height_rig.toml")
+    height, body = summary["sensors"]["rig.deflection"], summary["sensors"]["rig.sprung"]
+    assert height["status"] == "fault" and body["status"] == "undecided"
+    observer = summary["checked_alone"]["rig.deflection"]["observer"]
+    assert observer["outputs"] == ["sprung", "deflection"] and observer["unit"] == "m"
+    assert 15.0 < observer["intervals"][0][0] < 20.0  # a 10 mm bias from 15 s
+    assert not summary["checked_alone"]["rig.sprung"]["observer"]["intervals"]  # isolated: not on the body
+
+
+def test_a_ride_height_corner_keeps_the_papers_verdict_on_its_accelerometers(tmp_path):
+    summary = analyse(tmp_path, "ride_height_corner_bias.mcap", "ride_height_corner.toml")
+    body = summary["sensors"]["rig.sprung"]
+    assert body["status"] == "fault" and body["judged_by"] == "FIO + SVM" and body["kind"] == "bias"
+    assert summary["sensors"]["rig.unsprung"]["status"] == "ok"
+    height = summary["checked_alone"]["rig.deflection"]
+    assert height["observer"]["outputs"] == ["sprung", "unsprung", "deflection"] and not height["observer"]["intervals"]
+    assert summary["sensors"]["rig.deflection"]["status"] == "undecided"
+
+
+def test_three_body_and_two_front_wheel_sensors(tmp_path):
+    summary = analyse(tmp_path, "three_plus_two_car_rl_loss.mcap", "three_plus_two_car.toml")
+    assert set(summary["sensors"]) == {"FL.sprung", "FL.unsprung", "FR.sprung", "FR.unsprung", "RL.sprung"}
+    assert summary["parity"] is None  # three body sensors fix heave, pitch and roll exactly
+    assert summary["sensors"]["RL.sprung"]["status"] == "fault"
+    assert all(summary["sensors"][k]["status"] == "ok" for k in ("FL.sprung", "FR.sprung", "FL.unsprung"))
+    table = {(r["corner"], r["sensor"], r["kind"]): r for r in summary["layout"]}
+    assert table[("RL", "sprung", "loss")]["detectors"] == ["flat_line"]
+    assert table[("RL", "sprung", "bias")]["detectors"] == []
