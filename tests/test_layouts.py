@@ -9,7 +9,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from suspscan import api
 from suspscan.config.car import load_car, rig_car
 from suspscan.config.vehicle import load_vehicle
 from suspscan.diagnosis.layout import LONE_ACCELEROMETER, decisions, layout_limits, observable
@@ -62,8 +61,9 @@ def test_a_ride_height_sensor_needs_another_right_inverse_than_pinv(genesis):
 
 @pytest.mark.parametrize("name", ["body_only_rig", "ride_height_rig", "ride_height_corner"])
 def test_check_of_a_layout_prints_its_own_observer(name, capsys):
-    from suspscan.cli import app
     from typer.testing import CliRunner
+
+    from suspscan.cli import app
 
     result = CliRunner().invoke(app, ["check", str(FIXTURES / f"{name}.toml"), "--json"])
     assert result.exit_code == 0, result.output
@@ -145,8 +145,9 @@ def test_every_layout_with_a_ride_height_sensor_has_calibrated_limits_with_prove
 
 
 def analyse(tmp_path, log: str, config: str) -> dict:
-    from suspscan.cli import app
     from typer.testing import CliRunner
+
+    from suspscan.cli import app
 
     args = ["analyze", str(FIXTURES / log), "--vehicle", str(FIXTURES / config), "--out", str(tmp_path)]
     result = CliRunner().invoke(app, [*args, "--format", "json"])
