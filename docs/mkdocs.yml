@@ -55,6 +55,7 @@ nav:
       - The evaluator: evaluator.md
       - The whole car and parity: whole-car.md
       - The observer: observer.md
+      - Sensor layouts: layouts.md
   - Results:
       - Reports: reports.md
       - Batch: batch.md
