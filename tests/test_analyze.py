@@ -21,10 +21,19 @@ PUBLIC = ROOT / "tests" / "data" / "public"
 runner = CliRunner()
 
 
+LAYOUT_CONFIGS = [c.stem for c in FIXTURES.glob("*.toml")]
+
+
+def on_its_own_config(name: str) -> bool:
+    """A layout's fixture, analysed on its example config (tests/test_layouts.py)."""
+    return any(name.startswith(f"{c}_") for c in LAYOUT_CONFIGS)
+
+
 LABELLED = sorted(
     p.name.removesuffix(".labels.json")
     for p in FIXTURES.glob("*.labels.json")
     if "corners" not in json.loads(p.read_text())  # the whole cars: tests/test_car.py
+    and not on_its_own_config(p.name)
 )
 # The detection delay [s] each fault kind may take on its fixture, fixed here (not read
 # from benchmarks/results/, so a regenerated benchmark cannot move the test):

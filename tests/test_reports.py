@@ -92,6 +92,8 @@ def test_the_onset_table_covers_every_one_corner_fixture():
         p.name.removesuffix(".labels.json")
         for p in FIXTURES.glob("*.labels.json")
         if "corners" not in json.loads(p.read_text())  # the whole cars: tests/test_car.py
+        # ... and the layouts' fixtures, on their own configs: tests/test_layouts.py
+        and not any(p.name.startswith(f"{c.stem}_") for c in FIXTURES.glob("*.toml"))
     }
     assert set(ONSETS) == labelled
 
