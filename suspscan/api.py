@@ -95,6 +95,9 @@ def _one_corner(car: Car, corner: str | None, named: bool) -> str | None:
     """The corner an analysis reads alone (``corner``, or a rig's only one), or None for
     every corner of a car; a car's analysis cannot take one corner's channels (``named``)."""
     if corner is not None:
+        if not car.corner(corner).sensors:
+            fitted = ", ".join(n for n, c in car.corners.items() if c.sensors)
+            raise SuspscanError(f"{car.path}: corner {corner} carries no sensor; pick one of {fitted} with --corner")
         return car.corner(corner).name
     if len(car.corners) == 1:
         return next(iter(car.corners))

@@ -32,6 +32,7 @@ LOGS = {
     "3BA199E2/00000164/00000005-60FEB5A8.MF4": ["canmod-gps.dbc"],
     "2F6913DB/00000004/00000001.MF4": ["gnss.dbc"],
     "94C49784/00000005/00000002.MF4": ["gnss.dbc", "CSS-Electronics-SAE-J1939-DEMO.dbc"],
+    "11111111/00000012/00000001.MF4": ["gnss.dbc", "CSS-Electronics-SAE-J1939-DEMO.dbc"],
 }
 EMPTY_GROUP_CHANNELS = 24  # CANedge's LIN and CAN error/remote-frame groups, empty in every file here
 

@@ -193,3 +193,37 @@ def test_three_body_and_two_front_wheel_sensors(tmp_path):
     table = {(r["corner"], r["sensor"], r["kind"]): r for r in summary["layout"]}
     assert table[("RL", "sprung", "loss")]["detectors"] == ["flat_line"]
     assert table[("RL", "sprung", "bias")]["detectors"] == []
+
+
+def test_every_corner_with_a_sensor_takes_corner_and_a_corner_without_one_is_refused(tmp_path):
+    from typer.testing import CliRunner
+
+    from suspscan.cli import app
+
+    log, config = FIXTURES / "three_plus_two_car_rl_loss.mcap", FIXTURES / "three_plus_two_car.toml"
+    for corner in ("FL", "FR", "RL"):
+        out = tmp_path / corner
+        result = CliRunner().invoke(app, ["analyze", str(log), "--vehicle", str(config), "--corner", corner,
+                                          "--out", str(out), "--format", "json"])  # fmt: skip
+        assert result.exit_code == 0, result.output
+        assert {s["corner"] for s in json.loads((out / "summary.json").read_text())["sensors"].values()} == {corner}
+    result = CliRunner().invoke(app, ["analyze", str(log), "--vehicle", str(config), "--corner", "RR"])
+    assert result.exit_code == 2 and "corner RR carries no sensor; pick one of FL, FR, RL" in result.stderr
+
+
+def test_the_html_and_pdf_reports_carry_the_layout_table(tmp_path, need):
+    import subprocess
+
+    need("pdftotext")
+    from typer.testing import CliRunner
+
+    from suspscan.cli import app
+
+    args = ["analyze", str(FIXTURES / "ride_height_rig_bias.mf4"), "--vehicle", str(FIXTURES / "ride_height_rig.toml")]
+    result = CliRunner().invoke(app, [*args, "--out", str(tmp_path), "--format", "html,pdf"])
+    assert result.exit_code == 0, result.output
+    html = (tmp_path / "report.html").read_text()
+    table = html[html.index('<details id="layout">') :]
+    assert "rig.deflection</td><td class=\"l\">bias</td><td class=\"l\">observer" in table
+    text = subprocess.run(["pdftotext", str(tmp_path / "report.pdf"), "-"], capture_output=True, text=True).stdout
+    assert "What this layout can decide" in text and "rig.deflection" in text

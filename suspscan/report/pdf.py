@@ -310,7 +310,28 @@ def render_pdf(
         if many:
             story += [PageBreak(), _p(f"Corner {name}", st["title"])]
         story += corner_story(s["corners"][name], parts, page)
+    story += layout_story(s["layout"], st, width)
     return _document(story, page, s["suspscan_version"], s["log"]["path"])
+
+
+def layout_story(layout: list[dict[str, Any]], st: dict[str, Any], width: float) -> list[Any]:
+    """The layout table: every sensor against every fault kind, what finds it and
+    whether it names the sensor (the summary's ``layout``)."""
+    rows: list[list[object]] = [["Sensor", "Fault kind", "Found by", "Isolated"]]
+    for r in layout:
+        found = ", ".join(r["detectors"]) or "not detected"
+        isolated = ("yes" if r["isolated"] else "no: one of several") if r["detectors"] else "-"
+        rows.append([f"{r['corner']}.{r['sensor']}", r["kind"], found, isolated])
+    note = (
+        "Derived from each corner's sensors, Theorem 1 and the detectors' registry: "
+        "a fault kind no detector names is not detected."
+    )
+    return [
+        PageBreak(),
+        _p("What this layout can decide", st["h2"]),
+        _p(note, st["body"]),
+        _table(rows, st["cell"], [30 * mm, 22 * mm, width - 82 * mm, 30 * mm]),
+    ]
 
 
 def _numbered(footer: str, page_width: float) -> type[Canvas]:
