@@ -191,3 +191,16 @@ def test_an_mdf_file_takes_the_column_or_the_signal_that_it_holds():
         select_channels(bus, signal_only)  # the body from the config; no wheel sensor in the log
     chosen, notes = select_channels(bus, signal_only, unsprung="gnss_imu.AccelerationZ")
     assert chosen["sprung"] == IMU and not notes
+
+
+def test_a_can_imu_axis_without_gravity_is_warned_of_the_axis_that_carries_it(tmp_path):
+    # The car's IMU carries gravity on X; selecting its Z axis names X, from the DBC's
+    # sibling signals of the same message.
+    name = "3BA199E2/00000164/00000005-60FEB5A8.MF4"
+    config = _body_only_car(tmp_path, LOGS[name], name="gnss_imu.AccelerationZ")
+    result = runner.invoke(
+        app, ["analyze", str(CANEDGE / name), "--vehicle", str(config), *_dbc_args(LOGS[name]), "--out", str(tmp_path)]
+    )
+    assert result.exit_code == 0, result.output
+    warnings = json.loads((tmp_path / "summary.json").read_text())["checked_alone"]["FL.sprung"]["warnings"]
+    assert any("gravity is on gnss_imu.AccelerationX, not on the selected gnss_imu.AccelerationZ" in w for w in warnings)

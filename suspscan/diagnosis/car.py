@@ -24,7 +24,7 @@ import numpy as np
 from suspscan.config.car import Car, Corner
 from suspscan.config.vehicle import Vehicle
 from suspscan.datatypes import DEFLECTION, SENSORS, Recording
-from suspscan.diagnosis.conditioning import IMU_TYPES, condition, imu_axes
+from suspscan.diagnosis.conditioning import condition, sibling_axes
 from suspscan.diagnosis.corner import DEFAULT_RULE, bridge_s, diagnose, read_options, read_with_axes
 from suspscan.diagnosis.evaluator import Evaluator, IntervalRule, intervals_from_indicator, load_model
 from suspscan.diagnosis.layout import DEFLECTION_DETECTORS, about_static, observable, observe
@@ -141,9 +141,9 @@ def check_alone(
     # condition() and the detectors take a corner's two channels: the one channel goes
     # in as both, read with this sensor's own settings, and its own column k is kept.
     # An Imu's x and y, read beside its z, check the axis against gravity as a corner's do.
-    xy = imu_axes(selector)
+    xy = sibling_axes(recording.channels[selector])
     axes = None
-    if channel.msgtype in IMU_TYPES and xy and all(a in recording.channels for a in xy):
+    if xy and all(a in recording.channels for a in xy):
         pair = (recording.channels[xy[0]], recording.channels[xy[1]])
         axes = {s: pair for s in SENSORS}
     signals = condition(

@@ -126,6 +126,24 @@ MIN_TILT_DEG = 0.05
 """Below this the tilt's leak (under 0.01 m/s^2 at 1 g) is left alone. [deg]"""
 
 
+def signal_axes(selector: str) -> list[str]:
+    """The other two axes beside a CAN signal named for its axis, ``MESSAGE.NameX``
+    (``gnss_imu.AccelerationX``: ``...Y`` and ``...Z``); empty for any other selector.
+    Whether they exist is for the log (its DBC) to say."""
+    message, dot, name = selector.rpartition(".")
+    axis = name[-1:]
+    if not dot or len(name) < 2 or axis.upper() not in "XYZ" or not (name[-2].isalpha() or name[-2] == "_"):
+        return []
+    letters = "xyz" if axis.islower() else "XYZ"
+    return [f"{message}.{name[:-1]}{other}" for other in letters if other != axis]
+
+
+def sibling_axes(ch: Channel) -> list[str]:
+    """The other axes of the IMU a channel comes from: an Imu message's x and y beside its
+    z (:func:`imu_axes`), or a CAN signal's siblings (:func:`signal_axes`)."""
+    return imu_axes(ch.selector) if ch.msgtype in IMU_TYPES else signal_axes(ch.selector)
+
+
 def imu_axes(selector: str) -> list[str]:
     """The x and y selectors beside an Imu z-axis selector (``...linear_acceleration.z``
     or ``.../linear_acceleration/z``); empty for any other selector."""
@@ -164,12 +182,12 @@ def vertical_along_gravity(
         return z
     if tilt > MAX_TILT_DEG:
         warnings.append(
-            f"{name}: the Imu's axes read gravity {tilt:.1f} deg off its z axis in the first {GRAVITY_HEAD_S:g} s; "
+            f"{name}: the IMU's axes read gravity {tilt:.1f} deg off the selected axis in the first {GRAVITY_HEAD_S:g} s; "
             "not compensated (check the selected axis)"
         )
         return z
     warnings.append(
-        f"{name}: the Imu's x and y axes show a mount tilt of {tilt:.2f} deg in the first {GRAVITY_HEAD_S:g} s; "
+        f"{name}: the IMU's other two axes show a mount tilt of {tilt:.2f} deg in the first {GRAVITY_HEAD_S:g} s; "
         "the vertical is read along gravity"
     )
     u = m / norm * np.sign(m[2])  # keep the z axis's sign: +g stays +g, a down axis stays down

@@ -14,7 +14,7 @@ import numpy as np
 from suspscan.config.vehicle import Vehicle
 from suspscan.datatypes import SENSORS, Recording
 from suspscan.diagnosis.baselines import LimitCheck, residual_threshold
-from suspscan.diagnosis.conditioning import IMU_TYPES, Signals, condition, imu_axes, saturated
+from suspscan.diagnosis.conditioning import Signals, condition, imu_axes, saturated, sibling_axes, signal_axes
 from suspscan.diagnosis.detectors import level_flags
 from suspscan.diagnosis.evaluator import Evaluator, IntervalRule, design_warnings, intervals_from_indicator, load_model
 from suspscan.diagnosis.features import FeaturePipeline, WindowFeatures, recently
@@ -38,6 +38,7 @@ from suspscan.diagnosis.verdict import (
 )
 from suspscan.errors import SuspscanError
 from suspscan.formats import format_of, input_format, read_labels
+from suspscan.formats.canframes import dbc_signals, load_dbcs
 from suspscan.formats.ingest import acceleration_problem, default_channels, read_log, select_channels, vehicle_dbc
 from suspscan.formats.ros import LABEL_TOPIC
 from suspscan.model.observer import FaultIsolationObserver, design_for_vehicle, residuals, start_from_data
@@ -254,8 +255,8 @@ def _condition(
     along gravity where its x and y axes were read too."""
     axes = {}
     for sensor, sel in chosen.items():
-        xy = imu_axes(sel)
-        if rec.channels[sel].msgtype in IMU_TYPES and xy and all(a in rec.channels for a in xy):
+        xy = sibling_axes(rec.channels[sel])
+        if xy and all(a in rec.channels for a in xy):
             axes[sensor] = (rec.channels[xy[0]], rec.channels[xy[1]])
     try:
         return condition(
@@ -472,6 +473,10 @@ def read_with_axes(
     """The selected channels, with an Imu's x and y axes beside each z axis where the
     topic has them (for its mount tilt, :func:`~suspscan.diagnosis.conditioning.vertical_along_gravity`)."""
     extra = [a for sel in selectors for a in imu_axes(sel)]
+    if options.get("dbc"):
+        # A CAN IMU's other axes, where the DBC has them (a signal named for its axis).
+        known = dbc_signals(load_dbcs(options["dbc"]))
+        extra += [a for sel in selectors for a in signal_axes(sel) if a in known]
     if extra:
         try:
             return read_log(path, selectors + extra, progress=progress, **options)
