@@ -203,4 +203,5 @@ def test_a_can_imu_axis_without_gravity_is_warned_of_the_axis_that_carries_it(tm
     )
     assert result.exit_code == 0, result.output
     warnings = json.loads((tmp_path / "summary.json").read_text())["checked_alone"]["FL.sprung"]["warnings"]
-    assert any("gravity is on gnss_imu.AccelerationX, not on the selected gnss_imu.AccelerationZ" in w for w in warnings)
+    expected = "gravity is on gnss_imu.AccelerationX, not on the selected gnss_imu.AccelerationZ"
+    assert any(expected in w for w in warnings)

@@ -182,7 +182,8 @@ def vertical_along_gravity(
         return z
     if tilt > MAX_TILT_DEG:
         warnings.append(
-            f"{name}: the IMU's axes read gravity {tilt:.1f} deg off the selected axis in the first {GRAVITY_HEAD_S:g} s; "
+            f"{name}: the IMU's axes read gravity {tilt:.1f} deg off the selected axis "
+            f"in the first {GRAVITY_HEAD_S:g} s; "
             "not compensated (check the selected axis)"
         )
         return z
