@@ -1,13 +1,14 @@
 """Calibrate the level test of every sensor layout other than the paper's pair.
 
 Healthy simulated drives of every training vehicle (ISO 8608 A-E at 30-120 km/h and
-bumps, passive and skyhook control, body load 0.8-1.2, 30 s at 500 Hz, seeds
+bumps, every damper controller, body load 0.8-1.2, 30 s at 500 Hz, seeds
 1000+), each measured by the default accelerometers and a ride-height sensor of
 0.2 mm rms noise. For each layout and sensor, the peak over all drives and samples of
 |judged residual| / excitation (:func:`suspscan.diagnosis.layout.judged_residuals`,
 :func:`~suspscan.diagnosis.layout.excitation`), times :data:`MARGIN`, is the factor c_k
 of the level test's limit c_k e_k(t). The seeds are disjoint from those of
-``benchmarks/layouts_heldout.py`` (1-999).
+``benchmarks/layouts_heldout.py`` (1-999); its roads, speeds and loads too, not its
+controllers (the calibration covers every controller, as a workshop's cars may run any).
 
     python benchmarks/calibrate_layouts.py   # writes suspscan/diagnosis/models/layout_limits.json
 """
@@ -23,7 +24,7 @@ import numpy as np
 
 from suspscan.config.vehicle import load_vehicle
 from suspscan.datatypes import OUTPUTS
-from suspscan.diagnosis.layout import excitation, judged_residuals, layout_key, test_settings
+from suspscan.diagnosis.layout import excitation, judged_residuals, layout_key, observer_settings, test_settings
 from suspscan.evaluation.training import TRAINING_VEHICLES
 from suspscan.simulation.quarter_car import simulate
 from suspscan.simulation.roads import parse_road
@@ -35,7 +36,7 @@ MARGIN = 1.5
 DEFLECTION_NOISE_M = 2e-4
 ROADS = ("iso:A@120", "iso:B@100", "iso:B@60", "iso:C@80", "iso:C@40", "iso:D@50", "iso:D@30", "iso:E@30", "bumps@30")
 LOADS = (0.8, 1.0, 1.2)
-CONTROLLERS = ("passive", "skyhook")
+CONTROLLERS = ("passive", "skyhook", "groundhook", "random")
 LAYOUTS = [c for k in (1, 2, 3) for c in itertools.combinations(OUTPUTS, k) if "deflection" in c]
 """The layouts with an FIO of their own: those with a ride-height sensor."""
 OUT = Path(__file__).resolve().parents[1] / "suspscan" / "diagnosis" / "models" / "layout_limits.json"
@@ -71,8 +72,11 @@ def main() -> None:
         drives = list(pool.map(drive_peaks, cases, chunksize=4))
     peaks = {key: {o: max(d[key][o] for d in drives) for o in v} for key, v in drives[0].items()}
     seed = cases[-1][-1]
+    settings = [observer_settings(load_vehicle(name)) for name in TRAINING_VEHICLES]
+    assert all(x == settings[0] for x in settings), "the training vehicles' observers differ"
     doc = {
         "test": test_settings(),
+        "observer": settings[0],
         "margin": MARGIN,
         "limits": {k: {o: round(MARGIN * p, 6) for o, p in v.items()} for k, v in peaks.items()},
         "healthy_peak_ratios": {k: {o: round(p, 6) for o, p in v.items()} for k, v in peaks.items()},

@@ -2,9 +2,9 @@
 of each layout's own FIO on healthy drives and on biases.
 
 Drives disjoint from the calibration (``benchmarks/calibrate_layouts.py``): seeds 1-999
-(the calibration's are 1001+), speeds and controllers it did not use (groundhook and
-random damper control, loads 0.9 and 1.1, ISO 8608 A-E at other speeds, bumps at
-20 km/h), 60 s at 500 Hz, every training vehicle. Each healthy drive is judged by every
+(the calibration's are 1001+), speeds and loads it did not use (loads 0.9 and 1.1, ISO
+8608 A-E at other speeds, bumps at 20 km/h), groundhook and random damper control (the
+calibration covers every controller), 60 s at 500 Hz, every training vehicle. Each healthy drive is judged by every
 layout at once (the same drive measured by all three sensors), so the healthy hours
 count per layout. Biases: 0.5 m/s^2 on each accelerometer and 5 mm on the ride height,
 both signs, from t = 30 s, on drives of their own seeds; found when the sensor's level
@@ -153,6 +153,7 @@ def main() -> None:
         "controllers": list(CONTROLLERS),
         "vehicles": list(TRAINING_VEHICLES),
         "false_alarm_counting": "every run of flagged samples on a healthy drive is one false alarm",
+        "calibration": {k: layout_limits()[k] for k in ("test", "observer", "limits", "provenance")},
         "layouts": summary,
     }
     OUT.write_text(json.dumps(doc, indent=1) + "\n", encoding="utf-8")

@@ -25,6 +25,7 @@ from suspscan import api
 from suspscan.batch import expand, run_batch
 from suspscan.config.vehicle import builtin_vehicles
 from suspscan.datatypes import OUTPUT_SYMBOLS
+from suspscan.diagnosis.layout import TABLE_NOTE
 from suspscan.errors import SuspscanError
 from suspscan.evaluation.training import results_markdown
 from suspscan.formats import FORMATS, format_of, input_suffix_text, output_suffixes
@@ -220,6 +221,7 @@ def _print_layout(rows: list[dict[str, Any]]) -> None:
         table.add_row(sensor if sensor != previous else "", r["kind"], found, isolated)
         previous = sensor
     out.print(table)
+    out.print(TABLE_NOTE, markup=False)
 
 
 def _print_body(result: CarCheck) -> None:

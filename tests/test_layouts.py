@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from suspscan import api
 from suspscan.config.car import load_car, rig_car
 from suspscan.config.vehicle import load_vehicle
 from suspscan.diagnosis.layout import LONE_ACCELEROMETER, decisions, layout_limits, observable
@@ -227,3 +228,60 @@ def test_the_html_and_pdf_reports_carry_the_layout_table(tmp_path, need):
     assert "rig.deflection</td><td class=\"l\">bias</td><td class=\"l\">observer" in table
     text = subprocess.run(["pdftotext", str(tmp_path / "report.pdf"), "-"], capture_output=True, text=True).stdout
     assert "What this layout can decide" in text and "rig.deflection" in text
+
+
+def test_the_excitation_is_the_running_rms_of_the_signals_motion_and_ignores_a_bias():
+    from suspscan.diagnosis.layout import EXCITATION_FLOOR, excitation
+
+    fs = 500.0
+    t = np.arange(0, 20, 1 / fs)
+    y = (0.5 * np.sin(2 * np.pi * 2.0 * t) + 3.0 * (t > 10))[:, None]  # 2 Hz motion, a 3 m/s^2 bias at 10 s
+    e = excitation(("sprung",), y, fs)[:, 0]
+    np.testing.assert_allclose(e[int(8 * fs)], 0.5 / np.sqrt(2), rtol=0.05)
+    np.testing.assert_allclose(e[int(19.9 * fs)], 0.5 / np.sqrt(2), rtol=0.05)  # the bias has left the window
+    quiet = excitation(("deflection",), np.zeros((1000, 1)), fs)[:, 0]
+    assert np.all(quiet == EXCITATION_FLOOR["deflection"])
+
+
+def test_the_level_test_judges_change_from_the_logs_own_baseline(genesis):
+    from suspscan.diagnosis.layout import judged_residuals
+
+    fs = 500.0
+    n = int(40 * fs)
+    rng = np.random.default_rng(3)
+    noise = 2e-4 * rng.standard_normal(n)
+    static = judged_residuals(genesis, ("deflection",), (0.004 + noise)[:, None], fs)[:, 0]
+    assert np.nanmax(np.abs(static)) < 5e-4  # an offset from the start is no fault
+    step = noise + 0.004 * (np.arange(n) >= int(25 * fs))
+    late = judged_residuals(genesis, ("deflection",), step[:, None], fs)[:, 0]
+    assert np.nanmean(late[int(35 * fs) :]) == pytest.approx(0.004, rel=0.1)  # one in units of its bias
+
+
+def test_a_ride_height_reading_is_taken_about_its_static_height():
+    from suspscan.datatypes import Channel
+    from suspscan.diagnosis.layout import about_static
+
+    ns = np.arange(0, 10_000_000_000, 10_000_000)  # 10 s at 100 Hz
+    values = 0.32 + 0.001 * np.sin(np.arange(len(ns)) / 10)
+    out = about_static(Channel("/h.data", "std_msgs/msg/Float64", ns, values))
+    head = ns <= 2_000_000_000  # STATIC_S: its first 2 s
+    assert abs(np.median(out.values[head])) < 1e-12 and np.ptp(out.values) == pytest.approx(np.ptp(values))
+
+
+def test_the_calibration_is_refused_for_other_observer_settings():
+    import dataclasses
+
+    vehicle = load_vehicle(FIXTURES / "ride_height_rig.toml")
+    assert observable(vehicle, vehicle.fitted) is None
+    other = dataclasses.replace(vehicle, deflection_eigenvalue=-2.0)
+    assert "calibrated for the observer settings" in observable(other, other.fitted)
+
+
+def test_a_stuck_ride_height_sensor_is_found_by_the_flat_line_test(tmp_path):
+    log = tmp_path / "stuck.mcap"
+    config = FIXTURES / "ride_height_rig.toml"
+    api.simulate(config, "iso:C@60", log, duration=30.0, rate=200.0, faults=["deflection:stuck@15"], seed=5)
+    cd = api.analyze(log, config)
+    flat = cd.alone["rig.deflection"].intervals["flat_line"]
+    assert flat and abs(flat[0][0] - 15.0) < 0.5 and cd.status("rig", "deflection") == "fault"
+    assert cd.status("rig", "sprung") == "undecided"

@@ -133,12 +133,14 @@ def test_the_pdf_is_typeset_with_a_page_per_part_and_searchable_text(reports, ne
     need("pdfinfo")
     out = reports("fig07_sine_bias.mcap")
     info = subprocess.run(["pdfinfo", str(out / "report.pdf")], capture_output=True, text=True, check=True).stdout
-    # Page 1: title block, verdicts, figure; 2: the tables; 3: a zoom on each of the two intervals.
-    assert re.search(r"Pages:\s+3\b", info) and "A4" in info
+    # Page 1: title block, verdicts, figure; 2: the tables; 3: a zoom on each of the two
+    # intervals; 4: what the layout can decide.
+    assert re.search(r"Pages:\s+4\b", info) and "A4" in info
     text = subprocess.run(["pdftotext", str(out / "report.pdf"), "-"], capture_output=True, text=True).stdout
     assert "fig07_sine_bias.mcap" in text and "genesis_coupe" in text and "suspscan 0.1.0" in text
     assert "Times are seconds from the log's first message, at 2023-11-14 22:13:20.000 UTC." in _words(text)
-    assert "page 3 of 3" in text and "Vehicle parameters (Table I)" in text and "Flagged intervals, zoomed" in text
+    assert "page 4 of 4" in text and "Vehicle parameters (Table I)" in text and "Flagged intervals, zoomed" in text
+    assert "What this layout can decide" in text
     for name in ("Body sensor (sprung mass)", "Wheel sensor (unsprung mass)"):
         assert re.search(re.escape(name) + ": " + BIAS_VERDICT, _words(text))
     fonts = subprocess.run(["pdffonts", str(out / "report.pdf")], capture_output=True, text=True).stdout

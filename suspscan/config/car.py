@@ -6,7 +6,8 @@ and the rigid-body check need, and per corner (FL, FR, RL, RR) which sensors it 
 where their channels are. Each corner becomes a one-corner :class:`~suspscan.config.vehicle.Vehicle`
 of its axle, so that its observer, residuals and checks are the paper's. A format 1
 config loads as a car of one corner named ``rig``, with the sensors its ``[sensors]
-fitted`` list names (default both). A corner may carry both sensors or one.
+fitted`` list names (default both). A corner may carry any set of its sensors (both
+accelerometers, one, a ride-height sensor), or none.
 
 Axes follow ISO 8855: x forward, y left, z up, from the centre of mass; pitch is
 positive nose down and roll positive left side up, so the vertical displacement of a
@@ -51,7 +52,8 @@ class Corner:
     """One corner of a car.
 
     ``vehicle`` is its quarter car (its axle's parameters, its sensors' ranges and
-    channels); ``sensors`` the accelerometers it has; ``x``, ``y`` where its body
+    channels); ``sensors`` the sensors it carries (of :data:`~suspscan.datatypes.OUTPUTS`,
+    possibly none); ``x``, ``y`` where its body
     sensor sits, from the centre of mass [m]; ``wheel_x``, ``wheel_y`` its wheel station [m].
     """
 

@@ -212,9 +212,7 @@ def _parity(
         else:
             check = alone[f"{n}.sprung"]
             body.append(on_grid(check.time_s, check.accel))
-            # The FIO of the corner's own outputs estimates the body bias too, where one ran.
-            o = check.observer
-            estimates.append(None if o is None else on_grid(o.time_s, o.judged[:, o.outputs.index("sprung")]))
+            estimates.append(None)
     weights = parity_weights(car.body_geometry())
     level = parity_residual(np.column_stack(body), weights, rate)
     spans = intervals_from_indicator(t, parity_flags(level, rate), rule)

@@ -15,8 +15,8 @@ limit_k(t) = c_k max(e_k(t), e_min,k), with e_k the running rms over
 :data:`EXCITATION_S` of sensor k's own signal above :data:`EXCITATION_HIGHPASS_HZ` (a bias
 does not move it) and c_k per layout and sensor calibrated on healthy simulated drives
 (``benchmarks/calibrate_layouts.py`` writes ``models/layout_limits.json``). On healthy
-drives the judged residual's peak grows with the road (ISO A to E: 0.7 to 5.6 mm on a
-ride-height sensor alone), in proportion to that rms within a factor of two. The
+drives the judged residual's peak grows with the road, roughly in proportion to that rms
+(``healthy_peak_ratios`` in the calibration file). The
 judged residual is taken relative to its own mean over the :data:`BASELINE_S` after its
 warm-up: a static offset within the sensor's spec (a body sensor's zero-g offset, gravity
 read through a mount tilt) is no fault, and so a bias present from the start of the log,
@@ -53,9 +53,9 @@ from suspscan.model.observer import design_for_outputs, performance_index, resid
 STATIC_S = 2.0
 """A ride-height channel's static reading is its median over this first span. [s]"""
 
-DEFLECTION_DETECTORS = ("flat_line", "full_scale", "spikes", "dropout")
-"""The integrity checks that apply to a ride-height channel; the rate-of-change and
-noise limits are set in accelerations."""
+DEFLECTION_DETECTORS = ("flat_line", "full_scale", "dropout")
+"""The integrity checks that apply to a ride-height channel; the rate-of-change, noise
+and spike limits are set in accelerations."""
 
 LOWPASS_HZ = 0.5
 """The judged residual's low-pass, causal 2nd-order Butterworth: the SVM features' own
@@ -115,6 +115,15 @@ def layout_limits() -> dict[str, Any]:
             "rerun benchmarks/calibrate_layouts.py"
         )
     return doc
+
+
+def observer_settings(vehicle: Vehicle) -> dict[str, Any]:
+    """The observer settings a calibration holds for: Lambda, M and the ride height's lambda."""
+    return {
+        "eigenvalues": list(vehicle.eigenvalues),
+        "post_gain": list(vehicle.post_gain),
+        "deflection_eigenvalue": vehicle.deflection_eigenvalue,
+    }
 
 
 def test_settings() -> dict[str, Any]:
@@ -218,12 +227,22 @@ def observable(vehicle: Vehicle, outputs: tuple[str, ...]) -> str | None:
         return LONE_ACCELEROMETER
     if layout_key(outputs) not in layout_limits()["limits"]:
         return f"no level-test limits were calibrated for {layout_key(outputs)}"
+    settings = observer_settings(vehicle)
+    if settings != layout_limits()["observer"]:
+        return f"the level test was calibrated for the observer settings {layout_limits()['observer']}, not {settings}"
     try:
         design_for_outputs(vehicle, outputs)
     except DesignError as err:
         return str(err)
     return None
 
+
+TABLE_NOTE = (
+    "Derived from each corner's sensors, Theorem 1 and the detectors' registry: a fault kind no detector names is "
+    "not detected. 'observer' is the level test of a corner's own FIO, calibrated on simulated drives only and "
+    "experimental: held out, it found a 5 mm ride-height bias in about half the runs."
+)
+"""The words under the layout table, in ``check``, the HTML and the PDF report."""
 
 OBSERVER_KINDS = ("bias", "drift")
 """What the level test of a corner's own FIO names: a step, or a ramp once it passes the limit."""
@@ -283,9 +302,9 @@ def body_corners(car: Car) -> tuple[str, ...]:
 
 def has_bias_estimate(car: Car, corner: str) -> bool:
     """Whether a corner's body sensor has an FIO bias estimate for the parity check's
-    isolation: the paper's FIO of the pair, or the FIO of the corner's own outputs."""
-    c = car.corners[corner]
-    return set(SENSORS) <= set(c.sensors) or observable(c.vehicle, c.sensors) is None
+    isolation: the paper's FIO of the pair (the level test of a corner's own FIO judges
+    change from a baseline, not the absolute bias parity sees)."""
+    return set(SENSORS) <= set(car.corners[corner].sensors)
 
 
 def decisions(car: Car, kinds: tuple[str, ...]) -> list[Decision]:

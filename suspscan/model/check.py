@@ -222,7 +222,11 @@ def check_vehicle(vehicle: Vehicle, against: Vehicle | None = None) -> VehicleCh
                     "published_design",
                 )
             )
-        if against is not None and vehicle.fitted == SENSORS:
+        if against is not None and vehicle.fitted != SENSORS:
+            findings.append(
+                Finding("warning", "against_pair_only", "--against compares the paper's pair of accelerometers only")
+            )
+        elif against is not None:
             comparison = compare_against(fio, vehicle, against)
             if not comparison.isolating:
                 findings.append(

@@ -95,7 +95,7 @@ class FaultIsolationObserver:
         """Steady-state gain from a constant sensor bias to the residuals. [-]
 
         A bias b on y gives r = V (C (-(A + L C))^-1 L + I) b; with Theorem 1 this is
-        -M Lambda^-1, diagonal with entries -m_i / lambda_i in magnitude.
+        M Lambda^-1, diagonal with entries m_i / lambda_i.
         """
         Ao, Bo, Co, Do = self.state_space()
         return Co @ np.linalg.solve(-Ao, Bo) + Do
@@ -666,7 +666,8 @@ def residuals(
     Returns
     -------
     array (N, p)
-        Residuals r1 (sprung sensor) and r2 (unsprung sensor), one per output. [m/s^2]
+        One residual per output, in the order of ``fio.outputs``: r1 (sprung sensor) and
+        r2 (unsprung sensor) for the pair. [m/s^2, m for a ride-height sensor]
     """
     y = np.asarray(y, dtype=float)
     p = fio.C.shape[0]

@@ -56,7 +56,7 @@ class FaultModel:
     fault rate per sensor).
     """
 
-    J: np.ndarray  # (4, p), C J = I; columns j_s, j_u
+    J: np.ndarray  # (4, p), C J = I; one column per sensor (j_s, j_u for the pair)
     E_f: np.ndarray  # (4, p) = A J
     E_aug: np.ndarray  # (4, 2 + p) = [E_u, E_r, j_s, j_u]
     F_aug: np.ndarray  # (p, 2 + p) = [F_u, 0, 0, 0]
@@ -156,9 +156,10 @@ def fault_model(model: LTIModel, J: np.ndarray | None = None) -> FaultModel:
     model : LTIModel
         The model (4).
     J : array (4, p), optional
-        A right inverse of C (C J = I), whose columns are j_s and j_u of (6). C is 2x4,
-        so J is not unique; the default is the Moore-Penrose pseudoinverse pinv(C), the
-        least-norm choice (the paper does not say which J it used).
+        A right inverse of C (C J = I), one column per sensor (j_s and j_u of (6) for the
+        pair). C is p x 4 with p < 4, so J is not unique; the default is the Moore-Penrose
+        pseudoinverse pinv(C), the least-norm choice (the paper does not say which J it
+        used).
     """
     p = model.C.shape[0]
     J = np.linalg.pinv(model.C) if J is None else np.asarray(J, dtype=float)

@@ -26,6 +26,7 @@ from reportlab.pdfbase.ttfonts import TTFont
 from reportlab.pdfgen.canvas import Canvas
 from reportlab.platypus import Image, KeepTogether, PageBreak, Paragraph, SimpleDocTemplate, Spacer, Table, TableStyle
 
+from suspscan.diagnosis.layout import TABLE_NOTE
 from suspscan.report.common import SENSOR_WORDS, SHORT_NAMES, detector_labels, wall_clock
 
 PAGES = {"a4": A4, "letter": LETTER}
@@ -322,14 +323,10 @@ def layout_story(layout: list[dict[str, Any]], st: dict[str, Any], width: float)
         found = ", ".join(r["detectors"]) or "not detected"
         isolated = ("yes" if r["isolated"] else "no: one of several") if r["detectors"] else "-"
         rows.append([f"{r['corner']}.{r['sensor']}", r["kind"], found, isolated])
-    note = (
-        "Derived from each corner's sensors, Theorem 1 and the detectors' registry: "
-        "a fault kind no detector names is not detected."
-    )
     return [
         PageBreak(),
         _p("What this layout can decide", st["h2"]),
-        _p(note, st["body"]),
+        _p(TABLE_NOTE, st["body"]),
         _table(rows, st["cell"], [30 * mm, 22 * mm, width - 82 * mm, 30 * mm]),
     ]
 

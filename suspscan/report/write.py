@@ -21,7 +21,7 @@ from matplotlib.patches import Rectangle
 
 from suspscan.datatypes import DEFLECTION, SENSORS
 from suspscan.diagnosis.evaluator import Evaluator
-from suspscan.diagnosis.layout import decisions
+from suspscan.diagnosis.layout import TABLE_NOTE, decisions
 from suspscan.diagnosis.parity import PARITY_LIMIT
 from suspscan.diagnosis.types import CarDiagnosis, SensorCheck
 from suspscan.diagnosis.verdict import VERDICT_DETECTORS
@@ -299,6 +299,7 @@ def render_html(
             short_names=SHORT_NAMES,
             detector_labels=detector_labels(),
             pad_s=DETAIL_PAD_S,
+            layout_note=TABLE_NOTE,
         )
     )
 
