@@ -16,6 +16,8 @@ and the limit c_k e_k(t) of the committed calibration), on the simulator's array
 integrity checks and the log readers are not part of this benchmark.
 
     python benchmarks/layouts_heldout.py [--hours 5] [--seeds 20] [--workers 2]
+    python benchmarks/layouts_heldout.py --hours 0 --deflection-bias 0.02 \
+        --out benchmarks/results/layouts_bias_20mm.json
 """
 
 from __future__ import annotations
@@ -109,7 +111,10 @@ def main() -> None:
     parser.add_argument("--hours", type=float, default=5.0)
     parser.add_argument("--seeds", type=int, default=20)
     parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--deflection-bias", type=float, default=BIAS["deflection"], help="[m]")
+    parser.add_argument("--out", type=Path, default=OUT)
     args = parser.parse_args()
+    BIAS["deflection"] = args.deflection_bias
     grid = list(itertools.product(TRAINING_VEHICLES, ROADS, LOADS, CONTROLLERS))
     n_healthy = int(np.ceil(args.hours * 3600 / DURATION_S))
     healthy = [(*grid[i % len(grid)], 1 + i) for i in range(n_healthy)]
@@ -122,7 +127,7 @@ def main() -> None:
     with ProcessPoolExecutor(args.workers) as pool:
         healthy_results = list(pool.map(healthy_case, healthy, chunksize=4))
         fault_results = list(pool.map(fault_case, faults, chunksize=2))
-    hours = n_healthy * DURATION_S / 3600
+    hours = n_healthy * DURATION_S / 3600 or float("nan")  # --hours 0: biases only
     summary: dict[str, dict] = {}
     for layout in LAYOUTS:
         key = layout_key(layout)
@@ -132,9 +137,9 @@ def main() -> None:
             delays = [r[key] for r, c in zip(fault_results, faults, strict=True) if c[5] == o and key in r]
             found = [d for d in delays if d is not None]
             entry[o] = {
-                "healthy_hours": round(hours, 2),
+                "healthy_hours": round(hours, 2) if n_healthy else 0.0,
                 "false_alarms": alarms,
-                "false_alarms_per_hour_upper_95": round(upper_95(alarms, hours), 3),
+                "false_alarms_per_hour_upper_95": round(upper_95(alarms, hours), 3) if n_healthy else None,
                 "bias": BIAS[o],
                 "runs": len(delays),
                 "found_within_10_s": len(found),
@@ -144,7 +149,8 @@ def main() -> None:
             }
         summary[key] = entry
     doc = {
-        "command": "python benchmarks/layouts_heldout.py " + " ".join(f"--{k} {v}" for k, v in vars(args).items()),
+        "command": "python benchmarks/layouts_heldout.py "
+        + " ".join(f"--{k.replace('_', '-')} {v}" for k, v in vars(args).items()),
         "wall_s": round(time.perf_counter() - t0, 1),
         "drive_s": DURATION_S,
         "rate_hz": RATE,
@@ -156,7 +162,7 @@ def main() -> None:
         "calibration": {k: layout_limits()[k] for k in ("test", "observer", "limits", "provenance")},
         "layouts": summary,
     }
-    OUT.write_text(json.dumps(doc, indent=1) + "\n", encoding="utf-8")
+    args.out.write_text(json.dumps(doc, indent=1) + "\n", encoding="utf-8")
     print(json.dumps(summary, indent=1))
 
 

@@ -240,7 +240,8 @@ def observable(vehicle: Vehicle, outputs: tuple[str, ...]) -> str | None:
 TABLE_NOTE = (
     "Derived from each corner's sensors, Theorem 1 and the detectors' registry: a fault kind no detector names is "
     "not detected. 'observer' is the level test of a corner's own FIO, calibrated on simulated drives only and "
-    "experimental: held out, it found a 5 mm ride-height bias in about half the runs."
+    "experimental: held out, it found a ride-height bias of 5 mm in 0-1, of 10 mm in 10 and of 20 mm in 16-17 of "
+    "20 runs."
 )
 """The words under the layout table, in ``check``, the HTML and the PDF report."""
 
