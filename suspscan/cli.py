@@ -30,6 +30,7 @@ from suspscan.errors import SuspscanError
 from suspscan.evaluation.training import results_markdown
 from suspscan.formats import FORMATS, format_of, input_suffix_text, output_suffixes
 from suspscan.model.check import CarCheck, VehicleCheck
+from suspscan.model.observer import PerformanceIndex
 from suspscan.report.common import SENSOR_WORDS
 from suspscan.simulation.dampers import CONTROLLERS, DAMPER_MAPS
 from suspscan.simulation.faults import FAULTS
@@ -94,6 +95,21 @@ def _matrix(title: str, M: np.ndarray, rows: list[str], cols: list[str]) -> Tabl
     return t
 
 
+def _index_table(idx: PerformanceIndex) -> Table:
+    """The H- (14), H-infinity (15) and their ratio, per residual and for the matrices."""
+    table = Table(
+        title=f"Performance index over {idx.band_hz[0]:g}-{idx.band_hz[1]:g} Hz (G_rd: {', '.join(idx.disturbances)})",
+        title_justify="left",
+    )
+    for col in ("", "H- (14)", "H-inf (15)", "H-/H-inf"):
+        table.add_column(col, justify="right")
+    rows = zip(idx.h_minus_residual, idx.h_inf_residual, idx.ratio_residual, strict=True)
+    for k, (h_minus, h_inf, ratio) in enumerate(rows):
+        table.add_row(f"residual {k + 1}", f"{h_minus:.4g}", f"{h_inf:.4g}", f"{ratio:.4g}")
+    table.add_row("matrix", f"{idx.h_minus:.4g}", f"{idx.h_inf:.4g}", f"{idx.ratio:.4g}")
+    return table
+
+
 def _print_check(result: VehicleCheck) -> None:
     v = result.vehicle
     out.print(f"[bold]{escape(v.name)}[/bold]  {escape(v.description)}", markup=True)
@@ -129,23 +145,7 @@ def _print_check(result: VehicleCheck) -> None:
         out.print(f"Poles of A + L C [1/s]: {poles}")
         biases = [f"b_{m}" for m in measured]
         out.print(_matrix("Steady-state gain, sensor bias -> residual", result.fault_dc_gain, residual_names, biases))
-        idx = result.index
-        index = Table(
-            title=f"Performance index over {idx.band_hz[0]:g}-{idx.band_hz[1]:g} Hz "
-            f"(G_rd: {', '.join(idx.disturbances)})",
-            title_justify="left",
-        )
-        for col in ("", "H- (14)", "H-inf (15)", "H-/H-inf"):
-            index.add_column(col, justify="right")
-        for k in range(len(fio.outputs)):
-            index.add_row(
-                f"residual {k + 1}",
-                f"{idx.h_minus_residual[k]:.4g}",
-                f"{idx.h_inf_residual[k]:.4g}",
-                f"{idx.ratio_residual[k]:.4g}",
-            )
-        index.add_row("matrix", f"{idx.h_minus:.4g}", f"{idx.h_inf:.4g}", f"{idx.ratio:.4g}")
-        out.print(index)
+        out.print(_index_table(result.index))
     if result.against is not None:
         a = result.against
         dev = Table(title=f"{v.name} against {a.other}", title_justify="left")
