@@ -21,11 +21,9 @@ from __future__ import annotations
 import argparse
 import itertools
 import json
-import pickle
 import subprocess
 import sys
 import tempfile
-import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
@@ -200,20 +198,13 @@ def markdown(doc: dict[str, Any]) -> str:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--workers", type=int, default=2)
-    parser.add_argument("--reuse", action="store_true", help="reuse the analysed runs of the last run (the .pkl)")
     args = parser.parse_args()
+    if not calibration_path().exists():
+        raise SystemExit(f"{calibration_path()}: no thresholds yet; run benchmarks/calibrate_sequential.py first")
     healthy_runs = healthy_scenarios(SEED0, HELDOUT_ROADS, 1, HEALTHY_S)
     runs = healthy_runs + fault_scenarios()
-    if args.reuse:
-        with open(RESULTS / "sequential_test_runs.pkl", "rb") as f:
-            results = pickle.load(f)
-    else:
-        with ProcessPoolExecutor(args.workers) as executor:
-            results = list(executor.map(one, runs, chunksize=2))
-        with open(RESULTS / "sequential_test_runs.pkl", "wb") as f:  # not committed: to rerun the test part only
-            pickle.dump(results, f)
-    while not calibration_path().exists():  # the calibration may still be running beside this
-        time.sleep(10)
+    with ProcessPoolExecutor(args.workers) as executor:
+        results = list(executor.map(one, runs, chunksize=2))
     for r in results:
         sequential_part(r)
     healthy = [r for r in results if r["case"] == "healthy"]
