@@ -44,6 +44,7 @@ from suspscan.diagnosis.sequential import (
     segment_estimates,
     threshold_for_rate,
 )
+from suspscan.diagnosis.types import Diagnosis
 from suspscan.evaluation.training import Scenario, random_drive_events, write_scenario_log
 from suspscan.model.observer import design_for_vehicle
 
@@ -88,14 +89,19 @@ def templates_for(vehicle: str, sample_rate: float) -> Templates:
     return fault_templates(fio, pipeline, sample_rate)
 
 
-def analysed(s: Scenario) -> dict[str, Any]:
-    """The scenario through the real pipeline: its diagnosis's judged residuals from the
-    warm-up on at the test's rate, and the diagnosis itself for the caller's use."""
+def diagnose_scenario(s: Scenario) -> Diagnosis:
+    """The scenario written as a CSV log and diagnosed by the product."""
     vehicle = load_vehicle(s.vehicle)
     with tempfile.TemporaryDirectory() as folder:
         path = Path(folder) / "run.csv"
         write_scenario_log(s, vehicle, path)
-        d = diagnose(path, vehicle)
+        return diagnose(path, vehicle)
+
+
+def analysed(s: Scenario) -> dict[str, Any]:
+    """The scenario through the real pipeline: its diagnosis's judged residuals from the
+    warm-up on at the test's rate, and the diagnosis itself for the caller's use."""
+    d = diagnose_scenario(s)
     fs = d.signals.sample_rate
     q = max(1, int(round(fs / RATE_HZ)))
     (start, stop), warmup = d.signals.segments[0], d.warmups_s[0]

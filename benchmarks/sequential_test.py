@@ -23,7 +23,6 @@ import itertools
 import json
 import subprocess
 import sys
-import tempfile
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
@@ -32,13 +31,13 @@ import numpy as np
 import scipy.stats
 
 sys.path.insert(0, str(Path(__file__).parent))
-from calibrate_sequential import CONTROLLERS, healthy_scenarios, templates_for  # noqa: E402
+from calibrate_sequential import CONTROLLERS, diagnose_scenario, healthy_scenarios, templates_for  # noqa: E402
 
-from suspscan.config.vehicle import builtin_vehicles, load_vehicle  # noqa: E402
+from suspscan.config.vehicle import builtin_vehicles  # noqa: E402
 from suspscan.datatypes import SENSORS  # noqa: E402
-from suspscan.diagnosis.corner import DEFAULT_RULE, diagnose  # noqa: E402
+from suspscan.diagnosis.corner import DEFAULT_RULE  # noqa: E402
 from suspscan.diagnosis.sequential import RATE_HZ, calibration_path, sequential_test  # noqa: E402
-from suspscan.evaluation.training import Scenario, write_scenario_log  # noqa: E402
+from suspscan.evaluation.training import Scenario  # noqa: E402
 from suspscan.simulation.faults import Fault  # noqa: E402
 
 RESULTS = Path(__file__).parent / "results"
@@ -81,11 +80,7 @@ def one(s: Scenario) -> dict[str, Any]:
     """One run through the product: per sensor and interval detector the times its
     intervals are confirmed [s] and the judged time [s]; and the judged residuals at the
     sequential test's rate, for :func:`sequential_part` once the thresholds are there."""
-    vehicle = load_vehicle(s.vehicle)
-    with tempfile.TemporaryDirectory() as folder:
-        path = Path(folder) / "run.csv"
-        write_scenario_log(s, vehicle, path)
-        d = diagnose(path, vehicle)
+    d = diagnose_scenario(s)
     fs = d.signals.sample_rate
     q = max(1, int(round(fs / RATE_HZ)))
     out: dict[str, Any] = {"case": s.case, "seed": s.seed, "vehicle": s.vehicle, "fs": fs, "sensors": {}}
