@@ -20,7 +20,6 @@ import json
 import platform
 import subprocess
 import sys
-import tempfile
 import time
 import warnings
 from concurrent.futures import ProcessPoolExecutor
@@ -29,7 +28,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))
 
-from fuzzing import FORMATS, Seed, analyse, campaign, make_seeds, mutate, run_one  # noqa: E402
+from fuzzing import FORMATS, Seed, campaign  # noqa: E402
 
 BLOCK = 500
 EXTRA = ("blf-raw",)
@@ -48,33 +47,11 @@ def _raw_blf(seed: Seed, folder: Path) -> Seed:
     return Seed("blf", (folder / "raw.blf").read_bytes(), seed.name)
 
 
-def _raw_campaign(start: int, count: int, limit_s: float = 10.0) -> dict:
-    """``fuzzing.campaign`` of the ``blf-raw`` format."""
-    from suspscan.config.vehicle import load_vehicle
-    from suspscan.diagnosis.evaluator import load_model
-    from suspscan.model.check import check_vehicle
-
-    vehicle, evaluator = load_vehicle("genesis_coupe"), load_model()
-    check = check_vehicle(vehicle)
-    with tempfile.TemporaryDirectory() as tmp:
-        seed = _raw_blf(make_seeds(Path(tmp) / "seeds")["blf"], Path(tmp) / "raw")
-        tally = {"ok": 0, "error": 0, "internal": 0, "hang": 0}
-        failures, slowest = [], (0.0, -1)
-        for k in range(start, start + count):
-            outcome, seconds, detail = run_one(
-                seed, mutate(seed, k), Path(tmp) / "input", lambda p: analyse(p, vehicle, evaluator, check), limit_s
-            )
-            tally[outcome] += 1
-            slowest = max(slowest, (seconds, k))
-            if outcome in ("internal", "hang"):
-                failures.append({"input": k, "outcome": outcome, "detail": detail})
-    return {"format": "blf-raw", "inputs": count, **tally, "slowest_s": slowest[0], "slowest_input": slowest[1],
-            "failures": failures}  # fmt: skip
-
-
 def _block(args: tuple[str, int, int]) -> dict:
     warnings.simplefilter("ignore")  # numpy overflow warnings on absurd values are expected here
-    return _raw_campaign(*args[1:]) if args[0] == "blf-raw" else campaign(*args)
+    if args[0] == "blf-raw":  # the BLF seed rewritten uncompressed, so that mutations reach its CAN objects
+        return campaign("blf", *args[1:], prepare=_raw_blf, name="blf-raw")
+    return campaign(*args)
 
 
 def main() -> None:

@@ -280,8 +280,17 @@ def run_one(
     return outcome, time.perf_counter() - start, detail
 
 
-def campaign(fmt: str, start: int, count: int, limit_s: float | None = 10.0) -> dict:
-    """Run inputs ``start .. start + count - 1`` of one format; the tally and the failures."""
+def campaign(
+    fmt: str,
+    start: int,
+    count: int,
+    limit_s: float | None = 10.0,
+    prepare: Callable[[Seed, Path], Seed] | None = None,
+    name: str | None = None,
+) -> dict:
+    """Run inputs ``start .. start + count - 1`` of one format; the tally and the failures.
+    ``prepare`` rewrites the format's seed first (given a scratch folder), and ``name``
+    labels the result (by default ``fmt``)."""
     from suspscan.config.vehicle import load_vehicle
     from suspscan.diagnosis.evaluator import load_model
     from suspscan.model.check import check_vehicle
@@ -290,6 +299,8 @@ def campaign(fmt: str, start: int, count: int, limit_s: float | None = 10.0) -> 
     check = check_vehicle(vehicle)
     with tempfile.TemporaryDirectory() as tmp:
         seed = make_seeds(Path(tmp) / "seeds")[fmt]
+        if prepare is not None:
+            seed = prepare(seed, Path(tmp) / "prepared")
         tally = {"ok": 0, "error": 0, "internal": 0, "hang": 0}
         failures, slowest = [], (0.0, -1)
         for k in range(start, start + count):
@@ -300,5 +311,5 @@ def campaign(fmt: str, start: int, count: int, limit_s: float | None = 10.0) -> 
             slowest = max(slowest, (seconds, k))
             if outcome in ("internal", "hang"):
                 failures.append({"input": k, "outcome": outcome, "detail": detail})
-    return {"format": fmt, "inputs": count, **tally, "slowest_s": slowest[0], "slowest_input": slowest[1],
+    return {"format": name or fmt, "inputs": count, **tally, "slowest_s": slowest[0], "slowest_input": slowest[1],
             "failures": failures}  # fmt: skip
