@@ -72,6 +72,17 @@ def imu_block(ts, version: int, n: int, t0_ns: int, rate: float, values: np.ndar
     return block, stamps
 
 
+def drive_values(n: int, rate: float) -> list[np.ndarray]:
+    """The two Imus' vertical accelerations of the benchmark drive, ``n`` samples at
+    ``rate`` [Hz]: a 1.2 Hz body and an 11 Hz wheel motion with noise. [m/s^2]"""
+    rng = np.random.default_rng(0)
+    t = np.arange(n) / rate
+    return [
+        np.sin(2 * np.pi * 1.2 * t) + 0.05 * rng.normal(size=n),
+        8 * np.sin(2 * np.pi * 11 * t) + rng.normal(size=n),
+    ]
+
+
 def make_logs(workdir: Path, seconds: float, rate: float) -> dict[str, Path]:
     """The three test logs; values are a 1.2 Hz sine plus noise, different per topic."""
     from mcap.writer import CompressionType
@@ -84,12 +95,7 @@ def make_logs(workdir: Path, seconds: float, rate: float) -> dict[str, Path]:
 
     n = int(seconds * rate)
     t0 = 1_700_000_000_000_000_000
-    rng = np.random.default_rng(0)
-    t = np.arange(n) / rate
-    values = [
-        np.sin(2 * np.pi * 1.2 * t) + 0.05 * rng.normal(size=n),
-        8 * np.sin(2 * np.pi * 11 * t) + rng.normal(size=n),
-    ]
+    values = drive_values(n, rate)
     ts1, ts2 = get_typestore(Stores.ROS1_NOETIC), get_typestore(Stores.ROS2_HUMBLE)
     paths = {"ros2-mcap-zstd": workdir / "bag_mcap", "ros1": workdir / "drive.bag", "ros2-sqlite3": workdir / "bag_db3"}
     chunk = 200_000
@@ -135,12 +141,7 @@ def make_mcap(workdir: Path, seconds: float, rate: float) -> Path:
 
     n = int(seconds * rate)
     t0 = 1_700_000_000_000_000_000
-    rng = np.random.default_rng(0)
-    t = np.arange(n) / rate
-    values = [
-        np.sin(2 * np.pi * 1.2 * t) + 0.05 * rng.normal(size=n),
-        8 * np.sin(2 * np.pi * 11 * t) + rng.normal(size=n),
-    ]
+    values = drive_values(n, rate)
     ts = get_typestore(Stores.ROS2_HUMBLE)
     path = workdir / "drive.mcap"
     step = 200_000
