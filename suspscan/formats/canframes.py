@@ -47,6 +47,12 @@ class Frames:
     data: np.ndarray
     buses: tuple[str, ...]
 
+    def subset(self, rows: np.ndarray, data: np.ndarray) -> Frames:
+        """The frames at ``rows`` (indexes in file order), with their payloads ``data``."""
+        return Frames(
+            self.t_ns[rows], self.can_id[rows], self.extended[rows], self.bus[rows], self.length[rows], data, self.buses
+        )
+
 
 @dataclass(frozen=True)
 class SignalLayout:

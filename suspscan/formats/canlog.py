@@ -120,15 +120,7 @@ def _scan_blf(path: Path, wanted: set[int] | None) -> _Scan:
         buses=buses,
     )
     rows = np.arange(count) if wanted is None else np.flatnonzero(np.isin(keys(every), sorted(wanted)))
-    frames = Frames(
-        t_ns=every.t_ns[rows],
-        can_id=every.can_id[rows],
-        extended=every.extended[rows],
-        bus=every.bus[rows],
-        length=every.length[rows],
-        data=got.rows(np.flatnonzero(data)[rows]),
-        buses=every.buses,
-    )
+    frames = every.subset(rows, got.rows(np.flatnonzero(data)[rows]))
     return _Scan(frames, frame_counts(every), errors, remote, warnings)
 
 
@@ -203,15 +195,7 @@ def scan_python_can(path: Path, container: str, wanted: set[int] | None) -> _Sca
         buses=tuple(bus_name(c) for c in bus_index),
     )
     rows = np.frombuffer(kept, dtype=np.int64)
-    frames = Frames(
-        t_ns=every.t_ns[rows],
-        can_id=every.can_id[rows],
-        extended=every.extended[rows],
-        bus=every.bus[rows],
-        length=every.length[rows],
-        data=_rows(payload, every.length[rows]),
-        buses=every.buses,
-    )
+    frames = every.subset(rows, _rows(payload, every.length[rows]))
     return _Scan(frames, frame_counts(every), errors, remote, warnings)
 
 
