@@ -241,23 +241,23 @@ def _design_order(
     """Weights (p, p (s+1)), ratio, H-, H-inf and noise gain of one order s."""
     p = model.C.shape[0]
     n = p * (order + 1)
-    O = observability(model.C, scipy.linalg.expm(model.A / sample_rate), order)
+    obs = observability(model.C, scipy.linalg.expm(model.A / sample_rate), order)
     Tf = bias_matrix(p, order)
     g, phase = _band_responses(model, sample_rate, order, band_hz)
     Qd = np.einsum("kai,kbi->ab", g, g.conj()).real / len(g)
     noise = np.tile(sigma**2, order + 1)
     Q = Qd + np.diag(noise)
-    constraints = np.hstack([O, Tf])  # w [O, T_f] = [0, e_i]
+    constraints = np.hstack([obs, Tf])  # w [O, T_f] = [0, e_i]
     c = constraints.shape[1]
     kkt = np.block([[2 * Q, constraints], [constraints.T, np.zeros((c, c))]])
     rhs = np.zeros((n + c, p))
-    rhs[n + O.shape[1] :, :] = np.eye(p)
+    rhs[n + obs.shape[1] :, :] = np.eye(p)
     try:
         sol = np.linalg.solve(kkt, rhs)
     except np.linalg.LinAlgError as err:
         raise DesignError(f"parity space of order {order}: the constraints w [O, T_f] = [0, e_i] are singular") from err
     W = sol[:n].T
-    if not np.allclose(W @ constraints, np.hstack([np.zeros((p, O.shape[1])), np.eye(p)]), atol=1e-6):
+    if not np.allclose(W @ constraints, np.hstack([np.zeros((p, obs.shape[1])), np.eye(p)]), atol=1e-6):
         raise DesignError(f"parity space of order {order}: no parity vector isolates every sensor")
     hinf = np.linalg.norm(np.einsum("ia,kab->kib", W, g), axis=2).max(axis=0)
     own = np.stack([W[i, i::p] for i in range(p)])  # (p, s+1): residual i on sensor i
@@ -353,8 +353,8 @@ def _design(
     if best is None:
         raise DesignError(f"parity space of {', '.join(outputs)}: no order in {orders} isolates every sensor")
     s, (W, ratio, hminus, hinf, noise) = best
-    O = observability(model.C, scipy.linalg.expm(model.A / sample_rate), s)
-    decoupling = float(np.abs(W @ O).max() / (np.abs(W).max() * np.abs(O).max()))
+    obs = observability(model.C, scipy.linalg.expm(model.A / sample_rate), s)
+    decoupling = float(np.abs(W @ obs).max() / (np.abs(W).max() * np.abs(obs).max()))
     return ParitySpace(
         outputs=outputs,
         sample_rate=sample_rate,
