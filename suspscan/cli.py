@@ -146,6 +146,7 @@ def _print_check(result: VehicleCheck) -> None:
         biases = [f"b_{m}" for m in measured]
         out.print(_matrix("Steady-state gain, sensor bias -> residual", result.fault_dc_gain, residual_names, biases))
         out.print(_index_table(result.index))
+    _print_parity(result)
     if result.against is not None:
         a = result.against
         dev = Table(title=f"{v.name} against {a.other}", title_justify="left")
@@ -177,6 +178,35 @@ def _print_check(result: VehicleCheck) -> None:
     if not result.findings:
         findings.add_row("-", "-", "none")
     out.print(findings)
+
+
+def _print_parity(result: VehicleCheck) -> None:
+    """The parity-space comparison design beside the FIO: order, ratio per residual, decoupling."""
+    ps = result.parity
+    if ps is None:
+        if result.parity_error:
+            out.print(f"Parity space: not designed: {result.parity_error}", markup=False)
+        return
+    table = Table(
+        title=f"Parity space at {ps.sample_rate:g} Hz, order s = {ps.order}, over {ps.band_hz[0]:g}-"
+        f"{ps.band_hz[1]:g} Hz (G_rd: road_velocity, damping)",
+        title_justify="left",
+    )
+    for col in ("", "sensor", "H-", "H-inf", "H-/H-inf"):
+        table.add_column(col, justify="right")
+    for k, o in enumerate(ps.outputs):
+        table.add_row(
+            f"residual {k + 1}", o, f"{ps.fault_gain[k]:.4g}", f"{ps.disturbance_gain[k]:.4g}", f"{ps.ratio[k]:.4g}"
+        )
+    out.print(table)
+    off = np.abs(ps.bias_gain - np.eye(len(ps.outputs))).max()
+    p = len(ps.outputs)
+    out.print(
+        f"Parity decoupling: state |W O| {ps.state_decoupling:.1e} (relative), bias gain W T_f = I within {off:.1e}; "
+        f"road attenuated, not decoupled: decoupling it exactly leaves bias signatures of rank "
+        f"{ps.road_decoupled_rank} of {p} ({'isolating' if ps.road_decoupled_rank == p else 'cannot isolate'})",
+        markup=False,
+    )
 
 
 @app.command()

@@ -143,3 +143,25 @@ def test_unknown_vehicle_exit_2_with_suggestion():
     result = run("check", "genesis")
     assert result.exit_code == 2
     assert "did you mean 'genesis_coupe'" in result.stderr
+
+
+def test_check_reports_the_parity_space_design_beside_the_fio():
+    result = run("check", "genesis_coupe", "--json")
+    parity = json.loads(result.stdout)["parity_space"]
+    assert parity["outputs"] == ["sprung", "unsprung"] and parity["sample_rate_hz"] == 500.0
+    assert 2 <= parity["order"] <= 24
+    assert len(parity["ratio"]) == 2 and min(parity["ratio"]) > 0
+    np.testing.assert_allclose(parity["bias_gain"], np.eye(2), atol=1e-9)
+    assert parity["decoupling"]["state"] < 1e-12
+    assert parity["decoupling"]["road_decoupled_isolates"] is False
+    text = run("check", "genesis_coupe").stdout
+    for phrase in ("Parity space at 500 Hz", f"order s = {parity['order']}", "Parity decoupling", "cannot isolate"):
+        assert phrase in text, phrase
+
+
+def test_check_says_why_a_single_sensor_has_no_parity_space():
+    import dataclasses
+
+    vehicle = dataclasses.replace(load_vehicle("genesis_coupe"), fitted=("sprung",))
+    data = check_vehicle(vehicle).to_dict()
+    assert "at least two outputs" in data["parity_space"]["error"]

@@ -34,6 +34,7 @@ from suspscan.model.observer import (
     search_eigenvalues,
     transfer,
 )
+from suspscan.model.parity_space import ParitySpace, design_parity_space
 from suspscan.model.quarter_car import LTIModel, fault_model, lti_model
 
 ISOLATION_TOLERANCE = 0.01
@@ -41,6 +42,8 @@ ISOLATION_TOLERANCE = 0.01
 PAPER_EIGENVALUES = (-1.0, -0.35)
 """The paper's Lambda = diag(-1, -0.35) [1/s]."""
 DESIGN_RULE = "maximise the worse residual's H-/H-inf ratio over the grid"
+PARITY_SAMPLE_RATE = 500.0
+"""Rate at which ``check`` designs the parity-space comparison (the simulated logs'). [Hz]"""
 
 
 @dataclass(frozen=True)
@@ -94,6 +97,10 @@ class VehicleCheck:
     published: PublishedComparison | None = None
     against: Comparison | None = None
     natural_frequencies_hz: tuple[float, float] = field(default=(0.0, 0.0))
+    parity: ParitySpace | None = None
+    """The parity-space comparison design at :data:`PARITY_SAMPLE_RATE`, if it exists."""
+    parity_error: str | None = None
+    """Why there is no parity-space design, when there is none."""
 
     @property
     def ok(self) -> bool:
@@ -125,6 +132,7 @@ class VehicleCheck:
             "index": _index_dict(self.index) if self.index else None,
             "published_design": None,
             "against": None,
+            "parity_space": self.parity.to_dict() if self.parity else {"error": self.parity_error},
         }
         if self.published:
             p = self.published
@@ -232,6 +240,11 @@ def check_vehicle(vehicle: Vehicle, against: Vehicle | None = None) -> VehicleCh
                 findings.append(
                     Finding("error", "against_not_isolating", f"the design does not isolate on {against.name}")
                 )
+    parity, parity_error = None, None
+    try:
+        parity = design_parity_space(vehicle, PARITY_SAMPLE_RATE, vehicle.fitted)
+    except DesignError as err:
+        parity_error = str(err)
     return VehicleCheck(
         vehicle=vehicle,
         findings=findings,
@@ -242,6 +255,8 @@ def check_vehicle(vehicle: Vehicle, against: Vehicle | None = None) -> VehicleCh
         published=published,
         against=comparison,
         natural_frequencies_hz=vehicle.natural_frequencies_hz(),
+        parity=parity,
+        parity_error=parity_error,
     )
 
 
