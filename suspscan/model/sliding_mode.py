@@ -192,6 +192,8 @@ class SlidingModeObserver:
         c = 2.0 * self.sample_rate  # Tustin: s = c (1 - q) / (1 + q), q = 1/z
         one_minus, one_plus = np.array([1.0, -1.0]), np.array([1.0, 1.0])
         num, den = scipy.signal.ss2tf(phi_l, gam_l, C_l, np.zeros((2, 1)))  # in powers of q
+        # The loop's delays are exact zeros that ss2tf returns as round-off.
+        num[np.abs(num) < 1e-12 * np.abs(num).max(axis=1, keepdims=True)] = 0.0
         # a_s^ = -(a0 + a1 H1) d against a_s = -(a0 + a1 s) d:
         # F_s = (a0 den + a1 n1) (1 + q) / (den (a0 (1 + q) + a1 c (1 - q))).
         n_s = np.polymul(a0 * den + a1 * num[0], one_plus)
@@ -321,7 +323,9 @@ def design_sliding_mode(
     if not np.isfinite(sample_rate) or sample_rate <= 0:
         raise DesignError(f"sliding-mode observer: the sample rate must be positive, found {sample_rate} Hz")
     if not np.isfinite(road_velocity_bound) or road_velocity_bound <= 0:
-        raise DesignError(f"sliding-mode observer: the road velocity bound must be positive, found {road_velocity_bound}")
+        raise DesignError(
+            f"sliding-mode observer: the road velocity bound must be positive, found {road_velocity_bound}"
+        )
     a0 = vehicle.spring_stiffness / vehicle.sprung_mass
     a1 = vehicle.c0 / vehicle.sprung_mass
     remainder = vehicle.c_d / vehicle.sprung_mass
