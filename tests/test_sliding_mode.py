@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import scipy.signal
 
 from suspscan.config.vehicle import load_vehicle
 from suspscan.errors import DesignError
@@ -14,6 +15,7 @@ from suspscan.model.sliding_mode import (
     SETTLE_S,
     SlidingModeObserver,
     design_sliding_mode,
+    run_observer,
     sliding_mode_residuals,
 )
 from suspscan.simulation.quarter_car import simulate
@@ -158,3 +160,25 @@ def test_residuals_have_the_input_shape_and_are_finite(vehicle, drive):
     r = sliding_mode_residuals(design, measured(channels, design.outputs))
     assert r.shape == (int(DURATION * RATE), 3)
     assert np.all(np.isfinite(r))
+
+
+def test_a_step_beyond_the_layer_is_reached_again(vehicle, drive):
+    """A 0.2 m jump of the ride-height reading, about three boundary widths delta1: the
+    injection saturates at rho1 (the reaching phase), the observer returns into its layer
+    and the residuals settle to the same steady shift a0 b_d as a small bias."""
+    _, channels = drive
+    design = design_sliding_mode(vehicle, RATE)
+    size = 0.2
+    assert size > 2 * design.boundary
+    y = measured(channels, design.outputs)
+    onset = int(ONSET * RATE)
+    faulty = y.copy()
+    faulty[onset:, 2] += size
+    v_tilde, _ = run_observer(design, faulty[:, 2])
+    phi_l, gam_l, C_l = design.layer_system()
+    x0 = np.linalg.solve(np.eye(4) - phi_l, gam_l[:, 0] * faulty[0, 2])
+    _, linear, _ = scipy.signal.dlsim((phi_l, gam_l, C_l, np.zeros((2, 1)), 1 / RATE), faulty[:, 2], x0=x0)
+    assert np.abs(v_tilde - linear[:, 0]).max() > 1e-3  # the saturated loop is not the linear one
+    shift = (sliding_mode_residuals(design, faulty) - sliding_mode_residuals(design, y))[onset + int(SETTLE_S * RATE) :]
+    a0 = design.spring_rate
+    np.testing.assert_allclose(shift.mean(axis=0), (a0 * size, a0 * size, size), rtol=1e-3)
