@@ -42,7 +42,9 @@ boundary widths are delta = rho / k, with k the observer's slope inside the laye
 ``LAYER_HZ`` (at most ``LAYER_FRACTION`` of the sample rate, so that the sampled loop
 is stable and does not chatter). With the conservative bound the observer runs inside
 both layers after its reaching phase, where it is the linear filter of (S2) with nu =
-k e.
+k e. On a simulated ISO C drive at 60 km/h (Table I, skyhook, 500 Hz) the errors stayed
+below 0.08 delta1 and 0.06 delta2: the switching acts only while reaching (a start-up
+mismatch, or a jump of the deflection of more than delta1, 71 mm at 500 Hz).
 
 Residuals (dedicated observer scheme: each accelerometer's residual uses that
 accelerometer and the deflection, never the other accelerometer):
