@@ -258,6 +258,8 @@ def simulate(
     tilt: str | tuple[float, float] = (0.0, 0.0),
     dbc: list[Path] | None = None,
     progress: Progress | None = None,
+    tire_scale: float = 1.0,
+    damper_relaxation_s: float = 0.0,
 ) -> dict[str, Any]:
     """Simulate a rig run or a drive of a car, add sensor faults, write the log and its labels.
 
@@ -279,6 +281,10 @@ def simulate(
         of the body and wheel sensors, ``"BODY,WHEEL"`` or a pair [deg]; the DBC of a CAN log.
     actuator_hz : float
         Damper actuator bandwidth [Hz].
+    tire_scale, damper_relaxation_s : float
+        A rig only, the plant against its config: the simulated tyre stiffness is this
+        times k_t [-]; the damper force relaxes towards c v with this time constant,
+        a force-velocity hysteresis loop (0: none) [s].
 
     Returns
     -------
@@ -291,7 +297,8 @@ def simulate(
     return simulate_log(
         car, parse_road(road) if isinstance(road, str) else road, Path(out), duration, rate, controller,
         parsed, seed=seed, fmt=fmt, gravity=gravity, progress=progress, tilt_deg=tilt_deg, dbc=dbc,
-        damper=damper, sprung_mass_scale=load, actuator_bandwidth_hz=actuator_hz,
+        damper=damper, sprung_mass_scale=load, actuator_bandwidth_hz=actuator_hz, tire_stiffness_scale=tire_scale,
+        damper_relaxation_s=damper_relaxation_s,
     )  # fmt: skip
 
 

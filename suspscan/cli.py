@@ -25,6 +25,7 @@ from suspscan import api
 from suspscan.batch import expand, run_batch
 from suspscan.config.vehicle import builtin_vehicles
 from suspscan.datatypes import OUTPUT_SYMBOLS
+from suspscan.diagnosis.comparison import METHODS
 from suspscan.diagnosis.layout import TABLE_NOTE
 from suspscan.errors import SuspscanError
 from suspscan.evaluation.training import results_markdown
@@ -397,6 +398,10 @@ def simulate(
     ] = "0,0",
     dbc: DbcOption = None,
     quiet: Annotated[bool, typer.Option(help="No progress bar.")] = False,
+    tire_scale: Annotated[float, typer.Option(help="Tyre-stiffness scale of the simulated rig, e.g. 0.85 [-].")] = 1.0,
+    damper_relaxation: Annotated[
+        float, typer.Option(help="Damper force hysteresis of the rig: its relaxation time, e.g. 0.005 [s].")
+    ] = 0.0,
 ) -> None:
     """Simulate a test drive or rig run (the quarter car; the full car for a car config) and
     write the log with labels."""
@@ -404,7 +409,7 @@ def simulate(
         doc = api.simulate(
             vehicle, road, out, duration=duration, rate=rate, faults=fault or [], controller=controller,
             damper=damper, seed=seed, fmt=fmt, gravity=gravity, load=load, actuator_hz=actuator_hz, tilt=tilt,
-            dbc=dbc, progress=progress,
+            dbc=dbc, progress=progress, tire_scale=tire_scale, damper_relaxation_s=damper_relaxation,
         )  # fmt: skip
     if not quiet:
         for line in written(doc, out, rate):
@@ -449,9 +454,7 @@ def _field_summary(topic: Any) -> str:
 def channels(
     log: Annotated[
         Path,
-        typer.Argument(
-            help=f"Log: {input_suffix_text()}."
-        ),
+        typer.Argument(help=f"Log: {input_suffix_text()}."),
     ],
     as_json: Annotated[bool, typer.Option("--json", help="Print the listing as JSON on stdout.")] = False,
     dbc: Annotated[
@@ -523,9 +526,7 @@ ForceChannelOption = Annotated[
 def analyze(
     log: Annotated[
         Path,
-        typer.Argument(
-            help=f"Log: {input_suffix_text()}."
-        ),
+        typer.Argument(help=f"Log: {input_suffix_text()}."),
     ],
     vehicle: Annotated[str, typer.Option(help="Built-in vehicle or .toml path.")] = "genesis_coupe",
     corner: CornerOption = None,
@@ -641,13 +642,16 @@ def evaluate(
     model: Annotated[Path | None, typer.Option(help="A model.json from suspscan train [default: built-in].")] = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print the metrics as JSON on stdout.")] = False,
 ) -> None:
-    """Score the SVM, limit checking and the residual threshold against the logs' labels."""
+    """Score the detectors, and the methods of the paper's comparison at one false-alarm
+    budget, against the logs' labels."""
     with _user_errors():
         result = api.evaluate(logs, vehicle, model)
     if as_json:
         _json(result.to_dict())
         return
     out.print(_metrics_table(f"{len(logs)} log(s), model {result.model_id}", result.pooled))
+    labelled = {METHODS[name].label: per for name, per in result.comparison.items()}
+    out.print(_metrics_table(f"Methods compared at {result.budget_per_h:g} false alarms/h per sensor", labelled))
 
 
 @contextlib.contextmanager

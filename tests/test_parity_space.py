@@ -86,13 +86,15 @@ def test_design_decouples_the_state_and_isolates_every_bias(vehicle, outputs):
     model = lti_model(vehicle, outputs=outputs)
     Ad, _, _ = discretise(model, RATE)
     x = np.array([0.01, -0.1, 0.002, 0.2])
-    y = np.empty((500, p))
-    for k in range(500):
+    n = design.order * design.stride + 500
+    y = np.empty((n, p))
+    for k in range(n):
         y[k] = model.C @ x
         x = Ad @ x
     r = parity_space_residuals(design, y)
-    assert np.isnan(r[: design.order]).all() and not np.isnan(r[design.order :]).any()
-    assert np.abs(r[design.order :]).max() < 1e-9 * np.abs(y).max() * np.abs(design.weights).sum(axis=1).max()
+    first = design.order * design.stride
+    assert np.isnan(r[:first]).all() and not np.isnan(r[first:]).any()
+    assert np.abs(r[first:]).max() < 1e-9 * np.abs(y).max() * np.abs(design.weights).sum(axis=1).max()
 
 
 def test_order_and_ratio_are_reported(vehicle):
@@ -103,8 +105,11 @@ def test_order_and_ratio_are_reported(vehicle):
     assert design.road_decoupled_rank == 1
     data = design.to_dict()
     assert data["order"] == design.order and data["decoupling"]["road_decoupled_isolates"] is False
-    fixed = design_parity_space(vehicle, RATE, order=6)
-    assert fixed.order == 6 and fixed.ratio.min() <= design.ratio.min()
+    assert data["stride"] == design.stride and design.span_s <= 2.5
+    # The chosen (stride, s) has the least worst energy J of the candidates.
+    for stride, order in ((1, 6), (10, 24)):
+        fixed = design_parity_space(vehicle, RATE, order=order, stride=stride)
+        assert (fixed.order, fixed.stride) == (order, stride) and fixed.energy.max() >= design.energy.max()
 
 
 def test_design_refuses_one_output_and_exact_road_decoupling(vehicle):
@@ -130,30 +135,29 @@ def test_a_bias_moves_its_own_residual_only(vehicle, drive, sensor):
     y = drive.measured.copy()
     y[drive.time_s >= 15.0, sensor] += 0.5
     faulty = parity_space_residuals(design, y)
-    settled = drive.time_s >= 15.0 + design.order / RATE
+    settled = drive.time_s >= 15.0 + design.order * design.stride / RATE
     shift = (faulty - healthy)[settled].mean(axis=0)
     assert shift[sensor] == pytest.approx(0.5, abs=1e-6)
     assert abs(shift[1 - sensor]) < 1e-6
 
 
-@pytest.mark.xfail(strict=True, reason="the road is attenuated, not decoupled: its leak dwarfs a 0.5 m/s^2 bias")
-def test_healthy_drive_keeps_the_running_mean_below_half_the_bias(vehicle, drive):
-    """The level a 0.5 m/s^2 bias needs to be seen: the healthy 0.5 s running mean below
-    0.25 m/s^2 on both residuals. Measured on this drive: about 24 and 2.4 m/s^2."""
+def lowpassed(x):
+    """The decision's view: the FIO pipeline's 0.5 Hz 2nd-order Butterworth."""
+    import scipy.signal
+
+    return scipy.signal.sosfilt(scipy.signal.butter(2, 0.5, fs=RATE, output="sos"), x)
+
+
+def test_healthy_drive_keeps_the_judged_residual_below_half_the_bias(vehicle, drive):
+    """The level a 0.5 m/s^2 bias needs to be seen: the healthy residual, low-passed as
+    the decision sees it, below 0.25 m/s^2 on both residuals after the window fills and
+    the low-pass settles (5 s). A window of consecutive samples (stride 1) does not get
+    there: its road leak is hundreds of times larger (the module docstring)."""
     design = design_parity_space(vehicle, RATE)
-    r = parity_space_residuals(design, drive.measured)[design.order :]
-    peaks = [np.abs(running_mean(r[:, i], int(0.5 * RATE))).max() for i in range(2)]
+    settled = drive.time_s >= 5.0
+    r = np.nan_to_num(parity_space_residuals(design, drive.measured))
+    peaks = [np.abs(lowpassed(r[:, i])[settled]).max() for i in range(2)]
     assert max(peaks) < 0.25
-
-
-def test_the_healthy_residual_is_the_model_not_the_noise(vehicle, drive):
-    """The healthy residual is the road and damping leak, not sensor noise: the
-    noise-free accelerations give the same 0.5 s running-mean peaks within 10 %."""
-    design = design_parity_space(vehicle, RATE)
-    n = int(0.5 * RATE)
-    noisy = parity_space_residuals(design, drive.measured)[design.order :]
-    clean = parity_space_residuals(design, drive.true_accel)[design.order :]
-    for i in range(2):
-        a = np.abs(running_mean(noisy[:, i], n)).max()
-        b = np.abs(running_mean(clean[:, i], n)).max()
-        assert a == pytest.approx(b, rel=0.1)
+    short = design_parity_space(vehicle, RATE, order=24, stride=1)
+    r = np.nan_to_num(parity_space_residuals(short, drive.measured))
+    assert min(np.abs(lowpassed(r[:, i])[settled]).max() for i in range(2)) > 0.25

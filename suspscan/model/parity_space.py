@@ -48,10 +48,23 @@ the zero-order-hold assumption into the weighting. Q_n = diag(sigma_j^2) (x) I i
 white sensor noise per sample, which keeps the weights bounded. The solution is one KKT
 linear solve per residual.
 
-The ``ratio`` reported is the FIO's index for this FIR residual: the least gain over the
+Strided windows
+---------------
+A window of s + 1 consecutive samples at 500 Hz spans a few tens of ms: over that span a
+road input and a bias look alike, and the residual's road leak is hundreds of times a
+0.5 m/s^2 bias. The window's samples may instead lie ``stride`` samples apart (the
+model discretised at stride / rate), so that the window spans the body's motion; the
+residual is still computed at every sample (a dilated FIR). Striding is exact for the
+window equation (every sample is one of the log's), it averages nothing, and it keeps the
+sensor noise white per window sample.
+
+The design chooses (stride, s) among :data:`STRIDES` x :data:`ORDERS` by the criterion
+the KKT solve minimises, the disturbance and noise energy per unit of the own bias,
+J_i = w_i (Q_d + Q_n) w_i^T (the H2 form of the FIO's H-/H-inf index for a bias: the own
+fault's gain is fixed to one), taking the design with the least worst J_i. The
+``ratio`` reported is the FIO's index for the chosen FIR residual: the least gain over the
 band from sensor i's fault to residual i (H-) over the largest gain from (dz_r, d) to it
-(H-inf). The order s is the candidate in :data:`ORDERS` with the best worst-residual
-ratio, unless given.
+(H-inf).
 """
 
 from __future__ import annotations
@@ -69,8 +82,14 @@ from suspscan.errors import DesignError
 from suspscan.model.observer import band_frequencies, transfer
 from suspscan.model.quarter_car import LTIModel, lti_model
 
-ORDERS = tuple(range(2, 25))
+ORDERS = (2, 3, 4, 6, 8, 12, 16, 24)
 """Candidate orders s searched when none is given (windows of 3-25 samples)."""
+STRIDES = (1, 2, 5, 10, 25, 50)
+"""Candidate spacings of the window's samples searched when none is given. [samples]"""
+DECISION_LOWPASS_HZ = 0.5
+"""The low-pass the residuals are judged through by default: the FIO's feature pipeline's. [Hz]"""
+MAX_SPAN_S = 2.5
+"""Longest window searched, s x stride / rate: the residual answers a bias this late. [s]"""
 NOISE_DENSITY = {"sprung": 0.01, "unsprung": 0.06, "deflection": 1e-4}
 """Sensor noise density used for Q_n when the vehicle gives none: the accelerometers'
 noise limits [m/s^2/sqrt(Hz)], a ride-height sensor [m/sqrt(Hz)]."""
@@ -121,6 +140,15 @@ class ParitySpace:
     noise_gain: np.ndarray = field(default_factory=lambda: np.zeros(0))
     state_decoupling: float = 0.0
     road_decoupled_rank: int = 0
+    stride: int = 1
+    """Spacing of the window's samples: the window spans s x stride samples. [samples]"""
+    energy: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    """J_i = w_i (Q_d + Q_n) w_i^T per residual, the design criterion. [units^2 per unit bias^2]"""
+
+    @property
+    def span_s(self) -> float:
+        """The window's length, s x stride / rate. [s]"""
+        return self.order * self.stride / self.sample_rate
 
     @property
     def bias_gain(self) -> np.ndarray:
@@ -135,6 +163,9 @@ class ParitySpace:
             "outputs": list(self.outputs),
             "sample_rate_hz": self.sample_rate,
             "order": self.order,
+            "stride": self.stride,
+            "span_s": self.span_s,
+            "energy": self.energy.tolist(),
             "band_hz": list(self.band_hz),
             "ratio": self.ratio.tolist(),
             "fault_gain": self.fault_gain.tolist(),
@@ -222,8 +253,12 @@ def road_decoupling(model: LTIModel, sample_rate: float, order: int) -> tuple[in
 # ---------------------------------------------------------------- design
 
 
-def _band_responses(model: LTIModel, sample_rate: float, order: int, band_hz: tuple[float, float]) -> tuple:
-    """g(w) (n_w, p (s+1), 2) of (dz_r, d) over the window, and the delay phases (n_w, s+1)."""
+def _band_responses(
+    model: LTIModel, sample_rate: float, order: int, band_hz: tuple[float, float], lowpass_hz: float | None = None
+) -> tuple:
+    """g(w) (n_w, p (s+1), 2) of (dz_r, d) over the window, and the delay phases (n_w, s+1).
+    With ``lowpass_hz``, g is weighted by the gain of the decision's 2nd-order Butterworth
+    low-pass at that corner [Hz]."""
     p = model.C.shape[0]
     w = band_frequencies(band_hz, BAND_POINTS)
     B = np.hstack([model.E_r, model.E_u])
@@ -232,20 +267,31 @@ def _band_responses(model: LTIModel, sample_rate: float, order: int, band_hz: tu
     k = np.arange(order + 1)
     phase = np.exp(-1j * np.outer(w, (order - k) / sample_rate))  # sample k of the window
     g = (phase[:, :, None, None] * G[:, None]).reshape(len(w), p * (order + 1), 2)
+    if lowpass_hz is not None:
+        g = g / np.sqrt(1.0 + (w / (2 * np.pi * lowpass_hz)) ** 4)[:, None, None]
     return g, phase
 
 
 def _design_order(
-    model: LTIModel, sample_rate: float, order: int, band_hz: tuple[float, float], sigma: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Weights (p, p (s+1)), ratio, H-, H-inf and noise gain of one order s."""
+    model: LTIModel,
+    sample_rate: float,
+    order: int,
+    band_hz: tuple[float, float],
+    sigma: np.ndarray,
+    lowpass_hz: float | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Weights (p, p (s+1)), ratio, H-, H-inf, noise gain and energy J of one order s."""  # fmt: skip
     p = model.C.shape[0]
     n = p * (order + 1)
     obs = observability(model.C, scipy.linalg.expm(model.A / sample_rate), order)
     Tf = bias_matrix(p, order)
-    g, phase = _band_responses(model, sample_rate, order, band_hz)
+    g, phase = _band_responses(model, sample_rate, order, band_hz, lowpass_hz)
     Qd = np.einsum("kai,kbi->ab", g, g.conj()).real / len(g)
     noise = np.tile(sigma**2, order + 1)
+    if lowpass_hz is not None:
+        # White noise reaches the decision through the low-pass's noise bandwidth
+        # (1.11 f_c for the 2nd-order Butterworth) of the window's Nyquist band.
+        noise = noise * min(1.0, 2.22 * lowpass_hz / sample_rate)
     Q = Qd + np.diag(noise)
     constraints = np.hstack([obs, Tf])  # w [O, T_f] = [0, e_i]
     c = constraints.shape[1]
@@ -262,7 +308,8 @@ def _design_order(
     hinf = np.linalg.norm(np.einsum("ia,kab->kib", W, g), axis=2).max(axis=0)
     own = np.stack([W[i, i::p] for i in range(p)])  # (p, s+1): residual i on sensor i
     hminus = np.abs(phase @ own.T).min(axis=0)
-    return W, hminus / hinf, hminus, hinf, np.sqrt((W**2) @ noise) / np.sqrt(noise.max())
+    energy = np.einsum("ia,ab,ib->i", W, Q, W)
+    return W, hminus / hinf, hminus, hinf, np.sqrt((W**2) @ noise) / np.sqrt(noise.max()), energy
 
 
 def _noise_sigma(vehicle: Vehicle, outputs: tuple[str, ...], sample_rate: float) -> np.ndarray:
@@ -278,6 +325,8 @@ def design_parity_space(
     outputs: tuple[str, ...] = SENSORS,
     order: int | None = None,
     decouple_road: bool = False,
+    stride: int | None = None,
+    lowpass_hz: float | None = DECISION_LOWPASS_HZ,
 ) -> ParitySpace:
     """Design one isolating parity residual per sensor for ``vehicle`` measured by
     ``outputs`` at ``sample_rate`` [Hz]; see the module docstring for the method.
@@ -285,10 +334,15 @@ def design_parity_space(
     Parameters
     ----------
     order : int, optional
-        s; by default the best of :data:`ORDERS` by the worst residual's ratio.
+        s; by default chosen with the stride by the least worst energy J_i.
     decouple_road : bool
         Ask for exact road decoupling (w T_r = 0) as well; the quarter car never allows it
         with isolation, and the DesignError says why.
+    stride : int, optional
+        Spacing of the window's samples; by default chosen among :data:`STRIDES`.
+    lowpass_hz : float or None
+        The low-pass the residual is judged through [Hz]: the band's disturbances and the
+        noise are weighted by its gain in Q_d and Q_n (None: unweighted).
 
     Raises
     ------
@@ -304,6 +358,8 @@ def design_parity_space(
         )
     if order is not None and order < 1:
         raise DesignError(f"parity space order s must be at least 1, found {order}")
+    if stride is not None and stride < 1:
+        raise DesignError(f"parity space stride must be at least 1 sample, found {stride}")
     key = (
         (vehicle.sprung_mass, vehicle.unsprung_mass, vehicle.spring_stiffness, vehicle.tire_stiffness),
         (vehicle.c0, vehicle.c_d, vehicle.sprung_noise_limit, vehicle.unsprung_noise_limit),
@@ -311,25 +367,27 @@ def design_parity_space(
         float(sample_rate),
         outputs,
         order,
+        stride,
+        lowpass_hz,
     )
-    if key not in _DESIGNS:
-        _DESIGNS[key] = _design(vehicle, float(sample_rate), outputs, order, decouple_road)
-    elif decouple_road:
-        _design(vehicle, float(sample_rate), outputs, order, decouple_road)
+    if decouple_road or key not in _DESIGNS:
+        _DESIGNS[key] = _design(vehicle, float(sample_rate), outputs, order, decouple_road, stride, lowpass_hz)
     return _DESIGNS[key]
 
 
 _DESIGNS: dict[tuple, ParitySpace] = {}
-"""Designs by plant, damping, noise, band, rate, outputs and order."""
+"""Designs by plant, damping, noise, band, rate, outputs, order, stride and low-pass."""
 
 
 def _design(
-    vehicle: Vehicle, sample_rate: float, outputs: tuple[str, ...], order: int | None, decouple: bool
-) -> ParitySpace:
+    vehicle: Vehicle, sample_rate: float, outputs: tuple[str, ...], order: int | None, decouple: bool,
+    stride: int | None, lowpass_hz: float | None,
+) -> ParitySpace:  # fmt: skip
     band = tuple(vehicle.band_hz)
     model = lti_model(vehicle, outputs=outputs)
     p = len(outputs)
     orders = ORDERS if order is None else (order,)
+    strides = STRIDES if stride is None else (stride,)
     check_order = orders[-1]
     dim, rank = road_decoupling(model, sample_rate, check_order)
     if decouple:
@@ -339,21 +397,25 @@ def _design(
             "acceleration (a vertical curve) reads like a common bias on every sensor, so no road-decoupled "
             "residual answers one sensor only"
         )
-    sigma = _noise_sigma(vehicle, outputs, sample_rate)
     best = None
-    for s in orders:
-        try:
-            result = _design_order(model, sample_rate, s, band, sigma)
-        except DesignError:
-            if order is not None:
-                raise
-            continue
-        if best is None or result[1].min() > best[1][1].min():
-            best = (s, result)
+    for q in strides:
+        rate = sample_rate / q  # the window's own sample rate
+        sigma = _noise_sigma(vehicle, outputs, sample_rate)  # per sample of the log: striding averages nothing
+        for s in orders:
+            if (order is None or stride is None) and s * q / sample_rate > MAX_SPAN_S:
+                continue
+            try:
+                result = _design_order(model, rate, s, band, sigma, lowpass_hz)
+            except DesignError:
+                if order is not None and stride is not None:
+                    raise
+                continue
+            if best is None or result[5].max() < best[2][5].max():
+                best = (q, s, result)
     if best is None:
         raise DesignError(f"parity space of {', '.join(outputs)}: no order in {orders} isolates every sensor")
-    s, (W, ratio, hminus, hinf, noise) = best
-    obs = observability(model.C, scipy.linalg.expm(model.A / sample_rate), s)
+    q, s, (W, ratio, hminus, hinf, noise, energy) = best
+    obs = observability(model.C, scipy.linalg.expm(model.A * q / sample_rate), s)
     decoupling = float(np.abs(W @ obs).max() / (np.abs(W).max() * np.abs(obs).max()))
     return ParitySpace(
         outputs=outputs,
@@ -367,6 +429,8 @@ def _design(
         noise_gain=noise,
         state_decoupling=decoupling,
         road_decoupled_rank=rank,
+        stride=q,
+        energy=energy,
     )
 
 
@@ -388,17 +452,22 @@ def parity_space_residuals(design: ParitySpace, y: np.ndarray) -> np.ndarray:
     -------
     array (N, p)
         Residual i in sensor i's units of equivalent bias [m/s^2 or m]; NaN for the first
-        s samples, before the window is full.
+        s x stride samples, before the window is full.
     """
     y = np.asarray(y, dtype=float)
-    p, s = len(design.outputs), design.order
+    p, s, q = len(design.outputs), design.order, design.stride
     if y.ndim != 2 or y.shape[1] != p:
         raise ValueError(f"y must have shape (N, {p}), found {y.shape}")
     r = np.zeros((len(y), p))
     for i in range(p):
         for j in range(p):
-            # Window sample k (oldest first) is lag s - k: FIR taps b[m] = w[i, (s - m) p + j].
-            taps = design.weights[i, j::p][::-1]
-            r[:, i] += scipy.signal.lfilter(taps, [1.0], y[:, j])
-    r[: min(s, len(y))] = np.nan
+            # Window sample k (oldest first) is lag (s - k) x stride: a dilated FIR.
+            taps = np.zeros(s * q + 1)
+            taps[::q] = design.weights[i, j::p][::-1]
+            r[:, i] += (
+                scipy.signal.oaconvolve(y[:, j], taps)[: len(y)]
+                if q > 1
+                else scipy.signal.lfilter(taps, [1.0], y[:, j])
+            )
+    r[: min(s * q, len(y))] = np.nan
     return r

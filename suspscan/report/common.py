@@ -352,8 +352,33 @@ def corner_summary(d: Diagnosis, check: VehicleCheck) -> dict[str, Any]:
             for det in ("verdict", *detector_styles())
         ],
         "metrics": d.metrics,
+        "methods_compared": methods_compared(d),
         "warnings": list(d.warnings),
     }
+
+
+def methods_compared(d: Diagnosis) -> dict[str, Any]:
+    """The methods of the paper's comparison on this corner, each at the calibrated
+    false-alarm budget: per method and covered sensor, flagged or not and the first
+    flag [s], and the metrics against the log's labels; or why they were not run."""
+    from suspscan.diagnosis.comparison import METHODS, compare
+    from suspscan.diagnosis.evaluator import ModelError
+
+    try:
+        c = compare(d)
+    except ModelError as err:
+        return {"budget_per_h": None, "not_run": str(err), "methods": []}
+    rows = []
+    for name, spans in c.intervals.items():
+        m = METHODS[name]
+        rows.append({
+            "method": name,
+            "label": m.label,
+            "reference": m.reference,
+            "sensors": {s: {"flagged": bool(v), "first_s": c.first_detection(name, s),
+                            "metrics": (c.metrics or {}).get(name, {}).get(s)} for s, v in spans.items()},
+        })  # fmt: skip
+    return {"budget_per_h": c.thresholds.budget_per_h, "not_run": None, "methods": rows}
 
 
 EARLIEST_ABSOLUTE_NS = 946_684_800 * 10**9

@@ -169,6 +169,7 @@ def _detector_tables(s: dict[str, Any], st: dict[str, Any]) -> list[Any]:
         for c in s["comparison"]
     ]
     story.append(_table(rows, st["cell"]))
+    story += _methods_table(s["methods_compared"], st)
     if s["metrics"]:
         story.append(_p("Against the log's labels", st["h2"]))
         rows = [["Detector", "Sensor", "F0.5", "False alarms", "Delays [s]", "Missed"]]
@@ -187,6 +188,26 @@ def _detector_tables(s: dict[str, Any], st: dict[str, Any]) -> list[Any]:
         story.append(_table(rows, st["cell"]))
 
     return story
+
+
+def _methods_table(mc: dict[str, Any], st: dict[str, Any]) -> list[Any]:
+    """The methods of the paper's comparison at one false-alarm budget."""
+    story: list[Any] = [_p("Methods compared at one false-alarm budget", st["h2"])]
+    if mc["not_run"]:
+        return [*story, _p(f"Not run: {mc['not_run']}", st["body"])]
+    budget = f"Each threshold is calibrated for {mc['budget_per_h']:g} false alarms per hour per sensor"
+    story.append(_p(f"{budget} on the same healthy drives; n/a where a method does not cover the sensor.", st["body"]))
+    sensors = ("sprung", "unsprung", "deflection")
+    rows: list[list[object]] = [
+        ["Method", "Reference", *(f"{SENSOR_WORDS[x].capitalize()}: first [s]" for x in sensors)]
+    ]
+    for m in mc["methods"]:
+        cells = []
+        for x in sensors:
+            e = m["sensors"].get(x)
+            cells.append("n/a" if e is None else (_first_s(e["first_s"]) if e["flagged"] else "-"))
+        rows.append([m["label"], m["reference"], *cells])
+    return [*story, _table(rows, st["cell"])]
 
 
 def corner_story(s: dict[str, Any], parts: CornerPages, page: tuple[float, float]) -> list[Any]:

@@ -194,11 +194,20 @@ def simulate_log(
             rig, road, Path(out), duration, rate, controller, mine, seed, fmt, gravity, progress,
             writer_options, tilt_deg, dbc, options,
         )  # fmt: skip
-    if gravity or options.get("sprung_mass_scale", 1.0) != 1.0 or tuple(tilt_deg) != (0.0, 0.0) or dbc:
-        raise SuspscanError("simulate: --gravity, --load, --tilt and --dbc apply to one corner, not a car")
+    rig_only = options.get("tire_stiffness_scale", 1.0) != 1.0 or options.get("damper_relaxation_s", 0.0) != 0.0
+    if gravity or options.get("sprung_mass_scale", 1.0) != 1.0 or tuple(tilt_deg) != (0.0, 0.0) or dbc or rig_only:
+        raise SuspscanError(
+            "simulate: --gravity, --load, --tire-scale, --damper-relaxation, --tilt and --dbc apply to one corner, "
+            "not a car"
+        )
     if any(not isinstance(f, tuple) for f in faults or []) or any(c not in car.corners for c, _ in pairs):
         raise SuspscanError(f"simulate: on a car, each fault names its corner ({', '.join(car.corners)})")
-    options = {k: v for k, v in options.items() if k != "sprung_mass_scale"}  # 1.0: the full car's own masses
+    # At their defaults: the full car's own masses, tyres and dampers.
+    options = {
+        k: v
+        for k, v in options.items()
+        if k not in ("sprung_mass_scale", "tire_stiffness_scale", "damper_relaxation_s")
+    }
     return _simulate_car(
         car, road, Path(out), duration, rate, controller, pairs, seed, fmt, progress, writer_options, options
     )

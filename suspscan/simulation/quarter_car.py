@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from suspscan.config.vehicle import Vehicle
+from suspscan.errors import SuspscanError
 from suspscan.simulation.dampers import SemiActiveDamper, actuator_lag, controller_commands
 from suspscan.simulation.integrate import RunGrid, check_run, integrate
 from suspscan.simulation.roads import Road
@@ -89,6 +90,8 @@ def simulate(
     sensors: tuple[SensorModel, SensorModel] | None = None,
     actuator_bandwidth_hz: float = 30.0,
     sprung_mass_scale: float = 1.0,
+    tire_stiffness_scale: float = 1.0,
+    damper_relaxation_s: float = 0.0,
     seed: int = 0,
     progress: Callable[[float], None] | None = None,
 ) -> Simulation:
@@ -101,7 +104,11 @@ def simulate(
     ``actuator_bandwidth_hz`` is the corner frequency of the first-order lag between the
     damping command and the damping [Hz]; ``sprung_mass_scale`` is a load variation: the
     simulated body mass is this times m_s, while the config (and so the observer) keeps the
-    nominal mass [-]. ``seed`` seeds every random draw (road phases, random controller,
+    nominal mass [-]; ``tire_stiffness_scale`` likewise scales the simulated k_t [-].
+    ``damper_relaxation_s`` gives the damper force hysteresis: the force relaxes towards
+    c v with this time constant (a Maxwell element, the damper in series with the
+    stiffness c / tau of its oil and mounts), so the force-velocity plot is a loop; 0 is
+    the memoryless damper [s]. ``seed`` seeds every random draw (road phases, random controller,
     noise); ``progress`` is called with the fraction done, about every 1 % of the run.
     """
     road_rng, control_rng, noise_rng = check_run(rate, duration, controller, damper, seed)
@@ -110,7 +117,10 @@ def simulate(
     dz_r = np.gradient(z_r, grid.h)
 
     ms = vehicle.sprung_mass * sprung_mass_scale
-    mu, ks, kt = vehicle.unsprung_mass, vehicle.spring_stiffness, vehicle.tire_stiffness
+    mu, ks = vehicle.unsprung_mass, vehicle.spring_stiffness
+    kt = vehicle.tire_stiffness * tire_stiffness_scale
+    if damper_relaxation_s < 0:
+        raise SuspscanError(f"damper relaxation time must be >= 0 s, found {damper_relaxation_s:g}")
     command = controller_commands(controller, grid.n, grid.h, *vehicle.control_damping, control_rng)
     corner = SemiActiveDamper(vehicle, controller, damper, actuator_lag(actuator_bandwidth_hz, grid.h), command)
     law = corner.law
@@ -126,12 +136,25 @@ def simulate(
         force = ks * a + law(corner.total, v) * v  # suspension force on the body, downwards
         return v, -force / ms, d - u[0], (force - kt * c) / mu
 
+    tau = float(damper_relaxation_s)
+
+    def deriv_relaxed(x: Sequence[float], u: list[float]) -> tuple[float, float, float, float, float]:
+        # The fifth state is the damper force F: dF/dt = (c v - F) / tau.
+        a, b, c, d, f = x
+        v = b - d
+        force = ks * a + f
+        return v, -force / ms, d - u[0], (force - kt * c) / mu, (law(corner.total, v) * v - f) / tau
+
     # Start at rest on the initial road height: the static deflections are taken out
     # by the gravity-free coordinates of (3), so x0 = 0.
-    states = integrate(deriv, [0.0] * 4, dz_r[:, None], grid.h, hold, "state", progress)
-    # Accelerations (1)-(2) from the stored states and effective damping.
-    rel_v = states[:, 1] - states[:, 3]
-    force = ks * states[:, 0] + damping * rel_v
+    if tau > 0:
+        states = integrate(deriv_relaxed, [0.0] * 5, dz_r[:, None], grid.h, hold, "state", progress)
+        damper_force, states = states[:, 4], states[:, :4]
+    else:
+        states = integrate(deriv, [0.0] * 4, dz_r[:, None], grid.h, hold, "state", progress)
+        damper_force = damping * (states[:, 1] - states[:, 3])
+    # Accelerations (1)-(2) from the stored states and the damper force.
+    force = ks * states[:, 0] + damper_force
     accel = anti_alias(np.column_stack([-force / ms, (force - kt * states[:, 2]) / mu]), grid.internal_rate, rate)
     body, wheel = sensors or default_sensors(vehicle)
     analog, measured = measure((body, wheel), accel, noise_rng, road.longitudinal(grid.output_times()))
@@ -148,6 +171,8 @@ def simulate(
         meta={
             **meta,
             "sprung_mass_scale": float(sprung_mass_scale),
+            "tire_stiffness_scale": float(tire_stiffness_scale),
+            "damper_relaxation_s": tau,
             "seed": int(seed),
             "sensors": {"sprung": body.__dict__, "unsprung": wheel.__dict__},
         },

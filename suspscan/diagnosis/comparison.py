@@ -1,0 +1,348 @@
+"""The methods of the paper's comparison (issue 30), each at one false-alarm budget.
+
+The paper argues for the FIO + SVM against parity space ([19], [20]), an adaptive
+threshold on a full-car model ([21]) and a sliding-mode observer with a displacement
+sensor ([17]). Each method here turns its own residual into a statistic per sensor, and
+flags where the statistic exceeds the method's threshold. Every threshold is calibrated
+for the same budget, ``BUDGET_PER_H`` false alarms per hour per sensor, on the same
+healthy calibration drives (``models/comparison_thresholds.json``, written by
+``benchmarks/comparison.py calibrate``), so that methods are compared at equal false
+alarms and not each at its best-looking point.
+
+The statistics (one value per sample, or per window for the SVM):
+
+- ``fio_svm``: the frozen SVM's decision value on each window's features (the paper's
+  evaluator; the product's SVM flags at 0, here at the budget's offset);
+- ``sequential``: the GLR of :mod:`suspscan.diagnosis.sequential`, the larger of its step
+  and ramp statistics each over its own committed threshold;
+- ``parity_space``: |parity-space residual| (:mod:`suspscan.model.parity_space`), scaled
+  to equivalent bias and low-passed as the FIO's residual is;
+- ``adaptive_threshold``: |FIO body residual| over T(t) = theta_0 + theta_1 E(t)
+  (:mod:`suspscan.diagnosis.adaptive`), body sensor only, as in [21];
+- ``sliding_mode``: |sliding-mode residual| (:mod:`suspscan.model.sliding_mode`), where the
+  corner has a ride-height sensor;
+- ``fixed_threshold``: |FIO residual| (scaled, low-passed), one fixed threshold;
+- ``limit_check``: |a|, the acceleration itself against one limit.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from suspscan.config.vehicle import Vehicle
+from suspscan.datatypes import SENSORS
+from suspscan.diagnosis.adaptive import AdaptiveThreshold, road_excitation
+from suspscan.diagnosis.evaluator import Evaluator, IntervalRule, ModelError, intervals_from_indicator
+from suspscan.diagnosis.features import FeaturePipeline, WindowFeatures
+from suspscan.diagnosis.metrics import score
+from suspscan.diagnosis.sequential import KINDS, fault_templates, load_calibration, sequential_test
+from suspscan.diagnosis.types import Diagnosis
+from suspscan.model.observer import FaultIsolationObserver, design_for_vehicle
+from suspscan.model.parity_space import design_parity_space, parity_space_residuals
+from suspscan.model.sliding_mode import design_sliding_mode, sliding_mode_residuals
+
+SCHEMA = "suspscan.comparison/1"
+BUDGET_PER_H = 0.2
+"""The false-alarm budget of every compared method: alarms per hour per sensor on the
+calibration drives. [1/h]"""
+
+
+@dataclass(frozen=True)
+class Method:
+    """A compared method: its label, its reference, the residual it judges, its
+    assumptions, and the sensors it can cover."""
+
+    name: str
+    label: str
+    reference: str
+    statistic: str
+    assumptions: str
+    sensors: tuple[str, ...]
+
+
+METHODS: dict[str, Method] = {
+    m.name: m
+    for m in (
+        Method("fio_svm", "FIO + SVM", "the paper (Jeong, Choi and Choi)",
+               "SVM decision value on each window's [|mean|, std] of the FIO residual",
+               "quarter car (4) with bounded damping; road input unknown", SENSORS),
+        Method("sequential", "FIO + sequential test", "GLR for a step or a ramp (Lai 1998)",
+               "GLR of the judged FIO residual against the log's own baseline",
+               "a change after the first 17 s of a segment", SENSORS),
+        Method("parity_space", "parity space", "Börner, Isermann and Schmitt [19]; Varrier et al. [20]",
+               "|parity residual|, the road input decoupled over a window of s+1 samples",
+               "the discretised model at the damping midpoint c0; damping uncertainty not decoupled", SENSORS),
+        Method("adaptive_threshold", "adaptive threshold", "Kim and Lee [21]",
+               "|FIO body residual| / (theta_0 + theta_1 E), E the wheel's rms acceleration",
+               "body sensor only; the form fitted on healthy drives", ("sprung",)),
+        Method("sliding_mode", "sliding-mode observer", "Chamseddine and Noura [17]",
+               "|sliding-mode residual|, injection on the ride height",
+               "a ride-height (displacement) sensor at the corner", (*SENSORS, "deflection")),
+        Method("fixed_threshold", "FIO + fixed threshold", "the paper's baseline",
+               "|FIO residual|, scaled and low-passed", "as the FIO", SENSORS),
+        Method("limit_check", "limit checking", "traditional",
+               "|a|, the measured acceleration", "none: no model", SENSORS),
+    )
+}  # fmt: skip
+"""Every compared method, by name, in the order of the tables."""
+
+
+@dataclass(frozen=True)
+class Statistic:
+    """One method's statistic: ``value[sensor]`` at ``time_s`` [s], NaN where the method
+    does not decide (a warm-up, a gap). Flags are value > threshold."""
+
+    time_s: np.ndarray
+    value: dict[str, np.ndarray]
+
+
+@dataclass(frozen=True)
+class Thresholds:
+    """The calibrated thresholds: per method and sensor; the adaptive threshold's form;
+    the budget [1/h]; and the document with its provenance."""
+
+    threshold: dict[str, dict[str, float]]
+    adaptive: AdaptiveThreshold
+    budget_per_h: float
+    doc: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class CornerInput:
+    """What the methods read of one diagnosed corner: the conditioned accelerations a_s,
+    a_u (N, 2) [m/s^2] at ``time_s`` [s] and ``sample_rate`` [Hz] with their segments
+    and per-segment warm-ups [s]; the FIO and its feature pipeline; the scaled low-passed
+    and the judged residuals (N, 2) [m/s^2]; the SVM's window features; and the ride
+    height (N,) [m] where the corner has one."""
+
+    vehicle: Vehicle
+    time_s: np.ndarray
+    accel: np.ndarray
+    sample_rate: float
+    segments: list[tuple[int, int]]
+    warmups_s: list[tuple[float, float]]
+    fio: FaultIsolationObserver
+    pipeline: FeaturePipeline
+    scaled_lowpassed: np.ndarray
+    judged: np.ndarray
+    features: WindowFeatures
+    evaluator: Evaluator
+    deflection: np.ndarray | None = None
+
+
+def _decided(x: np.ndarray, c: CornerInput, k: int) -> np.ndarray:
+    """``x`` (N,) with NaN before each segment's warm-up of residual k and outside segments."""
+    out = np.full(len(x), np.nan)
+    for (start, stop), warm in zip(c.segments, c.warmups_s, strict=True):
+        first = start + int(round(warm[k] * c.sample_rate))
+        out[first:stop] = x[first:stop]
+    return out
+
+
+def _per_segment(c: CornerInput, y: np.ndarray, residual: Callable[[np.ndarray], np.ndarray]) -> np.ndarray:
+    """A residual generator run over each segment of ``y`` (N, p), scaled residuals (N, p)
+    low-passed as the FIO's are."""
+    out = np.full(y.shape, np.nan)
+    for start, stop in c.segments:
+        r = residual(y[start:stop])
+        # The generators' first samples are NaN (a window filling, a settling observer).
+        r = np.where(np.isfinite(r), r, 0.0)
+        out[start:stop] = c.pipeline.lowpassed(r, c.sample_rate)
+    return out
+
+
+def _svm(c: CornerInput) -> Statistic:
+    value = {}
+    for k, sensor in enumerate(SENSORS):
+        d = c.evaluator.classifiers[k].decision_function(c.features.X(k)) if len(c.features.time_s) else np.zeros(0)
+        value[sensor] = np.where(c.features.valid[:, k], d, np.nan) if len(d) else d
+    return Statistic(c.features.time_s, value)
+
+
+def _sequential(c: CornerInput) -> Statistic:
+    cal = load_calibration()
+    templates = fault_templates(c.fio, c.pipeline, c.sample_rate)
+    results = sequential_test(c.judged, c.time_s, c.segments, c.warmups_s, templates, cal, c.sample_rate)
+    times = results[0].time_s
+    value = {}
+    for r in results:
+        # Each kind over its own committed threshold, so that one budget threshold
+        # applies to both.
+        value[r.sensor] = np.fmax.reduce([r.statistic[k] / cal.threshold[r.sensor][k] for k in KINDS])
+    return Statistic(times, value)
+
+
+def _parity(c: CornerInput) -> Statistic:
+    design = design_parity_space(c.vehicle, c.sample_rate)
+    r = _per_segment(c, c.accel, lambda y: parity_space_residuals(design, y))
+    return Statistic(c.time_s, {s: _decided(np.abs(r[:, k]), c, k) for k, s in enumerate(SENSORS)})
+
+
+def _adaptive(c: CornerInput, form: AdaptiveThreshold) -> Statistic:
+    e = np.full(len(c.time_s), np.nan)
+    for start, stop in c.segments:
+        e[start:stop] = road_excitation(c.accel[start:stop, 1], c.sample_rate)
+    body = _decided(np.abs(c.scaled_lowpassed[:, 0]), c, 0) / form(e)
+    return Statistic(c.time_s, {"sprung": body})
+
+
+def _sliding_mode(c: CornerInput) -> Statistic | None:
+    if c.deflection is None:
+        return None
+    outputs = (*SENSORS, "deflection")
+    design = design_sliding_mode(c.vehicle, c.sample_rate, outputs)
+    y = np.column_stack([c.accel, c.deflection])
+    r = _per_segment(c, y, lambda seg: sliding_mode_residuals(design, seg))
+    # The deflection residual decides after the wheel's warm-up, the longer one.
+    return Statistic(c.time_s, {s: _decided(np.abs(r[:, k]), c, min(k, 1)) for k, s in enumerate(outputs)
+                                if s in design.covers})  # fmt: skip
+
+
+def _fixed(c: CornerInput) -> Statistic:
+    return Statistic(c.time_s, {s: _decided(np.abs(c.scaled_lowpassed[:, k]), c, k) for k, s in enumerate(SENSORS)})
+
+
+def _limit(c: CornerInput) -> Statistic:
+    return Statistic(c.time_s, {s: np.abs(c.accel[:, k]) for k, s in enumerate(SENSORS)})
+
+
+def statistics(c: CornerInput, adaptive: AdaptiveThreshold) -> dict[str, Statistic]:
+    """Every method's statistic on one corner; a method that does not apply (the sliding-
+    mode observer without a ride-height sensor) is left out."""
+    out = {
+        "fio_svm": _svm(c),
+        "sequential": _sequential(c),
+        "parity_space": _parity(c),
+        "adaptive_threshold": _adaptive(c, adaptive),
+        "sliding_mode": _sliding_mode(c),
+        "fixed_threshold": _fixed(c),
+        "limit_check": _limit(c),
+    }
+    return {name: s for name, s in out.items() if s is not None}
+
+
+RULE = IntervalRule()
+"""Flags become intervals as the product's detectors' do (0.3 s minimum, 1 s hold)."""
+
+
+def intervals(stat: Statistic, sensor: str, threshold: float, rule: IntervalRule = RULE) -> list[tuple[float, float]]:
+    """The flagged intervals [s] of one sensor's statistic beyond ``threshold``."""
+    return intervals_from_indicator(stat.time_s, np.nan_to_num(stat.value[sensor], nan=-np.inf) > threshold, rule)
+
+
+def compared_intervals(
+    stats: dict[str, Statistic], thresholds: Thresholds
+) -> dict[str, dict[str, list[tuple[float, float]]]]:
+    """Each method's flagged intervals per sensor it covers, at the calibrated thresholds."""
+    return {
+        name: {
+            s: intervals(stat, s, thresholds.threshold[name][s]) for s in stat.value if s in thresholds.threshold[name]
+        }
+        for name, stat in stats.items()
+    }
+
+
+def thresholds_path() -> Path:
+    return Path(str(resources.files("suspscan.diagnosis") / "models" / "comparison_thresholds.json"))
+
+
+def thresholds_from_dict(doc: dict[str, Any]) -> Thresholds:
+    """The thresholds of a ``suspscan.comparison/1`` document; checks its schema and that
+    every method and sensor has a finite threshold."""
+    if doc.get("schema") != SCHEMA:
+        raise ModelError(f"comparison thresholds: schema {doc.get('schema')!r}, expected {SCHEMA!r}")
+    threshold = {}
+    for name, method in METHODS.items():
+        entry = {s: float(h) for s, h in doc["thresholds"].get(name, {}).items() if s in method.sensors}
+        if not entry or not all(np.isfinite(list(entry.values()))):
+            raise ModelError(
+                f"comparison thresholds: none for {name}; rerun `python benchmarks/comparison.py calibrate`"
+            )
+        threshold[name] = entry
+    a = doc["adaptive"]
+    return Thresholds(threshold, AdaptiveThreshold(float(a["theta_0"]), float(a["theta_1"])),
+                      float(doc["budget_per_h"]), doc)  # fmt: skip
+
+
+def load_thresholds(path: Path | None = None) -> Thresholds:
+    """The committed thresholds (``models/comparison_thresholds.json``) or those at ``path``."""
+    return thresholds_from_dict(json.loads((path or thresholds_path()).read_text(encoding="utf-8")))
+
+
+def check_design(thresholds: Thresholds, fio: FaultIsolationObserver) -> str | None:
+    """Why the thresholds do not hold for this FIO (another Lambda or M than the one they
+    were calibrated with), or None when they do."""
+    design = thresholds.doc.get("design", {})
+    lam, m = design.get("eigenvalues"), design.get("post_gain")
+    if lam is None or not np.allclose(lam, fio.eigenvalues) or not np.allclose(m, fio.post_gain):
+        return (f"the comparison's thresholds were calibrated for Lambda = {lam}, M = {m}; this design has "
+                f"Lambda = {list(fio.eigenvalues)}, M = {list(fio.post_gain)}")  # fmt: skip
+    return None
+
+
+def corner_input(d: Diagnosis, deflection: np.ndarray | None = None) -> CornerInput:
+    """The methods' view of one diagnosed corner; ``deflection`` is the ride height (N,)
+    [m] on the diagnosis's time grid, where the corner has one."""
+    fio, _, _ = design_for_vehicle(d.vehicle)
+    if deflection is not None and len(deflection) != len(d.signals.time_s):
+        raise ValueError(f"the ride height has {len(deflection)} samples, the accelerations {len(d.signals.time_s)}")
+    return CornerInput(
+        vehicle=d.vehicle,
+        time_s=d.signals.time_s,
+        accel=d.signals.accel,
+        sample_rate=d.signals.sample_rate,
+        segments=d.signals.segments,
+        warmups_s=d.warmups_s,
+        fio=fio,
+        pipeline=d.feature_pipeline,
+        scaled_lowpassed=d.scaled_lowpassed,
+        judged=d.judged,
+        features=d.features,
+        evaluator=d.evaluator,
+        deflection=deflection,
+    )
+
+
+@dataclass(frozen=True)
+class Comparison:
+    """Every method on one corner at the budget: flagged intervals per method and sensor
+    [s], each method's metrics against the labels (None for an unlabelled log), and the
+    thresholds used."""
+
+    intervals: dict[str, dict[str, list[tuple[float, float]]]]
+    metrics: dict[str, dict[str, Any]] | None
+    thresholds: Thresholds
+
+    def first_detection(self, method: str, sensor: str) -> float | None:
+        spans = self.intervals.get(method, {}).get(sensor, [])
+        return spans[0][0] if spans else None
+
+
+def compare(d: Diagnosis, deflection: np.ndarray | None = None, thresholds: Thresholds | None = None) -> Comparison:
+    """Run every method on a diagnosed corner at the calibrated thresholds.
+
+    Raises
+    ------
+    ModelError
+        The thresholds are missing, or were calibrated for another observer design.
+    """
+    th = thresholds or load_thresholds()
+    c = corner_input(d, deflection)
+    why = check_design(th, c.fio)
+    if why:
+        raise ModelError(why)
+    flagged = compared_intervals(statistics(c, th.adaptive), th)
+    metrics = None
+    if d.truth is not None:
+        metrics = {}
+        for name, spans in flagged.items():
+            m = score(d.features.time_s, spans, d.truth, d.duration_s)
+            metrics[name] = {s: m[s] for s in SENSORS if s in spans}
+    return Comparison(flagged, metrics, th)

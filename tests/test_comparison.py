@@ -1,0 +1,132 @@
+"""The paper's comparison (issue 30): the adaptive threshold of [21], the plant variations
+of the robustness sweep, the calibrated thresholds and every method on labelled logs."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from suspscan.cli import app
+from suspscan.config.vehicle import load_vehicle
+from suspscan.diagnosis.adaptive import EXCITATION_S, fit_adaptive_threshold, road_excitation
+from suspscan.diagnosis.comparison import (
+    METHODS,
+    SCHEMA,
+    check_design,
+    compare,
+    load_thresholds,
+    thresholds_from_dict,
+    thresholds_path,
+)
+from suspscan.diagnosis.corner import diagnose
+from suspscan.diagnosis.evaluator import ModelError
+from suspscan.errors import SuspscanError
+from suspscan.model.observer import design_for_vehicle
+from suspscan.simulation.quarter_car import simulate
+from suspscan.simulation.roads import parse_road
+
+runner = CliRunner()
+
+
+def test_road_excitation_is_the_running_rms_of_the_wheel_motion() -> None:
+    fs = 500.0
+    t = np.arange(int(20 * fs)) / fs
+    a_u = 3.0 * np.sin(2 * np.pi * 12.0 * t) + 0.4  # a static offset is not excitation
+    e = road_excitation(a_u, fs)
+    settled = t > 2 * EXCITATION_S
+    assert np.allclose(e[settled], 3.0 / np.sqrt(2), rtol=0.02)
+    assert np.all(np.diff(road_excitation(np.r_[np.zeros(5000), a_u[:5000]], fs)[:5000]) >= -1e-12)  # causal
+
+
+def test_the_fitted_threshold_is_the_least_line_above_every_healthy_sample() -> None:
+    rng = np.random.default_rng(3)
+    e = rng.uniform(0.5, 10.0, 50_000)
+    r = rng.uniform(0, 1, e.size) * (0.02 + 0.01 * e)  # the true envelope: 0.02 + 0.01 E
+    form = fit_adaptive_threshold(r, e)
+    assert np.all(form(e) >= r - 1e-9)
+    assert form.theta_0 == pytest.approx(0.02, abs=0.003)
+    assert form.theta_1 == pytest.approx(0.01, rel=0.05)
+    # A constant level cannot follow the excitation: its threshold would be ~0.12 everywhere.
+    assert form(np.array([1.0]))[0] < 0.05
+
+
+def test_plant_variations_of_the_robustness_sweep() -> None:
+    v = load_vehicle("genesis_coupe")
+    road = parse_road("iso:C@60")
+    base = simulate(v, road, 8.0, 500.0, "passive", seed=4)
+    stiff = simulate(v, road, 8.0, 500.0, "passive", tire_stiffness_scale=1.15, seed=4)
+    relaxed = simulate(v, road, 8.0, 500.0, "passive", damper_relaxation_s=0.005, seed=4)
+    assert stiff.meta["tire_stiffness_scale"] == 1.15 and relaxed.meta["damper_relaxation_s"] == 0.005
+    assert not np.allclose(base.measured[:, 1], stiff.measured[:, 1], atol=0.05)
+
+    def suspension_force(sim) -> np.ndarray:
+        # m_s a_s = -(k_s d + F_d): the damper force from the body's equation (1).
+        return -v.sprung_mass * sim.true_accel[:, 0] - v.spring_stiffness * sim.state[:, 0]
+
+    def loop_area(sim) -> float:
+        # A memoryless damper's force is a single-valued function of velocity (area 0);
+        # a force that lags the velocity encloses an area in the force-velocity plane.
+        f, vel = suspension_force(sim), sim.state[:, 1] - sim.state[:, 3]
+        return float(abs(np.sum(f[:-1] * np.diff(vel))))
+
+    assert loop_area(relaxed) > 3 * loop_area(base)
+    with pytest.raises(SuspscanError, match="relaxation"):
+        simulate(v, road, 1.0, 500.0, "passive", damper_relaxation_s=-1.0)
+
+
+def test_committed_thresholds_load_for_every_method_and_are_refused_for_another_design() -> None:
+    th = load_thresholds()
+    assert th.doc["schema"] == SCHEMA and th.budget_per_h > 0
+    assert set(th.threshold) == set(METHODS)
+    for name, method in METHODS.items():
+        assert set(th.threshold[name]) <= set(method.sensors) and th.threshold[name]
+    assert th.doc["calibration"]["hours"] >= 10.0
+    fio, _, _ = design_for_vehicle(load_vehicle("genesis_coupe"))
+    assert check_design(th, fio) is None
+    other = fio.__class__(**{**fio.__dict__, "eigenvalues": (-2.0, -0.35)})
+    assert "calibrated for" in check_design(th, other)
+    doc = json.loads(thresholds_path().read_text())
+    with pytest.raises(ModelError, match="schema"):
+        thresholds_from_dict({**doc, "schema": "suspscan.comparison/0"})
+    with pytest.raises(ModelError, match="parity_space"):
+        thresholds_from_dict({**doc, "thresholds": {k: v for k, v in doc["thresholds"].items() if k != "parity_space"}})
+
+
+@pytest.fixture(scope="module")
+def bias_log(tmp_path_factory):
+    """A labelled CSV drive with a 0.8 m/s^2 body bias from 30 s, written by the product."""
+    folder = tmp_path_factory.mktemp("cmp")
+    path = folder / "bias.csv"
+    result = runner.invoke(app, ["simulate", str(path), "--road", "iso:B@60", "--duration", "60",
+                                 "--fault", "sprung:bias:0.8@30", "--seed", "11"])  # fmt: skip
+    assert result.exit_code == 0, result.output
+    return path
+
+
+def test_every_method_on_a_body_bias(bias_log) -> None:
+    d = diagnose(bias_log, load_vehicle("genesis_coupe"))
+    c = compare(d)
+    assert set(c.intervals) == set(METHODS) - {"sliding_mode"}  # no ride height in the log
+    assert set(c.intervals["adaptive_threshold"]) == {"sprung"}
+    found = {name: c.first_detection(name, "sprung") for name in c.intervals}
+    for name in ("fio_svm", "fixed_threshold", "parity_space", "adaptive_threshold", "sequential"):
+        assert found[name] is not None and 30.0 <= found[name] < 45.0, (name, found[name])
+    assert c.metrics is not None and c.metrics["fio_svm"]["sprung"]["faults"] == 1
+
+
+def test_evaluate_json_has_a_row_per_method(bias_log) -> None:
+    result = runner.invoke(app, ["evaluate", str(bias_log), "--json"])
+    assert result.exit_code == 0, result.output
+    doc = json.loads(result.output)
+    rows = {r["method"]: r for r in doc["comparison"]["methods"]}
+    assert set(rows) == set(METHODS) - {"sliding_mode"}
+    assert doc["comparison"]["budget_per_h"] == load_thresholds().budget_per_h
+    for r in rows.values():
+        for m in r["sensors"].values():
+            assert {"precision", "recall", "f0_5", "false_alarms_per_hour_upper_95", "delay_median_s",
+                    "isolation_errors"} <= set(m)  # fmt: skip
+    table = runner.invoke(app, ["evaluate", str(bias_log)])
+    assert "Methods compared at" in table.output and "parity space" in table.output
