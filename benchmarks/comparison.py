@@ -66,8 +66,14 @@ ONSET_S = 30.0
 FOUND_WITHIN_S = 20.0
 DOWNSAMPLE = 10  # 500 Hz -> 50 Hz running maxima for the calibration's pooled statistics
 RESULTS = Path(__file__).resolve().parent / "results"
-FAULT_CASES = [("sprung", 0.5), ("unsprung", 0.5), ("sprung", 0.2), ("unsprung", 0.2),
-               ("deflection", 0.005), ("deflection", 0.010)]  # fmt: skip
+FAULT_CASES = [
+    ("sprung", 0.5),
+    ("unsprung", 0.5),
+    ("sprung", 0.2),
+    ("unsprung", 0.2),
+    ("deflection", 0.005),
+    ("deflection", 0.010),
+]
 
 
 @dataclass(frozen=True)
@@ -100,14 +106,25 @@ def diagnosed(cache: Path, case: Case) -> tuple[Any, np.ndarray]:
     elif case.sensor == "deflection":
         deflection[onset:] += case.size
     log = SensorLog(t, accel, truth, {"drive": case.drive.name, "case": case.label})
-    doc = {"schema": "suspscan.labels/1", "start_ns": log.start_ns, "intervals": intervals, "faults": [],
-           "meta": log.meta}  # fmt: skip
+    doc = {
+        "schema": "suspscan.labels/1",
+        "start_ns": log.start_ns,
+        "intervals": intervals,
+        "faults": [],
+        "meta": log.meta,
+    }
     vehicle = load_vehicle(case.drive.vehicle)
     with tempfile.TemporaryDirectory() as folder:
         path = Path(folder) / "drive.csv"
         spans = {s: [(a0, b0) for a0, b0 in v] for s, v in intervals.items()}
-        write_log(path, log, {"sprung": "sprung_accel", "unsprung": "unsprung_accel"},
-                  label_events(log.start_ns, spans), doc, "csv")  # fmt: skip
+        write_log(
+            path,
+            log,
+            {"sprung": "sprung_accel", "unsprung": "unsprung_accel"},
+            label_events(log.start_ns, spans),
+            doc,
+            "csv",
+        )
         d = diagnose(path, vehicle)
     return d, deflection
 
@@ -177,7 +194,8 @@ def calibrate(cache: Path, workers: int) -> None:
     with ProcessPoolExecutor(workers) as pool_:
         runs = list(pool_.map(calibration_work, [(cache, c) for c in cases], chunksize=4))
     hours = sum(r["hours"] for r in runs)
-    allowed = int(np.floor(BUDGET_PER_H * hours))
+    # The drives' nominal length (their last sample is one step short of 60 s).
+    allowed = int(np.floor(BUDGET_PER_H * round(hours, 2)))
     # The adaptive threshold's form: the LP envelope of |r| against E over the drives.
     r_all = np.concatenate([r["adaptive_fit"][0] for r in runs]).astype(float)
     e_all = np.concatenate([r["adaptive_fit"][1] for r in runs]).astype(float)
@@ -247,8 +265,11 @@ def run_work(args: tuple[Path, Case, Thresholds]) -> dict[str, Any]:
         onset = ONSET_S if case.sensor == "deflection" else None
         before = [a for a, _ in spans if onset is None or a < onset]
         after = [a for a, _ in spans if onset is not None and a >= onset]
-        out["deflection"] = {"false_alarms": len(before), "delay_s": (min(after) - onset) if after else None,
-                             "healthy_hours": (onset or d.duration_s) / 3600}  # fmt: skip
+        out["deflection"] = {
+            "false_alarms": len(before),
+            "delay_s": (min(after) - onset) if after else None,
+            "healthy_hours": (onset or d.duration_s) / 3600,
+        }
     return out
 
 
@@ -267,23 +288,45 @@ def summarise(results: list[dict[str, Any]]) -> dict[str, Any]:
         alarms, hours = sum(x["false_alarms"] for x in defl), sum(x["healthy_hours"] for x in defl)
         delays = [x["delay_s"] for x in defl if x["delay_s"] is not None]
         out.setdefault("sliding_mode", {})["deflection"] = {
-            "false_alarms": alarms, "healthy_hours": round(hours, 3),
+            "false_alarms": alarms,
+            "healthy_hours": round(hours, 3),
             "false_alarms_per_hour_upper_95": false_alarm_upper_bound(alarms, hours),
-            "found": len(delays), "runs": len(defl),
+            "found": len(delays),
+            "runs": len(defl),
             "delay_median_s": float(np.median(delays)) if delays else None,
-        }  # fmt: skip
+        }
     return out
 
 
 def _empty() -> dict[str, Any]:
-    return {"confusion": {"tp": 0, "fp": 0, "fn": 0, "tn": 0}, "false_alarms": 0, "healthy_hours": 0.0,
-            "faults": 0, "detected": 0, "missed": 0, "delays_s": [], "isolation_errors": 0}  # fmt: skip
+    return {
+        "confusion": {"tp": 0, "fp": 0, "fn": 0, "tn": 0},
+        "false_alarms": 0,
+        "healthy_hours": 0.0,
+        "faults": 0,
+        "detected": 0,
+        "missed": 0,
+        "delays_s": [],
+        "isolation_errors": 0,
+    }
 
 
 def _short(p: dict[str, Any]) -> dict[str, Any]:
-    keys = ("precision", "recall", "f0_5", "false_alarms", "healthy_hours", "false_alarms_per_hour",
-            "false_alarms_per_hour_upper_95", "faults", "detected", "missed", "delay_median_s", "delay_p95_s",
-            "isolation_errors")  # fmt: skip
+    keys = (
+        "precision",
+        "recall",
+        "f0_5",
+        "false_alarms",
+        "healthy_hours",
+        "false_alarms_per_hour",
+        "false_alarms_per_hour_upper_95",
+        "faults",
+        "detected",
+        "missed",
+        "delay_median_s",
+        "delay_p95_s",
+        "isolation_errors",
+    )
     return {k: (round(p[k], 4) if isinstance(p[k], float) else p[k]) for k in keys}
 
 
@@ -320,20 +363,257 @@ def run(cache: Path, workers: int) -> None:
         "groups": {
             g: {"runs": len(rs), "hours": round(sum(r["hours"] for r in rs), 3), "methods": summarise(rs)}
             for g, rs in by_group.items()
-        },  # fmt: skip
+        },
         "wall_s": round(time.time() - t0, 1),
     }
     RESULTS.mkdir(exist_ok=True)
     (RESULTS / "comparison.json").write_text(json.dumps(doc, indent=1) + "\n", encoding="utf-8")
     print(f"{len(flat)} runs in {doc['wall_s']} s; wrote {RESULTS / 'comparison.json'}")
+    report()
+
+
+CAR_ROADS = (
+    "iso:A@100+brake:6@20-23+left:4@35-40",
+    "iso:B@80+sag:0.3@15-25+right:4@30-34",
+    "iso:C@60+accelerate:3@10-14+left:3@25-31",
+    "iso:D@40+brake:5@25-27",
+)
+CAR_SEED0 = 95000  # used nowhere else
+CORNERS = ("FL", "FR", "RL", "RR")
+
+
+def car_work(args: tuple[int, str | None, Thresholds]) -> dict[str, Any]:
+    """One full-car drive (60 s at 500 Hz, ``genesis_coupe_car``) written as an MCAP log and
+    diagnosed as ``analyze`` does; every method on every corner at the thresholds."""
+    from suspscan.config.car import load_car
+    from suspscan.diagnosis.car import diagnose_car
+    from suspscan.diagnosis.evaluator import load_model
+    from suspscan.simulation.faults import parse_fault
+    from suspscan.simulation.logs import simulate_log
+    from suspscan.simulation.roads import parse_road
+
+    seed, target, th = args
+    car = load_car("genesis_coupe_car")
+    faults = [(target, parse_fault(f"sprung:bias:0.5@{ONSET_S}"))] if target else []
+    with tempfile.TemporaryDirectory() as tmp:
+        log = Path(tmp) / "car.mcap"
+        simulate_log(car, parse_road(CAR_ROADS[seed % len(CAR_ROADS)]), log, 60.0, RATE_HZ, faults=faults, seed=seed)
+        cd = diagnose_car(log, car, load_model())
+    out: dict[str, Any] = {"target": target, "hours": 60.0 / 3600, "first_s": {}, "alarms": {}}
+    for corner in CORNERS:
+        d = cd.corners[corner]
+        flagged = compared_intervals(statistics(corner_input(d), th.adaptive), th)
+        flagged["product:verdict"] = {s: d.intervals["verdict"][s] for s in SENSORS}
+        for name, spans in flagged.items():
+            for sensor, iv in spans.items():
+                out["alarms"][f"{name}|{corner}.{sensor}"] = [a for a, _ in iv]
+    p = cd.parity
+    out["alarms"]["parity check|body"] = [a for a, _ in p.intervals] if p is not None else []
+    out["parity_isolated"] = list(p.isolated) if p is not None else []
+    return out
+
+
+def car(workers: int, healthy_runs: int, seeds: int) -> None:
+    """The whole car: every method on each corner of ``genesis_coupe_car``, healthy drives
+    and a 0.5 m/s^2 bias on each body sensor from 30 s; the car's parity check beside."""
+    th = load_thresholds()
+    jobs = [(CAR_SEED0 + i, None, th) for i in range(healthy_runs)]
+    jobs += [(CAR_SEED0 + 1000 + i, CORNERS[i % 4], th) for i in range(seeds)]
+    t0 = time.time()
+    with ProcessPoolExecutor(workers) as pool_:
+        done = list(pool_.map(car_work, jobs, chunksize=2))
+    healthy = [r for r in done if r["target"] is None]
+    hours = sum(r["hours"] for r in healthy)
+    keys = sorted({k for r in done for k in r["alarms"]})
+    methods: dict[str, Any] = {}
+    for key in keys:
+        name, where = key.split("|")
+        sensor = where.split(".")[-1]
+        entry = methods.setdefault(name, {}).setdefault(sensor, {"false_alarms": 0, "sensor_hours": 0.0})
+        entry["false_alarms"] += sum(len(r["alarms"].get(key, [])) for r in healthy)
+        entry["sensor_hours"] += hours
+    for name, per in methods.items():
+        for entry in per.values():
+            entry["false_alarms_per_hour_upper_95"] = false_alarm_upper_bound(
+                entry["false_alarms"], entry["sensor_hours"]
+            )
+        body = per.get("sprung") or per.get("body")
+        if body is None:
+            continue
+        delays, wrong = [], 0
+        biased = [r for r in done if r["target"] is not None]
+        for r in biased:
+            key = f"{name}|{r['target']}.sprung" if name != "parity check" else "parity check|body"
+            hits = [a - ONSET_S for a in r["alarms"].get(key, []) if a >= ONSET_S]
+            if name == "parity check":
+                hits = hits if r["target"] in r["parity_isolated"] else []
+            if hits:
+                delays.append(min(hits))
+            others = [c for c in CORNERS if c != r["target"]]
+            wrong += any(a >= ONSET_S for c in others for a in r["alarms"].get(f"{name}|{c}.sprung", []))
+        body["bias_0.5"] = {
+            "runs": len(biased),
+            "found": len(delays),
+            "delay_median_s": float(np.median(delays)) if delays else None,
+            "delay_p95_s": float(np.percentile(delays, 95)) if delays else None,
+            "other_body_flagged": wrong,
+        }
+    doc = {
+        "command": f"python benchmarks/comparison.py car --healthy-runs {healthy_runs} --seeds {seeds}",
+        "vehicle": "genesis_coupe_car",
+        "healthy_hours": round(hours, 3),
+        "roads": list(CAR_ROADS),
+        "methods": methods,
+        "wall_s": round(time.time() - t0, 1),
+    }
+    (RESULTS / "comparison_car.json").write_text(json.dumps(doc, indent=1) + "\n", encoding="utf-8")
+    print(f"{len(done)} car drives in {doc['wall_s']} s; wrote {RESULTS / 'comparison_car.json'}")
+
+
+ROWS = [*METHODS, "product:verdict"]
+LABELS = {**{n: m.label for n, m in METHODS.items()}, "product:verdict": "suspscan verdict (own budget)"}
+
+
+def _cell(group: dict[str, Any], name: str, sensor: str, key: str) -> Any:
+    return group["methods"].get(name, {}).get(sensor, {}).get(key)
+
+
+def _fmt(v: Any, spec: str = ".2f") -> str:
+    return "-" if v is None else format(v, spec)
+
+
+def report() -> None:
+    """``comparison.md`` and ``comparison.png`` from ``comparison.json``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    doc = json.loads((RESULTS / "comparison.json").read_text(encoding="utf-8"))
+    g = doc["groups"]
+    healthy = g["heldout healthy"]
+    lines = [
+        "# The paper's comparison: every method at one false-alarm budget",
+        "",
+        f"Command: `{doc['command']}` (after `python benchmarks/comparison_drives.py --cache DIR` and "
+        "`python benchmarks/comparison.py calibrate --cache DIR`). Budget: "
+        f"{doc['budget_per_h']} false alarms per hour per sensor on 10 h of calibration drives; the held-out "
+        f"healthy set is {healthy['hours']:.1f} h ({healthy['runs']} drives of 60 s at 500 Hz). Biases from "
+        f"t = {doc['onset_s']:g} s, 20 seeds per case; found = flagged on the right sensor before the drive ends. "
+        f"Adaptive threshold: {doc['adaptive']['form']}, E = {doc['adaptive']['excitation']}.",
+        "",
+        "## Held-out: false alarms and biases",
+        "",
+        "| method | sensor | false alarms (per h, 95 % bound) | 0.5 m/s² found, median / p95 delay [s] | "
+        "0.2 m/s² found, median delay [s] | isolation errors (0.5) |",
+        "|---|---|---|---|---|---|",
+    ]
+    for name in ROWS:
+        for sensor in SENSORS:
+            if _cell(healthy, name, sensor, "false_alarms") is None:
+                continue
+            big, small = g[f"{sensor} bias 0.5"], g[f"{sensor} bias 0.2"]
+            lines.append(
+                f"| {LABELS[name]} | {sensor} | {_cell(healthy, name, sensor, 'false_alarms')} "
+                f"({_fmt(_cell(healthy, name, sensor, 'false_alarms_per_hour'))}, "
+                f"{_fmt(_cell(healthy, name, sensor, 'false_alarms_per_hour_upper_95'))}) | "
+                f"{_cell(big, name, sensor, 'detected')}/{big['runs']}, "
+                f"{_fmt(_cell(big, name, sensor, 'delay_median_s'))} / "
+                f"{_fmt(_cell(big, name, sensor, 'delay_p95_s'))} | "
+                f"{_cell(small, name, sensor, 'detected')}/{small['runs']}, "
+                f"{_fmt(_cell(small, name, sensor, 'delay_median_s'))} | "
+                f"{_isolation(g, name, sensor)} |"
+            )
+    smo = {
+        k: g[k]["methods"].get("sliding_mode", {}).get("deflection")
+        for k in ("heldout healthy", "deflection bias 0.005", "deflection bias 0.01")
+    }
+    if smo["heldout healthy"]:
+        lines += [
+            "",
+            "Ride-height sensor (sliding-mode observer only): "
+            f"{smo['heldout healthy']['false_alarms']} false alarms in "
+            f"{smo['heldout healthy']['healthy_hours']:.1f} h; "
+            + "; ".join(
+                f"{k}: {v['found']}/{v['runs']} found, median {_fmt(v['delay_median_s'])} s"
+                for k, v in smo.items()
+                if k != "heldout healthy" and v
+            )
+            + ".",
+        ]
+    variants = [k[len("robust ") : -len(": healthy")] for k in g if k.startswith("robust ") and k.endswith(": healthy")]
+    lines += [
+        "",
+        "## Robustness: the plant against the config",
+        "",
+        "False alarms per hour (1 h healthy per variant) and 0.5 m/s² biases found (20 seeds), body / wheel.",
+        "",
+        "| method | " + " | ".join(variants) + " |",
+        "|---|" + "---|" * len(variants),
+    ]
+    for name in ROWS:
+        cells = []
+        for v in variants:
+            h = g[f"robust {v}: healthy"]
+            parts = []
+            for sensor in SENSORS:
+                fa = _cell(h, name, sensor, "false_alarms_per_hour")
+                found = _cell(g[f"robust {v}: {sensor} bias 0.5"], name, sensor, "detected")
+                parts.append("n/a" if fa is None else f"{fa:.0f}/h, {found}")
+            cells.append(" / ".join(parts))
+        lines.append(f"| {LABELS[name]} | " + " | ".join(cells) + " |")
+    (RESULTS / "comparison.md").write_text("\n".join(lines) + "\n", encoding="utf-8")
+
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4.8))
+    names = [n for n in ROWS if _cell(healthy, n, "sprung", "false_alarms") is not None]
+    y = np.arange(len(names))
+    for k, sensor in enumerate(SENSORS):
+        off = (k - 0.5) * 0.38
+        fa = [_cell(healthy, n, sensor, "false_alarms_per_hour") for n in names]
+        ub = [_cell(healthy, n, sensor, "false_alarms_per_hour_upper_95") for n in names]
+        axes[0].barh(y + off, [np.nan if v is None else v for v in fa], 0.36, label=sensor)
+        axes[0].errorbar([np.nan if v is None else v for v in ub], y + off, fmt="k|", ms=8)
+        d = [_cell(g[f"{sensor} bias 0.5"], n, sensor, "delay_median_s") for n in names]
+        axes[1].barh(y + off, [np.nan if v is None else v for v in d], 0.36, label=sensor)
+        found = [_cell(g[f"{sensor} bias 0.2"], n, sensor, "detected") for n in names]
+        axes[2].barh(y + off, [np.nan if v is None else v / 20 for v in found], 0.36, label=sensor)
+    axes[0].axvline(doc["budget_per_h"], color="grey", ls="--", lw=1)
+    axes[0].set_xlabel("held-out false alarms per hour (| 95 % bound)")
+    axes[1].set_xlabel("0.5 m/s² bias: median delay [s]")
+    axes[2].set_xlabel("0.2 m/s² bias: share found")
+    for ax in axes:
+        ax.set_yticks(y, [LABELS[n] for n in names] if ax is axes[0] else [])
+        ax.grid(axis="x", alpha=0.3)
+    axes[0].legend(loc="lower right")
+    fig.suptitle(f"Methods at one false-alarm budget ({doc['budget_per_h']}/h per sensor), held-out drives")
+    fig.tight_layout()
+    fig.savefig(RESULTS / "comparison.png", dpi=110)
+    print(f"wrote {RESULTS / 'comparison.md'} and comparison.png")
+
+
+def _isolation(g: dict[str, Any], name: str, sensor: str) -> str:
+    """Flags on the other sensor while only this one had its 0.5 m/s^2 bias."""
+    other = SENSORS[1 - SENSORS.index(sensor)]
+    v = _cell(g[f"{sensor} bias 0.5"], name, other, "isolation_errors")
+    return _fmt(v, "d")
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("step", choices=("calibrate", "run"))
-    ap.add_argument("--cache", type=Path, required=True)
+    ap.add_argument("step", choices=("calibrate", "run", "report", "car"))
+    ap.add_argument("--cache", type=Path)
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--healthy-runs", type=int, default=60, help="car: healthy 60 s drives")
+    ap.add_argument("--seeds", type=int, default=20, help="car: biased drives, each corner in turn")
     args = ap.parse_args()
+    if args.step == "report":
+        report()
+        return
+    if args.step == "car":
+        car(args.workers, args.healthy_runs, args.seeds)
+        return
+    if args.cache is None:
+        ap.error("--cache is needed to calibrate and to run")
     (calibrate if args.step == "calibrate" else run)(args.cache, args.workers)
 
 

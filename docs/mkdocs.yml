@@ -56,6 +56,7 @@ nav:
       - The whole car and parity: whole-car.md
       - The observer: observer.md
       - Sensor layouts: layouts.md
+      - The paper's comparison: comparison.md
   - Results:
       - Reports: reports.md
       - Batch: batch.md

@@ -366,10 +366,11 @@ def design(
 def evaluate(
     logs: Sequence[str | Path], vehicle: VehicleSpec = "genesis_coupe", model: str | Path | None = None
 ) -> Evaluation:
-    """``suspscan evaluate``: score the SVM, limit checking and the residual threshold
-    against labelled logs of a one-corner vehicle. ``to_dict()`` is ``suspscan.evaluate/1``."""
-    v = corner_vehicle(vehicle)
-    return evaluate_logs([Path(p) for p in logs], v, load_model(model))
+    """``suspscan evaluate``: score the detectors, and the methods of the paper's
+    comparison at one false-alarm budget, against labelled logs of a one-corner vehicle.
+    ``to_dict()`` is ``suspscan.evaluate/1``."""
+    corner_vehicle(vehicle)  # one corner, or a one-line refusal
+    return evaluate_logs([Path(p) for p in logs], as_car(vehicle), load_model(model))
 
 
 def train(out: Path, progress: Callable[[str, float], None] | None = None) -> tuple[dict[str, Any], list[str]]:

@@ -189,8 +189,8 @@ def _print_parity(result: VehicleCheck) -> None:
             out.print(f"Parity space: not designed: {result.parity_error}", markup=False)
         return
     table = Table(
-        title=f"Parity space at {ps.sample_rate:g} Hz, order s = {ps.order}, over {ps.band_hz[0]:g}-"
-        f"{ps.band_hz[1]:g} Hz (G_rd: road_velocity, damping)",
+        title=f"Parity space at {ps.sample_rate:g} Hz, order s = {ps.order}, stride {ps.stride} "
+        f"(a {ps.span_s:g} s window), over {ps.band_hz[0]:g}-{ps.band_hz[1]:g} Hz (G_rd: road_velocity, damping)",
         title_justify="left",
     )
     for col in ("", "sensor", "H-", "H-inf", "H-/H-inf"):

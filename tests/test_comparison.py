@@ -4,6 +4,7 @@ of the robustness sweep, the calibrated thresholds and every method on labelled 
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -29,6 +30,7 @@ from suspscan.simulation.quarter_car import simulate
 from suspscan.simulation.roads import parse_road
 
 runner = CliRunner()
+FIXTURES = Path(__file__).resolve().parents[1] / "fixtures"
 
 
 def test_road_excitation_is_the_running_rms_of_the_wheel_motion() -> None:
@@ -100,8 +102,8 @@ def bias_log(tmp_path_factory):
     """A labelled CSV drive with a 0.8 m/s^2 body bias from 30 s, written by the product."""
     folder = tmp_path_factory.mktemp("cmp")
     path = folder / "bias.csv"
-    result = runner.invoke(app, ["simulate", str(path), "--road", "iso:B@60", "--duration", "60",
-                                 "--fault", "sprung:bias:0.8@30", "--seed", "11"])  # fmt: skip
+    args = ["--out", str(path), "--road", "iso:B@60", "--duration", "60", "--rate", "500"]
+    result = runner.invoke(app, ["simulate", *args, "--fault", "sprung:bias:0.8@30", "--seed", "11"])
     assert result.exit_code == 0, result.output
     return path
 
@@ -130,3 +132,14 @@ def test_evaluate_json_has_a_row_per_method(bias_log) -> None:
                     "isolation_errors"} <= set(m)  # fmt: skip
     table = runner.invoke(app, ["evaluate", str(bias_log)])
     assert "Methods compared at" in table.output and "parity space" in table.output
+
+
+def test_evaluate_on_a_ride_height_corner_adds_the_sliding_mode_observer() -> None:
+    log, config = FIXTURES / "ride_height_corner_bias.mcap", FIXTURES / "ride_height_corner.toml"
+    result = runner.invoke(app, ["evaluate", str(log), "--vehicle", str(config), "--json"])
+    assert result.exit_code == 0, result.output
+    rows = {r["method"]: r for r in json.loads(result.output)["comparison"]["methods"]}
+    assert set(rows) == set(METHODS)
+    smo = rows["sliding_mode"]["sensors"]
+    assert set(smo) == {"sprung", "unsprung", "deflection"}
+    assert smo["deflection"]["faults"] == 0 and smo["sprung"]["faults"] == 1

@@ -127,19 +127,30 @@ def test_html_pdf_and_json_give_the_same_verdicts_onsets_and_interval_counts(rep
     count = len(s["intervals"])
     assert f"Flagged intervals ({count})" in html and f"Flagged intervals ({count})" in pdf
     assert page.rows == count
+    # The methods compared: each row, and each method's first flag, in all three.
+    compared = s["methods_compared"]
+    assert compared["not_run"] is None and compared["methods"]
+    for m in compared["methods"]:
+        first = [e["first_s"] for e in m["sensors"].values()]
+        words = " ".join(["-" if f is None else f"{f:.2f}" for f in first])
+        row = _words(f"{m['label']} {m['reference']}")
+        assert row in html
+        assert html.split(row, 1)[1].startswith(f" {words}"), (m["method"], words)
+        assert m["label"] in pdf
 
 
 def test_the_pdf_is_typeset_with_a_page_per_part_and_searchable_text(reports, need):
     need("pdfinfo")
     out = reports("fig07_sine_bias.mcap")
     info = subprocess.run(["pdfinfo", str(out / "report.pdf")], capture_output=True, text=True, check=True).stdout
-    # Page 1: title block, verdicts, figure; 2: the tables; 3: a zoom on each of the two
-    # intervals; 4: what the layout can decide.
-    assert re.search(r"Pages:\s+4\b", info) and "A4" in info
+    # Page 1: title block, verdicts, figure; 2-3: the tables (the methods compared among
+    # them); 4: a zoom on each of the two intervals; 5: what the layout can decide.
+    assert re.search(r"Pages:\s+5\b", info) and "A4" in info
     text = subprocess.run(["pdftotext", str(out / "report.pdf"), "-"], capture_output=True, text=True).stdout
+    assert "Methods compared at one false-alarm budget" in text and "Kim and Lee [21]" in text
     assert "fig07_sine_bias.mcap" in text and "genesis_coupe" in text and "suspscan 0.1.0" in text
     assert "Times are seconds from the log's first message, at 2023-11-14 22:13:20.000 UTC." in _words(text)
-    assert "page 4 of 4" in text and "Vehicle parameters (Table I)" in text and "Flagged intervals, zoomed" in text
+    assert "page 5 of 5" in text and "Vehicle parameters (Table I)" in text and "Flagged intervals, zoomed" in text
     assert "What this layout can decide" in text
     for name in ("Body sensor (sprung mass)", "Wheel sensor (unsprung mass)"):
         assert re.search(re.escape(name) + ": " + BIAS_VERDICT, _words(text))

@@ -49,7 +49,7 @@ from suspscan.model.parity_space import design_parity_space, parity_space_residu
 from suspscan.model.sliding_mode import design_sliding_mode, sliding_mode_residuals
 
 SCHEMA = "suspscan.comparison/1"
-BUDGET_PER_H = 0.2
+BUDGET_PER_H = 0.1
 """The false-alarm budget of every compared method: alarms per hour per sensor on the
 calibration drives. [1/h]"""
 
@@ -170,13 +170,19 @@ def _sequential(c: CornerInput) -> Statistic:
     cal = load_calibration()
     templates = fault_templates(c.fio, c.pipeline, c.sample_rate)
     results = sequential_test(c.judged, c.time_s, c.segments, c.warmups_s, templates, cal, c.sample_rate)
-    times = results[0].time_s
     value = {}
     for r in results:
         # Each kind over its own committed threshold, so that one budget threshold
-        # applies to both.
-        value[r.sensor] = np.fmax.reduce([r.statistic[k] / cal.threshold[r.sensor][k] for k in KINDS])
-    return Statistic(times, value)
+        # applies to both; held onto the log's samples (each sensor is tested from its
+        # own warm-up, at the test's rate), NaN where it was not tested (a gap).
+        stat = np.fmax.reduce([r.statistic[k] / cal.threshold[r.sensor][k] for k in KINDS])
+        held = np.full(len(c.time_s), np.nan)
+        if len(r.time_s) > 1:
+            i = np.clip(np.searchsorted(r.time_s, c.time_s, side="right") - 1, 0, len(r.time_s) - 1)
+            tested = (c.time_s >= r.time_s[0]) & (c.time_s - r.time_s[i] <= 1.5 * np.median(np.diff(r.time_s)))
+            held[tested] = stat[i[tested]]
+        value[r.sensor] = held
+    return Statistic(c.time_s, value)
 
 
 def _parity(c: CornerInput) -> Statistic:
@@ -345,4 +351,8 @@ def compare(d: Diagnosis, deflection: np.ndarray | None = None, thresholds: Thre
         for name, spans in flagged.items():
             m = score(d.features.time_s, spans, d.truth, d.duration_s)
             metrics[name] = {s: m[s] for s in SENSORS if s in spans}
+            for s in [s for s in spans if s not in SENSORS and s in d.truth]:
+                # A ride height is scored alone: the metrics' first slot, nothing beside it.
+                metrics[name][s] = score(d.features.time_s, {"sprung": spans[s]}, {"sprung": d.truth[s]},
+                                         d.duration_s)["sprung"]  # fmt: skip
     return Comparison(flagged, metrics, th)

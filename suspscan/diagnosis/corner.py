@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 
 from suspscan.config.vehicle import Vehicle
-from suspscan.datatypes import SENSORS, Recording
+from suspscan.datatypes import DEFLECTION, SENSORS, Recording
 from suspscan.diagnosis.baselines import LimitCheck, residual_threshold
 from suspscan.diagnosis.conditioning import Signals, condition, imu_axes, saturated, sibling_axes, signal_axes
 from suspscan.diagnosis.detectors import level_flags
@@ -87,7 +87,9 @@ def read_truth(
         for corner in doc.get("corners", {}).values():
             if set(corner["channels"].values()) <= set(rec.channels):
                 intervals = corner["intervals"]
-        return {s: [(a + shift, None if b is None else b + shift) for a, b in intervals.get(s, [])] for s in SENSORS}
+        # A ride height's labels come along where the sidecar has them.
+        sensors = [*SENSORS, *(s for s in (DEFLECTION,) if s in intervals)]
+        return {s: [(a + shift, None if b is None else b + shift) for a, b in intervals.get(s, [])] for s in sensors}
     names = {t.name for t in rec.topics}
     label_columns = format_of(rec).label_columns
     if label_columns and set(label_columns) <= names:

@@ -65,7 +65,6 @@ class Diagnosis:
         return self.verdicts[sensor].status == "fault"
 
 
-
 @dataclass(frozen=True)
 class ParityCheck:
     """The parity check of four body sensors.
@@ -151,6 +150,18 @@ class CarDiagnosis:
     parity: ParityCheck | None
     alone: dict[str, SensorCheck]
     log: Recording | None = None
+
+    def ride_height(self, corner: str) -> np.ndarray | None:
+        """The corner's ride height about static [m] on its accelerometers' grid (linear
+        interpolation, held at the ends), where the corner has both accelerometers and a
+        ride-height sensor; else None."""
+        check = self.alone.get(f"{corner}.deflection")
+        if check is None or corner not in self.corners:
+            return None
+        ok = np.isfinite(check.accel)  # across a gap, the straight line
+        if ok.sum() < 2:
+            return None
+        return np.interp(self.corners[corner].signals.time_s, check.time_s[ok], check.accel[ok])
 
     def status(self, corner: str, sensor: str) -> str:
         """ok, fault or undecided: the corner's verdict, with the parity intervals put on

@@ -13,9 +13,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from suspscan.config.vehicle import Vehicle
+from suspscan.config.car import Car
+from suspscan.datatypes import SENSORS
+from suspscan.diagnosis.car import diagnose_car
 from suspscan.diagnosis.comparison import METHODS, compare, load_thresholds
-from suspscan.diagnosis.corner import DETECTORS, diagnose
+from suspscan.diagnosis.corner import DETECTORS
 from suspscan.diagnosis.evaluator import Evaluator
 from suspscan.diagnosis.metrics import pool
 from suspscan.errors import SuspscanError
@@ -48,29 +50,40 @@ class Evaluation:
         }
 
 
-def evaluate_logs(logs: list[Path], vehicle: Vehicle, evaluator: Evaluator) -> Evaluation:
-    """Diagnose every labelled log with ``vehicle`` and ``evaluator`` and score the detectors.
+def evaluate_logs(logs: list[Path], car: Car, evaluator: Evaluator) -> Evaluation:
+    """Diagnose every labelled log of the one-corner ``car`` with ``evaluator`` and score
+    the detectors and the compared methods (the sliding-mode observer where the corner
+    has a ride-height sensor).
 
     Raises
     ------
     SuspscanError
-        A log cannot be read, or carries no labels.
+        A log cannot be read, or carries no labels; the corner lacks an accelerometer.
     """
+    (name, corner), *more = car.corners.items()
+    if more or not set(SENSORS) <= set(corner.sensors):
+        raise SuspscanError(
+            f"{car.path or car.name}: evaluate scores a corner's body and wheel accelerometers; "
+            f"corner {name} has {', '.join(corner.sensors) or 'no sensor'}"
+        )
     thresholds = load_thresholds()
     per_log, compared = {}, []
     for log in logs:
-        d = diagnose(log, vehicle, evaluator)
+        cd = diagnose_car(log, car, evaluator)
+        d = cd.corners[name]
         if d.metrics is None:
             raise SuspscanError(f"{log}: no labels (no .labels.json, label topic or label columns); cannot evaluate")
         per_log[str(log)] = d.metrics
-        compared.append(compare(d, thresholds=thresholds).metrics or {})
+        compared.append(compare(d, cd.ride_height(name), thresholds).metrics or {})
     pooled = {det: pool([m[det] for m in per_log.values()]) for det in DETECTORS}
     comparison = {}
-    for name in METHODS:
-        runs = [m[name] for m in compared if name in m]
+    for method in METHODS:
+        runs = [m[method] for m in compared if method in m]
         if runs:
-            covered = [s for s in runs[0]]
-            comparison[name] = {s: v for s, v in pool([_both(r) for r in runs]).items() if s in covered}
+            covered = list(runs[0])
+            comparison[method] = {s: v for s, v in pool([_both(r) for r in runs]).items() if s in covered}
+            for s in [s for s in covered if s not in SENSORS]:  # a ride height, pooled alone
+                comparison[method][s] = pool([_both({"sprung": r[s]}) for r in runs if s in r])["sprung"]
     return Evaluation(evaluator.model_id, per_log, pooled, comparison, thresholds.budget_per_h)
 
 
@@ -78,4 +91,4 @@ def _both(per_sensor: dict[str, Any]) -> dict[str, Any]:
     """A method's metrics with an empty entry for a sensor it does not cover, for :func:`pool`."""
     empty = {"confusion": {"tp": 0, "fp": 0, "fn": 0, "tn": 0}, "false_alarms": 0, "healthy_hours": 0.0,
              "faults": 0, "detected": 0, "missed": 0, "delays_s": [], "isolation_errors": 0}  # fmt: skip
-    return {s: per_sensor.get(s, empty) for s in ("sprung", "unsprung")}
+    return {s: per_sensor.get(s, empty) for s in SENSORS}

@@ -308,10 +308,11 @@ def _summary_sensor(d: Diagnosis, sensor: str) -> dict[str, Any]:
     }
 
 
-def corner_summary(d: Diagnosis, check: VehicleCheck) -> dict[str, Any]:
+def corner_summary(d: Diagnosis, check: VehicleCheck, ride_height: np.ndarray | None = None) -> dict[str, Any]:
     """One corner's part of the JSON summary (its entry in ``corners`` of
-    ``suspscan.summary/3``, documented in the README): the diagnosis ``d`` and the
-    vehicle ``check`` of its quarter car."""
+    ``suspscan.summary/3``, documented in the README): the diagnosis ``d``, the
+    vehicle ``check`` of its quarter car, and the corner's ride height on ``d``'s grid
+    [m] where it has one (for the sliding-mode observer of the methods compared)."""
     from suspscan.datatypes import SENSORS
 
     intervals = _summary_intervals(d)
@@ -352,12 +353,12 @@ def corner_summary(d: Diagnosis, check: VehicleCheck) -> dict[str, Any]:
             for det in ("verdict", *detector_styles())
         ],
         "metrics": d.metrics,
-        "methods_compared": methods_compared(d),
+        "methods_compared": methods_compared(d, ride_height),
         "warnings": list(d.warnings),
     }
 
 
-def methods_compared(d: Diagnosis) -> dict[str, Any]:
+def methods_compared(d: Diagnosis, ride_height: np.ndarray | None = None) -> dict[str, Any]:
     """The methods of the paper's comparison on this corner, each at the calibrated
     false-alarm budget: per method and covered sensor, flagged or not and the first
     flag [s], and the metrics against the log's labels; or why they were not run."""
@@ -365,7 +366,7 @@ def methods_compared(d: Diagnosis) -> dict[str, Any]:
     from suspscan.diagnosis.evaluator import ModelError
 
     try:
-        c = compare(d)
+        c = compare(d, ride_height)
     except ModelError as err:
         return {"budget_per_h": None, "not_run": str(err), "methods": []}
     rows = []

@@ -225,7 +225,9 @@ def write_reports(
     in ``formats``), each written whole into ``folder``. Returns the summary and the
     names written. The log itself is never a target."""
     folder = Path(folder)
-    corners = {name: corner_summary(d, check_vehicle(d.vehicle)) for name, d in cd.corners.items()}
+    corners = {
+        name: corner_summary(d, check_vehicle(d.vehicle), cd.ride_height(name)) for name, d in cd.corners.items()
+    }
     generated = datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
     s = summary(cd, corners, generated)
     files: dict[str, bytes] = {}
