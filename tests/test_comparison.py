@@ -143,3 +143,44 @@ def test_evaluate_on_a_ride_height_corner_adds_the_sliding_mode_observer() -> No
     smo = rows["sliding_mode"]["sensors"]
     assert set(smo) == {"sprung", "unsprung", "deflection"}
     assert smo["deflection"]["faults"] == 0 and smo["sprung"]["faults"] == 1
+
+
+def _ride_height_drive(folder: Path, faults: list[str], seed: int):
+    """A 60 s drive of the ride-height corner (both accelerometers and a ride height) on
+    ISO B at 60 km/h, 500 Hz, written by the product, diagnosed as analyze does."""
+    from suspscan import api
+    from suspscan.diagnosis.car import diagnose_car
+
+    config = FIXTURES / "ride_height_corner.toml"
+    log = folder / f"drive-{seed}.mcap"
+    api.simulate(config, "iso:B@60", log, duration=60.0, rate=500.0, faults=faults, seed=seed)
+    cd = diagnose_car(log, api.as_car(config))
+    return cd.corners["rig"], cd.ride_height("rig")
+
+
+def test_no_method_flags_a_healthy_ride_height_corner(tmp_path) -> None:
+    d, ride = _ride_height_drive(tmp_path, [], seed=21)
+    c = compare(d, ride)
+    assert set(c.intervals["sliding_mode"]) == {"sprung", "unsprung", "deflection"}
+    flagged = {(m, s): spans for m, per in c.intervals.items() for s, spans in per.items() if spans}
+    assert flagged == {}
+
+
+@pytest.mark.parametrize(
+    ("fault", "sensor", "methods"),
+    [
+        ("unsprung:bias:0.8@30", "unsprung", ("fio_svm", "parity_space", "fixed_threshold")),
+        # The sliding-mode observer's healthy residual is the damping remainder, (c - c0) v
+        # / m_s, whatever the road: at the budget it needs biases over its thresholds of
+        # about 1.4 m/s^2 and, on the ride height (over k_s / m_s), a few cm.
+        ("sprung:bias:2@30", "sprung", ("sliding_mode",)),
+        ("unsprung:bias:2@30", "unsprung", ("sliding_mode",)),
+        ("deflection:bias:0.06@30", "deflection", ("sliding_mode",)),
+    ],
+)
+def test_each_residual_generator_finds_a_bias_on_a_sensor_it_covers(tmp_path, fault, sensor, methods) -> None:
+    d, ride = _ride_height_drive(tmp_path, [fault], seed=22)
+    c = compare(d, ride)
+    for m in methods:
+        first = c.first_detection(m, sensor)
+        assert first is not None and 30.0 <= first < 45.0, (m, first)

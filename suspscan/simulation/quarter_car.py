@@ -171,8 +171,9 @@ def simulate(
         meta={
             **meta,
             "sprung_mass_scale": float(sprung_mass_scale),
-            "tire_stiffness_scale": float(tire_stiffness_scale),
-            "damper_relaxation_s": tau,
+            # The robustness variations, recorded where they are used.
+            **({"tire_stiffness_scale": float(tire_stiffness_scale)} if tire_stiffness_scale != 1.0 else {}),
+            **({"damper_relaxation_s": tau} if tau > 0 else {}),
             "seed": int(seed),
             "sensors": {"sprung": body.__dict__, "unsprung": wheel.__dict__},
         },
