@@ -9,17 +9,18 @@ drives, with the same scoring.
 held-out set) through the product (each drive written as a CSV log and diagnosed by
 :func:`suspscan.diagnosis.corner.diagnose`), fits the adaptive threshold's form on them,
 and sets each method's threshold per sensor to the least level at which the calibration
-drives make at most ``BUDGET_PER_H`` x hours alarms (the product's interval rule, on the
-statistic's running maximum over 20 ms: conservative by at most a sample's worth). It
-writes ``suspscan/diagnosis/models/comparison_thresholds.json``.
+drives make at most ``BUDGET_PER_H`` x hours alarms (the product's interval rule; the
+low-passed statistics on their running maximum over 20 ms, conservative by at most a
+sample's worth, the raw |a| of limit checking at full rate with the limit check's
+recurring rule). It writes ``suspscan/diagnosis/models/comparison_thresholds.json``.
 
 ``run`` scores every method at those thresholds on the held-out healthy drives (20 h),
 on biases (0.5 and 0.2 m/s^2 on each accelerometer, 5 and 10 mm on the ride height, from
 t = 30 s, 20 seeds each), and on a robustness sweep of the plant against the config (the
 config and every design keep the nominal values): 1 h healthy and 20 seeds of a 0.5 m/s^2
-bias on each accelerometer per variant. A bias is found when the method's first interval
-on the right sensor starts within ``FOUND_WITHIN_S`` of the onset (the log's labels: the
-metrics of :mod:`suspscan.diagnosis.metrics`). It writes ``benchmarks/results/comparison.json``,
+bias on each accelerometer per variant. A bias is found when the method flags the right
+sensor between the onset and the drive's end, 30 s later (the log's labels: the metrics
+of :mod:`suspscan.diagnosis.metrics`). It writes ``benchmarks/results/comparison.json``,
 ``comparison.md`` and ``comparison.png``.
 """
 
@@ -48,11 +49,13 @@ from suspscan.diagnosis.comparison import (  # noqa: E402
     BUDGET_PER_H,
     METHODS,
     RULE,
+    RULES,
     SCHEMA,
     Thresholds,
     compared_intervals,
     corner_input,
     load_thresholds,
+    sequential_sha256,
     statistics,
     thresholds_path,
 )
@@ -63,8 +66,8 @@ from suspscan.formats import write_log  # noqa: E402
 from suspscan.simulation.faults import label_events  # noqa: E402
 
 ONSET_S = 30.0
-FOUND_WITHIN_S = 20.0
 DOWNSAMPLE = 10  # 500 Hz -> 50 Hz running maxima for the calibration's pooled statistics
+FULL_RATE = ("limit_check",)  # statistics the calibration keeps at the log's rate
 RESULTS = Path(__file__).resolve().parent / "results"
 FAULT_CASES = [
     ("sprung", 0.5),
@@ -141,7 +144,9 @@ def calibration_work(args: tuple[Path, Case]) -> dict[str, Any]:
     stats = statistics(c, AdaptiveThreshold(1.0, 0.0))
     out: dict[str, Any] = {"hours": d.duration_s / 3600, "stats": {}}
     for name, st in stats.items():
-        per_sample = len(st.time_s) == len(c.time_s)
+        # Raw |a| crosses a level for single samples: kept whole, so that its alarms count
+        # as at full rate; the low-passed statistics keep their 20 ms maxima.
+        per_sample = len(st.time_s) == len(c.time_s) and name not in FULL_RATE
         out["stats"][name] = {
             "time_s": (
                 st.time_s[: len(st.time_s) // DOWNSAMPLE * DOWNSAMPLE : DOWNSAMPLE] if per_sample else st.time_s
@@ -165,7 +170,8 @@ def episodes(runs: list[dict[str, Any]], name: str, sensor: str, level: float) -
     for r in runs:
         st = r["stats"][name]
         v = st[sensor]
-        total += len(intervals_from_indicator(st["time_s"], np.nan_to_num(v, nan=-np.inf) > level, RULE))
+        rule = RULES.get(name, RULE)
+        total += len(intervals_from_indicator(st["time_s"], np.nan_to_num(v, nan=-np.inf) > level, rule))
     return total
 
 
@@ -212,21 +218,31 @@ def calibrate(cache: Path, workers: int) -> None:
             res = budget_threshold(source, name, sensor, allowed)
             thresholds[name][sensor] = res["threshold"]
             detail[name][sensor] = res
-    first = cases[0].drive
-    fio_design = corner_input(diagnosed(cache, cases[0])[0]).fio
+    first = corner_input(diagnosed(cache, cases[0])[0])
     doc = {
         "schema": SCHEMA,
         "budget_per_h": BUDGET_PER_H,
         "thresholds": thresholds,
         "adaptive": form.to_dict(),
-        "design": {"eigenvalues": list(fio_design.eigenvalues), "post_gain": list(fio_design.post_gain)},
+        "design": {
+            "eigenvalues": list(first.fio.eigenvalues),
+            "post_gain": list(first.fio.post_gain),
+            "model_sha256": first.evaluator.sha256,
+            "sequential_sha256": sequential_sha256(),
+            "sample_rate_hz": RATE_HZ,
+        },
         "calibration": {
             "command": "python benchmarks/comparison.py calibrate --cache DIR",
             "drives": len(runs),
             "hours": round(hours, 3),
             "alarms_allowed": allowed,
             "seeds": [cases[0].drive.seed, cases[-1].drive.seed],
-            "first_drive": first.__dict__,
+            "vehicles": sorted({c.drive.vehicle for c in cases}),
+            "roads": sorted({c.drive.road for c in cases}),
+            "loads": sorted({c.drive.sprung_mass_scale for c in cases}),
+            "controllers": sorted({c.drive.controller for c in cases}),
+            "drive_s": 60.0,
+            "rate_hz": RATE_HZ,
             "rule": {"min_duration_s": RULE.min_duration_s, "hold_s": RULE.hold_s},
             "detail": detail,
             "wall_s": round(time.time() - t0, 1),
@@ -358,7 +374,6 @@ def run(cache: Path, workers: int) -> None:
         "budget_per_h": th.budget_per_h,
         "thresholds": th.threshold,
         "adaptive": th.doc["adaptive"],
-        "found_within_s": FOUND_WITHIN_S,
         "onset_s": ONSET_S,
         "groups": {
             g: {"runs": len(rs), "hours": round(sum(r["hours"] for r in rs), 3), "methods": summarise(rs)}
@@ -546,7 +561,8 @@ def report() -> None:
         "",
         "## Robustness: the plant against the config",
         "",
-        "False alarms per hour (1 h healthy per variant) and 0.5 m/s² biases found (20 seeds), body / wheel.",
+        "Per variant, body / wheel: false alarms in 1 h of healthy drives; 0.5 m/s² biases found of 20; "
+        "their median delay [s].",
         "",
         "| method | " + " | ".join(variants) + " |",
         "|---|" + "---|" * len(variants),
@@ -557,9 +573,11 @@ def report() -> None:
             h = g[f"robust {v}: healthy"]
             parts = []
             for sensor in SENSORS:
-                fa = _cell(h, name, sensor, "false_alarms_per_hour")
-                found = _cell(g[f"robust {v}: {sensor} bias 0.5"], name, sensor, "detected")
-                parts.append("n/a" if fa is None else f"{fa:.0f}/h, {found}")
+                alarms = _cell(h, name, sensor, "false_alarms")
+                biased = g[f"robust {v}: {sensor} bias 0.5"]
+                found = _cell(biased, name, sensor, "detected")
+                delay = _cell(biased, name, sensor, "delay_median_s")
+                parts.append("n/a" if alarms is None else f"{alarms}, {found}, {_fmt(delay, '.1f')}")
             cells.append(" / ".join(parts))
         lines.append(f"| {LABELS[name]} | " + " | ".join(cells) + " |")
     (RESULTS / "comparison.md").write_text("\n".join(lines) + "\n", encoding="utf-8")
@@ -575,6 +593,9 @@ def report() -> None:
         axes[0].errorbar([np.nan if v is None else v for v in ub], y + off, fmt="k|", ms=8)
         d = [_cell(g[f"{sensor} bias 0.5"], n, sensor, "delay_median_s") for n in names]
         axes[1].barh(y + off, [np.nan if v is None else v for v in d], 0.36, label=sensor)
+        for yi, v in zip(y + off, d, strict=True):
+            if v is None and _cell(healthy, names[int(round(yi - off))], sensor, "false_alarms") is not None:
+                axes[1].text(0.02, yi, "none found", va="center", fontsize=7, color="grey")
         found = [_cell(g[f"{sensor} bias 0.2"], n, sensor, "detected") for n in names]
         axes[2].barh(y + off, [np.nan if v is None else v / 20 for v in found], 0.36, label=sensor)
     axes[0].axvline(doc["budget_per_h"], color="grey", ls="--", lw=1)
@@ -585,6 +606,8 @@ def report() -> None:
         ax.set_yticks(y, [LABELS[n] for n in names] if ax is axes[0] else [])
         ax.grid(axis="x", alpha=0.3)
     axes[0].legend(loc="lower right")
+    for ax in axes:
+        ax.invert_yaxis()  # the paper's method on top
     fig.suptitle(f"Methods at one false-alarm budget ({doc['budget_per_h']}/h per sensor), held-out drives")
     fig.tight_layout()
     fig.savefig(RESULTS / "comparison.png", dpi=110)

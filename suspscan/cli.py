@@ -651,7 +651,10 @@ def evaluate(
         return
     out.print(_metrics_table(f"{len(logs)} log(s), model {result.model_id}", result.pooled))
     labelled = {METHODS[name].label: per for name, per in result.comparison.items()}
-    out.print(_metrics_table(f"Methods compared at {result.budget_per_h:g} false alarms/h per sensor", labelled))
+    if labelled:
+        out.print(_metrics_table(f"Methods compared at {result.budget_per_h:g} false alarms/h per sensor", labelled))
+    for note in result.notes:
+        err.print(f"warning: comparison: {note}", markup=False)
 
 
 @contextlib.contextmanager

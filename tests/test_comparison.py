@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -19,11 +20,12 @@ from suspscan.diagnosis.comparison import (
     check_design,
     compare,
     load_thresholds,
+    rate_note,
     thresholds_from_dict,
     thresholds_path,
 )
 from suspscan.diagnosis.corner import diagnose
-from suspscan.diagnosis.evaluator import ModelError
+from suspscan.diagnosis.evaluator import ModelError, load_model
 from suspscan.errors import SuspscanError
 from suspscan.model.observer import design_for_vehicle
 from suspscan.simulation.quarter_car import simulate
@@ -40,19 +42,26 @@ def test_road_excitation_is_the_running_rms_of_the_wheel_motion() -> None:
     e = road_excitation(a_u, fs)
     settled = t > 2 * EXCITATION_S
     assert np.allclose(e[settled], 3.0 / np.sqrt(2), rtol=0.02)
-    assert np.all(np.diff(road_excitation(np.r_[np.zeros(5000), a_u[:5000]], fs)[:5000]) >= -1e-12)  # causal
+    # Causal: a motion that starts at 10 s leaves the excitation before it at zero.
+    assert np.all(road_excitation(np.r_[np.zeros(5000), a_u[:5000]], fs)[:5000] < 1e-12)
 
 
-def test_the_fitted_threshold_is_the_least_line_above_every_healthy_sample() -> None:
+def test_the_fitted_form_follows_the_upper_tail_and_ignores_one_outlier() -> None:
     rng = np.random.default_rng(3)
-    e = rng.uniform(0.5, 10.0, 50_000)
+    e = rng.uniform(0.5, 10.0, 200_000)
     r = rng.uniform(0, 1, e.size) * (0.02 + 0.01 * e)  # the true envelope: 0.02 + 0.01 E
     form = fit_adaptive_threshold(r, e)
-    assert np.all(form(e) >= r - 1e-9)
     assert form.theta_0 == pytest.approx(0.02, abs=0.003)
     assert form.theta_1 == pytest.approx(0.01, rel=0.05)
-    # A constant level cannot follow the excitation: its threshold would be ~0.12 everywhere.
-    assert form(np.array([1.0]))[0] < 0.05
+    # Five transients at a low excitation, ten times the envelope (half the 0.1 % tail of
+    # their bin), do not flatten the line; the least line above every sample would be
+    # flat at their level.
+    n = 5
+    spiked = fit_adaptive_threshold(np.r_[r, np.full(n, 0.3)], np.r_[e, rng.uniform(0.5, 0.9, n)])
+    assert spiked.theta_1 == pytest.approx(form.theta_1, rel=0.1)
+    assert spiked(np.array([0.75]))[0] < 0.1
+    with pytest.raises(ValueError, match="at least"):
+        fit_adaptive_threshold(r[:50], e[:50])
 
 
 def test_plant_variations_of_the_robustness_sweep() -> None:
@@ -84,17 +93,50 @@ def test_committed_thresholds_load_for_every_method_and_are_refused_for_another_
     assert th.doc["schema"] == SCHEMA and th.budget_per_h > 0
     assert set(th.threshold) == set(METHODS)
     for name, method in METHODS.items():
-        assert set(th.threshold[name]) <= set(method.sensors) and th.threshold[name]
+        assert set(th.threshold[name]) == set(method.sensors)
     assert th.doc["calibration"]["hours"] >= 10.0
     fio, _, _ = design_for_vehicle(load_vehicle("genesis_coupe"))
-    assert check_design(th, fio) is None
+    corner = SimpleNamespace(fio=fio, evaluator=load_model(), sample_rate=500.0)
+    assert check_design(th, corner) is None
     other = fio.__class__(**{**fio.__dict__, "eigenvalues": (-2.0, -0.35)})
-    assert "calibrated for" in check_design(th, other)
+    assert "calibrated for" in check_design(th, SimpleNamespace(**{**corner.__dict__, "fio": other}))
+    assert check_design(th, SimpleNamespace(**{**corner.__dict__, "sample_rate": 200.0})) is None
+    assert rate_note(th, 500.0) is None and "200 Hz" in rate_note(th, 200.0)
+    model = SimpleNamespace(sha256="0" * 64)
+    assert "model" in check_design(th, SimpleNamespace(**{**corner.__dict__, "evaluator": model}))
     doc = json.loads(thresholds_path().read_text())
     with pytest.raises(ModelError, match="schema"):
         thresholds_from_dict({**doc, "schema": "suspscan.comparison/0"})
     with pytest.raises(ModelError, match="parity_space"):
         thresholds_from_dict({**doc, "thresholds": {k: v for k, v in doc["thresholds"].items() if k != "parity_space"}})
+    one_sensor = {**doc["thresholds"], "fio_svm": {"sprung": 0.1}}
+    with pytest.raises(ModelError, match="fio_svm needs"):
+        thresholds_from_dict({**doc, "thresholds": one_sensor})
+    with pytest.raises(ModelError, match="malformed"):
+        thresholds_from_dict({k: v for k, v in doc.items() if k != "adaptive"})
+    with pytest.raises(ModelError, match="schema"):
+        thresholds_from_dict([1, 2])
+
+
+def test_a_corrupt_thresholds_file_leaves_the_comparison_out_in_one_line(bias_log, tmp_path, monkeypatch) -> None:
+    import suspscan.diagnosis.comparison as comparison
+
+    bad = tmp_path / "comparison_thresholds.json"
+    bad.write_text("{not json")
+    monkeypatch.setattr(comparison, "thresholds_path", lambda: bad)
+    result = runner.invoke(app, ["evaluate", str(bias_log), "--json"])
+    assert result.exit_code == 0, result.output
+    doc = json.loads(result.stdout)
+    assert (
+        doc["comparison"]["methods"] == []
+        and "cannot read the comparison thresholds" in doc["comparison"]["notes"][0]
+    )
+    out = tmp_path / "report"
+    result = runner.invoke(app, ["analyze", str(bias_log), "--out", str(out), "--format", "json"])
+    assert result.exit_code == 0, result.output
+    summary = json.loads((out / "summary.json").read_text())
+    compared = next(iter(summary["corners"].values()))["methods_compared"]
+    assert compared["methods"] == [] and "cannot read" in compared["not_run"]
 
 
 @pytest.fixture(scope="module")
@@ -116,6 +158,10 @@ def test_every_method_on_a_body_bias(bias_log) -> None:
     found = {name: c.first_detection(name, "sprung") for name in c.intervals}
     for name in ("fio_svm", "fixed_threshold", "parity_space", "adaptive_threshold", "sequential"):
         assert found[name] is not None and 30.0 <= found[name] < 45.0, (name, found[name])
+    # Isolated: the wheel is not put at fault; limit checking sees nothing of 0.8 m/s^2.
+    for name in ("fio_svm", "fixed_threshold", "parity_space"):
+        assert c.intervals[name]["unsprung"] == [], name
+    assert c.intervals["limit_check"] == {"sprung": [], "unsprung": []}
     assert c.metrics is not None and c.metrics["fio_svm"]["sprung"]["faults"] == 1
 
 
@@ -143,6 +189,9 @@ def test_evaluate_on_a_ride_height_corner_adds_the_sliding_mode_observer() -> No
     smo = rows["sliding_mode"]["sensors"]
     assert set(smo) == {"sprung", "unsprung", "deflection"}
     assert smo["deflection"]["faults"] == 0 and smo["sprung"]["faults"] == 1
+    # The fixture's 0.5 m/s^2 body bias from 12 s: the FIO's methods at the budget find it.
+    for name in ("fio_svm", "parity_space", "fixed_threshold"):
+        assert rows[name]["sensors"]["sprung"]["detected"] == 1, name
 
 
 def _ride_height_drive(folder: Path, faults: list[str], seed: int):

@@ -152,7 +152,7 @@ def test_healthy_drive_keeps_the_judged_residual_below_half_the_bias(vehicle, dr
     """The level a 0.5 m/s^2 bias needs to be seen: the healthy residual, low-passed as
     the decision sees it, below 0.25 m/s^2 on both residuals after the window fills and
     the low-pass settles (5 s). A window of consecutive samples (stride 1) does not get
-    there: its road leak is hundreds of times larger (the module docstring)."""
+    there: its road leak, low-passed, is of the order of the bias itself."""
     design = design_parity_space(vehicle, RATE)
     settled = drive.time_s >= 5.0
     r = np.nan_to_num(parity_space_residuals(design, drive.measured))

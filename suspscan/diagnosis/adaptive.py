@@ -10,10 +10,14 @@ with E(t) the road excitation measured by the wheel accelerometer: the running r
 ``EXCITATION_S``, of a_u high-passed at ``EXCITATION_HIGHPASS_HZ`` (the wheel moves with
 the road above the body mode; its static offset and slow drift are left out) [m/s^2].
 The residual judged is the body residual of the FIO, scaled to equivalent bias and
-low-passed as the fixed threshold sees it [m/s^2]. The coefficients are the least
-threshold, on average over the calibration samples, that lies above every healthy
-sample (a linear programme): the envelope of |r| against E. Sensors other than the body
-accelerometer are not covered, as in [21].
+low-passed as the fixed threshold sees it [m/s^2]. The form's coefficients are fitted to
+the upper tail of the healthy |r| against E: the calibration samples are cut into
+``FIT_BINS`` bins of equal count by E, and the line is the non-negative least-squares
+fit through each bin's ``FIT_QUANTILE`` quantile of |r| at the bin's median E. A tail
+quantile, not the maximum: one transient at a low excitation would otherwise flatten
+the line (the least line above every sample of 10 h of drives had theta_1 = 0). The
+level is then set by the false-alarm budget (:mod:`suspscan.diagnosis.comparison`), which
+scales T. Sensors other than the body accelerometer are not covered, as in [21].
 """
 
 from __future__ import annotations
@@ -29,8 +33,10 @@ EXCITATION_S = 2.0
 """Window of the running rms of the wheel acceleration. [s]"""
 EXCITATION_HIGHPASS_HZ = 2.0
 """High-pass of the wheel acceleration before its rms: above the body mode. [Hz]"""
-FIT_POINTS = 20000
-"""The fit uses at most this many calibration samples, evenly spread. [-]"""
+FIT_BINS = 20
+"""Bins of equal count along E in the fit. [-]"""
+FIT_QUANTILE = 0.999
+"""The quantile of |r| in each bin that the line is fitted to. [-]"""
 
 
 @dataclass(frozen=True)
@@ -67,33 +73,19 @@ def road_excitation(unsprung: np.ndarray, sample_rate: float) -> np.ndarray:
 
 
 def fit_adaptive_threshold(residual: np.ndarray, excitation: np.ndarray) -> AdaptiveThreshold:
-    """The least T = theta_0 + theta_1 E (on average over the samples) with T >= |r| at
-    every healthy sample, theta_0, theta_1 >= 0: a linear programme over the pooled
-    calibration samples ``residual`` |r| [m/s^2] and ``excitation`` E [m/s^2]."""
+    """The form T = theta_0 + theta_1 E, theta_0, theta_1 >= 0, through the upper tail of
+    the pooled healthy calibration samples ``residual`` |r| [m/s^2] against
+    ``excitation`` E [m/s^2] (see the module docstring)."""
     r, e = np.abs(np.asarray(residual, dtype=float)), np.asarray(excitation, dtype=float)
     keep = np.isfinite(r) & np.isfinite(e)
     r, e = r[keep], e[keep]
-    if len(r) == 0:
-        raise ValueError("no finite calibration samples to fit the adaptive threshold on")
-    if len(r) > FIT_POINTS:
-        # The envelope is set by the largest |r| at each excitation: keep every sample
-        # that is the largest in its excitation bin, and an even spread of the rest.
-        bins = np.digitize(e, np.quantile(e, np.linspace(0, 1, 201)[1:-1]))
-        top = np.zeros(len(r), dtype=bool)
-        for b in np.unique(bins):
-            idx = np.flatnonzero(bins == b)
-            top[idx[np.argsort(r[idx])[-20:]]] = True
-        spread = np.zeros(len(r), dtype=bool)
-        spread[np.linspace(0, len(r) - 1, FIT_POINTS).astype(int)] = True
-        r, e = r[top | spread], e[top | spread]
-    # minimise theta_0 + theta_1 mean(E)  s.t.  -theta_0 - theta_1 E_i <= -|r_i|
-    res = scipy.optimize.linprog(
-        c=[1.0, float(e.mean())],
-        A_ub=-np.column_stack([np.ones_like(e), e]),
-        b_ub=-r,
-        bounds=[(0, None), (0, None)],
-        method="highs",
-    )
-    if not res.success:
-        raise ValueError(f"the adaptive threshold's fit failed: {res.message}")
-    return AdaptiveThreshold(float(res.x[0]), float(res.x[1]))
+    if len(r) < 10 * FIT_BINS:
+        raise ValueError(f"the adaptive threshold needs at least {10 * FIT_BINS} calibration samples, found {len(r)}")
+    order = np.argsort(e)
+    bins = np.array_split(order, FIT_BINS)
+    centre = np.array([np.median(e[b]) for b in bins])
+    tail = np.array([np.quantile(r[b], FIT_QUANTILE) for b in bins])
+    (theta_0, theta_1), _ = scipy.optimize.nnls(np.column_stack([np.ones(FIT_BINS), centre]), tail)
+    if theta_0 <= 0:
+        raise ValueError("the adaptive threshold's fit has no level at zero excitation (theta_0 = 0)")
+    return AdaptiveThreshold(float(theta_0), float(theta_1))

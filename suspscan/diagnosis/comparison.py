@@ -27,9 +27,10 @@ The statistics (one value per sample, or per window for the SVM):
 
 from __future__ import annotations
 
+import hashlib
 import json
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -39,13 +40,16 @@ import numpy as np
 from suspscan.config.vehicle import Vehicle
 from suspscan.datatypes import SENSORS
 from suspscan.diagnosis.adaptive import AdaptiveThreshold, road_excitation
+from suspscan.diagnosis.corner import MIN_SAMPLE_RATE_HZ
 from suspscan.diagnosis.evaluator import Evaluator, IntervalRule, ModelError, intervals_from_indicator
 from suspscan.diagnosis.features import FeaturePipeline, WindowFeatures
 from suspscan.diagnosis.metrics import score
-from suspscan.diagnosis.sequential import KINDS, fault_templates, load_calibration, sequential_test
+from suspscan.diagnosis.sequential import KINDS, calibration_path, fault_templates, load_calibration, sequential_test
 from suspscan.diagnosis.types import Diagnosis
+from suspscan.errors import SuspscanError
 from suspscan.model.observer import FaultIsolationObserver, design_for_vehicle
 from suspscan.model.parity_space import design_parity_space, parity_space_residuals
+from suspscan.model.sliding_mode import SETTLE_S as SMO_SETTLE_S
 from suspscan.model.sliding_mode import design_sliding_mode, sliding_mode_residuals
 
 SCHEMA = "suspscan.comparison/1"
@@ -146,23 +150,34 @@ def _decided(x: np.ndarray, c: CornerInput, k: int) -> np.ndarray:
     return out
 
 
-def _per_segment(c: CornerInput, y: np.ndarray, residual: Callable[[np.ndarray], np.ndarray]) -> np.ndarray:
-    """A residual generator run over each segment of ``y`` (N, p), scaled residuals (N, p)
-    low-passed as the FIO's are."""
+def _per_segment(
+    c: CornerInput, y: np.ndarray, residual: Callable[[np.ndarray], np.ndarray], start_s: float
+) -> np.ndarray:
+    """A residual generator run over each segment of ``y`` (N, p): its scaled residuals
+    (N, p) low-passed as the FIO's are, NaN for the generator's own start ``start_s`` [s]
+    (a window filling, an observer settling) and the low-pass's settling after it
+    (:attr:`FeaturePipeline.settle_s`)."""
     out = np.full(y.shape, np.nan)
+    first = int(round((start_s + c.pipeline.settle_s) * c.sample_rate))
     for start, stop in c.segments:
         r = residual(y[start:stop])
-        # The generators' first samples are NaN (a window filling, a settling observer).
-        r = np.where(np.isfinite(r), r, 0.0)
-        out[start:stop] = c.pipeline.lowpassed(r, c.sample_rate)
+        began = min(int(np.argmax(np.isfinite(r).all(axis=1))), stop - start) if len(r) else 0
+        low = np.full(r.shape, np.nan)
+        low[began:] = c.pipeline.lowpassed(np.nan_to_num(r[began:]), c.sample_rate)
+        low[: max(first, began)] = np.nan
+        out[start:stop] = low
     return out
 
 
 def _svm(c: CornerInput) -> Statistic:
     value = {}
+    # Below the rate the FIO + SVM was validated at it decides nothing, as in the verdict.
+    decides = len(c.features.time_s) > 0 and c.sample_rate >= MIN_SAMPLE_RATE_HZ
     for k, sensor in enumerate(SENSORS):
-        d = c.evaluator.classifiers[k].decision_function(c.features.X(k)) if len(c.features.time_s) else np.zeros(0)
-        value[sensor] = np.where(c.features.valid[:, k], d, np.nan) if len(d) else d
+        d = c.evaluator.classifiers[k].decision_function(c.features.X(k)) if decides else np.zeros(0)
+        value[sensor] = (
+            np.where(c.features.valid[:, k], d, np.nan) if decides else np.full(len(c.features.time_s), np.nan)
+        )
     return Statistic(c.features.time_s, value)
 
 
@@ -186,8 +201,8 @@ def _sequential(c: CornerInput) -> Statistic:
 
 
 def _parity(c: CornerInput) -> Statistic:
-    design = design_parity_space(c.vehicle, c.sample_rate)
-    r = _per_segment(c, c.accel, lambda y: parity_space_residuals(design, y))
+    design = design_parity_space(c.vehicle, c.sample_rate, lowpass_hz=c.pipeline.lowpass_hz)
+    r = _per_segment(c, c.accel, lambda y: parity_space_residuals(design, y), design.span_s)
     return Statistic(c.time_s, {s: _decided(np.abs(r[:, k]), c, k) for k, s in enumerate(SENSORS)})
 
 
@@ -205,7 +220,7 @@ def _sliding_mode(c: CornerInput) -> Statistic | None:
     outputs = (*SENSORS, "deflection")
     design = design_sliding_mode(c.vehicle, c.sample_rate, outputs)
     y = np.column_stack([c.accel, c.deflection])
-    r = _per_segment(c, y, lambda seg: sliding_mode_residuals(design, seg))
+    r = _per_segment(c, y, lambda seg: sliding_mode_residuals(design, seg), SMO_SETTLE_S)
     # The deflection residual decides after the wheel's warm-up, the longer one.
     return Statistic(c.time_s, {s: _decided(np.abs(r[:, k]), c, min(k, 1)) for k, s in enumerate(outputs)
                                 if s in design.covers})  # fmt: skip
@@ -219,19 +234,30 @@ def _limit(c: CornerInput) -> Statistic:
     return Statistic(c.time_s, {s: np.abs(c.accel[:, k]) for k, s in enumerate(SENSORS)})
 
 
-def statistics(c: CornerInput, adaptive: AdaptiveThreshold) -> dict[str, Statistic]:
-    """Every method's statistic on one corner; a method that does not apply (the sliding-
-    mode observer without a ride-height sensor) is left out."""
-    out = {
-        "fio_svm": _svm(c),
-        "sequential": _sequential(c),
-        "parity_space": _parity(c),
-        "adaptive_threshold": _adaptive(c, adaptive),
-        "sliding_mode": _sliding_mode(c),
-        "fixed_threshold": _fixed(c),
-        "limit_check": _limit(c),
+def statistics(c: CornerInput, adaptive: AdaptiveThreshold, notes: list[str] | None = None) -> dict[str, Statistic]:
+    """Every method's statistic on one corner. A method that does not apply (the sliding-
+    mode observer without a ride-height sensor) is left out, and so is one that cannot be
+    designed for this vehicle, with the reason appended to ``notes``."""
+    runs: dict[str, Callable[[], Statistic | None]] = {
+        "fio_svm": lambda: _svm(c),
+        "sequential": lambda: _sequential(c),
+        "parity_space": lambda: _parity(c),
+        "adaptive_threshold": lambda: _adaptive(c, adaptive),
+        "sliding_mode": lambda: _sliding_mode(c),
+        "fixed_threshold": lambda: _fixed(c),
+        "limit_check": lambda: _limit(c),
     }
-    return {name: s for name, s in out.items() if s is not None}
+    out = {}
+    for name, run in runs.items():
+        try:
+            stat = run()
+        except SuspscanError as err:
+            if notes is not None:
+                notes.append(f"{METHODS[name].label}: not run: {err}")
+            continue
+        if stat is not None:
+            out[name] = stat
+    return out
 
 
 RULE = IntervalRule()
@@ -243,54 +269,105 @@ def intervals(stat: Statistic, sensor: str, threshold: float, rule: IntervalRule
     return intervals_from_indicator(stat.time_s, np.nan_to_num(stat.value[sensor], nan=-np.inf) > threshold, rule)
 
 
+RULES = {"limit_check": replace(RULE, recurring=True)}
+"""Per method where it differs from ``RULE``: a raw acceleration crosses a limit for single
+samples (each half period of the wheel hop), so its exceedances merge first, as the
+product's limit check does (:class:`~suspscan.diagnosis.evaluator.IntervalRule`)."""
+
+
 def compared_intervals(
     stats: dict[str, Statistic], thresholds: Thresholds
 ) -> dict[str, dict[str, list[tuple[float, float]]]]:
     """Each method's flagged intervals per sensor it covers, at the calibrated thresholds."""
     return {
-        name: {
-            s: intervals(stat, s, thresholds.threshold[name][s]) for s in stat.value if s in thresholds.threshold[name]
-        }
+        name: {s: intervals(stat, s, thresholds.threshold[name][s], RULES.get(name, RULE)) for s in stat.value}
         for name, stat in stats.items()
     }
 
 
+DESIGN_KEYS = ("eigenvalues", "post_gain", "model_sha256", "sequential_sha256", "sample_rate_hz")
+"""What the thresholds were calibrated with, recorded in their ``design`` and checked at run time."""
+
+
+def sequential_sha256() -> str:
+    """The sha256 of the committed sequential thresholds, over which the sequential
+    statistic is normalised."""
+    return hashlib.sha256(calibration_path().read_bytes()).hexdigest()
+
+
 def thresholds_path() -> Path:
+    """The committed thresholds file."""
     return Path(str(resources.files("suspscan.diagnosis") / "models" / "comparison_thresholds.json"))
 
 
-def thresholds_from_dict(doc: dict[str, Any]) -> Thresholds:
-    """The thresholds of a ``suspscan.comparison/1`` document; checks its schema and that
-    every method and sensor has a finite threshold."""
-    if doc.get("schema") != SCHEMA:
-        raise ModelError(f"comparison thresholds: schema {doc.get('schema')!r}, expected {SCHEMA!r}")
-    threshold = {}
-    for name, method in METHODS.items():
-        entry = {s: float(h) for s, h in doc["thresholds"].get(name, {}).items() if s in method.sensors}
-        if not entry or not all(np.isfinite(list(entry.values()))):
-            raise ModelError(
-                f"comparison thresholds: none for {name}; rerun `python benchmarks/comparison.py calibrate`"
-            )
-        threshold[name] = entry
-    a = doc["adaptive"]
-    return Thresholds(threshold, AdaptiveThreshold(float(a["theta_0"]), float(a["theta_1"])),
-                      float(doc["budget_per_h"]), doc)  # fmt: skip
+def thresholds_from_dict(doc: Any) -> Thresholds:
+    """The thresholds of a ``suspscan.comparison/1`` document; checks its schema, that
+    every method has a finite threshold for every sensor it covers, and the form of the
+    adaptive threshold. Raises :class:`ModelError` with the reason."""
+    rerun = "rerun `python benchmarks/comparison.py calibrate`"
+    if not isinstance(doc, dict) or doc.get("schema") != SCHEMA:
+        found = doc.get("schema") if isinstance(doc, dict) else type(doc).__name__
+        raise ModelError(f"comparison thresholds: schema {found!r}, expected {SCHEMA!r}")
+    try:
+        threshold = {}
+        for name, method in METHODS.items():
+            entry = {s: float(h) for s, h in doc["thresholds"].get(name, {}).items()}
+            if set(entry) != set(method.sensors) or not all(np.isfinite(list(entry.values()))):
+                raise ModelError(
+                    f"comparison thresholds: {name} needs a finite threshold for each of "
+                    f"{', '.join(method.sensors)}, found {sorted(entry) or 'none'}; {rerun}"
+                )
+            threshold[name] = entry
+        a = doc["adaptive"]
+        adaptive = AdaptiveThreshold(float(a["theta_0"]), float(a["theta_1"]))
+        budget = float(doc["budget_per_h"])
+        missing = [k for k in DESIGN_KEYS if k not in doc["design"]]
+        if missing:
+            raise KeyError(f"design.{missing[0]}")
+    except (KeyError, TypeError, ValueError, AttributeError) as err:
+        raise ModelError(f"comparison thresholds: malformed ({type(err).__name__}: {err}); {rerun}") from None
+    if not adaptive.theta_0 > 0 or adaptive.theta_1 < 0 or budget != BUDGET_PER_H:
+        raise ModelError(f"comparison thresholds: form {adaptive.form}, budget {budget}/h; {rerun}")
+    return Thresholds(threshold, adaptive, budget, doc)
 
 
 def load_thresholds(path: Path | None = None) -> Thresholds:
-    """The committed thresholds (``models/comparison_thresholds.json``) or those at ``path``."""
-    return thresholds_from_dict(json.loads((path or thresholds_path()).read_text(encoding="utf-8")))
+    """The committed thresholds (``models/comparison_thresholds.json``) or those at ``path``.
+    Raises :class:`ModelError` when the file cannot be read or is not a thresholds file."""
+    path = path or thresholds_path()
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
+        raise ModelError(f"{path}: cannot read the comparison thresholds ({err})") from None
+    return thresholds_from_dict(doc)
 
 
-def check_design(thresholds: Thresholds, fio: FaultIsolationObserver) -> str | None:
-    """Why the thresholds do not hold for this FIO (another Lambda or M than the one they
-    were calibrated with), or None when they do."""
-    design = thresholds.doc.get("design", {})
-    lam, m = design.get("eigenvalues"), design.get("post_gain")
-    if lam is None or not np.allclose(lam, fio.eigenvalues) or not np.allclose(m, fio.post_gain):
+def check_design(thresholds: Thresholds, c: CornerInput) -> str | None:
+    """Why the thresholds do not hold for this corner, or None when they do: they were
+    calibrated for one FIO design (Lambda, M), one frozen SVM (its sha256, which the
+    SVM's offset and the features' scale belong to) and one set of sequential thresholds
+    (which its statistic is normalised by). Another sample rate gets :func:`rate_note`."""
+    d = thresholds.doc["design"]
+    lam, m, fio = d["eigenvalues"], d["post_gain"], c.fio
+    if len(lam) != len(fio.eigenvalues) or not np.allclose(lam, fio.eigenvalues) or not np.allclose(m, fio.post_gain):
         return (f"the comparison's thresholds were calibrated for Lambda = {lam}, M = {m}; this design has "
                 f"Lambda = {list(fio.eigenvalues)}, M = {list(fio.post_gain)}")  # fmt: skip
+    if d["model_sha256"] != c.evaluator.sha256:
+        return f"the comparison's thresholds were calibrated with the model {d['model_sha256'][:12]}, not this one"
+    if d["sequential_sha256"] != sequential_sha256():
+        return "the comparison's thresholds were calibrated with other sequential-test thresholds"
     return None
+
+
+def rate_note(thresholds: Thresholds, sample_rate: float) -> str | None:
+    """A note when the log's rate [Hz] is not the one the thresholds were calibrated at:
+    the statistics are judged after a 0.5 Hz low-pass, so they carry over, but their
+    false-alarm rate at this rate was not measured."""
+    calibrated = float(thresholds.doc["design"]["sample_rate_hz"])
+    if abs(sample_rate - calibrated) <= 0.02 * calibrated:
+        return None
+    return (f"the thresholds were calibrated at {calibrated:g} Hz and this log is at {sample_rate:g} Hz: "
+            "the budget of 0.1 false alarms per hour was not measured at this rate")  # fmt: skip
 
 
 def corner_input(d: Diagnosis, deflection: np.ndarray | None = None) -> CornerInput:
@@ -325,6 +402,9 @@ class Comparison:
     intervals: dict[str, dict[str, list[tuple[float, float]]]]
     metrics: dict[str, dict[str, Any]] | None
     thresholds: Thresholds
+    notes: list[str] = field(default_factory=list)
+    """Why a method was not run on this corner, and a rate the thresholds were not
+    calibrated at."""
 
     def first_detection(self, method: str, sensor: str) -> float | None:
         spans = self.intervals.get(method, {}).get(sensor, [])
@@ -341,10 +421,11 @@ def compare(d: Diagnosis, deflection: np.ndarray | None = None, thresholds: Thre
     """
     th = thresholds or load_thresholds()
     c = corner_input(d, deflection)
-    why = check_design(th, c.fio)
+    why = check_design(th, c)
     if why:
         raise ModelError(why)
-    flagged = compared_intervals(statistics(c, th.adaptive), th)
+    notes = [note] if (note := rate_note(th, c.sample_rate)) else []
+    flagged = compared_intervals(statistics(c, th.adaptive, notes), th)
     metrics = None
     if d.truth is not None:
         metrics = {}
@@ -355,4 +436,4 @@ def compare(d: Diagnosis, deflection: np.ndarray | None = None, thresholds: Thre
                 # A ride height is scored alone: the metrics' first slot, nothing beside it.
                 metrics[name][s] = score(d.features.time_s, {"sprung": spans[s]}, {"sprung": d.truth[s]},
                                          d.duration_s)["sprung"]  # fmt: skip
-    return Comparison(flagged, metrics, th)
+    return Comparison(flagged, metrics, th, notes)

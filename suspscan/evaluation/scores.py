@@ -9,7 +9,7 @@ calibrated false-alarm budget, are scored the same way in ``comparison``.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -18,7 +18,7 @@ from suspscan.datatypes import SENSORS
 from suspscan.diagnosis.car import diagnose_car
 from suspscan.diagnosis.comparison import METHODS, compare, load_thresholds
 from suspscan.diagnosis.corner import DETECTORS
-from suspscan.diagnosis.evaluator import Evaluator
+from suspscan.diagnosis.evaluator import Evaluator, ModelError
 from suspscan.diagnosis.metrics import pool
 from suspscan.errors import SuspscanError
 
@@ -33,7 +33,10 @@ class Evaluation:
     per_log: dict[str, dict[str, Any]]
     pooled: dict[str, Any]
     comparison: dict[str, dict[str, Any]]
-    budget_per_h: float
+    budget_per_h: float | None
+    notes: list[str] = field(default_factory=list)
+    """Why the comparison (or a method of it) was not run, and rates it was not
+    calibrated at, per log."""
 
     def to_dict(self) -> dict[str, Any]:
         """The ``suspscan.evaluate/1`` document of ``suspscan evaluate --json``."""
@@ -46,7 +49,7 @@ class Evaluation:
             "model": self.model_id,
             "logs": self.per_log,
             "pooled": self.pooled,
-            "comparison": {"budget_per_h": self.budget_per_h, "methods": rows},
+            "comparison": {"budget_per_h": self.budget_per_h, "notes": self.notes, "methods": rows},
         }
 
 
@@ -66,15 +69,26 @@ def evaluate_logs(logs: list[Path], car: Car, evaluator: Evaluator) -> Evaluatio
             f"{car.path or car.name}: evaluate scores a corner's body and wheel accelerometers; "
             f"corner {name} has {', '.join(corner.sensors) or 'no sensor'}"
         )
-    thresholds = load_thresholds()
-    per_log, compared = {}, []
+    per_log, compared, notes = {}, [], []
+    try:
+        thresholds = load_thresholds()
+    except ModelError as err:
+        thresholds, notes = None, [str(err)]
     for log in logs:
         cd = diagnose_car(log, car, evaluator)
         d = cd.corners[name]
         if d.metrics is None:
             raise SuspscanError(f"{log}: no labels (no .labels.json, label topic or label columns); cannot evaluate")
         per_log[str(log)] = d.metrics
-        compared.append(compare(d, cd.ride_height(name), thresholds).metrics or {})
+        if thresholds is None:
+            continue
+        try:
+            c = compare(d, cd.ride_height(name), thresholds)
+        except ModelError as err:
+            notes.append(f"{log}: {err}")
+            continue
+        compared.append(c.metrics or {})
+        notes += [f"{log}: {n}" for n in c.notes]
     pooled = {det: pool([m[det] for m in per_log.values()]) for det in DETECTORS}
     comparison = {}
     for method in METHODS:
@@ -84,7 +98,8 @@ def evaluate_logs(logs: list[Path], car: Car, evaluator: Evaluator) -> Evaluatio
             comparison[method] = {s: v for s, v in pool([_both(r) for r in runs]).items() if s in covered}
             for s in [s for s in covered if s not in SENSORS]:  # a ride height, pooled alone
                 comparison[method][s] = pool([_both({"sprung": r[s]}) for r in runs if s in r])["sprung"]
-    return Evaluation(evaluator.model_id, per_log, pooled, comparison, thresholds.budget_per_h)
+    budget = thresholds.budget_per_h if thresholds else None
+    return Evaluation(evaluator.model_id, per_log, pooled, comparison, budget, notes)
 
 
 def _both(per_sensor: dict[str, Any]) -> dict[str, Any]:

@@ -51,9 +51,10 @@ linear solve per residual.
 Strided windows
 ---------------
 A window of s + 1 consecutive samples at 500 Hz spans a few tens of ms: over that span a
-road input and a bias look alike, and the residual's road leak is hundreds of times a
-0.5 m/s^2 bias. The window's samples may instead lie ``stride`` samples apart (the
-model discretised at stride / rate), so that the window spans the body's motion; the
+road input and a bias look alike: the raw residual's road leak is hundreds of times a
+0.5 m/s^2 bias, and low-passed at 0.5 Hz still of the order of the bias. The window's
+samples may instead lie ``stride`` samples apart (the model discretised at stride /
+rate), so that the window spans the body's motion; the
 residual is still computed at every sample (a dilated FIR). Striding is exact for the
 window equation (every sample is one of the log's), it averages nothing, and it keeps the
 sensor noise white per window sample.

@@ -361,14 +361,15 @@ def corner_summary(d: Diagnosis, check: VehicleCheck, ride_height: np.ndarray | 
 def methods_compared(d: Diagnosis, ride_height: np.ndarray | None = None) -> dict[str, Any]:
     """The methods of the paper's comparison on this corner, each at the calibrated
     false-alarm budget: per method and covered sensor, flagged or not and the first
-    flag [s], and the metrics against the log's labels; or why they were not run."""
+    flag [s], and the metrics against the log's labels; ``notes`` on methods not run;
+    or, in ``not_run``, why none was."""
     from suspscan.diagnosis.comparison import METHODS, compare
     from suspscan.diagnosis.evaluator import ModelError
 
     try:
         c = compare(d, ride_height)
     except ModelError as err:
-        return {"budget_per_h": None, "not_run": str(err), "methods": []}
+        return {"budget_per_h": None, "not_run": str(err), "notes": [], "methods": []}
     rows = []
     for name, spans in c.intervals.items():
         m = METHODS[name]
@@ -379,7 +380,7 @@ def methods_compared(d: Diagnosis, ride_height: np.ndarray | None = None) -> dic
             "sensors": {s: {"flagged": bool(v), "first_s": c.first_detection(name, s),
                             "metrics": (c.metrics or {}).get(name, {}).get(s)} for s, v in spans.items()},
         })  # fmt: skip
-    return {"budget_per_h": c.thresholds.budget_per_h, "not_run": None, "methods": rows}
+    return {"budget_per_h": c.thresholds.budget_per_h, "not_run": None, "notes": c.notes, "methods": rows}
 
 
 EARLIEST_ABSOLUTE_NS = 946_684_800 * 10**9

@@ -197,6 +197,7 @@ def _methods_table(mc: dict[str, Any], st: dict[str, Any]) -> list[Any]:
         return [*story, _p(f"Not run: {mc['not_run']}", st["body"])]
     budget = f"Each threshold is calibrated for {mc['budget_per_h']:g} false alarms per hour per sensor"
     story.append(_p(f"{budget} on the same healthy drives; n/a where a method does not cover the sensor.", st["body"]))
+    story += [_p(f"Note: {note}", st["body"]) for note in mc.get("notes", [])]
     sensors = ("sprung", "unsprung", "deflection")
     rows: list[list[object]] = [
         ["Method", "Reference", *(f"{SENSOR_WORDS[x].capitalize()}: first [s]" for x in sensors)]

@@ -119,8 +119,13 @@ def simulate(
     ms = vehicle.sprung_mass * sprung_mass_scale
     mu, ks = vehicle.unsprung_mass, vehicle.spring_stiffness
     kt = vehicle.tire_stiffness * tire_stiffness_scale
-    if damper_relaxation_s < 0:
-        raise SuspscanError(f"damper relaxation time must be >= 0 s, found {damper_relaxation_s:g}")
+    if not damper_relaxation_s >= 0 or (0 < damper_relaxation_s < 4.0 / grid.internal_rate):
+        raise SuspscanError(
+            f"damper relaxation time: 0 (none) or at least {4e3 / grid.internal_rate:g} ms (four integration steps), "
+            f"found {damper_relaxation_s:g} s"
+        )
+    if not tire_stiffness_scale > 0:
+        raise SuspscanError(f"tyre stiffness scale must be > 0, found {tire_stiffness_scale:g}")
     command = controller_commands(controller, grid.n, grid.h, *vehicle.control_damping, control_rng)
     corner = SemiActiveDamper(vehicle, controller, damper, actuator_lag(actuator_bandwidth_hz, grid.h), command)
     law = corner.law
