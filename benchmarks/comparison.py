@@ -295,10 +295,8 @@ def summarise(results: list[dict[str, Any]]) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for name in names:
         per = [r["metrics"][name] for r in results if name in r["metrics"]]
-        sensors = sorted({s for m in per for s in m}, key=SENSORS.index)
-        filled = [{s: m.get(s) or _empty() for s in SENSORS} for m in per]
-        pooled = pool(filled)
-        out[name] = {s: _short(pooled[s]) for s in sensors}
+        sensors = [s for s in SENSORS if any(s in m for m in per)]
+        out[name] = {s: _short(p) for s, p in pool(per, sensors).items()}
     defl = [r["deflection"] for r in results if r.get("deflection")]
     if defl:
         alarms, hours = sum(x["false_alarms"] for x in defl), sum(x["healthy_hours"] for x in defl)
@@ -312,19 +310,6 @@ def summarise(results: list[dict[str, Any]]) -> dict[str, Any]:
             "delay_median_s": float(np.median(delays)) if delays else None,
         }
     return out
-
-
-def _empty() -> dict[str, Any]:
-    return {
-        "confusion": {"tp": 0, "fp": 0, "fn": 0, "tn": 0},
-        "false_alarms": 0,
-        "healthy_hours": 0.0,
-        "faults": 0,
-        "detected": 0,
-        "missed": 0,
-        "delays_s": [],
-        "isolation_errors": 0,
-    }
 
 
 def _short(p: dict[str, Any]) -> dict[str, Any]:

@@ -14,6 +14,7 @@ times, so the SVM and the baselines are scored alike:
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -93,11 +94,14 @@ def false_alarm_upper_bound(alarms: int, hours: float, confidence: float = 0.95)
     return float(chi2.ppf(confidence, 2 * alarms + 2) / (2 * hours)) if hours > 0 else None
 
 
-def pool(per_log: list[dict[str, Any]]) -> dict[str, Any]:
-    """Pooled metrics of one detector over many logs."""
+def pool(per_log: list[dict[str, Any]], sensors: Sequence[str] = SENSORS) -> dict[str, Any]:
+    """Pooled metrics of one detector over many logs, for each of ``sensors`` that a log
+    scored (a method that covers one sensor, a ride height)."""
     out: dict[str, Any] = {}
-    for sensor in SENSORS:
-        rows = [m[sensor] for m in per_log]
+    for sensor in sensors:
+        rows = [m[sensor] for m in per_log if sensor in m]
+        if not rows:
+            continue
         c = {key: sum(r["confusion"][key] for r in rows) for key in ("tp", "fp", "fn", "tn")}
         delays = [d for r in rows for d in r["delays_s"]]
         hours = sum(r["healthy_hours"] for r in rows)

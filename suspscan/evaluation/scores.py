@@ -94,16 +94,6 @@ def evaluate_logs(logs: list[Path], car: Car, evaluator: Evaluator) -> Evaluatio
     for method in METHODS:
         runs = [m[method] for m in compared if method in m]
         if runs:
-            covered = list(runs[0])
-            comparison[method] = {s: v for s, v in pool([_both(r) for r in runs]).items() if s in covered}
-            for s in [s for s in covered if s not in SENSORS]:  # a ride height, pooled alone
-                comparison[method][s] = pool([_both({"sprung": r[s]}) for r in runs if s in r])["sprung"]
+            comparison[method] = pool(runs, list(runs[0]))
     budget = thresholds.budget_per_h if thresholds else None
     return Evaluation(evaluator.model_id, per_log, pooled, comparison, budget, notes)
-
-
-def _both(per_sensor: dict[str, Any]) -> dict[str, Any]:
-    """A method's metrics with an empty entry for a sensor it does not cover, for :func:`pool`."""
-    empty = {"confusion": {"tp": 0, "fp": 0, "fn": 0, "tn": 0}, "false_alarms": 0, "healthy_hours": 0.0,
-             "faults": 0, "detected": 0, "missed": 0, "delays_s": [], "isolation_errors": 0}  # fmt: skip
-    return {s: per_sensor.get(s, empty) for s in SENSORS}
