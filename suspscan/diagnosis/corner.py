@@ -88,7 +88,7 @@ def read_truth(
             if set(corner["channels"].values()) <= set(rec.channels):
                 intervals = corner["intervals"]
         # A ride height's labels come along where the sidecar has them.
-        sensors = [*SENSORS, *(s for s in (DEFLECTION,) if s in intervals)]
+        sensors = [*SENSORS, DEFLECTION] if DEFLECTION in intervals else list(SENSORS)
         return {s: [(a + shift, None if b is None else b + shift) for a, b in intervals.get(s, [])] for s in sensors}
     names = {t.name for t in rec.topics}
     label_columns = format_of(rec).label_columns
