@@ -41,10 +41,11 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from comparison_drives import RATE_HZ, ROBUSTNESS, Drive, drives, load  # noqa: E402
+from full_car import ROADS as CAR_ROADS  # noqa: E402  (the whole car's benchmark drives)
 
 from suspscan.config.vehicle import load_vehicle  # noqa: E402
 from suspscan.datatypes import SENSORS, SensorLog  # noqa: E402
-from suspscan.diagnosis.adaptive import AdaptiveThreshold, fit_adaptive_threshold, road_excitation  # noqa: E402
+from suspscan.diagnosis.adaptive import AdaptiveThreshold, fit_adaptive_threshold  # noqa: E402
 from suspscan.diagnosis.comparison import (  # noqa: E402
     BUDGET_PER_H,
     METHODS,
@@ -54,6 +55,7 @@ from suspscan.diagnosis.comparison import (  # noqa: E402
     Thresholds,
     compared_intervals,
     corner_input,
+    excitation,
     load_thresholds,
     sequential_sha256,
     statistics,
@@ -153,7 +155,7 @@ def calibration_work(args: tuple[Path, Case]) -> dict[str, Any]:
             ),
             **{s: (_running_max(v) if per_sample else v.astype(np.float32)) for s, v in st.value.items()},
         }
-    e = road_excitation(c.accel[:, 1], c.sample_rate)
+    e = excitation(c)
     n = len(e) // DOWNSAMPLE * DOWNSAMPLE
     # The adaptive statistic |r| / T(E) is formed once the form is fitted; E changes
     # slowly (a 2 s rms), so its least value over a block keeps the block's maximum safe.
@@ -372,12 +374,6 @@ def run(cache: Path, workers: int) -> None:
     report()
 
 
-CAR_ROADS = (
-    "iso:A@100+brake:6@20-23+left:4@35-40",
-    "iso:B@80+sag:0.3@15-25+right:4@30-34",
-    "iso:C@60+accelerate:3@10-14+left:3@25-31",
-    "iso:D@40+brake:5@25-27",
-)
 CAR_SEED0 = 95000  # used nowhere else
 CORNERS = ("FL", "FR", "RL", "RR")
 

@@ -206,11 +206,16 @@ def _parity(c: CornerInput) -> Statistic:
     return Statistic(c.time_s, {s: _decided(np.abs(r[:, k]), c, k) for k, s in enumerate(SENSORS)})
 
 
-def _adaptive(c: CornerInput, form: AdaptiveThreshold) -> Statistic:
+def excitation(c: CornerInput) -> np.ndarray:
+    """The adaptive threshold's excitation E (N,) over each segment, NaN outside. [m/s^2]"""
     e = np.full(len(c.time_s), np.nan)
     for start, stop in c.segments:
         e[start:stop] = road_excitation(c.accel[start:stop, 1], c.sample_rate)
-    body = _decided(np.abs(c.scaled_lowpassed[:, 0]), c, 0) / form(e)
+    return e
+
+
+def _adaptive(c: CornerInput, form: AdaptiveThreshold) -> Statistic:
+    body = _decided(np.abs(c.scaled_lowpassed[:, 0]), c, 0) / form(excitation(c))
     return Statistic(c.time_s, {"sprung": body})
 
 

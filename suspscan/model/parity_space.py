@@ -465,10 +465,6 @@ def parity_space_residuals(design: ParitySpace, y: np.ndarray) -> np.ndarray:
             # Window sample k (oldest first) is lag (s - k) x stride: a dilated FIR.
             taps = np.zeros(s * q + 1)
             taps[::q] = design.weights[i, j::p][::-1]
-            r[:, i] += (
-                scipy.signal.oaconvolve(y[:, j], taps)[: len(y)]
-                if q > 1
-                else scipy.signal.lfilter(taps, [1.0], y[:, j])
-            )
+            r[:, i] += scipy.signal.oaconvolve(y[:, j], taps)[: len(y)]
     r[: min(s * q, len(y))] = np.nan
     return r
