@@ -24,7 +24,7 @@ import numpy as np
 
 from suspscan.datatypes import Channel, Recording, SensorLog, Topic
 from suspscan.errors import SuspscanError
-from suspscan.formats import blf
+from suspscan.formats import blf, cantext
 from suspscan.formats.base import Fields, LogError, Targets, guarded, library_call, reason
 from suspscan.formats.canframes import (
     DbcSignal,
@@ -89,7 +89,33 @@ def scan(path: Path, container: str, wanted: set[int] | None) -> _Scan:
         raise SuspscanError(f"{path}: the file is empty" if path.is_file() else f"{path}: no such log file")
     if container == "blf":
         return _scan_blf(path, wanted)
-    return scan_python_can(path, container, wanted)
+    try:
+        got = cantext.read_asc(path) if container == "asc" else cantext.read_candump(path)
+    except cantext.UnhandledError as why:
+        found = scan_python_can(path, container, wanted)
+        found.warnings.insert(0, f"{container.upper()} file read by python-can, frame by frame: {why}")
+        return found
+    return _scan_text(path, container, got, wanted)
+
+
+def _scan_text(path: Path, container: str, got: cantext.TextFrames, wanted: set[int] | None) -> _Scan:
+    """:func:`scan` of an ASC or candump file read by :mod:`~suspscan.formats.cantext`:
+    the same frames as python-can's reader gives, as arrays."""
+    count = len(got.t_s)
+    if not count:
+        raise SuspscanError(f"{path}: the {container.upper()} file holds no data frames ({got.errors} error frames)")
+    bus, buses = _buses(got.channel, got.names)
+    every = Frames(
+        t_ns=np.rint(got.t_s * 1e9).astype(np.int64),
+        can_id=got.can_id,
+        extended=got.extended,
+        bus=bus,
+        length=got.length,
+        data=np.zeros((0, 0), dtype=np.uint8),
+        buses=buses,
+    )
+    rows = np.arange(count) if wanted is None else np.flatnonzero(np.isin(keys(every), sorted(wanted)))
+    return _Scan(every.subset(rows, got.rows(rows)), frame_counts(every), got.errors, got.remote, [])
 
 
 def _scan_blf(path: Path, wanted: set[int] | None) -> _Scan:
@@ -124,16 +150,18 @@ def _scan_blf(path: Path, wanted: set[int] | None) -> _Scan:
     return _Scan(frames, frame_counts(every), errors, remote, warnings)
 
 
-def _buses(channel: np.ndarray) -> tuple[np.ndarray, tuple[str, ...]]:
+def _buses(channel: np.ndarray, names: list[str] | None = None) -> tuple[np.ndarray, tuple[str, ...]]:
     """Each frame's bus index and the bus names, numbered in the order their first frame
-    comes, as the frame-by-frame read numbers them."""
+    comes, as the frame-by-frame read numbers them. ``channel`` is python-can's channel
+    number, or (with ``names``) an index into the names."""
+    name = bus_name if names is None else names.__getitem__
     if not (channel != channel[0]).any():  # one bus, the usual log: no sort
-        return np.zeros(len(channel), dtype=np.int16), (bus_name(int(channel[0])),)
+        return np.zeros(len(channel), dtype=np.int16), (name(int(channel[0])),)
     seen, first, index = np.unique(channel, return_index=True, return_inverse=True)
     order = np.argsort(first, kind="stable")
     rank = np.empty(len(order), dtype=np.int16)
     rank[order] = np.arange(len(order), dtype=np.int16)
-    return rank[index.ravel()], tuple(bus_name(int(c)) for c in seen[order])
+    return rank[index.ravel()], tuple(name(int(c)) for c in seen[order])
 
 
 def scan_python_can(path: Path, container: str, wanted: set[int] | None) -> _Scan:
