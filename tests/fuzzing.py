@@ -50,6 +50,7 @@ FORMATS = (
     "mdf4",
     "blf",
     "asc",
+    "candump",
 )
 CHANNELS = {
     "sprung": "/suspension/sprung_imu.linear_acceleration.z",
@@ -86,14 +87,15 @@ def make_seeds(workdir: Path, duration: float = 3.0, rate: float = 200.0) -> dic
     seeds = {}
     for fmt in FORMATS:
         base, _, compression = fmt.partition("-") if fmt.startswith("ros1") else (fmt, "", "")
-        name = {"csv": "seed.csv", "ros1": "seed.bag", "mdf4": "seed.mf4", "blf": "seed.blf", "asc": "seed.asc"}.get(
-            base, "seed.mcap" if base.startswith("mcap") else "seed"
-        )
+        suffix = {"csv": "csv", "ros1": "bag", "mdf4": "mf4", "blf": "blf", "asc": "asc", "candump": "log"}
+        name = f"seed.{suffix[base]}" if base in suffix else "seed.mcap" if base.startswith("mcap") else "seed"
         out = workdir / fmt / name
         out.parent.mkdir(parents=True, exist_ok=True)
         events = label_events(log.start_ns, fault_intervals(faults))
         options = {"compression": compression} if base == "ros1" else {}
-        channels = {"csv": COLUMNS, "mdf4": COLUMNS, "blf": SIGNALS, "asc": SIGNALS}.get(fmt, CHANNELS)
+        channels = {"csv": COLUMNS, "mdf4": COLUMNS, "blf": SIGNALS, "asc": SIGNALS, "candump": SIGNALS}.get(
+            fmt, CHANNELS
+        )
         write_log(out, log, channels, events, {"schema": "suspscan.labels/1"}, base, **options)
         if out.is_dir():
             storage = next(p for p in out.iterdir() if p.name != "metadata.yaml")
@@ -186,7 +188,16 @@ def _structural(fmt: str, data: bytearray, rng: np.random.Generator) -> None:
             k = page + int(rng.integers(4096))
             if k < len(data):
                 data[k] = int(rng.integers(256))
-    else:  # csv and asc: replace a cell or a delimiter with something odd
+    elif fmt in ("asc", "candump") and rng.random() < 0.5:  # a field of a frame line: an odd one
+        text = bytes(data)
+        fields = [m.span() for m in re.finditer(rb"[^ \t\n]+", text)]
+        if not fields:
+            return
+        odd = [b"", b"x", b"ErrorFrame", b"CANFD", b"r", b"R", b"d", b"#", b"##1", b"123#", b"0x1F", b"1_0", b"-1",
+               b"FFFFFFFFF", b"1e3", b"(1.5)", b"99", b"Rx", b"\t", b"\r", b"\x0c", b"\xc3\xa9", b"1."]  # fmt: skip
+        at, end = fields[int(rng.integers(len(fields)))]
+        data[at:end] = odd[int(rng.integers(len(odd)))]
+    else:  # csv, asc and candump: replace a cell or a delimiter with something odd
         text = data.decode("utf-8", "replace")
         odd = ["", "nan", "inf", "-", "1e400", "0x10", '"', ",", ";", "\t", "é", "1,5", "  ", "\x00", "time_s"]
         cut = int(rng.integers(len(text) or 1))

@@ -36,7 +36,8 @@ KNOWN_OK = {
     "csv": 33,
     "mdf4": 0,
     "blf": 12,
-    "asc": 35,
+    "asc": 34,  # 35 before the field mutation of ASC and candump lines (tests/fuzzing.py) changed its inputs
+    "candump": 33,
 }
 
 
