@@ -1,12 +1,13 @@
 """CAN bus logs: Vector BLF (read by :mod:`~suspscan.formats.blf` with numpy), ASC and
-candump ``-L`` files (through python-can); their signals through a DBC (cantools) and
-:mod:`~suspscan.formats.canframes`.
+candump ``-L`` files (read by :mod:`~suspscan.formats.cantext` with numpy, or by
+python-can where that reader leaves a line to it, with a warning saying why); their
+signals through a DBC (cantools) and :mod:`~suspscan.formats.canframes`.
 
 A signal is selected as ``MESSAGE.SIGNAL``, with ``BUS:`` in front where the message is
 on several buses (``CAN2:SUSP_ACCEL.BodyAccelZ``). Buses are named ``CAN1``, ``CAN2``, ...
 as Vector tools count channels, and by their interface (``can0``) in candump files.
-Without a DBC the log is listed by frame identifier. python-can reads an ASC or candump
-file frame by frame (and writes every container); the signals are then decoded with
+Without a DBC the log is listed by frame identifier. python-can writes every container
+and is the reference the numpy readers are tested against; the signals are decoded with
 numpy, all frames of a message at once.
 """
 
