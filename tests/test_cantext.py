@@ -327,3 +327,20 @@ def test_mutated_files_read_as_python_can_reads_them(tmp_path, container):
     # Most mutated ASC files are still read by numpy; a mutated candump line is mostly one
     # python-can fails on, which the numpy reader leaves to it.
     assert handled > (100 if container == "asc" else 30)
+
+
+@pytest.mark.parametrize(
+    "head",
+    [
+        "date Sam Sep 30 15:06:13.191 2017\nbase dec  timestamps relative\n// a comment\nno internal events logged\n",
+        "date Sam Sep 30 15:06:13.191 2017\nbase hex\n",  # the header ends at (and takes) the first frame line
+        "",
+        "base HEX  timestamps absolute\n",  # python-can refuses the upper-case base
+        "date Mär 30 15:06:13.191 2017\n",  # a German month: text that is not ASCII, in the header
+        "\n".join(["// comment"] * 20) + "\n",
+    ],
+)
+def test_asc_headers_are_read_as_python_can_reads_them(tmp_path, head):
+    path = tmp_path / "head.asc"
+    path.write_text(head + "   0.1 1  10 Rx d 1 16\n   0.2 1  11 Rx d 2 01 02\n", encoding="utf-8")
+    assert_same_scan(path, fallback=True if "HEX" in head else False)

@@ -195,11 +195,21 @@ def _blocks(arr: np.ndarray, start: int, n: int):
     at the first newline from ``BLOCK`` bytes on (the data ends with a newline)."""
     lines, at = 0, start
     while at < n:
-        end = min(at + BLOCK, n - 1)
-        end += int(np.argmax(arr[end:n] == 10)) + 1
+        end = _line_end(arr, min(at + BLOCK, n - 1), n) + 1
         yield at, end, lines
         lines += int(np.count_nonzero(arr[at:end] == 10))
         at = end
+
+
+def _line_end(arr: np.ndarray, at: int, n: int) -> int:
+    """The first newline at or after byte ``at`` (the data ends with one), searched in
+    growing windows, not over the rest of the file."""
+    size = 4096
+    while True:
+        found = np.flatnonzero(arr[at : min(at + size, n)] == 10)
+        if len(found):
+            return at + int(found[0])
+        at, size = min(at + size, n - 1), size * 4
 
 
 def _load(path: Path, container: str) -> tuple[np.ndarray, int]:
@@ -355,7 +365,7 @@ def _asc_header(arr: np.ndarray, n: int) -> tuple[int, int, str]:
     encoding = locale.getpreferredencoding(False)
     at, lines, base = 0, 0, "hex"
     while at < n and lines < HEADER_LINES:
-        end = int(np.argmax(arr[at:n] == 10)) + at  # a final newline is always there
+        end = _line_end(arr, at, n)
         try:
             line = bytes(raw[at:end]).decode(encoding).strip()
         except UnicodeDecodeError as err:
