@@ -215,16 +215,22 @@ def _line_end(arr: np.ndarray, at: int, n: int) -> int:
 def _load(path: Path, container: str) -> tuple[np.ndarray, int]:
     """The file's bytes with universal newlines, a final newline and PAD zeros; its length."""
     try:
-        raw = path.read_bytes()
+        with open(path, "rb") as f:
+            n = f.seek(0, 2)
+            f.seek(0)
+            buf = np.empty(n + 1 + PAD, dtype=np.uint8)
+            n = f.readinto(memoryview(buf)[:n])
+            buf[n:] = 0
     except OSError as err:
         raise LogError(f"{path}: not a readable {container.upper()} file ({reason(err)})") from err
-    if b"\r" in raw:  # as Python's text mode reads: \r\n and a lone \r end a line
-        raw = raw.replace(b"\r\n", b"\n").replace(b"\r", b"\n")
-    if raw and not raw.endswith(b"\n"):
-        raw += b"\n"
-    n = len(raw)
-    buf = np.zeros(n + PAD, dtype=np.uint8)
-    buf[:n] = np.frombuffer(raw, dtype=np.uint8)
+    if (buf[:n] == 13).any():  # as Python's text mode reads: \r\n and a lone \r end a line
+        raw = buf[:n].tobytes().replace(b"\r\n", b"\n").replace(b"\r", b"\n")
+        n = len(raw)
+        buf = np.zeros(n + 1 + PAD, dtype=np.uint8)
+        buf[:n] = np.frombuffer(raw, dtype=np.uint8)
+    if n and buf[n - 1] != 10:
+        buf[n] = 10
+        n += 1
     return buf, n
 
 
@@ -239,49 +245,59 @@ def _number(tk: _Tokens, tok: np.ndarray, table: np.ndarray, base: int, width: i
     value = np.zeros(len(tok), dtype=np.int64)
     start = tk.starts[tok]
     for col in range(min(width, int(size.max(initial=0)))):
-        digit = table[tk.arr[start + col]].astype(np.int64)
+        digit = _value(tk.arr[start + col], table).astype(np.int64)
         inside = col < size
         ok &= (digit != 255) | ~inside
         value = np.where(inside, value * base + digit, value)
     return value, ok
 
 
+def _value(c: np.ndarray, table: np.ndarray) -> np.ndarray:
+    """The digit value of each byte in ``table``'s base, 255 for any other byte, by
+    arithmetic (a gather through the table costs several times more)."""
+    d = c - np.uint8(48)
+    if table is DEC:
+        return np.where(d < 10, d, np.uint8(255))
+    letter = (c | np.uint8(0x20)) - np.uint8(87)  # "a" and "A": 10
+    return np.where(d < 10, d, np.where((letter >= 10) & (letter < 16), letter, np.uint8(255)))
+
+
 def _decimal(tk: _Tokens, tok: np.ndarray, width: int, skip: int = 0, cut: int = 0):
     """Decimal texts inside tokens (without ``skip`` bytes in front and ``cut`` at the
     end): (their values as Python's float() gives them, whether each is digits and at most
-    one dot with a digit, whether it starts and ends with a digit and has one dot, sizes)."""
+    one dot with a digit, whether it starts and ends with a digit and has one dot, sizes).
+    The value is right where the text is digits with at most one dot.
+
+    The texts of one size are read as a matrix, one row each (the times of a log have a
+    few sizes), and the digits of the rows whose dot is in one column summed with their
+    powers of ten in one product."""
     size = tk.sizes[tok] - skip - cut
     start = tk.starts[tok] + skip
-    value = np.zeros(len(tok), dtype=np.int64)
-    digits = np.zeros(len(tok), dtype=np.int64)
-    dots = np.zeros(len(tok), dtype=np.int64)
-    dot_at = np.zeros(len(tok), dtype=np.int64)
-    other = np.zeros(len(tok), dtype=bool)
-    ends = np.zeros(len(tok), dtype=bool)
-    for col in range(min(width, int(size.max(initial=0)))):
-        char = tk.arr[start + col]
-        d = DEC[char].astype(np.int64)
-        inside = col < size
-        digit = (d != 255) & inside
-        dot = (char == ord(".")) & inside
-        other |= inside & ~digit & ~dot
-        value = np.where(digit, value * 10 + d, value)
-        digits += digit
-        dots += dot
-        dot_at = np.where(dot, col, dot_at)
-        if col == 0:
-            ends = digit.copy()
-        else:
-            ends = np.where(col == size - 1, ends & digit, ends)
-    fits = (size >= 1) & (size <= width) & ~other
-    decimal = fits & (dots <= 1) & (digits >= 1)
-    strict = decimal & (dots == 1) & ends
-    decimals = np.where(dots > 0, size - 1 - dot_at, 0)
-    exact = (digits <= EXACT_DIGITS) & (value < EXACT) & (decimals <= 22)
-    t = value.astype(np.float64) / 10.0 ** np.minimum(decimals, 22)  # IEEE division rounds as float(text)
-    for k in np.flatnonzero(decimal & ~exact).tolist():  # many digits: Python's own conversion
-        s = int(start[k])
-        t[k] = float(tk.arr[s : s + int(size[k])].tobytes())
+    t = np.zeros(len(tok))
+    decimal = np.zeros(len(tok), dtype=bool)
+    strict = np.zeros(len(tok), dtype=bool)
+    for w in np.unique(size[(size >= 1) & (size <= width)]).tolist():
+        rows = np.flatnonzero(size == w)
+        text = tk.arr[start[rows][:, None] + np.arange(w)]
+        digit = text - np.uint8(48)
+        is_digit, is_dot = digit < 10, text == ord(".")
+        dots = is_dot.sum(axis=1)
+        good = (is_digit | is_dot).all(axis=1) & (dots <= 1) & is_digit.any(axis=1)
+        decimal[rows] = good
+        strict[rows] = good & (dots == 1) & is_digit[:, 0] & is_digit[:, -1]
+        where = np.where(dots == 1, np.argmax(is_dot, axis=1), w)  # the dot's column, w for none
+        value = np.zeros(len(rows), dtype=np.int64)
+        exact = good & (is_digit.sum(axis=1) <= EXACT_DIGITS)
+        for col in np.unique(where[exact]).tolist():  # one column nearly always
+            pick = np.flatnonzero(exact & (where == col))
+            keep = np.delete(np.arange(w), col) if col < w else np.arange(w)
+            power = 10 ** np.arange(len(keep) - 1, -1, -1, dtype=np.int64)
+            value[pick] = digit[pick][:, keep].astype(np.int64) @ power  # good rows: digits but at the dot
+        decimals = np.where(where < w, w - 1 - where, 0)
+        exact &= (value < EXACT) & (decimals <= 22)
+        t[rows] = value.astype(np.float64) / 10.0 ** np.minimum(decimals, 22)  # IEEE division rounds as float(text)
+        for k in rows[good & ~exact].tolist():  # many digits: Python's own conversion
+            t[k] = float(tk.arr[int(start[k]) : int(start[k]) + int(size[k])].tobytes())
     return t, decimal, strict, size
 
 
@@ -336,7 +352,7 @@ def _payload(tk: _Tokens, lines: np.ndarray, offset: np.ndarray, n: np.ndarray, 
     tok = np.repeat(tk.first[lines] + offset - begin, n) + np.arange(total)
     if (tk.sizes[tok] == 2).all():  # two digits each, the usual: no loop over columns
         start = tk.starts[tok]
-        high, low = table[tk.arr[start]].astype(np.int64), table[tk.arr[start + 1]].astype(np.int64)
+        high, low = _value(tk.arr[start], table).astype(np.int64), _value(tk.arr[start + 1], table).astype(np.int64)
         value, ok = high * base + low, (high != 255) & (low != 255)
     else:
         value, ok = _number(tk, tok, table, base, 3)
@@ -565,7 +581,9 @@ def _candump_block(tk: _Tokens, out: _Out, names: dict[bytes, int]) -> None:
     _require(tk, lines, ~ok, "an identifier python-can reads otherwise (or fails on)")
     ds = mark + 1
     fd = (ds < e2) & (tk.arr[ds] == ord("#"))
-    _require(tk, lines, fd & ((ds + 1 >= e2) | (DEC[tk.arr[ds + 1]] == 255)), "CAN FD flags python-can fails on")
+    _require(
+        tk, lines, fd & ((ds + 1 >= e2) | (_value(tk.arr[ds + 1], DEC) == 255)), "CAN FD flags python-can fails on"
+    )
     ds = np.where(fd, ds + 2, ds)
     remote = (ds < e2) & (LOWER[tk.arr[ds]] == ord("r"))
     if remote.any():  # a remote frame's DLC: decimal digits (or none)
@@ -580,7 +598,7 @@ def _candump_block(tk: _Tokens, out: _Out, names: dict[bytes, int]) -> None:
     size = np.where(remote, 0, e2 - ds)
     total = int(size.sum())
     begin = np.cumsum(size) - size
-    value = HEX[tk.arr[np.repeat(ds - begin, size) + np.arange(total)]]
+    value = _value(tk.arr[np.repeat(ds - begin, size) + np.arange(total)], HEX)
     bad = np.flatnonzero(value == 255)
     if len(bad):
         row = np.searchsorted(np.cumsum(size), bad[:1], side="right")
@@ -607,7 +625,7 @@ def _span(arr: np.ndarray, start: np.ndarray, size: np.ndarray, table: np.ndarra
     ok = (size >= 1) & (size <= width)
     value = np.zeros(len(start), dtype=np.int64)
     for col in range(min(width, int(size.max(initial=0)))):
-        digit = table[arr[start + col]].astype(np.int64)
+        digit = _value(arr[start + col], table).astype(np.int64)
         inside = col < size
         ok &= (digit != 255) | ~inside
         value = np.where(inside, value * base + digit, value)
@@ -618,7 +636,7 @@ def _digits(arr: np.ndarray, start: np.ndarray, size: np.ndarray, table: np.ndar
     """How many of the ``size`` bytes from each ``start`` are outside ``table``."""
     total = int(size.sum())
     begin = np.cumsum(size) - size
-    bad = table[arr[np.repeat(start - begin, size) + np.arange(total)]] == 255
+    bad = _value(arr[np.repeat(start - begin, size) + np.arange(total)], table) == 255
     seen = np.concatenate([[0], np.cumsum(bad)])
     return seen[begin + size] - seen[begin]
 
