@@ -20,7 +20,8 @@ ratio to python-can's iteration in the same round, to ``benchmarks/results/can.j
 ASC and candump (``--containers``): the same drive written by ``canlog.write`` through
 python-can's ASCWriter and CanutilsLogWriter, timed alike (``can.ASCReader`` and
 ``can.CanutilsLogReader`` iterated, ``canlog.scan`` with :mod:`suspscan.formats.cantext`,
-the decoding); no inflate floor, the text is the floor. Their results go under
+the decoding), in wall-clock and (read and iteration) CPU seconds; no inflate floor, the
+text is the floor. Their results go under
 ``text_logs`` in the same file; a run of some containers keeps the others' results.
 """
 
@@ -123,14 +124,14 @@ def text_round(path: Path, container: str) -> dict[str, float]:
     from suspscan.formats import canframes, canlog
 
     signals = canframes.dbc_signals(canframes.load_dbcs([canlog.DEFAULT_DBC]))
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), time.process_time()
     reader = getattr(can, READERS[container])(str(path))
     for _ in reader:
         pass
-    iterate_s = time.perf_counter() - start
-    start = time.perf_counter()
+    iterate_s, iterate_cpu_s = time.perf_counter() - start, time.process_time() - cpu
+    start, cpu = time.perf_counter(), time.process_time()
     found = canlog.scan(path, container, canlog.wanted_ids(signals, NAMES))
-    read_s = time.perf_counter() - start
+    read_s, read_cpu_s = time.perf_counter() - start, time.process_time() - cpu
     start = time.perf_counter()
     canlog.decode_signals(path, found.frames, found.counts, signals, NAMES)
     decode_s = time.perf_counter() - start
@@ -139,6 +140,9 @@ def text_round(path: Path, container: str) -> dict[str, float]:
     row["read_decode_s"] = read_s + decode_s
     for key in ("read_s", "decode_s", "read_decode_s"):
         row[key.removesuffix("_s") + "_per_python_can_iterate"] = row[key] / iterate_s
+    # CPU seconds of this process: what a busy machine's other jobs change least.
+    row |= {"python_can_iterate_cpu_s": iterate_cpu_s, "read_cpu_s": read_cpu_s}
+    row["read_cpu_per_python_can_iterate_cpu"] = read_cpu_s / iterate_cpu_s
     return row
 
 
