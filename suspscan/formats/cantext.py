@@ -163,27 +163,28 @@ class _Tokens:
 def _tokens(arr: np.ndarray, s: int, e: int, line0: int) -> _Tokens:
     """Tokenise ``arr[s:e]``, whole lines ending with a newline."""
     block = arr[s:e]
-    # Comparisons, not a lookup table: a pass over the bytes costs a tenth.
-    control = (
-        np.flatnonzero((block < 32) & (block != 10) & (block != 9))
-        if (block < 9).any()
-        or (np.count_nonzero(block < 32) != np.count_nonzero(block == 10) + np.count_nonzero(block == 9))
-        else np.zeros(0, dtype=np.int64)
-    )
-    odd = control[ODD[block[control]]]
-    if not len(odd) and (block > 127).any():
-        odd = np.flatnonzero(block > 127)[:1]
-    if len(odd):
-        at = s + int(odd[0])
-        line = line0 + int(np.count_nonzero(arr[s:at] == 10)) + 1
-        raise UnhandledError(f"line {line}: byte {arr[at]:#04x}, whitespace to Python or not ASCII")
+    newlines = np.flatnonzero(block == 10)
+    # Comparisons, not a lookup table (a pass over the bytes costs a tenth). Bytes outside
+    # 32-126 but the newlines: control characters, non-ASCII text, tabs, DEL; whitespace is
+    # then "below 33" unless a control character other than a tab is there.
+    if np.count_nonzero(block - np.uint8(32) > 94) == len(newlines):
+        control = np.zeros(0, dtype=np.int64)
+    else:
+        control = np.flatnonzero((block < 32) & (block != 10) & (block != 9))
+        odd = control[ODD[block[control]]]
+        if not len(odd) and (block > 127).any():
+            odd = np.flatnonzero(block > 127)[:1]
+        if len(odd):
+            at = s + int(odd[0])
+            line = line0 + int(np.count_nonzero(arr[s:at] == 10)) + 1
+            raise UnhandledError(f"line {line}: byte {arr[at]:#04x}, whitespace to Python or not ASCII")
     ws = block < 33 if not len(control) else (block == 32) | (block == 10) | (block == 9)
     edges = np.flatnonzero(ws[1:] != ws[:-1]) + 1
     if not ws[0]:
         edges = np.concatenate([[0], edges])
     edges += s
     starts = edges[0::2]
-    newlines = np.flatnonzero(block == 10) + s
+    newlines += s
     begins = np.concatenate([[s], newlines[:-1] + 1])
     first = np.searchsorted(starts, begins)
     count = np.diff(np.append(first, len(starts)))
@@ -218,20 +219,19 @@ def _load(path: Path, container: str) -> tuple[np.ndarray, int]:
         with open(path, "rb") as f:
             n = f.seek(0, 2)
             f.seek(0)
-            buf = np.empty(n + 1 + PAD, dtype=np.uint8)
+            buf = bytearray(n + 1 + PAD)  # zeros; numpy views it without a copy
             n = f.readinto(memoryview(buf)[:n])
-            buf[n:] = 0
     except OSError as err:
         raise LogError(f"{path}: not a readable {container.upper()} file ({reason(err)})") from err
-    if (buf[:n] == 13).any():  # as Python's text mode reads: \r\n and a lone \r end a line
-        raw = buf[:n].tobytes().replace(b"\r\n", b"\n").replace(b"\r", b"\n")
+    if buf.find(b"\r", 0, n) >= 0:  # as Python's text mode reads: \r\n and a lone \r end a line
+        raw = bytes(buf[:n]).replace(b"\r\n", b"\n").replace(b"\r", b"\n")
         n = len(raw)
-        buf = np.zeros(n + 1 + PAD, dtype=np.uint8)
-        buf[:n] = np.frombuffer(raw, dtype=np.uint8)
+        buf = bytearray(raw + bytes(1 + PAD))
+    buf[n:] = bytes(len(buf) - n)
     if n and buf[n - 1] != 10:
         buf[n] = 10
         n += 1
-    return buf, n
+    return np.frombuffer(buf, dtype=np.uint8), n
 
 
 # ---------------------------------------------------------------- numbers
