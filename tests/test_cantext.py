@@ -344,3 +344,26 @@ def test_asc_headers_are_read_as_python_can_reads_them(tmp_path, head):
     path = tmp_path / "head.asc"
     path.write_text(head + "   0.1 1  10 Rx d 1 16\n   0.2 1  11 Rx d 2 01 02\n", encoding="utf-8")
     assert_same_scan(path, fallback=True if "HEX" in head else False)
+
+
+@pytest.fixture(scope="module")
+def fuzz_seeds(tmp_path_factory: pytest.TempPathFactory) -> dict:
+    from fuzzing import make_seeds
+
+    return make_seeds(tmp_path_factory.mktemp("seeds"))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("fmt", ["asc", "candump"])
+def test_the_fuzz_campaigns_inputs_read_as_python_can_reads_them(tmp_path, fmt, fuzz_seeds):
+    """The fuzz campaign checks that no input ends in an internal error; here its inputs
+    also give python-can's frames (inputs 0-99; 1,500 of each were checked so when this
+    was written)."""
+    from fuzzing import mutate
+
+    seed = fuzz_seeds[fmt]
+    path = tmp_path / ("input.asc" if fmt == "asc" else "input.log")
+    for k in range(100):
+        path.write_bytes(mutate(seed, k))
+        assert_same_scan(path, fallback=None)
+        assert_same_scan(path, {0x310}, fallback=None)
