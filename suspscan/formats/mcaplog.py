@@ -533,7 +533,10 @@ def _message_index(stream: IO[bytes], index: Any, channel_id: int) -> tuple[np.n
     library's parser reads it a field at a time, which took most of the ingest of a
     one-hour log.
     """
-    stream.seek(index.message_index_offsets[channel_id])
+    offset = index.message_index_offsets[channel_id]
+    if not 0 <= offset < 1 << 63:  # beyond what a file offset can be: seek() would raise
+        raise _BadIndexError("a message index does not parse: its offset lies beyond any file")
+    stream.seek(offset)
     head = stream.read(1 + 8 + 2 + 4)
     if len(head) < 15 or head[0] != 0x07:
         raise _BadIndexError("a message index does not parse: no MessageIndex record at its offset")

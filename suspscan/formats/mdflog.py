@@ -60,8 +60,10 @@ def _open(path: Path) -> Any:
     raise LogError(f"{path}: not a readable MDF file ({failure})")
 
 
-def _start_ns(mdf: Any) -> int:
-    return int(round(mdf.header.start_time.timestamp() * 1e9))
+def _start_ns(path: Path, mdf: Any) -> int:
+    """The measurement's start [ns since the epoch], from the file header."""
+    with library_call(path, "damaged MDF file header (its start time)"):
+        return int(round(mdf.header.start_time.timestamp() * 1e9))
 
 
 def _bus_groups(mdf: Any) -> list[int]:
@@ -128,6 +130,11 @@ def _read_groups(
     for done, g in enumerate(groups):
         members = [w for w in places if w[0] == g]
         total = int(mdf.groups[g].channel_group.cycles_nr)
+        size = path.stat().st_size
+        if total > size:  # a record takes a byte at least: the count is damaged
+            raise LogError(
+                f"{path}: damaged MDF channel group {g}: it counts {total} records in a file of {size} bytes"
+            )
         ns = np.empty(total, dtype=np.int64)
         at = 0
         for offset in range(0, max(total, 1), CHUNK_RECORDS):
@@ -226,7 +233,7 @@ def read(
     """Read an MDF file: every numeric channel as a topic, the ``selectors`` as channels;
     CAN bus logging through the ``dbc`` files, its signals as ``MESSAGE.SIGNAL``."""
     mdf = _open(path)
-    start = _start_ns(mdf)
+    start = _start_ns(path, mdf)
     numeric = _numeric(mdf)
     listed = _listed_names(numeric)
     on_bus = [sel for sel in selectors or [] if _find(path, sel, numeric) is None]
@@ -252,7 +259,8 @@ def read(
     for (g, i), name in listed.items():
         a, b = spans.get(g, (start, start))
         count = int(mdf.groups[g].channel_group.cycles_nr)
-        unit = mdf.get_channel_unit(numeric[(g, i)], g, i) or "no unit"
+        with library_call(path, "damaged MDF channel"):
+            unit = mdf.get_channel_unit(numeric[(g, i)], g, i) or "no unit"
         topics.append(Topic(name, f"MDF {mdf.version} channel ({unit})", count, a, b))
     if progress is not None:
         progress(1.0)
@@ -317,7 +325,7 @@ def read_targets(path: Path, channels: dict[str, str]) -> Targets:
     named ``NAME@GROUP`` in ``fields``, with its channel index as the field path."""
     mdf = _open(path)
     numeric = _numeric(mdf)
-    start = _start_ns(mdf)
+    start = _start_ns(path, mdf)
     series, fields = {}, {}
     for sensor, sel in channels.items():
         where = _find(path, sel, numeric)
