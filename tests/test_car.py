@@ -17,7 +17,15 @@ from typer.testing import CliRunner
 from suspscan.cli import app
 from suspscan.config.car import CORNERS, load_car
 from suspscan.config.vehicle import load_vehicle
-from suspscan.diagnosis.parity import isolate, parity_flags, parity_residual, parity_weights
+from suspscan.diagnosis.parity import (
+    OFFSET_SPEC,
+    isolate,
+    offset_limit,
+    parity_baseline,
+    parity_flags,
+    parity_residual,
+    parity_weights,
+)
 from suspscan.errors import ConfigError
 from suspscan.model.observer import design_for_vehicle, residuals
 from suspscan.simulation.faults import parse_fault
@@ -179,7 +187,12 @@ def test_parity_finds_a_small_body_bias_on_each_sensor_and_the_fio_residuals_nam
     sim = simulate_car(car, parse_road(road), 20.0, rate, seed=5)
     body = np.column_stack([sim.measured[c][:, 0] for c in CORNERS])
     w = parity_weights(car.body_geometry())
-    assert not parity_flags(parity_residual(body, w, rate), rate).any()  # healthy: no alarm
+    assert not parity_flags(parity_residual(body, w, rate), rate, w).any()  # healthy: no alarm
+    # Every sensor at the edge of its spec, signed to add up in w^T o: still healthy.
+    body = body + OFFSET_SPEC * np.sign(w)
+    level = parity_residual(body, w, rate)
+    assert abs(level).max() > 3 * OFFSET_SPEC  # a fixed limit of 0.1 would call this a fault
+    assert not parity_flags(level, rate, w).any()
     fios = [design_for_vehicle(car.corners[c].vehicle)[0] for c in CORNERS]
     lowpass = scipy.signal.butter(2, 0.5, fs=rate, output="sos")
     onset = int(8 * rate)
@@ -187,7 +200,7 @@ def test_parity_finds_a_small_body_bias_on_each_sensor_and_the_fio_residuals_nam
         biased = body.copy()
         biased[onset:, i] += 0.2
         level = parity_residual(biased, w, rate)
-        first = np.flatnonzero(parity_flags(level, rate))
+        first = np.flatnonzero(parity_flags(level, rate, w))
         assert len(first) and onset <= first[0] <= onset + 2 * rate, name  # within 2 s
         # The body residual settles at -b for a bias b (Table I's DC gain, README).
         estimates = -np.array(
@@ -199,7 +212,28 @@ def test_parity_finds_a_small_body_bias_on_each_sensor_and_the_fio_residuals_nam
             ]
         )
         at = onset + int(2 * rate)  # 2 s after the onset
-        assert isolate(level[at], estimates[:, at], w)[0] == i, name
+        start = np.array([parity_baseline(e, rate) for e in estimates])  # the offsets, as the level's baseline
+        assert isolate(level[at] - parity_baseline(level, rate), estimates[:, at] - start, w)[0] == i, name
+
+
+def test_an_offset_present_from_the_start_is_found_only_beyond_what_in_spec_offsets_sum_to():
+    """A constant level (a rigid body at rest plus offsets) has no change: the offset
+    limit alone judges it."""
+    rate = 100.0
+    w = parity_weights(load_car("genesis_coupe_car").body_geometry())
+    limit = offset_limit(w)
+    assert limit == pytest.approx(OFFSET_SPEC * np.abs(w).sum() + 0.1)
+    assert 0.35 < limit - 0.1 < 0.45  # about four offsets of 0.1 on a near-rectangular layout
+    rng = np.random.default_rng(0)
+    noise = 0.01 * rng.standard_normal((2000, 4))
+    in_spec = noise + OFFSET_SPEC * np.sign(w)  # the largest sum in spec
+    assert not parity_flags(parity_residual(in_spec, w, rate), rate, w).any()
+    beyond = in_spec.copy()
+    beyond[:, 0] += 0.2 * np.sign(w[0])  # one sensor 0.3 off from the start
+    flags = parity_flags(parity_residual(beyond, w, rate), rate, w)
+    assert flags[100:].all()  # from one averaging window on
+    common = noise + 0.3 + np.linspace(0, 0.2, 2000)[:, None]  # a common offset and drift cancel
+    assert not parity_flags(parity_residual(common, w, rate), rate, w).any()
 
 
 @pytest.mark.slow

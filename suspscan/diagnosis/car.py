@@ -28,7 +28,15 @@ from suspscan.diagnosis.conditioning import condition, sibling_axes
 from suspscan.diagnosis.corner import DEFAULT_RULE, bridge_s, diagnose, read_options, read_with_axes
 from suspscan.diagnosis.evaluator import Evaluator, IntervalRule, intervals_from_indicator, load_model
 from suspscan.diagnosis.layout import DEFLECTION_DETECTORS, about_static, observable, observe
-from suspscan.diagnosis.parity import isolate, parity_flags, parity_residual, parity_weights
+from suspscan.diagnosis.parity import (
+    PARITY_LIMIT,
+    isolate,
+    offset_limit,
+    parity_baseline,
+    parity_flags,
+    parity_residual,
+    parity_weights,
+)
 from suspscan.diagnosis.types import CarDiagnosis, Diagnosis, ParityCheck, SensorCheck
 from suspscan.diagnosis.verdict import VERDICT_DETECTORS, prepare_verdict, verdict_context
 from suspscan.errors import SuspscanError
@@ -215,10 +223,16 @@ def _parity(
             estimates.append(None)
     weights = parity_weights(car.body_geometry())
     level = parity_residual(np.column_stack(body), weights, rate)
-    spans = intervals_from_indicator(t, parity_flags(level, rate), rule)
+    spans = intervals_from_indicator(t, parity_flags(level, rate, weights), rule)
+    baseline = parity_baseline(level, rate)
+    # The FIO estimates carry the in-spec offsets as the level does: a change of the
+    # level is put on a sensor by the changes of the estimates from their own baselines.
+    start = [0.0 if e is None else parity_baseline(np.nan_to_num(e), rate) for e in estimates]
     isolated = []
     for a, b in spans:
         k = min(int(np.searchsorted(t, min(a + ISOLATION_AFTER_S, b))), len(t) - 1)
-        at = [np.nan if e is None else np.nan_to_num(e[k]) for e in estimates]  # NaN: see isolate
-        isolated.append(names[isolate(float(level[k]), np.array(at), weights)[0]])
-    return ParityCheck(names, weights, t, level, spans, isolated)
+        change = abs(level[k] - baseline) > PARITY_LIMIT
+        at = [np.nan if e is None else np.nan_to_num(e[k]) - (s if change else 0.0) for e, s in zip(estimates, start)]
+        found = level[k] - (baseline if change else 0.0)
+        isolated.append(names[isolate(float(found), np.array(at), weights)[0]])  # NaN: see isolate
+    return ParityCheck(names, weights, t, level, spans, isolated, baseline, offset_limit(weights))

@@ -10,6 +10,17 @@ road and any suspension, and a bias b on sensor i makes it w_i b. One equation c
 which sensor it is: :func:`isolate` combines it with the corners' FIO body residuals,
 which settle at -b on the faulty corner and at 0 elsewhere.
 
+In-spec offsets: every body sensor may carry a static offset of up to ``OFFSET_SPEC``
+from the start, and p sums them, w^T o, up to ``OFFSET_SPEC * sum |w_i|`` (0.1 m/s^2
+each and sum |w_i| near 4 on a rectangular layout give 0.4, four times the limit). So
+p is judged in two ways (:func:`parity_flags`): its change from the log's own baseline
+(the median level over its first ``BASELINE_S``) beyond ``PARITY_LIMIT``, which a bias
+starting after that makes; and its level beyond :func:`offset_limit`, more than four
+in-spec offsets can sum to, which is all that finds an offset present from the start.
+A common offset or a common thermal drift of all four sensors cancels exactly (w is
+orthogonal to the column of ones in G). A bias that starts within the baseline window is
+partly taken in by it, and found only by the offset limit.
+
 Limits: body bending and torsion, sensors mounted off the plate (on a subframe, say) and
 gross tilts break the rigid-body premise and leave road motion in p; three body sensors
 give no parity; the full-car simulator's body is exactly rigid, so simulated parity is
@@ -24,8 +35,14 @@ PARITY_MEAN_S = 0.5
 """Averaging of the parity residual: it removes the sensors' white noise, which a bias
 does not have. [s]"""
 PARITY_LIMIT = 0.1
-"""Parity level flagged: half the 0.2 m/s^2 body bias it is meant to find on the largest
-weight. [m/s^2]"""
+"""Change of the parity level from its baseline flagged: half the 0.2 m/s^2 body bias it
+is meant to find on the largest weight. [m/s^2]"""
+BASELINE_S = 4.0
+"""The parity level's baseline is its median over the log's first seconds, from one
+averaging window on (over what there is in a shorter log). [s]"""
+OFFSET_SPEC = 0.1
+"""The static offset a healthy body sensor may carry from the start, the +-0.1 m/s^2 of
+the in-spec offsets the level test allows too. [m/s^2]"""
 
 
 def parity_weights(geometry: np.ndarray) -> np.ndarray:
@@ -52,10 +69,26 @@ def parity_residual(body: np.ndarray, weights: np.ndarray, sample_rate: float) -
     return (c[k] - c[lo]) / (k - lo)
 
 
-def parity_flags(level: np.ndarray, sample_rate: float) -> np.ndarray:
-    """True where the averaged parity residual lies beyond ``PARITY_LIMIT``, from one
-    averaging window on."""
-    out = np.abs(level) > PARITY_LIMIT
+def parity_baseline(level: np.ndarray, sample_rate: float) -> float:
+    """The parity level's baseline: its median from one averaging window to
+    ``BASELINE_S`` (what the in-spec offsets sum to, w^T o, with the road's share averaged
+    out); 0 for a log shorter than one window. [m/s^2]"""
+    first = max(1, int(round(PARITY_MEAN_S * sample_rate))) - 1
+    window = level[first : max(first + 1, int(round(BASELINE_S * sample_rate)))]
+    return float(np.median(window)) if len(window) else 0.0
+
+
+def offset_limit(weights: np.ndarray) -> float:
+    """The parity level no four in-spec offsets reach: ``OFFSET_SPEC * sum |w_i|``, plus
+    ``PARITY_LIMIT`` for the road and noise left in the averaged level. [m/s^2]"""
+    return OFFSET_SPEC * float(np.abs(weights).sum()) + PARITY_LIMIT
+
+
+def parity_flags(level: np.ndarray, sample_rate: float, weights: np.ndarray) -> np.ndarray:
+    """True where the averaged parity residual has changed from its baseline by more than
+    ``PARITY_LIMIT``, or lies beyond :func:`offset_limit`, from one averaging window on."""
+    baseline = parity_baseline(level, sample_rate)
+    out = (np.abs(level - baseline) > PARITY_LIMIT) | (np.abs(level) > offset_limit(weights))
     out[: max(1, int(round(PARITY_MEAN_S * sample_rate))) - 1] = False
     return out
 

@@ -71,7 +71,10 @@ class ParityCheck:
 
     ``time_s`` and ``level`` are the averaged parity residual on the first corner's
     grid [s, m/s^2]; ``weights`` the parity vector over ``corners``; ``intervals`` the
-    flagged ones [(start, end)] and ``isolated`` the corner each is put on.
+    flagged ones [(start, end)] and ``isolated`` the corner each is put on; ``baseline``
+    the level's median over the log's start, which the change is judged from, and
+    ``offset_limit`` the level beyond what in-spec offsets sum to [m/s^2]
+    (:func:`~suspscan.diagnosis.parity.parity_flags`).
     """
 
     corners: tuple[str, ...]
@@ -80,6 +83,8 @@ class ParityCheck:
     level: np.ndarray
     intervals: list[tuple[float, float]]
     isolated: list[str]
+    baseline: float = 0.0
+    offset_limit: float = float("inf")
 
 
 @dataclass(frozen=True)
