@@ -232,7 +232,10 @@ def _parity(
     for a, b in spans:
         k = min(int(np.searchsorted(t, min(a + ISOLATION_AFTER_S, b))), len(t) - 1)
         change = abs(level[k] - baseline) > PARITY_LIMIT
-        at = [np.nan if e is None else np.nan_to_num(e[k]) - (s if change else 0.0) for e, s in zip(estimates, start)]
+        at = [
+            np.nan if e is None else np.nan_to_num(e[k]) - (s if change else 0.0)  # NaN: see isolate
+            for e, s in zip(estimates, start, strict=True)
+        ]
         found = level[k] - (baseline if change else 0.0)
-        isolated.append(names[isolate(float(found), np.array(at), weights)[0]])  # NaN: see isolate
+        isolated.append(names[isolate(float(found), np.array(at), weights)[0]])
     return ParityCheck(names, weights, t, level, spans, isolated, baseline, offset_limit(weights))
