@@ -6,12 +6,17 @@ raw channel only, so a fault on one sensor cannot raise it on the other.
   wheel-hop frequency to 0.45 times the sample rate (at most ``NOISE_TOP_HZ``), what the
   road drives falls with frequency (a road of waviness 2 gives a wheel acceleration
   density falling as 1/f above the wheel hop, and the body sees that through the
-  suspension, falling faster), while white sensor noise is flat. Each short frame's
-  power in the band's upper half, less what the lower half's power predicts for a 1/f
-  fall, reads the white part: a noise density [m/s^2/sqrt(Hz)] that does not depend on
-  the sample rate. The median over the frames of a window keeps impacts (a bump, a
-  pothole: a few frames) out of it. A window is flagged when that density exceeds the
-  sensor's limit (``[sensors] sprung_noise_limit`` / ``unsprung_noise_limit``).
+  suspension, falling faster), while white sensor noise is flat. The power in the band's
+  upper half, less what the lower half's power predicts for a 1/f fall, reads the white
+  part: a noise density [m/s^2/sqrt(Hz)] that does not depend on the sample rate. Each
+  bin's power is the median over the frames of a window, which keeps impacts (a bump, a
+  pothole: a few frames) and a tone sweeping with rpm out of it; a bin far above its
+  neighbours in frequency (a steady tone: an engine order at constant rpm, a wheel's
+  once-per-revolution line, a mount mode) is cut to them. A window is flagged when that
+  density exceeds the sensor's limit (``[sensors] sprung_noise_limit`` /
+  ``unsprung_noise_limit``) raised with the road's own density in the band
+  (:meth:`NoiseReading.limit`): road texture at speed fills the band with motion, and
+  the reading, a difference of two estimated powers, spreads with it.
   Below ``min_noise_rate_hz`` the band is too narrow to split (100 Hz on Table I leaves
   34-45 Hz): the test then reads the band's whole density, road included, against the
   higher ``WHOLE_BAND_LIMITS``, so it finds only heavy noise there.
@@ -52,6 +57,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.ndimage
 import scipy.signal
 import scipy.special
 
@@ -65,11 +71,19 @@ NOISE_BAND_FACTOR = 3.0
 NOISE_TOP_HZ = 250.0
 """The noise band ends at ``NYQUIST_SHARE`` times the sample rate, at most here. [Hz]"""
 NYQUIST_SHARE = 0.45  # below the Nyquist frequency, clear of the anti-alias filter's edge
-NOISE_FRAME_S = 0.064
+NOISE_FRAME_S = 0.128
 """Length of one spectral frame of the noise test (at least 32 samples). [s]"""
 NOISE_WINDOW_S = 1.0
 """The noise test decides once per ``NOISE_HOP_S`` on the frames of the last second. [s]"""
 NOISE_HOP_S = 0.5
+TONE_BINS = 9
+"""Bins of the running median a bin's power is compared with (35 Hz at 3.9 Hz bins). [-]"""
+TONE_CAP = 2.0
+"""A bin above this times its running median is a tone's, and is cut to it. [-]"""
+NOISE_ROAD_RATIO = 0.8
+"""How far above the motion's own density in the band (:attr:`NoiseEstimate.road`) a
+healthy white reading may go, as a factor on it: the limit follows the excitation
+(``benchmarks/calibrate_noise.py``). [-]"""
 MIN_NOISE_BAND_RATIO = 2.5
 """The band must span this ratio of frequencies for the two halves to tell a 1/f fall
 from a flat floor: about 190 Hz of sample rate on Table I. [-]"""
@@ -128,6 +142,10 @@ class NoiseEstimate:
         The band the test looks at; (nan, nan) when the sample rate leaves none. [Hz]
     whole_band : bool
         True when the band was too narrow to split and its whole density was read. [-]
+    road : array (n, 2)
+        The motion's density in the upper half of the band, as the lower half predicts
+        it: what the white reading is the difference from, so what its spread grows
+        with; 0 where the whole band is read. [m/s^2/sqrt(Hz)]
     """
 
     time_s: np.ndarray
@@ -135,6 +153,7 @@ class NoiseEstimate:
     band_hz: tuple[float, float]
     window_s: float = NOISE_WINDOW_S
     whole_band: bool = False
+    road: np.ndarray | None = None
 
     @property
     def judged(self) -> bool:
@@ -176,6 +195,7 @@ def noise_density(signals: Signals, wheel_hop_hz: float) -> NoiseEstimate:
     split = math.sqrt(band[0] * band[1])
     times: list[np.ndarray] = []
     rows: list[np.ndarray] = []
+    roads: list[np.ndarray] = []
     for start, stop in signals.segments:
         if stop - start < fs * NOISE_WINDOW_S:
             continue
@@ -185,10 +205,9 @@ def noise_density(signals: Signals, wheel_hop_hz: float) -> NoiseEstimate:
         lower, upper = (f >= band[0]) & (f < split), (f >= split) & (f <= band[1])
         if whole or not lower.any() or not upper.any():
             lower = upper = (f >= band[0]) & (f <= band[1])
-        # A 1/f density fall from the lower half's mean frequency to the upper half's;
-        # none for the whole band (up - fall * low below then reads the band's power).
-        fall = 0.0 if whole else (f[lower].mean() / f[upper].mean()) ** 2
-        p_low, p_up = p[:, lower].mean(axis=1), p[:, upper].mean(axis=1)  # (2, frames)
+        # A 1/f density fall (power as f^-2) from the lower half's bins to the upper
+        # half's; none for the whole band (up - fall * low below then reads its power).
+        fall = 0.0 if whole else float(np.mean(f[upper] ** -2.0) / np.mean(f[lower] ** -2.0))
         frame_end = tau + frame / (2 * fs)
         ends = np.arange(NOISE_WINDOW_S, (stop - start) / fs + 1e-9, NOISE_HOP_S)
         # Window w holds frames lo[w]..hi[w]-1; windows with as many frames take their
@@ -196,19 +215,36 @@ def noise_density(signals: Signals, wheel_hop_hz: float) -> NoiseEstimate:
         lo = np.searchsorted(frame_end, ends - NOISE_WINDOW_S, side="right")
         hi = np.searchsorted(frame_end, ends + 1e-9, side="right")
         white = np.full((len(ends), 2), np.nan)
+        road = np.zeros((len(ends), 2))
         for count in np.unique(hi - lo):
             if count == 0:
                 continue
             w = np.flatnonzero(hi - lo == count)
             frames = lo[w, None] + np.arange(count)
-            up, low = np.median(p_up[:, frames], axis=2), np.median(p_low[:, frames], axis=2)  # (2, windows)
+            # The median over frames of each bin, then the mean over a half's bins: every
+            # bin's frame power is exponential (a chi-square of 2 degrees), whose median is
+            # ln 2 times its mean, so both halves read their power alike. A median of the
+            # halves' means would not: 3 bins are spread more than 9, and the lower half
+            # then reads low by ~10 %, which a 1/f road's upper half turns into white noise.
+            bins = np.median(p[:, :, frames], axis=3) / math.log(2.0)  # (2, bins, windows)
+            # A tone (an engine order, a wheel's once-per-revolution line, a mount mode)
+            # stands out of its neighbours in frequency, where the road's f^-2 and white
+            # noise barely change: each bin is capped at TONE_CAP times the median of
+            # the TONE_BINS around it.
+            local = scipy.ndimage.median_filter(bins, size=(1, TONE_BINS, 1), mode="nearest")
+            bins = np.minimum(bins, TONE_CAP * local)
+            up, low = bins[:, upper].mean(axis=1), bins[:, lower].mean(axis=1)  # (2, windows)
             white[w] = ((up - fall * low) / (1 - fall)).T
+            road[w] = (fall * low / (1 - fall)).T
         keep = hi > lo
         times.append(float(signals.time_s[start]) + ends[keep] - 1.0 / fs)
         rows.append(np.sqrt(np.clip(white[keep], 0.0, None)))
+        roads.append(np.sqrt(road[keep]))
     if not times:
-        return NoiseEstimate(np.empty(0), np.empty((0, 2)), band, whole_band=whole)
-    return NoiseEstimate(np.concatenate(times), np.concatenate(rows), band, whole_band=whole)
+        return NoiseEstimate(np.empty(0), np.empty((0, 2)), band, whole_band=whole, road=np.empty((0, 2)))
+    return NoiseEstimate(
+        np.concatenate(times), np.concatenate(rows), band, whole_band=whole, road=np.concatenate(roads)
+    )
 
 
 @dataclass(frozen=True)
@@ -219,6 +255,17 @@ class NoiseReading:
 
     estimate: NoiseEstimate
     limits: tuple[float, float]
+
+    def limit(self, k: int) -> np.ndarray:
+        """Channel ``k``'s limit in each window: the configured one, raised with the
+        motion the reading is the difference from, sqrt(limit^2 + (NOISE_ROAD_RATIO
+        road)^2), since the spread of a difference of two estimated powers grows with
+        them (a rough road's texture at speed lifts a healthy wheel's reading to about
+        0.6 of it). [m/s^2/sqrt(Hz)]"""
+        road = self.estimate.road
+        if road is None or not len(road):
+            return np.full(len(self.estimate.time_s), self.limits[k])
+        return np.hypot(self.limits[k], NOISE_ROAD_RATIO * road[:, k])
 
 
 def noise_reading(signals: Signals, wheel_hop_hz: float, limits: tuple[float, float]) -> NoiseReading:

@@ -597,7 +597,7 @@ def _limit(attribute: str) -> Callable[[VerdictContext], Flags]:
 
 
 def _noise_flag(stat: NoiseReading, k: int) -> Flags:
-    return stat.estimate.time_s, stat.estimate.density[:, k] > stat.limits[k]
+    return stat.estimate.time_s, stat.estimate.density[:, k] > stat.limit(k)
 
 
 VERDICT_DETECTORS: dict[str, VerdictDetector] = {
