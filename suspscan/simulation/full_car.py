@@ -15,23 +15,28 @@ with F_i = k_s,i (z_u,i - z_s,i) + c_i (z_u,i' - z_s,i'), z_s,i = z - x_i theta 
 and a_x, a_y the drive's longitudinal and lateral accelerations acting at the height h
 of the centre of mass above the roll and pitch axes. There are no anti-roll bars.
 
-Roads: :func:`suspscan.simulation.roads.road_tracks` (a road under each wheel).
+Roads: :func:`suspscan.simulation.roads.road_tracks` (a road under each wheel). Named
+effects of a real car (:mod:`suspscan.simulation.effects`) add road texture, the
+engine's force at the front axle (heave and pitch) and the wheels' forces as inputs to
+these equations, and act on every corner's sensors.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from suspscan.config.car import CORNERS, Car
+from suspscan.config.car import CORNERS, FRONT, Car
 from suspscan.errors import SuspscanError
 from suspscan.simulation.dampers import SemiActiveDamper, actuator_lag, controller_commands
+from suspscan.simulation.effects import Effect, Effects, check_rate, fixed_meta, parse_effects, plant_forces, sense
+from suspscan.simulation.effects import sensor_models as effect_sensors
 from suspscan.simulation.integrate import Derivative, RunGrid, check_run, integrate
 from suspscan.simulation.quarter_car import Simulation, run_meta
 from suspscan.simulation.roads import Road, road_tracks
-from suspscan.simulation.sensors import SensorModel, anti_alias, default_sensors, measure, true_deflection
+from suspscan.simulation.sensors import SensorModel, anti_alias, default_sensors, true_deflection
 
 
 @dataclass(frozen=True)
@@ -126,17 +131,24 @@ def simulate_car(
     actuator_bandwidth_hz: float = 30.0,
     seed: int = 0,
     progress: Callable[[float], None] | None = None,
+    effects: Effects | Sequence[str | Effect] = (),
 ) -> CarSimulation:
     """Simulate the full car on a road and measure every corner's two accelerometers.
 
     Parameters as :func:`suspscan.simulation.quarter_car.simulate`; ``sensors`` maps a corner to its
     body and wheel sensor models (default: :func:`~suspscan.simulation.sensors.default_sensors`
-    of the corner's quarter car).
+    of the corner's quarter car). With ``effects``, the engine's force acts at the front
+    axle, sized on the front axle's sprung mass, and its wheel share on the front wheels;
+    each wheel has its own imbalance phase, each sensor its own offset and drift.
     """
     if set(car.corners) != set(CORNERS):
         raise SuspscanError(f"{car.name}: the full-car simulator needs the four corners FL, FR, RL, RR")
     road_rng, control_rng, noise_rng = check_run(rate, duration, controller, damper, seed)
     grid = RunGrid.of(rate, duration)
+    effects, skipped = parse_effects(effects).for_road(road)
+    check_rate(effects, rate)
+    if "texture" in effects:
+        road = replace(road, texture_per_m=effects.size("texture"))
     t = grid.step_times()
     # Start at rest on the road: in the gravity-free coordinates each track counts from
     # its height under the wheel at t = 0, as (3)'s tire deflection does.
@@ -159,6 +171,19 @@ def simulate_car(
 
     deriv = car_dynamics(car, dampers, drive)
     inputs = np.column_stack([tracks[c] for c in CORNERS])
+    front = [c in FRONT for c in CORNERS]
+    engine_x = float(np.mean([x for x, f in zip(xs, front, strict=True) if f]))
+    mu = [v.unsprung_mass for v in q]
+    forces = plant_forces(
+        effects, road, t, seed, sum(v.sprung_mass for v, f in zip(q, front, strict=True) if f), mu, driven=front
+    )
+    if forces is not None:
+        # u = [z_r (4), heave and pitch accelerations of the engine's force at the front
+        # axle, F_u,i / m_u,i (4)], added to the derivatives by forced_car.
+        inputs = np.column_stack(
+            [inputs, forces.body / car.sprung_mass, -engine_x * forces.body / car.pitch_inertia, forces.wheel / mu]
+        )
+        deriv = forced_car(deriv)
     both = integrate(deriv, [0.0] * 14, inputs, grid.h, hold, "both", progress)
     states, rates = both[:, :14], both[:, 14:]
     # Heave, pitch, roll and four wheels: accelerations at each step, then sampled.
@@ -166,13 +191,18 @@ def simulate_car(
     motion = accel[:, :3]
     longitudinal = road.longitudinal(grid.output_times())
     true, analog, measured, roads, heights = {}, {}, {}, {}, {}
+    drawn: dict[str, dict] = {}
     for i, name in enumerate(CORNERS):
         corner = car.corners[name]
         # A body sensor reads the rigid body's vertical acceleration at its own position.
         body_accel = motion[:, 0] - corner.x * motion[:, 1] + corner.y * motion[:, 2]
         true[name] = np.column_stack([body_accel, accel[:, 3 + i]])
-        own = (sensors or {}).get(name) or default_sensors(corner.vehicle)
-        analog[name], measured[name] = measure(own, true[name], noise_rng, longitudinal)
+        own = effect_sensors(effects, (sensors or {}).get(name) or default_sensors(corner.vehicle))
+        analog[name], measured[name], mine = sense(
+            effects, own, true[name], grid.output_times(), rate, noise_rng, longitudinal, seed, i
+        )
+        for effect, values in mine.items():
+            drawn.setdefault(effect, {}).update({f"{name}.{sensor}": v for sensor, v in values.items()})
         roads[name] = tracks[name][:: grid.factor]
         # The suspension's deflection at the wheel, where the car's springs act.
         at_wheel = states[:, 0] - xs[i] * states[:, 2] + ys[i] * states[:, 4] - states[:, 6 + i]
@@ -186,6 +216,30 @@ def simulate_car(
         road=roads,
         motion=motion,
         sample_rate=float(rate),
-        meta={**meta, "seed": int(seed), "model": "full car, 7 degrees of freedom"},
+        meta={
+            **meta,
+            "seed": int(seed),
+            "model": "full car, 7 degrees of freedom",
+            **(
+                {"effects": effects.meta(fixed_meta(effects), drawn, forces.drawn if forces else {}, skipped=skipped)}
+                if effects or skipped
+                else {}
+            ),
+        },
         deflection=heights,
     )
+
+
+def forced_car(f: Derivative) -> Derivative:
+    """The full car's derivative ``f`` with added accelerations from the input columns
+    after the four road heights: heave (4), pitch (5) and the four wheels (6-9)."""
+
+    def with_forces(s: Sequence[float], u: list[float]) -> Sequence[float]:
+        out = list(f(s, u))
+        out[1] += u[4]
+        out[3] += u[5]
+        for i in range(4):
+            out[10 + i] += u[6 + i]
+        return out
+
+    return with_forces

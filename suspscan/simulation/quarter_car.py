@@ -7,22 +7,26 @@ nonlinear or asymmetric damper map within the config's bounds
 (:mod:`suspscan.simulation.dampers`). It is integrated with fixed RK4 steps at an
 internal rate several times the output rate (:mod:`suspscan.simulation.integrate`),
 low-pass filtered (anti-alias), then sampled, and passed through the sensor model
-(:mod:`suspscan.simulation.sensors`).
+(:mod:`suspscan.simulation.sensors`). Named effects of what a real car adds (road
+texture, powertrain and wheel forces, sensor offsets, mounts, quanta and drift) are in
+:mod:`suspscan.simulation.effects`.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from suspscan.config.vehicle import Vehicle
 from suspscan.errors import SuspscanError
 from suspscan.simulation.dampers import SemiActiveDamper, actuator_lag, controller_commands
-from suspscan.simulation.integrate import RunGrid, check_run, integrate
+from suspscan.simulation.effects import Effect, Effects, check_rate, fixed_meta, parse_effects, plant_forces, sense
+from suspscan.simulation.effects import sensor_models as effect_sensors
+from suspscan.simulation.integrate import Derivative, RunGrid, check_run, integrate
 from suspscan.simulation.roads import Road
-from suspscan.simulation.sensors import SensorModel, anti_alias, default_sensors, measure, true_deflection
+from suspscan.simulation.sensors import SensorModel, anti_alias, default_sensors, true_deflection
 
 
 @dataclass(frozen=True)
@@ -94,6 +98,7 @@ def simulate(
     damper_relaxation_s: float = 0.0,
     seed: int = 0,
     progress: Callable[[float], None] | None = None,
+    effects: Effects | Sequence[str | Effect] = (),
 ) -> Simulation:
     """Simulate the bilinear quarter car (3) of ``vehicle`` on ``road`` for ``duration`` [s]
     and measure it at ``rate`` [Hz] (100 Hz to 5 kHz).
@@ -110,9 +115,16 @@ def simulate(
     stiffness c / tau of its oil and mounts), so the force-velocity plot is a loop; 0 is
     the memoryless damper [s]. ``seed`` seeds every random draw (road phases, random controller,
     noise); ``progress`` is called with the fraction done, about every 1 % of the run.
+    ``effects`` are named effects of a real car (:mod:`suspscan.simulation.effects`,
+    ``NAME[:SIZE]`` specs or parsed); ``latency`` acts only where a log is written. What
+    they drew is in ``meta["effects"]``.
     """
     road_rng, control_rng, noise_rng = check_run(rate, duration, controller, damper, seed)
     grid = RunGrid.of(rate, duration)
+    effects, skipped = parse_effects(effects).for_road(road)
+    check_rate(effects, rate)
+    if "texture" in effects:
+        road = replace(road, texture_per_m=effects.size("texture"))
     z_r = road.profile(grid.step_times(), road_rng)
     dz_r = np.gradient(z_r, grid.h)
 
@@ -150,19 +162,40 @@ def simulate(
         force = ks * a + f
         return v, -force / ms, d - u[0], (force - kt * c) / mu, (law(corner.total, v) * v - f) / tau
 
+    # The powertrain's and the wheel's forces, as force per mass, are input columns
+    # besides the road velocity: u = [dz_r, F_s / m_s, F_u / m_u].
+    forces = plant_forces(effects, road, grid.step_times(), seed, vehicle.sprung_mass, [mu])
+    inputs = dz_r[:, None]
+    if forces is not None:
+        inputs = np.column_stack([dz_r, forces.body / ms, forces.wheel[:, 0] / mu])
     # Start at rest on the initial road height: the static deflections are taken out
     # by the gravity-free coordinates of (3), so x0 = 0.
     if tau > 0:
-        states = integrate(deriv_relaxed, [0.0] * 5, dz_r[:, None], grid.h, hold, "state", progress)
+        f = deriv_relaxed if forces is None else forced(deriv_relaxed)
+        states = integrate(f, [0.0] * 5, inputs, grid.h, hold, "state", progress)
         damper_force, states = states[:, 4], states[:, :4]
     else:
-        states = integrate(deriv, [0.0] * 4, dz_r[:, None], grid.h, hold, "state", progress)
+        states = integrate(
+            deriv if forces is None else forced(deriv), [0.0] * 4, inputs, grid.h, hold, "state", progress
+        )
         damper_force = damping * (states[:, 1] - states[:, 3])
-    # Accelerations (1)-(2) from the stored states and the damper force.
+    # Accelerations (1)-(2) from the stored states, the damper force and the added forces.
     force = ks * states[:, 0] + damper_force
-    accel = anti_alias(np.column_stack([-force / ms, (force - kt * states[:, 2]) / mu]), grid.internal_rate, rate)
-    body, wheel = sensors or default_sensors(vehicle)
-    analog, measured = measure((body, wheel), accel, noise_rng, road.longitudinal(grid.output_times()))
+    masses = np.column_stack([-force / ms, (force - kt * states[:, 2]) / mu])
+    if forces is not None:
+        masses = masses + inputs[:, 1:]
+    accel = anti_alias(masses, grid.internal_rate, rate)
+    body, wheel = effect_sensors(effects, sensors or default_sensors(vehicle))
+    analog, measured, drawn = sense(
+        effects,
+        (body, wheel),
+        accel,
+        grid.output_times(),
+        rate,
+        noise_rng,
+        road.longitudinal(grid.output_times()),
+        seed,
+    )
     meta = run_meta(vehicle.name, road, controller, damper, duration, grid, actuator_bandwidth_hz)
     return Simulation(
         time_s=grid.output_times(),
@@ -181,6 +214,24 @@ def simulate(
             **({"damper_relaxation_s": tau} if tau > 0 else {}),
             "seed": int(seed),
             "sensors": {"sprung": body.__dict__, "unsprung": wheel.__dict__},
+            **(
+                {"effects": effects.meta(fixed_meta(effects), drawn, forces.drawn if forces else {}, skipped=skipped)}
+                if effects or skipped
+                else {}
+            ),
         },
         deflection=true_deflection(states[:, 0], grid.internal_rate, rate),
     )
+
+
+def forced(f: Derivative) -> Derivative:
+    """A quarter car's derivative ``f`` with the added forces per mass of the input
+    columns 1 and 2 on the body and the wheel accelerations (states 1 and 3)."""
+
+    def with_forces(x: Sequence[float], u: list[float]) -> Sequence[float]:
+        out = list(f(x, u))
+        out[1] += u[1]
+        out[3] += u[2]
+        return out
+
+    return with_forces

@@ -20,6 +20,7 @@ import scipy.signal
 
 from suspscan.config.car import FRONT, LEFT, Car
 from suspscan.errors import SuspscanError
+from suspscan.simulation.effects import texture_amplitude
 
 ISO_8608_GD_N0 = {c: 16e-6 * 4**i for i, c in enumerate("ABCDEFGH")}
 """ISO 8608 class mean displacement PSD Gd(n0) at n0 = 0.1 cycle/m [m^3]: A 16e-6,
@@ -65,7 +66,10 @@ class Road:
 
     ``kind`` is one of the keys of :data:`ROADS`; ``speed_kmh`` applies to the driven
     roads (ISO 8608 and bumps); ``events`` add vertical curves and longitudinal
-    accelerations. Use :func:`parse_road` for the spec syntax.
+    accelerations; ``texture_per_m`` (0: none) continues an ISO 8608 road's PSD up to
+    that spatial frequency and envelopes it by the tyre's contact patch, the ``texture``
+    effect (:func:`~suspscan.simulation.effects.texture_amplitude`) [cycles/m]. Use
+    :func:`parse_road` for the spec syntax.
     """
 
     kind: str
@@ -73,6 +77,7 @@ class Road:
     speed_kmh: float = 0.0
     frequency_hz: float | None = None  # of the sine (default 1 Hz) or rect (0.5 Hz) road
     events: tuple[DriveEvent, ...] = ()
+    texture_per_m: float = 0.0
 
     @property
     def spec(self) -> str:
@@ -158,6 +163,8 @@ def _iso(road: Road, t: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     psd = np.zeros_like(freqs)
     band = (freqs >= 0.011) & (freqs <= 2.83)  # ISO 8608 range of spatial frequency
     psd[band] = ISO_8608_GD_N0[road.iso_class] * (freqs[band] / ISO_N0) ** -ISO_WAVINESS
+    if road.texture_per_m:
+        psd = texture_amplitude(freqs, psd, ISO_8608_GD_N0[road.iso_class], ISO_N0, road.texture_per_m, ISO_WAVINESS)
     amplitude = np.sqrt(2 * psd * dn)  # one-sided PSD -> sinusoid amplitude
     spectrum = amplitude * np.exp(2j * np.pi * rng.random(len(freqs))) * n / 2
     # Faded in like the rig roads: the simulated car starts at rest.
@@ -274,6 +281,8 @@ def _iso_tracks(road: Road, n: int, dx: float, track: float, rng: np.random.Gene
     psd = np.zeros_like(freqs)
     band = (freqs >= 0.011) & (freqs <= 2.83)
     psd[band] = ISO_8608_GD_N0[road.iso_class] * (freqs[band] / ISO_N0) ** -ISO_WAVINESS
+    if road.texture_per_m:
+        psd = texture_amplitude(freqs, psd, ISO_8608_GD_N0[road.iso_class], ISO_N0, road.texture_per_m, ISO_WAVINESS)
     amplitude = np.sqrt(2 * psd * freqs[1]) * n / 2
     left_phase, other_phase = (np.exp(2j * np.pi * rng.random(len(freqs))) for _ in range(2))
     gamma = np.exp(-TRACK_COHERENCE_DECAY * freqs * track)
