@@ -63,6 +63,11 @@ class SensorLog:
         Provenance (vehicle, road, seed, faults, ...), written to the labels sidecar.
     start_ns : int
         Log time of the first sample. [ns since the Unix epoch]
+    receive_ns : dict, optional
+        A message log's log (receive) times by writer channel key, where they differ from
+        the sample times (the ``latency`` effect): one per sample, -1 where the message
+        was lost; the header stamps stay :attr:`stamps_ns`. None: log times are the
+        stamps. [ns]
     """
 
     time_s: np.ndarray
@@ -72,6 +77,7 @@ class SensorLog:
     start_ns: int = LOG_START_NS
     deflection: np.ndarray | None = None
     deflection_truth: np.ndarray | None = None
+    receive_ns: dict[str, np.ndarray] | None = None
 
     @staticmethod
     def is_deflection(key: str) -> bool:

@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Iterator
+import heapq
+from collections.abc import Iterable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
@@ -80,3 +81,23 @@ def labels_due(
     of ``events``, so that the writers interleave them with the messages in time order."""
     while events and (until_ns is None or events[0][0] <= until_ns):
         yield events.pop(0)
+
+
+def received(receive_ns: dict[str, np.ndarray], keys: Sequence[str]) -> Iterator[tuple[int, int, int]]:
+    """(log time [ns], stream, sample) of every message that arrived, in the order a
+    logger writes them (by log time): the streams are the channel ``keys`` in order, each
+    with its log times ``receive_ns[key]`` (non-decreasing; -1 where lost)."""
+    streams = []
+    for i, key in enumerate(keys):
+        times = receive_ns[key]
+        kept = np.flatnonzero(times >= 0)
+        streams.append(zip(times[kept].tolist(), [i] * len(kept), kept.tolist(), strict=True))
+    return heapq.merge(*streams)
+
+
+def advance(messages: Iterator[T], done: int, sample: int) -> T:
+    """The message of ``sample`` from ``messages``, of which ``done`` were taken: the
+    lost ones between are skipped."""
+    for _ in range(sample - done):
+        next(messages)
+    return next(messages)

@@ -30,7 +30,17 @@ from rosbags.typesys.msg import normalize_msgtype
 from suspscan.datatypes import MAX_NS, Channel, Recording, SensorLog, Topic
 from suspscan.errors import SuspscanError
 from suspscan.formats import protobuf
-from suspscan.formats.base import Fields, LogError, Targets, guarded, labels_due, library_call, reason
+from suspscan.formats.base import (
+    Fields,
+    LogError,
+    Targets,
+    advance,
+    guarded,
+    labels_due,
+    library_call,
+    reason,
+    received,
+)
 from suspscan.formats.decode import (
     ChannelCollector,
     Codec,
@@ -149,11 +159,21 @@ def write(path: Path, log: SensorLog, channels: dict[str, str], labels: list, en
         if labels:
             label_cid = writer.register_channel(LABEL_TOPIC, encoding, _schema(writer, LABELS, encoding))
         pending = list(labels)
-        for seq, ns in enumerate(log.stamps_ns.tolist()):
-            for lns, state in labels_due(pending, ns):
-                writer.add_message(label_cid, lns, _label_payload(encoding, state), lns)
-            for cid, msgs in streams:
-                writer.add_message(cid, ns, next(msgs), ns, sequence=seq)
+        if log.receive_ns is None:
+            for seq, ns in enumerate(log.stamps_ns.tolist()):
+                for lns, state in labels_due(pending, ns):
+                    writer.add_message(label_cid, lns, _label_payload(encoding, state), lns)
+                for cid, msgs in streams:
+                    writer.add_message(cid, ns, next(msgs), ns, sequence=seq)
+        else:
+            # In receive order at the log times; the publish time is the sample's stamp.
+            stamps, taken = log.stamps_ns.tolist(), [0] * len(streams)
+            for ns, i, seq in received(log.receive_ns, list(channels)):
+                for lns, state in labels_due(pending, ns):
+                    writer.add_message(label_cid, lns, _label_payload(encoding, state), lns)
+                cid, msgs = streams[i]
+                writer.add_message(cid, ns, advance(msgs, taken[i], seq), stamps[seq], sequence=seq)
+                taken[i] = seq + 1
         writer.finish()
 
 

@@ -13,7 +13,7 @@ from rosbags.typesys import Stores, get_typestore
 
 from suspscan.datatypes import SensorLog
 from suspscan.errors import SuspscanError
-from suspscan.formats.base import Fields, Targets, guarded, labels_due, library_call
+from suspscan.formats.base import Fields, Targets, advance, guarded, labels_due, library_call, received
 from suspscan.formats.decode import Codec, get_path, is_number, kind_of, register_definition, ros_codec, set_path
 from suspscan.selectors import FieldPath, format_field_path, resolve, split_for_writing
 
@@ -134,6 +134,16 @@ def write_bag(
         streams.append((conn, IMU, imu_messages(ros_version, stamps_ns, values, axis, f"{sensor}_imu")))
     label_conn = writer.add_connection(LABEL_TOPIC, LABELS, typestore=ts) if labels else None
     pending = list(labels)
+    if log.receive_ns is not None:
+        # In receive order at the log times (the latency effect); the headers keep the stamps.
+        taken = [0] * len(streams)
+        for ns, i, seq in received(log.receive_ns, list(channels)):
+            for lns, state in labels_due(pending, ns):
+                writer.write(label_conn, lns, serialize(label_message(ros_version, state), LABELS))
+            conn, msgtype, msgs = streams[i]
+            writer.write(conn, ns, serialize(advance(msgs, taken[i], seq), msgtype))
+            taken[i] = seq + 1
+        return
     for ns in stamps_ns.tolist():
         for lns, state in labels_due(pending, ns):
             writer.write(label_conn, lns, serialize(label_message(ros_version, state), LABELS))

@@ -84,8 +84,9 @@ over +-64 m/s^2 is 0.125 m/s^2. Each accelerometer's converter gets a step of SI
 (:func:`quantised`), through the sensor model's bits and range.
 
 **latency.** A logger stamps a message when it receives it: the log time is the sample
-time plus a transmission and queueing latency (a minimum of SIZE / 2 plus an
-exponential jitter of mean SIZE / 2, so SIZE [ms] on average, first in first out), read
+time plus a transmission and queueing latency (a fixed 3/4 of SIZE plus an exponential
+jitter of mean SIZE / 4, so SIZE [ms] on average before the first-in-first-out queue
+adds its wait where the jitter exceeds the sample period), read
 on the logger's clock, which runs :data:`LOGGER_SKEW_PPM` (50 ppm) fast; a share
 :data:`LOSS_FRACTION` (0.5 %) of messages never arrives. Header stamps keep the true
 sample times. Each channel of a message log (MCAP, ROS bags) has its own latencies and
@@ -189,6 +190,8 @@ LOGGER_SKEW_PPM = 50.0
 """How fast the logger's clock runs against the sensors' (true) time. [ppm]"""
 LOSS_FRACTION = 0.005
 """Share of messages lost between a sensor and the logger. [-]"""
+FRAME_NS = 100_000
+"""The bus time of one message, the least spacing of two log times (a CAN frame at 1 Mbit/s). [ns]"""
 DRIFT_TIME_CONSTANT_S = 180.0
 """Time constant of a sensor's warm-up from a cold start. [s]"""
 
@@ -579,13 +582,15 @@ def fixed_meta(effects: Effects) -> dict[str, dict[str, Any]]:
 
 def receive_times(stamps_ns: np.ndarray, mean_ms: float, rng: np.random.Generator, start_ns: int) -> np.ndarray:
     """The logger's log times of messages sampled at ``stamps_ns`` [ns]: the sample time
-    plus a latency (SIZE / 2 plus an exponential jitter of mean SIZE / 2, queued first in
-    first out) on a clock :data:`LOGGER_SKEW_PPM` fast from ``start_ns``; -1 where a
-    message was lost (:data:`LOSS_FRACTION`). [ns]"""
+    plus a latency of mean ``mean_ms`` [ms] (3/4 of it fixed, transmission and gateway,
+    plus an exponential jitter of mean 1/4 of it, queued first in first out) on a clock
+    :data:`LOGGER_SKEW_PPM` fast from ``start_ns``; -1 where a message was lost
+    (:data:`LOSS_FRACTION`). [ns]"""
     n = len(stamps_ns)
-    half = 0.5 * mean_ms * 1e6
-    latency = half + rng.exponential(half, n)
-    arrival = np.maximum.accumulate((stamps_ns - start_ns) + latency)
+    latency = mean_ms * 1e6 * (0.75 + rng.exponential(0.25, n))
+    # First in first out, one message per FRAME_NS at most: a_k = max(raw_k, a_(k-1) + frame).
+    gap = FRAME_NS * np.arange(n)
+    arrival = np.maximum.accumulate((stamps_ns - start_ns) + latency - gap) + gap
     logged = start_ns + np.round(arrival * (1 + LOGGER_SKEW_PPM * 1e-6)).astype(np.int64)
     lost = rng.random(n) < LOSS_FRACTION
     return np.where(lost, -1, logged)
@@ -596,7 +601,7 @@ def latency_meta(mean_ms: float, received: dict[str, np.ndarray]) -> dict[str, A
     return {
         "skew_ppm": LOGGER_SKEW_PPM,
         "loss_fraction": LOSS_FRACTION,
-        "jitter": "exponential, mean SIZE / 2, above a minimum of SIZE / 2; first in first out",
+        "jitter": "exponential, mean SIZE / 4, above a fixed 3 SIZE / 4; first in first out",
         "lost": {k: int((v < 0).sum()) for k, v in received.items()},
         "header_stamps": "true sample times",
     }

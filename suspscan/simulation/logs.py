@@ -1,8 +1,14 @@
 """Simulated logs and fault injection: a simulated drive, or an existing log, with faults
 added, written by the formats' writers with one labels document beside it.
 
-simulate (a rig or a car) -> faults -> log writers (:func:`simulate_log`);
+simulate (a rig or a car) -> faults -> latency -> log writers (:func:`simulate_log`);
 log -> faults -> log (:func:`inject`).
+
+The ``latency`` effect (:mod:`suspscan.simulation.effects`) acts here, where the log is
+written: a message log (MCAP, ROS bags) gets each channel's receive times as its log
+times, the header stamps keeping the sample times, and loses the lost messages; a log
+of rows or frames (CSV, MDF, CAN) is written at the rows' log times without the lost
+rows. The labels file keeps the true times.
 """
 
 from __future__ import annotations
@@ -19,8 +25,10 @@ from suspscan.config.vehicle import Vehicle
 from suspscan.datatypes import DEFLECTION, OUTPUTS, SensorLog
 from suspscan.diagnosis.conditioning import gravity_reading
 from suspscan.errors import SuspscanError
-from suspscan.formats import labels_path, output_format, read_labels, read_targets, rewrite_log, write_log
+from suspscan.formats import LogFormat, labels_path, output_format, read_labels, read_targets, rewrite_log, write_log
 from suspscan.formats.ingest import default_channels, vehicle_dbc
+from suspscan.simulation.effects import Effect, Effects, effect_rng, latency_meta, parse_effects, receive_times
+from suspscan.simulation.effects import sensor_models as effect_sensors
 from suspscan.simulation.faults import (
     DEFLECTION_ZERO,
     GRAVITY_FREE_ZERO,
@@ -143,6 +151,7 @@ def simulate_log(
     writer_options: dict[str, Any] | None = None,
     tilt_deg: tuple[float, float] = (0.0, 0.0),
     dbc: list[Path] | None = None,
+    effects: Effects | Sequence[str | Effect] = (),
     **options: Any,
 ) -> dict[str, Any]:
     """Simulate a drive of a rig or a car, add faults, and write the log with its labels.
@@ -174,6 +183,10 @@ def simulate_log(
         Mount pitch tilt of the body and wheel sensors [deg]; a rig only.
     dbc : list of Path
         DBC that packs a CAN log (default: the vehicle's, else suspscan's own); a rig only.
+    effects : Effects or sequence of str
+        Named effects of a real car, ``NAME[:SIZE]`` or ``all``
+        (:mod:`suspscan.simulation.effects`); recorded with what they drew under the
+        labels' ``meta.effects``.
     options
         To :func:`~suspscan.simulation.quarter_car.simulate` or
         :func:`~suspscan.simulation.full_car.simulate_car` (damper, actuator_bandwidth_hz;
@@ -186,6 +199,7 @@ def simulate_log(
         car's has the channels, faults and intervals of each corner under ``corners``.
     """
     car = rig_car(vehicle) if isinstance(vehicle, Vehicle) else vehicle
+    options["effects"] = parse_effects(effects)
     pairs = [f if isinstance(f, tuple) else (next(iter(car.corners)), f) for f in faults or []]
     if len(car.corners) == 1:
         rig = next(iter(car.corners.values())).vehicle
@@ -240,7 +254,9 @@ def _simulate_rig(
             f"--out {out}: a ride-height channel is written to csv, mcap, ROS bags and MDF; not to CAN logs"
         )
     body, wheel = default_sensors(vehicle, gravity)
-    sensors = (replace(body, tilt_deg=tilt_deg[0]), replace(wheel, tilt_deg=tilt_deg[1]))
+    sensors = effect_sensors(
+        options["effects"], (replace(body, tilt_deg=tilt_deg[0]), replace(wheel, tilt_deg=tilt_deg[1]))
+    )
     sim = simulate(vehicle, road, duration, rate, controller, sensors=sensors, seed=seed, progress=progress, **options)
     accel, truth = faulty_measurements(sim, sensors, faults, np.random.default_rng([seed, 1]))
     log = SensorLog(sim.time_s, accel, truth, sim.meta)
@@ -250,6 +266,7 @@ def _simulate_rig(
         deflection, deflection_truth = faulty_deflection(sim, height, faults, np.random.default_rng([seed, 2]))
         meta = {**sim.meta, "sensors": {**sim.meta["sensors"], DEFLECTION: height.__dict__}}
         log = replace(log, meta=meta, deflection=deflection, deflection_truth=deflection_truth)
+    log = _latency(log, channels, spec, options["effects"], seed)
     doc = _labels_doc(channels, log.start_ns, len(sim.time_s) / rate, faults, log.meta, tuple(channels))
     events = label_events(log.start_ns, fault_intervals(faults))
     if spec.signals:
@@ -285,9 +302,8 @@ def _simulate_car(
         check_fault_times(mine, duration)
         chosen = default_channels(corner.vehicle, spec)
         check_fitted(mine, tuple(chosen), f"corner {name}")
-        accel, _ = faulty_measurements(
-            sim.corner(name), default_sensors(corner.vehicle), mine, np.random.default_rng([seed, 1, k])
-        )
+        models = effect_sensors(options["effects"], default_sensors(corner.vehicle))
+        accel, _ = faulty_measurements(sim.corner(name), models, mine, np.random.default_rng([seed, 1, k]))
         for col, sensor in enumerate(SENSORS):
             channels[f"{name}.{sensor}"] = chosen[sensor]
             columns.append(accel[:, col])
@@ -306,9 +322,47 @@ def _simulate_car(
     log = SensorLog(
         sim.time_s, np.column_stack(columns), None, sim.meta, deflection=np.column_stack(heights) if heights else None
     )
-    doc = _labels_doc({}, log.start_ns, duration, [], sim.meta) | {"corners": corners}
+    log = _latency(log, channels, spec, options["effects"], seed)
+    doc = _labels_doc({}, log.start_ns, duration, [], log.meta) | {"corners": corners}
     write_log(out, log, channels, [], doc, spec.name, **(writer_options or {}))
     return {**doc, "log": out.name, "format": spec.name}
+
+
+def _latency(log: SensorLog, channels: dict[str, str], spec: LogFormat, effects: Effects, seed: int) -> SensorLog:
+    """``log`` as the logger receives it with the latency effect: a message log's
+    channels each with their receive times (:attr:`SensorLog.receive_ns`); a log of rows
+    or frames (CSV, MDF, CAN: no header stamp) at its rows' receive times, the lost rows
+    left out. Unchanged without the effect."""
+    if "latency" not in effects:
+        return log
+    mean_ms = effects.size("latency")
+    stamps = log.stamps_ns
+    if spec.selector_kind == "topic":
+        times = {
+            key: receive_times(stamps, mean_ms, effect_rng(seed, "latency", k), log.start_ns)
+            for k, key in enumerate(channels)
+        }
+        changed = replace(log, receive_ns=times)
+    else:
+        row = receive_times(stamps, mean_ms, effect_rng(seed, "latency", 0), log.start_ns)
+        kept = row >= 0
+        times = dict.fromkeys(channels, row)
+
+        def rows(a: np.ndarray | None) -> np.ndarray | None:
+            return None if a is None else a[kept]
+
+        changed = replace(
+            log,
+            time_s=(row[kept] - log.start_ns) / 1e9,
+            accel=log.accel[kept],
+            truth=rows(log.truth),
+            deflection=rows(log.deflection),
+            deflection_truth=rows(log.deflection_truth),
+        )
+    meta = dict(log.meta)
+    effects_meta = dict(meta.get("effects", {}))
+    effects_meta["latency"] = {**effects_meta.get("latency", {}), **latency_meta(mean_ms, times)}
+    return replace(changed, meta={**meta, "effects": effects_meta})
 
 
 def written(doc: dict[str, Any], out: Path, rate: float) -> list[str]:
