@@ -35,6 +35,7 @@ from suspscan.model.check import CarCheck, EigenvalueDesign, check_car, design_e
 from suspscan.report.common import PAPER
 from suspscan.report.export import export_mcap
 from suspscan.report.write import write_design, write_reports, write_training
+from suspscan.simulation.effects import Effect, Effects, parse_effects
 from suspscan.simulation.faults import FAULTS, Fault, parse_fault
 from suspscan.simulation.logs import inject as inject_faults
 from suspscan.simulation.logs import parse_faults, parse_tilt, simulate_log
@@ -260,6 +261,7 @@ def simulate(
     progress: Progress | None = None,
     tire_scale: float = 1.0,
     damper_relaxation_s: float = 0.0,
+    effects: Sequence[str | Effect] | Effects = (),
 ) -> dict[str, Any]:
     """Simulate a rig run or a drive of a car, add sensor faults, write the log and its labels.
 
@@ -285,6 +287,11 @@ def simulate(
         A rig only, the plant against its config: the simulated tyre stiffness is this
         times k_t [-]; the damper force relaxes towards c v with this time constant,
         a force-velocity hysteresis loop (0: none) [s].
+    effects : sequence
+        What a real car adds: ``NAME[:SIZE]`` specs of
+        :data:`~suspscan.simulation.effects.EFFECTS` (texture, offsets, powertrain,
+        imbalance, mount, quantum, latency, drift) or ``all``, each SIZE in its unit;
+        recorded with what they drew under ``meta.effects`` of the labels.
 
     Returns
     -------
@@ -294,11 +301,12 @@ def simulate(
     car = as_car(vehicle)
     tilt_deg = parse_tilt(tilt) if isinstance(tilt, str) else (float(tilt[0]), float(tilt[1]))
     parsed = parse_faults(faults, car)
+    chosen = parse_effects(effects)
     return simulate_log(
         car, parse_road(road) if isinstance(road, str) else road, Path(out), duration, rate, controller,
         parsed, seed=seed, fmt=fmt, gravity=gravity, progress=progress, tilt_deg=tilt_deg, dbc=dbc,
         damper=damper, sprung_mass_scale=load, actuator_bandwidth_hz=actuator_hz, tire_stiffness_scale=tire_scale,
-        damper_relaxation_s=damper_relaxation_s,
+        damper_relaxation_s=damper_relaxation_s, effects=chosen,
     )  # fmt: skip
 
 

@@ -34,6 +34,7 @@ from suspscan.model.check import CarCheck, VehicleCheck
 from suspscan.model.observer import PerformanceIndex
 from suspscan.report.common import SENSOR_WORDS
 from suspscan.simulation.dampers import CONTROLLERS, DAMPER_MAPS
+from suspscan.simulation.effects import EFFECTS
 from suspscan.simulation.faults import FAULTS
 from suspscan.simulation.logs import written
 from suspscan.version import __version__
@@ -402,6 +403,16 @@ def simulate(
     damper_relaxation: Annotated[
         float, typer.Option(help="Damper force hysteresis of the rig: its relaxation time, e.g. 0.005 [s].")
     ] = 0.0,
+    effect: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--effect",
+            help="What a real car adds, NAME[:SIZE] (SIZE in the effect's unit), repeatable; all for every effect at "
+            "its default. "
+            + "; ".join(f"{name}: {kind.description} [{kind.default:g} {kind.unit}]" for name, kind in EFFECTS.items())
+            + ".",
+        ),
+    ] = None,
 ) -> None:
     """Simulate a test drive or rig run (the quarter car; the full car for a car config) and
     write the log with labels."""
@@ -410,6 +421,7 @@ def simulate(
             vehicle, road, out, duration=duration, rate=rate, faults=fault or [], controller=controller,
             damper=damper, seed=seed, fmt=fmt, gravity=gravity, load=load, actuator_hz=actuator_hz, tilt=tilt,
             dbc=dbc, progress=progress, tire_scale=tire_scale, damper_relaxation_s=damper_relaxation,
+            effects=effect or [],
         )  # fmt: skip
     if not quiet:
         for line in written(doc, out, rate):

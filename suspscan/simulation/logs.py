@@ -372,13 +372,25 @@ def written(doc: dict[str, Any], out: Path, rate: float) -> list[str]:
         specs = ", ".join(f"{c}.{f['spec']}" for c, d in doc["corners"].items() for f in d["faults"])
         return [
             f"wrote {out} ({doc['format']}, {len(doc['corners'])} corners, {doc['duration_s']:g} s at {rate:g} Hz, "
-            f"{specs or 'no faults'})"
+            f"{specs or 'no faults'}{_effect_words(doc)})"
         ]
     specs = ", ".join(f["spec"] for f in doc["faults"]) or "no faults"
     return [
-        f"wrote {out} ({doc['format']}, {doc['duration_s']:.1f} s at {rate:g} Hz, {specs})",
+        f"wrote {out} ({doc['format']}, {doc['duration_s']:.1f} s at {rate:g} Hz, {specs}{_effect_words(doc)})",
         f"labels in {labels_path(out)}",
     ]
+
+
+def _effect_words(doc: dict[str, Any]) -> str:
+    """``; effects: texture:20, ...`` from a labels document, with those left out; or nothing."""
+    effects = doc.get("meta", {}).get("effects")
+    if not effects:
+        return ""
+    used = [f"{name}:{values['size']:g}" for name, values in effects.items() if name != "skipped"]
+    skipped = list(effects.get("skipped", {}))
+    return (
+        "; effects: " + (", ".join(used) or "none") + (f" (not on this road: {', '.join(skipped)})" if skipped else "")
+    )
 
 
 def inject(
