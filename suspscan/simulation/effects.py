@@ -12,7 +12,7 @@ name       what                                                               de
 texture    road megatexture to SIZE cycles/m, seen through the tyre's patch  20 1/m
 offsets    a static offset on every accelerometer, uniform in +-SIZE         0.1 m/s^2
 powertrain a 4-cylinder's 2nd engine order through the mounts, per body mass 0.2 m/s^2
-imbalance  a wheel's once-per-revolution force: SIZE grams at the rim        30 g
+imbalance  a wheel's once-per-revolution force: SIZE grams at the rim        50 g
 mount      the body sensor's bracket mode at SIZE Hz (zeta 0.05)             40 Hz
 quantum    a CAN signal's quantum of SIZE on both accelerometers             0.125 m/s^2
 latency    receive latency of mean SIZE, 50 ppm logger skew, 0.5 % loss      5 ms
@@ -66,11 +66,13 @@ Driven roads (iso, bumps) only: a rig's engine does not run.
 **imbalance.** A wheel and tyre whose mass centre lies off the axle: m_e e omega^2, with
 omega = v / r, r = :data:`WHEEL_RADIUS_M` (0.32 m, a 225/45 R17 tyre's rolling radius),
 at the wheel's rotation frequency v / (2 pi r) (13.8 Hz at 100 km/h). SIZE is m_e in
-grams at e = :data:`RIM_RADIUS_M` (0.2 m, where clip-on weights sit on a 16-17 inch rim);
-30 g is an unbalanced assembly or a lost weight and gives 45 N at 100 km/h; a tyre's
-first-harmonic radial force variation acts at the same frequency and may be lumped
-into it. The vertical component m_e e omega^2 cos(theta) acts on each unsprung mass (its own
-phase per wheel). Driven roads only.
+grams at e = :data:`RIM_RADIUS_M` (0.2 m, where clip-on weights sit on a 16-17 inch rim).
+The default, 50 g (75 N at 100 km/h), lumps a modest imbalance (a lost 20-30 g weight:
+30-45 N) with the tyre's first-harmonic radial force variation, which acts at the same
+frequency (some 30-50 N on a new tyre), into one rotating imbalance; it gives about
+2.5 m/s^2 on the wheel at 100 km/h, near the wheel hop. The vertical component
+m_e e omega^2 cos(theta) acts on each unsprung mass (its own phase per wheel). Driven
+roads only.
 
 **mount.** The body sensor sits on a bracket whose first mode is lightly damped: it
 reads the body's acceleration through the base-excited transmissibility
@@ -145,8 +147,8 @@ EFFECTS: dict[str, EffectKind] = {
         0.2, "m/s^2", 0.0, 2.0, "plant",
     ),
     "imbalance": EffectKind(
-        "a once-per-revolution wheel force from SIZE grams at 0.2 m (45 N at 100 km/h for 30 g)",
-        30.0, "g", 0.0, 500.0, "plant",
+        "a once-per-revolution wheel force from SIZE grams at 0.2 m (75 N at 100 km/h for 50 g)",
+        50.0, "g", 0.0, 500.0, "plant",
     ),
     "mount": EffectKind(
         "the body sensor's bracket mode at SIZE (damping ratio 0.05)", 40.0, "Hz", 5.0, 2000.0, "sensor"
