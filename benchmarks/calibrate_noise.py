@@ -1,0 +1,264 @@
+"""The noise test's road-following limit: calibrated on healthy drives with what a real
+car adds, judged on held-out drives, with the noise it must still find.
+
+The white reading of :func:`suspscan.diagnosis.detectors.noise_density` is the upper
+half-band's power less what the lower half predicts for the road; its spread grows with
+the road's own density in the band (``NoiseEstimate.road``). A window is flagged where
+the reading exceeds hypot(limit, NOISE_ROAD_RATIO road). This script:
+
+- simulates healthy quarter-car drives of every built-in rig config on ISO A-E at 30 to
+  130 km/h (every other one accelerating and braking), at 500 Hz and 1 kHz (the noise
+  test's full band; below ``min_noise_rate_hz`` the whole band is read against fixed
+  limits), cycling the controllers, with the effect ``texture`` (ISO 8608's slope to 20
+  cycles/m, through the tyre's contact patch on half the drives and unfiltered on the
+  others) and, in turn, none or one of ``powertrain``, ``imbalance`` and ``mount``;
+- on calibration drives: the smallest factor that leaves every healthy window
+  unflagged, sqrt(max(white^2 - limit^2, 0)) / road at its largest, for each sensor
+  (``NOISE_ROAD_RATIO`` is set above it);
+- on held-out drives (other seeds, other speeds) the healthy windows flagged at
+  the shipped factor, counted as alarm groups per hour with their 95 % upper bound, and
+  on the same drives with white noise from 10 s (0.032 m/s^2/sqrt(Hz) on the body, 0.32
+  and 0.13 on the wheel) the runs flagged within 3 s;
+- a figure: each healthy and noisy window's reading against the road's density, with the
+  limit.
+
+Writes ``benchmarks/results/noise_road.json`` and ``noise_road.png``.
+
+    python benchmarks/calibrate_noise.py [--workers 2] [--drives 8]
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import math
+import platform
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+from suspscan.config.vehicle import builtin_vehicles, load_vehicle
+from suspscan.diagnosis.conditioning import Signals
+from suspscan.diagnosis.detectors import NOISE_ROAD_RATIO, noise_reading
+from suspscan.simulation import effects
+from suspscan.simulation.quarter_car import simulate
+from suspscan.simulation.roads import parse_road
+
+RESULTS = Path(__file__).parent / "results"
+EFFECTS = ("texture",)
+EXTRA = ((), ("powertrain",), ("imbalance",), ("mount",))
+"""Besides texture, each drive has one of these (or none), in turn."""
+CLASSES = "ABCDE"
+RATES = (500.0, 1000.0)
+CONTROLLERS = ("passive", "skyhook", "groundhook", "random")
+CALIBRATION = {"speeds": (30, 60, 90, 120), "first_seed": 61000}
+HELD_OUT = {"speeds": (45, 75, 105, 130), "first_seed": 62000}
+DURATION_S = 30.0
+CONTACT_LENGTHS_M = (effects.CONTACT_LENGTH_M, 0.0)
+"""Half the drives' texture goes through the tyre's contact patch, half through none: an
+independent simulator's roads (ISO 8608's slope to 10 cycles/m, no enveloping) lifted
+healthy wheels' readings to 0.07-0.14 m/s^2/sqrt(Hz), so the limit must hold there too."""
+MANOEUVRES = "+accelerate:1.5@4-14+brake:2.5@18-24"
+"""Every other drive speeds up and brakes: the engine's rpm sweeps through its gears."""
+ONSET_S = 10.0
+WITHIN_S = 3.0
+NOISE = {"body 0.032": (0, 0.032), "wheel 0.32": (1, 0.32), "wheel 0.13": (1, 0.13)}
+"""Noise faults added from ONSET_S: (channel, density [m/s^2/sqrt(Hz)])."""
+
+
+def _rig_configs() -> list[str]:
+    return [name for name in builtin_vehicles() if _is_rig(name)]
+
+
+def _is_rig(name: str) -> bool:
+    try:
+        load_vehicle(name)
+    except Exception:  # a car config: the full car is not what this calibrates
+        return False
+    return True
+
+
+def _drives(plan: dict, drives: int) -> list[tuple]:
+    """(vehicle, road spec, rate, controller, seed) of one set: every class, speed and
+    rate, ``drives`` seeds each, the vehicles and controllers cycling."""
+    vehicles = _rig_configs()
+    out = []
+    for k, (cls, kmh, rate, _) in enumerate(itertools.product(CLASSES, plan["speeds"], RATES, range(drives))):
+        road = f"iso:{cls}@{kmh}" + (MANOEUVRES if k % 2 else "")
+        contact = CONTACT_LENGTHS_M[(k // 2) % 2]
+        extra = EXTRA[(k // 4) % len(EXTRA)]
+        job = (vehicles[k % len(vehicles)], road, rate, CONTROLLERS[k % 4], plan["first_seed"] + k, contact, extra)
+        out.append(job)
+    return out
+
+
+def _windows(job: tuple) -> dict:
+    """One drive: the noise test's readings, road densities and limits per window,
+    healthy and with each noise fault from ONSET_S."""
+    name, road, rate, controller, seed, contact, extra = job
+    # The bounding case of a tyre that envelopes nothing (the texture effect's contact
+    # length, a module constant, set for this worker's drive).
+    effects.CONTACT_LENGTH_M = contact
+    vehicle = load_vehicle(name)
+    drive = parse_road(road)
+    sim = simulate(vehicle, drive, DURATION_S, rate, controller=controller, seed=seed, effects=EFFECTS + tuple(extra))
+    t, n = sim.time_s, len(sim.time_s)
+    hop = vehicle.natural_frequencies_hz()[1]
+    limits = (vehicle.sprung_noise_limit, vehicle.unsprung_noise_limit)
+    rng = np.random.default_rng(seed + 10**6)
+
+    def read(accel: np.ndarray) -> tuple:
+        signals = Signals(t, accel, np.ones(n, bool), np.zeros((n, 2), bool), rate, [(0, n)], {})
+        r = noise_reading(signals, hop, limits)
+        e = r.estimate
+        return e.time_s, e.density, e.road, np.column_stack([r.limit(0), r.limit(1)])
+
+    time_s, white, road, limit = read(sim.measured)
+    out = {
+        "job": list(job),
+        "limits": limits,
+        "time_s": time_s.tolist(),
+        "white": white.tolist(),
+        "road": road.tolist(),
+        "limit": limit.tolist(),
+        "faults": {},
+    }
+    for label, (k, density) in NOISE.items():
+        noisy = sim.measured.copy()
+        # A white-noise density d is a standard deviation d sqrt(fs / 2) at the rate fs.
+        noisy[t >= ONSET_S, k] += density * math.sqrt(rate / 2) * rng.standard_normal(int((t >= ONSET_S).sum()))
+        ft, fw, fr, fl = read(noisy)
+        after = ft >= ONSET_S
+        flagged = ft[after][fw[after, k] > fl[after, k]]
+        out["faults"][label] = {
+            "first_s": float(flagged[0] - ONSET_S) if len(flagged) else None,
+            "white": fw[after, k].tolist(),
+            "road": fr[after, k].tolist(),
+        }
+    return out
+
+
+def _run_all(jobs: list[tuple], workers: int) -> list[dict]:
+    with ProcessPoolExecutor(workers) as pool:
+        return list(pool.map(_windows, jobs))
+
+
+def _ratio(runs: list[dict], k: int) -> float:
+    """The smallest factor that flags no healthy window of sensor ``k``."""
+    worst = 0.0
+    for r in runs:
+        w, road = np.array(r["white"])[:, k], np.array(r["road"])[:, k]
+        excess = np.sqrt(np.clip(w**2 - r["limits"][k] ** 2, 0.0, None))
+        ok = road > 0
+        if (excess[~ok] > 0).any():
+            return math.inf  # a reading above the limit with no road to blame
+        if ok.any():
+            worst = max(worst, float((excess[ok] / road[ok]).max()))
+    return worst
+
+
+def _alarms(runs: list[dict], k: int) -> tuple[int, float]:
+    """Healthy alarm groups of sensor ``k`` (runs of consecutive flagged windows) and the
+    hours judged."""
+    groups, hours = 0, 0.0
+    for r in runs:
+        w, lim = np.array(r["white"])[:, k], np.array(r["limit"])[:, k]
+        flags = w > lim
+        groups += int(np.sum(flags[1:] & ~flags[:-1]) + (flags[0] if len(flags) else 0))
+        hours += DURATION_S / 3600.0
+    return groups, hours
+
+
+def _upper_95(count: int, hours: float) -> float:
+    """The one-sided 95 % Poisson upper bound of a rate from ``count`` events. [/h]"""
+    from scipy.stats import chi2
+
+    return float(chi2.ppf(0.95, 2 * (count + 1)) / 2 / hours)
+
+
+def _figure(runs: list[dict], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4), layout="constrained")
+    for k, ax in enumerate(axes):
+        road = np.concatenate([np.array(r["road"])[:, k] for r in runs])
+        white = np.concatenate([np.array(r["white"])[:, k] for r in runs])
+        ax.scatter(road, white, s=2, color="#1565c0", alpha=0.3, label="healthy window")
+        for label, (j, _) in NOISE.items():
+            if j != k:
+                continue
+            fr = np.concatenate([r["faults"][label]["road"] for r in runs])
+            fw = np.concatenate([r["faults"][label]["white"] for r in runs])
+            ax.scatter(fr, fw, s=2, alpha=0.3, label=f"noise {label.split()[1]} m/s^2/sqrt(Hz)")
+        top = max(float(road.max()), 1e-3)
+        x = np.linspace(0, top, 200)
+        base = runs[0]["limits"][k]
+        ax.plot(x, np.hypot(base, NOISE_ROAD_RATIO * x), color="#c62828", label="limit (default config)")
+        ax.set_xlabel("road's density in the band's upper half [m/s^2/sqrt(Hz)]")
+        ax.set_ylabel("white reading [m/s^2/sqrt(Hz)]")
+        ax.set_title(("body", "wheel")[k])
+        ax.legend(fontsize=7, markerscale=4)
+    fig.savefig(path, dpi=110)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--drives", type=int, default=2, help="seeds per class, speed and rate")
+    args = parser.parse_args()
+    began = time.time()
+    calibration = _run_all(_drives(CALIBRATION, args.drives), args.workers)
+    held_out = _run_all(_drives(HELD_OUT, args.drives), args.workers)
+    doc: dict = {
+        "command": f"python benchmarks/calibrate_noise.py --workers {args.workers} --drives {args.drives}",
+        "machine": platform.platform(),
+        "effects": list(EFFECTS),
+        "extra_effects": [list(e) for e in EXTRA],
+        "contact_lengths_m": list(CONTACT_LENGTHS_M),
+        "vehicles": _rig_configs(),
+        "rates_hz": list(RATES),
+        "duration_s": DURATION_S,
+        "shipped_ratio": NOISE_ROAD_RATIO,
+        "calibration": {"drives": len(calibration), "hours": len(calibration) * DURATION_S / 3600, **CALIBRATION},
+        "held_out": {"drives": len(held_out), "hours": len(held_out) * DURATION_S / 3600, **HELD_OUT},
+    }
+    for k, sensor in enumerate(("body", "wheel")):
+        doc["calibration"][f"{sensor}_ratio_needed"] = _ratio(calibration, k)
+        groups, hours = _alarms(held_out, k)
+        doc["held_out"][f"{sensor}_alarms"] = groups
+        doc["held_out"][f"{sensor}_alarms_per_h_95"] = _upper_95(groups, hours)
+    faults = {}
+    for label in NOISE:
+        firsts = [r["faults"][label]["first_s"] for r in held_out]
+        found = [f for f in firsts if f is not None and f <= WITHIN_S]
+
+        def share(runs: list[dict], label: str = label) -> str:
+            sub = [r["faults"][label]["first_s"] for r in runs]
+            return f"{sum(f is not None and f <= WITHIN_S for f in sub)}/{len(sub)}"
+
+        faults[label] = {
+            "runs": len(firsts),
+            f"found_within_{WITHIN_S:g}_s": len(found),
+            "median_s": float(np.median(found)) if found else None,
+            "by_class": {c: share([r for r in held_out if r["job"][1].startswith(f"iso:{c}")]) for c in CLASSES},
+            "by_effect": {
+                "+".join(e) or "texture only": share([r for r in held_out if tuple(r["job"][6]) == e]) for e in EXTRA
+            },
+            "by_rate": {f"{f:g} Hz": share([r for r in held_out if r["job"][2] == f]) for f in RATES},
+        }
+    doc["held_out"]["noise_found"] = faults
+    doc["seconds"] = round(time.time() - began, 1)
+    RESULTS.mkdir(exist_ok=True)
+    (RESULTS / "noise_road.json").write_text(json.dumps(doc, indent=2) + "\n")
+    _figure(held_out, RESULTS / "noise_road.png")
+    print(json.dumps({k: v for k, v in doc.items() if k in ("calibration", "held_out")}, indent=2))
+
+
+if __name__ == "__main__":
+    main()
