@@ -35,6 +35,7 @@ from suspscan.simulation.effects import (
 from suspscan.simulation.full_car import simulate_car
 from suspscan.simulation.quarter_car import simulate
 from suspscan.simulation.roads import ISO_8608_GD_N0, parse_road, road_tracks
+from suspscan.simulation.sensors import default_sensors
 
 RATE = 500.0
 
@@ -287,7 +288,9 @@ def test_offsets_on_every_sensor_within_size_and_not_all_equal(rig, car):
     drawn = s.meta["effects"]["offsets"]
     found = []
     for c in s.measured:
-        offsets = (s.measured[c] - base.measured[c]).mean(axis=0)
+        # The drawn offset replaces the sensor model's factory bias.
+        factory = [m.bias for m in default_sensors(car.corners[c].vehicle)]
+        offsets = (s.measured[c] - base.measured[c]).mean(axis=0) + factory
         found.extend(offsets)
         assert offsets == pytest.approx([drawn[f"{c}.sprung"], drawn[f"{c}.unsprung"]], abs=0.01)
     assert len(found) == 8 and np.all(np.abs(found) <= 0.05 + 0.01)

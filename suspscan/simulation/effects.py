@@ -44,7 +44,7 @@ still meet the front's road one wheelbase later); a bump road is smooth between 
 **offsets.** Every accelerometer reads a static offset within its specification at once
 (each up to +-0.1 m/s^2, the in-spec limit the detectors are calibrated against), which
 a parity relation of four body sensors sums. Each sensor draws its own, uniform in
-+-SIZE [m/s^2], on top of the sensor model's factory bias.
++-SIZE [m/s^2], in place of the sensor model's factory bias.
 
 **powertrain.** An inline 4-cylinder's free secondary force, 4 m_rec r lambda omega^2
 cos(2 omega t), shakes the body at the 2nd engine order f = 2 rpm / 60 [Hz] (27-167 Hz
@@ -99,8 +99,9 @@ loses every channel. The labels file keeps the true times. Applied when a log is
 
 **drift.** A MEMS accelerometer's offset moves while it warms up: a first-order approach
 to its warm offset, +-SIZE (1 - exp(-t / tau)), tau = :data:`DRIFT_TIME_CONSTANT_S`
-(180 s), from a cold start at the log's first sample; each sensor draws its sign. With
-the in-spec offsets this stays within the +-0.1 m/s^2 specification at the default.
+(180 s), from a cold start at the log's first sample; each sensor draws its sign. On
+top of in-spec offsets at their default it can reach 0.15 m/s^2, beyond the +-0.1
+specification: ``offsets:0.05`` with the drift's default stays within it.
 """
 
 from __future__ import annotations
@@ -553,7 +554,10 @@ def sense(
     drawn: dict[str, dict[str, float]] = {}
     if "offsets" in effects:
         offsets = effect_rng(seed, "offsets", corner).uniform(-1, 1, 2) * effects.size("offsets")
-        analog = analog + offsets[None, :]
+        # The drawn offset is the sensor's static offset: it replaces the factory bias
+        # of the sensor model (the wheel's 0.05 m/s^2 by default), so that the total
+        # stays within +-SIZE.
+        analog = analog + (offsets - np.array([sensors[0].bias, sensors[1].bias]))[None, :]
         drawn["offsets"] = {"sprung": float(offsets[0]), "unsprung": float(offsets[1])}
     if "drift" in effects:
         signs = np.where(effect_rng(seed, "drift", corner).random(2) < 0.5, -1.0, 1.0)
