@@ -212,8 +212,8 @@ def test_parity_finds_a_small_body_bias_on_each_sensor_and_the_fio_residuals_nam
             ]
         )
         at = onset + int(2 * rate)  # 2 s after the onset
-        start = np.array([parity_baseline(e, rate) for e in estimates])  # the offsets, as the level's baseline
-        assert isolate(level[at] - parity_baseline(level, rate), estimates[:, at] - start, w)[0] == i, name
+        start = np.array([parity_baseline(e, rate)[at] for e in estimates])  # the offsets, as the level's baseline
+        assert isolate(level[at] - parity_baseline(level, rate)[at], estimates[:, at] - start, w)[0] == i, name
 
 
 def test_an_offset_present_from_the_start_is_found_only_beyond_what_in_spec_offsets_sum_to():
@@ -234,6 +234,29 @@ def test_an_offset_present_from_the_start_is_found_only_beyond_what_in_spec_offs
     assert flags[100:].all()  # from one averaging window on
     common = noise + 0.3 + np.linspace(0, 0.2, 2000)[:, None]  # a common offset and drift cancel
     assert not parity_flags(parity_residual(common, w, rate), rate, w).any()
+
+
+def test_the_parity_baseline_trails_a_warm_up_drift_and_takes_in_a_step_after_half_its_window():
+    """Four in-spec drifts signed to add up in w^T o (0.05 m/s^2 each, 180 s time
+    constant) move the level by about 0.2 m/s^2 over ten minutes, twice the limit, but
+    slowly enough for the trailing baseline; a 0.2 m/s^2 step on one sensor is flagged
+    from its onset until the baseline has taken it in, half the trailing window later."""
+    rate = 20.0
+    w = parity_weights(load_car("genesis_coupe_car").body_geometry())
+    t = np.arange(0, 600, 1 / rate)
+    rng = np.random.default_rng(1)
+    drift = 0.05 * (1 - np.exp(-t / 180.0))[:, None] * np.sign(w)
+    body = 0.01 * rng.standard_normal((len(t), 4)) + drift
+    level = parity_residual(body, w, rate)
+    assert abs(level[-1] - level[100]) > 0.18  # a baseline fixed at the start would flag it
+    assert not parity_flags(level, rate, w).any()
+    still = 0.01 * rng.standard_normal((len(t), 4))
+    onset = int(200 * rate)
+    still[onset:, 1] += 0.2 * np.sign(w[1])
+    flags = parity_flags(parity_residual(still, w, rate), rate, w)
+    first, last = np.flatnonzero(flags)[[0, -1]] / rate
+    assert 200.0 <= first <= 201.0
+    assert 225.0 <= last <= 235.0 and not flags[int(240 * rate) :].any()
 
 
 @pytest.mark.slow

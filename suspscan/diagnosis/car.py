@@ -227,15 +227,15 @@ def _parity(
     baseline = parity_baseline(level, rate)
     # The FIO estimates carry the in-spec offsets as the level does: a change of the
     # level is put on a sensor by the changes of the estimates from their own baselines.
-    start = [0.0 if e is None else parity_baseline(np.nan_to_num(e), rate) for e in estimates]
+    bases = [None if e is None else parity_baseline(np.nan_to_num(e), rate) for e in estimates]
     isolated = []
     for a, b in spans:
         k = min(int(np.searchsorted(t, min(a + ISOLATION_AFTER_S, b))), len(t) - 1)
-        change = abs(level[k] - baseline) > PARITY_LIMIT
+        change = abs(level[k] - baseline[k]) > PARITY_LIMIT
         at = [
-            np.nan if e is None else np.nan_to_num(e[k]) - (s if change else 0.0)  # NaN: see isolate
-            for e, s in zip(estimates, start, strict=True)
+            np.nan if e is None else np.nan_to_num(e[k]) - (base[k] if change else 0.0)  # NaN: see isolate
+            for e, base in zip(estimates, bases, strict=True)
         ]
-        found = level[k] - (baseline if change else 0.0)
+        found = level[k] - (baseline[k] if change else 0.0)
         isolated.append(names[isolate(float(found), np.array(at), weights)[0]])
     return ParityCheck(names, weights, t, level, spans, isolated, baseline, offset_limit(weights))

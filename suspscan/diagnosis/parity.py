@@ -12,14 +12,17 @@ which settle at -b on the faulty corner and at 0 elsewhere.
 
 In-spec offsets: every body sensor may carry a static offset of up to ``OFFSET_SPEC``
 from the start, and p sums them, w^T o, up to ``OFFSET_SPEC * sum |w_i|`` (0.1 m/s^2
-each and sum |w_i| near 4 on a rectangular layout give 0.4, four times the limit). So
-p is judged in two ways (:func:`parity_flags`): its change from the log's own baseline
-(the median level over its first ``BASELINE_S``) beyond ``PARITY_LIMIT``, which a bias
-starting after that makes; and its level beyond :func:`offset_limit`, more than four
-in-spec offsets can sum to, which is all that finds an offset present from the start.
-A common offset or a common thermal drift of all four sensors cancels exactly (w is
-orthogonal to the column of ones in G). A bias that starts within the baseline window is
-partly taken in by it, and found only by the offset limit.
+each and sum |w_i| near 4 on a rectangular layout give 0.4, four times the limit); a
+thermal drift within spec moves them slowly. So p is judged in two ways
+(:func:`parity_flags`): its change from its own baseline beyond ``PARITY_LIMIT``, and
+its level beyond :func:`offset_limit`, more than four in-spec offsets can sum to. The
+baseline (:func:`parity_baseline`) is the median level over the last ``BASELINE_TRAIL_S``
+(over the first ``BASELINE_S`` at the log's start): a step of offset (a bias from some
+moment on) is flagged until the baseline has taken it in, half that window later; a
+warm-up drift of up to 0.05 m/s^2 per sensor (time constant 180 s) moves p by at most
+0.06 m/s^2 in it. An offset present from the start, or one the baseline has taken in,
+is found by the offset limit only. A common offset or a common drift of all four
+sensors cancels exactly (w is orthogonal to the column of ones in G).
 
 Limits: body bending and torsion, sensors mounted off the plate (on a subframe, say) and
 gross tilts break the rigid-body premise and leave road motion in p; three body sensors
@@ -38,8 +41,10 @@ PARITY_LIMIT = 0.1
 """Change of the parity level from its baseline flagged: half the 0.2 m/s^2 body bias it
 is meant to find on the largest weight. [m/s^2]"""
 BASELINE_S = 4.0
-"""The parity level's baseline is its median over the log's first seconds, from one
+"""At the log's start the baseline is the median over its first seconds, from one
 averaging window on (over what there is in a shorter log). [s]"""
+BASELINE_TRAIL_S = 60.0
+"""Afterwards it is the median over the trailing seconds, read in 1 s blocks. [s]"""
 OFFSET_SPEC = 0.1
 """The static offset a healthy body sensor may carry from the start, the +-0.1 m/s^2 of
 the in-spec offsets the level test allows too. [m/s^2]"""
@@ -69,13 +74,28 @@ def parity_residual(body: np.ndarray, weights: np.ndarray, sample_rate: float) -
     return (c[k] - c[lo]) / (k - lo)
 
 
-def parity_baseline(level: np.ndarray, sample_rate: float) -> float:
-    """The parity level's baseline: its median from one averaging window to
-    ``BASELINE_S`` (what the in-spec offsets sum to, w^T o, with the road's share averaged
-    out); 0 for a log shorter than one window. [m/s^2]"""
+def parity_baseline(level: np.ndarray, sample_rate: float) -> np.ndarray:
+    """The parity level's baseline at each sample: the median of its 1 s block medians
+    over the last ``BASELINE_TRAIL_S``, or over the first ``BASELINE_S`` while the log is
+    younger, from one averaging window on (what the in-spec offsets sum to, w^T o,
+    with the road's share averaged out); 0 for a log shorter than one window. [m/s^2]"""
     first = max(1, int(round(PARITY_MEAN_S * sample_rate))) - 1
-    window = level[first : max(first + 1, int(round(BASELINE_S * sample_rate)))]
-    return float(np.median(window)) if len(window) else 0.0
+    block = max(1, int(round(sample_rate)))
+    judged = level[first:]
+    if not len(judged):
+        return np.zeros_like(level)
+    count = -(-len(judged) // block)
+    padded = np.full(count * block, np.nan)
+    padded[: len(judged)] = judged
+    medians = np.nanmedian(padded.reshape(count, block), axis=1)  # (blocks,)
+    start = max(1, min(count, int(round(BASELINE_S))))
+    trail = max(start, int(round(BASELINE_TRAIL_S)))
+    # Block k is judged against blocks max(0, k - trail) .. max(k, start) - 1.
+    k = np.arange(count)
+    lo, hi = np.maximum(0, k - trail), np.maximum(k, start)
+    baseline = np.array([np.median(medians[a:b]) for a, b in zip(lo, hi, strict=True)])
+    out = np.repeat(baseline, block)[: len(judged)]
+    return np.concatenate([np.full(first, out[0]), out])
 
 
 def offset_limit(weights: np.ndarray) -> float:

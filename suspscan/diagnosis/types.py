@@ -72,7 +72,7 @@ class ParityCheck:
     ``time_s`` and ``level`` are the averaged parity residual on the first corner's
     grid [s, m/s^2]; ``weights`` the parity vector over ``corners``; ``intervals`` the
     flagged ones [(start, end)] and ``isolated`` the corner each is put on; ``baseline``
-    the level's median over the log's start, which the change is judged from, and
+    the level's trailing median at each sample, which its change is judged from, and
     ``offset_limit`` the level beyond what in-spec offsets sum to [m/s^2]
     (:func:`~suspscan.diagnosis.parity.parity_flags`).
     """
@@ -83,7 +83,7 @@ class ParityCheck:
     level: np.ndarray
     intervals: list[tuple[float, float]]
     isolated: list[str]
-    baseline: float = 0.0
+    baseline: np.ndarray | None = None
     offset_limit: float = float("inf")
 
 

@@ -85,7 +85,7 @@ def summary(cd: CarDiagnosis, corners: dict[str, dict[str, Any]], generated_at: 
             "corners": list(p.corners),
             "weights": [float(w) for w in p.weights],
             "limit": PARITY_LIMIT,
-            "baseline": p.baseline,
+            "baseline": float(p.baseline[0]) if p.baseline is not None and len(p.baseline) else 0.0,
             "offset_limit": p.offset_limit,
             "peak_level": float(abs(p.level).max()) if len(p.level) else 0.0,
             "intervals": [
@@ -210,9 +210,10 @@ def plot_parity(cd: CarDiagnosis) -> Figure:
     fig = Figure(figsize=(9.0, 2.6), layout="constrained")
     ax = fig.subplots()
     ax.plot(p.time_s, p.level, lw=0.8, color="#1565c0", label="parity residual w^T a, 0.5 s mean")
-    ax.axhline(p.baseline, color="#616161", lw=0.8, label="baseline (in-spec offsets)")
+    baseline = p.baseline if p.baseline is not None else np.zeros_like(p.level)
+    ax.plot(p.time_s, baseline, lw=0.8, color="#616161", label="baseline: trailing median (in-spec offsets)")
     for sign in (1, -1):
-        ax.axhline(p.baseline + sign * PARITY_LIMIT, color="#c62828", lw=0.8, ls="--")
+        ax.plot(p.time_s, baseline + sign * PARITY_LIMIT, color="#c62828", lw=0.8, ls="--")
         ax.axhline(sign * p.offset_limit, color="#c62828", lw=0.8, ls=":")
     for a, b in p.intervals:
         ax.axvspan(a, b, color="#c62828", alpha=0.15)
