@@ -7,20 +7,21 @@ the road's own density in the band (``NoiseEstimate.road``). A window is flagged
 the reading exceeds hypot(limit, NOISE_ROAD_RATIO road). This script:
 
 - simulates healthy quarter-car drives of every built-in rig config on ISO A-E at 30 to
-  130 km/h (every other one accelerating and braking), at 500 Hz and 1 kHz (the noise
-  test's full band; below ``min_noise_rate_hz`` the whole band is read against fixed
-  limits), cycling the controllers, with the effect ``texture`` (ISO 8608's slope to 20
-  cycles/m, through the tyre's contact patch on half the drives and unfiltered on the
-  others) and, in turn, none or one of ``powertrain``, ``imbalance`` and ``mount``;
+  130 km/h (every other one accelerating and braking), at 100 Hz (where the whole band
+  is read, and the body's limit follows the wheel's density there,
+  ``WHOLE_BAND_ROAD_RATIO``), 500 Hz and 1 kHz (the split band), cycling the
+  controllers, with the effect ``texture`` (ISO 8608's slope to 20 cycles/m, through the
+  tyre's contact patch on half the drives and unfiltered on the others) and, in turn,
+  none or one of ``powertrain``, ``imbalance`` and ``mount``;
 - on calibration drives: the smallest factor that leaves every healthy window
   unflagged, sqrt(max(white^2 - limit^2, 0)) / road at its largest, for each sensor
-  (``NOISE_ROAD_RATIO`` is set above it);
+  and mode (the shipped factors are set above them);
 - on held-out drives (other seeds, other speeds) the healthy windows flagged at
   the shipped factor, counted as alarm groups per hour with their 95 % upper bound, and
   on the same drives with white noise from 10 s (0.032 m/s^2/sqrt(Hz) on the body, 0.32
   and 0.13 on the wheel) the runs flagged within 3 s;
-- a figure: each healthy and noisy window's reading against the road's density, with the
-  limit.
+- a figure: each healthy and noisy window's reading against the road's density at 500 Hz
+  and 1 kHz, with the limit.
 
 Writes ``benchmarks/results/noise_road.json`` and ``noise_road.png``.
 
@@ -42,7 +43,7 @@ import numpy as np
 
 from suspscan.config.vehicle import builtin_vehicles, load_vehicle
 from suspscan.diagnosis.conditioning import Signals
-from suspscan.diagnosis.detectors import NOISE_ROAD_RATIO, noise_reading
+from suspscan.diagnosis.detectors import NOISE_ROAD_RATIO, WHOLE_BAND_ROAD_RATIO, noise_reading
 from suspscan.simulation import effects
 from suspscan.simulation.quarter_car import simulate
 from suspscan.simulation.roads import parse_road
@@ -52,10 +53,10 @@ EFFECTS = ("texture",)
 EXTRA = ((), ("powertrain",), ("imbalance",), ("mount",))
 """Besides texture, each drive has one of these (or none), in turn."""
 CLASSES = "ABCDE"
-RATES = (500.0, 1000.0)
+RATES = (100.0, 500.0, 1000.0)
 CONTROLLERS = ("passive", "skyhook", "groundhook", "random")
-CALIBRATION = {"speeds": (30, 60, 90, 120), "first_seed": 61000}
-HELD_OUT = {"speeds": (45, 75, 105, 130), "first_seed": 62000}
+CALIBRATION = {"speeds": (30, 55, 80, 105, 130), "first_seed": 61000}
+HELD_OUT = {"speeds": (40, 65, 90, 115, 125), "first_seed": 62000}
 DURATION_S = 30.0
 CONTACT_LENGTHS_M = (effects.CONTACT_LENGTH_M, 0.0)
 """Half the drives' texture goes through the tyre's contact patch, half through none: an
@@ -82,16 +83,18 @@ def _is_rig(name: str) -> bool:
 
 
 def _drives(plan: dict, drives: int) -> list[tuple]:
-    """(vehicle, road spec, rate, controller, seed) of one set: every class, speed and
-    rate, ``drives`` seeds each, the vehicles and controllers cycling."""
+    """(vehicle, road spec, rate, controller, seed, contact length, extra effects) of one
+    set: every class, speed and rate, ``drives`` seeds each; the vehicle, controller,
+    manoeuvres, contact length and extra effect drawn for each drive from the set's
+    first seed, so that none of them goes with another."""
     vehicles = _rig_configs()
+    rng = np.random.default_rng(plan["first_seed"])
     out = []
     for k, (cls, kmh, rate, _) in enumerate(itertools.product(CLASSES, plan["speeds"], RATES, range(drives))):
-        road = f"iso:{cls}@{kmh}" + (MANOEUVRES if k % 2 else "")
-        contact = CONTACT_LENGTHS_M[(k // 2) % 2]
-        extra = EXTRA[(k // 4) % len(EXTRA)]
-        job = (vehicles[k % len(vehicles)], road, rate, CONTROLLERS[k % 4], plan["first_seed"] + k, contact, extra)
-        out.append(job)
+        road = f"iso:{cls}@{kmh}" + (MANOEUVRES if rng.random() < 0.5 else "")
+        vehicle, controller = vehicles[rng.integers(len(vehicles))], CONTROLLERS[rng.integers(len(CONTROLLERS))]
+        contact, extra = CONTACT_LENGTHS_M[rng.integers(2)], EXTRA[rng.integers(len(EXTRA))]
+        out.append((vehicle, road, rate, controller, plan["first_seed"] + k, contact, extra))
     return out
 
 
@@ -114,12 +117,13 @@ def _windows(job: tuple) -> dict:
         signals = Signals(t, accel, np.ones(n, bool), np.zeros((n, 2), bool), rate, [(0, n)], {})
         r = noise_reading(signals, hop, limits)
         e = r.estimate
-        return e.time_s, e.density, e.road, np.column_stack([r.limit(0), r.limit(1)])
+        return e.time_s, e.density, e.road, np.column_stack([r.limit(0), r.limit(1)]), e.whole_band
 
-    time_s, white, road, limit = read(sim.measured)
+    time_s, white, road, limit, whole = read(sim.measured)
     out = {
         "job": list(job),
-        "limits": limits,
+        "whole_band": whole,
+        "limits": list(noise_reading(_still(n, rate, t), hop, limits).limits),  # the whole-band ones where they apply
         "time_s": time_s.tolist(),
         "white": white.tolist(),
         "road": road.tolist(),
@@ -130,7 +134,7 @@ def _windows(job: tuple) -> dict:
         noisy = sim.measured.copy()
         # A white-noise density d is a standard deviation d sqrt(fs / 2) at the rate fs.
         noisy[t >= ONSET_S, k] += density * math.sqrt(rate / 2) * rng.standard_normal(int((t >= ONSET_S).sum()))
-        ft, fw, fr, fl = read(noisy)
+        ft, fw, fr, fl, _ = read(noisy)
         after = ft >= ONSET_S
         flagged = ft[after][fw[after, k] > fl[after, k]]
         out["faults"][label] = {
@@ -141,35 +145,46 @@ def _windows(job: tuple) -> dict:
     return out
 
 
+def _still(n: int, rate: float, t: np.ndarray) -> Signals:
+    """A still channel pair on the drive's grid: the limits the noise test applies at
+    this rate come with its reading."""
+    return Signals(t, np.zeros((n, 2)), np.ones(n, bool), np.zeros((n, 2), bool), rate, [(0, n)], {})
+
+
 def _run_all(jobs: list[tuple], workers: int) -> list[dict]:
     with ProcessPoolExecutor(workers) as pool:
         return list(pool.map(_windows, jobs))
 
 
-def _ratio(runs: list[dict], k: int) -> float:
-    """The smallest factor that flags no healthy window of sensor ``k``."""
-    worst = 0.0
+def _ratio(runs: list[dict], k: int) -> tuple[float, list[dict]]:
+    """The smallest factor that flags no healthy window of sensor ``k``, and the five
+    drives that need the most (their settings, the window's time and factor)."""
+    worst = []
     for r in runs:
         w, road = np.array(r["white"])[:, k], np.array(r["road"])[:, k]
         excess = np.sqrt(np.clip(w**2 - r["limits"][k] ** 2, 0.0, None))
-        ok = road > 0
-        if (excess[~ok] > 0).any():
-            return math.inf  # a reading above the limit with no road to blame
-        if ok.any():
-            worst = max(worst, float((excess[ok] / road[ok]).max()))
-    return worst
+        # A reading above the limit with no road to blame needs an infinite factor.
+        need = np.where(road > 0, excess / np.where(road > 0, road, 1.0), np.where(excess > 0, np.inf, 0.0))
+        if len(need):
+            i = int(np.argmax(need))
+            worst.append({"job": r["job"], "time_s": r["time_s"][i], "factor": float(need[i])})
+    worst.sort(key=lambda x: -x["factor"])
+    return (worst[0]["factor"] if worst else 0.0), worst[:5]
 
 
-def _alarms(runs: list[dict], k: int) -> tuple[int, float]:
-    """Healthy alarm groups of sensor ``k`` (runs of consecutive flagged windows) and the
-    hours judged."""
-    groups, hours = 0, 0.0
+def _alarms(runs: list[dict], k: int) -> tuple[int, float, dict[str, int]]:
+    """Healthy alarm groups of sensor ``k`` (runs of consecutive flagged windows), the
+    hours judged, and the groups by rate."""
+    groups, hours, by_rate = 0, 0.0, {}
     for r in runs:
         w, lim = np.array(r["white"])[:, k], np.array(r["limit"])[:, k]
         flags = w > lim
-        groups += int(np.sum(flags[1:] & ~flags[:-1]) + (flags[0] if len(flags) else 0))
+        count = int(np.sum(flags[1:] & ~flags[:-1]) + (flags[0] if len(flags) else 0))
+        groups += count
+        rate = f"{r['job'][2]:g} Hz"
+        by_rate[rate] = by_rate.get(rate, 0) + count
         hours += DURATION_S / 3600.0
-    return groups, hours
+    return groups, hours, by_rate
 
 
 def _upper_95(count: int, hours: float) -> float:
@@ -199,7 +214,7 @@ def _figure(runs: list[dict], path: Path) -> None:
         top = max(float(road.max()), 1e-3)
         x = np.linspace(0, top, 200)
         base = runs[0]["limits"][k]
-        ax.plot(x, np.hypot(base, NOISE_ROAD_RATIO * x), color="#c62828", label="limit (default config)")
+        ax.plot(x, np.hypot(base, NOISE_ROAD_RATIO * x), color="#c62828", label="limit (default config, split band)")
         ax.set_xlabel("road's density in the band's upper half [m/s^2/sqrt(Hz)]")
         ax.set_ylabel("white reading [m/s^2/sqrt(Hz)]")
         ax.set_title(("body", "wheel")[k])
@@ -224,14 +239,19 @@ def main() -> None:
         "vehicles": _rig_configs(),
         "rates_hz": list(RATES),
         "duration_s": DURATION_S,
-        "shipped_ratio": NOISE_ROAD_RATIO,
+        "shipped_ratio": {"split": NOISE_ROAD_RATIO, "whole_band": list(WHOLE_BAND_ROAD_RATIO)},
         "calibration": {"drives": len(calibration), "hours": len(calibration) * DURATION_S / 3600, **CALIBRATION},
         "held_out": {"drives": len(held_out), "hours": len(held_out) * DURATION_S / 3600, **HELD_OUT},
     }
     for k, sensor in enumerate(("body", "wheel")):
-        doc["calibration"][f"{sensor}_ratio_needed"] = _ratio(calibration, k)
-        groups, hours = _alarms(held_out, k)
+        for mode, whole in (("split", False), ("whole_band", True)):
+            runs = [r for r in calibration if r["whole_band"] == whole]
+            needed, worst = _ratio(runs, k)
+            doc["calibration"][f"{sensor}_{mode}_ratio_needed"] = needed
+            doc["calibration"][f"{sensor}_{mode}_worst"] = worst
+        groups, hours, by_rate = _alarms(held_out, k)
         doc["held_out"][f"{sensor}_alarms"] = groups
+        doc["held_out"][f"{sensor}_alarms_by_rate"] = by_rate
         doc["held_out"][f"{sensor}_alarms_per_h_95"] = _upper_95(groups, hours)
     faults = {}
     for label in NOISE:
@@ -256,7 +276,7 @@ def main() -> None:
     doc["seconds"] = round(time.time() - began, 1)
     RESULTS.mkdir(exist_ok=True)
     (RESULTS / "noise_road.json").write_text(json.dumps(doc, indent=2) + "\n")
-    _figure(held_out, RESULTS / "noise_road.png")
+    _figure([r for r in held_out if not r["whole_band"]], RESULTS / "noise_road.png")  # 500 Hz and 1 kHz
     print(json.dumps({k: v for k, v in doc.items() if k in ("calibration", "held_out")}, indent=2))
 
 

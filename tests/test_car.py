@@ -221,9 +221,7 @@ def test_an_offset_present_from_the_start_is_found_only_beyond_what_in_spec_offs
     limit alone judges it."""
     rate = 100.0
     w = parity_weights(load_car("genesis_coupe_car").body_geometry())
-    limit = offset_limit(w)
-    assert limit == pytest.approx(OFFSET_SPEC * np.abs(w).sum() + 0.1)
-    assert 0.35 < limit - 0.1 < 0.45  # about four offsets of 0.1 on a near-rectangular layout
+    assert 0.45 < offset_limit(w) < 0.55  # about four offsets of 0.1 on a near-rectangular layout, and 0.1
     rng = np.random.default_rng(0)
     noise = 0.01 * rng.standard_normal((2000, 4))
     in_spec = noise + OFFSET_SPEC * np.sign(w)  # the largest sum in spec
@@ -231,9 +229,24 @@ def test_an_offset_present_from_the_start_is_found_only_beyond_what_in_spec_offs
     beyond = in_spec.copy()
     beyond[:, 0] += 0.2 * np.sign(w[0])  # one sensor 0.3 off from the start
     flags = parity_flags(parity_residual(beyond, w, rate), rate, w)
-    assert flags[100:].all()  # from one averaging window on
+    window = int(0.5 * rate)
+    assert not flags[: window - 1].any() and flags[window - 1 :].all()  # from one averaging window on
     common = noise + 0.3 + np.linspace(0, 0.2, 2000)[:, None]  # a common offset and drift cancel
     assert not parity_flags(parity_residual(common, w, rate), rate, w).any()
+
+
+def test_a_gap_leaves_parity_judging_the_rest_of_the_log():
+    """A second of no data on one body sensor (NaN on the grid) is no level and no flag,
+    and a bias after it is still found."""
+    rate = 100.0
+    w = parity_weights(load_car("genesis_coupe_car").body_geometry())
+    body = 0.01 * np.random.default_rng(2).standard_normal((3000, 4))
+    body[1000:1100, 2] = np.nan
+    body[2000:, 1] += 0.2 * np.sign(w[1])
+    level = parity_residual(body, w, rate)
+    assert np.isnan(level[1050]) and np.isfinite(level[1200:]).all()
+    flags = parity_flags(level, rate, w)
+    assert not flags[:2000].any() and flags[2050:2500].all()
 
 
 def test_the_parity_baseline_trails_a_warm_up_drift_and_takes_in_a_step_after_half_its_window():

@@ -15,7 +15,7 @@ import pytest
 from suspscan.config.vehicle import load_vehicle
 from suspscan.diagnosis.conditioning import Signals
 from suspscan.diagnosis.corner import diagnose
-from suspscan.diagnosis.detectors import noise_reading
+from suspscan.diagnosis.detectors import WHOLE_BAND_LIMITS, noise_reading
 from suspscan.simulation import effects
 from suspscan.simulation.effects import EFFECTS
 from suspscan.simulation.faults import parse_fault
@@ -57,25 +57,48 @@ def test_texture_at_speed_lifts_the_wheel_reading_and_the_limit_follows_it(rate,
     """On ISO C at 110 km/h, texture that no tyre envelopes (the bounding case; an
     independent simulator's roads were so) fills the band: a healthy wheel reads above
     the configured 0.06 limit, but not above the limit raised with the road's own
-    density. Sensor noise of 0.32 m/s^2/sqrt(Hz) still reads as itself there, at about
-    that limit (how often it is found on such roads: ``benchmarks/calibrate_noise.py``).
-    Through the tyre's contact patch the healthy reading stays under the configured
-    limit."""
+    density. Sensor noise of 0.32 m/s^2/sqrt(Hz) still reads as itself there, but the
+    limit has risen to about its level: it is found on ISO B at that speed, not reliably
+    on ISO C (``benchmarks/calibrate_noise.py`` counts it by road class). Through the
+    tyre's contact patch the healthy reading stays under the configured limit."""
     enveloped = simulate(VEHICLE, parse_road("iso:C@110"), 12.0, rate, seed=3, effects=("texture",))
     reading = _readings(enveloped.measured, enveloped.time_s, rate)
     assert (reading.estimate.density[:, 1] <= VEHICLE.unsprung_noise_limit).all()
     monkeypatch.setattr(effects, "CONTACT_LENGTH_M", 0.0)
-    sim = simulate(VEHICLE, parse_road("iso:C@110"), 12.0, rate, seed=3, effects=("texture",))
-    healthy = _readings(sim.measured, sim.time_s, rate)
-    judged = healthy.estimate.time_s > 2.0
-    wheel = healthy.estimate.density[judged, 1]
-    assert wheel.max() > VEHICLE.unsprung_noise_limit  # the fixed limit alone would flag it
-    assert not (wheel > healthy.limit(1)[judged]).any()
-    noisy = sim.measured.copy()
-    noisy[:, 1] += 0.32 * np.sqrt(rate / 2) * np.random.default_rng(0).standard_normal(len(sim.time_s))
-    reading = _readings(noisy, sim.time_s, rate)
-    assert 0.25 < np.median(reading.estimate.density[judged, 1]) < 0.4
-    assert (reading.estimate.density[judged, 1] > reading.limit(1)[judged]).any()
+    for road, found in (("iso:B@110", 0.9), ("iso:C@110", None)):
+        sim = simulate(VEHICLE, parse_road(road), 12.0, rate, seed=3, effects=("texture",))
+        healthy = _readings(sim.measured, sim.time_s, rate)
+        judged = healthy.estimate.time_s > 2.0
+        wheel = healthy.estimate.density[judged, 1]
+        assert not (wheel > healthy.limit(1)[judged]).any(), road
+        noisy = sim.measured.copy()
+        noisy[:, 1] += 0.32 * np.sqrt(rate / 2) * np.random.default_rng(0).standard_normal(len(sim.time_s))
+        reading = _readings(noisy, sim.time_s, rate)
+        assert 0.25 < np.median(reading.estimate.density[judged, 1]) < 0.4, road
+        share = np.mean(reading.estimate.density[judged, 1] > reading.limit(1)[judged])
+        if found is not None:
+            assert share > found, road
+        else:
+            assert wheel.max() > VEHICLE.unsprung_noise_limit  # the fixed limit alone would flag it
+            assert 0.25 < np.median(reading.limit(1)[judged]) < 0.5  # at the noise's level
+
+
+@pytest.mark.parametrize("rate", [100.0, 200.0, 500.0])
+def test_white_noise_alone_is_found_and_does_not_raise_its_own_limit(rate):
+    """On a still rig (no road), white noise at twice the limit the test works with at
+    this rate, on either sensor, reads above its limit in every window: the road share
+    the limit follows leaves the noise out (at 100 Hz the whole band is read, against
+    the higher ``WHOLE_BAND_LIMITS``)."""
+    t = np.arange(0, 10, 1 / rate)
+    limits = (VEHICLE.sprung_noise_limit, VEHICLE.unsprung_noise_limit)
+    for k in (0, 1):
+        x = np.zeros((len(t), 2))
+        reading = _readings(x, t, rate)
+        level = 2 * max(limits[k], WHOLE_BAND_LIMITS[k] if reading.estimate.whole_band else 0.0)
+        x[:, k] = level * np.sqrt(rate / 2) * np.random.default_rng(k).standard_normal(len(t))
+        reading = _readings(x, t, rate)
+        assert (reading.estimate.density[:, k] > reading.limit(k)).all(), (rate, k)
+        assert np.median(reading.estimate.density[:, k]) == pytest.approx(level, rel=0.2)
 
 
 def test_an_engine_order_on_the_body_is_no_noise():

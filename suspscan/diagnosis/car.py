@@ -223,19 +223,19 @@ def _parity(
             estimates.append(None)
     weights = parity_weights(car.body_geometry())
     level = parity_residual(np.column_stack(body), weights, rate)
-    spans = intervals_from_indicator(t, parity_flags(level, rate, weights), rule)
     baseline = parity_baseline(level, rate)
+    spans = intervals_from_indicator(t, parity_flags(level, rate, weights, baseline), rule)
     # The FIO estimates carry the in-spec offsets as the level does: a change of the
     # level is put on a sensor by the changes of the estimates from their own baselines.
     bases = [None if e is None else parity_baseline(np.nan_to_num(e), rate) for e in estimates]
     isolated = []
     for a, b in spans:
         k = min(int(np.searchsorted(t, min(a + ISOLATION_AFTER_S, b))), len(t) - 1)
-        change = abs(level[k] - baseline[k]) > PARITY_LIMIT
+        change = bool(abs(level[k] - baseline[k]) > PARITY_LIMIT)
         at = [
             np.nan if e is None else np.nan_to_num(e[k]) - (base[k] if change else 0.0)  # NaN: see isolate
             for e, base in zip(estimates, bases, strict=True)
         ]
-        found = level[k] - (baseline[k] if change else 0.0)
+        found = np.nan_to_num(level[k] - (baseline[k] if change else 0.0))  # k in a gap: no level
         isolated.append(names[isolate(float(found), np.array(at), weights)[0]])
     return ParityCheck(names, weights, t, level, spans, isolated, baseline, offset_limit(weights))

@@ -19,7 +19,10 @@ raw channel only, so a fault on one sensor cannot raise it on the other.
   the reading, a difference of two estimated powers, spreads with it.
   Below ``min_noise_rate_hz`` the band is too narrow to split (100 Hz on Table I leaves
   34-45 Hz): the test then reads the band's whole density, road included, against the
-  higher ``WHOLE_BAND_LIMITS``, so it finds only heavy noise there.
+  higher ``WHOLE_BAND_LIMITS``, so it finds only heavy noise there. Those limits rise
+  with the road's excitation read on the wheel in the wheel-hop band (less twice the
+  band's own power, so that white noise on the wheel does not raise it): there the body's
+  limit depends on the wheel's channel, the one exception to the isolation above.
 - **Spikes.** A sample far off the straight line through its neighbours, by more than
   ``SPIKE_SIGMAS`` robust standard deviations of that prediction error over its second
   and by at least ``SPIKE_MIN`` and ``SPIKE_JERK`` times the sample interval, with its
@@ -77,13 +80,21 @@ NOISE_WINDOW_S = 1.0
 """The noise test decides once per ``NOISE_HOP_S`` on the frames of the last second. [s]"""
 NOISE_HOP_S = 0.5
 TONE_BINS = 9
-"""Bins of the running median a bin's power is compared with (35 Hz at 3.9 Hz bins). [-]"""
+"""Bins of the running median a bin's power is compared with (70 Hz at the 7.8 Hz bins of
+128 ms frames). [-]"""
 TONE_CAP = 2.0
 """A bin above this times its running median is a tone's, and is cut to it. [-]"""
-NOISE_ROAD_RATIO = 0.8
+NOISE_ROAD_RATIO = 1.1
 """How far above the motion's own density in the band (:attr:`NoiseEstimate.road`) a
-healthy white reading may go, as a factor on it: the limit follows the excitation
-(``benchmarks/calibrate_noise.py``). [-]"""
+healthy white reading may go, as a factor on it: the limit follows the excitation. Set
+at 1.1 times what healthy calibration drives with texture needed, rounded up to 0.05
+(``benchmarks/calibrate_noise.py``, ``benchmarks/results/noise_road.json``). [-]"""
+WHOLE_BAND_ROAD_RATIO = (0.1, 1.5)
+"""Where the whole band is read (below ``min_noise_rate_hz``), the body's and the wheel's
+limits rise with the wheel's road density in the wheel-hop band (the one channel that
+reads the road's excitation there) by these factors: a body mount mode in the band and
+ISO E at speed lift the healthy readings beyond the whole-band limits. Set as
+``NOISE_ROAD_RATIO`` is. [-]"""
 MIN_NOISE_BAND_RATIO = 2.5
 """The band must span this ratio of frequencies for the two halves to tell a 1/f fall
 from a flat floor: about 190 Hz of sample rate on Table I. [-]"""
@@ -143,9 +154,11 @@ class NoiseEstimate:
     whole_band : bool
         True when the band was too narrow to split and its whole density was read. [-]
     road : array (n, 2)
-        The motion's density in the upper half of the band, as the lower half predicts
-        it: what the white reading is the difference from, so what its spread grows
-        with; 0 where the whole band is read. [m/s^2/sqrt(Hz)]
+        The motion's density in the upper half of the band, as the lower half less the
+        white floor predicts it: what the white reading is the difference from, so what
+        its spread grows with. Where the whole band is read, for both channels the
+        wheel's road density in the wheel-hop band below, less twice the band's own
+        power (so that white noise on the wheel does not raise it). [m/s^2/sqrt(Hz)]
     """
 
     time_s: np.ndarray
@@ -205,6 +218,7 @@ def noise_density(signals: Signals, wheel_hop_hz: float) -> NoiseEstimate:
         lower, upper = (f >= band[0]) & (f < split), (f >= split) & (f <= band[1])
         if whole or not lower.any() or not upper.any():
             lower = upper = (f >= band[0]) & (f <= band[1])
+        hop_band = (f >= wheel_hop_hz) & (f < band[0])  # the road's own band on the wheel
         # A 1/f density fall (power as f^-2) from the lower half's bins to the upper
         # half's; none for the whole band (up - fall * low below then reads its power).
         fall = 0.0 if whole else float(np.mean(f[upper] ** -2.0) / np.mean(f[lower] ** -2.0))
@@ -234,8 +248,19 @@ def noise_density(signals: Signals, wheel_hop_hz: float) -> NoiseEstimate:
             local = scipy.ndimage.median_filter(bins, size=(1, TONE_BINS, 1), mode="nearest")
             bins = np.minimum(bins, TONE_CAP * local)
             up, low = bins[:, upper].mean(axis=1), bins[:, lower].mean(axis=1)  # (2, windows)
-            white[w] = ((up - fall * low) / (1 - fall)).T
-            road[w] = (fall * low / (1 - fall)).T
+            floor = (up - fall * low) / (1 - fall)
+            white[w] = floor.T
+            if whole:
+                # No band to split: the road's excitation is read on the wheel, in the
+                # wheel-hop band below, less twice the band's own power (at least the
+                # white noise there, which is flat, read on a few bins and so spread by
+                # about half of itself): a noisy wheel does not raise it. The body's
+                # motion in the band comes from it through the suspension.
+                hop = bins[1, hop_band].mean(axis=0) if hop_band.any() else np.zeros(len(w))
+                road[w] = np.clip(hop - 2.0 * up[1], 0.0, None)[:, None]
+            else:
+                # The road's share of the upper half: the lower half less the floor.
+                road[w] = (fall * np.clip(low - np.clip(floor, 0.0, None), 0.0, None) / (1 - fall)).T
         keep = hi > lo
         times.append(float(signals.time_s[start]) + ends[keep] - 1.0 / fs)
         rows.append(np.sqrt(np.clip(white[keep], 0.0, None)))
@@ -258,14 +283,16 @@ class NoiseReading:
 
     def limit(self, k: int) -> np.ndarray:
         """Channel ``k``'s limit in each window: the configured one, raised with the
-        motion the reading is the difference from, sqrt(limit^2 + (NOISE_ROAD_RATIO
-        road)^2), since the spread of a difference of two estimated powers grows with
-        them (a rough road's texture at speed lifts a healthy wheel's reading to about
-        0.6 of it). [m/s^2/sqrt(Hz)]"""
+        motion the reading is the difference from, hypot(limit, ratio road) with
+        ``NOISE_ROAD_RATIO`` (``WHOLE_BAND_ROAD_RATIO[k]`` where the whole band is read),
+        since the spread of a difference of two estimated powers grows with them
+        (texture that no tyre envelopes lifts a healthy wheel's reading to about 0.8 of
+        it at 105 km/h). [m/s^2/sqrt(Hz)]"""
         road = self.estimate.road
         if road is None or not len(road):
             return np.full(len(self.estimate.time_s), self.limits[k])
-        return np.hypot(self.limits[k], NOISE_ROAD_RATIO * road[:, k])
+        ratio = WHOLE_BAND_ROAD_RATIO[k] if self.estimate.whole_band else NOISE_ROAD_RATIO
+        return np.hypot(self.limits[k], ratio * road[:, k])
 
 
 def noise_reading(signals: Signals, wheel_hop_hz: float, limits: tuple[float, float]) -> NoiseReading:

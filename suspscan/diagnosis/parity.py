@@ -32,6 +32,8 @@ an upper bound on what a real car gives.
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 
 PARITY_MEAN_S = 0.5
@@ -65,13 +67,18 @@ def parity_weights(geometry: np.ndarray) -> np.ndarray:
 
 def parity_residual(body: np.ndarray, weights: np.ndarray, sample_rate: float) -> np.ndarray:
     """p = w^T a, averaged over the last ``PARITY_MEAN_S`` (the first samples over what
-    there is), for body accelerations ``body`` (N, 4) on one grid. [m/s^2]"""
+    there is), for body accelerations ``body`` (N, 4) on one grid; a gap (NaN in any
+    sensor) is left out of the mean, and a window of nothing but gap is NaN. [m/s^2]"""
     p = np.asarray(body, dtype=float) @ weights
+    valid = np.isfinite(p)
     n = max(1, int(round(PARITY_MEAN_S * sample_rate)))
-    c = np.concatenate([[0.0], np.cumsum(p)])
+    c = np.concatenate([[0.0], np.cumsum(np.where(valid, p, 0.0))])
+    m = np.concatenate([[0], np.cumsum(valid)])
     k = np.arange(1, len(p) + 1)
     lo = np.maximum(k - n, 0)
-    return (c[k] - c[lo]) / (k - lo)
+    count = m[k] - m[lo]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(count > 0, (c[k] - c[lo]) / count, np.nan)
 
 
 def parity_baseline(level: np.ndarray, sample_rate: float) -> np.ndarray:
@@ -87,13 +94,18 @@ def parity_baseline(level: np.ndarray, sample_rate: float) -> np.ndarray:
     count = -(-len(judged) // block)
     padded = np.full(count * block, np.nan)
     padded[: len(judged)] = judged
-    medians = np.nanmedian(padded.reshape(count, block), axis=1)  # (blocks,)
+    with warnings.catch_warnings():  # a block of nothing but gap has no median: NaN
+        warnings.simplefilter("ignore", RuntimeWarning)
+        medians = np.nanmedian(padded.reshape(count, block), axis=1)  # (blocks,)
     start = max(1, min(count, int(round(BASELINE_S))))
     trail = max(start, int(round(BASELINE_TRAIL_S)))
     # Block k is judged against blocks max(0, k - trail) .. max(k, start) - 1.
     k = np.arange(count)
     lo, hi = np.maximum(0, k - trail), np.maximum(k, start)
-    baseline = np.array([np.median(medians[a:b]) for a, b in zip(lo, hi, strict=True)])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        baseline = np.array([np.nanmedian(medians[a:b]) for a, b in zip(lo, hi, strict=True)])
+    baseline = np.nan_to_num(baseline)  # no level at all yet: no offsets known
     out = np.repeat(baseline, block)[: len(judged)]
     return np.concatenate([np.full(first, out[0]), out])
 
@@ -104,11 +116,16 @@ def offset_limit(weights: np.ndarray) -> float:
     return OFFSET_SPEC * float(np.abs(weights).sum()) + PARITY_LIMIT
 
 
-def parity_flags(level: np.ndarray, sample_rate: float, weights: np.ndarray) -> np.ndarray:
-    """True where the averaged parity residual has changed from its baseline by more than
-    ``PARITY_LIMIT``, or lies beyond :func:`offset_limit`, from one averaging window on."""
-    baseline = parity_baseline(level, sample_rate)
-    out = (np.abs(level - baseline) > PARITY_LIMIT) | (np.abs(level) > offset_limit(weights))
+def parity_flags(
+    level: np.ndarray, sample_rate: float, weights: np.ndarray, baseline: np.ndarray | None = None
+) -> np.ndarray:
+    """True where the averaged parity residual has changed from its ``baseline``
+    (:func:`parity_baseline` when not given) by more than ``PARITY_LIMIT``, or lies
+    beyond :func:`offset_limit`, from one averaging window on; never in a gap (NaN)."""
+    if baseline is None:
+        baseline = parity_baseline(level, sample_rate)
+    with np.errstate(invalid="ignore"):
+        out = (np.abs(level - baseline) > PARITY_LIMIT) | (np.abs(level) > offset_limit(weights))
     out[: max(1, int(round(PARITY_MEAN_S * sample_rate))) - 1] = False
     return out
 

@@ -83,8 +83,8 @@ class ParityCheck:
     level: np.ndarray
     intervals: list[tuple[float, float]]
     isolated: list[str]
-    baseline: np.ndarray | None = None
-    offset_limit: float = float("inf")
+    baseline: np.ndarray
+    offset_limit: float
 
 
 @dataclass(frozen=True)

@@ -85,9 +85,9 @@ def summary(cd: CarDiagnosis, corners: dict[str, dict[str, Any]], generated_at: 
             "corners": list(p.corners),
             "weights": [float(w) for w in p.weights],
             "limit": PARITY_LIMIT,
-            "baseline": float(p.baseline[0]) if p.baseline is not None and len(p.baseline) else 0.0,
+            "baseline": float(p.baseline[0]) if len(p.baseline) else 0.0,
             "offset_limit": p.offset_limit,
-            "peak_level": float(abs(p.level).max()) if len(p.level) else 0.0,
+            "peak_level": float(np.nanmax(np.abs(p.level))) if np.isfinite(p.level).any() else 0.0,
             "intervals": [
                 {"start_s": a, "end_s": b, "isolated_corner": c}
                 for (a, b), c in zip(p.intervals, p.isolated, strict=True)
@@ -210,7 +210,7 @@ def plot_parity(cd: CarDiagnosis) -> Figure:
     fig = Figure(figsize=(9.0, 2.6), layout="constrained")
     ax = fig.subplots()
     ax.plot(p.time_s, p.level, lw=0.8, color="#1565c0", label="parity residual w^T a, 0.5 s mean")
-    baseline = p.baseline if p.baseline is not None else np.zeros_like(p.level)
+    baseline = p.baseline
     ax.plot(p.time_s, baseline, lw=0.8, color="#616161", label="baseline: trailing median (in-spec offsets)")
     for sign in (1, -1):
         ax.plot(p.time_s, baseline + sign * PARITY_LIMIT, color="#c62828", lw=0.8, ls="--")

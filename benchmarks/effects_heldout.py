@@ -1,0 +1,244 @@
+"""The headline verdict on healthy drives with what a real car adds, and a bias under it.
+
+Quarter-car drives of every built-in rig config on ISO A-E roads and speed bumps at 30
+to 130 km/h (every other one accelerating and braking), at 100 Hz, 500 Hz and 1 kHz,
+cycling the controllers, each with every effect of :mod:`suspscan.simulation.effects`
+at its default (``--effect all``: texture, in-spec offsets, powertrain, imbalance, the
+body sensor's mount mode, a CAN quantum, receive latency with skew and message loss,
+thermal drift; what a road cannot carry is skipped). Each drive is written as an MCAP
+log with the real writer and analysed from the file as ``analyze`` does.
+
+Per sensor: the healthy drives whose verdict put the sensor at fault (a false alarm
+each, with the detectors that raised it) over the healthy hours, with the 95 % upper bound; then the same drives
+with a bias of 0.5 m/s^2 from 10 s on one sensor (drawn for each drive): found on the
+right sensor and named a bias, the other one left ok, and the delay. ``--car-drives`` more drives of the whole
+car (genesis_coupe_car, 500 Hz, ISO B-D with braking and cornering on half of them),
+healthy, with every effect: each sensor's false alarms and the parity level's peak and
+its largest change from the baseline.
+
+Writes ``benchmarks/results/effects_heldout.json`` and ``effects_heldout.md``.
+
+    python benchmarks/effects_heldout.py [--workers 2] [--drives 240] [--car-drives 16]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import tempfile
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from scipy.stats import chi2
+
+from suspscan.config.vehicle import builtin_vehicles, load_vehicle
+from suspscan.datatypes import SENSORS
+from suspscan.diagnosis.corner import diagnose
+from suspscan.diagnosis.parity import PARITY_LIMIT
+from suspscan.errors import SuspscanError
+from suspscan.simulation.faults import parse_fault
+from suspscan.simulation.logs import simulate_log
+from suspscan.simulation.roads import parse_road
+
+RESULTS = Path(__file__).parent / "results"
+ROADS = ("iso:A", "iso:B", "iso:C", "iso:D", "iso:E", "bumps")
+SPEEDS_KMH = (30, 50, 70, 90, 110, 130)
+RATES = (100.0, 500.0, 1000.0)
+CONTROLLERS = ("passive", "skyhook", "groundhook", "random")
+MANOEUVRES = "+accelerate:1.5@4-14+brake:2.5@18-24"
+DURATION_S = 30.0
+ONSET_S = 10.0
+BIAS = 0.5
+FIRST_SEED = 63000
+
+
+def _rigs() -> list[str]:
+    out = []
+    for name in builtin_vehicles():
+        try:
+            load_vehicle(name)
+        except SuspscanError:  # a car config
+            continue
+        out.append(name)
+    return out
+
+
+def _jobs(drives: int) -> list[dict[str, Any]]:
+    """Every road, speed and rate in turn; the vehicle, controller, manoeuvres and the
+    sensor biased drawn for each drive, so that none of them goes with another."""
+    rigs = _rigs()
+    rng = np.random.default_rng(FIRST_SEED)
+    cells = [(r, v, f) for r in ROADS for v in SPEEDS_KMH for f in RATES]
+    out = []
+    for k in range(drives):
+        road, kmh, rate = cells[k % len(cells)]
+        spec = f"{road}@{min(kmh, 60) if road == 'bumps' else kmh}" + (MANOEUVRES if rng.random() < 0.5 else "")
+        out.append(
+            {
+                "vehicle": rigs[rng.integers(len(rigs))],
+                "road": spec,
+                "rate": rate,
+                "controller": CONTROLLERS[rng.integers(len(CONTROLLERS))],
+                "seed": FIRST_SEED + k,
+                "biased": SENSORS[rng.integers(2)],
+            }
+        )
+    return out
+
+
+def _one(job: dict[str, Any]) -> dict[str, Any]:
+    vehicle = load_vehicle(job["vehicle"])
+    out: dict[str, Any] = {"job": job}
+    with tempfile.TemporaryDirectory() as tmp:
+        for label, faults in (("healthy", []), ("bias", [parse_fault(f"{job['biased']}:bias:{BIAS}@{ONSET_S:g}")])):
+            log = Path(tmp) / f"{label}.mcap"
+            doc = simulate_log(
+                vehicle, parse_road(job["road"]), log, DURATION_S, job["rate"], job["controller"], faults,
+                seed=job["seed"], effects=("all",),
+            )  # fmt: skip
+            d = diagnose(log, vehicle)
+            out[label] = {
+                s: {
+                    "status": d.verdicts[s].status,
+                    "detected_by": list(d.verdicts[s].detected_by),
+                    "first_s": d.verdicts[s].first_detection_s,
+                    "kind": d.verdicts[s].kind,
+                }
+                for s in SENSORS
+            }
+            out[label]["duration_s"] = d.duration_s
+            out["skipped"] = sorted(doc["meta"].get("effects", {}).get("skipped", {}))
+    return out
+
+
+CAR = "genesis_coupe_car"
+CAR_ROADS = ("iso:B@80", "iso:C@60+brake:3@8-10+left:3@12-15", "iso:D@45", "iso:C@100+right:2@5-12")
+
+
+def _car(k: int) -> dict[str, Any]:
+    """One healthy whole-car drive with every effect: its sensors' statuses and the
+    parity level's peak and largest change from its baseline [m/s^2]."""
+    from suspscan.config.car import load_car
+    from suspscan.diagnosis.car import diagnose_car
+
+    car = load_car(CAR)
+    road = CAR_ROADS[k % len(CAR_ROADS)]
+    with tempfile.TemporaryDirectory() as tmp:
+        log = Path(tmp) / "car.mcap"
+        simulate_log(car, parse_road(road), log, DURATION_S, 500.0, seed=FIRST_SEED + 10_000 + k, effects=("all",))
+        cd = diagnose_car(log, car)
+    p = cd.parity
+    return {
+        "road": road,
+        "seed": FIRST_SEED + 10_000 + k,
+        "duration_s": float(p.time_s[-1] - p.time_s[0]),
+        "faulty": [f"{c}.{s}" for c in car.corners for s in SENSORS if cd.status(c, s) == "fault"],
+        "parity_peak": float(np.abs(p.level).max()),
+        "parity_change": float(np.abs(p.level - p.baseline).max()),
+        "parity_intervals": len(p.intervals),
+    }
+
+
+def _found(v: dict[str, Any]) -> bool:
+    """A bias found: the sensor at fault, named a bias, first flagged after the onset."""
+    return v["status"] == "fault" and v["kind"] == "bias" and (v["first_s"] or 0.0) >= ONSET_S
+
+
+def _upper(count: int, hours: float) -> float:
+    return float(chi2.ppf(0.95, 2 * (count + 1)) / 2 / hours)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--drives", type=int, default=240)
+    parser.add_argument("--car-drives", type=int, default=16)
+    args = parser.parse_args()
+    began = time.time()
+    with ProcessPoolExecutor(args.workers) as pool:
+        runs = list(pool.map(_one, _jobs(args.drives)))
+        cars = list(pool.map(_car, range(args.car_drives)))
+    hours = sum(r["healthy"]["duration_s"] for r in runs) / 3600
+    doc: dict[str, Any] = {
+        "command": f"python benchmarks/effects_heldout.py --workers {args.workers} --drives {args.drives} "
+        f"--car-drives {args.car_drives}",
+        "machine": platform.platform(),
+        "drives": len(runs),
+        "healthy_hours": hours,
+        "rates_hz": list(RATES),
+        "roads": list(ROADS),
+        "vehicles": _rigs(),
+        "sensors": {},
+    }
+    lines = [
+        "# The verdict with every real-car effect",
+        "",
+        f"Command: `{doc['command']}`. {len(runs)} drives of {DURATION_S:g} s ({hours:.2f} h healthy), every effect at "
+        f"its default (`--effect all`), ISO A-E and bumps at 30-130 km/h, at 100, 500 and 1000 Hz; then the same "
+        f"drives with a {BIAS:g} m/s^2 bias from {ONSET_S:g} s on one sensor, drawn for each drive.",
+        "",
+        "| sensor | false alarms (per h, 95 % bound) | raised by | bias found and named / runs | "
+        "other sensor flagged | median / p95 delay [s] |",
+        "|---|---|---|---|---|---|",
+    ]
+    for s in SENSORS:
+        alarms = [r for r in runs if r["healthy"][s]["status"] == "fault"]
+        by: dict[str, int] = {}
+        for r in alarms:
+            for name in r["healthy"][s]["detected_by"]:
+                by[name] = by.get(name, 0) + 1
+        biased = [r for r in runs if r["job"]["biased"] == s]
+        found = [
+            r
+            for r in biased
+            if r["bias"][s]["status"] == "fault"
+            and r["bias"][s]["kind"] == "bias"
+            and (r["bias"][s]["first_s"] or 0) >= ONSET_S
+        ]
+        other = SENSORS[1 - SENSORS.index(s)]
+        crossed = [r for r in biased if r["bias"][other]["status"] == "fault"]
+        delays = [r["bias"][s]["first_s"] - ONSET_S for r in found]
+        entry = {
+            "false_alarms": len(alarms),
+            "per_h": len(alarms) / hours,
+            "per_h_95": _upper(len(alarms), hours),
+            "raised_by": by,
+            "alarm_drives": [r["job"] for r in alarms][:20],
+            "bias_runs": len(biased),
+            "bias_found": len(found),
+            "other_sensor_flagged": len(crossed),
+            "delay_median_s": float(np.median(delays)) if delays else None,
+            "delay_p95_s": float(np.percentile(delays, 95)) if delays else None,
+        }
+        doc["sensors"][s] = entry
+        median = "-" if not delays else f"{entry['delay_median_s']:.2f} / {entry['delay_p95_s']:.2f}"
+        lines.append(
+            f"| {s} | {len(alarms)} ({entry['per_h']:.2f}, {entry['per_h_95']:.2f}) | "
+            f"{', '.join(f'{k} {v}' for k, v in sorted(by.items())) or '-'} | {len(found)}/{len(biased)} | "
+            f"{len(crossed)} | {median} |"
+        )
+    car_hours = sum(c["duration_s"] for c in cars) / 3600
+    flagged = sum(len(c["faulty"]) for c in cars)
+    doc["car"] = {"vehicle": CAR, "drives": cars, "hours": car_hours, "false_alarms": flagged}
+    if cars:
+        lines += [
+            "",
+            f"Whole car ({CAR}, 500 Hz, {len(cars)} healthy drives, {car_hours:.2f} h, every effect): "
+            f"{flagged} sensors put at fault over the eight sensors; parity level peak "
+            f"{max(c['parity_peak'] for c in cars):.3f} m/s^2, largest change from its baseline "
+            f"{max(c['parity_change'] for c in cars):.3f} m/s^2 (limit {PARITY_LIMIT:g}), "
+            f"{sum(c['parity_intervals'] for c in cars)} parity intervals.",
+        ]
+    doc["seconds"] = round(time.time() - began, 1)
+    RESULTS.mkdir(exist_ok=True)
+    (RESULTS / "effects_heldout.json").write_text(json.dumps(doc, indent=2) + "\n")
+    (RESULTS / "effects_heldout.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()
