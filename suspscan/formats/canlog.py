@@ -1,12 +1,13 @@
 """CAN bus logs: Vector BLF (read by :mod:`~suspscan.formats.blf` with numpy), ASC and
-candump ``-L`` files (through python-can); their signals through a DBC (cantools) and
-:mod:`~suspscan.formats.canframes`.
+candump ``-L`` files (read by :mod:`~suspscan.formats.cantext` with numpy, or by
+python-can where that reader leaves a line to it, with a warning saying why); their
+signals through a DBC (cantools) and :mod:`~suspscan.formats.canframes`.
 
 A signal is selected as ``MESSAGE.SIGNAL``, with ``BUS:`` in front where the message is
 on several buses (``CAN2:SUSP_ACCEL.BodyAccelZ``). Buses are named ``CAN1``, ``CAN2``, ...
 as Vector tools count channels, and by their interface (``can0``) in candump files.
-Without a DBC the log is listed by frame identifier. python-can reads an ASC or candump
-file frame by frame (and writes every container); the signals are then decoded with
+Without a DBC the log is listed by frame identifier. python-can writes every container
+and is the reference the numpy readers are tested against; the signals are decoded with
 numpy, all frames of a message at once.
 """
 
@@ -24,7 +25,7 @@ import numpy as np
 
 from suspscan.datatypes import Channel, Recording, SensorLog, Topic
 from suspscan.errors import SuspscanError
-from suspscan.formats import blf
+from suspscan.formats import blf, cantext
 from suspscan.formats.base import Fields, LogError, Targets, guarded, library_call, reason
 from suspscan.formats.canframes import (
     DbcSignal,
@@ -89,7 +90,33 @@ def scan(path: Path, container: str, wanted: set[int] | None) -> _Scan:
         raise SuspscanError(f"{path}: the file is empty" if path.is_file() else f"{path}: no such log file")
     if container == "blf":
         return _scan_blf(path, wanted)
-    return scan_python_can(path, container, wanted)
+    try:
+        got = cantext.read_asc(path) if container == "asc" else cantext.read_candump(path)
+    except cantext.UnhandledError as why:
+        found = scan_python_can(path, container, wanted)
+        found.warnings.insert(0, f"{container.upper()} file read by python-can, frame by frame: {why}")
+        return found
+    return _scan_text(path, container, got, wanted)
+
+
+def _scan_text(path: Path, container: str, got: cantext.TextFrames, wanted: set[int] | None) -> _Scan:
+    """:func:`scan` of an ASC or candump file read by :mod:`~suspscan.formats.cantext`:
+    the same frames as python-can's reader gives, as arrays."""
+    count = len(got.t_s)
+    if not count:
+        raise SuspscanError(f"{path}: the {container.upper()} file holds no data frames ({got.errors} error frames)")
+    bus, buses = _buses(got.channel, got.names)
+    every = Frames(
+        t_ns=np.rint(got.t_s * 1e9).astype(np.int64),
+        can_id=got.can_id,
+        extended=got.extended,
+        bus=bus,
+        length=got.length,
+        data=np.zeros((0, 0), dtype=np.uint8),
+        buses=buses,
+    )
+    rows = np.arange(count) if wanted is None else np.flatnonzero(np.isin(keys(every), sorted(wanted)))
+    return _Scan(every.subset(rows, got.rows(rows)), frame_counts(every), got.errors, got.remote, [])
 
 
 def _scan_blf(path: Path, wanted: set[int] | None) -> _Scan:
@@ -124,16 +151,18 @@ def _scan_blf(path: Path, wanted: set[int] | None) -> _Scan:
     return _Scan(frames, frame_counts(every), errors, remote, warnings)
 
 
-def _buses(channel: np.ndarray) -> tuple[np.ndarray, tuple[str, ...]]:
+def _buses(channel: np.ndarray, names: list[str] | None = None) -> tuple[np.ndarray, tuple[str, ...]]:
     """Each frame's bus index and the bus names, numbered in the order their first frame
-    comes, as the frame-by-frame read numbers them."""
+    comes, as the frame-by-frame read numbers them. ``channel`` is python-can's channel
+    number, or (with ``names``) an index into the names."""
+    name = bus_name if names is None else names.__getitem__
     if not (channel != channel[0]).any():  # one bus, the usual log: no sort
-        return np.zeros(len(channel), dtype=np.int16), (bus_name(int(channel[0])),)
+        return np.zeros(len(channel), dtype=np.int16), (name(int(channel[0])),)
     seen, first, index = np.unique(channel, return_index=True, return_inverse=True)
     order = np.argsort(first, kind="stable")
     rank = np.empty(len(order), dtype=np.int16)
     rank[order] = np.arange(len(order), dtype=np.int16)
-    return rank[index.ravel()], tuple(bus_name(int(c)) for c in seen[order])
+    return rank[index.ravel()], tuple(name(int(c)) for c in seen[order])
 
 
 def scan_python_can(path: Path, container: str, wanted: set[int] | None) -> _Scan:
