@@ -8,8 +8,8 @@ the reading exceeds hypot(limit, NOISE_ROAD_RATIO road). This script:
 
 - simulates healthy quarter-car drives of every built-in rig config on ISO A-E at 30 to
   130 km/h (every other one accelerating and braking), at 100 Hz (where the whole band
-  is read, and the body's limit follows the wheel's density there,
-  ``WHOLE_BAND_BODY_RATIO``), 500 Hz and 1 kHz (the split band), cycling the
+  is read, and both limits follow the wheel's road excitation in the wheel-hop band,
+  ``WHOLE_BAND_ROAD_RATIO``), 500 Hz and 1 kHz (the split band), cycling the
   controllers, with the effect ``texture`` (ISO 8608's slope to 20 cycles/m, through the
   tyre's contact patch on half the drives and unfiltered on the others) and, in turn,
   none or one of ``powertrain``, ``imbalance`` and ``mount``;
@@ -43,7 +43,7 @@ import numpy as np
 
 from suspscan.config.vehicle import builtin_vehicles, load_vehicle
 from suspscan.diagnosis.conditioning import Signals
-from suspscan.diagnosis.detectors import NOISE_ROAD_RATIO, WHOLE_BAND_BODY_RATIO, noise_reading
+from suspscan.diagnosis.detectors import NOISE_ROAD_RATIO, WHOLE_BAND_ROAD_RATIO, noise_reading
 from suspscan.simulation import effects
 from suspscan.simulation.quarter_car import simulate
 from suspscan.simulation.roads import parse_road
@@ -239,7 +239,7 @@ def main() -> None:
         "vehicles": _rig_configs(),
         "rates_hz": list(RATES),
         "duration_s": DURATION_S,
-        "shipped_ratio": {"split": NOISE_ROAD_RATIO, "whole_band_body": WHOLE_BAND_BODY_RATIO},
+        "shipped_ratio": {"split": NOISE_ROAD_RATIO, "whole_band": list(WHOLE_BAND_ROAD_RATIO)},
         "calibration": {"drives": len(calibration), "hours": len(calibration) * DURATION_S / 3600, **CALIBRATION},
         "held_out": {"drives": len(held_out), "hours": len(held_out) * DURATION_S / 3600, **HELD_OUT},
     }

@@ -87,8 +87,11 @@ def test_texture_at_speed_lifts_the_wheel_reading_and_the_limit_follows_it(rate,
 def test_white_noise_alone_is_found_and_does_not_raise_its_own_limit(rate):
     """On a still rig (no road), white noise at twice the limit the test works with at
     this rate, on either sensor, reads above its limit in every window: the road share
-    the limit follows leaves the noise out (at 100 Hz the whole band is read, against
-    the higher ``WHOLE_BAND_LIMITS``)."""
+    the limit follows leaves the noise out. At 100 Hz the whole band is read, against the
+    higher ``WHOLE_BAND_LIMITS`` raised with the wheel's excitation in the wheel-hop band
+    less the band's power: white noise on the wheel lifts both alike, but their
+    difference spreads, so the wheel's noise is found in most windows there (58-89 %
+    over six seeds), not all."""
     t = np.arange(0, 10, 1 / rate)
     limits = (VEHICLE.sprung_noise_limit, VEHICLE.unsprung_noise_limit)
     for k in (0, 1):
@@ -97,7 +100,8 @@ def test_white_noise_alone_is_found_and_does_not_raise_its_own_limit(rate):
         level = 2 * max(limits[k], WHOLE_BAND_LIMITS[k] if reading.estimate.whole_band else 0.0)
         x[:, k] = level * np.sqrt(rate / 2) * np.random.default_rng(k).standard_normal(len(t))
         reading = _readings(x, t, rate)
-        assert (reading.estimate.density[:, k] > reading.limit(k)).all(), (rate, k)
+        share = np.mean(reading.estimate.density[:, k] > reading.limit(k))
+        assert share > (0.5 if reading.estimate.whole_band and k == 1 else 0.999), (rate, k, share)
         assert np.median(reading.estimate.density[:, k]) == pytest.approx(level, rel=0.2)
 
 

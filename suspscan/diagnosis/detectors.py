@@ -19,10 +19,10 @@ raw channel only, so a fault on one sensor cannot raise it on the other.
   the reading, a difference of two estimated powers, spreads with it.
   Below ``min_noise_rate_hz`` the band is too narrow to split (100 Hz on Table I leaves
   34-45 Hz): the test then reads the band's whole density, road included, against the
-  higher ``WHOLE_BAND_LIMITS``, so it finds only heavy noise there. The body's limit
-  rises with the road's excitation read on the wheel in the wheel-hop band (less the
-  band's own power, which white noise on the wheel lifts as much): there the body's
-  limit depends on the wheel's channel, the one exception to the isolation above.
+  higher ``WHOLE_BAND_LIMITS``, so it finds only heavy noise there. Those limits rise
+  with the road's excitation read on the wheel in the wheel-hop band (less the band's
+  own power, which white noise on the wheel lifts as much): there the body's limit
+  depends on the wheel's channel, the one exception to the isolation above.
 - **Spikes.** A sample far off the straight line through its neighbours, by more than
   ``SPIKE_SIGMAS`` robust standard deviations of that prediction error over its second
   and by at least ``SPIKE_MIN`` and ``SPIKE_JERK`` times the sample interval, with its
@@ -89,11 +89,11 @@ NOISE_ROAD_RATIO = 1.1
 healthy white reading may go, as a factor on it: the limit follows the excitation. Set
 at 1.1 times what healthy calibration drives with texture needed, rounded up to 0.05
 (``benchmarks/calibrate_noise.py``, ``benchmarks/results/noise_road.json``). [-]"""
-WHOLE_BAND_BODY_RATIO = 0.1
-"""Where the whole band is read (below ``min_noise_rate_hz``), the body's limit rises with
-the wheel's road density in the wheel-hop band by this factor: a body mount mode in the
-band lifts the body's healthy reading beyond the whole-band limit. Set as
-``NOISE_ROAD_RATIO`` is. [-]"""
+WHOLE_BAND_ROAD_RATIO = (0.1, 1.5)
+"""Where the whole band is read (below ``min_noise_rate_hz``), the body's and the wheel's
+limits rise with the wheel's road density in the wheel-hop band by these factors: a body
+mount mode in the band and ISO D and E at speed lift healthy readings beyond the
+whole-band limits. Set as ``NOISE_ROAD_RATIO`` is. [-]"""
 MIN_NOISE_BAND_RATIO = 2.5
 """The band must span this ratio of frequencies for the two halves to tell a 1/f fall
 from a flat floor: about 190 Hz of sample rate on Table I. [-]"""
@@ -155,9 +155,9 @@ class NoiseEstimate:
     road : array (n, 2)
         The motion's density in the upper half of the band, as the lower half less the
         white floor predicts it: what the white reading is the difference from, so what
-        its spread grows with. Where the whole band is read, for the body the wheel's
-        road density in the wheel-hop band below, less the band's own power, and 0 for
-        the wheel. [m/s^2/sqrt(Hz)]
+        its spread grows with. Where the whole band is read, for both channels the
+        wheel's road density in the wheel-hop band below, less the band's own power.
+        [m/s^2/sqrt(Hz)]
     """
 
     time_s: np.ndarray
@@ -252,11 +252,10 @@ def noise_density(signals: Signals, wheel_hop_hz: float) -> NoiseEstimate:
             if whole:
                 # No band to split: the road's excitation is read on the wheel, in the
                 # wheel-hop band below, less the band's own power (at least the white
-                # noise there, which is flat), and the body's motion in the band comes
-                # from it through the suspension. The wheel's own limit stays: its noise
-                # would raise what it is judged against.
+                # noise there, which is flat: a noisy wheel lifts both alike). The
+                # body's motion in the band comes from it through the suspension.
                 hop = bins[1, hop_band].mean(axis=0) if hop_band.any() else np.zeros(len(w))
-                road[w, 0] = np.clip(hop - up[1], 0.0, None)
+                road[w] = np.clip(hop - up[1], 0.0, None)[:, None]
             else:
                 # The road's share of the upper half: the lower half less the floor.
                 road[w] = (fall * np.clip(low - np.clip(floor, 0.0, None), 0.0, None) / (1 - fall)).T
@@ -283,14 +282,14 @@ class NoiseReading:
     def limit(self, k: int) -> np.ndarray:
         """Channel ``k``'s limit in each window: the configured one, raised with the
         motion the reading is the difference from, hypot(limit, ratio road) with
-        ``NOISE_ROAD_RATIO`` (``WHOLE_BAND_BODY_RATIO`` where the whole band is read),
+        ``NOISE_ROAD_RATIO`` (``WHOLE_BAND_ROAD_RATIO[k]`` where the whole band is read),
         since the spread of a difference of two estimated powers grows with them
         (texture that no tyre envelopes lifts a healthy wheel's reading to about 0.8 of
         it at 105 km/h). [m/s^2/sqrt(Hz)]"""
         road = self.estimate.road
         if road is None or not len(road):
             return np.full(len(self.estimate.time_s), self.limits[k])
-        ratio = WHOLE_BAND_BODY_RATIO if self.estimate.whole_band else NOISE_ROAD_RATIO
+        ratio = WHOLE_BAND_ROAD_RATIO[k] if self.estimate.whole_band else NOISE_ROAD_RATIO
         return np.hypot(self.limits[k], ratio * road[:, k])
 
 
