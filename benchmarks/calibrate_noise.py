@@ -204,13 +204,14 @@ def _figure(runs: list[dict], path: Path) -> None:
     for k, ax in enumerate(axes):
         road = np.concatenate([np.array(r["road"])[:, k] for r in runs])
         white = np.concatenate([np.array(r["white"])[:, k] for r in runs])
-        ax.scatter(road, white, s=2, color="#1565c0", alpha=0.3, label="healthy window")
+        ax.scatter(road, white, s=2, color="#616161", alpha=0.3, label="healthy window")
+        colours = iter(("#e65100", "#6a1b9a"))
         for label, (j, _) in NOISE.items():
             if j != k:
                 continue
             fr = np.concatenate([r["faults"][label]["road"] for r in runs])
             fw = np.concatenate([r["faults"][label]["white"] for r in runs])
-            ax.scatter(fr, fw, s=2, alpha=0.3, label=f"noise {label.split()[1]} m/s^2/sqrt(Hz)")
+            ax.scatter(fr, fw, s=2, alpha=0.3, color=next(colours), label=f"noise {label.split()[1]} m/s^2/sqrt(Hz)")
         top = max(float(road.max()), 1e-3)
         x = np.linspace(0, top, 200)
         base = runs[0]["limits"][k]

@@ -324,8 +324,11 @@ def test_quantum_puts_both_accelerometers_on_its_grid(rig):
     assert np.array_equal(steps, np.round(steps))
     assert len(np.unique(s.measured[:, 0])) > 5  # not stuck at one step
     body, wheel = s.meta["sensors"]["sprung"], s.meta["sensors"]["unsprung"]
-    assert 2 * body["range"] / 2 ** body["bits"] == 0.125 and 2 * wheel["range"] / 2 ** wheel["bits"] == 0.125
-    assert body["range"] >= rig.sprung_range and wheel["range"] >= rig.unsprung_range
+    assert body["quantum"] == 0.125 and wheel["quantum"] == 0.125
+    # It saturates within the configured full scale, on the grid: never beyond it.
+    assert body["range"] == rig.sprung_range and wheel["range"] == rig.unsprung_range
+    loud = simulate(rig, parse_road("iso:E@130"), 2.0, RATE, seed=1, effects=["quantum"])
+    assert np.abs(loud.measured[:, 0]).max() <= rig.sprung_range
     base = simulate(rig, parse_road("iso:C@60"), 2.0, RATE, seed=1)
     assert not np.array_equal(base.measured / 0.125, np.round(base.measured / 0.125))
 

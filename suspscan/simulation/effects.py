@@ -82,8 +82,8 @@ none. SIZE [Hz] must lie below 0.4 times the output rate.
 
 **quantum.** A CAN accelerometer sends an integer of a few bits times a factor: 10 bits
 over +-64 m/s^2 is 0.125 m/s^2. Each accelerometer's converter gets a step of SIZE
-[m/s^2], with the bit count that spans at least its own range
-(:func:`quantised`), through the sensor model's bits and range.
+[m/s^2] and saturates on that grid within its configured range (:func:`quantised`), so
+that no healthy output reads beyond the full scale the config states.
 
 **latency.** A logger stamps a message when it receives it: the log time is the sample
 time plus a transmission and queueing latency (a fixed 3/4 of SIZE plus an exponential
@@ -108,7 +108,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -491,12 +491,25 @@ def plant_forces(
 # --- sensors --------------------------------------------------------------------------
 
 
+@dataclass(frozen=True)
+class QuantisedSensor(SensorModel):
+    """An accelerometer whose converter steps by ``quantum`` [m/s^2] (a CAN signal's
+    factor) and saturates at its configured ``range``, on the grid: the largest output
+    is the step nearest the range, so a healthy output never reads beyond the full
+    scale the config states."""
+
+    quantum: float = 0.125
+
+    def digitize(self, analog: np.ndarray) -> np.ndarray:
+        top = math.floor(self.range / self.quantum + 1e-9) * self.quantum
+        return np.round(np.clip(analog, -top, top) / self.quantum) * self.quantum
+
+
 def quantised(sensor: SensorModel, quantum: float) -> SensorModel:
-    """``sensor`` with a converter step of ``quantum`` [m/s^2]: the fewest bits whose span
-    2^bits quantum covers the sensor's span 2 range, the range widened to that span, as
-    a CAN signal's raw integer times its factor. Idempotent."""
-    bits = max(1, math.ceil(math.log2(2 * sensor.range / quantum) - 1e-9))
-    return replace(sensor, bits=bits, range=quantum * 2 ** (bits - 1))
+    """``sensor`` with a converter step of ``quantum`` [m/s^2], saturating within its
+    range (:class:`QuantisedSensor`). Idempotent."""
+    fields = {k: v for k, v in sensor.__dict__.items() if k != "quantum"}
+    return QuantisedSensor(**(fields | {"bits": 0}), quantum=quantum)
 
 
 def sensor_models(effects: Effects, sensors: tuple[SensorModel, SensorModel]) -> tuple[SensorModel, SensorModel]:
