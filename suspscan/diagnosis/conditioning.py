@@ -447,11 +447,21 @@ def _check_options(time: str, units: tuple[str, str], gravity: str | tuple[str, 
     return modes
 
 
+MIN_RATE_HZ = 20.0
+"""The lowest grid rate analysed: twice the wheel hop of a car (about 10 Hz), below which
+no filter of the chain has a band to work in. [Hz]"""
+
+
 def _grid(s: _Clean, u: _Clean, start: float, stop: float, warnings: list[str]) -> tuple[float, np.ndarray]:
     """The common grid's rate [Hz] and times [s] over the channels' overlap, at the
     faster channel's rate."""
     step = min(s.step, u.step)
     rate = _nice_rate(step)
+    if rate < MIN_RATE_HZ:
+        raise SuspscanError(
+            f"the samples come at {rate:.3g} Hz; suspscan needs at least {MIN_RATE_HZ:g} Hz (the observer follows the "
+            "wheel hop, about 10 Hz): check the time stamps, --time and --time-unit"
+        )
     if abs(s.step - u.step) / step > 0.01:
         warnings.append(
             f"the channels run at {1 / s.step:.4g} Hz and {1 / u.step:.4g} Hz; both are resampled to {rate:.4g} Hz"
