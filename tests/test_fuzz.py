@@ -97,11 +97,9 @@ FOUND = [
     ("mdf4", 5276),  # a channel group counting more records than the file has bytes
     ("mcap", 4915),  # a message index offset beyond 2**63: seek() raises
 ]
-# Inputs whose read is sound but whose analysis fails in the diagnosis stage (not a
-# reader's): a sample rate of a few Hz or less from damaged time stamps, where the
-# low-pass filter's cut-off passes the Nyquist frequency or the observer's start fit
-# spans years. Left to the diagnosis stage's owners; strict, so that a fix shows.
-DIAGNOSIS = [("blf", 1626), ("mdf4", 225), ("mdf4", 1857), ("mdf4", 5534), ("mdf4", 334), ("mdf4", 3913)]
+# Inputs whose read is sound but whose damaged time stamps give a grid of a few Hz,
+# where the diagnosis stage's filters had no band: refused by conditioning now.
+FOUND += [("blf", 1626), ("mdf4", 225), ("mdf4", 1857), ("mdf4", 5534), ("mdf4", 334), ("mdf4", 3913)]
 
 
 @pytest.mark.parametrize(("fmt", "k"), FOUND)
@@ -112,13 +110,3 @@ def test_inputs_the_long_campaign_found_are_refused_in_one_line(tmp_path, fmt, k
         outcome, _, detail = run_one(seed, mutate(seed, k), tmp_path / "input", lambda p: analyse(p, *analysis), None)
     assert outcome in ("ok", "error"), detail
     assert "\n" not in detail
-
-
-@pytest.mark.xfail(strict=True, reason="the diagnosis stage fails on a sample rate of a few Hz or less")
-@pytest.mark.parametrize(("fmt", "k"), DIAGNOSIS)
-def test_inputs_whose_analysis_fails_in_the_diagnosis_stage(tmp_path, fmt, k, seeds, analysis):
-    seed = seeds[fmt]
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)
-        outcome, _, detail = run_one(seed, mutate(seed, k), tmp_path / "input", lambda p: analyse(p, *analysis), None)
-    assert outcome in ("ok", "error"), detail
