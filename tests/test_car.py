@@ -17,7 +17,15 @@ from typer.testing import CliRunner
 from suspscan.cli import app
 from suspscan.config.car import CORNERS, load_car
 from suspscan.config.vehicle import load_vehicle
-from suspscan.diagnosis.parity import isolate, parity_flags, parity_residual, parity_weights
+from suspscan.diagnosis.parity import (
+    OFFSET_SPEC,
+    isolate,
+    offset_limit,
+    parity_baseline,
+    parity_flags,
+    parity_residual,
+    parity_weights,
+)
 from suspscan.errors import ConfigError
 from suspscan.model.observer import design_for_vehicle, residuals
 from suspscan.simulation.faults import parse_fault
@@ -179,7 +187,12 @@ def test_parity_finds_a_small_body_bias_on_each_sensor_and_the_fio_residuals_nam
     sim = simulate_car(car, parse_road(road), 20.0, rate, seed=5)
     body = np.column_stack([sim.measured[c][:, 0] for c in CORNERS])
     w = parity_weights(car.body_geometry())
-    assert not parity_flags(parity_residual(body, w, rate), rate).any()  # healthy: no alarm
+    assert not parity_flags(parity_residual(body, w, rate), rate, w).any()  # healthy: no alarm
+    # Every sensor at the edge of its spec, signed to add up in w^T o: still healthy.
+    body = body + OFFSET_SPEC * np.sign(w)
+    level = parity_residual(body, w, rate)
+    assert abs(level).max() > 3 * OFFSET_SPEC  # a fixed limit of 0.1 would call this a fault
+    assert not parity_flags(level, rate, w).any()
     fios = [design_for_vehicle(car.corners[c].vehicle)[0] for c in CORNERS]
     lowpass = scipy.signal.butter(2, 0.5, fs=rate, output="sos")
     onset = int(8 * rate)
@@ -187,7 +200,7 @@ def test_parity_finds_a_small_body_bias_on_each_sensor_and_the_fio_residuals_nam
         biased = body.copy()
         biased[onset:, i] += 0.2
         level = parity_residual(biased, w, rate)
-        first = np.flatnonzero(parity_flags(level, rate))
+        first = np.flatnonzero(parity_flags(level, rate, w))
         assert len(first) and onset <= first[0] <= onset + 2 * rate, name  # within 2 s
         # The body residual settles at -b for a bias b (Table I's DC gain, README).
         estimates = -np.array(
@@ -199,7 +212,64 @@ def test_parity_finds_a_small_body_bias_on_each_sensor_and_the_fio_residuals_nam
             ]
         )
         at = onset + int(2 * rate)  # 2 s after the onset
-        assert isolate(level[at], estimates[:, at], w)[0] == i, name
+        start = np.array([parity_baseline(e, rate)[at] for e in estimates])  # the offsets, as the level's baseline
+        assert isolate(level[at] - parity_baseline(level, rate)[at], estimates[:, at] - start, w)[0] == i, name
+
+
+def test_an_offset_present_from_the_start_is_found_only_beyond_what_in_spec_offsets_sum_to():
+    """A constant level (a rigid body at rest plus offsets) has no change: the offset
+    limit alone judges it."""
+    rate = 100.0
+    w = parity_weights(load_car("genesis_coupe_car").body_geometry())
+    assert 0.45 < offset_limit(w) < 0.55  # about four offsets of 0.1 on a near-rectangular layout, and 0.1
+    rng = np.random.default_rng(0)
+    noise = 0.01 * rng.standard_normal((2000, 4))
+    in_spec = noise + OFFSET_SPEC * np.sign(w)  # the largest sum in spec
+    assert not parity_flags(parity_residual(in_spec, w, rate), rate, w).any()
+    beyond = in_spec.copy()
+    beyond[:, 0] += 0.2 * np.sign(w[0])  # one sensor 0.3 off from the start
+    flags = parity_flags(parity_residual(beyond, w, rate), rate, w)
+    window = int(0.5 * rate)
+    assert not flags[: window - 1].any() and flags[window - 1 :].all()  # from one averaging window on
+    common = noise + 0.3 + np.linspace(0, 0.2, 2000)[:, None]  # a common offset and drift cancel
+    assert not parity_flags(parity_residual(common, w, rate), rate, w).any()
+
+
+def test_a_gap_leaves_parity_judging_the_rest_of_the_log():
+    """A second of no data on one body sensor (NaN on the grid) is no level and no flag,
+    and a bias after it is still found."""
+    rate = 100.0
+    w = parity_weights(load_car("genesis_coupe_car").body_geometry())
+    body = 0.01 * np.random.default_rng(2).standard_normal((3000, 4))
+    body[1000:1100, 2] = np.nan
+    body[2000:, 1] += 0.2 * np.sign(w[1])
+    level = parity_residual(body, w, rate)
+    assert np.isnan(level[1050]) and np.isfinite(level[1200:]).all()
+    flags = parity_flags(level, rate, w)
+    assert not flags[:2000].any() and flags[2050:2500].all()
+
+
+def test_the_parity_baseline_trails_a_warm_up_drift_and_takes_in_a_step_after_half_its_window():
+    """Four in-spec drifts signed to add up in w^T o (0.05 m/s^2 each, 180 s time
+    constant) move the level by about 0.2 m/s^2 over ten minutes, twice the limit, but
+    slowly enough for the trailing baseline; a 0.2 m/s^2 step on one sensor is flagged
+    from its onset until the baseline has taken it in, half the trailing window later."""
+    rate = 20.0
+    w = parity_weights(load_car("genesis_coupe_car").body_geometry())
+    t = np.arange(0, 600, 1 / rate)
+    rng = np.random.default_rng(1)
+    drift = 0.05 * (1 - np.exp(-t / 180.0))[:, None] * np.sign(w)
+    body = 0.01 * rng.standard_normal((len(t), 4)) + drift
+    level = parity_residual(body, w, rate)
+    assert abs(level[-1] - level[100]) > 0.18  # a baseline fixed at the start would flag it
+    assert not parity_flags(level, rate, w).any()
+    still = 0.01 * rng.standard_normal((len(t), 4))
+    onset = int(200 * rate)
+    still[onset:, 1] += 0.2 * np.sign(w[1])
+    flags = parity_flags(parity_residual(still, w, rate), rate, w)
+    first, last = np.flatnonzero(flags)[[0, -1]] / rate
+    assert 200.0 <= first <= 201.0
+    assert 225.0 <= last <= 235.0 and not flags[int(240 * rate) :].any()
 
 
 @pytest.mark.slow
