@@ -44,7 +44,7 @@ import numpy as np
 from suspscan.config.vehicle import builtin_vehicles, load_vehicle
 from suspscan.diagnosis.conditioning import Signals
 from suspscan.diagnosis.detectors import NOISE_ROAD_RATIO, WHOLE_BAND_ROAD_RATIO, noise_reading
-from suspscan.simulation import effects
+from suspscan.simulation import roads
 from suspscan.simulation.quarter_car import simulate
 from suspscan.simulation.roads import parse_road
 
@@ -58,7 +58,7 @@ CONTROLLERS = ("passive", "skyhook", "groundhook", "random")
 CALIBRATION = {"speeds": (30, 55, 80, 105, 130), "first_seed": 61000}
 HELD_OUT = {"speeds": (40, 65, 90, 115, 125), "first_seed": 62000}
 DURATION_S = 30.0
-CONTACT_LENGTHS_M = (effects.CONTACT_LENGTH_M, 0.0)
+CONTACT_LENGTHS_M = (roads.CONTACT_LENGTH_M, 0.0)
 """Half the drives' texture goes through the tyre's contact patch, half through none: an
 independent simulator's roads (ISO 8608's slope to 10 cycles/m, no enveloping) lifted
 healthy wheels' readings to 0.07-0.14 m/s^2/sqrt(Hz), so the limit must hold there too."""
@@ -103,8 +103,8 @@ def _windows(job: tuple) -> dict:
     healthy and with each noise fault from ONSET_S."""
     name, road, rate, controller, seed, contact, extra = job
     # The bounding case of a tyre that envelopes nothing (the texture effect's contact
-    # length, a module constant, set for this worker's drive).
-    effects.CONTACT_LENGTH_M = contact
+    # length, a module constant of the roads, set for this worker's drive).
+    roads.CONTACT_LENGTH_M = contact
     vehicle = load_vehicle(name)
     drive = parse_road(road)
     sim = simulate(vehicle, drive, DURATION_S, rate, controller=controller, seed=seed, effects=EFFECTS + tuple(extra))

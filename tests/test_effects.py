@@ -21,7 +21,6 @@ from suspscan.datatypes import LOG_START_NS
 from suspscan.errors import SuspscanError
 from suspscan.formats import input_format, read_labels
 from suspscan.simulation.effects import (
-    CONTACT_LENGTH_M,
     DRIFT_TIME_CONSTANT_S,
     EFFECTS,
     LOGGER_SKEW_PPM,
@@ -34,7 +33,7 @@ from suspscan.simulation.effects import (
 )
 from suspscan.simulation.full_car import simulate_car
 from suspscan.simulation.quarter_car import simulate
-from suspscan.simulation.roads import ISO_8608_GD_N0, parse_road, road_tracks
+from suspscan.simulation.roads import CONTACT_LENGTH_M, ISO_8608_GD_N0, parse_road, road_tracks
 from suspscan.simulation.sensors import default_sensors
 
 RATE = 500.0

@@ -33,7 +33,7 @@ cycles/m; shorter waves (35 cm down to 5 cm) are the road's megatexture (ISO 134
 above the wheel hop. The effect continues the class PSD Gd(n0) (n / n0)^-2 up to SIZE
 [cycles/m] (an assumption: measured megatexture is often flatter, not steeper) and
 passes the whole profile through the tyre's enveloping, a moving average over the
-contact patch length L = :data:`CONTACT_LENGTH_M` (0.15 m, a passenger tyre at its rated
+contact patch length L = :data:`~suspscan.simulation.roads.CONTACT_LENGTH_M` (0.15 m, a passenger tyre at its rated
 load): |H(n)| = |sinc(n L)|, nulls at 1/L = 6.7, 13.3, ... cycles/m and -13 dB side
 lobes. The moving average is the enveloping model of the International Roughness
 Index (Sayers 1995, ASTM E1926: 250 mm for the IRI's standard tyre); it also takes 7 %
@@ -109,16 +109,15 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 import scipy.signal
 
 from suspscan.errors import SuspscanError, did_you_mean
+from suspscan.simulation import roads
+from suspscan.simulation.roads import Road
 from suspscan.simulation.sensors import SensorModel, measure
-
-if TYPE_CHECKING:
-    from suspscan.simulation.roads import Road
 
 
 @dataclass(frozen=True)
@@ -172,9 +171,6 @@ EFFECTS: dict[str, EffectKind] = {
 ALL = "all"
 """The shorthand for every effect at its default (an effect given besides sets its size)."""
 
-CONTACT_LENGTH_M = 0.15
-"""Length of a passenger tyre's contact patch at its rated load: the moving average that
-envelopes the road. [m]"""
 WHEEL_RADIUS_M = 0.32
 """Rolling radius of the wheels (a 225/45 R17 tyre). [m]"""
 RIM_RADIUS_M = 0.2
@@ -339,22 +335,7 @@ def effect_rng(seed: int, name: str, *more: int) -> np.random.Generator:
 # --- texture -------------------------------------------------------------------------
 
 
-def texture_amplitude(
-    freqs: np.ndarray, psd: np.ndarray, gd_n0: float, n0: float, end: float, waviness: float = 2.0
-) -> np.ndarray:
-    """Texture on an ISO 8608 road's one-sided PSD ``psd`` at spatial frequencies ``freqs``
-    [cycles/m]: the class slope Gd(n0) (n / n0)^-2 continued above 2.83 cycles/m up to
-    ``end``, then the tyre's enveloping :func:`envelope` on all of it [m^3]."""
-    out = psd.copy()
-    band = (freqs > 2.83) & (freqs <= end)
-    out[band] = gd_n0 * (freqs[band] / n0) ** -waviness
-    return out * envelope(freqs) ** 2
-
-
-def envelope(freqs: np.ndarray) -> np.ndarray:
-    """Gain of the tyre's enveloping at spatial frequencies ``freqs`` [cycles/m]: a moving
-    average over the contact length, sinc(n L) (negative in the odd side lobes). [-]"""
-    return np.sinc(freqs * CONTACT_LENGTH_M)
+# texture_amplitude and envelope live with the roads (:mod:`suspscan.simulation.roads`).
 
 
 # --- powertrain and imbalance ---------------------------------------------------------
@@ -592,7 +573,7 @@ def fixed_meta(effects: Effects) -> dict[str, dict[str, Any]]:
     if "drift" in effects:
         out["drift"] = {"time_constant_s": DRIFT_TIME_CONSTANT_S}
     if "texture" in effects:
-        out["texture"] = {"contact_length_m": CONTACT_LENGTH_M, "envelope": "moving average (sinc)"}
+        out["texture"] = {"contact_length_m": roads.CONTACT_LENGTH_M, "envelope": "moving average (sinc)"}
     return out
 
 

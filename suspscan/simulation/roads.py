@@ -20,7 +20,6 @@ import scipy.signal
 
 from suspscan.config.car import FRONT, LEFT, Car
 from suspscan.errors import SuspscanError
-from suspscan.simulation.effects import texture_amplitude
 
 ISO_8608_GD_N0 = {c: 16e-6 * 4**i for i, c in enumerate("ABCDEFGH")}
 """ISO 8608 class mean displacement PSD Gd(n0) at n0 = 0.1 cycle/m [m^3]: A 16e-6,
@@ -68,7 +67,7 @@ class Road:
     roads (ISO 8608 and bumps); ``events`` add vertical curves and longitudinal
     accelerations; ``texture_per_m`` (0: none) continues an ISO 8608 road's PSD up to
     that spatial frequency and envelopes it by the tyre's contact patch, the ``texture``
-    effect (:func:`~suspscan.simulation.effects.texture_amplitude`) [cycles/m]. Use
+    effect (:func:`texture_amplitude`) [cycles/m]. Use
     :func:`parse_road` for the spec syntax.
     """
 
@@ -242,6 +241,29 @@ def _parse_event(spec: str, text: str) -> DriveEvent:
     if not 0 <= event.start_s < event.end_s:
         raise SuspscanError(f"road {spec!r}: event {text!r} needs 0 <= START < END [s]")
     return event
+
+
+CONTACT_LENGTH_M = 0.15
+"""Length of a passenger tyre's contact patch at its rated load: the moving average that
+envelopes the road. [m]"""
+
+
+def texture_amplitude(
+    freqs: np.ndarray, psd: np.ndarray, gd_n0: float, n0: float, end: float, waviness: float = 2.0
+) -> np.ndarray:
+    """Texture on an ISO 8608 road's one-sided PSD ``psd`` at spatial frequencies ``freqs``
+    [cycles/m]: the class slope Gd(n0) (n / n0)^-2 continued above 2.83 cycles/m up to
+    ``end``, then the tyre's enveloping :func:`envelope` on all of it [m^3]."""
+    out = psd.copy()
+    band = (freqs > 2.83) & (freqs <= end)
+    out[band] = gd_n0 * (freqs[band] / n0) ** -waviness
+    return out * envelope(freqs) ** 2
+
+
+def envelope(freqs: np.ndarray) -> np.ndarray:
+    """Gain of the tyre's enveloping at spatial frequencies ``freqs`` [cycles/m]: a moving
+    average over the contact length, sinc(n L) (negative in the odd side lobes). [-]"""
+    return np.sinc(freqs * CONTACT_LENGTH_M)
 
 
 TRACK_COHERENCE_DECAY = 1.0
