@@ -79,14 +79,15 @@ def one_round(path: Path) -> dict[str, float]:
     return {"python_can_iterate_s": iterate_s, "read_s": read_s, "decode_s": decode_s, "inflate_s": inflate(path)}
 
 
-def same_as_python_can(path: Path) -> tuple[bool, float, int]:
-    """Whether the numpy scan equals the frame-by-frame one; that one's seconds; frames."""
+def same_as_python_can(path: Path, container: str = "blf") -> tuple[bool, float, int]:
+    """Whether the numpy scan of a log equals python-can's frame-by-frame one; that one's
+    seconds; frames."""
     from suspscan.formats import canframes, canlog
 
     wanted = canlog.wanted_ids(canframes.dbc_signals(canframes.load_dbcs([canlog.DEFAULT_DBC])), NAMES)
-    ours = canlog.scan(path, "blf", wanted)
+    ours = canlog.scan(path, container, wanted)
     start = time.perf_counter()
-    theirs = canlog.scan_python_can(path, "blf", wanted)
+    theirs = canlog.scan_python_can(path, container, wanted)
     seconds = time.perf_counter() - start
     same = all(
         np.array_equal(getattr(ours.frames, f), getattr(theirs.frames, f))
@@ -146,27 +147,6 @@ def text_round(path: Path, container: str) -> dict[str, float]:
     return row
 
 
-def same_text(path: Path, container: str) -> tuple[bool, float, int]:
-    """Whether the numpy scan of a text log equals the frame-by-frame one; that one's seconds; frames."""
-    from suspscan.formats import canframes, canlog
-
-    wanted = canlog.wanted_ids(canframes.dbc_signals(canframes.load_dbcs([canlog.DEFAULT_DBC])), NAMES)
-    ours = canlog.scan(path, container, wanted)
-    start = time.perf_counter()
-    theirs = canlog.scan_python_can(path, container, wanted)
-    seconds = time.perf_counter() - start
-    same = all(
-        np.array_equal(getattr(ours.frames, f), getattr(theirs.frames, f))
-        for f in ("t_ns", "can_id", "extended", "bus", "length", "data")
-    ) and (ours.counts, ours.errors, ours.remote, ours.frames.buses) == (
-        theirs.counts,
-        theirs.errors,
-        theirs.remote,
-        theirs.frames.buses,
-    )
-    return same, seconds, len(theirs.frames.t_ns)
-
-
 def bench_text(args: argparse.Namespace, workdir: Path, container: str) -> dict:
     path = workdir / f"drive{SUFFIX[container]}"
     if not (args.reuse and path.exists()):
@@ -179,7 +159,7 @@ def bench_text(args: argparse.Namespace, workdir: Path, container: str) -> dict:
         print(
             f"{container} round {k + 1}: " + json.dumps({key: round(v, 3) for key, v in rounds[-1].items()}), flush=True
         )
-    same, old_s, frames = same_text(path, container)
+    same, old_s, frames = same_as_python_can(path, container)
     best = min(rounds, key=lambda r: r["read_decode_s"])
     return {
         "file_mb": path.stat().st_size / 1e6,
