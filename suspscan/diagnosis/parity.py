@@ -99,12 +99,13 @@ def parity_baseline(level: np.ndarray, sample_rate: float) -> np.ndarray:
         medians = np.nanmedian(padded.reshape(count, block), axis=1)  # (blocks,)
     start = max(1, min(count, int(round(BASELINE_S))))
     trail = max(start, int(round(BASELINE_TRAIL_S)))
-    # Block k is judged against blocks max(0, k - trail) .. max(k, start) - 1.
-    k = np.arange(count)
-    lo, hi = np.maximum(0, k - trail), np.maximum(k, start)
+    # Block k is judged against blocks k - trail .. k - 1 (NaN before the first), and
+    # the first ``start`` blocks against blocks 0 .. start - 1.
+    trailing = np.lib.stride_tricks.sliding_window_view(np.concatenate([np.full(trail, np.nan), medians]), trail)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
-        baseline = np.array([np.nanmedian(medians[a:b]) for a, b in zip(lo, hi, strict=True)])
+        baseline = np.nanmedian(trailing[:count], axis=1)
+        baseline[:start] = np.nanmedian(medians[:start])
     baseline = np.nan_to_num(baseline)  # no level at all yet: no offsets known
     out = np.repeat(baseline, block)[: len(judged)]
     return np.concatenate([np.full(first, out[0]), out])
