@@ -117,13 +117,13 @@ def _windows(job: tuple) -> dict:
         signals = Signals(t, accel, np.ones(n, bool), np.zeros((n, 2), bool), rate, [(0, n)], {})
         r = noise_reading(signals, hop, limits)
         e = r.estimate
-        return e.time_s, e.density, e.road, np.column_stack([r.limit(0), r.limit(1)]), e.whole_band
+        return e.time_s, e.density, e.road, np.column_stack([r.limit(0), r.limit(1)]), r
 
-    time_s, white, road, limit, whole = read(sim.measured)
+    time_s, white, road, limit, reading = read(sim.measured)
     out = {
         "job": list(job),
-        "whole_band": whole,
-        "limits": list(noise_reading(_still(n, rate, t), hop, limits).limits),  # the whole-band ones where they apply
+        "whole_band": reading.estimate.whole_band,
+        "limits": list(reading.limits),  # the whole-band ones where they apply
         "time_s": time_s.tolist(),
         "white": white.tolist(),
         "road": road.tolist(),
@@ -143,12 +143,6 @@ def _windows(job: tuple) -> dict:
             "road": fr[after, k].tolist(),
         }
     return out
-
-
-def _still(n: int, rate: float, t: np.ndarray) -> Signals:
-    """A still channel pair on the drive's grid: the limits the noise test applies at
-    this rate come with its reading."""
-    return Signals(t, np.zeros((n, 2)), np.ones(n, bool), np.zeros((n, 2), bool), rate, [(0, n)], {})
 
 
 def _run_all(jobs: list[tuple], workers: int) -> list[dict]:
