@@ -42,6 +42,7 @@ FAULT_OF = {
     # 490 m/s^2 exceeded by half; spikes 5 and 3 times the rate-of-change limit per
     # sample at 500 Hz (3.9 and 98 m/s^2); noise 3 and 5 times the 0.01 and 0.06
     # m/s^2/sqrt(Hz) limits; dropouts over 30 % of the time.
+    "sequential": {"sprung": "bias:1", "unsprung": "bias:1"},
     "svm": {"sprung": "bias:1", "unsprung": "bias:1"},
     "level": {"sprung": "bias:1", "unsprung": "bias:1"},
     "flat_line": {"sprung": "stuck", "unsprung": "stuck"},

@@ -82,7 +82,7 @@ def rows(car, sensor):
 
 def test_the_layout_table_of_the_papers_pair(genesis):
     table = rows(rig_car(genesis), "sprung")
-    assert table[("rig", "bias")].detectors == ("svm", "level") and table[("rig", "bias")].isolated
+    assert table[("rig", "bias")].detectors == ("sequential", "svm", "level") and table[("rig", "bias")].isolated
     assert table[("rig", "stuck")].detectors == ("flat_line",)
     assert not table[("rig", "gain")].detected  # no detector names a gain
 
@@ -104,7 +104,7 @@ def test_the_layout_table_of_three_body_and_two_front_wheel_sensors():
     # Three body sensors fix heave, pitch and roll exactly: no parity. The front corners
     # have the paper's FIO + SVM; a rear body bias is left to the integrity checks, which
     # do not name a bias.
-    assert body[("FL", "bias")].detectors == ("svm", "level")
+    assert body[("FL", "bias")].detectors == ("sequential", "svm", "level")
     assert not body[("RL", "bias")].detected and body[("RL", "stuck")].detectors == ("flat_line",)
     assert all("parity" not in r.detectors for r in body.values())
     assert set(rows(car, "unsprung")) == {(c, k) for c in ("FL", "FR") for k in FAULTS}
@@ -113,7 +113,7 @@ def test_the_layout_table_of_three_body_and_two_front_wheel_sensors():
 def test_four_body_sensors_add_parity_and_it_isolates_through_the_corners_fio():
     car = load_car("genesis_coupe_car")
     body = rows(car, "sprung")
-    assert body[("RR", "bias")].detectors == ("svm", "level", "parity") and body[("RR", "bias")].isolated
+    assert body[("RR", "bias")].detectors == ("sequential", "svm", "level", "parity") and body[("RR", "bias")].isolated
 
 
 def test_the_layout_table_of_a_ride_height_corner():
@@ -123,7 +123,7 @@ def test_the_layout_table_of_a_ride_height_corner():
     assert height[("rig", "stuck")].detectors == ("flat_line",)
     # The noise and rate-of-change limits are accelerations': not applied to a ride height.
     assert not height[("rig", "noise")].detected
-    assert rows(car, "sprung")[("rig", "bias")].detectors == ("svm", "level")
+    assert rows(car, "sprung")[("rig", "bias")].detectors == ("sequential", "svm", "level")
 
 
 def test_the_calibration_is_refused_for_another_level_test(monkeypatch):

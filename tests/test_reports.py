@@ -21,7 +21,7 @@ ROOT = Path(__file__).parents[1]
 FIXTURES = ROOT / "fixtures"
 BIAS_VERDICT = (
     r"FAULT\. An offset of about \+0\.[45]\d* m/s² began at about [\d.]+ s \(± [\d.]+ s\) "
-    r"\(detected at [\d.]+ s, by FIO \+ SVM, level test\)"
+    r"\(detected at [\d.]+ s, by sequential test, FIO \+ SVM, level test\)"
 )
 # Each one-corner fixture's true fault onsets [s from the log's first message], as
 # fixtures/make_fixtures.py injected them (and the .labels.json sidecars say), written out

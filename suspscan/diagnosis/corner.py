@@ -19,6 +19,7 @@ from suspscan.diagnosis.detectors import level_flags
 from suspscan.diagnosis.evaluator import Evaluator, IntervalRule, design_warnings, intervals_from_indicator, load_model
 from suspscan.diagnosis.features import FeaturePipeline, WindowFeatures, recently
 from suspscan.diagnosis.metrics import score
+from suspscan.diagnosis.sequential import fault_templates, sequential_test, verdict_calibration
 from suspscan.diagnosis.types import Diagnosis
 from suspscan.diagnosis.verdict import (
     SENSOR_NAMES,
@@ -344,6 +345,13 @@ def _verdict(
     """The verdict stage: every verdict detector on the common inputs, each sensor's
     three-state verdict, and a fault's kind, size and onset."""
     fp = res.feature_pipeline
+    sequential: tuple = ()
+    if j.undecided is None:
+        templates = fault_templates(res.fio, fp, signals.sample_rate)
+        sequential = tuple(
+            sequential_test(j.judged, signals.time_s, signals.segments, res.warmups, templates,
+                            verdict_calibration(), signals.sample_rate)
+        )  # fmt: skip
     residual = ResidualContext(
         window_time_s=j.features.time_s,
         indicators=j.indicators,
@@ -353,6 +361,7 @@ def _verdict(
         settle_s=fp.warmup_s,
         step_response=_step_response(res.fio, fp, signals.sample_rate),
         judged_lowpass_hz=fp.lowpass_hz,
+        sequential=sequential,
     )
     context = verdict_context(
         signals,

@@ -41,6 +41,7 @@ from __future__ import annotations
 
 import json
 from dataclasses import dataclass, field
+from functools import cache
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -78,6 +79,7 @@ class Templates:
     step: np.ndarray
     ramp: np.ndarray
     rate_hz: float
+    lowpass_hz: float = 0.5
 
 
 @dataclass(frozen=True)
@@ -96,8 +98,9 @@ class Calibration:
 class Alarm:
     """One alarm of one sensor: its kind, when it was raised and when it ended [s], the
     change's onset [s], its size [m/s^2] and, for a drift, its rate [m/s^2/s], fitted
-    on the data from the onset to ``sized_s`` (``SIZE_S`` after the alarm), and the GLR
-    statistic at the alarm [-]. Kind and onset are read at ``sized_s`` too."""
+    on the data from the onset to ``sized_s`` (``SIZE_S`` after the alarm), the GLR
+    statistic at the alarm [-], and half the 95 % interval of the onset [s]. Kind and
+    onset are read at ``sized_s`` too."""
 
     kind: str
     alarm_s: float
@@ -107,6 +110,7 @@ class Alarm:
     rate: float | None
     statistic: float
     sized_s: float
+    onset_uncertainty_s: float = float("nan")
 
 
 @dataclass(frozen=True)
@@ -143,7 +147,7 @@ def fault_templates(
             y[:, k] = shape
             r = pipeline.scaled(residuals(fio, y, sample_rate, "zero"))
             out[:, k] = scipy.signal.sosfilt(sos, r[:, k])  # from rest, not from the first 0.5 s's mean
-    return Templates(step[::q], ramp[::q], sample_rate / q)
+    return Templates(step[::q], ramp[::q], sample_rate / q, pipeline.lowpass_hz)
 
 
 def window_estimates(x: np.ndarray, template: np.ndarray, windows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -217,24 +221,44 @@ def _extended(templates: Templates, k: int, kind: str, n: int) -> np.ndarray:
     return np.concatenate([tpl, tpl[-1] + tail])
 
 
-def _fit_change(y: np.ndarray, templates: Templates, k: int) -> tuple[str, int, float, float]:
+CHI2_95 = 3.841
+"""95 % point of chi-squared with one degree of freedom: the likelihood-ratio interval
+of the onset."""
+
+
+def _fit_change(y: np.ndarray, templates: Templates, k: int) -> tuple[str, int, float, float, float]:
     """The least-squares change in y (the baseline taken off, zero before the change):
-    kind, onset index, value (a bias [m/s^2] or a rate [m/s^2/s]) and the fault's size at y's
-    end [m/s^2], over every onset in y and both kinds, by their sum of squared errors
-    on the same span (the GLR's decision between two templates, each with its onset)."""
-    best: tuple[float, str, int, float, float] = (np.inf, "step", 0, 0.0, 0.0)
+    kind, onset index, value (a bias [m/s^2] or a rate [m/s^2/s]), the fault's size at
+    y's end [m/s^2] and half the onset's 95 % interval [s], over every onset in y and
+    both kinds, by their sum of squared errors on the same span (the GLR's decision
+    between two templates, each with its onset). The interval holds the onsets of the
+    chosen kind within the likelihood-ratio bound, with the 2 f_c T independent samples
+    that a residual low-passed at f_c carries over T seconds."""
     n = len(y)
+    sse = {kind: np.full(max(n - 1, 0), np.inf) for kind in KINDS}
+    values = {kind: np.zeros(max(n - 1, 0)) for kind in KINDS}
     for kind in KINDS:
         g = _extended(templates, k, kind, n)
         for o in range(n - 1):
             h = g[: n - o]
-            value = float(h @ y[o:]) / float(h @ h)
-            sse = float(y[:o] @ y[:o]) + float(np.sum((y[o:] - value * h) ** 2))
-            if sse < best[0]:
-                # The size is the fault's own at y's end, not the residual's: a bias is its
-                # value, a drift its rate times the time since its onset.
-                best = (sse, kind, o, value, value if kind == "step" else value * (n - o) / templates.rate_hz)
-    return best[1], best[2], best[3], best[4]
+            values[kind][o] = float(h @ y[o:]) / float(h @ h)
+            sse[kind][o] = float(y[:o] @ y[:o]) + float(np.sum((y[o:] - values[kind][o] * h) ** 2))
+    if n < 2:
+        return "step", 0, 0.0, 0.0, float("nan")
+    kind = min(KINDS, key=lambda c: float(sse[c].min()))
+    onset = int(np.argmin(sse[kind]))
+    value = float(values[kind][onset])
+    # The size is the fault's own at y's end, not the residual's: a bias is its value, a
+    # drift its rate times the time since its onset.
+    size = value if kind == "step" else value * (n - onset) / templates.rate_hz
+    n_eff = max(2.0, 2.0 * templates.lowpass_hz * n / templates.rate_hz)
+    best = max(float(sse[kind][onset]), 1e-300)
+    near = np.flatnonzero(n_eff * np.log(np.maximum(sse[kind], 1e-300) / best) <= CHI2_95)
+    # A 2nd-order Butterworth low-pass delays a change by sqrt(2) / (2 pi f_c): the fit
+    # dates it no more finely than that.
+    spread = max(float(np.max(np.abs(near - onset))) / templates.rate_hz,
+                 np.sqrt(2.0) / (2.0 * np.pi * templates.lowpass_hz))  # fmt: skip
+    return kind, onset, value, size, spread
 
 
 def _runs(flags: np.ndarray, hold: int = 0) -> list[tuple[int, int]]:
@@ -274,7 +298,7 @@ def _test_segment(
     for a, b in _runs(flags, int(round(HOLD_S * fs))):
         end = min(len(x), a + int(round(SIZE_S * fs)) + 1)
         y = x[max(0, a - lag) : end] - (frozen[1] if frozen else 0.0)
-        kind, onset, value, size = _fit_change(y, templates, k)
+        kind, onset, value, size, spread = _fit_change(y, templates, k)
         onset += max(0, a - lag)
         rate = value if kind == "ramp" else None
         alarms.append(
@@ -287,6 +311,7 @@ def _test_segment(
                 rate,
                 float(stats[kind][a]),
                 float(t[end - 1]),
+                spread,
             )
         )
     return stats, flags, alarms
@@ -354,6 +379,12 @@ def calibration_from_dict(doc: dict[str, Any]) -> Calibration:
 def load_calibration(path: Path | None = None) -> Calibration:
     """The committed thresholds (``models/sequential_thresholds.json``) or those at ``path``."""
     return calibration_from_dict(json.loads((path or calibration_path()).read_text(encoding="utf-8")))
+
+
+@cache
+def verdict_calibration() -> Calibration:
+    """The committed thresholds the verdict's sequential test uses, read once."""
+    return load_calibration()
 
 
 def healthy_scales(estimates: list[np.ndarray], every: int = 5) -> np.ndarray:

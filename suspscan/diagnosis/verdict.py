@@ -40,6 +40,7 @@ from suspscan.diagnosis.detectors import (
 )
 from suspscan.diagnosis.evaluator import IntervalRule, intervals_from_indicator
 from suspscan.diagnosis.features import WindowFeatures
+from suspscan.diagnosis.sequential import RATE_HZ, Alarm, SequentialResult
 
 MIN_COVERAGE = 0.5
 """Fraction of the log the FIO + SVM must have decided for an ``ok``."""
@@ -58,7 +59,8 @@ class ResidualContext:
     the judged residuals and the scaled low-passed ones before the common-motion step
     [m/s^2], each judged residual's settling time on a step, 3/|lambda_k| [s], the
     low-passed residual k after a unit bias on sensor k at 0, at the sample rate [-],
-    and the judged residuals' low-pass corner [Hz]."""
+    the judged residuals' low-pass corner [Hz], and the sequential test on each judged
+    residual (:mod:`suspscan.diagnosis.sequential`; empty where it did not run)."""
 
     window_time_s: np.ndarray
     indicators: np.ndarray  # (n_windows, 2) F_s, F_u
@@ -68,6 +70,7 @@ class ResidualContext:
     settle_s: tuple[float, float]
     step_response: np.ndarray  # (n, 2)
     judged_lowpass_hz: float
+    sequential: tuple[SequentialResult, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -424,6 +427,26 @@ def _residual_kind(stat: Any, v: VerdictInput, k: int, span: Span) -> tuple[str,
     return "bias", settled
 
 
+def _alarm(v: VerdictInput, k: int, span: Span) -> Alarm | None:
+    """The sequential test's alarm that opened ``span`` [s], the first detection of its
+    rank's detectors, if it did: an alarm raised later, against a baseline the fault had
+    already entered, sizes and dates the change less well than the other residual tests."""
+    results = v.residual.sequential
+    tolerance = 1.0 / RATE_HZ
+    alarms = [a for a in results[k].alarms if abs(a.alarm_s - span[0]) <= tolerance] if results else []
+    return alarms[0] if alarms else None
+
+
+def _sequential_kind(stat: Flags, v: VerdictInput, k: int, span: Span) -> tuple[str, float | None]:
+    """A step is a bias of the fitted size, a ramp a drift of the fitted rate; an
+    inversion as the other residual tests tell it (:func:`_residual_kind`)."""
+    alarm = _alarm(v, k, span)
+    kind, size = _residual_kind(stat, v, k, span)
+    if alarm is None or kind == "inversion":
+        return kind, size
+    return ("drift", alarm.rate) if alarm.kind == "ramp" else ("bias", alarm.size)
+
+
 ONSET_SEARCH_S = 5.0
 """The onset of a bias is searched from this long plus the residual's settling time
 before its first detection. [s]"""
@@ -542,6 +565,18 @@ def _change_point_onset(v: VerdictInput, intervals: dict, sensor: str, kind: str
     return float(candidates[best]), max(spread, np.sqrt(2.0) / (2.0 * np.pi * res.judged_lowpass_hz))
 
 
+def _sequential_onset(v: VerdictInput, intervals: dict, sensor: str, kind: str, d: VerdictDetector) -> Onset:
+    """The sequential test dates the change with its decision (the maximising window,
+    refitted ``SIZE_S`` after the alarm) when it was the first of the residual tests to
+    see it; otherwise the change-point fit of :func:`_change_point_onset` dates it."""
+    first = _first(intervals, sensor)
+    group = [first[n] for n in v.prepared if VERDICT_DETECTORS[n].rank == d.rank and n in first]
+    alarm = _alarm(v, SENSORS.index(sensor), (min(group), np.inf)) if group else None
+    if alarm is None:
+        return _change_point_onset(v, intervals, sensor, kind, d)
+    return alarm.onset_s, alarm.onset_uncertainty_s
+
+
 def _level_fit(t: np.ndarray, level: np.ndarray, start_s: float, settle_s: float) -> tuple[float, float] | None:
     """The settled level a [m/s^2] and growth rate b [m/s^2/s] of a judged residual from
     ``start_s``, fitted as a + b t + c exp(lambda (t - start)), so that a step still
@@ -600,9 +635,30 @@ def _noise_flag(stat: NoiseReading, k: int) -> Flags:
     return stat.estimate.time_s, stat.estimate.density[:, k] > stat.limit(k)
 
 
+def _sequential_flags(c: VerdictContext) -> Flags:
+    """The sequential test's alarms as flags on the sample grid: from each alarm to the
+    end of its change."""
+    t = c.sample_time_s
+    flags = np.zeros((len(t), 2), dtype=bool)
+    for k, result in enumerate(c.residual.sequential if c.residual else ()):
+        for a in result.alarms:
+            flags[(t >= a.alarm_s) & (t <= a.end_s), k] = True
+    return t, flags
+
+
 VERDICT_DETECTORS: dict[str, VerdictDetector] = {
     d.name: d
     for d in (
+        VerdictDetector(
+            "sequential",
+            "sequential test",
+            _sequential_flags,
+            RESIDUAL_KINDS,
+            _sequential_kind,
+            rank=5,
+            onset=_sequential_onset,
+            style="#9467bd",
+        ),
         VerdictDetector(
             "svm",
             "FIO + SVM",
