@@ -10,8 +10,10 @@ log with the real writer and analysed from the file as ``analyze`` does.
 
 Per sensor: the healthy drives whose verdict put the sensor at fault (a false alarm
 each, with the detectors that raised it) over the healthy hours, with the 95 % upper bound; then the same drives
-with a bias of 0.5 m/s^2 from 10 s on one sensor (drawn for each drive): found on the
-right sensor and named a bias, the other one left ok, and the delay. ``--car-drives`` more drives of the whole
+with a bias of 0.5 and of 0.2 m/s^2 (random sign) from 40 s on one sensor (drawn for each drive): found on the
+right sensor and named a bias, the other one left ok, the delay (to the first
+detection), found within 3 s (body) / 6 s (wheel), the onset estimate within +-0.5 s,
+the size's error and the detector that saw it first. ``--car-drives`` more drives of the whole
 car (genesis_coupe_car, 500 Hz, ISO B-D with braking and cornering on half of them),
 healthy, with every effect: each sensor's false alarms and the parity level's peak and
 its largest change from the baseline.
@@ -24,6 +26,7 @@ Writes ``benchmarks/results/effects_heldout.json`` and ``effects_heldout.md``.
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import platform
 import tempfile
@@ -39,6 +42,7 @@ from suspscan.config.vehicle import builtin_vehicles, load_vehicle
 from suspscan.datatypes import SENSORS
 from suspscan.diagnosis.corner import diagnose
 from suspscan.diagnosis.parity import PARITY_LIMIT
+from suspscan.diagnosis.verdict import VERDICT_DETECTORS
 from suspscan.errors import SuspscanError
 from suspscan.simulation.faults import parse_fault
 from suspscan.simulation.logs import simulate_log
@@ -50,9 +54,11 @@ SPEEDS_KMH = (30, 50, 70, 90, 110, 130)
 RATES = (100.0, 500.0, 1000.0)
 CONTROLLERS = ("passive", "skyhook", "groundhook", "random")
 MANOEUVRES = "+accelerate:1.5@4-14+brake:2.5@18-24"
-DURATION_S = 30.0
-ONSET_S = 10.0
-BIAS = 0.5
+DURATION_S = 60.0
+ONSET_S = 40.0
+BIASES = (0.5, 0.2)
+WITHIN_S = {"sprung": 3.0, "unsprung": 6.0}
+ONSET_TOLERANCE_S = 0.5
 FIRST_SEED = 63000
 
 
@@ -85,6 +91,7 @@ def _jobs(drives: int) -> list[dict[str, Any]]:
                 "controller": CONTROLLERS[rng.integers(len(CONTROLLERS))],
                 "seed": FIRST_SEED + k,
                 "biased": SENSORS[rng.integers(2)],
+                "sign": float(rng.choice((-1.0, 1.0))),
             }
         )
     return out
@@ -94,7 +101,10 @@ def _one(job: dict[str, Any]) -> dict[str, Any]:
     vehicle = load_vehicle(job["vehicle"])
     out: dict[str, Any] = {"job": job}
     with tempfile.TemporaryDirectory() as tmp:
-        for label, faults in (("healthy", []), ("bias", [parse_fault(f"{job['biased']}:bias:{BIAS}@{ONSET_S:g}")])):
+        cases = [("healthy", [])] + [
+            (f"bias {b:g}", [parse_fault(f"{job['biased']}:bias:{job['sign'] * b:g}@{ONSET_S:g}")]) for b in BIASES
+        ]
+        for label, faults in cases:
             log = Path(tmp) / f"{label}.mcap"
             doc = simulate_log(
                 vehicle, parse_road(job["road"]), log, DURATION_S, job["rate"], job["controller"], faults,
@@ -107,6 +117,11 @@ def _one(job: dict[str, Any]) -> dict[str, Any]:
                     "detected_by": list(d.verdicts[s].detected_by),
                     "first_s": d.verdicts[s].first_detection_s,
                     "kind": d.verdicts[s].kind,
+                    "size": d.verdicts[s].size,
+                    "onset_s": d.verdicts[s].onset_s,
+                    "first_by": min((d.intervals[n][s][0][0], n) for n in VERDICT_DETECTORS if d.intervals[n][s])[1]
+                    if d.verdicts[s].status == "fault"
+                    else None,
                 }
                 for s in SENSORS
             }
@@ -179,11 +194,11 @@ def main() -> None:
         "",
         f"Command: `{doc['command']}`. {len(runs)} drives of {DURATION_S:g} s ({hours:.2f} h healthy), every effect at "
         f"its default (`--effect all`), ISO A-E and bumps at 30-130 km/h, at 100, 500 and 1000 Hz; then the same "
-        f"drives with a {BIAS:g} m/s^2 bias from {ONSET_S:g} s on one sensor, drawn for each drive.",
+        f"drives with a bias of {' and of '.join(f'{b:g}' for b in BIASES)} m/s^2 (random sign) from {ONSET_S:g} s "
+        "on one sensor, drawn for each drive.",
         "",
-        "| sensor | false alarms (per h, 95 % bound) | raised by | bias found and named / runs | "
-        "other sensor flagged | median / p95 delay [s] |",
-        "|---|---|---|---|---|---|",
+        "| sensor | false alarms (per h, 95 % bound) | raised by |",
+        "|---|---|---|",
     ]
     for s in SENSORS:
         alarms = [r for r in runs if r["healthy"][s]["status"] == "fault"]
@@ -191,35 +206,55 @@ def main() -> None:
         for r in alarms:
             for name in r["healthy"][s]["detected_by"]:
                 by[name] = by.get(name, 0) + 1
-        biased = [r for r in runs if r["job"]["biased"] == s]
-        found = [
-            r
-            for r in biased
-            if r["bias"][s]["status"] == "fault"
-            and r["bias"][s]["kind"] == "bias"
-            and (r["bias"][s]["first_s"] or 0) >= ONSET_S
-        ]
-        other = SENSORS[1 - SENSORS.index(s)]
-        crossed = [r for r in biased if r["bias"][other]["status"] == "fault"]
-        delays = [r["bias"][s]["first_s"] - ONSET_S for r in found]
-        entry = {
+        doc["sensors"][s] = {
             "false_alarms": len(alarms),
             "per_h": len(alarms) / hours,
             "per_h_95": _upper(len(alarms), hours),
             "raised_by": by,
             "alarm_drives": [r["job"] for r in alarms][:20],
-            "bias_runs": len(biased),
-            "bias_found": len(found),
+        }
+        e = doc["sensors"][s]
+        lines.append(
+            f"| {s} | {len(alarms)} ({e['per_h']:.2f}, {e['per_h_95']:.2f}) | "
+            f"{', '.join(f'{k} {v}' for k, v in sorted(by.items())) or '-'} |"
+        )
+    lines += [
+        "",
+        "| sensor | bias [m/s^2] | found and named / runs | within 3 s body, 6 s wheel | other sensor flagged | "
+        "median / p95 delay [s] | onset within 0.5 s | median size error [m/s^2] | first raised by |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for s, b in itertools.product(SENSORS, BIASES):
+        label = f"bias {b:g}"
+        biased = [r for r in runs if r["job"]["biased"] == s]
+        found = [r for r in biased if _found(r[label][s])]
+        other = SENSORS[1 - SENSORS.index(s)]
+        crossed = [r for r in biased if r[label][other]["status"] == "fault"]
+        delays = [r[label][s]["first_s"] - ONSET_S for r in found]
+        onsets = [abs(r[label][s]["onset_s"] - ONSET_S) <= ONSET_TOLERANCE_S for r in found]
+        sizes = [abs(r[label][s]["size"] - r["job"]["sign"] * b) for r in found if r[label][s]["size"] is not None]
+        first: dict[str, int] = {}
+        for r in found:
+            name = r[label][s]["first_by"]
+            first[name] = first.get(name, 0) + 1
+        entry = {
+            "runs": len(biased),
+            "found": len(found),
+            "within": sum(d <= WITHIN_S[s] for d in delays),
             "other_sensor_flagged": len(crossed),
             "delay_median_s": float(np.median(delays)) if delays else None,
             "delay_p95_s": float(np.percentile(delays, 95)) if delays else None,
+            "onset_within": int(sum(onsets)),
+            "size_error_median": float(np.median(sizes)) if sizes else None,
+            "detected_by": first,
         }
-        doc["sensors"][s] = entry
+        doc["sensors"][s][label] = entry
         median = "-" if not delays else f"{entry['delay_median_s']:.2f} / {entry['delay_p95_s']:.2f}"
+        size = "-" if entry["size_error_median"] is None else f"{entry['size_error_median']:.3f}"
         lines.append(
-            f"| {s} | {len(alarms)} ({entry['per_h']:.2f}, {entry['per_h_95']:.2f}) | "
-            f"{', '.join(f'{k} {v}' for k, v in sorted(by.items())) or '-'} | {len(found)}/{len(biased)} | "
-            f"{len(crossed)} | {median} |"
+            f"| {s} | {b:g} | {len(found)}/{len(biased)} | {entry['within']}/{len(biased)} | {len(crossed)} | "
+            f"{median} | {entry['onset_within']}/{len(found)} | {size} | "
+            f"{', '.join(f'{k} {v}' for k, v in sorted(first.items())) or '-'} |"
         )
     car_hours = sum(c["duration_s"] for c in cars) / 3600
     flagged = sum(len(c["faulty"]) for c in cars)

@@ -52,6 +52,7 @@ nav:
   - Commands: commands.md
   - Diagnosis:
       - The verdict and the detectors: verdict.md
+      - The decision and its budget: decision.md
       - The evaluator: evaluator.md
       - The whole car and parity: whole-car.md
       - The observer: observer.md

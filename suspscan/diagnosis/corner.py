@@ -14,6 +14,7 @@ import numpy as np
 from suspscan.config.vehicle import Vehicle
 from suspscan.datatypes import DEFLECTION, SENSORS, Recording
 from suspscan.diagnosis.baselines import LimitCheck, residual_threshold
+from suspscan.diagnosis.budget import RERUN, committed_budget, design_problem
 from suspscan.diagnosis.conditioning import Signals, condition, imu_axes, saturated, sibling_axes, signal_axes
 from suspscan.diagnosis.detectors import level_flags
 from suspscan.diagnosis.evaluator import Evaluator, IntervalRule, design_warnings, intervals_from_indicator, load_model
@@ -178,11 +179,13 @@ def diagnose(
     clock.lap("residuals")
     judged = _judge(evaluator, res, signals, rule)
     clock.lap("evaluator")
-    verdict_input, intervals, verdicts = _verdict(signals, vehicle, res, judged, rule)
+    verdict_input, intervals, verdicts = _verdict(signals, vehicle, evaluator, res, judged, rule)
     checks = verdict_input.context.limit_checks
     intervals |= _baselines(signals, checks, res.lowpassed, rule)
     clock.lap("baselines")
     model_warnings = design_warnings(evaluator, vehicle)
+    if refused := sequential_refused(res.fio, evaluator):
+        model_warnings.append(f"the sequential test did not run: {refused}")
     head = list(rec.warnings) + notes + checks_warnings + list(signals.warnings)
     warnings = head + _verdict_warnings(verdict_input, verdicts) + model_warnings
     truth = read_truth(path, rec, time_column, time_unit)
@@ -340,13 +343,13 @@ def _judge(evaluator: Evaluator, res: _Residuals, signals: Signals, rule: Interv
 
 
 def _verdict(
-    signals: Signals, vehicle: Vehicle, res: _Residuals, j: _Judged, rule: IntervalRule
+    signals: Signals, vehicle: Vehicle, evaluator: Evaluator, res: _Residuals, j: _Judged, rule: IntervalRule
 ) -> tuple[VerdictInput, dict[str, dict[str, Intervals]], dict[str, SensorVerdict]]:
     """The verdict stage: every verdict detector on the common inputs, each sensor's
     three-state verdict, and a fault's kind, size and onset."""
     fp = res.feature_pipeline
     sequential: tuple = ()
-    if j.undecided is None:
+    if j.undecided is None and sequential_refused(res.fio, evaluator) is None:
         templates = fault_templates(res.fio, fp, signals.sample_rate)
         sequential = tuple(
             sequential_test(j.judged, signals.time_s, signals.segments, res.warmups, templates,
@@ -385,6 +388,13 @@ def _verdict(
             )
     intervals["verdict"] = {s: union([intervals[name][s] for name in verdict_input.prepared]) for s in SENSORS}
     return verdict_input, intervals, verdicts
+
+
+def sequential_refused(fio: FaultIsolationObserver, evaluator: Evaluator) -> str | None:
+    """Why the false-alarm budget's sequential thresholds do not hold for this design and
+    model (:func:`~suspscan.diagnosis.budget.design_problem`), with the fix; None when they do."""
+    problem = design_problem(committed_budget(), fio.eigenvalues, fio.post_gain, evaluator.sha256)
+    return f"{problem}; the other detectors still judge the log ({RERUN} for this design)" if problem else None
 
 
 def _baselines(

@@ -40,7 +40,7 @@ noise over ``max(WINDOWS_S)`` is partly taken into the moving baseline.
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import cache
 from importlib import resources
 from pathlib import Path
@@ -50,6 +50,7 @@ import numpy as np
 import scipy.signal
 
 from suspscan.datatypes import SENSORS
+from suspscan.diagnosis.budget import committed_budget
 from suspscan.diagnosis.features import FeaturePipeline
 from suspscan.model.observer import FaultIsolationObserver, residuals
 
@@ -383,8 +384,12 @@ def load_calibration(path: Path | None = None) -> Calibration:
 
 @cache
 def verdict_calibration() -> Calibration:
-    """The committed thresholds the verdict's sequential test uses, read once."""
-    return load_calibration()
+    """The calibration the verdict's sequential test uses: the committed healthy spreads
+    (``models/sequential_thresholds.json``, which normalise the statistic) with the
+    alarm thresholds of the false-alarm budget (:mod:`suspscan.diagnosis.budget`), read once."""
+    cal, budget = load_calibration(), committed_budget()
+    threshold = {s: {c: budget.sequential_threshold(s, c) for c in KINDS} for s in SENSORS}
+    return replace(cal, threshold=threshold, target_per_h=budget.shares["sequential"].per_h / len(KINDS))
 
 
 def healthy_scales(estimates: list[np.ndarray], every: int = 5) -> np.ndarray:

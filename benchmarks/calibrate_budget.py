@@ -1,0 +1,296 @@
+"""Calibrate the verdict's false-alarm budget and write ``suspscan/diagnosis/models/budget.json``.
+
+The budget (:mod:`suspscan.diagnosis.budget`) is one healthy false-alarm rate per sensor,
+``PER_SENSOR_PER_H``, split among the verdict detectors by ``SHARES``. The calibration
+drives are their own: seeds from 76000 (training uses 100+, the held-out sets 20000,
+30000 and 63000+, the level test 60000, the sequential test's spreads 70000 and its
+benchmark 80000), every built-in rig config on ISO A-E and speed bumps at 30-130 km/h,
+half of them accelerating and braking, at 100 Hz, 500 Hz and 1 kHz, cycling the
+controllers, three in four with every real-car effect (``--effect all``) and one in four
+with none. Each drive is written as an MCAP log with the real writer and diagnosed from
+the file, as ``analyze`` does.
+
+- ``calibrated``: the sequential test's thresholds, per sensor and kind (step, ramp),
+  for half the detector's share each, along the fitted exceedance tail of its statistic
+  on these drives (:func:`suspscan.diagnosis.sequential.threshold_for_rate`; never below
+  the healthy peak); its alarms are then counted at those thresholds.
+- ``fixed``: every other detector keeps its physical or frozen limit (the model, the
+  configured full scale, the noise limits calibrated by ``calibrate_noise.py``); its
+  alarms on these drives are counted, so the budget says what its share rests on.
+
+Writes the budget file and ``benchmarks/results/budget.{json,md}`` (the README's table).
+
+    python benchmarks/calibrate_budget.py [--workers 2] [--drives 180]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import subprocess
+import tempfile
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from scipy.stats import chi2
+
+from suspscan.config.vehicle import builtin_vehicles, load_vehicle
+from suspscan.datatypes import SENSORS
+from suspscan.diagnosis.budget import PER_SENSOR_PER_H, SCHEMA, budget_from_dict, budget_path
+from suspscan.diagnosis.corner import diagnose
+from suspscan.diagnosis.evaluator import load_model
+from suspscan.diagnosis.sequential import (
+    KINDS,
+    RATE_HZ,
+    WINDOWS_S,
+    episodes,
+    fault_templates,
+    load_calibration,
+    sequential_test,
+    threshold_for_rate,
+)
+from suspscan.diagnosis.verdict import VERDICT_DETECTORS
+from suspscan.errors import SuspscanError
+from suspscan.model.observer import design_for_vehicle
+from suspscan.simulation.logs import simulate_log
+from suspscan.simulation.roads import parse_road
+
+ROOT = Path(__file__).resolve().parents[1]
+RESULTS = ROOT / "benchmarks" / "results"
+SEED0 = 76000
+ROADS = ("iso:A", "iso:B", "iso:C", "iso:D", "iso:E", "bumps")
+SPEEDS_KMH = (30, 50, 70, 90, 110, 130)
+RATES = (100.0, 500.0, 1000.0)
+CONTROLLERS = ("passive", "skyhook", "groundhook", "random")
+MANOEUVRES = "+accelerate:1.5@10-30+brake:2.5@50-60"
+DRIVE_S = 120.0
+
+SHARES = {
+    "sequential": 0.020,
+    "svm": 0.005,
+    "level": 0.005,
+    "noise": 0.005,
+    "rate_of_change": 0.005,
+    "spikes": 0.004,
+    "dropout": 0.003,
+    "flat_line": 0.002,
+    "full_scale": 0.001,
+}
+"""Each verdict detector's share of ``PER_SENSOR_PER_H`` [1/h]: the sequential test,
+the one that reaches smallest biases, gets the most."""
+
+STATISTICS = {
+    "sequential": "GLR max_L z_L^2/2 of a step or a ramp in the judged residual",
+    "svm": "the frozen SVM's decision on 0.5 s windows of the residual features",
+    "level": "0.5 s mean of the retimed judged residual [m/s^2]",
+    "noise": "band noise density against the road's own band [m/s^2/sqrt(Hz)]",
+    "rate_of_change": "sample-to-sample change [m/s^2 per sample]",
+    "spikes": "a sample's height above its neighbours against the local spread",
+    "dropout": "runs of one value the signal's movement makes unlikely at the quantum",
+    "flat_line": "runs of one value for 0.5 s and more beyond the quantum's",
+    "full_scale": "readings at or beyond the configured full scale",
+}
+
+
+def _rigs() -> list[str]:
+    out = []
+    for name in builtin_vehicles():
+        try:
+            load_vehicle(name)
+        except SuspscanError:  # a car config
+            continue
+        out.append(name)
+    return out
+
+
+def jobs(drives: int) -> list[dict[str, Any]]:
+    """Every road, speed and rate in turn; the vehicle, controller, manoeuvres and effects
+    drawn for each drive."""
+    rigs = _rigs()
+    rng = np.random.default_rng(SEED0)
+    cells = [(r, v, f) for r in ROADS for v in SPEEDS_KMH for f in RATES]
+    out = []
+    for k in range(drives):
+        road, kmh, rate = cells[k % len(cells)]
+        spec = f"{road}@{min(kmh, 60) if road == 'bumps' else kmh}" + (MANOEUVRES if rng.random() < 0.5 else "")
+        out.append(
+            {
+                "vehicle": rigs[rng.integers(len(rigs))],
+                "road": spec,
+                "rate": rate,
+                "controller": CONTROLLERS[rng.integers(len(CONTROLLERS))],
+                "seed": SEED0 + k,
+                "effects": ["all"] if k % 4 else [],
+            }
+        )
+    return out
+
+
+def one(job: dict[str, Any]) -> dict[str, Any]:
+    """One healthy drive: each detector's alarm intervals per sensor, and the sequential
+    test's statistic per sensor and kind with no threshold (nothing frozen)."""
+    vehicle = load_vehicle(job["vehicle"])
+    with tempfile.TemporaryDirectory() as tmp:
+        log = Path(tmp) / "healthy.mcap"
+        simulate_log(vehicle, parse_road(job["road"]), log, DRIVE_S, job["rate"], job["controller"], [],
+                     seed=job["seed"], effects=tuple(job["effects"]))  # fmt: skip
+        d = diagnose(log, vehicle)
+    fio, _, _ = design_for_vehicle(vehicle)
+    fs = d.signals.sample_rate
+    unbounded = replace(load_calibration(), threshold={s: dict.fromkeys(KINDS, np.inf) for s in SENSORS})
+    tests = sequential_test(d.judged, d.signals.time_s, d.signals.segments, d.warmups_s,
+                            fault_templates(fio, d.feature_pipeline, fs), unbounded, fs)  # fmt: skip
+    return {
+        "job": job,
+        "duration_s": d.duration_s,
+        "alarms": {name: {s: len(d.intervals[name][s]) for s in SENSORS} for name in VERDICT_DETECTORS},
+        "statistic": {r.sensor: {c: r.statistic[c].astype(np.float32) for c in KINDS} for r in tests},
+    }
+
+
+def _upper(count: int, hours: float) -> float:
+    """The 95 % upper bound of a Poisson rate [1/h] from ``count`` in ``hours``."""
+    return float(chi2.ppf(0.95, 2 * (count + 1)) / 2 / hours)
+
+
+def table(doc: dict[str, Any]) -> str:
+    """The README's table: detector, statistic, threshold, share, and what the
+    calibration drives showed."""
+    cal = doc["calibration"]
+    rows = [
+        "| detector | statistic | threshold | share [1/h] | "
+        "calibration: alarms body / wheel in h (95 % bound body / wheel [1/h]) |",
+        "|---|---|---|---|---|",
+    ]
+    for name, e in doc["shares"].items():
+        if name == "sequential":
+            h = e["threshold"]
+            threshold = "step {:.1f} / {:.1f}, ramp {:.1f} / {:.1f} (body / wheel)".format(
+                h["sprung"]["step"], h["unsprung"]["step"], h["sprung"]["ramp"], h["unsprung"]["ramp"]
+            )
+        else:
+            threshold = e["threshold"].get("words", "-")
+        a, hours = e["alarms"], e["hours"]
+        rows.append(
+            f"| {name} | {e['statistic']} | {threshold} | {e['per_h']:g} ({e['how']}) | "
+            f"{a['sprung']} / {a['unsprung']} in {hours:.2f} h ({_upper(a['sprung'], hours):.2f} / "
+            f"{_upper(a['unsprung'], hours):.2f}) |"
+        )
+    rows.append("")
+    rows.append(
+        f"Budget {doc['per_sensor_per_h']:g} false alarms per hour per sensor. Calibration: {cal['drives']} "
+        f"healthy drives of {cal['drive_s']:g} s ({cal['hours']:.2f} h; the sequential test tested "
+        f"{cal['tested_hours']:.2f} h), "
+        f"seeds {cal['seeds'][0]}-{cal['seeds'][1]}, `{cal['command']}`, commit {cal['commit']}."
+    )
+    return "\n".join(rows) + "\n"
+
+
+FIXED_WORDS = {
+    "svm": "the frozen model's decision 0 (models/default.json)",
+    "level": "0.3 m/s^2 (detectors.LEVEL_LIMIT)",
+    "noise": "the config's noise limits, widened by the road (calibrate_noise.py)",
+    "rate_of_change": "the config's rate limit",
+    "spikes": "8 robust sigmas and 3 m/s^2 (detectors.SPIKE_SIGMAS, SPIKE_MIN)",
+    "dropout": "a repeat of probability 1e-4 (detectors.HOLD_FALSE_ALARM)",
+    "flat_line": "0.5 s of one value",
+    "full_scale": "the config's range",
+}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--drives", type=int, default=180)
+    args = parser.parse_args()
+    assert set(SHARES) == set(VERDICT_DETECTORS), "every verdict detector needs a share"
+    assert abs(sum(SHARES.values()) - PER_SENSOR_PER_H) < 1e-12
+    designs = {(design_for_vehicle(load_vehicle(v))[0].eigenvalues, design_for_vehicle(load_vehicle(v))[0].post_gain)
+               for v in _rigs()}  # fmt: skip
+    assert len(designs) == 1, f"the built-in rigs have more than one design: {designs}"
+    ((eigenvalues, post_gain),) = designs
+    started = time.time()
+    todo = jobs(args.drives)
+    with ProcessPoolExecutor(args.workers) as pool:
+        done = list(pool.map(one, todo, chunksize=1))
+    hours = sum(r["duration_s"] for r in done) / 3600.0
+    merge = int(round(max(WINDOWS_S) * RATE_HZ))
+    shares: dict[str, Any] = {}
+    tested = 0.0
+    for name, per_h in SHARES.items():
+        alarms = {s: sum(r["alarms"][name][s] for r in done) for s in SENSORS}
+        entry: dict[str, Any] = {
+            "statistic": STATISTICS[name],
+            "per_h": per_h,
+            "how": "fixed",
+            "threshold": {"words": FIXED_WORDS.get(name, "-")},
+            "alarms": alarms,
+            "hours": hours,
+        }
+        if name == "sequential":
+            threshold: dict[str, Any] = {}
+            fits: dict[str, Any] = {}
+            for s in SENSORS:
+                threshold[s], fits[s] = {}, {}
+                for c in KINDS:
+                    stats = [r["statistic"][s][c].astype(float) for r in done]
+                    tested = sum(np.isfinite(x).sum() for x in stats) / RATE_HZ / 3600.0
+                    fit = threshold_for_rate(stats, tested, per_h / len(KINDS))
+                    threshold[s][c], fits[s][c] = fit["threshold"], fit
+                alarms[s] = sum(
+                    episodes(np.fmax(r["statistic"][s]["step"] - threshold[s]["step"],
+                                     r["statistic"][s]["ramp"] - threshold[s]["ramp"]).astype(float), 0.0, merge)
+                    for r in done
+                )  # fmt: skip
+            entry |= {"how": "calibrated", "threshold": threshold, "fit": fits, "alarms": alarms, "hours": tested}
+        shares[name] = entry
+    git = ["git", "rev-parse", "--short", "HEAD"]
+    commit = subprocess.run(git, capture_output=True, text=True, cwd=ROOT).stdout.strip()
+    doc = {
+        "schema": SCHEMA,
+        "per_sensor_per_h": PER_SENSOR_PER_H,
+        "design": {"eigenvalues": list(eigenvalues), "post_gain": list(post_gain), "model_sha256": load_model().sha256},
+        "calibration": {
+            "command": f"python benchmarks/calibrate_budget.py --drives {args.drives}",
+            "commit": commit,
+            "seeds": [SEED0, SEED0 + args.drives - 1],
+            "drives": len(done),
+            "drive_s": DRIVE_S,
+            "hours": hours,
+            "tested_hours": tested,
+            "roads": list(ROADS),
+            "speeds_kmh": list(SPEEDS_KMH),
+            "rates_hz": list(RATES),
+            "effects": "all on 3 drives in 4, none on 1 in 4",
+            "vehicles": _rigs(),
+        },
+        "shares": shares,
+    }
+    budget_from_dict(doc)  # what the package will read
+    budget_path().write_text(json.dumps(doc, indent=1) + "\n", encoding="utf-8")
+    RESULTS.mkdir(exist_ok=True)
+    per_drive = [{"job": r["job"], "alarms": r["alarms"]} for r in done]
+    (RESULTS / "budget.json").write_text(
+        json.dumps(
+            {
+                "budget": doc,
+                "drives": per_drive,
+                "machine": platform.platform(),
+                "wall_s": round(time.time() - started, 1),
+            },
+            indent=1,
+        )
+        + "\n",
+        encoding="utf-8",  # fmt: skip
+    )
+    (RESULTS / "budget.md").write_text("# The false-alarm budget\n\n" + table(doc), encoding="utf-8")
+    print(table(doc))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,109 @@
+"""The false-alarm budget (suspscan.diagnosis.budget): the committed file loads, splits one
+rate per sensor among every verdict detector, gives the verdict's sequential test its
+thresholds, and is refused for another observer design or model."""
+
+from __future__ import annotations
+
+import copy
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from suspscan.config.vehicle import load_vehicle, parse_vehicle
+from suspscan.datatypes import SENSORS
+from suspscan.diagnosis.budget import (
+    HOW,
+    PER_SENSOR_PER_H,
+    budget_from_dict,
+    budget_path,
+    committed_budget,
+    design_problem,
+    load_budget,
+)
+from suspscan.diagnosis.corner import diagnose
+from suspscan.diagnosis.evaluator import ModelError, load_model
+from suspscan.diagnosis.sequential import KINDS, verdict_calibration
+from suspscan.diagnosis.verdict import VERDICT_DETECTORS
+from suspscan.model.observer import design_for_vehicle
+from suspscan.simulation.faults import parse_fault
+from suspscan.simulation.logs import simulate_log
+from suspscan.simulation.roads import parse_road
+
+
+def test_the_committed_budget_splits_one_rate_among_every_verdict_detector():
+    b = load_budget()
+    assert b.per_sensor_per_h == PER_SENSOR_PER_H
+    assert set(b.shares) == set(VERDICT_DETECTORS)
+    assert sum(s.per_h for s in b.shares.values()) == pytest.approx(PER_SENSOR_PER_H)
+    assert all(s.how in HOW and s.per_h > 0 for s in b.shares.values())
+    seq = b.shares["sequential"]
+    assert seq.how == "calibrated" and seq.hours > 0
+    for sensor in SENSORS:
+        for kind in KINDS:
+            fit = json.loads(budget_path().read_text())["shares"]["sequential"]["fit"][sensor][kind]
+            # Never below what the healthy calibration drives reached.
+            assert b.sequential_threshold(sensor, kind) >= fit["healthy_peak"] > 0
+    for key in ("command", "commit", "seeds", "hours", "rates_hz", "effects"):
+        assert key in b.calibration
+
+
+def test_the_verdicts_sequential_test_uses_the_budgets_thresholds():
+    cal, b = verdict_calibration(), committed_budget()
+    for sensor in SENSORS:
+        for kind in KINDS:
+            assert cal.threshold[sensor][kind] == b.sequential_threshold(sensor, kind)
+
+
+def test_the_budget_holds_for_its_design_and_is_refused_for_another():
+    b = committed_budget()
+    fio, _, _ = design_for_vehicle(load_vehicle("genesis_coupe"))
+    sha = load_model().sha256
+    assert design_problem(b, fio.eigenvalues, fio.post_gain, sha) is None
+    problem = design_problem(b, (-2.0, -0.7), fio.post_gain, sha)
+    assert problem and "eigenvalues [-1.0, -0.35] 1/s" in problem and "[-2.0, -0.7]" in problem
+    assert "post gain" in design_problem(b, fio.eigenvalues, (2.0, 1.0), sha)
+    assert "calibrated with the model" in design_problem(b, fio.eigenvalues, fio.post_gain, "0" * 64)
+
+
+def test_a_malformed_budget_is_refused_with_the_reason():
+    doc = json.loads(budget_path().read_text())
+    wrong = copy.deepcopy(doc)
+    wrong["shares"]["svm"]["per_h"] *= 2
+    with pytest.raises(ModelError, match="shares sum to"):
+        budget_from_dict(wrong)
+    with pytest.raises(ModelError, match="schema"):
+        budget_from_dict({**doc, "schema": "suspscan.budget/0"})
+    missing = copy.deepcopy(doc)
+    del missing["shares"]["sequential"]["threshold"]["sprung"]
+    with pytest.raises(ModelError, match="malformed"):
+        budget_from_dict(missing)
+
+
+def _log(tmp_path: Path, vehicle, faults: list[str]) -> Path:
+    out = tmp_path / "drive.csv"
+    simulate_log(vehicle, parse_road("iso:B@60"), out, 60.0, 200.0, faults=[parse_fault(f) for f in faults], seed=4)
+    return out
+
+
+def test_another_design_diagnoses_without_the_sequential_test_and_says_why(tmp_path):
+    text = (Path(__file__).parents[1] / "suspscan" / "config" / "vehicles" / "genesis_coupe.toml").read_text()
+    fast = parse_vehicle(text.replace("eigenvalues = [-1.0, -0.35]", "eigenvalues = [-2.0, -0.7]"))
+    genesis = load_vehicle("genesis_coupe")
+    log = _log(tmp_path, genesis, ["sprung:bias:0.6@40"])
+    d = diagnose(log, fast)
+    assert d.verdict_input.context.residual.sequential == ()
+    assert d.intervals["sequential"] == {s: [] for s in SENSORS}
+    refused = "the sequential test did not run: the false-alarm budget was calibrated"
+    assert any(w.startswith(refused) for w in d.warnings)
+    assert d.verdicts["sprung"].status == "fault"  # the other residual tests still judge it
+    ours = diagnose(log, genesis)
+    assert len(ours.verdict_input.context.residual.sequential) == 2
+    assert not any("sequential test did not run" in w for w in ours.warnings)
+    assert ours.intervals["sequential"]["sprung"] and not ours.intervals["sequential"]["unsprung"]
+    v = ours.verdicts["sprung"]
+    assert v.kind == "bias" and "sequential" in v.detected_by
+    assert v.size == pytest.approx(0.6, abs=0.1)
+    assert abs(v.onset_s - 40.0) <= max(v.onset_uncertainty_s, 0.5)
+    assert np.isfinite(v.onset_uncertainty_s)
