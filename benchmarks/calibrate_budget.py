@@ -42,7 +42,7 @@ from scipy.stats import chi2
 from suspscan.config.vehicle import builtin_vehicles, load_vehicle
 from suspscan.datatypes import SENSORS
 from suspscan.diagnosis.budget import PER_SENSOR_PER_H, SCHEMA, budget_from_dict, budget_path
-from suspscan.diagnosis.corner import diagnose
+from suspscan.diagnosis.corner import diagnose, unsaturated_segments
 from suspscan.diagnosis.evaluator import load_model
 from suspscan.diagnosis.sequential import (
     KINDS,
@@ -143,7 +143,8 @@ def one(job: dict[str, Any]) -> dict[str, Any]:
     fio, _, _ = design_for_vehicle(vehicle)
     fs = d.signals.sample_rate
     unbounded = replace(load_calibration(), threshold={s: dict.fromkeys(KINDS, np.inf) for s in SENSORS})
-    tests = sequential_test(d.judged, d.signals.time_s, d.signals.segments, d.warmups_s,
+    segments, warmups = unsaturated_segments(d.signals, d.warmups_s, d.feature_pipeline.settle_s)
+    tests = sequential_test(d.judged, d.signals.time_s, segments, warmups,
                             fault_templates(fio, d.feature_pipeline, fs), unbounded, fs)  # fmt: skip
     return {
         "job": job,

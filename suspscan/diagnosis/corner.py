@@ -351,8 +351,9 @@ def _verdict(
     sequential: tuple = ()
     if j.undecided is None and sequential_refused(res.fio, evaluator) is None:
         templates = fault_templates(res.fio, fp, signals.sample_rate)
+        segments, warmups = unsaturated_segments(signals, res.warmups, fp.settle_s)
         sequential = tuple(
-            sequential_test(j.judged, signals.time_s, signals.segments, res.warmups, templates,
+            sequential_test(j.judged, signals.time_s, segments, warmups, templates,
                             verdict_calibration(), signals.sample_rate)
         )  # fmt: skip
     residual = ResidualContext(
@@ -388,6 +389,24 @@ def _verdict(
             )
     intervals["verdict"] = {s: union([intervals[name][s] for name in verdict_input.prepared]) for s in SENSORS}
     return verdict_input, intervals, verdicts
+
+
+def unsaturated_segments(
+    signals: Signals, warmups: list[tuple[float, float]], settle_s: float
+) -> tuple[list[tuple[int, int]], list[tuple[float, float]]]:
+    """The segments cut where the signals saturate, and the settling time after it
+    (the residuals use both channels and are not judged there, as in the SVM's
+    windows), with their warm-ups: a segment's own for its first part, none after a
+    cut (the cut already waits ``settle_s`` [s]). Each part is a new baseline for the
+    sequential test."""
+    near = recently(saturated(signals), int(round(settle_s * signals.sample_rate)))
+    segments, out = [], []
+    for (start, stop), warmup in zip(signals.segments, warmups, strict=True):
+        edges = np.diff(np.concatenate([[1], near[start:stop].astype(np.int8), [1]]))
+        for a, b in zip(np.flatnonzero(edges == -1), np.flatnonzero(edges == 1), strict=True):
+            segments.append((start + int(a), start + int(b)))
+            out.append(warmup if a == 0 else (0.0, 0.0))
+    return segments, out
 
 
 def sequential_refused(fio: FaultIsolationObserver, evaluator: Evaluator) -> str | None:
