@@ -8,14 +8,17 @@ the integrity checks alone (:func:`check_alone`), which can find it faulty but n
 call it ok. With four body sensors, the parity residual of :mod:`suspscan.diagnosis.parity` is
 computed on their conditioned signals (on the first corner's grid); each flagged
 interval is put on one sensor by the corners' FIO bias estimates 2 s into it (or at its
-end, if shorter).
+end, if shorter). The parity residual regressed on each body sensor's own signal
+(:func:`~suspscan.diagnosis.parity.gain_fits`) finds a gain or an inversion and names
+its sensor by itself: each such finding is one more parity interval, put on that sensor,
+with its kind and estimated factor (:class:`CarParityCheck`).
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from dataclasses import replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -29,7 +32,11 @@ from suspscan.diagnosis.corner import DEFAULT_RULE, bridge_s, diagnose, read_opt
 from suspscan.diagnosis.evaluator import Evaluator, IntervalRule, intervals_from_indicator, load_model
 from suspscan.diagnosis.layout import DEFLECTION_DETECTORS, about_static, observable, observe
 from suspscan.diagnosis.parity import (
+    GAIN_CONFIRM_S,
+    GAIN_WINDOW_S,
     PARITY_LIMIT,
+    GainFits,
+    gain_fits,
     isolate,
     offset_limit,
     parity_baseline,
@@ -43,9 +50,46 @@ from suspscan.errors import SuspscanError
 from suspscan.formats import input_format
 from suspscan.formats.ingest import default_channels
 
+PARITY_BIAS = "bias"
+"""The kind of a parity interval of the level test (:func:`~suspscan.diagnosis.parity.parity_flags`)."""
+GAIN = "gain"
+"""The kind of a gain finding: the sensor reads its acceleration times a factor other than 1."""
+INVERSION = "inversion"
+"""The kind of a gain finding whose factor is negative: the sensor's sign flipped."""
+
 ISOLATION_AFTER_S = 2.0
 """How long into a parity interval the FIO estimates are read: the body residual settles
 with lambda_1 = -1 /s, to 86 % in 2 s. [s]"""
+
+
+@dataclass(frozen=True)
+class CarParityCheck(ParityCheck):
+    """The parity check with the gain test: ``kinds`` names each interval's fault kind
+    (``bias`` for the level test's, ``gain`` or ``inversion`` for the gain test's and
+    for a level interval that meets one of them), in the order of ``intervals``;
+    ``factors`` each one's estimated gain [-] (None for a bias), and ``gain`` the gain
+    test's windows (:class:`~suspscan.diagnosis.parity.GainFits`)."""
+
+    kinds: list[str] = field(default_factory=list)
+    factors: list[float | None] = field(default_factory=list)
+    gain: GainFits | None = None
+
+
+def gain_findings(fits: GainFits, rule: IntervalRule) -> list[tuple[tuple[float, float], int, str, float]]:
+    """The gain test's findings: ((start, end) [s], sensor index, kind, factor [-]) of each
+    run of flagged windows lasting ``GAIN_CONFIRM_S``, merged by ``rule``'s hold. The
+    sensor is the one most windows of the run name; its factor is fitted over those
+    windows as one (the sums of p a_i and a_i^2 added up)."""
+    runs = intervals_from_indicator(fits.time_s, fits.flagged, replace(rule, min_duration_s=GAIN_CONFIRM_S))
+    out = []
+    for a, b in runs:
+        inside = fits.flagged & (fits.time_s >= a) & (fits.time_s <= b)
+        sensor = int(np.bincount(fits.best[inside], minlength=4).argmax())
+        mine = inside & (fits.best == sensor)
+        c = fits.sxy[mine, sensor].sum() / fits.sxx[mine, sensor].sum()
+        factor = float(1.0 / (1.0 - c / fits.weights[sensor]))
+        out.append(((a, b), sensor, INVERSION if factor < 0 else GAIN, factor))
+    return out
 
 
 def one_corner(car: Car, name: str, d: Diagnosis) -> CarDiagnosis:
@@ -223,6 +267,7 @@ def _parity(
             estimates.append(None)
     weights = parity_weights(car.body_geometry())
     level = parity_residual(np.column_stack(body), weights, rate)
+    fits = gain_fits(t, np.column_stack(body), weights, rate)
     baseline = parity_baseline(level, rate)
     spans = intervals_from_indicator(t, parity_flags(level, rate, weights, baseline), rule)
     # The FIO estimates carry the in-spec offsets as the level does: a change of the
@@ -238,4 +283,18 @@ def _parity(
         ]
         found = np.nan_to_num(level[k] - (baseline[k] if change else 0.0))  # k in a gap: no level
         isolated.append(names[isolate(float(found), np.array(at), weights)[0]])
-    return ParityCheck(names, weights, t, level, spans, isolated, baseline, offset_limit(weights))
+    # Every interval in the order of its start. A gain leaves p = c_i a_i, whose 0.5 s
+    # mean the level test flags too, and the FIO estimates, which a gain does not
+    # settle, may put that on any sensor: a level interval that meets a gain finding
+    # (or the window before it, which the finding's first fit looked at) is that finding's.
+    found = [(span, names[i], kind, factor) for span, i, kind, factor in gain_findings(fits, rule)]
+    rows = []
+    for (a, b), c in zip(spans, isolated, strict=True):
+        same = next((g for g in found if a <= g[0][1] and b >= g[0][0] - GAIN_WINDOW_S), None)
+        rows.append(((a, b), c, PARITY_BIAS, None) if same is None else ((a, b), *same[1:]))
+    rows += found
+    rows.sort(key=lambda r: r[0])
+    return CarParityCheck(
+        names, weights, t, level, [r[0] for r in rows], [r[1] for r in rows], baseline, offset_limit(weights),
+        [r[2] for r in rows], [r[3] for r in rows], fits,
+    )  # fmt: skip

@@ -33,8 +33,10 @@ an upper bound on what a real car gives.
 from __future__ import annotations
 
 import warnings
+from dataclasses import dataclass
 
 import numpy as np
+import scipy.signal
 
 PARITY_MEAN_S = 0.5
 """Averaging of the parity residual: it removes the sensors' white noise, which a bias
@@ -151,3 +153,97 @@ def isolate(level: float, bias_estimates: np.ndarray, weights: np.ndarray) -> tu
         predicted[j] = level / w if abs(w) > 1e-9 else np.inf
         misfit[j] = float(np.sum((estimates[known] - predicted[known]) ** 2))
     return int(np.argmin(misfit)), misfit
+
+
+GAIN_BAND_HZ = (0.5, 5.0)
+"""The band of the gain test: the body's heave, pitch and roll modes (1-2 Hz), where the
+body is a plate; above it the wheel hop and the body's own modes, below it offsets and
+drifts, which a gain does not scale. [Hz]"""
+GAIN_WINDOW_S = 4.0
+"""A window of the gain test: a few periods of the body modes. [s]"""
+GAIN_STEP_S = 0.5
+"""The windows' spacing. [s]"""
+GAIN_MOTION_MIN = 0.03
+"""The band RMS every body sensor must reach for a window to be judged: below it the
+body barely moves and p holds the sensors' noise, which any a_i "explains" in part
+(a still car: no decision, not an alarm). [m/s^2]"""
+GAIN_EXPLAINED_MIN = 0.8
+"""The share of p's band variance the best sensor must explain. [-]"""
+GAIN_LIMIT = 0.2
+"""|g - 1| beyond which a gain is a fault: 1.2 and 0.8 pass. [-]"""
+GAIN_CONFIRM_S = 2.0
+"""A run of flagged windows counts once it lasts this long. [s]"""
+
+
+@dataclass(frozen=True)
+class GainFits:
+    """The parity residual regressed on each body sensor's own signal, window by window.
+
+    ``time_s`` is each window's end [s]; ``explained`` (M, 4) the share of p's band
+    variance each sensor's signal explains, ``factor`` (M, 4) the gain it implies
+    (1 / (1 - c_i / w_i), see :func:`gain_fits`) [-], ``motion`` (M, 4) each sensor's band
+    RMS [m/s^2]; ``decided`` where the body moved enough to judge, ``best`` the sensor
+    that explains most, and ``flagged`` the windows whose best fit is a gain fault.
+    ``sxy`` and ``sxx`` (M, 4) keep each window's sums p a_i and a_i^2 [m^2/s^4] so that
+    a run of windows can be fitted as one; ``weights`` the parity vector they were
+    fitted with.
+    """
+
+    time_s: np.ndarray
+    explained: np.ndarray
+    factor: np.ndarray
+    motion: np.ndarray
+    decided: np.ndarray
+    best: np.ndarray
+    flagged: np.ndarray
+    sxy: np.ndarray
+    sxx: np.ndarray
+    weights: np.ndarray
+
+
+def gain_fits(time_s: np.ndarray, body: np.ndarray, weights: np.ndarray, sample_rate: float) -> GainFits:
+    """The gain test of four body sensors ``body`` (N, 4) [m/s^2] on one grid ``time_s`` [s].
+
+    A gain g on sensor i (it reads g a_i) leaves p = w^T a = w_i (g - 1) a_i = c_i m_i, with
+    m_i = g a_i what the sensor reads: p is the sensor's own signal, scaled by
+    c_i = w_i (g - 1) / g, so g = 1 / (1 - c_i / w_i) (an inversion, g = -1: c_i = 2 w_i).
+    In each window of ``GAIN_WINDOW_S`` the band-passed p is regressed on each sensor's
+    band-passed signal. The four signals are correlated (they all carry the body's
+    heave), so one fit is not enough: the sensor whose fit explains most of p is the
+    one named, a window counts only where it explains ``GAIN_EXPLAINED_MIN`` and every
+    sensor moves by ``GAIN_MOTION_MIN``. Gaps (NaN) are bridged by a straight line for
+    the filter, and a window with any gap in it is not judged.
+    """
+    body = np.asarray(body, dtype=float)
+    n = int(round(GAIN_WINDOW_S * sample_rate))
+    step = max(1, int(round(GAIN_STEP_S * sample_rate)))
+    empty = np.zeros((0, 4))
+    if len(body) < max(n, 16):
+        z = np.zeros(0)
+        return GainFits(z, empty, empty, empty, z.astype(bool), z.astype(int), z.astype(bool), empty, empty, weights)
+    ok = np.isfinite(body).all(axis=1)
+    k = np.arange(len(body))
+    filled = np.column_stack([np.interp(k, k[ok], body[ok, j]) if ok.any() else np.zeros(len(k)) for j in range(4)])
+    high = min(GAIN_BAND_HZ[1], 0.45 * sample_rate)
+    sos = scipy.signal.butter(2, (GAIN_BAND_HZ[0], high), "bandpass", fs=sample_rate, output="sos")
+    x = scipy.signal.sosfiltfilt(sos, filled - filled.mean(axis=0), axis=0)
+    p = x @ weights
+
+    def sums(y: np.ndarray) -> np.ndarray:
+        # Window sums at the windows' ends: n samples each, ``step`` apart.
+        c = np.concatenate([np.zeros((1, *y.shape[1:])), np.cumsum(y, axis=0)])
+        ends = np.arange(n, len(y) + 1, step)
+        return c[ends] - c[ends - n]
+
+    ends = np.arange(n, len(body) + 1, step)
+    sxy, sxx, spp = sums(x * p[:, None]), sums(x**2), sums(p**2)
+    gaps = sums((~ok).astype(float))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        explained = np.where(sxx * spp[:, None] > 0, sxy**2 / (sxx * spp[:, None]), 0.0)
+        factor = 1.0 / (1.0 - sxy / sxx / weights)
+    motion = np.sqrt(sxx / n)
+    decided = (gaps == 0) & (motion >= GAIN_MOTION_MIN).all(axis=1)
+    best = np.argmax(explained, axis=1)
+    rows = np.arange(len(best))
+    flagged = decided & (explained[rows, best] >= GAIN_EXPLAINED_MIN) & (np.abs(factor[rows, best] - 1) > GAIN_LIMIT)
+    return GainFits(time_s[ends - 1], explained, factor, motion, decided, best, flagged, sxy, sxx, weights)
