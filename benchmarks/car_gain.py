@@ -49,7 +49,7 @@ RATES = (100.0, 200.0)
 SEED0 = 94000
 CALIBRATION_SEED0 = 93000
 ONSET_S = 10.0
-FAULT_S = 30.0
+FAULT_S = 24.0
 CORNERS = ("FL", "FR", "RL", "RR")
 FAULTS = {"gain 1.5": "sprung:gain:1.5", "gain 0.6": "sprung:gain:0.6", "inversion": "sprung:inversion"}
 TRUE_FACTOR = {"gain 1.5": 1.5, "gain 0.6": 0.6, "inversion": -1.0}
@@ -113,10 +113,20 @@ def run(job: tuple[str, int, str | None, float]) -> dict:
         "fault_other_share_max": float(np.delete(g.explained[after], k, axis=1).max())
         if k is not None and after.any()
         else None,
+        # The best fit's unexplained share over the next best's (GAIN_SEPARATION):
+        # the largest on fault windows, and on healthy windows whose best share is a half.
+        "fault_separation_max": float(_separation(g)[after].max()) if after.any() else None,
+        "healthy_separation_min": float(_separation(g)[clean & (best >= 0.5)].min(initial=1.0)),
         "fault_named_windows": int((g.best[after] == k).sum()) if k is not None else None,
         "fault_after_windows": int(after.sum()),
         "fault_factor_median": float(np.median(g.factor[after, k])) if k is not None and after.any() else None,
     }
+
+
+def _separation(g) -> np.ndarray:
+    ranked = np.sort(g.explained, axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return (1 - ranked[:, -1]) / (1 - ranked[:, -2])
 
 
 def _summarise(runs: list[dict]) -> dict:
@@ -140,6 +150,8 @@ def _summarise(runs: list[dict]) -> dict:
             "gain_upper_bound_per_h": false_alarm_upper_bound(n, hours) if hours else None,
             "level_alarms": bias,
             "best_share_max": max((r["healthy_best_share_max"] or 0.0 for r in mine), default=None),
+            "factor_dev_max": max((r["healthy_factor_dev_max"] for r in mine), default=None),
+            "motion_min": min((r["healthy_motion_min"] for r in mine if r["healthy_motion_min"]), default=None),
             "decided_share": sum(r["decided_windows"] for r in mine) / max(1, sum(r["windows"] for r in mine)),
         }
     table = {}
@@ -178,6 +190,9 @@ def _summarise(runs: list[dict]) -> dict:
         "other_share_max": max(
             (r["fault_other_share_max"] for r in faults if r["fault_other_share_max"] is not None), default=None
         ),
+        "separation_max": max(
+            (r["fault_separation_max"] for r in faults if r["fault_separation_max"] is not None), default=None
+        ),
         "named_windows": sum(r["fault_named_windows"] or 0 for r in faults),
         "after_windows": sum(r["fault_after_windows"] for r in faults),
     }
@@ -189,7 +204,8 @@ def markdown(doc: dict) -> str:
     lines = [
         "# The whole car's gain test",
         "",
-        f"`python benchmarks/car_gain.py {doc['args']}` at commit {doc['commit']}; {doc['benchmark']}.",
+        f"`python benchmarks/car_gain.py {doc['args']}` at commit {doc['commit']}; {doc['benchmark']}; "
+        f"runs {doc['runs_done']}.",
         "",
         "## Healthy drives",
         "",
@@ -203,7 +219,7 @@ def markdown(doc: dict) -> str:
         lines.append(f"| {label} | {h['runs']} | {h['hours']:.2f} | {alarms} | {share} |")
     lines += [
         "",
-        f"## Faults from {ONSET_S:g} s ({FAULT_S:g} s drives)",
+        f"## Faults from {ONSET_S:g} s",
         "",
         "| case | runs | found on the sensor | kind named | another sensor flagged | delay median / max [s] "
         "| factor error median / max |",
@@ -240,25 +256,33 @@ def main() -> None:
                 jobs.append((case, seed, corner, FAULT_S))
                 seed += 1
     start = time.perf_counter()
+    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
+    name = "car_gain_calibration" if args.calibration else "car_gain"
+
+    def write(runs: list[dict], partial: bool) -> dict:
+        doc = {
+            "benchmark": "genesis_coupe_car on the full-car simulator, analysed as analyze --vehicle genesis_coupe_car",
+            "commit": commit,
+            "args": " ".join(sys.argv[1:]),
+            "onset_s": ONSET_S,
+            "seed0": CALIBRATION_SEED0 if args.calibration else SEED0,
+            "runs_done": f"{len(runs)}/{len(jobs)}" + (" (partial)" if partial else ""),
+            **_summarise(runs),
+            "per_run": runs,
+            "wall_s": time.perf_counter() - start,
+        }
+        (RESULTS / f"{name}.json").write_text(json.dumps(doc, indent=2) + "\n")
+        (RESULTS / f"{name}.md").write_text(markdown(doc))
+        return doc
+
     runs = []
     with ProcessPoolExecutor(args.workers) as pool:
         for r in pool.map(run, jobs):
             runs.append(r)
             print(f"{len(runs)}/{len(jobs)} runs, {time.perf_counter() - start:.0f} s", file=sys.stderr, flush=True)
-    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
-    doc = {
-        "benchmark": "genesis_coupe_car on the full-car simulator, analysed as analyze --vehicle genesis_coupe_car",
-        "commit": commit,
-        "args": " ".join(sys.argv[1:]),
-        "onset_s": ONSET_S,
-        "seed0": CALIBRATION_SEED0 if args.calibration else SEED0,
-        **_summarise(runs),
-        "per_run": runs,
-        "wall_s": time.perf_counter() - start,
-    }
-    name = "car_gain_calibration" if args.calibration else "car_gain"
-    (RESULTS / f"{name}.json").write_text(json.dumps(doc, indent=2) + "\n")
-    (RESULTS / f"{name}.md").write_text(markdown(doc))
+            if len(runs) % 10 == 0:  # what is done so far survives a stop
+                write(runs, True)
+    doc = write(runs, False)
     print(json.dumps({k: v for k, v in doc.items() if k != "per_run"}, indent=2))
 
 
