@@ -7,6 +7,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from suspscan.config.car import CORNERS, load_car
 from suspscan.diagnosis.car import GAIN, INVERSION, PARITY_BIAS, diagnose_car, gain_findings
@@ -123,3 +124,20 @@ def test_a_gap_leaves_its_windows_unjudged():
     inside = (g.time_s >= 10.0) & (g.time_s < 13.5)  # windows of 4 s that hold the gap
     clear = (g.time_s < 10.0) | (g.time_s > 14.5)
     assert not g.decided[inside].any() and g.decided[clear].all() and not g.flagged.any()
+
+
+def test_the_summary_schema_takes_a_parity_interval_with_its_kind_and_factor():
+    import json
+
+    import jsonschema
+
+    path = Path(__file__).parents[1] / "docs" / "summary.schema.json"
+    schema = json.loads(path.read_text())["properties"]["parity"]
+    parity = {"corners": list(CORNERS), "weights": [1.0, -1.0, -1.0, 1.0], "limit": 0.1, "baseline": 0.0}
+    parity |= {"offset_limit": 0.5, "peak_level": 0.3}
+    interval = {"start_s": 12.0, "end_s": 20.0, "isolated_corner": "FR"}
+    kinds = ({"kind": PARITY_BIAS, "factor": None}, {"kind": GAIN, "factor": 1.5}, {"kind": INVERSION, "factor": -1.0})
+    for extra in ({}, *kinds):
+        jsonschema.validate(parity | {"intervals": [interval | extra]}, schema)
+    with pytest.raises(jsonschema.ValidationError):
+        jsonschema.validate(parity | {"intervals": [interval | {"kind": "gain_fault"}]}, schema)

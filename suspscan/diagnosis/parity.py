@@ -169,6 +169,10 @@ body barely moves and p holds the sensors' noise, which any a_i "explains" in pa
 (a still car: no decision, not an alarm). [m/s^2]"""
 GAIN_EXPLAINED_MIN = 0.8
 """The share of p's band variance the best sensor must explain. [-]"""
+GAIN_SEPARATION = 0.5
+"""The best sensor's unexplained share of p's band variance may be at most this share of
+the next best one's: the four signals all carry the body's heave, and in pure heave
+every sensor explains p alike and none is named. [-]"""
 GAIN_LIMIT = 0.2
 """|g - 1| beyond which a gain is a fault: 1.2 and 0.8 pass. [-]"""
 GAIN_CONFIRM_S = 2.0
@@ -210,8 +214,9 @@ def gain_fits(time_s: np.ndarray, body: np.ndarray, weights: np.ndarray, sample_
     In each window of ``GAIN_WINDOW_S`` the band-passed p is regressed on each sensor's
     band-passed signal. The four signals are correlated (they all carry the body's
     heave), so one fit is not enough: the sensor whose fit explains most of p is the
-    one named, a window counts only where it explains ``GAIN_EXPLAINED_MIN`` and every
-    sensor moves by ``GAIN_MOTION_MIN``. Gaps (NaN) are bridged by a straight line for
+    one named; a window counts only where it explains ``GAIN_EXPLAINED_MIN``, every
+    sensor moves by ``GAIN_MOTION_MIN``, and only where it explains clearly more than the
+    next best (``GAIN_SEPARATION``). Gaps (NaN) are bridged by a straight line for
     the filter, and a window with any gap in it is not judged.
     """
     body = np.asarray(body, dtype=float)
@@ -243,7 +248,11 @@ def gain_fits(time_s: np.ndarray, body: np.ndarray, weights: np.ndarray, sample_
         factor = 1.0 / (1.0 - sxy / sxx / weights)
     motion = np.sqrt(sxx / n)
     decided = (gaps == 0) & (motion >= GAIN_MOTION_MIN).all(axis=1)
+    ranked = np.sort(explained, axis=1)
     best = np.argmax(explained, axis=1)
     rows = np.arange(len(best))
-    flagged = decided & (explained[rows, best] >= GAIN_EXPLAINED_MIN) & (np.abs(factor[rows, best] - 1) > GAIN_LIMIT)
+    named = (1 - ranked[:, -1]) <= GAIN_SEPARATION * (1 - ranked[:, -2])
+    flagged = (
+        decided & named & (explained[rows, best] >= GAIN_EXPLAINED_MIN) & (np.abs(factor[rows, best] - 1) > GAIN_LIMIT)
+    )
     return GainFits(time_s[ends - 1], explained, factor, motion, decided, best, flagged, sxy, sxx, weights)
