@@ -11,7 +11,8 @@ eight-channel MCAP log and analysed as ``analyze --vehicle genesis_coupe_car`` d
 - healthy: ``--healthy-runs`` drives of ``--duration`` s; every gain-test finding is a
   false alarm, counted per hour with its 95 % upper bound;
 - faults: a gain of 1.5, a gain of 0.6 and an inversion from ``ONSET_S`` on each of the
-  four body sensors, ``--seeds`` runs each of ``FAULT_S``: found (a gain-test finding
+  four body sensors, ``--seeds`` runs each of ``FAULT_S`` (and a bias step of 5 m/s^2, in
+  every fourth round, which must name no gain): found (a gain-test finding
   starting after the onset) on the right sensor, with the right kind, the delay from the
   onset to its confirmation (its start plus ``GAIN_CONFIRM_S``), the factor's error, and
   whether any parity interval (the level test's too) was put on another sensor.
@@ -51,7 +52,15 @@ CALIBRATION_SEED0 = 93000
 ONSET_S = 10.0
 FAULT_S = 24.0
 CORNERS = ("FL", "FR", "RL", "RR")
-FAULTS = {"gain 1.5": "sprung:gain:1.5", "gain 0.6": "sprung:gain:0.6", "inversion": "sprung:inversion"}
+BIAS = "bias 5"
+FAULTS = {
+    "gain 1.5": "sprung:gain:1.5",
+    "gain 0.6": "sprung:gain:0.6",
+    "inversion": "sprung:inversion",
+    BIAS: "sprung:bias:5",
+}
+"""The faults from ``ONSET_S``; a bias step of 5 m/s^2 is no gain, and is there to see
+that its transient through the band-pass names none."""
 TRUE_FACTOR = {"gain 1.5": 1.5, "gain 0.6": 0.6, "inversion": -1.0}
 RESULTS = Path(__file__).parent / "results"
 
@@ -155,7 +164,7 @@ def _summarise(runs: list[dict]) -> dict:
             "decided_share": sum(r["decided_windows"] for r in mine) / max(1, sum(r["windows"] for r in mine)),
         }
     table = {}
-    for case in FAULTS:
+    for case in TRUE_FACTOR:
         for corner in CORNERS:
             mine = [r for r in runs if r["case"] == case and r["corner"] == corner]
             if not mine:
@@ -182,7 +191,15 @@ def _summarise(runs: list[dict]) -> dict:
                 "factor_error_max": float(np.max(errors)) if errors else None,
             }
     out["faults"] = table
-    faults = [r for r in runs if r["case"] != "healthy"]
+    steps = [r for r in runs if r["case"] == BIAS]
+    out["bias_steps"] = {
+        "runs": len(steps),
+        "with_a_gain_finding": sum(bool(r["findings"]) for r in steps),
+        "level_interval_on_the_sensor": sum(
+            any(i["corner"] == r["corner"] and i["kind"] == "bias" for i in r["intervals"]) for r in steps
+        ),
+    }
+    faults = [r for r in runs if r["case"] in TRUE_FACTOR]
     out["fault_windows"] = {
         "faulty_share_min": min(
             (r["fault_share_min"] for r in faults if r["fault_share_min"] is not None), default=None
@@ -234,6 +251,12 @@ def markdown(doc: dict) -> str:
             f"| {case} | {c['runs']} | {c['found_on_sensor']} | {c['kind_named']} | {c['other_sensor_flagged']} "
             f"| {delay} | {err} |"
         )
+    b = doc["bias_steps"]
+    lines += [
+        "",
+        f"Bias steps of 5 m/s^2 from {ONSET_S:g} s: {b['with_a_gain_finding']} of {b['runs']} runs with a gain-test "
+        f"finding; {b['level_interval_on_the_sensor']} with a level-test (bias) interval on the biased sensor.",
+    ]
     return "\n".join(lines) + "\n"
 
 
@@ -246,15 +269,22 @@ def main() -> None:
     parser.add_argument("--calibration", action="store_true", help="the calibration drives, seeds from 93000")
     args = parser.parse_args()
     seed = CALIBRATION_SEED0 if args.calibration else SEED0
+    # Round by round, so that a run stopped early has every case: each round one drive
+    # of every fault case, a share of the healthy drives and every fourth round the
+    # bias steps.
     jobs: list[tuple[str, int, str | None, float]] = []
-    for _ in range(args.healthy_runs):
-        jobs.append(("healthy", seed, None, args.duration))
-        seed += 1
-    for case in FAULTS:
-        for corner in CORNERS:
-            for _ in range(args.seeds):
+    healthy = 0
+    for k in range(max(args.seeds, 1)):
+        cases = [c for c in FAULTS if c != BIAS or k % 4 == 0] if args.seeds else []
+        for case in cases:
+            for corner in CORNERS:
                 jobs.append((case, seed, corner, FAULT_S))
                 seed += 1
+        share = -(-args.healthy_runs * (k + 1) // max(args.seeds, 1)) - healthy
+        for _ in range(min(share, args.healthy_runs - healthy)):
+            jobs.append(("healthy", seed, None, args.duration))
+            seed += 1
+            healthy += 1
     start = time.perf_counter()
     commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
     name = "car_gain_calibration" if args.calibration else "car_gain"

@@ -24,6 +24,14 @@ warm-up drift of up to 0.05 m/s^2 per sensor (time constant 180 s) moves p by at
 is found by the offset limit only. A common offset or a common drift of all four
 sensors cancels exactly (w is orthogonal to the column of ones in G).
 
+Gains and inversions (:func:`gain_fits`): a sensor i that reads g a_i makes p = w_i (g - 1)
+a_i, the sensor's own signal scaled, which the level test sees only where a_i has a
+mean over 0.5 s, and an inversion (g = -1) on a gravity-free channel leaves no static
+-2 g to see. In the band of the body modes p is regressed on each sensor's own signal
+over sliding windows: the sensor whose signal explains p (and clearly better than the
+others, which share the body's heave) is named, and the fit's slope gives g. The test
+judges only while the body moves; a still car gives no decision.
+
 Limits: body bending and torsion, sensors mounted off the plate (on a subframe, say) and
 gross tilts break the rigid-body premise and leave road motion in p; three body sensors
 give no parity; the full-car simulator's body is exactly rigid, so simulated parity is
@@ -173,6 +181,9 @@ GAIN_SEPARATION = 0.5
 """The best sensor's unexplained share of p's band variance may be at most this share of
 the next best one's: the four signals all carry the body's heave, and in pure heave
 every sensor explains p alike and none is named. [-]"""
+GAIN_STEADY = 0.25
+"""The slopes of p on the named sensor's signal in the two halves of a window may differ
+by at most this share of the larger: a gain scales the whole window alike. [-]"""
 GAIN_LIMIT = 0.2
 """|g - 1| beyond which a gain is a fault: 1.2 and 0.8 pass. [-]"""
 GAIN_CONFIRM_S = 2.0
@@ -234,14 +245,19 @@ def gain_fits(time_s: np.ndarray, body: np.ndarray, weights: np.ndarray, sample_
     x = scipy.signal.sosfiltfilt(sos, filled - filled.mean(axis=0), axis=0)
     p = x @ weights
 
-    def sums(y: np.ndarray) -> np.ndarray:
-        # Window sums at the windows' ends: n samples each, ``step`` apart.
-        c = np.concatenate([np.zeros((1, *y.shape[1:])), np.cumsum(y, axis=0)])
-        ends = np.arange(n, len(y) + 1, step)
-        return c[ends] - c[ends - n]
-
     ends = np.arange(n, len(body) + 1, step)
+
+    def sums(y: np.ndarray, first: int = 0, last: int = n) -> np.ndarray:
+        # Sums over samples first .. last - 1 of each window (n samples, ``step`` apart).
+        c = np.concatenate([np.zeros((1, *y.shape[1:])), np.cumsum(y, axis=0)])
+        return c[ends - n + last] - c[ends - n + first]
+
     sxy, sxx, spp = sums(x * p[:, None]), sums(x**2), sums(p**2)
+    # The slope in either half of each window: a gain holds all through, the transient
+    # of a step (a bias, a lost signal) through the band-pass sits mostly in one half.
+    half = n // 2
+    with np.errstate(invalid="ignore", divide="ignore"):
+        slopes = [sums(x * p[:, None], a, b) / sums(x**2, a, b) for a, b in ((0, half), (half, n))]
     gaps = sums((~ok).astype(float))
     with np.errstate(invalid="ignore", divide="ignore"):
         explained = np.where(sxx * spp[:, None] > 0, sxy**2 / (sxx * spp[:, None]), 0.0)
@@ -252,7 +268,14 @@ def gain_fits(time_s: np.ndarray, body: np.ndarray, weights: np.ndarray, sample_
     best = np.argmax(explained, axis=1)
     rows = np.arange(len(best))
     named = (1 - ranked[:, -1]) <= GAIN_SEPARATION * (1 - ranked[:, -2])
+    c1, c2 = slopes[0][rows, best], slopes[1][rows, best]
+    with np.errstate(invalid="ignore"):
+        steady = np.abs(c1 - c2) <= GAIN_STEADY * np.maximum(np.abs(c1), np.abs(c2))
     flagged = (
-        decided & named & (explained[rows, best] >= GAIN_EXPLAINED_MIN) & (np.abs(factor[rows, best] - 1) > GAIN_LIMIT)
+        decided
+        & named
+        & steady
+        & (explained[rows, best] >= GAIN_EXPLAINED_MIN)
+        & (np.abs(factor[rows, best] - 1) > GAIN_LIMIT)
     )
     return GainFits(time_s[ends - 1], explained, factor, motion, decided, best, flagged, sxy, sxx, weights)
