@@ -247,18 +247,21 @@ def gain_fits(time_s: np.ndarray, body: np.ndarray, weights: np.ndarray, sample_
 
     ends = np.arange(n, len(body) + 1, step)
 
-    def sums(y: np.ndarray, first: int = 0, last: int = n) -> np.ndarray:
+    def running(y: np.ndarray) -> np.ndarray:
+        return np.concatenate([np.zeros((1, *y.shape[1:])), np.cumsum(y, axis=0)])
+
+    def sums(c: np.ndarray, first: int = 0, last: int = n) -> np.ndarray:
         # Sums over samples first .. last - 1 of each window (n samples, ``step`` apart).
-        c = np.concatenate([np.zeros((1, *y.shape[1:])), np.cumsum(y, axis=0)])
         return c[ends - n + last] - c[ends - n + first]
 
-    sxy, sxx, spp = sums(x * p[:, None]), sums(x**2), sums(p**2)
+    cxy, cxx = running(x * p[:, None]), running(x**2)
+    sxy, sxx, spp = sums(cxy), sums(cxx), sums(running(p**2))
     # The slope in either half of each window: a gain holds all through, the transient
     # of a step (a bias, a lost signal) through the band-pass sits mostly in one half.
     half = n // 2
     with np.errstate(invalid="ignore", divide="ignore"):
-        slopes = [sums(x * p[:, None], a, b) / sums(x**2, a, b) for a, b in ((0, half), (half, n))]
-    gaps = sums((~ok).astype(float))
+        slopes = [sums(cxy, a, b) / sums(cxx, a, b) for a, b in ((0, half), (half, n))]
+    gaps = sums(running((~ok).astype(float)))
     with np.errstate(invalid="ignore", divide="ignore"):
         explained = np.where(sxx * spp[:, None] > 0, sxy**2 / (sxx * spp[:, None]), 0.0)
         factor = 1.0 / (1.0 - sxy / sxx / weights)
