@@ -174,9 +174,14 @@ GAIN_STEP_S = 0.5
 GAIN_MOTION_MIN = 0.03
 """The band RMS every body sensor must reach for a window to be judged: below it the
 body barely moves and p holds the sensors' noise, which any a_i "explains" in part
-(a still car: no decision, not an alarm). [m/s^2]"""
+(a still car: no decision, not an alarm). Three times the band RMS of a 0.125 m/s^2 CAN
+quantum at 100 Hz (0.011); the calibration drives' least was 0.033, between two bumps
+(``benchmarks/results/car_gain_calibration.json``). [m/s^2]"""
 GAIN_EXPLAINED_MIN = 0.8
-"""The share of p's band variance the best sensor must explain. [-]"""
+"""The share of p's band variance the best sensor must explain. Set before the
+calibration drives (0.4 h healthy, 24 faults, every effect on half): their healthy
+windows' largest share was 0.49, a margin of 0.31; a fault's own sensor explained at
+least 0.77 (between bumps, where the others explain as much and none is named). [-]"""
 GAIN_SEPARATION = 0.5
 """The best sensor's unexplained share of p's band variance may be at most this share of
 the next best one's: the four signals all carry the body's heave, and in pure heave
