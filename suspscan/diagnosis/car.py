@@ -287,12 +287,12 @@ def _parity(
     # mean the level test flags too, and the FIO estimates, which a gain does not
     # settle, may put that on any sensor: a level interval that meets a gain finding
     # (or the window before it, which the finding's first fit looked at) is that finding's.
-    found = [(span, names[i], kind, factor) for span, i, kind, factor in gain_findings(fits, rule)]
+    gains = [(span, names[i], kind, factor) for span, i, kind, factor in gain_findings(fits, rule)]
     rows = []
     for (a, b), c in zip(spans, isolated, strict=True):
-        same = next((g for g in found if a <= g[0][1] and b >= g[0][0] - GAIN_WINDOW_S), None)
+        same = next((g for g in gains if a <= g[0][1] and b >= g[0][0] - GAIN_WINDOW_S), None)
         rows.append(((a, b), c, PARITY_BIAS, None) if same is None else ((a, b), *same[1:]))
-    rows += found
+    rows += gains
     rows.sort(key=lambda r: r[0])
     return CarParityCheck(
         names, weights, t, level, [r[0] for r in rows], [r[1] for r in rows], baseline, offset_limit(weights),
