@@ -77,9 +77,11 @@ def run(job: tuple[str, int, str | None, float]) -> dict:
 
     case, seed, corner, duration = job
     car = load_car("genesis_coupe_car")
+    # Every road at every rate, with the effects and without (a seed's parity alone
+    # would tie the effects to every other road).
     road = ROADS[seed % len(ROADS)]
     rate = RATES[(seed // len(ROADS)) % len(RATES)]
-    effects = ("all",) if seed % 2 else ()
+    effects = ("all",) if (seed // (len(ROADS) * len(RATES))) % 2 else ()
     faults = [] if corner is None else [(corner, parse_fault(f"{FAULTS[case]}@{ONSET_S}"))]
     with tempfile.TemporaryDirectory() as tmp:
         log = Path(tmp) / "car.mcap"
