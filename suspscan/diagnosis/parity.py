@@ -30,7 +30,9 @@ mean over 0.5 s, and an inversion (g = -1) on a gravity-free channel leaves no s
 -2 g to see. In the band of the body modes p is regressed on each sensor's own signal
 over sliding windows: the sensor whose signal explains p (and clearly better than the
 others, which share the body's heave) is named, and the fit's slope gives g. The test
-judges only while the body moves; a still car gives no decision.
+judges only while the body moves; a still car gives no decision, and neither does a
+motion that two sensors share (pure heave; bumps met by both wheels of an axle at once,
+which leave those two sensors alike).
 
 Limits: body bending and torsion, sensors mounted off the plate (on a subframe, say) and
 gross tilts break the rigid-body premise and leave road motion in p; three body sensors
