@@ -22,7 +22,8 @@ cases on seeds from 93000 and keeps, per run, the gain test's window statistics 
 limits in :mod:`suspscan.diagnosis.parity` were set from (``results/car_gain_calibration.json``).
 
     python benchmarks/car_gain.py --calibration --healthy-runs 12 --seeds 2 --workers 1
-    python benchmarks/car_gain.py --healthy-runs 48 --seeds 20 --workers 1
+    python benchmarks/car_gain.py --healthy-runs 40 --seeds 16 --workers 1
+    python benchmarks/car_gain.py --summarise   # the tables again from the runs written
 """
 
 from __future__ import annotations
@@ -193,6 +194,20 @@ def _summarise(runs: list[dict]) -> dict:
                 "factor_error_max": float(np.max(errors)) if errors else None,
             }
     out["faults"] = table
+    by_road = {}
+    for road in ROADS:
+        for effects in (False, True):
+            mine = [r for r in runs if r["case"] in TRUE_FACTOR and r["road"] == road and r["effects"] == effects]
+            found = [
+                r for r in mine if any(i["corner"] == r["corner"] and i["start_s"] >= ONSET_S for i in r["findings"])
+            ]
+            elsewhere = [r for r in mine if any(i["corner"] != r["corner"] for i in r["intervals"])]
+            by_road[f"{road}{' +effects' if effects else ''}"] = {
+                "runs": len(mine),
+                "found_on_sensor": len(found),
+                "other_sensor_flagged": len(elsewhere),
+            }
+    out["faults_by_road"] = by_road
     steps = [r for r in runs if r["case"] == BIAS]
     out["bias_steps"] = {
         "runs": len(steps),
@@ -253,6 +268,15 @@ def markdown(doc: dict) -> str:
             f"| {case} | {c['runs']} | {c['found_on_sensor']} | {c['kind_named']} | {c['other_sensor_flagged']} "
             f"| {delay} | {err} |"
         )
+    lines += [
+        "",
+        "By road (every gain and inversion case):",
+        "",
+        "| road | runs | found on the sensor | another sensor flagged |",
+    ]
+    lines += ["| --- | --- | --- | --- |"]
+    for road, c in doc["faults_by_road"].items():
+        lines.append(f"| {road} | {c['runs']} | {c['found_on_sensor']} | {c['other_sensor_flagged']} |")
     b = doc["bias_steps"]
     lines += [
         "",
@@ -269,7 +293,16 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=20)
     parser.add_argument("--workers", type=int, default=1)
     parser.add_argument("--calibration", action="store_true", help="the calibration drives, seeds from 93000")
+    parser.add_argument("--summarise", action="store_true", help="summarise the runs already written again")
     args = parser.parse_args()
+    name = "car_gain_calibration" if args.calibration else "car_gain"
+    if args.summarise:
+        doc = json.loads((RESULTS / f"{name}.json").read_text())
+        doc.update(_summarise(doc["per_run"]))
+        (RESULTS / f"{name}.json").write_text(json.dumps(doc, indent=2) + "\n")
+        (RESULTS / f"{name}.md").write_text(markdown(doc))
+        print(markdown(doc))
+        return
     seed = CALIBRATION_SEED0 if args.calibration else SEED0
     # Round by round, so that a run stopped early has every case: each round one drive
     # of every fault case, a share of the healthy drives and every fourth round the
@@ -289,7 +322,6 @@ def main() -> None:
             healthy += 1
     start = time.perf_counter()
     commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
-    name = "car_gain_calibration" if args.calibration else "car_gain"
 
     def write(runs: list[dict], partial: bool) -> dict:
         doc = {
