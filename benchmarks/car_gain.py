@@ -15,7 +15,8 @@ eight-channel MCAP log and analysed as ``analyze --vehicle genesis_coupe_car`` d
   every fourth round, which must name no gain): found (a gain-test finding
   starting after the onset) on the right sensor, with the right kind, the delay from the
   onset to its confirmation (its start plus ``GAIN_CONFIRM_S``), the factor's error, and
-  whether any parity interval (the level test's too) was put on another sensor.
+  whether any parity interval (the level test's too) reaching past the onset was put on
+  another sensor (the level test's alarms before it are its own healthy false alarms).
 
 Seeds from 94000 (``--seed0``) are used nowhere else. ``--calibration`` runs the same
 cases on seeds from 93000 and keeps, per run, the gain test's window statistics that the
@@ -182,7 +183,7 @@ def _summarise(runs: list[dict]) -> dict:
                     named += first["kind"] == ("inversion" if case == "inversion" else "gain")
                     delays.append(first["start_s"] + GAIN_CONFIRM_S - ONSET_S)
                     errors.append(abs(first["factor"] - TRUE_FACTOR[case]))
-                elsewhere += any(i["corner"] != corner for i in r["intervals"])
+                elsewhere += any(i["corner"] != corner and i["end_s"] >= ONSET_S for i in r["intervals"])
             table[f"{case} {corner}"] = {
                 "runs": len(mine),
                 "found_on_sensor": found,
@@ -201,7 +202,9 @@ def _summarise(runs: list[dict]) -> dict:
             found = [
                 r for r in mine if any(i["corner"] == r["corner"] and i["start_s"] >= ONSET_S for i in r["findings"])
             ]
-            elsewhere = [r for r in mine if any(i["corner"] != r["corner"] for i in r["intervals"])]
+            elsewhere = [
+                r for r in mine if any(i["corner"] != r["corner"] and i["end_s"] >= ONSET_S for i in r["intervals"])
+            ]
             by_road[f"{road}{' +effects' if effects else ''}"] = {
                 "runs": len(mine),
                 "found_on_sensor": len(found),
@@ -255,7 +258,8 @@ def markdown(doc: dict) -> str:
         "",
         f"## Faults from {ONSET_S:g} s",
         "",
-        "| case | runs | found on the sensor | kind named | another sensor flagged | delay median / max [s] "
+        "| case | runs | found on the sensor | kind named | another sensor flagged after the onset "
+        "| delay median / max [s] "
         "| factor error median / max |",
         "| --- | --- | --- | --- | --- | --- | --- |",
     ]
@@ -272,7 +276,7 @@ def markdown(doc: dict) -> str:
         "",
         "By road (every gain and inversion case):",
         "",
-        "| road | runs | found on the sensor | another sensor flagged |",
+        "| road | runs | found on the sensor | another sensor flagged after the onset |",
     ]
     lines += ["| --- | --- | --- | --- |"]
     for road, c in doc["faults_by_road"].items():
