@@ -242,7 +242,7 @@ def markdown(doc: dict) -> str:
         "# The whole car's gain test",
         "",
         f"`python benchmarks/car_gain.py {doc['args']}` at commit {doc['commit']}; {doc['benchmark']}; "
-        f"runs {doc['runs_done']}.",
+        f"runs {doc.get('runs_done', len(doc['per_run']))}.",
         "",
         "## Healthy drives",
         "",
