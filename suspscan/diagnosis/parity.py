@@ -24,6 +24,16 @@ warm-up drift of up to 0.05 m/s^2 per sensor (time constant 180 s) moves p by at
 is found by the offset limit only. A common offset or a common drift of all four
 sensors cancels exactly (w is orthogonal to the column of ones in G).
 
+Gains and inversions (:func:`gain_fits`): a sensor i that reads g a_i makes p = w_i (g - 1)
+a_i, the sensor's own signal scaled, which the level test sees only where a_i has a
+mean over 0.5 s, and an inversion (g = -1) on a gravity-free channel leaves no static
+-2 g to see. In the band of the body modes p is regressed on each sensor's own signal
+over sliding windows: the sensor whose signal explains p (and clearly better than the
+others, which share the body's heave) is named, and the fit's slope gives g. The test
+judges only while the body moves; a still car gives no decision, and neither does a
+motion that two sensors share (pure heave; bumps met by both wheels of an axle at once,
+which leave those two sensors alike).
+
 Limits: body bending and torsion, sensors mounted off the plate (on a subframe, say) and
 gross tilts break the rigid-body premise and leave road motion in p; three body sensors
 give no parity; the full-car simulator's body is exactly rigid, so simulated parity is
@@ -33,8 +43,10 @@ an upper bound on what a real car gives.
 from __future__ import annotations
 
 import warnings
+from dataclasses import dataclass
 
 import numpy as np
+import scipy.signal
 
 PARITY_MEAN_S = 0.5
 """Averaging of the parity residual: it removes the sensors' white noise, which a bias
@@ -151,3 +163,129 @@ def isolate(level: float, bias_estimates: np.ndarray, weights: np.ndarray) -> tu
         predicted[j] = level / w if abs(w) > 1e-9 else np.inf
         misfit[j] = float(np.sum((estimates[known] - predicted[known]) ** 2))
     return int(np.argmin(misfit)), misfit
+
+
+GAIN_BAND_HZ = (0.5, 5.0)
+"""The band of the gain test: the body's heave, pitch and roll modes (1-2 Hz), where the
+body is a plate; above it the wheel hop and the body's own modes, below it offsets and
+drifts, which a gain does not scale. [Hz]"""
+GAIN_WINDOW_S = 4.0
+"""A window of the gain test: a few periods of the body modes. [s]"""
+GAIN_STEP_S = 0.5
+"""The windows' spacing. [s]"""
+GAIN_MOTION_MIN = 0.03
+"""The band RMS every body sensor must reach for a window to be judged: below it the
+body barely moves and p holds the sensors' noise, which any a_i "explains" in part
+(a still car: no decision, not an alarm). Three times the band RMS of a 0.125 m/s^2 CAN
+quantum at 100 Hz (0.011); the calibration drives' least was 0.033, between two bumps
+(``benchmarks/results/car_gain_calibration.json``). [m/s^2]"""
+GAIN_EXPLAINED_MIN = 0.8
+"""The share of p's band variance the best sensor must explain. Set before the
+calibration drives (0.4 h healthy, 24 faults, every effect on half): their healthy
+windows' largest share was 0.49, a margin of 0.31; a fault's own sensor explained at
+least 0.77 (between bumps, where the others explain as much and none is named). [-]"""
+GAIN_SEPARATION = 0.5
+"""The best sensor's unexplained share of p's band variance may be at most this share of
+the next best one's: the four signals all carry the body's heave, and in pure heave
+every sensor explains p alike and none is named. [-]"""
+GAIN_STEADY = 0.25
+"""The slopes of p on the named sensor's signal in the two halves of a window may differ
+by at most this share of the larger: a gain scales the whole window alike. [-]"""
+GAIN_LIMIT = 0.2
+"""|g - 1| beyond which a gain is a fault: 1.2 and 0.8 pass. [-]"""
+GAIN_CONFIRM_S = 2.0
+"""A run of flagged windows counts once it lasts this long. [s]"""
+
+
+@dataclass(frozen=True)
+class GainFits:
+    """The parity residual regressed on each body sensor's own signal, window by window.
+
+    ``time_s`` is each window's end [s]; ``explained`` (M, 4) the share of p's band
+    variance each sensor's signal explains, ``factor`` (M, 4) the gain it implies
+    (1 / (1 - c_i / w_i), see :func:`gain_fits`) [-], ``motion`` (M, 4) each sensor's band
+    RMS [m/s^2]; ``decided`` where the body moved enough to judge, ``best`` the sensor
+    that explains most, and ``flagged`` the windows whose best fit is a gain fault.
+    ``sxy`` and ``sxx`` (M, 4) keep each window's sums p a_i and a_i^2 [m^2/s^4] so that
+    a run of windows can be fitted as one; ``weights`` the parity vector they were
+    fitted with.
+    """
+
+    time_s: np.ndarray
+    explained: np.ndarray
+    factor: np.ndarray
+    motion: np.ndarray
+    decided: np.ndarray
+    best: np.ndarray
+    flagged: np.ndarray
+    sxy: np.ndarray
+    sxx: np.ndarray
+    weights: np.ndarray
+
+
+def gain_fits(time_s: np.ndarray, body: np.ndarray, weights: np.ndarray, sample_rate: float) -> GainFits:
+    """The gain test of four body sensors ``body`` (N, 4) [m/s^2] on one grid ``time_s`` [s].
+
+    A gain g on sensor i (it reads g a_i) leaves p = w^T a = w_i (g - 1) a_i = c_i m_i, with
+    m_i = g a_i what the sensor reads: p is the sensor's own signal, scaled by
+    c_i = w_i (g - 1) / g, so g = 1 / (1 - c_i / w_i) (an inversion, g = -1: c_i = 2 w_i).
+    In each window of ``GAIN_WINDOW_S`` the band-passed p is regressed on each sensor's
+    band-passed signal. The four signals are correlated (they all carry the body's
+    heave), so one fit is not enough: the sensor whose fit explains most of p is the
+    one named; a window counts only where it explains ``GAIN_EXPLAINED_MIN``, every
+    sensor moves by ``GAIN_MOTION_MIN``, and only where it explains clearly more than the
+    next best (``GAIN_SEPARATION``). Gaps (NaN) are bridged by a straight line for
+    the filter, and a window with any gap in it is not judged.
+    """
+    body = np.asarray(body, dtype=float)
+    n = int(round(GAIN_WINDOW_S * sample_rate))
+    step = max(1, int(round(GAIN_STEP_S * sample_rate)))
+    empty = np.zeros((0, 4))
+    if len(body) < max(n, 16):
+        z = np.zeros(0)
+        return GainFits(z, empty, empty, empty, z.astype(bool), z.astype(int), z.astype(bool), empty, empty, weights)
+    ok = np.isfinite(body).all(axis=1)
+    k = np.arange(len(body))
+    filled = np.column_stack([np.interp(k, k[ok], body[ok, j]) if ok.any() else np.zeros(len(k)) for j in range(4)])
+    high = min(GAIN_BAND_HZ[1], 0.45 * sample_rate)
+    sos = scipy.signal.butter(2, (GAIN_BAND_HZ[0], high), "bandpass", fs=sample_rate, output="sos")
+    x = scipy.signal.sosfiltfilt(sos, filled - filled.mean(axis=0), axis=0)
+    p = x @ weights
+
+    ends = np.arange(n, len(body) + 1, step)
+
+    def running(y: np.ndarray) -> np.ndarray:
+        return np.concatenate([np.zeros((1, *y.shape[1:])), np.cumsum(y, axis=0)])
+
+    def sums(c: np.ndarray, first: int = 0, last: int = n) -> np.ndarray:
+        # Sums over samples first .. last - 1 of each window (n samples, ``step`` apart).
+        return c[ends - n + last] - c[ends - n + first]
+
+    cxy, cxx = running(x * p[:, None]), running(x**2)
+    sxy, sxx, spp = sums(cxy), sums(cxx), sums(running(p**2))
+    # The slope in either half of each window: a gain holds all through, the transient
+    # of a step (a bias, a lost signal) through the band-pass sits mostly in one half.
+    half = n // 2
+    with np.errstate(invalid="ignore", divide="ignore"):
+        slopes = [sums(cxy, a, b) / sums(cxx, a, b) for a, b in ((0, half), (half, n))]
+    gaps = sums(running((~ok).astype(float)))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        explained = np.where(sxx * spp[:, None] > 0, sxy**2 / (sxx * spp[:, None]), 0.0)
+        factor = 1.0 / (1.0 - sxy / sxx / weights)
+    motion = np.sqrt(sxx / n)
+    decided = (gaps == 0) & (motion >= GAIN_MOTION_MIN).all(axis=1)
+    ranked = np.sort(explained, axis=1)
+    best = np.argmax(explained, axis=1)
+    rows = np.arange(len(best))
+    named = (1 - ranked[:, -1]) <= GAIN_SEPARATION * (1 - ranked[:, -2])
+    c1, c2 = slopes[0][rows, best], slopes[1][rows, best]
+    with np.errstate(invalid="ignore"):
+        steady = np.abs(c1 - c2) <= GAIN_STEADY * np.maximum(np.abs(c1), np.abs(c2))
+    flagged = (
+        decided
+        & named
+        & steady
+        & (explained[rows, best] >= GAIN_EXPLAINED_MIN)
+        & (np.abs(factor[rows, best] - 1) > GAIN_LIMIT)
+    )
+    return GainFits(time_s[ends - 1], explained, factor, motion, decided, best, flagged, sxy, sxx, weights)
