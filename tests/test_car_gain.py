@@ -14,6 +14,7 @@ from suspscan.diagnosis.car import GAIN, INVERSION, PARITY_BIAS, diagnose_car, g
 from suspscan.diagnosis.corner import DEFAULT_RULE
 from suspscan.diagnosis.parity import gain_fits, parity_weights
 from suspscan.diagnosis.types import CarDiagnosis
+from suspscan.report.write import write_reports
 from suspscan.simulation.faults import parse_fault
 from suspscan.simulation.logs import simulate_log
 from suspscan.simulation.roads import parse_road
@@ -47,6 +48,17 @@ def test_a_gain_of_1_5_on_a_body_sensor_is_named_with_its_factor(tmp_path):
     assert set(cd.parity.isolated) == {"FR"}  # a level interval it leaves is put on FR too
     assert min(a for a, _ in cd.parity.intervals) >= ONSET_S
     assert cd.status("FR", "sprung") == "fault"
+    # The summary says what the parity check found, in words and in its intervals.
+    s, _ = write_reports(cd, tmp_path / "out", formats=("json",))
+    assert {i["kind"] for i in s["parity"]["intervals"]} == {GAIN}
+    assert all(abs(i["factor"] - 1.5) < 0.05 for i in s["parity"]["intervals"])
+    fr = s["sensors"]["FR.sprung"]
+    # FR's own corner does not see a gain (its FIO isolates biases): the parity check names it.
+    assert fr["verdict"] == (
+        "FAULT. The parity check of the four body sensors puts a gain error (the reading scaled by a wrong factor) "
+        "of about ×1.5 on this sensor."
+    )
+    assert fr["kind"] == GAIN
 
 
 def test_a_gain_of_0_6_is_named_and_dated_after_its_onset(tmp_path):

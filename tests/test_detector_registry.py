@@ -88,9 +88,10 @@ def test_the_committed_schema_has_the_generated_enums():
 
 def test_integrity_detectors_are_the_entries_that_work_alone():
     assert alone_detectors() == ("flat_line", "full_scale", "rate_of_change", "noise", "spikes", "dropout")
-    # Every kind the verdict can name has words, advice and at most one declaration.
+    # Every kind the verdict can name has words, advice and at most one declaration; a
+    # gain only the whole car's parity check names.
     assert set(fault_kinds()) == {
-        "bias", "drift", "inversion", "stuck", "loss", "over_range", "jumps", "noise", "spikes", "dropout",
+        "bias", "drift", "inversion", "stuck", "loss", "over_range", "jumps", "noise", "spikes", "dropout", "gain",
     }  # fmt: skip
 
 

@@ -11,14 +11,14 @@ interval is put on one sensor by the corners' FIO bias estimates 2 s into it (or
 end, if shorter). The parity residual regressed on each body sensor's own signal
 (:func:`~suspscan.diagnosis.parity.gain_fits`) finds a gain or an inversion and names
 its sensor by itself: each such finding is one more parity interval, put on that sensor,
-with its kind and estimated factor (:class:`CarParityCheck`).
+with its kind and estimated factor (:class:`~suspscan.diagnosis.types.ParityCheck`).
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass, field, replace
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -60,19 +60,6 @@ INVERSION = "inversion"
 ISOLATION_AFTER_S = 2.0
 """How long into a parity interval the FIO estimates are read: the body residual settles
 with lambda_1 = -1 /s, to 86 % in 2 s. [s]"""
-
-
-@dataclass(frozen=True)
-class CarParityCheck(ParityCheck):
-    """The parity check with the gain test: ``kinds`` names each interval's fault kind
-    (``bias`` for the level test's, ``gain`` or ``inversion`` for the gain test's and
-    for a level interval that meets one of them), in the order of ``intervals``;
-    ``factors`` each one's estimated gain [-] (None for a bias), and ``gain`` the gain
-    test's windows (:class:`~suspscan.diagnosis.parity.GainFits`)."""
-
-    kinds: list[str] = field(default_factory=list)
-    factors: list[float | None] = field(default_factory=list)
-    gain: GainFits | None = None
 
 
 def gain_findings(fits: GainFits, rule: IntervalRule) -> list[tuple[tuple[float, float], int, str, float]]:
@@ -294,7 +281,7 @@ def _parity(
         rows.append(((a, b), c, PARITY_BIAS, None) if same is None else ((a, b), *same[1:]))
     rows += gains
     rows.sort(key=lambda r: r[0])
-    return CarParityCheck(
+    return ParityCheck(
         names, weights, t, level, [r[0] for r in rows], [r[1] for r in rows], baseline, offset_limit(weights),
         [r[2] for r in rows], [r[3] for r in rows], fits,
     )  # fmt: skip

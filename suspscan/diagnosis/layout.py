@@ -247,8 +247,9 @@ TABLE_NOTE = (
 
 OBSERVER_KINDS = ("bias", "drift")
 """What the level test of a corner's own FIO names: a step, or a ramp once it passes the limit."""
-PARITY_KINDS = ("bias",)
-"""What the parity check of four body sensors finds: a bias (:mod:`suspscan.diagnosis.parity`)."""
+PARITY_KINDS = ("bias", "gain", "inversion")
+"""What the parity check of four body sensors finds: a bias by its level, a gain or an
+inversion by its gain test (:mod:`suspscan.diagnosis.parity`)."""
 
 
 @dataclass(frozen=True)

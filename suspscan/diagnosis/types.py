@@ -74,7 +74,11 @@ class ParityCheck:
     flagged ones [(start, end)] and ``isolated`` the corner each is put on; ``baseline``
     the level's trailing median at each sample, which its change is judged from, and
     ``offset_limit`` the level beyond what in-spec offsets sum to [m/s^2]
-    (:func:`~suspscan.diagnosis.parity.parity_flags`).
+    (:func:`~suspscan.diagnosis.parity.parity_flags`); ``kinds`` each interval's fault
+    kind (``bias`` for the level test's, ``gain`` or ``inversion`` for the gain test's
+    and for a level interval that meets one of them) and ``factors`` its estimated gain
+    [-] (None for a bias); ``gain`` the gain test's windows
+    (:class:`~suspscan.diagnosis.parity.GainFits`).
     """
 
     corners: tuple[str, ...]
@@ -85,6 +89,14 @@ class ParityCheck:
     isolated: list[str]
     baseline: np.ndarray
     offset_limit: float
+    kinds: list[str]
+    factors: list[float | None]
+    gain: Any = None
+
+    def kind_of(self, corner: str) -> tuple[str, float | None] | None:
+        """The kind and factor of the first interval put on ``corner``, or None."""
+        i = next((i for i, c in enumerate(self.isolated) if c == corner), None)
+        return None if i is None else (self.kinds[i], self.factors[i])
 
 
 @dataclass(frozen=True)

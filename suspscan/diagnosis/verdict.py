@@ -241,11 +241,11 @@ def alone_detectors() -> tuple[str, ...]:
 
 
 def fault_kinds() -> dict[str, FaultKind]:
-    """Every fault kind the verdict detectors name, by name, in registry order."""
+    """Every fault kind the verdict detectors name, by name, in registry order, then
+    those only the whole car's parity check names (:data:`CAR_KINDS`)."""
     out: dict[str, FaultKind] = {}
-    for d in VERDICT_DETECTORS.values():
-        for kind in d.kinds:
-            out.setdefault(kind.name, kind)
+    for kind in [k for d in VERDICT_DETECTORS.values() for k in d.kinds] + list(CAR_KINDS):
+        out.setdefault(kind.name, kind)
     return out
 
 
@@ -599,7 +599,7 @@ SENSOR_NAMES = {
 }
 """What people read for each sensor; the JSON keeps ``sprung`` / ``unsprung``."""
 
-UNITS = {"m/s^2": "m/s²", "m/s^2/s": "m/s²/s", "m/s^2/sqrt(Hz)": "m/s²/√Hz"}
+UNITS = {"m/s^2": "m/s²", "m/s^2/s": "m/s²/s", "m/s^2/sqrt(Hz)": "m/s²/√Hz", "x": "×"}
 
 BIAS = FaultKind(
     "bias",
@@ -624,6 +624,17 @@ INVERSION = FaultKind(
 )
 RESIDUAL_KINDS = (BIAS, DRIFT, INVERSION)
 """The kinds the residual tests (FIO + SVM, level test) name."""
+GAIN = FaultKind(
+    "gain",
+    "A gain error (the reading scaled by a wrong factor)",
+    "check the sensor's configured range and sensitivity and the logger's scaling; replace the sensor if the "
+    "factor stays",
+    lead="by a factor of about",
+    unit="x",
+)
+CAR_KINDS = (GAIN,)
+"""The kinds only the whole car's parity check names (its gain test,
+:func:`suspscan.diagnosis.parity.gain_fits`); it names bias and inversion too."""
 
 
 def _limit(attribute: str) -> Callable[[VerdictContext], Flags]:

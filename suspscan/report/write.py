@@ -68,15 +68,15 @@ def summary(cd: CarDiagnosis, corners: dict[str, dict[str, Any]], generated_at: 
                 entry |= {"channel": check.channel, "first_detection_s": None, "kind": None}
             else:
                 own = corners[name]["sensors"][sensor]
-                verdict = own["verdict"]
+                verdict, kind = own["verdict"], own["kind"]
                 if status == "fault" and own["status"] != "fault":
-                    verdict = PARITY_FAULT
+                    verdict, kind = parity_fault(cd, name), cd.parity.kind_of(name)[0]
                 entry = {
                     "verdict": verdict,
                     "judged_by": "FIO + SVM",
                     "channel": corners[name]["log"]["channels"][sensor],
                 }
-                entry |= {"first_detection_s": own["first_detection_s"], "kind": own["kind"]}
+                entry |= {"first_detection_s": own["first_detection_s"], "kind": kind}
             sensors[key] = {"corner": name, "sensor": sensor, "status": status, **entry}
     p = cd.parity
     parity = None
@@ -89,8 +89,8 @@ def summary(cd: CarDiagnosis, corners: dict[str, dict[str, Any]], generated_at: 
             "offset_limit": p.offset_limit,
             "peak_level": float(np.nanmax(np.abs(p.level))) if np.isfinite(p.level).any() else 0.0,
             "intervals": [
-                {"start_s": a, "end_s": b, "isolated_corner": c}
-                for (a, b), c in zip(p.intervals, p.isolated, strict=True)
+                {"start_s": a, "end_s": b, "isolated_corner": c, "kind": kind, "factor": factor}
+                for (a, b), c, kind, factor in zip(p.intervals, p.isolated, p.kinds, p.factors, strict=True)
             ],
         }
     # A car of sensors checked alone has no corner summary: its log is the one read for them.
@@ -117,7 +117,19 @@ def summary(cd: CarDiagnosis, corners: dict[str, dict[str, Any]], generated_at: 
     }
 
 
-PARITY_FAULT = "FAULT. The parity check of the four body sensors puts a bias on this sensor."
+PARITY_WORDS = {
+    "bias": "a bias",
+    "gain": "a gain error (the reading scaled by a wrong factor)",
+    "inversion": "a polarity inversion (the reading's sign flipped)",
+}
+
+
+def parity_fault(cd: CarDiagnosis, corner: str) -> str:
+    """The verdict of a body sensor only the parity check put at fault: the kind it
+    named, with a gain's factor."""
+    kind, factor = cd.parity.kind_of(corner) or ("bias", None)
+    by = f" of about ×{factor:.2g}" if kind == "gain" and factor is not None else ""
+    return f"FAULT. The parity check of the four body sensors puts {PARITY_WORDS[kind]}{by} on this sensor."
 
 
 def observer_summary(check: SensorCheck) -> dict[str, Any] | None:
@@ -145,9 +157,9 @@ def alone_verdict(cd: CarDiagnosis, check: SensorCheck) -> str:
         found = [VERDICT_DETECTORS[n].label for n, spans in check.intervals.items() if spans]
         found += ["the level test of the corner's FIO"] if check.observed else []
         first = min((a for spans in [*check.intervals.values(), check.observed] for a, _ in spans), default=None)
-        words = f"FAULT: {', '.join(found)} from {first:.2f} s." if found else PARITY_FAULT
+        words = f"FAULT: {', '.join(found)} from {first:.2f} s." if found else parity_fault(cd, check.corner)
         if found and cd.parity is not None and check.corner in cd.parity.isolated and check.sensor == "sprung":
-            words += " The parity check puts a bias on it too."
+            words += f" The parity check puts {PARITY_WORDS[cd.parity.kind_of(check.corner)[0]]} on it too."
         return words
     also = " and the parity check" if cd.parity is not None and check.sensor == "sprung" else ""
     if check.observer is not None:
