@@ -253,7 +253,7 @@ def _clean(
     clipped = np.zeros(len(x), dtype=bool)
     over_range = clipped
     if full_scale is not None:
-        clipped = np.abs(x) >= CLIP_FRACTION * full_scale
+        clipped = np.abs(x) >= clip_level(full_scale, quantum(x))
         over_range = np.abs(x) > BEYOND_FULL_SCALE * full_scale
         if clipped.any():
             warnings.append(
@@ -269,6 +269,21 @@ def _clean(
         x = x - STANDARD_GRAVITY
         removed[name] = "removed"
     return _Clean(t, x, clipped, float(np.median(np.diff(t))), over_range, quantum(x))
+
+
+def clip_level(full_scale: float, q: float | None) -> float:
+    """The magnitude from which a sample sits at the sensor's range ``full_scale``
+    [m/s^2]: ``CLIP_FRACTION`` of it, or less on a channel of quantum ``q`` [m/s^2],
+    whose converter saturates on its grid, at the last step within the range (a 0.125
+    m/s^2 quantum tops out at 19.5 on a 2 g range, 0.5 % below it): a sample within one
+    quantum of the full scale is at the range. [m/s^2]"""
+    level = CLIP_FRACTION * full_scale
+    if q is None:
+        return level
+    # The top step lies less than one quantum below the range (strictly: a range on the
+    # grid is its own top step, and the step below it is not at the range); float
+    # rounding on a scaled integer is a share QUANTUM_ROUNDING of the magnitude.
+    return min(level, full_scale - q * (1.0 - 1e-6) + QUANTUM_ROUNDING * full_scale)
 
 
 QUANTUM_MIN_STEPS = 20
