@@ -50,7 +50,17 @@ raw channel only, so a fault on one sensor cannot raise it on the other.
   stays after the common-motion step. Faster retiming lifts the road's share of the
   residual faster than it shortens the delay (``benchmarks/level_test.py``).
 
-Spikes and holds are per sample and count as recurring: the interval rule merges them
+- **Rate of change.** A jump |a[n] - a[n-1]| against a limit that follows the channel's
+  own movement (:func:`rate_of_change`): the limit-checking baseline's fixed rate limit
+  is a jerk no healthy car reaches on a smooth road but one a body sensor on a bracket
+  mode passes on a rough one, where every step grows with the excitation. The
+  excitation is the median step over ``RATE_BLOCK_S`` blocks (the largest of a block
+  and its two neighbours, so that a rough patch starting mid-block is covered): a
+  median is moved by the few steps of an isolated jump no more than by any other two,
+  so a fault does not raise its own limit. A floor, ``RATE_FLOOR_JERK`` times the sample
+  interval plus one quantum, keeps the statistic finite on a still or coarse channel.
+
+Spikes, holds and jumps are per sample and count as recurring: the interval rule merges them
 first, so that a single one never makes an interval.
 """
 
@@ -120,6 +130,28 @@ LEVEL_MEAN_S = 0.5
 LEVEL_LIMIT = 0.3
 """The level test flags a retimed residual beyond this, the fault bound of 0.25 m/s^2
 with room for the healthy residual's own excursions. [m/s^2]"""
+RATE_BLOCK_S = 1.0
+"""The rate-of-change test reads the channel's excitation as the median step over blocks
+of this long (at least ``RATE_BLOCK_MIN`` samples). [s]"""
+RATE_BLOCK_MIN = 16
+RATE_LOCAL_STEPS = 7
+RATE_LOCAL_RANK = 3
+"""The excitation is at least the ``RATE_LOCAL_RANK``-th largest of the
+``RATE_LOCAL_STEPS`` steps centred on each step: a jump (one step) or a spike (two)
+cannot raise it, a transient that moves three or more of them does. [-]"""
+RATE_FLOOR_JERK = 20.0
+"""The floor of the rate-of-change limit, as a jerk: the limit's excitation part is at
+least this times the sample interval (0.2 m/s^2 a step at 100 Hz, 0.02 at 1 kHz, about
+the median step of the body sensor's own 0.02 m/s^2 noise), so that a channel that
+hardly moves (a still car, a stuck sensor) does not divide by zero. [m/s^3]"""
+RATE_OF_CHANGE_THRESHOLD = 10.0
+"""A jump is flagged where :func:`rate_of_change` exceeds this: its step is more than
+this many times the channel's excitation plus the floor. Set at 1.25 times the largest
+healthy statistic of the calibration drives, rounded up to 0.5: 7.80 on the body (a
+semi-active damper switching at 1 kHz on ISO E), 5.18 on the wheel, over 1.2 h of
+drives with and without every effect (``benchmarks/calibrate_rate.py``,
+``benchmarks/results/rate_of_change.json``); no verdict interval formed there above
+3.82. The caller may pass its own. [-]"""
 HOLD_MIN_S = 0.02  # [s]
 HOLD_MIN_SAMPLES = 5
 HOLD_FALSE_ALARM = 1e-4
@@ -544,3 +576,61 @@ def level_flags(
             mean = (c[first:] - c[first - n : len(y) + 1 - n]) / n  # mean of y[i - n + 1 .. i] for i >= first - 1
             out[start + first - 1 : stop, k] = np.abs(mean) > LEVEL_LIMIT
     return out
+
+
+def rate_excitation(signals: Signals) -> np.ndarray:
+    """Each channel's excitation at each sample (N, 2): the median of |a[n] - a[n-1]|
+    over the ``RATE_BLOCK_S`` block holding the sample, or over either neighbouring
+    block of the segment where that is larger. NaN outside the segments. [m/s^2 a step]"""
+    out = np.full(signals.accel.shape, np.nan)
+    n_block = max(RATE_BLOCK_MIN, int(round(RATE_BLOCK_S * signals.sample_rate)))
+    for start, stop in signals.segments:
+        n = stop - start
+        if n < 2:
+            continue
+        step = np.abs(np.diff(signals.accel[start:stop], axis=0))  # step[i]: into sample i + 1
+        blocks = -(-len(step) // n_block)
+        padded = np.full((blocks * n_block, 2), np.nan)
+        padded[: len(step)] = step
+        # The last block may be short: NaN-padded, and a nanmedian only where it is.
+        median = np.median(padded[: (len(step) // n_block) * n_block].reshape(-1, n_block, 2), axis=1)
+        if len(median) < blocks:
+            median = np.vstack([median, np.nanmedian(padded[-n_block:].reshape(1, n_block, 2), axis=1)])
+        wide = median.copy()
+        wide[1:] = np.maximum(wide[1:], median[:-1])
+        wide[:-1] = np.maximum(wide[:-1], median[1:])
+        per_step = np.repeat(wide, n_block, axis=0)[: len(step)]
+        # A transient (a bump, a pothole) moves many steps in a row, a jump one or two
+        # (a spike's way out and back): the third largest of the steps around follows
+        # the one and not the other.
+        local = scipy.ndimage.rank_filter(step, -RATE_LOCAL_RANK, size=(RATE_LOCAL_STEPS, 1), mode="nearest")
+        per_step = np.maximum(per_step, local)
+        out[start + 1 : stop] = per_step
+        out[start] = per_step[0]
+    return out
+
+
+def rate_floor(signals: Signals) -> np.ndarray:
+    """The floor of each channel's rate-of-change limit (2,): ``RATE_FLOOR_JERK`` over
+    the sample rate, plus one quantum where the channel has one, by which quantisation
+    can lengthen any step. [m/s^2 a step]"""
+    return np.array([RATE_FLOOR_JERK / signals.sample_rate + (q or 0.0) for q in signals.quanta])
+
+
+def rate_of_change(signals: Signals) -> np.ndarray:
+    """The rate-of-change statistic (N, 2): each step |a[n] - a[n-1]| over the channel's
+    excitation plus its floor (:func:`rate_excitation`, :func:`rate_floor`); 0 at each
+    segment's first sample and outside the segments. A jump is a sample where it exceeds
+    the threshold (``RATE_OF_CHANGE_THRESHOLD``, :func:`rate_of_change_flags`). [-]"""
+    out = np.zeros(signals.accel.shape)
+    limit = rate_excitation(signals) + rate_floor(signals)
+    for start, stop in signals.segments:
+        step = np.abs(np.diff(signals.accel[start:stop], axis=0))
+        out[start + 1 : stop] = step / limit[start + 1 : stop]
+    return out
+
+
+def rate_of_change_flags(statistic: np.ndarray, threshold: float = RATE_OF_CHANGE_THRESHOLD) -> np.ndarray:
+    """True (N, 2) where the rate-of-change statistic (:func:`rate_of_change`) exceeds
+    ``threshold`` [-]."""
+    return statistic > threshold

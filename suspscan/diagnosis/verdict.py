@@ -36,6 +36,8 @@ from suspscan.diagnosis.detectors import (
     hold_flags,
     noise_reading,
     noise_warnings,
+    rate_of_change,
+    rate_of_change_flags,
     spike_flags,
 )
 from suspscan.diagnosis.evaluator import IntervalRule, intervals_from_indicator
@@ -669,7 +671,9 @@ VERDICT_DETECTORS: dict[str, VerdictDetector] = {
         VerdictDetector(
             "rate_of_change",
             "rate of change",
-            _limit("rate"),
+            # Jumps against a limit that follows the channel's own movement, not the
+            # limit-checking baseline's fixed one (which a bracket mode on a rough road passes).
+            lambda c: (c.sample_time_s, rate_of_change_flags(rate_of_change(c.signals))),
             (
                 FaultKind(
                     "jumps",
