@@ -151,7 +151,9 @@ healthy statistic of the calibration drives, rounded up to 0.5: 7.80 on the body
 semi-active damper switching at 1 kHz on ISO E), 5.18 on the wheel, over 1.2 h of
 drives with and without every effect (``benchmarks/calibrate_rate.py``,
 ``benchmarks/results/rate_of_change.json``); no verdict interval formed there above
-3.82. The caller may pass its own. [-]"""
+3.82. On the held-out drives (1.2 h) two healthy wheel samples passed it (11.1, a speed
+bump at 100 Hz) without making an interval: a single sample never does. The caller may
+pass its own. [-]"""
 HOLD_MIN_S = 0.02  # [s]
 HOLD_MIN_SAMPLES = 5
 HOLD_FALSE_ALARM = 1e-4
