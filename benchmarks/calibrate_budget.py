@@ -18,9 +18,10 @@ the file, as ``analyze`` does.
   configured full scale, the noise limits calibrated by ``calibrate_noise.py``); its
   alarms on these drives are counted, so the budget says what its share rests on.
 
-Writes the budget file and ``benchmarks/results/budget.{json,md}`` (the README's table).
+Writes the budget file, ``benchmarks/results/budget.{json,md}`` (the README's table) and
+``budget.png`` (the sequential test's healthy tail, its fit and thresholds).
 
-    python benchmarks/calibrate_budget.py [--workers 2] [--drives 180]
+    python benchmarks/calibrate_budget.py [--workers 2] [--drives 180] [--figure]
 """
 
 from __future__ import annotations
@@ -204,11 +205,46 @@ FIXED_WORDS = {
 }
 
 
+def figure(doc: dict[str, Any], path: Path) -> None:
+    """The sequential test's healthy exceedances per hour against the level, per sensor and
+    kind, with the fitted exp tail, its extrapolation to the share and the threshold."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    share = doc["shares"]["sequential"]
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4), sharey=True)
+    for ax, sensor in zip(axes, SENSORS, strict=True):
+        for kind, colour in zip(KINDS, ("#1565c0", "#c62828"), strict=True):
+            fit = share["fit"][sensor][kind]
+            u = np.asarray(fit["levels"])
+            ax.semilogy(u, np.asarray(fit["episodes"]) / share["hours"], "o", color=colour, ms=4,
+                        label=f"{kind}: healthy episodes")  # fmt: skip
+            h = fit["threshold"]
+            line = np.linspace(u.min() if u.size else 0.0, h, 50)
+            f = fit["fit"]
+            ax.semilogy(line, np.exp(f["intercept_log_per_h"] + f["slope_per_unit"] * line), "-", color=colour, lw=1)
+            ax.axvline(h, color=colour, ls="--", lw=1, label=f"{kind} threshold {h:.1f}")
+        ax.axhline(share["per_h"] / len(KINDS), color="0.4", lw=0.8, ls=":", label="share per kind")
+        ax.set_title(f"{sensor}: {share['hours']:.1f} h of calibration drives")
+        ax.set_xlabel("GLR statistic max_L z_L^2/2 [-]")
+        ax.legend(fontsize=7)
+    axes[0].set_ylabel("alarm episodes per hour beyond the level")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--drives", type=int, default=180)
+    parser.add_argument("--figure", action="store_true", help="only redraw the figure from the committed budget")
     args = parser.parse_args()
+    if args.figure:
+        figure(json.loads(budget_path().read_text(encoding="utf-8")), RESULTS / "budget.png")
+        return
     assert set(SHARES) == set(VERDICT_DETECTORS), "every verdict detector needs a share"
     assert abs(sum(SHARES.values()) - PER_SENSOR_PER_H) < 1e-12
     designs = {(design_for_vehicle(load_vehicle(v))[0].eigenvalues, design_for_vehicle(load_vehicle(v))[0].post_gain)
@@ -290,6 +326,7 @@ def main() -> None:
         encoding="utf-8",  # fmt: skip
     )
     (RESULTS / "budget.md").write_text("# The false-alarm budget\n\n" + table(doc), encoding="utf-8")
+    figure(doc, RESULTS / "budget.png")
     print(table(doc))
 
 
