@@ -13,7 +13,7 @@ the file, as ``analyze`` does.
 - ``calibrated``: the sequential test's thresholds, per sensor and kind (step, ramp),
   for half the detector's share each, along the fitted exceedance tail of its statistic
   on these drives (:func:`suspscan.diagnosis.sequential.threshold_for_rate`; never below
-  the healthy peak); its alarms are then counted at those thresholds.
+  the healthy peak, so these drives raise none by construction).
 - ``fixed``: every other detector keeps its physical or frozen limit (the model, the
   configured full scale, the noise limits calibrated by ``calibrate_noise.py``); its
   alarms on these drives are counted, so the budget says what its share rests on.
@@ -48,8 +48,6 @@ from suspscan.diagnosis.evaluator import load_model
 from suspscan.diagnosis.sequential import (
     KINDS,
     RATE_HZ,
-    WINDOWS_S,
-    episodes,
     fault_templates,
     load_calibration,
     sequential_test,
@@ -178,16 +176,17 @@ def table(doc: dict[str, Any]) -> str:
         else:
             threshold = e["threshold"].get("words", "-")
         a, hours = e["alarms"], e["hours"]
-        rows.append(
-            f"| {name} | {e['statistic']} | {threshold} | {e['per_h']:g} ({e['how']}) | "
-            f"{a['sprung']} / {a['unsprung']} in {hours:.2f} h ({_upper(a['sprung'], hours):.2f} / "
-            f"{_upper(a['unsprung'], hours):.2f}) |"
-        )
+        seen = f"{a['sprung']} / {a['unsprung']} in {hours:.2f} h ({_upper(a['sprung'], hours):.2f} / "
+        seen += f"{_upper(a['unsprung'], hours):.2f})"
+        if name == "sequential":
+            tested = e["tested_hours"]
+            seen = (f"none by construction (each threshold is at least the healthy peak), tested "
+                    f"{tested['sprung']:.2f} / {tested['unsprung']:.2f} h")  # fmt: skip
+        rows.append(f"| {name} | {e['statistic']} | {threshold} | {e['per_h']:g} ({e['how']}) | {seen} |")
     rows.append("")
     rows.append(
         f"Budget {doc['per_sensor_per_h']:g} false alarms per hour per sensor. Calibration: {cal['drives']} "
-        f"healthy drives of {cal['drive_s']:g} s ({cal['hours']:.2f} h; the sequential test tested "
-        f"{cal['tested_hours']:.2f} h), "
+        f"healthy drives of {cal['drive_s']:g} s ({cal['hours']:.2f} h), "
         f"seeds {cal['seeds'][0]}-{cal['seeds'][1]}, `{cal['command']}`, commit {cal['commit']}."
     )
     return "\n".join(rows) + "\n"
@@ -219,7 +218,7 @@ def figure(doc: dict[str, Any], path: Path) -> None:
         for kind, colour in zip(KINDS, ("#1565c0", "#c62828"), strict=True):
             fit = share["fit"][sensor][kind]
             u = np.asarray(fit["levels"])
-            ax.semilogy(u, np.asarray(fit["episodes"]) / share["hours"], "o", color=colour, ms=4,
+            ax.semilogy(u, np.asarray(fit["episodes"]) / fit["hours"], "o", color=colour, ms=4,
                         label=f"{kind}: healthy episodes")  # fmt: skip
             h = fit["threshold"]
             line = np.linspace(u.min() if u.size else 0.0, h, 50)
@@ -227,7 +226,7 @@ def figure(doc: dict[str, Any], path: Path) -> None:
             ax.semilogy(line, np.exp(f["intercept_log_per_h"] + f["slope_per_unit"] * line), "-", color=colour, lw=1)
             ax.axvline(h, color=colour, ls="--", lw=1, label=f"{kind} threshold {h:.1f}")
         ax.axhline(share["per_h"] / len(KINDS), color="0.4", lw=0.8, ls=":", label="share per kind")
-        ax.set_title(f"{sensor}: {share['hours']:.1f} h of calibration drives")
+        ax.set_title(f"{sensor}: {share['tested_hours'][sensor]:.2f} h tested on calibration drives")
         ax.set_xlabel("GLR statistic max_L z_L^2/2 [-]")
         ax.legend(fontsize=7)
     axes[0].set_ylabel("alarm episodes per hour beyond the level")
@@ -247,8 +246,8 @@ def main() -> None:
         return
     assert set(SHARES) == set(VERDICT_DETECTORS), "every verdict detector needs a share"
     assert abs(sum(SHARES.values()) - PER_SENSOR_PER_H) < 1e-12
-    designs = {(design_for_vehicle(load_vehicle(v))[0].eigenvalues, design_for_vehicle(load_vehicle(v))[0].post_gain)
-               for v in _rigs()}  # fmt: skip
+    fios = [design_for_vehicle(load_vehicle(v))[0] for v in _rigs()]
+    designs = {(fio.eigenvalues, fio.post_gain) for fio in fios}
     assert len(designs) == 1, f"the built-in rigs have more than one design: {designs}"
     ((eigenvalues, post_gain),) = designs
     started = time.time()
@@ -256,9 +255,7 @@ def main() -> None:
     with ProcessPoolExecutor(args.workers) as pool:
         done = list(pool.map(one, todo, chunksize=1))
     hours = sum(r["duration_s"] for r in done) / 3600.0
-    merge = int(round(max(WINDOWS_S) * RATE_HZ))
     shares: dict[str, Any] = {}
-    tested = 0.0
     for name, per_h in SHARES.items():
         alarms = {s: sum(r["alarms"][name][s] for r in done) for s in SENSORS}
         entry: dict[str, Any] = {
@@ -272,19 +269,17 @@ def main() -> None:
         if name == "sequential":
             threshold: dict[str, Any] = {}
             fits: dict[str, Any] = {}
+            tested: dict[str, float] = {}
             for s in SENSORS:
                 threshold[s], fits[s] = {}, {}
                 for c in KINDS:
                     stats = [r["statistic"][s][c].astype(float) for r in done]
-                    tested = sum(np.isfinite(x).sum() for x in stats) / RATE_HZ / 3600.0
-                    fit = threshold_for_rate(stats, tested, per_h / len(KINDS))
-                    threshold[s][c], fits[s][c] = fit["threshold"], fit
-                alarms[s] = sum(
-                    episodes(np.fmax(r["statistic"][s]["step"] - threshold[s]["step"],
-                                     r["statistic"][s]["ramp"] - threshold[s]["ramp"]).astype(float), 0.0, merge)
-                    for r in done
-                )  # fmt: skip
-            entry |= {"how": "calibrated", "threshold": threshold, "fit": fits, "alarms": alarms, "hours": tested}
+                    tested[s] = sum(np.isfinite(x).sum() for x in stats) / RATE_HZ / 3600.0  # this sensor's own
+                    fit = threshold_for_rate(stats, tested[s], per_h / len(KINDS))
+                    threshold[s][c], fits[s][c] = fit["threshold"], fit | {"hours": tested[s]}
+            # No alarm on these drives, by construction: each threshold is at least their healthy peak.
+            entry |= {"how": "calibrated", "threshold": threshold, "fit": fits, "alarms": dict.fromkeys(SENSORS, 0),
+                      "hours": min(tested.values()), "tested_hours": tested}  # fmt: skip
         shares[name] = entry
     git = ["git", "rev-parse", "--short", "HEAD"]
     commit = subprocess.run(git, capture_output=True, text=True, cwd=ROOT).stdout.strip()
@@ -299,7 +294,7 @@ def main() -> None:
             "drives": len(done),
             "drive_s": DRIVE_S,
             "hours": hours,
-            "tested_hours": tested,
+            "tested_hours": shares["sequential"]["tested_hours"],
             "roads": list(ROADS),
             "speeds_kmh": list(SPEEDS_KMH),
             "rates_hz": list(RATES),

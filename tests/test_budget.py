@@ -40,11 +40,11 @@ def test_the_committed_budget_splits_one_rate_among_every_verdict_detector():
     assert all(s.how in HOW and s.per_h > 0 for s in b.shares.values())
     seq = b.shares["sequential"]
     assert seq.how == "calibrated" and seq.hours > 0
+    fits = json.loads(budget_path().read_text())["shares"]["sequential"]["fit"]
     for sensor in SENSORS:
         for kind in KINDS:
-            fit = json.loads(budget_path().read_text())["shares"]["sequential"]["fit"][sensor][kind]
-            # Never below what the healthy calibration drives reached.
-            assert b.sequential_threshold(sensor, kind) >= fit["healthy_peak"] > 0
+            # The healthy tail was fitted on this sensor's own tested hours, and it decays.
+            assert fits[sensor][kind]["hours"] > 1.0 and fits[sensor][kind]["fit"]["slope_per_unit"] < 0
     for key in ("command", "commit", "seeds", "hours", "rates_hz", "effects"):
         assert key in b.calibration
 

@@ -225,7 +225,7 @@ def test_the_html_and_pdf_reports_carry_the_layout_table(tmp_path, need):
     assert result.exit_code == 0, result.output
     html = (tmp_path / "report.html").read_text()
     table = html[html.index('<details id="layout">') :]
-    assert "rig.deflection</td><td class=\"l\">bias</td><td class=\"l\">observer" in table
+    assert 'rig.deflection</td><td class="l">bias</td><td class="l">observer' in table
     text = subprocess.run(["pdftotext", str(tmp_path / "report.pdf"), "-"], capture_output=True, text=True).stdout
     assert "What this layout can decide" in text and "rig.deflection" in text
 

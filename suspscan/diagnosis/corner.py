@@ -179,12 +179,13 @@ def diagnose(
     clock.lap("residuals")
     judged = _judge(evaluator, res, signals, rule)
     clock.lap("evaluator")
-    verdict_input, intervals, verdicts = _verdict(signals, vehicle, evaluator, res, judged, rule)
+    refused = sequential_refused(res.fio, evaluator)
+    verdict_input, intervals, verdicts = _verdict(signals, vehicle, refused is None, res, judged, rule)
     checks = verdict_input.context.limit_checks
     intervals |= _baselines(signals, checks, res.lowpassed, rule)
     clock.lap("baselines")
     model_warnings = design_warnings(evaluator, vehicle)
-    if refused := sequential_refused(res.fio, evaluator):
+    if refused:
         model_warnings.append(f"the sequential test did not run: {refused}")
     head = list(rec.warnings) + notes + checks_warnings + list(signals.warnings)
     warnings = head + _verdict_warnings(verdict_input, verdicts) + model_warnings
@@ -343,13 +344,14 @@ def _judge(evaluator: Evaluator, res: _Residuals, signals: Signals, rule: Interv
 
 
 def _verdict(
-    signals: Signals, vehicle: Vehicle, evaluator: Evaluator, res: _Residuals, j: _Judged, rule: IntervalRule
+    signals: Signals, vehicle: Vehicle, sequential_holds: bool, res: _Residuals, j: _Judged, rule: IntervalRule
 ) -> tuple[VerdictInput, dict[str, dict[str, Intervals]], dict[str, SensorVerdict]]:
-    """The verdict stage: every verdict detector on the common inputs, each sensor's
+    """The verdict stage: every verdict detector on the common inputs (the sequential
+    test where the budget ``sequential_holds`` for this design), each sensor's
     three-state verdict, and a fault's kind, size and onset."""
     fp = res.feature_pipeline
     sequential: tuple = ()
-    if j.undecided is None and sequential_refused(res.fio, evaluator) is None:
+    if j.undecided is None and sequential_holds:
         templates = fault_templates(res.fio, fp, signals.sample_rate)
         segments, warmups = unsaturated_segments(signals, res.warmups, fp.settle_s)
         sequential = tuple(
@@ -394,18 +396,18 @@ def _verdict(
 def unsaturated_segments(
     signals: Signals, warmups: list[tuple[float, float]], settle_s: float
 ) -> tuple[list[tuple[int, int]], list[tuple[float, float]]]:
-    """The segments cut where the signals saturate, and the settling time after it
-    (the residuals use both channels and are not judged there, as in the SVM's
-    windows), with their warm-ups: a segment's own for its first part, none after a
-    cut (the cut already waits ``settle_s`` [s]). Each part is a new baseline for the
-    sequential test."""
-    near = recently(saturated(signals), int(round(settle_s * signals.sample_rate)))
+    """The segments cut where the signals saturate, and the settling time ``settle_s``
+    [s] after it (the residuals use both channels and are not judged there, as in the
+    SVM's windows), each part with what is left of its segment's warm-up from the part's
+    start [s]. Each part is a new baseline for the sequential test."""
+    clipped, n = saturated(signals), int(round(settle_s * signals.sample_rate))
     segments, out = [], []
     for (start, stop), warmup in zip(signals.segments, warmups, strict=True):
-        edges = np.diff(np.concatenate([[1], near[start:stop].astype(np.int8), [1]]))
+        near = recently(clipped[start:stop], n)  # within the segment: a gap ends a saturation's reach
+        edges = np.diff(np.concatenate([[1], near.astype(np.int8), [1]]))
         for a, b in zip(np.flatnonzero(edges == -1), np.flatnonzero(edges == 1), strict=True):
             segments.append((start + int(a), start + int(b)))
-            out.append(warmup if a == 0 else (0.0, 0.0))
+            out.append((max(0.0, warmup[0] - a / signals.sample_rate), max(0.0, warmup[1] - a / signals.sample_rate)))
     return segments, out
 
 

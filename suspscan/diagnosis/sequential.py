@@ -20,9 +20,11 @@ passed at 0.5 Hz, and driven by the road): rather than whiten it, each window's 
 is normalised by its own healthy spread sigma_L (its rms on calibration
 drives, which carries the correlation time: the effective sample count of a window),
 and the statistic is the Gaussian log-likelihood ratio max_L z_L^2 / 2, z_L = b_L /
-sigma_L. It alarms beyond h, set for a target false-alarm rate per sensor on healthy
-calibration drives (``models/sequential_thresholds.json``, written by
-``benchmarks/calibrate_sequential.py``). The maximising window dates the change (its
+sigma_L. The spreads sigma_L come from healthy calibration drives
+(``models/sequential_thresholds.json``, written by ``benchmarks/calibrate_sequential.py``,
+with thresholds of its own that the paper's comparison freezes on); the verdict alarms
+beyond the thresholds h of the false-alarm budget (:func:`verdict_calibration`,
+``models/budget.json``, ``benchmarks/calibrate_budget.py``). The maximising window dates the change (its
 onset) and gives its size (and a drift's rate).
 
 Once a sensor alarms its baseline is frozen at its value at the alarm's onset, so the
