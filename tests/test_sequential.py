@@ -139,9 +139,12 @@ def test_healthy_noise_stays_within_the_calibrated_rate(kind: str) -> None:
     hours = 20 * SEGMENT_S / 3600
     count = sum(len(r.alarms) for r in sequential_test(x, t, segments, [(0.0, 0.0)] * 20, templates(), cal, RATE_HZ))
     assert count <= scipy.stats.poisson.ppf(0.996, 0.05 * hours * 2)  # two sensors
+    # The check can fail: a threshold too low is seen, on the first 4 segments already
+    # (each of its many alarms is sized by a fit, which is what makes it slow).
     low = Calibration(WINDOWS_S, cal.scale, {s: dict.fromkeys(KINDS, 3.0) for s in cal.scale})
-    loose = sum(len(r.alarms) for r in sequential_test(x, t, segments, [(0.0, 0.0)] * 20, templates(), low, RATE_HZ))
-    assert loose > count + 3  # the check can fail: a threshold too low is seen
+    few = segments[:4]
+    loose = sum(len(r.alarms) for r in sequential_test(x, t, few, [(0.0, 0.0)] * 4, templates(), low, RATE_HZ))
+    assert loose > count + 3
 
 
 def test_committed_thresholds_load_and_are_sane() -> None:
