@@ -38,13 +38,13 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from scipy.stats import chi2
 
 from suspscan.config.vehicle import builtin_vehicles, load_vehicle
 from suspscan.datatypes import SENSORS
 from suspscan.diagnosis.budget import PER_SENSOR_PER_H, SCHEMA, budget_from_dict, budget_path
 from suspscan.diagnosis.corner import diagnose, unsaturated_segments
 from suspscan.diagnosis.evaluator import load_model
+from suspscan.diagnosis.metrics import false_alarm_upper_bound
 from suspscan.diagnosis.sequential import (
     KINDS,
     RATE_HZ,
@@ -153,11 +153,6 @@ def one(job: dict[str, Any]) -> dict[str, Any]:
     }
 
 
-def _upper(count: int, hours: float) -> float:
-    """The 95 % upper bound of a Poisson rate [1/h] from ``count`` in ``hours``."""
-    return float(chi2.ppf(0.95, 2 * (count + 1)) / 2 / hours)
-
-
 def table(doc: dict[str, Any]) -> str:
     """The README's table: detector, statistic, threshold, share, and what the
     calibration drives showed."""
@@ -176,8 +171,8 @@ def table(doc: dict[str, Any]) -> str:
         else:
             threshold = e["threshold"].get("words", "-")
         a, hours = e["alarms"], e["hours"]
-        seen = f"{a['sprung']} / {a['unsprung']} in {hours:.2f} h ({_upper(a['sprung'], hours):.2f} / "
-        seen += f"{_upper(a['unsprung'], hours):.2f})"
+        seen = f"{a['sprung']} / {a['unsprung']} in {hours:.2f} h ({false_alarm_upper_bound(a['sprung'], hours):.2f} / "
+        seen += f"{false_alarm_upper_bound(a['unsprung'], hours):.2f})"
         if name == "sequential":
             tested = e["tested_hours"]
             seen = (f"none by construction (each threshold is at least the healthy peak), tested "

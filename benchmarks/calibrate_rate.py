@@ -49,7 +49,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from scipy.stats import chi2
 
 from suspscan.config.vehicle import builtin_vehicles, load_vehicle
 from suspscan.datatypes import SENSORS
@@ -62,6 +61,7 @@ from suspscan.diagnosis.detectors import (
     rate_of_change,
 )
 from suspscan.diagnosis.evaluator import intervals_from_indicator
+from suspscan.diagnosis.metrics import false_alarm_upper_bound
 from suspscan.diagnosis.verdict import VERDICT_DETECTORS
 from suspscan.errors import SuspscanError
 from suspscan.simulation.faults import parse_fault
@@ -193,11 +193,6 @@ def _run_all(jobs: list[dict[str, Any]], with_fault: bool, workers: int) -> list
         return list(pool.map(_one, [(j, with_fault) for j in jobs]))
 
 
-def _upper_95(count: int, hours: float) -> float:
-    """The one-sided 95 % Poisson upper bound of a rate from ``count`` events. [/h]"""
-    return float(chi2.ppf(0.95, 2 * (count + 1)) / 2 / hours)
-
-
 def _share(runs: list[dict[str, Any]], found: Any) -> str:
     return f"{sum(bool(found(r)) for r in runs)}/{len(runs)}"
 
@@ -290,10 +285,10 @@ def main() -> None:
                 by[name] = by.get(name, 0) + 1
         doc["held_out"][s] = {
             "rate_of_change_alarms": len(alarms),
-            "rate_of_change_per_h_95": _upper_95(len(alarms), held_hours),
+            "rate_of_change_per_h_95": false_alarm_upper_bound(len(alarms), held_hours),
             "rate_of_change_alarm_drives": [r["job"] for r in alarms][:10],
             "fixed_limit_alarms": len(fixed),
-            "fixed_limit_per_h_95": _upper_95(len(fixed), held_hours),
+            "fixed_limit_per_h_95": false_alarm_upper_bound(len(fixed), held_hours),
             "largest_statistic": max(r["healthy"][s]["max"] for r in held_out),
             "healthy_samples_above_threshold": sum(r["healthy"][s]["samples_above_threshold"] for r in held_out),
             "worst": [

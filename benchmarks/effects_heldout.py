@@ -36,11 +36,11 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from scipy.stats import chi2
 
 from suspscan.config.vehicle import builtin_vehicles, load_vehicle
 from suspscan.datatypes import SENSORS
 from suspscan.diagnosis.corner import diagnose
+from suspscan.diagnosis.metrics import false_alarm_upper_bound
 from suspscan.diagnosis.parity import PARITY_LIMIT
 from suspscan.diagnosis.verdict import VERDICT_DETECTORS
 from suspscan.errors import SuspscanError
@@ -163,10 +163,6 @@ def _found(v: dict[str, Any]) -> bool:
     return v["status"] == "fault" and v["kind"] == "bias" and (v["first_s"] or 0.0) >= ONSET_S
 
 
-def _upper(count: int, hours: float) -> float:
-    return float(chi2.ppf(0.95, 2 * (count + 1)) / 2 / hours)
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--workers", type=int, default=2)
@@ -209,7 +205,7 @@ def main() -> None:
         doc["sensors"][s] = {
             "false_alarms": len(alarms),
             "per_h": len(alarms) / hours,
-            "per_h_95": _upper(len(alarms), hours),
+            "per_h_95": false_alarm_upper_bound(len(alarms), hours),
             "raised_by": by,
             "alarm_drives": [r["job"] for r in alarms][:20],
         }
