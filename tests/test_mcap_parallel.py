@@ -119,6 +119,24 @@ def test_a_damaged_chunk_gives_the_same_warnings_on_one_and_two_workers(tmp_path
     assert 0 < len(two.channels[SELS[0]].values) < 3000
 
 
+@pytest.mark.parametrize("error", [-1000, -1, 0, 1, 10**6, None])
+def test_the_reserved_arrays_give_the_same_recording_whatever_the_statistics_say(tmp_path, monkeypatch, error):
+    # The statistics' message counts size the arrays the blocks are copied into; a file
+    # whose counts are short, long or absent reads the same, the extra blocks joined on.
+    path = tmp_path / "imus.mcap"
+    write_imus(path, CompressionType.ZSTD)
+    plain = mcaplog.read(path, SELS, workers=1)
+    stated = mcaplog._expected_counts
+
+    def wrong(summary, wanted):
+        counts = stated(summary, wanted)
+        assert counts == {"/imu0": 3000, "/imu1": 3000, "/imu2": 1000}
+        return {} if error is None else {t: max(0, n + error) for t, n in counts.items()}
+
+    monkeypatch.setattr(mcaplog, "_expected_counts", wrong)
+    assert_same(plain, mcaplog.read(path, SELS, workers=2))
+
+
 def test_gather_reads_unaligned_values_in_runs_and_scattered():
     buf = np.frombuffer(np.random.default_rng(0).bytes(4096), np.uint8)
     for at in (np.arange(0, 4000, 37), np.array([5, 3000, 7, 7, 1]), np.r_[np.arange(9, 900, 9), np.arange(3, 90, 5)]):

@@ -174,6 +174,10 @@ def diagnose(
     rec, chosen, notes = _read(path, vehicle, sprung, unsprung, progress, options, recording)
     checks_warnings = _channel_checks(path, rec, chosen, force_channel)
     signals = _condition(rec, chosen, vehicle, "auto" if time_column else time, gravity, units)
+    truth = read_truth(path, rec, time_column, time_unit)
+    # The two chosen channels are what the diagnosis keeps of the log: an Imu's other
+    # axes served the mount tilt, and an hour of them at 1 kHz holds 115 MB.
+    rec = replace(rec, channels={sel: rec.channels[sel] for sel in dict.fromkeys(chosen.values())})
     clock.lap("ingest")
     res = _residuals(signals, vehicle, evaluator)
     clock.lap("residuals")
@@ -189,7 +193,6 @@ def diagnose(
         model_warnings.append(f"the sequential test did not run: {refused}")
     head = list(rec.warnings) + notes + checks_warnings + list(signals.warnings)
     warnings = head + _verdict_warnings(verdict_input, verdicts) + model_warnings
-    truth = read_truth(path, rec, time_column, time_unit)
     duration = float(signals.time_s[-1]) if len(signals.time_s) else 0.0
     metrics = None
     if truth is not None:

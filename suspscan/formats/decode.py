@@ -488,6 +488,9 @@ class ChannelCollector:
         self._raws: dict[str, list[bytes]] = {}
         self._times: dict[str, list[int]] = {}
         self._parts: dict[str, list[list[np.ndarray]]] = {}
+        self._reserved: dict[str, int] = {}
+        self._store: dict[str, list[np.ndarray]] = {}
+        self._filled: dict[str, int] = {}
         self._extractors: dict[str, FieldExtractor] = {}
         self._stamped: dict[str, bool] = {}
         self._frames: dict[str, str | None] = {}
@@ -513,6 +516,13 @@ class ChannelCollector:
         self._times.setdefault(topic, [])
         self._parts.setdefault(topic, [])
         self.pending.remove(sel)
+
+    def reserve(self, counts: dict[str, int]) -> None:
+        """Message counts to expect per topic (an MCAP file's statistics, capped by the
+        reader): the blocks are copied into arrays of that length as they come, instead
+        of being kept and joined at the end, which held a topic twice and left the heap
+        fragmented. A topic with more messages than reserved keeps the rest as blocks."""
+        self._reserved.update(counts)
 
     def check_decodable(self, path: Any) -> None:
         """Refuse selected topics whose messages cannot be decoded, naming the reason."""
@@ -588,7 +598,25 @@ class ChannelCollector:
             sels = ", ".join(sel for sel, _ in self.by_topic[topic])
             raise SuspscanError(f"{sels}: a later message of {topic} has no number in this field ({err})") from err
         columns.append(log_ns)
-        self._parts[topic].append(columns)
+        self._keep(topic, columns)
+
+    def _keep(self, topic: str, columns: list[np.ndarray]) -> None:
+        """Copy a block's columns into the topic's reserved arrays while they have room,
+        else keep it whole (and every later block, so that the order holds)."""
+        n = len(columns[0])
+        if topic not in self._store and self._reserved.get(topic, 0) > 0:
+            try:
+                self._store[topic] = [np.empty(self._reserved[topic], c.dtype) for c in columns]
+            except MemoryError:
+                self._reserved[topic] = 0
+            self._filled[topic] = 0
+        store, at = self._store.get(topic), self._filled.get(topic, 0)
+        if store is not None and not self._parts[topic] and at + n <= len(store[0]):
+            for a, c in zip(store, columns, strict=True):
+                a[at : at + n] = c
+            self._filled[topic] = at + n
+        else:
+            self._parts[topic].append(columns)
 
     def finish(self) -> dict[str, Channel]:
         """The :class:`~suspscan.datatypes.Channel` of every bound selector (empty where
@@ -596,22 +624,20 @@ class ChannelCollector:
         out = {}
         for topic, sels in self.by_topic.items():
             self._flush(topic)
-            parts = self._parts[topic]
+            parts = self._parts.pop(topic)
+            if topic in self._store:
+                n = self._filled[topic]
+                # A file that promised more than it held (damaged chunks): not kept at its promise.
+                parts.insert(0, [a[:n] if n > 0.9 * len(a) else a[:n].copy() for a in self._store.pop(topic)])
             codec = self.codecs.get(topic)
             msgtype = codec.msgtype if isinstance(codec, Codec) else ""
             if not parts:
                 for sel, _ in sels:
                     out[sel] = Channel(sel, msgtype, np.zeros(0, dtype=np.int64), np.zeros(0))
                 continue
-            cols = [np.concatenate(c) for c in zip(*parts, strict=True)]
+            cols = parts[0] if len(parts) == 1 else _columns(parts)
             log_ns = cols[-1]
-            header_ns = None
-            if self._stamped[topic]:
-                sec, nsec = cols[len(sels)], cols[len(sels) + 1]
-                ok = np.isfinite(sec) & np.isfinite(nsec)  # NaN where a message did not decode
-                header_ns = np.where(ok, sec, 0).astype(np.int64) * 1_000_000_000 + np.where(ok, nsec, 0).astype(
-                    np.int64
-                )
+            header_ns = _header_ns(cols[len(sels)], cols[len(sels) + 1]) if self._stamped[topic] else None
             for k, (sel, _) in enumerate(sels):
                 out[sel] = Channel(sel, msgtype, log_ns, cols[k], header_ns, self._frames.get(topic))
         return out
@@ -628,6 +654,32 @@ class ChannelCollector:
         """Messages decoded by the fast path and by the generic path."""
         ex = self._extractors.values()
         return sum(e.fast_count for e in ex), sum(e.generic_count for e in ex)
+
+
+def _columns(parts: list[list[np.ndarray]]) -> list[np.ndarray]:
+    """The blocks' columns joined, each column's blocks released once joined: an hour
+    of a topic is held about once while it is put together, not twice."""
+    out = []
+    for k in range(len(parts[0])):
+        out.append(np.concatenate([p[k] for p in parts]))
+        for p in parts:
+            p[k] = _EMPTY
+    return out
+
+
+_EMPTY = np.zeros(0)
+
+
+def _header_ns(sec: np.ndarray, nsec: np.ndarray) -> np.ndarray:
+    """Header stamps [ns] from their seconds and nanoseconds (float columns, NaN where a
+    message did not decode: 0 there)."""
+    bad = ~(np.isfinite(sec) & np.isfinite(nsec))
+    with np.errstate(invalid="ignore"):  # NaN casts to any integer: set to 0 below
+        out = sec.astype(np.int64)
+        out *= 1_000_000_000
+        out += nsec.astype(np.int64)
+    out[bad] = 0
+    return out
 
 
 class FieldError(SuspscanError, ValueError):

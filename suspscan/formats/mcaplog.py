@@ -683,6 +683,25 @@ def _add_group(collector: ChannelCollector, wanted: dict[int, str], data: np.nda
         collector.add_block(wanted[cid], times, data, starts, lengths)
 
 
+MESSAGE_RECORD_MIN = 31
+"""The least bytes of an MCAP message record: opcode, length, channel, sequence and two times. [B]"""
+
+
+def _expected_counts(summary: Any, wanted: dict[int, str]) -> dict[str, int]:
+    """Each wanted topic's message count as the file's statistics state it, at most what
+    its chunks' decompressed sizes can hold (a damaged or hostile summary reserves no
+    more than the chunks could)."""
+    counts: dict[str, int] = {}
+    room: dict[str, int] = {}
+    stated = summary.statistics.channel_message_counts if summary.statistics else {}
+    for cid, topic in wanted.items():
+        counts[topic] = counts.get(topic, 0) + int(stated.get(cid, 0))
+    for index in summary.chunk_indexes:
+        for topic in {wanted[c] for c in index.message_index_offsets if c in wanted}:
+            room[topic] = room.get(topic, 0) + index.uncompressed_size // MESSAGE_RECORD_MIN
+    return {topic: max(0, min(n, room.get(topic, 0))) for topic, n in counts.items()}
+
+
 def _index_spans(summary: Any) -> dict[int, list[int]]:
     """Each channel's [first, last] log time over the chunk indexes. [ns]"""
     spans: dict[int, list[int]] = {}
@@ -855,6 +874,7 @@ def _read_indexed(
         collector.bind_all([t.name for t in topics])
         collector.check_decodable(path)
         wanted = {cid: topic for topic in collector.topics for cid in by_topic[topic]}
+        collector.reserve(_expected_counts(summary, wanted))
         _collect_indexed(path, stream, summary, collector, wanted, damaged, progress, workers)
         channels = collector.finish()
         warnings += collector.warnings()
