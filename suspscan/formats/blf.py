@@ -19,7 +19,6 @@ would end or fail on a damaged file, without its hang on an object of size zero.
 from __future__ import annotations
 
 import struct
-import zlib
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
@@ -27,6 +26,7 @@ from decimal import Decimal
 from pathlib import Path
 
 import numpy as np
+from isal import isal_zlib
 
 from suspscan.formats.base import LogError, reason
 
@@ -172,8 +172,9 @@ def _containers(raw: bytes, at: int, notes: list[str]) -> tuple[list[bytes], str
             parts.append(body[CONTAINER.size :])
         elif method == 2:
             try:
-                parts.append(zlib.decompressobj().decompress(body[CONTAINER.size :]))
-            except zlib.error as err:
+                # ISA-L's inflate (the zlib format, about twice as fast as zlib's here)
+                parts.append(isal_zlib.decompressobj().decompress(body[CONTAINER.size :]))
+            except isal_zlib.error as err:
                 return parts, f"a container that does not inflate at byte {stop - len(body) - BASE.size} ({err})"
         else:
             skipped[method] = skipped.get(method, 0) + 1

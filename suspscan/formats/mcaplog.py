@@ -7,7 +7,6 @@ from __future__ import annotations
 import json
 import os
 import struct
-import zlib
 from collections import deque
 from collections.abc import Iterator
 from concurrent.futures import Future, ThreadPoolExecutor
@@ -18,6 +17,7 @@ from typing import IO, Any
 import lz4.frame
 import numpy as np
 import zstandard
+from isal.isal_zlib import crc32
 from mcap.data_stream import ReadDataStream
 from mcap.exceptions import EndOfFile
 from mcap.reader import make_reader
@@ -521,8 +521,9 @@ def _chunk_record(path: Path, stream: IO[bytes], index: Any) -> Chunk:
 def _inflate(path: Path, offset: int, chunk: Chunk) -> bytes:
     """The decompressed records of a chunk, checked against its size and CRC.
 
-    Safe in a worker thread: it touches no file, and zstandard, lz4 and zlib.crc32
-    release the GIL while they work.
+    Safe in a worker thread: it touches no file, and zstandard and lz4 release the GIL
+    while they work. The CRC-32 (MCAP's is zlib's) is ISA-L's: over the 2.5 GB of an
+    hour of two Imus at 1 kHz, zlib's took about a second, ISA-L's a fifth of that.
     """
     with library_call(path, f"damaged MCAP chunk at byte {offset}"):
         if chunk.compression == "zstd":
@@ -535,7 +536,7 @@ def _inflate(path: Path, offset: int, chunk: Chunk) -> bytes:
             raise SuspscanError(
                 f"{path}: MCAP chunk compression {chunk.compression!r} is not supported (zstd and lz4 are)"
             )
-    if len(data) != chunk.uncompressed_size or (chunk.uncompressed_crc and zlib.crc32(data) != chunk.uncompressed_crc):
+    if len(data) != chunk.uncompressed_size or (chunk.uncompressed_crc and crc32(data) != chunk.uncompressed_crc):
         raise LogError(f"{path}: damaged MCAP chunk at byte {offset} (CRC or size mismatch)")
     return data
 

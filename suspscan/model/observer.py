@@ -566,7 +566,9 @@ def run_discrete(sys: DiscreteObserver, u: np.ndarray, x0: np.ndarray | None = N
     x0 = np.zeros(n) if x0 is None else np.asarray(x0, dtype=float)
     Zh = sys.Z.conj().T
     w0 = Zh @ (x0 - sys.Gamma_2 @ u[0])
-    w = (Zh @ sys.B) @ u.T  # (n, N): the input drive of each Schur state
+    # (n, N): the input drive of each Schur state. (N, m) @ (m, n) and one transposed
+    # copy: a product with u.T reads u across its rows, several times slower.
+    w = np.ascontiguousarray((u @ (Zh @ sys.B).T).T)
     for k in range(n - 1, -1, -1):
         forcing = w[k] + sys.T[k, k + 1 :] @ w[k + 1 :] if k < n - 1 else w[k]
         t_kk = sys.T[k, k]
@@ -574,8 +576,10 @@ def run_discrete(sys: DiscreteObserver, u: np.ndarray, x0: np.ndarray | None = N
         shifted, _ = scipy.signal.lfilter([1.0], [1.0, -t_kk], forcing, zi=[t_kk * w0[k]])
         w[k, 0] = w0[k]
         w[k, 1:] = shifted[:-1]
-    out = (sys.C @ sys.Z) @ w
-    return np.ascontiguousarray(out.real.T) + u @ sys.D.T
+    out = w.T @ (sys.C @ sys.Z).T  # (N, p), in row order for what follows
+    out = np.ascontiguousarray(out.real) if np.iscomplexobj(out) else out
+    out += u @ sys.D.T
+    return out
 
 
 START_FIT_STEP_S = 0.25  # the start fit is tried every this long [s]
