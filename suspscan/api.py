@@ -19,6 +19,8 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
+from threadpoolctl import threadpool_limits
+
 from suspscan.config.car import Car, load_car, rig_car
 from suspscan.config.vehicle import Vehicle
 from suspscan.datatypes import Recording, Topic
@@ -175,7 +177,11 @@ def analyze(
     evaluator = model if isinstance(model, Evaluator) else load_model(model)
     # A rig or --corner is the car of that one corner: one path, whatever its sensors.
     chosen = car if name is None else replace(car, corners={name: car.corners[name]})
-    return diagnose_car(log, chosen, evaluator, progress, channels=named, **reading)
+    # One BLAS thread: the analysis's products are skinny (an hour by two or four), which
+    # BLAS threads do not speed up; on a busy machine they spin, and took the residual
+    # stage of an hour from 0.6 s to 5 s when other jobs ran on this 2-core machine.
+    with threadpool_limits(limits=1, user_api="blas"):
+        return diagnose_car(log, chosen, evaluator, progress, channels=named, **reading)
 
 
 @dataclass(frozen=True)

@@ -277,45 +277,52 @@ def _probe(raw: bytes, codec: Codec, path: FieldPath) -> tuple[int, str] | None:
     return None
 
 
-def gather(buf: np.ndarray, at: np.ndarray, dtype: Any) -> np.ndarray:
+def gather(buf: np.ndarray, at: np.ndarray, dtype: Any, runs: Runs | None = None, out_dtype: Any = None) -> np.ndarray:
     """The values of ``dtype`` that start at the byte offsets ``at`` of a contiguous
     uint8 buffer (no alignment needed; each must leave room for its value, else
-    IndexError).
+    IndexError), as ``out_dtype`` [default: ``dtype``].
 
     Records of one length lie on a lattice: each run of offsets with one step is copied
     as one strided view, about fifteen times faster than a gather of unaligned values,
-    which is the fallback for offsets with no such runs.
+    which is the fallback for offsets with no such runs. ``runs`` are those of ``at``
+    (:func:`offset_runs`; the same for ``at`` plus a constant, so several fields of the
+    same records share them), found here when not given.
     """
     dt = np.dtype(dtype)
+    out_dt = dt if out_dtype is None else np.dtype(out_dtype)
     n = len(at)
     if n == 0:
-        return np.zeros(0, dt)
+        return np.zeros(0, out_dt)
     if at.min() < 0 or at.max() > buf.size - dt.itemsize:
         raise IndexError("an offset past the end of the buffer")
-    runs = _runs(at)
     if runs is None:
+        runs = offset_runs(at)
+    if not runs:
         # A view with a one-byte stride: element i is the value at byte i.
-        return np.ndarray((buf.size - dt.itemsize + 1,), dt, buffer=buf, strides=(1,))[at]
-    out = np.empty(n, dt)
-    for i, j in runs:  # elements i..j-1, equally spaced
-        step = int(at[i + 1] - at[i]) if j - i > 1 else 1
+        return np.ndarray((buf.size - dt.itemsize + 1,), dt, buffer=buf, strides=(1,))[at].astype(out_dt, copy=False)
+    out = np.empty(n, out_dt)
+    for i, j, step in runs:  # elements i..j-1, equally spaced
         out[i:j] = np.ndarray((j - i,), dt, buffer=buf, offset=int(at[i]), strides=(step,))
     return out
 
 
-def _runs(at: np.ndarray) -> list[tuple[int, int]] | None:
-    """[i, j) ranges of ``at`` with one positive step each, or None when there are too
-    many of them to be worth it."""
+Runs = list[tuple[int, int, int]]
+"""[i, j) ranges of byte offsets with one step each, and the step."""
+
+
+def offset_runs(at: np.ndarray) -> Runs:
+    """[i, j) ranges of ``at`` with one positive step each, with the step, or none when
+    there are too many of them to be worth it."""
     n = len(at)
     if n < 3:
-        return [(0, n)] if n < 2 or at[1] > at[0] else None
+        return [(0, n, int(at[1] - at[0]) if n == 2 else 1)] if n < 2 or at[1] > at[0] else []
     step = np.diff(at)
     # A new run starts after each change of step (the element shared by two runs goes to the first).
     cuts = np.flatnonzero(step[1:] != step[:-1]) + 2
     if len(cuts) > n // 16 or step.min() <= 0:
-        return None
+        return []
     edges = [0, *cuts.tolist(), n]
-    return [(i, j) for i, j in zip(edges[:-1], edges[1:], strict=True) if j > i]
+    return [(i, j, int(step[i]) if j - i > 1 else 1) for i, j in zip(edges[:-1], edges[1:], strict=True) if j > i]
 
 
 class FieldExtractor:
@@ -423,7 +430,8 @@ class FieldExtractor:
                 idx, base = idx[same], base[same]
                 if not idx.size:
                     return None
-        values = [gather(buf, base + at, dt).astype(float) for at, dt in offsets]
+        runs = offset_runs(base)  # every field of these messages lies on the same lattice
+        values = [gather(buf, base + at, dt, runs, float) for at, dt in offsets]
         if not self._verified(raw, idx, values):
             self._layouts[len(raw(int(idx[0])))] = None
             return None

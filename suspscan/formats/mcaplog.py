@@ -45,6 +45,7 @@ from suspscan.formats.decode import (
     ChannelCollector,
     Codec,
     gather,
+    offset_runs,
     register_definition,
     ros_codec,
     set_path,
@@ -587,11 +588,12 @@ def _records(
         return times, offsets, offsets
     if offsets.min() < 0 or offsets.max() + 31 > data.size:
         raise _BadIndexError("a message index points past its chunk")
-    lengths = gather(data, offsets + 1, "<u8").astype(np.int64) - 22
+    runs = offset_runs(offsets)
+    lengths = gather(data, offsets + 1, "<u8", runs, np.int64) - 22
     if not (
-        np.all(gather(data, offsets, "u1") == 0x05)
-        and np.all(gather(data, offsets + 9, "<u2") == channel_id)
-        and np.array_equal(gather(data, offsets + 15, "<u8").astype(np.int64), times)
+        np.all(gather(data, offsets, "u1", runs) == 0x05)
+        and np.all(gather(data, offsets + 9, "<u2", runs) == channel_id)
+        and np.array_equal(gather(data, offsets + 15, "<u8", runs, np.int64), times)
         and np.all(lengths >= 0)
         and np.all(offsets + 31 + lengths <= data.size)
     ):
