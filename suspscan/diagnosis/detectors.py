@@ -605,7 +605,15 @@ def rate_excitation(signals: Signals) -> np.ndarray:
         # A transient (a bump, a pothole) moves many steps in a row, a jump one or two
         # (a spike's way out and back): the third largest of the steps around follows
         # the one and not the other.
-        local = scipy.ndimage.rank_filter(step, -RATE_LOCAL_RANK, size=(RATE_LOCAL_STEPS, 1), mode="nearest")
+        # One contiguous channel at a time: twice as fast as the (N, 2) array's filter.
+        local = np.column_stack(
+            [
+                scipy.ndimage.rank_filter(
+                    np.ascontiguousarray(c), -RATE_LOCAL_RANK, size=RATE_LOCAL_STEPS, mode="nearest"
+                )
+                for c in step.T
+            ]
+        )
         per_step = np.maximum(per_step, local)
         out[start + 1 : stop] = per_step
         out[start] = per_step[0]
