@@ -38,8 +38,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from drives import RATES, ROADS, drawn_drive, rigs
 
-from suspscan.config.vehicle import builtin_vehicles, load_vehicle
+from suspscan.config.vehicle import load_vehicle
 from suspscan.datatypes import SENSORS
 from suspscan.diagnosis.budget import PER_SENSOR_PER_H, SCHEMA, budget_from_dict, budget_path
 from suspscan.diagnosis.corner import diagnose, unsaturated_segments
@@ -54,7 +55,6 @@ from suspscan.diagnosis.sequential import (
     threshold_for_rate,
 )
 from suspscan.diagnosis.verdict import VERDICT_DETECTORS
-from suspscan.errors import SuspscanError
 from suspscan.model.observer import design_for_vehicle
 from suspscan.simulation.logs import simulate_log
 from suspscan.simulation.roads import parse_road
@@ -62,10 +62,7 @@ from suspscan.simulation.roads import parse_road
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results"
 SEED0 = 76000
-ROADS = ("iso:A", "iso:B", "iso:C", "iso:D", "iso:E", "bumps")
 SPEEDS_KMH = (30, 50, 70, 90, 110, 130)
-RATES = (100.0, 500.0, 1000.0)
-CONTROLLERS = ("passive", "skyhook", "groundhook", "random")
 MANOEUVRES = "+accelerate:1.5@10-30+brake:2.5@50-60"
 DRIVE_S = 120.0
 
@@ -96,37 +93,16 @@ STATISTICS = {
 }
 
 
-def _rigs() -> list[str]:
-    out = []
-    for name in builtin_vehicles():
-        try:
-            load_vehicle(name)
-        except SuspscanError:  # a car config
-            continue
-        out.append(name)
-    return out
-
-
 def jobs(drives: int) -> list[dict[str, Any]]:
     """Every road, speed and rate in turn; the vehicle, controller, manoeuvres and effects
     drawn for each drive."""
-    rigs = _rigs()
+    vehicles = rigs()
     rng = np.random.default_rng(SEED0)
     cells = [(r, v, f) for r in ROADS for v in SPEEDS_KMH for f in RATES]
     out = []
     for k in range(drives):
-        road, kmh, rate = cells[k % len(cells)]
-        spec = f"{road}@{min(kmh, 60) if road == 'bumps' else kmh}" + (MANOEUVRES if rng.random() < 0.5 else "")
-        out.append(
-            {
-                "vehicle": rigs[rng.integers(len(rigs))],
-                "road": spec,
-                "rate": rate,
-                "controller": CONTROLLERS[rng.integers(len(CONTROLLERS))],
-                "seed": SEED0 + k,
-                "effects": ["all"] if k % 4 else [],
-            }
-        )
+        drive = drawn_drive(rng, *cells[k % len(cells)], vehicles, MANOEUVRES)
+        out.append({**drive, "seed": SEED0 + k, "effects": ["all"] if k % 4 else []})
     return out
 
 
@@ -241,7 +217,7 @@ def main() -> None:
         return
     assert set(SHARES) == set(VERDICT_DETECTORS), "every verdict detector needs a share"
     assert abs(sum(SHARES.values()) - PER_SENSOR_PER_H) < 1e-12
-    fios = [design_for_vehicle(load_vehicle(v))[0] for v in _rigs()]
+    fios = [design_for_vehicle(load_vehicle(v))[0] for v in rigs()]
     designs = {(fio.eigenvalues, fio.post_gain) for fio in fios}
     assert len(designs) == 1, f"the built-in rigs have more than one design: {designs}"
     ((eigenvalues, post_gain),) = designs
@@ -294,7 +270,7 @@ def main() -> None:
             "speeds_kmh": list(SPEEDS_KMH),
             "rates_hz": list(RATES),
             "effects": "all on 3 drives in 4, none on 1 in 4",
-            "vehicles": _rigs(),
+            "vehicles": rigs(),
         },
         "shares": shares,
     }

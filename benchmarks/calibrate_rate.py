@@ -49,8 +49,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from drives import RATES, ROADS, drawn_drive, rigs
 
-from suspscan.config.vehicle import builtin_vehicles, load_vehicle
+from suspscan.config.vehicle import load_vehicle
 from suspscan.datatypes import SENSORS
 from suspscan.diagnosis.corner import diagnose
 from suspscan.diagnosis.detectors import (
@@ -63,15 +64,11 @@ from suspscan.diagnosis.detectors import (
 from suspscan.diagnosis.evaluator import intervals_from_indicator
 from suspscan.diagnosis.metrics import false_alarm_upper_bound
 from suspscan.diagnosis.verdict import VERDICT_DETECTORS
-from suspscan.errors import SuspscanError
 from suspscan.simulation.faults import parse_fault
 from suspscan.simulation.logs import simulate_log
 from suspscan.simulation.roads import parse_road
 
 RESULTS = Path(__file__).parent / "results"
-ROADS = ("iso:A", "iso:B", "iso:C", "iso:D", "iso:E", "bumps")
-RATES = (100.0, 500.0, 1000.0)
-CONTROLLERS = ("passive", "skyhook", "groundhook", "random")
 MANOEUVRES = "+accelerate:1.5@4-14+brake:2.5@18-24"
 CALIBRATION = {"speeds": (30, 60, 90, 120), "first_seed": 91000}
 HELD_OUT = {"speeds": (40, 70, 100, 130), "first_seed": 92000}
@@ -88,37 +85,18 @@ calibration drives (rounded up to 0.5)."""
 DETECTOR = "rate_of_change"
 
 
-def _rigs() -> list[str]:
-    out = []
-    for name in builtin_vehicles():
-        try:
-            load_vehicle(name)
-        except SuspscanError:  # a car config: the full car is not what this calibrates
-            continue
-        out.append(name)
-    return out
-
-
 def _jobs(plan: dict[str, Any], drives: int) -> list[dict[str, Any]]:
     """Every road, speed and rate, ``drives`` seeds each; the vehicle, controller,
     manoeuvres, effects and the fault (kind, sensor) drawn for each drive from the set's
     first seed, so that none of them goes with another."""
-    rigs = _rigs()
+    vehicles = rigs()
     rng = np.random.default_rng(plan["first_seed"])
     out = []
     for k, (road, kmh, rate, _) in enumerate(itertools.product(ROADS, plan["speeds"], RATES, range(drives))):
-        spec = f"{road}@{min(kmh, 60) if road == 'bumps' else kmh}" + (MANOEUVRES if rng.random() < 0.5 else "")
-        out.append(
-            {
-                "vehicle": rigs[rng.integers(len(rigs))],
-                "road": spec,
-                "rate": rate,
-                "controller": CONTROLLERS[rng.integers(len(CONTROLLERS))],
-                "seed": plan["first_seed"] + k,
-                "effects": ["all"] if rng.random() < EFFECT_SHARE else [],
-                "fault": f"{SENSORS[rng.integers(2)]}:{FAULTS[rng.integers(len(FAULTS))]}@{ONSET_S:g}",
-            }
-        )
+        drive = drawn_drive(rng, road, kmh, rate, vehicles, MANOEUVRES)
+        effects = ["all"] if rng.random() < EFFECT_SHARE else []
+        fault = f"{SENSORS[rng.integers(2)]}:{FAULTS[rng.integers(len(FAULTS))]}@{ONSET_S:g}"
+        out.append({**drive, "seed": plan["first_seed"] + k, "effects": effects, "fault": fault})
     return out
 
 
@@ -247,7 +225,7 @@ def main() -> None:
     doc: dict[str, Any] = {
         "command": f"python benchmarks/calibrate_rate.py --workers {args.workers} --drives {args.drives}",
         "machine": platform.platform(),
-        "vehicles": _rigs(),
+        "vehicles": rigs(),
         "roads": list(ROADS),
         "rates_hz": list(RATES),
         "duration_s": DURATION_S,

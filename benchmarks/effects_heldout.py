@@ -36,23 +36,20 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from drives import RATES, ROADS, drawn_drive, rigs
 
-from suspscan.config.vehicle import builtin_vehicles, load_vehicle
+from suspscan.config.vehicle import load_vehicle
 from suspscan.datatypes import SENSORS
 from suspscan.diagnosis.corner import diagnose
 from suspscan.diagnosis.metrics import false_alarm_upper_bound
 from suspscan.diagnosis.parity import PARITY_LIMIT
 from suspscan.diagnosis.verdict import VERDICT_DETECTORS
-from suspscan.errors import SuspscanError
 from suspscan.simulation.faults import parse_fault
 from suspscan.simulation.logs import simulate_log
 from suspscan.simulation.roads import parse_road
 
 RESULTS = Path(__file__).parent / "results"
-ROADS = ("iso:A", "iso:B", "iso:C", "iso:D", "iso:E", "bumps")
 SPEEDS_KMH = (30, 50, 70, 90, 110, 130)
-RATES = (100.0, 500.0, 1000.0)
-CONTROLLERS = ("passive", "skyhook", "groundhook", "random")
 MANOEUVRES = "+accelerate:1.5@4-14+brake:2.5@18-24"
 DURATION_S = 60.0
 ONSET_S = 40.0
@@ -62,38 +59,17 @@ ONSET_TOLERANCE_S = 0.5
 FIRST_SEED = 63000
 
 
-def _rigs() -> list[str]:
-    out = []
-    for name in builtin_vehicles():
-        try:
-            load_vehicle(name)
-        except SuspscanError:  # a car config
-            continue
-        out.append(name)
-    return out
-
-
 def _jobs(drives: int) -> list[dict[str, Any]]:
     """Every road, speed and rate in turn; the vehicle, controller, manoeuvres and the
     sensor biased drawn for each drive, so that none of them goes with another."""
-    rigs = _rigs()
+    vehicles = rigs()
     rng = np.random.default_rng(FIRST_SEED)
     cells = [(r, v, f) for r in ROADS for v in SPEEDS_KMH for f in RATES]
     out = []
     for k in range(drives):
-        road, kmh, rate = cells[k % len(cells)]
-        spec = f"{road}@{min(kmh, 60) if road == 'bumps' else kmh}" + (MANOEUVRES if rng.random() < 0.5 else "")
-        out.append(
-            {
-                "vehicle": rigs[rng.integers(len(rigs))],
-                "road": spec,
-                "rate": rate,
-                "controller": CONTROLLERS[rng.integers(len(CONTROLLERS))],
-                "seed": FIRST_SEED + k,
-                "biased": SENSORS[rng.integers(2)],
-                "sign": float(rng.choice((-1.0, 1.0))),
-            }
-        )
+        drive = drawn_drive(rng, *cells[k % len(cells)], vehicles, MANOEUVRES)
+        biased = SENSORS[rng.integers(2)]
+        out.append({**drive, "seed": FIRST_SEED + k, "biased": biased, "sign": float(rng.choice((-1.0, 1.0)))})
     return out
 
 
@@ -182,7 +158,7 @@ def main() -> None:
         "healthy_hours": hours,
         "rates_hz": list(RATES),
         "roads": list(ROADS),
-        "vehicles": _rigs(),
+        "vehicles": rigs(),
         "sensors": {},
     }
     lines = [
