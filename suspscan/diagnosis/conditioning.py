@@ -236,7 +236,7 @@ def _clean(
     ok = np.isfinite(x) & np.isfinite(t)
     if not ok.all():
         warnings.append(f"{name}: {int((~ok).sum())} samples are NaN or infinite and are dropped")
-    t, x = t[ok], x[ok]
+        t, x = t[ok], x[ok]
     if len(t) < 2:
         raise SuspscanError(f"{ch.selector}: fewer than two usable samples for the {name} sensor")
     backwards = int(np.count_nonzero(np.diff(t) < 0))
@@ -490,6 +490,10 @@ def _grid(s: _Clean, u: _Clean, start: float, stop: float, warnings: list[str]) 
     return rate, start + np.arange(n) / rate
 
 
+RESAMPLE_BLOCK = 1 << 18
+"""Grid points resampled together. [-]"""
+
+
 def _resample(
     cleaned: list[_Clean], grid: np.ndarray, bridge_s: float, warnings: list[str]
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -503,12 +507,18 @@ def _resample(
     over_range = np.zeros((n, 2), dtype=bool)
     for k, (name, c) in enumerate(zip(SENSORS, cleaned, strict=True)):
         accel[:, k] = np.interp(grid, c.t, c.x)
-        # Grid points between two source samples further apart than a gap are invalid.
-        right = np.clip(np.searchsorted(c.t, grid, side="left"), 1, len(c.t) - 1)
-        span = c.t[right] - c.t[right - 1]
-        exact = np.isclose(c.t[right], grid, rtol=0, atol=1e-9) | np.isclose(c.t[right - 1], grid, rtol=0, atol=1e-9)
         long_gap = max(GAP_FACTOR * c.step, bridge_s)
-        in_gap = (span > long_gap) & ~exact
+        # A block of the grid at a time: the masks' temporaries of an hour at 1 kHz
+        # held 230 MB at once.
+        for a in range(0, n, RESAMPLE_BLOCK):
+            g = grid[a : a + RESAMPLE_BLOCK]
+            # Grid points between two source samples further apart than a gap are invalid.
+            right = np.clip(np.searchsorted(c.t, g, side="left"), 1, len(c.t) - 1)
+            span = c.t[right] - c.t[right - 1]
+            exact = np.isclose(c.t[right], g, rtol=0, atol=1e-9) | np.isclose(c.t[right - 1], g, rtol=0, atol=1e-9)
+            valid[a : a + RESAMPLE_BLOCK] &= ~((span > long_gap) & ~exact)
+            clipped[a : a + RESAMPLE_BLOCK, k] = c.clipped[right] | c.clipped[right - 1]
+            over_range[a : a + RESAMPLE_BLOCK, k] = c.over_range[right] | c.over_range[right - 1]
         steps = np.diff(c.t)
         bridged = np.flatnonzero((steps > GAP_FACTOR * c.step) & (steps <= long_gap))
         if bridged.size:
@@ -523,9 +533,6 @@ def _resample(
                 f"{name}: {gaps.size} gaps in the data ({lost:.3f} s in all, the first at {c.t[gaps[0]]:.3f} s); "
                 "the analysis splits at them"
             )
-        valid &= ~in_gap
-        clipped[:, k] = c.clipped[right] | c.clipped[right - 1]
-        over_range[:, k] = c.over_range[right] | c.over_range[right - 1]
     return accel, valid, clipped, over_range
 
 

@@ -555,29 +555,43 @@ def discretize(A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray, sampl
     )
 
 
+RUN_BLOCK = 1 << 18
+"""Samples the observer runs over at a time, its state carried from block to block: the
+Schur states of an hour at 1 kHz held 115 MB at once. [-]"""
+
+
 def run_discrete(sys: DiscreteObserver, u: np.ndarray, x0: np.ndarray | None = None) -> np.ndarray:
     """Run a :class:`DiscreteObserver` over inputs ``u`` (N, m) from state ``x0``.
 
     Returns the outputs (N, p). Each Schur state is a first-order recursion driven by
-    the input and the states below it, so the whole run is n lfilter calls.
+    the input and the states below it, so each block of the run is n lfilter calls,
+    each started from where the last block left its state.
     """
     u = np.asarray(u, dtype=float)
-    n = sys.T.shape[0]
+    n, p = sys.T.shape[0], sys.C.shape[0]
     x0 = np.zeros(n) if x0 is None else np.asarray(x0, dtype=float)
     Zh = sys.Z.conj().T
-    w0 = Zh @ (x0 - sys.Gamma_2 @ u[0])
-    # (n, N): the input drive of each Schur state. (N, m) @ (m, n) and one transposed
-    # copy: a product with u.T reads u across its rows, several times slower.
-    w = np.ascontiguousarray((u @ (Zh @ sys.B).T).T)
-    for k in range(n - 1, -1, -1):
-        forcing = w[k] + sys.T[k, k + 1 :] @ w[k + 1 :] if k < n - 1 else w[k]
-        t_kk = sys.T[k, k]
-        # w_k[i+1] = t_kk w_k[i] + forcing[i]; lfilter yields w_k[1:], w_k[0] = w0[k].
-        shifted, _ = scipy.signal.lfilter([1.0], [1.0, -t_kk], forcing, zi=[t_kk * w0[k]])
-        w[k, 0] = w0[k]
-        w[k, 1:] = shifted[:-1]
-    out = w.T @ (sys.C @ sys.Z).T  # (N, p), in row order for what follows
-    out = np.ascontiguousarray(out.real) if np.iscomplexobj(out) else out
+    drive = (Zh @ sys.B).T
+    readout = (sys.C @ sys.Z).T
+    state = Zh @ (x0 - sys.Gamma_2 @ u[0])  # the Schur states at the block's first sample
+    out = np.empty((len(u), p))
+    for a in range(0, len(u), RUN_BLOCK):
+        ub = u[a : a + RUN_BLOCK]
+        # (n, L): the input drive of each Schur state. (L, m) @ (m, n) and one transposed
+        # copy: a product with ub.T reads it across its rows, several times slower.
+        w = np.ascontiguousarray((ub @ drive).T)
+        following = state.copy()
+        for k in range(n - 1, -1, -1):
+            forcing = w[k] + sys.T[k, k + 1 :] @ w[k + 1 :] if k < n - 1 else w[k]
+            t_kk = sys.T[k, k]
+            # w_k[i+1] = t_kk w_k[i] + forcing[i]; lfilter yields w_k[1:], w_k[0] is the state.
+            shifted, _ = scipy.signal.lfilter([1.0], [1.0, -t_kk], forcing, zi=[t_kk * state[k]])
+            w[k, 0] = state[k]
+            w[k, 1:] = shifted[:-1]
+            following[k] = shifted[-1]
+        state = following
+        y = w.T @ readout  # (L, p), in row order for what follows
+        out[a : a + len(ub)] = y.real if np.iscomplexobj(y) else y
     out += u @ sys.D.T
     return out
 
