@@ -29,6 +29,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, replace
 
 import numpy as np
+import scipy.ndimage
 import scipy.signal
 
 COMMON_MODE_BOUND = 0.35
@@ -171,10 +172,14 @@ class FeaturePipeline:
                 level[n:] = level[n - 1]
                 reference[i0:] -= level
             other = retimed(reference, sample_rate, lam[j], lam[k])
-            common = np.clip(np.where(np.abs(low[:, k]) <= np.abs(other), low[:, k], other), -bound, bound)
+            del reference
+            # In place where it can be: an hour at 1 kHz is 29 MB a column.
+            common = np.where(np.abs(low[:, k]) <= np.abs(other), low[:, k], other)
+            del other
+            np.clip(common, -bound, bound, out=common)
             if faulty_since[k] is not None:
                 common[int(faulty_since[k]) :] = 0.0  # k is faulty: judged as it is from then on
-            out[:, k] = low[:, k] - common
+            np.subtract(low[:, k], common, out=out[:, k])
         return out
 
     def judged(
@@ -189,9 +194,10 @@ class FeaturePipeline:
         steps 1-3 of the module docstring, restarted in each segment. [m/s^2]"""
         out = np.full(r.shape, np.nan)
         for start, stop in segments:
-            scaled = self.scaled(r[start:stop])
+            low = self.lowpassed(self.scaled(r[start:stop]), sample_rate)
             since = tuple(None if t is None else int(np.searchsorted(time_s[start:stop], t)) for t in faulty_since_s)
-            out[start:stop] = self.common_mode_free(self.lowpassed(scaled, sample_rate), sample_rate, since)
+            out[start:stop] = self.common_mode_free(low, sample_rate, since)
+            del low
         return out
 
     def transform(
@@ -266,9 +272,10 @@ def retimed(x: np.ndarray, sample_rate: float, lam_from: float, lam_to: float) -
 
 def recently(mask: np.ndarray, n: int) -> np.ndarray:
     """True where ``mask`` (N,) holds at this sample or any of the n - 1 before it."""
-    c = np.concatenate([[0], np.cumsum(mask, dtype=np.int64)])
-    i = np.arange(1, len(mask) + 1)
-    return (c[i] - c[np.maximum(i - n, 0)]) > 0
+    if n < 1:
+        return np.zeros(len(mask), dtype=bool)
+    # A running maximum over [i - n + 1, i]: the origin puts the window behind the sample.
+    return scipy.ndimage.maximum_filter1d(np.asarray(mask, dtype=bool), size=n, origin=(n - 1) // 2, mode="constant")
 
 
 def _window_mean(x: np.ndarray, ends: np.ndarray, w: int) -> np.ndarray:

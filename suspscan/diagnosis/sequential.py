@@ -183,16 +183,21 @@ def _estimates(x: np.ndarray, baseline: np.ndarray, template: np.ndarray, window
     """Window estimates of x less a per-sample ``baseline`` (the baseline of the window's
     end): sum g (x - m_t) = sum g x - m_t sum g."""
     raw, _ = window_estimates(x, template, windows)
-    gain = np.array([template[:L].sum() / float(template[:L] @ template[:L]) for L in windows])
-    return raw - gain[:, None] * baseline[None, :]
+    for i, L in enumerate(windows):  # a row at a time, in place
+        raw[i] -= template[:L].sum() / float(template[:L] @ template[:L]) * baseline
+    return raw
 
 
 def segment_estimates(
-    x: np.ndarray, templates: Templates, k: int, frozen: tuple[int, float] | None = None
+    x: np.ndarray,
+    templates: Templates,
+    k: int,
+    frozen: tuple[int, float] | None = None,
+    kinds: tuple[str, ...] = KINDS,
 ) -> dict[str, np.ndarray]:
-    """Window estimates (len(WINDOWS_S), n) per kind of a decimated residual x (n,) of
-    sensor k from its warm-up on, against its moving baseline, NaN where not tested; with
-    ``frozen`` = (i, m), the baseline is m from sample i on."""
+    """Window estimates (len(WINDOWS_S), n) per kind (of ``kinds``) of a decimated
+    residual x (n,) of sensor k from its warm-up on, against its moving baseline, NaN
+    where not tested; with ``frozen`` = (i, m), the baseline is m from sample i on."""
     fs = templates.rate_hz
     windows = np.maximum(1, np.round(np.asarray(WINDOWS_S) * fs).astype(int))
     lag = int(windows.max())
@@ -202,14 +207,19 @@ def segment_estimates(
         baseline[frozen[0] :] = frozen[1]
     out = {}
     for kind, template in (("step", templates.step[:, k]), ("ramp", templates.ramp[:, k])):
-        out[kind] = _estimates(x, baseline, template, windows)
+        if kind in kinds:
+            out[kind] = _estimates(x, baseline, template, windows)
     return out
 
 
 def _statistic(est: np.ndarray, scale: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """max_L z_L^2 / 2 (the GLR of a Gaussian change of unknown size) and its window."""
-    z2 = (est / scale[:, None]) ** 2 / 2
-    z2 = np.where(np.isfinite(z2), z2, -1.0)
+    """max_L z_L^2 / 2 (the GLR of a Gaussian change of unknown size) and its window;
+    ``est`` is overwritten (an hour's estimates are 68 MB a kind)."""
+    z2 = est
+    z2 /= scale[:, None]
+    np.square(z2, out=z2)
+    z2 /= 2
+    z2[~np.isfinite(z2)] = -1.0
     best = np.argmax(z2, axis=0)
     stat = z2[best, np.arange(z2.shape[1])]
     return np.where(stat < 0, np.nan, stat), best
@@ -286,10 +296,11 @@ def _test_segment(
     windows = np.maximum(1, np.round(np.asarray(WINDOWS_S) * fs).astype(int))
     frozen: tuple[int, float] | None = None
     for _ in range(2):
-        est = segment_estimates(x, templates, k, frozen)
         stats, best = {}, {}
-        for kind in KINDS:
-            stats[kind], best[kind] = _statistic(est[kind], cal.scale[sensor][kind])
+        for kind in KINDS:  # one kind's estimates at a time
+            est = segment_estimates(x, templates, k, frozen, (kind,))[kind]
+            stats[kind], best[kind] = _statistic(est, cal.scale[sensor][kind])
+            del est
         over = {kind: np.nan_to_num(stats[kind]) > cal.threshold[sensor][kind] for kind in KINDS}
         flags = over["step"] | over["ramp"]
         if frozen is not None or not flags.any():
