@@ -228,6 +228,33 @@ def _detrend_linear(frames: np.ndarray) -> np.ndarray:
     return out
 
 
+NOISE_FRAME_BLOCK = 4096
+"""Spectrogram frames computed together: the frames' detrended, windowed copies and
+their spectra of an hour at 1 kHz held about 250 MB at once. [-]"""
+NOISE_WINDOW_BLOCK = 512
+"""Noise windows whose frames are taken out of the spectrogram together. [-]"""
+
+
+def _spectrogram(x: np.ndarray, fs: float, frame: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """scipy's spectrogram of the rows of x (Hann frames of ``frame`` samples, half
+    overlapping, each less its line): frequencies [Hz], frame centres [s] and the power
+    densities (rows, bins, frames), computed NOISE_FRAME_BLOCK frames at a time; each
+    frame sees only its own samples, so the blocks give the whole's values."""
+    hop = frame // 2
+    count = (x.shape[-1] - frame) // hop + 1 if x.shape[-1] >= frame else 0
+    f = np.fft.rfftfreq(frame, 1.0 / fs)
+    p = np.empty((x.shape[0], len(f), count))
+    for a in range(0, count, NOISE_FRAME_BLOCK):
+        b = min(count, a + NOISE_FRAME_BLOCK)
+        _, _, p[:, :, a:b] = scipy.signal.spectrogram(
+            x[:, a * hop : (b - 1) * hop + frame], fs, window="hann", nperseg=frame, noverlap=frame - hop,
+            detrend=_detrend_linear,
+        )  # fmt: skip
+    # The frame centres as scipy states them.
+    tau = np.arange(frame / 2, x.shape[-1] - frame / 2 + 1, frame - hop) / float(fs)
+    return f, tau, p
+
+
 def noise_density(signals: Signals, wheel_hop_hz: float) -> NoiseEstimate:
     """The white-noise density of each channel, window by window (see the module)."""
     fs = signals.sample_rate
@@ -245,9 +272,7 @@ def noise_density(signals: Signals, wheel_hop_hz: float) -> NoiseEstimate:
     for start, stop in signals.segments:
         if stop - start < fs * NOISE_WINDOW_S:
             continue
-        f, tau, p = scipy.signal.spectrogram(
-            signals.accel[start:stop].T, fs, window="hann", nperseg=frame, noverlap=frame // 2, detrend=_detrend_linear
-        )
+        f, tau, p = _spectrogram(signals.accel[start:stop].T, fs, frame)
         lower, upper = (f >= band[0]) & (f < split), (f >= split) & (f <= band[1])
         if whole or not lower.any() or not upper.any():
             lower = upper = (f >= band[0]) & (f <= band[1])
@@ -263,36 +288,39 @@ def noise_density(signals: Signals, wheel_hop_hz: float) -> NoiseEstimate:
         hi = np.searchsorted(frame_end, ends + 1e-9, side="right")
         white = np.full((len(ends), 2), np.nan)
         road = np.zeros((len(ends), 2))
-        for count in np.unique(hi - lo):
-            if count == 0:
-                continue
-            w = np.flatnonzero(hi - lo == count)
-            frames = lo[w, None] + np.arange(count)
-            # The median over frames of each bin, then the mean over a half's bins: every
-            # bin's frame power is exponential (a chi-square of 2 degrees), whose median is
-            # ln 2 times its mean, so both halves read their power alike. A median of the
-            # halves' means would not: 3 bins are spread more than 9, and the lower half
-            # then reads low by ~10 %, which a 1/f road's upper half turns into white noise.
-            bins = np.median(p[:, :, frames], axis=3) / math.log(2.0)  # (2, bins, windows)
-            # A tone (an engine order, a wheel's once-per-revolution line, a mount mode)
-            # stands out of its neighbours in frequency, where the road's f^-2 and white
-            # noise barely change: each bin is capped at TONE_CAP times the median of
-            # the TONE_BINS around it.
-            local = scipy.ndimage.median_filter(bins, size=(1, TONE_BINS, 1), mode="nearest")
-            bins = np.minimum(bins, TONE_CAP * local)
-            up, low = bins[:, upper].mean(axis=1), bins[:, lower].mean(axis=1)  # (2, windows)
-            floor = (up - fall * low) / (1 - fall)
-            white[w] = floor.T
-            if whole:
-                # No band to split: the road's excitation is read on the wheel, in the
-                # wheel-hop band below, less the band's own power (at least the white
-                # noise there, which is flat: a noisy wheel lifts both alike). The
-                # body's motion in the band comes from it through the suspension.
-                hop = bins[1, hop_band].mean(axis=0) if hop_band.any() else np.zeros(len(w))
-                road[w] = np.clip(hop - up[1], 0.0, None)[:, None]
-            else:
-                # The road's share of the upper half: the lower half less the floor.
-                road[w] = (fall * np.clip(low - np.clip(floor, 0.0, None), 0.0, None) / (1 - fall)).T
+        counts = hi - lo
+        # Windows of one frame count at a time, and at most NOISE_WINDOW_BLOCK of them:
+        # each window's frames are copied out of the spectrogram.
+        for count in np.unique(counts[counts > 0]):
+            same = np.flatnonzero(counts == count)
+            for at in range(0, len(same), NOISE_WINDOW_BLOCK):
+                w = same[at : at + NOISE_WINDOW_BLOCK]
+                frames = lo[w, None] + np.arange(count)
+                # The median over frames of each bin, then the mean over a half's bins: every
+                # bin's frame power is exponential (a chi-square of 2 degrees), whose median is
+                # ln 2 times its mean, so both halves read their power alike. A median of the
+                # halves' means would not: 3 bins are spread more than 9, and the lower half
+                # then reads low by ~10 %, which a 1/f road's upper half turns into white noise.
+                bins = np.median(p[:, :, frames], axis=3) / math.log(2.0)  # (2, bins, windows)
+                # A tone (an engine order, a wheel's once-per-revolution line, a mount mode)
+                # stands out of its neighbours in frequency, where the road's f^-2 and white
+                # noise barely change: each bin is capped at TONE_CAP times the median of
+                # the TONE_BINS around it.
+                local = scipy.ndimage.median_filter(bins, size=(1, TONE_BINS, 1), mode="nearest")
+                bins = np.minimum(bins, TONE_CAP * local)
+                up, low = bins[:, upper].mean(axis=1), bins[:, lower].mean(axis=1)  # (2, windows)
+                floor = (up - fall * low) / (1 - fall)
+                white[w] = floor.T
+                if whole:
+                    # No band to split: the road's excitation is read on the wheel, in the
+                    # wheel-hop band below, less the band's own power (at least the white
+                    # noise there, which is flat: a noisy wheel lifts both alike). The
+                    # body's motion in the band comes from it through the suspension.
+                    hop = bins[1, hop_band].mean(axis=0) if hop_band.any() else np.zeros(len(w))
+                    road[w] = np.clip(hop - up[1], 0.0, None)[:, None]
+                else:
+                    # The road's share of the upper half: the lower half less the floor.
+                    road[w] = (fall * np.clip(low - np.clip(floor, 0.0, None), 0.0, None) / (1 - fall)).T
         keep = hi > lo
         times.append(float(signals.time_s[start]) + ends[keep] - 1.0 / fs)
         rows.append(np.sqrt(np.clip(white[keep], 0.0, None)))
@@ -587,36 +615,29 @@ def rate_excitation(signals: Signals) -> np.ndarray:
     out = np.full(signals.accel.shape, np.nan)
     n_block = max(RATE_BLOCK_MIN, int(round(RATE_BLOCK_S * signals.sample_rate)))
     for start, stop in signals.segments:
-        n = stop - start
-        if n < 2:
+        if stop - start < 2:
             continue
-        step = np.abs(np.diff(signals.accel[start:stop], axis=0))  # step[i]: into sample i + 1
-        blocks = -(-len(step) // n_block)
-        padded = np.full((blocks * n_block, 2), np.nan)
-        padded[: len(step)] = step
-        # The last block may be short: NaN-padded, and a nanmedian only where it is.
-        median = np.median(padded[: (len(step) // n_block) * n_block].reshape(-1, n_block, 2), axis=1)
-        if len(median) < blocks:
-            median = np.vstack([median, np.nanmedian(padded[-n_block:].reshape(1, n_block, 2), axis=1)])
-        wide = median.copy()
-        wide[1:] = np.maximum(wide[1:], median[:-1])
-        wide[:-1] = np.maximum(wide[:-1], median[1:])
-        per_step = np.repeat(wide, n_block, axis=0)[: len(step)]
-        # A transient (a bump, a pothole) moves many steps in a row, a jump one or two
-        # (a spike's way out and back): the third largest of the steps around follows
-        # the one and not the other.
-        # One contiguous channel at a time: twice as fast as the (N, 2) array's filter.
-        local = np.column_stack(
-            [
-                scipy.ndimage.rank_filter(
-                    np.ascontiguousarray(c), -RATE_LOCAL_RANK, size=RATE_LOCAL_STEPS, mode="nearest"
-                )
-                for c in step.T
-            ]
-        )
-        per_step = np.maximum(per_step, local)
-        out[start + 1 : stop] = per_step
-        out[start] = per_step[0]
+        # One channel at a time, into the output's own column: an hour at 1 kHz is 29 MB
+        # a column, and every temporary here is one.
+        for k in range(signals.accel.shape[1]):
+            step = np.abs(np.diff(signals.accel[start:stop, k]))  # step[i]: into sample i + 1
+            full = len(step) // n_block
+            median = np.empty(-(-len(step) // n_block))
+            median[:full] = np.median(step[: full * n_block].reshape(full, n_block), axis=1)
+            if full < len(median):  # the last block is short
+                median[full] = np.nanmedian(step[full * n_block :])
+            wide = median.copy()
+            wide[1:] = np.maximum(wide[1:], median[:-1])
+            wide[:-1] = np.maximum(wide[:-1], median[1:])
+            per_step = out[start + 1 : stop, k]
+            per_step[: full * n_block].reshape(full, n_block)[:] = wide[:full, None]
+            per_step[full * n_block :] = wide[-1]
+            # A transient (a bump, a pothole) moves many steps in a row, a jump one or two
+            # (a spike's way out and back): the third largest of the steps around follows
+            # the one and not the other.
+            local = scipy.ndimage.rank_filter(step, -RATE_LOCAL_RANK, size=RATE_LOCAL_STEPS, mode="nearest")
+            np.maximum(per_step, local, out=per_step)
+            out[start, k] = per_step[0]
     return out
 
 
@@ -632,11 +653,15 @@ def rate_of_change(signals: Signals) -> np.ndarray:
     excitation plus its floor (:func:`rate_excitation`, :func:`rate_floor`); 0 at each
     segment's first sample and outside the segments. A jump is a sample where it exceeds
     the threshold (``RATE_OF_CHANGE_THRESHOLD``, :func:`rate_of_change_flags`). [-]"""
-    out = np.zeros(signals.accel.shape)
-    limit = rate_excitation(signals) + rate_floor(signals)
+    out = rate_excitation(signals)  # then, in place, the limit and each step over it
+    out += rate_floor(signals)
     for start, stop in signals.segments:
-        step = np.abs(np.diff(signals.accel[start:stop], axis=0))
-        out[start + 1 : stop] = step / limit[start + 1 : stop]
+        np.divide(np.abs(np.diff(signals.accel[start:stop], axis=0)), out[start + 1 : stop], out=out[start + 1 : stop])
+        out[start] = 0.0
+    outside = np.ones(len(out), dtype=bool)
+    for start, stop in signals.segments:
+        outside[start:stop] = False
+    out[outside] = 0.0
     return out
 
 
