@@ -601,9 +601,10 @@ def level_flags(
             first = max(n, int(round(warmup[k] * sample_rate)))
             if len(x) <= first:
                 continue
-            y = retimed(x, sample_rate, eigenvalues[k], min(eigenvalues[k], LEVEL_EIGENVALUE))
-            c = np.concatenate([[0.0], np.cumsum(y)])
-            mean = (c[first:] - c[first - n : len(y) + 1 - n]) / n  # mean of y[i - n + 1 .. i] for i >= first - 1
+            c = np.empty(len(x) + 1)
+            c[0] = 0.0
+            np.cumsum(retimed(x, sample_rate, eigenvalues[k], min(eigenvalues[k], LEVEL_EIGENVALUE)), out=c[1:])
+            mean = (c[first:] - c[first - n : len(x) + 1 - n]) / n  # mean of y[i - n + 1 .. i] for i >= first - 1
             out[start + first - 1 : stop, k] = np.abs(mean) > LEVEL_LIMIT
     return out
 

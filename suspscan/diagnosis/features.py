@@ -125,10 +125,14 @@ class FeaturePipeline:
         return scipy.signal.sosfilt(sos, scaled, axis=0, zi=zi)[0]
 
     def common_mode_free(
-        self, low: np.ndarray, sample_rate: float, faulty_since: tuple[int | None, int | None] = (None, None)
+        self,
+        low: np.ndarray,
+        sample_rate: float,
+        faulty_since: tuple[int | None, int | None] = (None, None),
+        out: np.ndarray | None = None,
     ) -> np.ndarray:
         """Low-passed scaled residuals (N, 2) with the motion common to both masses
-        taken out. [m/s^2]
+        taken out (into ``out`` when given). [m/s^2]
 
         Below 0.5 Hz both residuals follow a vertical acceleration that lifts the
         whole corner (a sag or a crest, v^2 / R): each alone would read it as a sensor
@@ -155,7 +159,7 @@ class FeaturePipeline:
         curve's acceleration is put on the other sensor first, and stays there until
         its own sensor is found too.
         """
-        out = np.empty_like(low)
+        out = np.empty_like(low) if out is None else out
         bound = self.common_mode_bound
         lam = self.eigenvalues
         for k, j in ((0, 1), (1, 0)):
@@ -196,7 +200,7 @@ class FeaturePipeline:
         for start, stop in segments:
             low = self.lowpassed(self.scaled(r[start:stop]), sample_rate)
             since = tuple(None if t is None else int(np.searchsorted(time_s[start:stop], t)) for t in faulty_since_s)
-            out[start:stop] = self.common_mode_free(low, sample_rate, since)
+            self.common_mode_free(low, sample_rate, since, out=out[start:stop])
             del low
         return out
 
@@ -280,5 +284,7 @@ def recently(mask: np.ndarray, n: int) -> np.ndarray:
 
 def _window_mean(x: np.ndarray, ends: np.ndarray, w: int) -> np.ndarray:
     """Mean of x[end - w : end] for every end, by cumulative sums: O(n)."""
-    c = np.vstack([np.zeros((1, x.shape[1])), np.cumsum(x, axis=0)])
+    c = np.empty((len(x) + 1, x.shape[1]))
+    c[0] = 0.0
+    np.cumsum(x, axis=0, out=c[1:])  # into place: a joined copy held the log twice
     return (c[ends] - c[ends - w]) / w
