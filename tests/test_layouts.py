@@ -12,7 +12,7 @@ import pytest
 from suspscan import api
 from suspscan.config.car import load_car, rig_car
 from suspscan.config.vehicle import load_vehicle
-from suspscan.diagnosis.layout import LONE_ACCELEROMETER, decisions, layout_limits, observable
+from suspscan.diagnosis.layout import LONE_ACCELEROMETER, decisions, layout_limits, observable, smallest_found
 from suspscan.model.observer import check_assumptions, design_for_outputs, design_for_vehicle
 from suspscan.simulation.faults import FAULTS
 
@@ -119,7 +119,10 @@ def test_four_body_sensors_add_parity_and_it_isolates_through_the_corners_fio():
 def test_the_layout_table_of_a_ride_height_corner():
     car = rig_car(load_vehicle(FIXTURES / "ride_height_corner.toml"))
     height = rows(car, "deflection")
-    assert height[("rig", "bias")].detectors == ("observer",)
+    # The observer is listed for a bias where the held-out benchmark found one in >= 95 %.
+    measured = smallest_found("sprung+unsprung+deflection", "deflection", "within_30_s")
+    assert height[("rig", "bias")].detectors == (("observer",) if measured is not None else ())
+    assert not height[("rig", "drift")].detected  # a drift's detection was not measured: not claimed
     assert height[("rig", "stuck")].detectors == ("flat_line",)
     # The noise and rate-of-change limits are accelerations': not applied to a ride height.
     assert not height[("rig", "noise")].detected
@@ -131,18 +134,43 @@ def test_the_calibration_is_refused_for_another_level_test(monkeypatch):
     from suspscan.errors import SuspscanError
 
     layout_limits.cache_clear()
-    monkeypatch.setattr(layout, "WINDOW_S", 2.0)
+    monkeypatch.setattr(layout, "WINDOWS_S", (1.0, 2.0))
+    with pytest.raises(SuspscanError, match="calibrated for another level test"):
+        layout_limits()
+    layout_limits.cache_clear()
+    monkeypatch.setattr(layout, "WINDOWS_S", layout.WINDOWS_S)
+    monkeypatch.setattr(layout, "MARGIN", 1.2)  # the margin is a setting of the calibration too
     with pytest.raises(SuspscanError, match="calibrated for another level test"):
         layout_limits()
     layout_limits.cache_clear()
 
 
 def test_every_layout_with_a_ride_height_sensor_has_calibrated_limits_with_provenance():
+    from suspscan.diagnosis.layout import WINDOWS_S
+
     doc = layout_limits()
     for outputs in (o for o in LAYOUTS if "deflection" in o):
         limits = doc["limits"]["+".join(outputs)]
-        assert set(limits) == set(outputs) and all(v > 0 for v in limits.values())
+        assert set(limits) == set(outputs)
+        for o in outputs:
+            assert set(limits[o]) == {f"{w:g}" for w in WINDOWS_S}
+            # The affine envelope covers every healthy peak of its calibration.
+            for w, ab in limits[o].items():
+                assert ab["a"] >= 0 and ab["b"] >= 0 and ab["a"] + ab["b"] > 0
+                assert ab["a"] + ab["b"] * 1e9 >= doc["healthy_peaks"]["+".join(outputs)][o][w]["max"]
     assert doc["provenance"]["script"] == "benchmarks/calibrate_layouts.py" and doc["provenance"]["drives"] > 100
+    assert doc["provenance"]["seeds"][0] > 999  # disjoint from the held-out seeds 1-999
+
+
+def test_the_limit_is_affine_in_the_excitation_and_longer_windows_are_tighter():
+    from suspscan.diagnosis.layout import window_limits
+
+    e = np.array([[0.0, 0.001], [0.0, 0.01]])  # the ride height's excitation [m]
+    lim = window_limits("sprung+deflection", ("sprung", "deflection"), e)[:, :, 1]
+    cal = layout_limits()["limits"]["sprung+deflection"]["deflection"]
+    margin = layout_limits()["test"]["margin"]
+    np.testing.assert_allclose(lim[0], margin * (cal["1"]["a"] + cal["1"]["b"] * e[:, 1]))
+    assert np.all(lim[-1] < lim[0])  # the 10 s mean's healthy wander is smaller than the 1 s mean's
 
 
 def analyse(tmp_path, log: str, config: str) -> dict:
@@ -250,11 +278,14 @@ def test_the_level_test_judges_change_from_the_logs_own_baseline(genesis):
     n = int(40 * fs)
     rng = np.random.default_rng(3)
     noise = 2e-4 * rng.standard_normal(n)
-    static = judged_residuals(genesis, ("deflection",), (0.004 + noise)[:, None], fs)[:, 0]
-    assert np.nanmax(np.abs(static)) < 5e-4  # an offset from the start is no fault
+    static = judged_residuals(genesis, ("deflection",), (0.004 + noise)[:, None], fs)[:, :, 0]
+    assert np.nanmax(np.abs(static)) < 5e-4  # an offset from the start is no fault, in any window
     step = noise + 0.004 * (np.arange(n) >= int(25 * fs))
-    late = judged_residuals(genesis, ("deflection",), step[:, None], fs)[:, 0]
-    assert np.nanmean(late[int(35 * fs) :]) == pytest.approx(0.004, rel=0.1)  # one in units of its bias
+    late = judged_residuals(genesis, ("deflection",), step[:, None], fs)[:, :, 0]
+    for window in late:  # one in units of its bias, in every window
+        assert np.nanmean(window[int(37 * fs) :]) == pytest.approx(0.004, rel=0.1)
+    # A window is judged once it lies wholly after the warm-up (3 / |lambda| = 3 s).
+    assert np.isnan(late[-1, int(12.9 * fs)]) and np.isfinite(late[-1, int(13.1 * fs)])
 
 
 def test_a_ride_height_reading_is_taken_about_its_static_height():
@@ -285,3 +316,50 @@ def test_a_stuck_ride_height_sensor_is_found_by_the_flat_line_test(tmp_path):
     flat = cd.alone["rig.deflection"].intervals["flat_line"]
     assert flat and abs(flat[0][0] - 15.0) < 0.5 and cd.status("rig", "deflection") == "fault"
     assert cd.status("rig", "sprung") == "undecided"
+
+
+def test_the_held_out_measurement_is_tied_to_the_limits_it_measured(monkeypatch):
+    import suspscan.diagnosis.layout as layout
+
+    doc = layout_limits()
+    assert layout.heldout() is not None, "rerun benchmarks/layouts_heldout.py after the calibration"
+    results = json.loads((Path(__file__).parents[1] / doc["heldout"]["results"]).read_text())
+    assert results["calibration"]["limits"] == doc["limits"]
+    # The note's figures are the measurement's.
+    size = layout.smallest_found("sprung+deflection", "sprung")
+    assert size is not None and f"sprung from {size:g} m/s^2 within 10 s" in layout.table_note()
+    other = dict(doc, limits={**doc["limits"], "deflection": {}})
+    monkeypatch.setattr(layout, "layout_limits", lambda: other)
+    assert layout.heldout() is None and "not measured with the committed limits" in layout.table_note()
+    car = rig_car(load_vehicle(FIXTURES / "ride_height_rig.toml"))
+    assert not rows(car, "deflection")[("rig", "bias")].detected  # not measured: not claimed
+
+
+@pytest.fixture(scope="module")
+def smooth_drives(tmp_path_factory):
+    """A healthy and a ride-height-biased drive of the body + ride height rig on a smooth
+    road (ISO A at 90 km/h), the bias the smallest found on every held-out road."""
+    size = smallest_found("sprung+deflection", "deflection") or 0.005
+    config = FIXTURES / "ride_height_rig.toml"
+    out = {}
+    for name, faults in (("healthy", []), ("bias", [f"deflection:bias:{size:g}@30"])):
+        log = tmp_path_factory.mktemp(name) / "drive.mcap"
+        api.simulate(config, "iso:A@90", log, duration=60.0, rate=200.0, faults=faults, seed=11, controller="passive")
+        out[name] = api.analyze(log, config)
+    return out
+
+
+def test_a_small_ride_height_bias_on_a_smooth_road_is_found_on_the_ride_height(smooth_drives):
+    cd = smooth_drives["bias"]
+    observed = cd.alone["rig.deflection"].observer
+    first = observed.intervals["deflection"][0][0]
+    assert 30.0 < first < 40.0  # within 10 s of the onset
+    assert cd.status("rig", "deflection") == "fault"
+    assert not observed.intervals["sprung"]  # isolated: the body sensor's residual stays below its limit
+
+
+def test_a_healthy_smooth_drive_is_clean(smooth_drives):
+    cd = smooth_drives["healthy"]
+    observed = cd.alone["rig.deflection"].observer
+    assert not observed.intervals["deflection"] and not observed.intervals["sprung"]
+    assert cd.status("rig", "deflection") == "undecided" and cd.status("rig", "sprung") == "undecided"

@@ -7,22 +7,29 @@ two residuals. A production corner may carry one accelerometer, a ride-height se
 alone. Theorem 1 applies to each of these sets (:func:`~suspscan.model.observer.design_for_outputs`),
 so each set with a ride-height sensor gets an FIO of its own outputs, one residual per
 sensor, diagonal in the faults (13). A lone accelerometer does not
-(:data:`LONE_ACCELEROMETER`). No SVM was trained on those residuals, so they are judged by a level test: the
-residual in units of its sensor's bias (divided by its DC gain m_k / lambda_k),
-low-passed as the SVM's features are and averaged over :data:`WINDOW_S`, against a
-limit that follows the road's excitation, in the spirit of the paper's reference [21]:
-limit_k(t) = c_k max(e_k(t), e_min,k), with e_k the running rms over
+(:data:`LONE_ACCELEROMETER`). No SVM was trained on those residuals, so they are judged
+by a level test: the residual in units of its sensor's bias (divided by its DC gain
+m_k / lambda_k), low-passed as the SVM's features are, taken relative to its own mean
+over the :data:`BASELINE_S` after its warm-up, and averaged over each window W of
+:data:`WINDOWS_S` (1 s for a large bias, found within seconds; 3 s and 10 s, whose
+healthy peaks are smaller, for a small one). Each window's mean has a limit that follows
+the road's excitation, the adaptive threshold of the paper's reference [21] fitted from
+data: limit_W,k(t) = :data:`MARGIN` (a_W,k + b_W,k e_k(t)), with e_k the running rms over
 :data:`EXCITATION_S` of sensor k's own signal above :data:`EXCITATION_HIGHPASS_HZ` (a bias
-does not move it) and c_k per layout and sensor calibrated on healthy simulated drives
-(``benchmarks/calibrate_layouts.py`` writes ``models/layout_limits.json``). On healthy
-drives the judged residual's peak grows with the road, roughly in proportion to that rms
-(``healthy_peak_ratios`` in the calibration file). The
-judged residual is taken relative to its own mean over the :data:`BASELINE_S` after its
-warm-up: a static offset within the sensor's spec (a body sensor's zero-g offset, gravity
-read through a mount tilt) is no fault, and so a bias present from the start of the log,
-or from within that span, is not seen by this test. A sensor so
-judged is a fault when its test or an integrity check flags it, and otherwise
-undecided: a limit calibrated in simulation alone does not make it ok.
+does not move it), at least its floor, and a, b per layout, sensor and window the least
+affine envelope of every healthy calibration drive's (e_k, |mean|) points
+(``benchmarks/calibrate_layouts.py`` writes ``models/layout_limits.json``, with its
+provenance; refused for other test settings, and a corner of other observer settings
+gets no level test). A sensor is flagged where any window passes its limit.
+
+The judged residual is taken relative to its baseline: a static offset within the
+sensor's spec (a body sensor's zero-g offset, gravity read through a mount tilt) is no
+fault, and so a bias present from the start of the log, or from within that span, is not
+seen by this test. A sensor so judged is a fault when its test or an integrity check
+flags it, and otherwise undecided: a limit calibrated in simulation alone does not make
+it ok. What the test finds held out (``benchmarks/layouts_heldout.py``: the smallest bias
+found in >= 95 % of runs per layout, sensor and road) is stored beside the limits it was
+measured with and read by the layout table (:func:`table_note`, :func:`decisions`).
 
 A ride-height reading is its static ride height plus the deflection; the static part
 is the median of its first :data:`STATIC_S` and is taken off before anything else, so
@@ -32,6 +39,7 @@ height, and the config does not state it).
 
 from __future__ import annotations
 
+import hashlib
 import json
 from dataclasses import dataclass, replace
 from functools import cache
@@ -61,9 +69,15 @@ LOWPASS_HZ = 0.5
 """The judged residual's low-pass, causal 2nd-order Butterworth: the SVM features' own
 (:class:`~suspscan.diagnosis.features.FeaturePipeline`). [Hz]"""
 
-WINDOW_S = 1.0
-"""The level test's mean: long enough to average the road's body bounce out (1.2-1.5 Hz),
-short enough to date a bias within a second. [s]"""
+WINDOWS_S = (1.0, 3.0, 10.0)
+"""The level test's means, each judged against its own limit: 1 s (long enough to average
+the road's body bounce out, 1.2-1.5 Hz, and to date a large bias within seconds) and
+3 s and 10 s, whose healthy peaks are smaller (the road's slow wander averages out), for
+small biases, found later. [s]"""
+
+MARGIN = 1.5
+"""Each limit is this times the affine envelope of the calibration's healthy peaks: room
+for drives unlike the calibration set's. [-]"""
 
 EXCITATION_S = 5.0
 """The excitation e_k is the rms of sensor k's signal over this last span. [s]"""
@@ -71,7 +85,7 @@ EXCITATION_HIGHPASS_HZ = 0.5
 """... high-passed (causal 2nd-order Butterworth) here, so that a bias leaves it alone. [Hz]"""
 EXCITATION_FLOOR = {"sprung": 0.1, "unsprung": 0.5, "deflection": 0.001}
 """e_min,k: the least excitation a limit is set from, about five times each default
-sensor's noise, so that a smooth road does not make the limit vanish. [m/s^2, m/s^2, m]"""
+sensor's noise. [m/s^2, m/s^2, m]"""
 
 BASELINE_S = 5.0
 """Each judged residual is taken relative to its mean over this span after its warm-up. [s]"""
@@ -129,12 +143,14 @@ def observer_settings(vehicle: Vehicle) -> dict[str, Any]:
 def test_settings() -> dict[str, Any]:
     """The settings a calibration of the level test holds for: it is refused for others."""
     return {
-        "window_s": WINDOW_S,
+        "windows_s": list(WINDOWS_S),
+        "margin": MARGIN,
         "baseline_s": BASELINE_S,
         "lowpass_hz": LOWPASS_HZ,
         "excitation_s": EXCITATION_S,
         "excitation_highpass_hz": EXCITATION_HIGHPASS_HZ,
         "excitation_floor": EXCITATION_FLOOR,
+        "limit": "margin * (a + b * excitation)",
     }
 
 
@@ -153,26 +169,57 @@ def excitation(outputs: tuple[str, ...], y: np.ndarray, sample_rate: float) -> n
 
 def judged_residuals(vehicle: Vehicle, outputs: tuple[str, ...], y: np.ndarray, sample_rate: float) -> np.ndarray:
     """The FIO of ``outputs`` run over ``y`` (N, p) [m/s^2 and m, static ride height off],
-    each residual in units of its sensor's bias, low-passed and averaged over the
-    calibrated window; NaN within each residual's warm-up. [m/s^2 or m]"""
+    each residual in units of its sensor's bias, low-passed, taken relative to its
+    baseline and averaged over each of :data:`WINDOWS_S`: (windows, N, p); NaN until a
+    window lies wholly after its residual's warm-up. [m/s^2 or m]"""
     fio, _, _ = design_for_outputs(vehicle, outputs)
     warmup = WARMUP_TIME_CONSTANTS / np.abs(np.array(fio.eigenvalues))
     x0, _ = start_from_data(fio, y, sample_rate, float(warmup.max()))
     r = residuals(fio, y, sample_rate, x0) / np.diag(fio.sensor_bias_dc_gain())
     sos = scipy.signal.butter(2, LOWPASS_HZ, fs=sample_rate, output="sos")
     low = scipy.signal.sosfilt(sos, r, axis=0)
-    n = max(1, int(round(WINDOW_S * sample_rate)))
-    c = np.concatenate([np.zeros((1, len(outputs))), np.cumsum(low, axis=0)])
-    mean = np.full(low.shape, np.nan)
-    mean[n - 1 :] = (c[n:] - c[:-n]) / n
     for k, w in enumerate(warmup):
         # Judged against the log's own baseline: in-spec static offsets (a MEMS body
         # sensor's zero-g offset, gravity read through a mount tilt) are no fault.
         first = int(round(w * sample_rate))
-        mean[:first, k] = np.nan
-        baseline = mean[first : first + int(round(BASELINE_S * sample_rate)), k]
-        mean[:, k] -= np.nanmean(baseline) if np.isfinite(baseline).any() else 0.0
-    return mean
+        low[:first, k] = np.nan
+        baseline = low[first : first + int(round(BASELINE_S * sample_rate)), k]
+        low[:, k] -= np.nanmean(baseline) if np.isfinite(baseline).any() else 0.0
+    valid = np.isfinite(low)
+    c = np.concatenate([np.zeros((1, len(outputs))), np.cumsum(np.where(valid, low, 0.0), axis=0)])
+    v = np.concatenate([np.zeros((1, len(outputs)), dtype=int), np.cumsum(valid, axis=0)])
+    out = np.full((len(WINDOWS_S), *low.shape), np.nan)
+    for j, seconds in enumerate(WINDOWS_S):
+        n = max(1, int(round(seconds * sample_rate)))
+        if n > len(low):
+            continue
+        whole = (v[n:] - v[:-n]) == n  # no sample of the window within the warm-up
+        out[j, n - 1 :] = np.where(whole, (c[n:] - c[:-n]) / n, np.nan)
+    return out
+
+
+def window_limits(key: str, outputs: tuple[str, ...], e: np.ndarray) -> np.ndarray:
+    """Each window's limit (windows, N, p) from the excitation ``e`` (N, p):
+    margin (a_W,k + b_W,k e_k(t)) with the calibrated a [m/s^2 or m] and b [-]. [m/s^2 or m]"""
+    doc = layout_limits()
+    cal = doc["limits"][key]
+    a = np.array([[cal[o][f"{w:g}"]["a"] for o in outputs] for w in WINDOWS_S])
+    b = np.array([[cal[o][f"{w:g}"]["b"] for o in outputs] for w in WINDOWS_S])
+    return doc["test"]["margin"] * (a[:, None, :] + b[:, None, :] * e[None])
+
+
+def level_test(
+    vehicle: Vehicle, outputs: tuple[str, ...], y: np.ndarray, sample_rate: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The level test of a layout's own FIO on ``y`` (N, p): per sample and sensor the
+    window nearest its limit (or furthest past it), as (judged, limit, flagged), each
+    (N, p); flagged where any window's |mean| passes its limit. [m/s^2 or m, -]"""
+    judged = judged_residuals(vehicle, outputs, y, sample_rate)
+    limit = window_limits(layout_key(outputs), outputs, excitation(outputs, y, sample_rate))
+    ratio = np.nan_to_num(np.abs(judged) / limit, nan=-1.0)
+    pick = np.argmax(ratio, axis=0)[None]
+    nearest = np.take_along_axis(judged, pick, axis=0)[0]
+    return nearest, np.take_along_axis(limit, pick, axis=0)[0], np.take_along_axis(ratio, pick, axis=0)[0] > 1.0
 
 
 def observe(series: dict[str, tuple[np.ndarray, np.ndarray]], vehicle: Vehicle, rule: IntervalRule) -> ObserverCheck:
@@ -180,6 +227,8 @@ def observe(series: dict[str, tuple[np.ndarray, np.ndarray]], vehicle: Vehicle, 
 
     ``series`` maps each sensor to its conditioned (times [s], values [m/s^2 or m]); they
     are put on the grid of the first (in the order of :data:`~suspscan.datatypes.OUTPUTS`).
+    The check's ``judged`` and ``limit`` are, at each sample, those of the window nearest
+    its limit; its ``slopes`` and ``window_s`` are the shortest window's (margin x b, and 1 s).
 
     Raises
     ------
@@ -198,14 +247,11 @@ def observe(series: dict[str, tuple[np.ndarray, np.ndarray]], vehicle: Vehicle, 
     y = np.column_stack([_on_grid(t, *series[o]) for o in outputs])
     fio, _, fault = design_for_outputs(vehicle, outputs)
     ratio = performance_index(fio, fault, vehicle.band_hz).ratio_residual
-    judged = judged_residuals(vehicle, outputs, y, sample_rate)
-    slopes = np.array([float(calibrated[key][o]) for o in outputs])
-    limit = slopes * excitation(outputs, y, sample_rate)
-    intervals = {
-        o: intervals_from_indicator(t, np.nan_to_num(np.abs(judged[:, k])) > limit[:, k], rule)
-        for k, o in enumerate(outputs)
-    }
-    return ObserverCheck(outputs, t, judged, limit, tuple(slopes), WINDOW_S, intervals, tuple(float(x) for x in ratio))
+    judged, limit, flagged = level_test(vehicle, outputs, y, sample_rate)
+    shortest = f"{WINDOWS_S[0]:g}"
+    slopes = tuple(MARGIN * float(calibrated[key][o][shortest]["b"]) for o in outputs)
+    intervals = {o: intervals_from_indicator(t, flagged[:, k], rule) for k, o in enumerate(outputs)}
+    return ObserverCheck(outputs, t, judged, limit, slopes, WINDOWS_S[0], intervals, tuple(float(x) for x in ratio))
 
 
 def _on_grid(t: np.ndarray, time_s: np.ndarray, x: np.ndarray) -> np.ndarray:
@@ -237,16 +283,80 @@ def observable(vehicle: Vehicle, outputs: tuple[str, ...]) -> str | None:
     return None
 
 
-TABLE_NOTE = (
-    "Derived from each corner's sensors, Theorem 1 and the detectors' registry: a fault kind no detector names is "
-    "not detected. 'observer' is the level test of a corner's own FIO, calibrated on simulated drives only and "
-    "experimental: held out, it found a ride-height bias of 5 mm in 0-1, of 10 mm in 10 and of 20 mm in 16-17 of "
-    "20 runs."
-)
+FOUND_SHARE = 0.95
+"""A bias counts as detected by the level test at the sizes the held-out benchmark found
+it in at least this share of runs (issue 28's target). [-]"""
+
+
+def limits_digest(limits: dict[str, Any]) -> str:
+    """The sha256 of calibrated limits: ties a held-out measurement to the limits it measured."""
+    return hashlib.sha256(json.dumps(limits, sort_keys=True).encode()).hexdigest()
+
+
+def heldout() -> dict[str, Any] | None:
+    """What ``benchmarks/layouts_heldout.py`` measured with the committed limits (the
+    calibration file's ``heldout``), or None when it was measured with other limits or not at all."""
+    doc = layout_limits()
+    measured = doc.get("heldout")
+    if not measured or measured.get("limits_sha256") != limits_digest(doc["limits"]):
+        return None
+    return measured
+
+
+def smallest_found(key: str, sensor: str, within: str = "within_10_s") -> float | None:
+    """The smallest held-out bias on ``sensor`` of layout ``key`` found in >= :data:`FOUND_SHARE`
+    of runs over every held-out road (None: none tried, or not measured). [m/s^2 or m]"""
+    measured = heldout()
+    if measured is None:
+        return None
+    return measured["smallest_found_95"].get(key, {}).get(sensor, {}).get(within)
+
+
+def _size(sensor: str, size: float | None) -> str:
+    if size is None:
+        return "none of the sizes tried"
+    return f"{size * 1000:g} mm" if sensor == DEFLECTION else f"{size:g} m/s^2"
+
+
+def table_note() -> str:
+    """The words under the layout table, read from the held-out measurement of the
+    committed limits (:func:`heldout`), not typed by hand."""
+    head = (
+        "Derived from each corner's sensors, Theorem 1 and the detectors' registry: a fault kind no detector names is "
+        "not detected. 'observer' is the level test of a corner's own FIO, calibrated on simulated drives only and "
+        "experimental; it is listed for a bias where a held-out bias was found in >= 95 % of runs within 30 s."
+    )
+    try:
+        measured = heldout()
+    except SuspscanError as err:  # a calibration for another test: refused when a layout is judged
+        return f"{head} {err}."
+    if measured is None:
+        return head + " Its held-out detection was not measured with the committed limits."
+    parts = []
+    for key in measured["smallest_found_95"]:
+        for sensor, within in measured["smallest_found_95"][key].items():
+            by_road = measured["smallest_found_95_by_road"][key][sensor]
+            worst = [r for r, v in by_road.items() if v is None]
+            roads = f", not on {', '.join(worst)} at any size tried" if worst else ""
+            parts.append(
+                f"{key}: {sensor} from {_size(sensor, within['within_10_s'])} within 10 s, "
+                f"{_size(sensor, within['within_30_s'])} within 30 s{roads}"
+            )
+    return (
+        head
+        + f" Held out ({measured['healthy_hours']:g} h healthy per layout), the smallest bias found in >= 95 % of runs "
+        + "over every road: "
+        + "; ".join(parts)
+        + "."
+    )
+
+
+TABLE_NOTE = table_note()
 """The words under the layout table, in ``check``, the HTML and the PDF report."""
 
-OBSERVER_KINDS = ("bias", "drift")
-"""What the level test of a corner's own FIO names: a step, or a ramp once it passes the limit."""
+OBSERVER_KINDS = ("bias",)
+"""What the level test of a corner's own FIO names: a step. A drift is flagged once it
+passes a limit, but its detection was not measured, so the table does not claim it."""
 PARITY_KINDS = ("bias", "gain", "inversion")
 """What the parity check of four body sensors finds: a bias by its level, a gain or an
 inversion by its gain test (:mod:`suspscan.diagnosis.parity`)."""
@@ -291,7 +401,11 @@ def sensor_detectors(car: Car, corner: str, sensor: str) -> dict[str, tuple[str,
         if usable:
             out[name] = tuple(k.name for k in d.kinds)
     if (not pair or sensor == DEFLECTION) and observable(c.vehicle, c.sensors) is None:
-        out["observer"] = OBSERVER_KINDS
+        # Listed only where the held-out benchmark found a bias of some size tried in
+        # >= 95 % of runs: what the table calls detectable was measured so.
+        key = layout_key(tuple(o for o in OUTPUTS if o in c.sensors))
+        if smallest_found(key, sensor, "within_30_s") is not None:
+            out["observer"] = OBSERVER_KINDS
     if sensor == "sprung" and len(body_corners(car)) == 4:
         out["parity"] = PARITY_KINDS
     return out
