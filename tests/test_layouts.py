@@ -338,8 +338,14 @@ def test_the_held_out_measurement_is_tied_to_the_limits_it_measured(monkeypatch)
 @pytest.fixture(scope="module")
 def smooth_drives(tmp_path_factory):
     """A healthy and a ride-height-biased drive of the body + ride height rig on a smooth
-    road (ISO A at 90 km/h), the bias the smallest found on every held-out road."""
-    size = smallest_found("sprung+deflection", "deflection") or 0.005
+    road (ISO A at 90 km/h), the bias the smallest the held-out benchmark found in >= 95 %
+    within 10 s on that road (5 mm, the issue's size, when it was)."""
+    import suspscan.diagnosis.layout as layout
+
+    measured = layout.heldout()
+    assert measured is not None, "rerun benchmarks/layouts_heldout.py after the calibration"
+    size = measured["smallest_found_95_by_road"]["sprung+deflection"]["deflection"]["iso:A@90"]
+    assert size is not None, "no ride-height bias tried was found on the smooth held-out road"
     config = FIXTURES / "ride_height_rig.toml"
     out = {}
     for name, faults in (("healthy", []), ("bias", [f"deflection:bias:{size:g}@30"])):

@@ -215,7 +215,12 @@ def level_test(
     window nearest its limit (or furthest past it), as (judged, limit, flagged), each
     (N, p); flagged where any window's |mean| passes its limit. [m/s^2 or m, -]"""
     judged = judged_residuals(vehicle, outputs, y, sample_rate)
-    limit = window_limits(layout_key(outputs), outputs, excitation(outputs, y, sample_rate))
+    return nearest_window(judged, window_limits(layout_key(outputs), outputs, excitation(outputs, y, sample_rate)))
+
+
+def nearest_window(judged: np.ndarray, limit: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Of each window's judged residual and limit (windows, N, p), per sample and sensor
+    the window nearest its limit, as (judged, limit, flagged) (N, p). [m/s^2 or m, -]"""
     ratio = np.nan_to_num(np.abs(judged) / limit, nan=-1.0)
     pick = np.argmax(ratio, axis=0)[None]
     nearest = np.take_along_axis(judged, pick, axis=0)[0]
