@@ -10,10 +10,12 @@ drive and sample is set against the excitation e_k(t)
 (:func:`~suspscan.diagnosis.layout.excitation`), and the affine envelope a + b e that
 covers every healthy point with the least mean over the calibration's samples is found by
 a linear programme (a, b >= 0): the limit follows the road's excitation, the adaptive
-threshold of the paper's reference [21] fitted from data. The run-time limit is
-:data:`~suspscan.diagnosis.layout.MARGIN` times it. Only the upper envelope of each drive's
-points enters the programme: each drive's samples are sorted by e into
-:data:`BINS` runs, each giving (least e, largest |r|), a point the limit must cover if every
+threshold of the paper's reference [21] fitted from data. The run-time limit is a
+margin times it: leave one road out, the largest ratio by which a road's healthy points
+pass the envelope fitted on the other eight (how far the fit misses a road it has not
+seen, as the held-out roads are), at least :data:`~suspscan.diagnosis.layout.MARGIN_MIN`.
+Only the upper envelope of each drive's points enters the programme: each drive's samples
+are sorted by e into :data:`BINS` runs, each giving (least e, largest |r|), a point the limit must cover if every
 sample of the run is.
 
 The seeds are disjoint from those of ``benchmarks/layouts_heldout.py`` (1-999); its roads,
@@ -38,6 +40,7 @@ from scipy.optimize import linprog
 from suspscan.config.vehicle import load_vehicle
 from suspscan.datatypes import OUTPUTS
 from suspscan.diagnosis.layout import (
+    MARGIN_MIN,
     WINDOWS_S,
     excitation,
     judged_residuals,
@@ -141,9 +144,23 @@ def main() -> None:
                 cells = [d[key][o][w] for d in drives]
                 e = np.concatenate([c["e"] for c in cells])
                 r = np.concatenate([c["r"] for c in cells])
+                road_of = np.concatenate([[case[1]] * len(c["e"]) for c, case in zip(cells, cases, strict=True)])
                 e_mean = sum(c["e_sum"] for c in cells) / sum(c["n"] for c in cells)
                 a, b = fit(e, r, e_mean)
-                limits[key][o][w] = {"a": round(a, 7), "b": round(b, 6), "mean_excitation": round(e_mean, 6)}
+                # Leave one road out: how far a fit without a road misses that road's points.
+                missed = {}
+                for road in ROADS:
+                    out = road_of == road
+                    a_o, b_o = fit(e[~out], r[~out], e_mean)
+                    missed[road] = round(float(np.max(r[out] / (a_o + b_o * e[out]))), 4)
+                margin = max(MARGIN_MIN, *missed.values())
+                limits[key][o][w] = {
+                    "a": round(a, 7),
+                    "b": round(b, 6),
+                    "margin": round(margin, 4),
+                    "mean_excitation": round(e_mean, 6),
+                    "left_out_road_ratio": missed,
+                }
                 by_road = {
                     road: round(max(c["peak"] for c, case in zip(cells, cases, strict=True) if case[1] == road), 6)
                     for road in ROADS

@@ -139,7 +139,7 @@ def test_the_calibration_is_refused_for_another_level_test(monkeypatch):
         layout_limits()
     layout_limits.cache_clear()
     monkeypatch.setattr(layout, "WINDOWS_S", layout.WINDOWS_S)
-    monkeypatch.setattr(layout, "MARGIN", 1.2)  # the margin is a setting of the calibration too
+    monkeypatch.setattr(layout, "MARGIN_MIN", 1.2)  # the margin's rule is a setting of the calibration too
     with pytest.raises(SuspscanError, match="calibrated for another level test"):
         layout_limits()
     layout_limits.cache_clear()
@@ -168,8 +168,9 @@ def test_the_limit_is_affine_in_the_excitation_and_longer_windows_are_tighter():
     e = np.array([[0.0, 0.001], [0.0, 0.01]])  # the ride height's excitation [m]
     lim = window_limits("sprung+deflection", ("sprung", "deflection"), e)[:, :, 1]
     cal = layout_limits()["limits"]["sprung+deflection"]["deflection"]
-    margin = layout_limits()["test"]["margin"]
-    np.testing.assert_allclose(lim[0], margin * (cal["1"]["a"] + cal["1"]["b"] * e[:, 1]))
+    np.testing.assert_allclose(lim[0], cal["1"]["margin"] * (cal["1"]["a"] + cal["1"]["b"] * e[:, 1]))
+    # The margin: how far a fit without one calibration road misses it, at least 1.5.
+    assert cal["1"]["margin"] == pytest.approx(max(1.5, *cal["1"]["left_out_road_ratio"].values()), abs=1e-3)
     assert np.all(lim[-1] < lim[0])  # the 10 s mean's healthy wander is smaller than the 1 s mean's
 
 

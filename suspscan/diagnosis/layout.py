@@ -14,10 +14,11 @@ over the :data:`BASELINE_S` after its warm-up, and averaged over each window W o
 :data:`WINDOWS_S` (1 s for a large bias, found within seconds; 3 s and 10 s, whose
 healthy peaks are smaller, for a small one). Each window's mean has a limit that follows
 the road's excitation, the adaptive threshold of the paper's reference [21] fitted from
-data: limit_W,k(t) = :data:`MARGIN` (a_W,k + b_W,k e_k(t)), with e_k the running rms over
+data: limit_W,k(t) = m_W,k (a_W,k + b_W,k e_k(t)), with e_k the running rms over
 :data:`EXCITATION_S` of sensor k's own signal above :data:`EXCITATION_HIGHPASS_HZ` (a bias
 does not move it), at least its floor, and a, b per layout, sensor and window the least
-affine envelope of every healthy calibration drive's (e_k, |mean|) points
+affine envelope of every healthy calibration drive's (e_k, |mean|) points, m_W,k the
+margin by which a road left out of that fit passes it (at least :data:`MARGIN_MIN`)
 (``benchmarks/calibrate_layouts.py`` writes ``models/layout_limits.json``, with its
 provenance; refused for other test settings, and a corner of other observer settings
 gets no level test). A sensor is flagged where any window passes its limit.
@@ -75,9 +76,11 @@ the road's body bounce out, 1.2-1.5 Hz, and to date a large bias within seconds)
 3 s and 10 s, whose healthy peaks are smaller (the road's slow wander averages out), for
 small biases, found later. [s]"""
 
-MARGIN = 1.5
-"""Each limit is this times the affine envelope of the calibration's healthy peaks: room
-for drives unlike the calibration set's. [-]"""
+MARGIN_MIN = 1.5
+"""Each limit is a margin times the affine envelope of the calibration's healthy peaks:
+the largest ratio by which one calibration road's peaks pass the envelope fitted without
+that road (leave one road out: how far the fit misses a road it has not seen), at least
+this. [-]"""
 
 EXCITATION_S = 5.0
 """The excitation e_k is the rms of sensor k's signal over this last span. [s]"""
@@ -144,7 +147,7 @@ def test_settings() -> dict[str, Any]:
     """The settings a calibration of the level test holds for: it is refused for others."""
     return {
         "windows_s": list(WINDOWS_S),
-        "margin": MARGIN,
+        "margin": f"max({MARGIN_MIN:g}, the leave-one-road-out ratio) per layout, sensor and window",
         "baseline_s": BASELINE_S,
         "lowpass_hz": LOWPASS_HZ,
         "excitation_s": EXCITATION_S,
@@ -200,12 +203,11 @@ def judged_residuals(vehicle: Vehicle, outputs: tuple[str, ...], y: np.ndarray, 
 
 def window_limits(key: str, outputs: tuple[str, ...], e: np.ndarray) -> np.ndarray:
     """Each window's limit (windows, N, p) from the excitation ``e`` (N, p):
-    margin (a_W,k + b_W,k e_k(t)) with the calibrated a [m/s^2 or m] and b [-]. [m/s^2 or m]"""
-    doc = layout_limits()
-    cal = doc["limits"][key]
-    a = np.array([[cal[o][f"{w:g}"]["a"] for o in outputs] for w in WINDOWS_S])
-    b = np.array([[cal[o][f"{w:g}"]["b"] for o in outputs] for w in WINDOWS_S])
-    return doc["test"]["margin"] * (a[:, None, :] + b[:, None, :] * e[None])
+    margin_W,k (a_W,k + b_W,k e_k(t)) with the calibrated margin [-], a [m/s^2 or m] and
+    b [-]. [m/s^2 or m]"""
+    cal = layout_limits()["limits"][key]
+    m, a, b = (np.array([[cal[o][f"{w:g}"][x] for o in outputs] for w in WINDOWS_S]) for x in ("margin", "a", "b"))
+    return (m * a)[:, None, :] + (m * b)[:, None, :] * e[None]
 
 
 def level_test(
@@ -254,7 +256,7 @@ def observe(series: dict[str, tuple[np.ndarray, np.ndarray]], vehicle: Vehicle, 
     ratio = performance_index(fio, fault, vehicle.band_hz).ratio_residual
     judged, limit, flagged = level_test(vehicle, outputs, y, sample_rate)
     shortest = f"{WINDOWS_S[0]:g}"
-    slopes = tuple(MARGIN * float(calibrated[key][o][shortest]["b"]) for o in outputs)
+    slopes = tuple(float(calibrated[key][o][shortest]["margin"] * calibrated[key][o][shortest]["b"]) for o in outputs)
     intervals = {o: intervals_from_indicator(t, flagged[:, k], rule) for k, o in enumerate(outputs)}
     return ObserverCheck(outputs, t, judged, limit, slopes, WINDOWS_S[0], intervals, tuple(float(x) for x in ratio))
 
@@ -319,7 +321,7 @@ def smallest_found(key: str, sensor: str, within: str = "within_10_s") -> float 
 
 def _size(sensor: str, size: float | None) -> str:
     if size is None:
-        return "none of the sizes tried"
+        return "no size tried"
     return f"{size * 1000:g} mm" if sensor == DEFLECTION else f"{size:g} m/s^2"
 
 
@@ -340,17 +342,20 @@ def table_note() -> str:
     parts = []
     for key in measured["smallest_found_95"]:
         for sensor, within in measured["smallest_found_95"][key].items():
+            if sensor in SENSORS and set(SENSORS) <= set(key.split("+")):
+                continue  # the pair's accelerometers have the paper's FIO + SVM, not this test
             by_road = measured["smallest_found_95_by_road"][key][sensor]
-            worst = [r for r, v in by_road.items() if v is None]
-            roads = f", not on {', '.join(worst)} at any size tried" if worst else ""
+            roads = ", ".join(f"{r} {_size(sensor, v)}" for r, v in by_road.items())
+            alarms = measured["false_alarms"][key][sensor]
             parts.append(
-                f"{key}: {sensor} from {_size(sensor, within['within_10_s'])} within 10 s, "
-                f"{_size(sensor, within['within_30_s'])} within 30 s{roads}"
+                f"{key}: {sensor} from {_size(sensor, within['within_10_s'])} within 10 s "
+                f"({_size(sensor, within['within_30_s'])} within 30 s; by road within 10 s: {roads}), "
+                f"{alarms} false alarm{'s' if alarms != 1 else ''}"
             )
     return (
         head
         + f" Held out ({measured['healthy_hours']:g} h healthy per layout), the smallest bias found in >= 95 % of runs "
-        + "over every road: "
+        + "over every road, and the false alarms in those hours: "
         + "; ".join(parts)
         + "."
     )
