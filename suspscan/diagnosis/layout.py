@@ -321,7 +321,7 @@ def smallest_found(key: str, sensor: str, within: str = "within_10_s") -> float 
 
 def _size(sensor: str, size: float | None) -> str:
     if size is None:
-        return "no size tried"
+        return "none of the sizes tried"
     return f"{size * 1000:g} mm" if sensor == DEFLECTION else f"{size:g} m/s^2"
 
 
@@ -346,16 +346,19 @@ def table_note() -> str:
                 continue  # the pair's accelerometers have the paper's FIO + SVM, not this test
             by_road = measured["smallest_found_95_by_road"][key][sensor]
             roads = ", ".join(f"{r} {_size(sensor, v)}" for r, v in by_road.items())
+            # The roads are listed where they differ from the size found over all of them.
+            same = all(v == within["within_10_s"] for v in by_road.values())
             alarms = measured["false_alarms"][key][sensor]
             parts.append(
                 f"{key}: {sensor} from {_size(sensor, within['within_10_s'])} within 10 s "
-                f"({_size(sensor, within['within_30_s'])} within 30 s; by road within 10 s: {roads}), "
-                f"{alarms} false alarm{'s' if alarms != 1 else ''}"
+                f"({_size(sensor, within['within_30_s'])} within 30 s"
+                + ("" if same else f"; by road within 10 s: {roads}")
+                + f"), {alarms} false alarm{'s' if alarms != 1 else ''}"
             )
     return (
         head
-        + f" Held out ({measured['healthy_hours']:g} h healthy per layout), the smallest bias found in >= 95 % of runs "
-        + "over every road, and the false alarms in those hours: "
+        + f" Held out ({measured['healthy_hours']:g} h healthy per layout; {measured['results']}), the smallest bias "
+        + "of the sizes tried found in >= 95 % of runs over every road, and the false alarms in those hours: "
         + "; ".join(parts)
         + "."
     )
