@@ -5,6 +5,11 @@ leaves a ``row.json`` there, written atomically, so an interrupted batch loses n
 already done; a re-run skips logs whose row records the same input hash, model and
 suspscan version (unless ``force``). The index (``index.html``, ``summary.csv``,
 ``summary.json``) is rebuilt from the rows at the end.
+
+Each log is read and analysed once, in its worker, and its row is made there from the
+summary in memory. The pages share one copy of BokehJS, ``OUT/assets/bokeh-*.min.js``,
+written once by the driver before any worker starts (or each page embeds its own, with
+``embed_js``).
 """
 
 from __future__ import annotations
@@ -75,13 +80,20 @@ DEFAULT_OPTIONS: dict[str, Any] = {
 
 
 def analyze_one(
-    path: str, vehicle: str, model: str | None, out: str, formats: list[str], options: dict[str, Any] | None = None
+    path: str,
+    vehicle: str,
+    model: str | None,
+    out: str,
+    formats: list[str],
+    options: dict[str, Any] | None = None,
+    js_src: str | None = None,
 ) -> dict[str, Any]:
     """Analyse one log into ``out``; a picklable task for a process pool or Dask.
 
     ``options`` go to :func:`~suspscan.api.analyze` (channels, time, gravity, units, ...),
-    which diagnoses a rig or every corner of a car. Returns the log's row; a log that
-    fails gives a row with its one-line error.
+    which diagnoses a rig or every corner of a car. ``js_src``: where the page loads
+    BokehJS from (relative to ``out``), else it embeds it. Returns the log's row, made
+    from the summary in memory; a log that fails gives a row with its one-line error.
     """
     from suspscan.api import analyze
     from suspscan.diagnosis.evaluator import load_model
@@ -96,6 +108,7 @@ def analyze_one(
         "schema": SCHEMA,
         "suspscan_version": __version__,
         "options": options,
+        "html_js": _html_js(formats, js_src),
     }
     try:
         row["input_hash"] = input_hash(log)
@@ -104,7 +117,7 @@ def analyze_one(
         reading = {k: v for k, v in options.items() if k not in ("sprung", "unsprung")}
         channels = {"sprung": options["sprung"], "unsprung": options["unsprung"]}
         cd = analyze(log, vehicle, channels=channels, model=ev, **reading)
-        s, _ = write_reports(cd, folder, formats)
+        s, _ = write_reports(cd, folder, formats, js_src=js_src)
     except SuspscanError as err:
         return {**row, "status": "failed", "error": str(err)}
     except Exception as err:  # noqa: BLE001 - one broken log must not stop the batch
@@ -131,9 +144,28 @@ def analyze_one(
     }
 
 
-def _current(row_file: Path, log: Path, model_sha: str, options: dict[str, Any]) -> dict[str, Any] | None:
+def _html_js(formats: list[str] | tuple[str, ...], js_src: str | None) -> str | None:
+    """How a row's page has BokehJS: ``embedded``, the shared copy's path, or None
+    (no page)."""
+    if "html" not in formats:
+        return None
+    return js_src or "embedded"
+
+
+def _analyze_one_alone(*task: Any) -> dict[str, Any]:
+    """:func:`analyze_one` on one core: a Dask worker has no initialiser to limit numpy's
+    thread pools, and two workers on two cores must not each run several threads."""
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(1):
+        return analyze_one(*task)
+
+
+def _current(
+    row_file: Path, log: Path, model_sha: str, options: dict[str, Any], html_js: str | None = None
+) -> dict[str, Any] | None:
     """The recorded row of a log if its reports are current (same row layout, log,
-    model, version and options), else None."""
+    model, version, options and way to BokehJS), else None."""
     try:
         row = json.loads(row_file.read_text())
     except (OSError, ValueError):
@@ -144,6 +176,8 @@ def _current(row_file: Path, log: Path, model_sha: str, options: dict[str, Any])
         and row.get("suspscan_version") == __version__
         and row.get("model_sha256") == model_sha
         and row.get("options", {}) == options
+        # A row from before the shared copy had its page embed BokehJS.
+        and row.get("html_js", "embedded" if html_js is not None else None) == html_js
         and row.get("input_hash") == input_hash(log)
     ):
         return row
@@ -162,8 +196,9 @@ def _local(tasks: list[tuple], workers: int) -> Iterator[dict[str, Any]]:
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
     with ProcessPoolExecutor(max_workers=workers, initializer=_one_thread) as pool:
-        futures = [pool.submit(analyze_one, *t) for t in tasks]
-        for future in as_completed(futures):
+        # No list of the futures kept: as_completed lets go of each one it yields, so
+        # the rows of a long batch are not held twice.
+        for future in as_completed([pool.submit(analyze_one, *t) for t in tasks]):
             yield future.result()
 
 
@@ -178,9 +213,10 @@ def _dask(tasks: list[tuple], address: str) -> Iterator[dict[str, Any]]:
         raise SuspscanError(f"--scheduler {address}: cannot reach the Dask scheduler: {err}") from err
     with client:
         # pure=False: a re-run must analyse again, not reuse a cached result.
-        futures = [client.submit(analyze_one, *t, pure=False) for t in tasks]
-        for future in as_completed(futures):
-            yield future.result()
+        for future in as_completed([client.submit(_analyze_one_alone, *t, pure=False) for t in tasks]):
+            row = future.result()
+            future.release()  # the cluster may forget the row once it is here
+            yield row
 
 
 def run_batch(
@@ -194,27 +230,34 @@ def run_batch(
     formats: tuple[str, ...] = ("html", "pdf", "json"),
     progress: Callable[[int, int, int], None] | None = None,
     options: dict[str, Any] | None = None,
+    embed_js: bool = False,
 ) -> list[dict[str, Any]]:
     """Analyse every log and write the index; returns one row per log, in input order.
 
     ``options`` go to every log's diagnosis (see :func:`analyze_one`); a log analysed
     with other options is analysed again. ``progress(done, failed, total)`` is called
-    as results arrive.
+    as results arrive. The pages load BokehJS from one shared copy in ``out/assets/``
+    (written here, once, before any log), or each embeds its own with ``embed_js``.
     """
     from suspscan.diagnosis.evaluator import load_model
     from suspscan.files import write_atomic
+    from suspscan.report.html import write_bokeh_asset
 
     model_sha = load_model(model).sha256
     options = {**DEFAULT_OPTIONS, **(options or {})}
+    # Written by the driver before any task, so no two workers race for it; the pages
+    # are one folder down.
+    js_src = None if embed_js or "html" not in formats else f"../{write_bokeh_asset(out)}"
+    html_js = _html_js(formats, js_src)
     rows: dict[str, dict[str, Any]] = {}
     tasks = []
     for log in logs:
         folder = out / report_name(log)
-        row = None if force else _current(folder / "row.json", log, model_sha, options)
+        row = None if force else _current(folder / "row.json", log, model_sha, options, html_js)
         if row is not None:
             rows[str(log)] = {**row, "skipped": True}
         else:
-            tasks.append((str(log), vehicle, model, str(folder), list(formats), options))
+            tasks.append((str(log), vehicle, model, str(folder), list(formats), options, js_src))
     done, failed, total = len(rows), 0, len(logs)
     if progress:
         progress(done, failed, total)

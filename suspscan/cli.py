@@ -708,6 +708,9 @@ def batch(
     unit: UnitOption = "auto",
     force_channel: ForceChannelOption = False,
     quiet: Annotated[bool, typer.Option(help="No progress bar.")] = False,
+    embed_js: Annotated[
+        bool, typer.Option(help="Each report.html embeds Bokeh's JavaScript, not the batch's one copy in assets/.")
+    ] = False,
 ) -> None:
     """Analyse many logs, locally or on a Dask cluster, with an index of all verdicts.
 
@@ -733,7 +736,7 @@ def batch(
         with _batch_progress(quiet, len(paths)) as show:
             rows = run_batch(
                 paths, vehicle, out_dir, str(model) if model else None, workers, scheduler, force, formats, show,
-                options,
+                options, embed_js,
             )  # fmt: skip
     failed = [r for r in rows if r["status"] == "failed"]
     faulty = [r for r in rows if r["status"] == "ok" and any(s["status"] == "fault" for s in r["sensors"].values())]

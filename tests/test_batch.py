@@ -189,3 +189,106 @@ def test_globs_and_bad_inputs(tmp_path):
         ["batch", str(LOGS[0]), "--out", str(tmp_path / "o"), "--scheduler", "tcp://127.0.0.1:9", "--format", "json"],
     )
     assert result.exit_code == 2 and "cannot reach the Dask scheduler" in result.stderr
+
+
+def test_the_rows_equal_those_of_single_analyses_and_read_each_log_as_analyze_does(tmp_path, monkeypatch):
+    """A batch row is made from the log's one diagnosis in memory: the same verdicts,
+    first detections, kinds and interval counts as ``analyze`` of that log alone, with
+    the log read no more often than ``analyze`` reads it."""
+    import suspscan.diagnosis.corner as corner
+    from suspscan.api import analyze
+    from suspscan.batch import analyze_one
+    from suspscan.report.write import write_reports
+
+    reads: list[str] = []
+    real = corner.read_log
+    monkeypatch.setattr(corner, "read_log", lambda path, *a, **k: reads.append(str(path)) or real(path, *a, **k))
+    logs = LOGS[1:3]
+    for log in logs:
+        reads.clear()
+        s, _ = write_reports(analyze(log, "genesis_coupe"), tmp_path / "single" / log.name, ["json"])
+        alone = len(reads)
+        reads.clear()
+        row = analyze_one(str(log), "genesis_coupe", None, str(tmp_path / "one" / log.name), ["json", "html"])
+        assert len(reads) == alone, reads
+        assert row["status"] == "ok"
+        assert {k: (v["status"], v["first_detection_s"], v["kind"]) for k, v in row["sensors"].items()} == {
+            k: (v["status"], v["first_detection_s"], v["kind"]) for k, v in s["sensors"].items()
+        }
+        for det, n in row["intervals"].items():
+            assert n == sum(1 for c in s["corners"].values() for i in c["intervals"] if i["detector"] == det)
+    # ... and the index has each row as it came.
+    run_batch(logs, "genesis_coupe", tmp_path / "batch", workers=1, formats=("json",))
+    doc = json.loads((tmp_path / "batch" / "summary.json").read_text())
+    for log, flat in zip(logs, doc["rows"], strict=True):
+        single = json.loads((tmp_path / "single" / log.name / "summary.json").read_text())
+        for key, v in single["sensors"].items():
+            assert (flat[f"{key}_status"], flat[f"{key}_first_s"], flat[f"{key}_kind"]) == (
+                v["status"],
+                v["first_detection_s"],
+                v["kind"],
+            )
+
+
+@pytest.mark.browser
+def test_a_batch_folder_holds_one_bokeh_copy_that_every_page_loads_offline(tmp_path, need):
+    chromium = need("chromium")
+    playwright = pytest.importorskip("playwright.sync_api")
+    out = tmp_path / "out"
+    logs = LOGS[1:3]
+    rows = run_batch(logs, "genesis_coupe", out, workers=2, formats=("html", "json"))
+    assert all(r["status"] == "ok" for r in rows)
+    (asset,) = (out / "assets").iterdir()  # one copy for the batch
+    assert (
+        asset.name.startswith("bokeh-") and asset.name.endswith(".min.js") and "BEGIN bokeh.min.js" in asset.read_text()
+    )
+    pages = [out / r["report"] / "report.html" for r in rows]
+    for page in pages:
+        html = page.read_text()
+        assert f'<script src="../assets/{asset.name}"></script>' in html
+        assert "BEGIN bokeh.min.js" not in html  # linked, not embedded
+    requests, errors = [], []
+    with playwright.sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=chromium, args=["--no-sandbox", "--disable-gpu"])
+        for path in pages:
+            page = browser.new_page(viewport={"width": 1300, "height": 1000})
+            page.on("request", lambda r: requests.append(r.url))
+            page.on("pageerror", lambda e: errors.append(str(e)))
+            page.goto(path.as_uri())
+            page.wait_for_function("document.body.dataset.plotReadyMs !== undefined", timeout=30_000)
+            assert page.evaluate("Bokeh.documents[0].get_model_by_name('samples-0').data.t.length") > 0
+            assert page.locator("#no-plot").is_hidden()
+            page.close()
+        # A page taken out of its batch folder says where its plot's script should be.
+        alone = tmp_path / "alone" / "report.html"
+        alone.parent.mkdir()
+        alone.write_bytes(pages[0].read_bytes())
+        page = browser.new_page()
+        page.goto(alone.as_uri())
+        assert page.locator("#no-plot").is_visible()
+        browser.close()
+    assert not errors, errors
+    assert all(u.startswith(("file:", "data:")) for u in requests), requests
+    assert requests.count(asset.as_uri()) == len(pages)  # each page loads the one copy
+
+    # Current pages are skipped; embedding asks for them again, and then they stand alone.
+    assert all(r.get("skipped") for r in run_batch(logs, "genesis_coupe", out, workers=2, formats=("html", "json")))
+    again = run_batch(logs, "genesis_coupe", out, workers=2, formats=("html", "json"), embed_js=True)
+    assert not any(r.get("skipped") for r in again)
+    for r in again:
+        html = (out / r["report"] / "report.html").read_text()
+        assert "BEGIN bokeh.min.js" in html and "<script src=" not in html
+
+
+def test_the_shared_bokeh_copy_is_written_whole_once_and_left_alone(tmp_path):
+    from suspscan.report.html import bokeh_js, write_bokeh_asset
+
+    rel = write_bokeh_asset(tmp_path)
+    path = tmp_path / rel
+    assert path.read_text() == bokeh_js()
+    before = path.stat().st_mtime_ns
+    assert write_bokeh_asset(tmp_path) == rel and path.stat().st_mtime_ns == before  # already there: not rewritten
+    path.write_text("truncated")  # a damaged copy is replaced
+    write_bokeh_asset(tmp_path)
+    assert path.read_text() == bokeh_js()
+    assert [p.name for p in path.parent.iterdir()] == [path.name]  # no staging left

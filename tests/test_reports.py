@@ -180,6 +180,9 @@ def test_the_html_plot_zooms_to_a_clicked_interval_without_network(reports, corn
     playwright = pytest.importorskip("playwright.sync_api")
     out = reports("fig07_sine_bias.mcap")
     s = corner_of(json.loads((out / "summary.json").read_text()))
+    html = (out / "report.html").read_text()
+    # One analyze: a page that stands alone, BokehJS embedded (a batch shares one copy).
+    assert "BEGIN bokeh.min.js" in html and "<script src=" not in html and 'id="no-plot"' not in html
     requests, errors = [], []
     with playwright.sync_playwright() as p:
         browser = p.chromium.launch(executable_path=chromium, args=["--no-sandbox", "--disable-gpu"])
@@ -270,3 +273,37 @@ def test_a_long_interval_is_zoomed_on_its_first_seconds(tmp_path, genesis):
     assert b - a > MAX_ZOOM_S
     (caption, png), *_ = zoom_figures(d)
     assert caption.endswith(f"(its first {MAX_ZOOM_S:g} s)") and png.startswith(b"\x89PNG")
+
+
+def test_the_page_embeds_what_bokeh_would_bundle_for_the_plot(genesis):
+    """BOKEH_COMPONENTS is the part of BokehJS that Bokeh itself bundles for the plot: a
+    plot that came to need widgets or WebGL would fail this, not a reader's page."""
+    from bokeh.embed.bundle import bundle_for_objs_and_resources
+    from bokeh.resources import INLINE
+
+    from suspscan.diagnosis.corner import diagnose
+    from suspscan.report.html import bokeh_js, plot_layout
+
+    d = diagnose(FIXTURES / "fig09_rect_bias.csv", genesis)
+    bundle = bundle_for_objs_and_resources([plot_layout(d, 0)], INLINE)
+    assert not bundle.js_files and not bundle.css_raw
+    assert bokeh_js() == "\n;\n".join(bundle.js_raw) + "\n"
+
+
+def test_the_static_figure_and_the_plot_share_one_envelope_of_each_series(genesis):
+    from suspscan.diagnosis.corner import diagnose
+    from suspscan.report.common import ENVELOPE_COLUMNS, envelopes, plot_diagnosis
+    from suspscan.report.html import SERIES, plot_series
+
+    d = diagnose(FIXTURES / "fig07_sine_bias.mcap", genesis)
+    env = envelopes(d)
+    t = d.signals.time_s
+    assert all(len(idx) == 2 * ENVELOPE_COLUMNS for idx in env.values())
+    times, values = plot_series(d, env)
+    # The plot holds every envelope point of the figure's series (and the detail).
+    for name in SERIES:
+        assert np.isin(t[env[name]], times).all()
+    assert plot_series(d)[0].tolist() == times.tolist()  # the same with its own envelopes
+    fig = plot_diagnosis(d, env)
+    drawn = [len(line.get_xdata()) for ax in fig.axes[:4] for line in ax.get_lines()]
+    assert [n for n in drawn if n > 2] == [2 * ENVELOPE_COLUMNS] * 6  # not the labelled onsets' lines

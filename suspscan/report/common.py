@@ -174,52 +174,86 @@ SHORT_NAMES = {"sprung": "body (sprung)", "unsprung": "wheel (unsprung)"}
 """The sensors in table cells."""
 SENSOR_WORDS = {"sprung": "body", "unsprung": "wheel", "deflection": "ride height"}
 """The sensors in one word, beside a corner's name."""
-MAX_PLOT_POINTS = 4000
+ENVELOPE_COLUMNS = 1600
+"""Time columns of a whole-log envelope: more than the pixel columns of a screen or of
+the static figure (11 in at 120 dpi)."""
 
 
 def envelope_indices(time_s: np.ndarray, x: np.ndarray, columns: int) -> np.ndarray:
     """The indices, sorted, of the minimum and of the maximum of ``x`` in each of
     ``columns`` equal time columns (NaN ignored; a column with no finite value gives its
-    first index)."""
+    first index; of equal extremes, the first)."""
     if len(time_s) == 0:
         return np.empty(0, dtype=int)
     edges = np.linspace(time_s[0], time_s[-1], columns + 1)
     column = np.clip(np.searchsorted(edges, time_s, side="right") - 1, 0, columns - 1)
     starts = np.flatnonzero(np.r_[True, column[1:] != column[:-1]])
     finite = np.isfinite(x)
-    low = np.where(finite, x, np.inf)
-    high = np.where(finite, x, -np.inf)
-    out = []
-    for a, b in zip(starts, np.r_[starts[1:], len(x)], strict=True):
-        out += [a + int(np.argmin(low[a:b])), a + int(np.argmax(high[a:b]))]
-    return np.sort(np.asarray(out, dtype=int))
+    # Vectorised per column (reduceat), not a Python loop over 1600 columns: each
+    # column's extreme, then the first sample of the column that equals it.
+    rank = np.cumsum(np.r_[0, column[1:] != column[:-1]])  # each sample's column among those present
+    first = []
+    for values, ufunc in ((np.where(finite, x, np.inf), np.minimum), (np.where(finite, x, -np.inf), np.maximum)):
+        extreme = ufunc.reduceat(values, starts)
+        hit = np.flatnonzero(values == extreme[rank])
+        first.append(hit[np.r_[True, rank[hit][1:] != rank[hit][:-1]]])
+    return np.sort(np.concatenate(first))
 
 
-def envelope(t: np.ndarray, x: np.ndarray, points: int = MAX_PLOT_POINTS) -> tuple[np.ndarray, np.ndarray]:
+def envelope(t: np.ndarray, x: np.ndarray, columns: int = ENVELOPE_COLUMNS) -> tuple[np.ndarray, np.ndarray]:
     """A min/max envelope of a long series for plotting: every time column keeps its
     extremes, so spikes and clipping stay visible while a one-hour log stays light."""
-    if len(t) <= points:
+    if len(t) <= 2 * columns:
         return t, x
-    keep = envelope_indices(t, x, points // 2)
+    keep = envelope_indices(t, x, columns)
     return t[keep], x[keep]
 
 
-def plot_diagnosis(d: Diagnosis) -> Figure:
+def series(d: Diagnosis) -> dict[str, np.ndarray]:
+    """The sample-rate series of a corner's figures, by name: raw a_s and a_u, the judged
+    |r1| and |r2| (the SVM's view, common motion out) and the scaled, low-passed ones."""
+    return {
+        "a_s": d.signals.accel[:, 0],
+        "a_u": d.signals.accel[:, 1],
+        "r1": np.abs(d.judged[:, 0]),
+        "r2": np.abs(d.judged[:, 1]),
+        "r1_low": np.abs(d.scaled_lowpassed[:, 0]),
+        "r2_low": np.abs(d.scaled_lowpassed[:, 1]),
+    }
+
+
+def envelopes(d: Diagnosis, columns: int = ENVELOPE_COLUMNS) -> dict[str, np.ndarray]:
+    """Each of :func:`series`' :func:`envelope_indices`: computed once a corner, and
+    shared by the static figure (HTML and PDF) and the interactive plot."""
+    return {name: envelope_indices(d.signals.time_s, x, columns) for name, x in series(d).items()}
+
+
+def plot_diagnosis(d: Diagnosis, env: dict[str, np.ndarray] | None = None) -> Figure:
     """Figs. 12-17 style, on one time axis: raw a_s and a_u, |r1| and |r2| (scaled,
     low-passed; in colour, with the common motion out, as the SVM judges them), the
-    fault indicators F_s and F_u, with flagged intervals shaded."""
+    fault indicators F_s and F_u, with flagged intervals shaded. ``env``: the series'
+    :func:`envelopes`, when already computed."""
     fig = Figure(figsize=(11, 9), layout="constrained")
     axes = fig.subplots(5, 1, sharex=True, height_ratios=[1, 1, 1, 1, 0.6])
     t = d.signals.time_s
+    full = series(d)
+    if env is None:
+        env = envelopes(d)
+    short = len(t) <= 2 * ENVELOPE_COLUMNS  # every sample, as envelope() does
+
+    def drawn(name: str) -> tuple[np.ndarray, np.ndarray]:
+        keep = slice(None) if short else env[name]
+        return t[keep], full[name][keep]
+
     styles = detector_styles()
     panels = [
-        (axes[0], d.signals.accel[:, 0], "a_s [m/s²]", "sprung"),
-        (axes[1], d.signals.accel[:, 1], "a_u [m/s²]", "unsprung"),
-        (axes[2], np.abs(d.scaled_lowpassed[:, 0]), "|r1| [m/s²]", "sprung"),
-        (axes[3], np.abs(d.scaled_lowpassed[:, 1]), "|r2| [m/s²]", "unsprung"),
+        (axes[0], "a_s", "a_s [m/s²]", "sprung"),
+        (axes[1], "a_u", "a_u [m/s²]", "unsprung"),
+        (axes[2], "r1_low", "|r1| [m/s²]", "sprung"),
+        (axes[3], "r2_low", "|r2| [m/s²]", "unsprung"),
     ]
-    for ax, x, label, sensor in panels:
-        tt, xx = envelope(t, x)
+    for ax, name, label, sensor in panels:
+        tt, xx = drawn(name)
         ax.plot(tt, xx, lw=0.6, color="0.2")
         ax.set_ylabel(label)
         for k, (det, (_, color)) in enumerate(styles.items()):
@@ -229,8 +263,8 @@ def plot_diagnosis(d: Diagnosis) -> Figure:
             for a, _ in d.truth.get(sensor, []):
                 ax.axvline(a, color="k", ls="--", lw=0.8)
         ax.grid(alpha=0.3)
-    for k, ax in enumerate(axes[2:4]):
-        tt, xx = envelope(t, np.abs(d.judged[:, k]))
+    for name, ax in zip(("r1", "r2"), axes[2:4], strict=True):
+        tt, xx = drawn(name)
         ax.plot(tt, xx, lw=0.9, color="#1f77b4")
     ax = axes[4]
     ft = d.features.time_s

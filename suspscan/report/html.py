@@ -14,26 +14,39 @@ What the plot holds, so that a one-hour log stays light:
 Every point drawn is a real sample. The samples travel compressed: times as microsecond
 steps and values as 16-bit steps, each block of :data:`CHUNK` points quantised to its own
 range (65 534 levels), deflated and base64-encoded. The page inflates them with the
-browser's own ``DecompressionStream``. Bokeh's JavaScript is embedded (no network); no
-string from the log or the config reaches the plot, and the template escapes the rest.
+browser's own ``DecompressionStream``. Bokeh's JavaScript (:func:`bokeh_js`) is embedded
+in the page (no network), or, in a batch, written once to the batch folder
+(:func:`write_bokeh_asset`) and loaded by each page from there. No string from the log or
+the config reaches the plot, and the template escapes the rest.
 """
 
 from __future__ import annotations
 
 import base64
+import functools
+import hashlib
 import json
 import zlib
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from suspscan.diagnosis.types import Diagnosis
-from suspscan.report.common import BASELINE_STYLES, detector_labels, detector_styles, envelope_indices
+from suspscan.report.common import (
+    BASELINE_STYLES,
+    ENVELOPE_COLUMNS,
+    detector_labels,
+    detector_styles,
+    envelope_indices,
+    series,
+)
 
 SERIES = ("a_s", "a_u", "r1", "r2")
 """The sample-rate series of the plot: raw accelerations and the judged residuals' |r|."""
-PLOT_COLUMNS = 1600
-"""Time columns of the whole-log envelope; more than a screen's pixel columns."""
+PLOT_COLUMNS = ENVELOPE_COLUMNS
+"""Time columns of the whole-log envelope; more than a screen's pixel columns (the
+static figure's too: the two share their envelopes)."""
 MAX_DETAIL = 50
 """At most this many flagged intervals get full resolution: the longest."""
 DETAIL_PAD_S = 5.0
@@ -51,6 +64,53 @@ COLOURS = {
     **{name: colour for name, (_, colour) in BASELINE_STYLES.items()},
 }
 """The shaded detectors, from the bottom third up, in the static figure's colours."""
+BOKEH_COMPONENTS = ("bokeh",)
+"""The parts of BokehJS the plot needs: its core (no widgets, tables, WebGL or MathJax).
+The tests check it against Bokeh's own bundle for a real plot."""
+ASSETS = "assets"
+"""The batch folder's subfolder of shared files."""
+
+
+@functools.cache
+def bokeh_js() -> str:
+    """BokehJS for the plot as one script's text; built once a process (the same for
+    every page)."""
+    from bokeh.resources import Resources
+
+    return "\n;\n".join(Resources(mode="inline", components=list(BOKEH_COMPONENTS)).js_raw) + "\n"
+
+
+def inline_js() -> str:
+    """:func:`bokeh_js` as a ``<script>`` element of a self-contained page."""
+    return "<script>" + bokeh_js().replace("</script", "<\\/script") + "</script>\n"
+
+
+@functools.cache
+def bokeh_asset_name() -> str:
+    """The shared file's name: Bokeh's version and a hash of the text, so that a page
+    always loads the script it was written with, and a new one never replaces it."""
+    import bokeh
+
+    digest = hashlib.sha256(bokeh_js().encode()).hexdigest()[:12]
+    return f"bokeh-{bokeh.__version__}-{digest}.min.js"
+
+
+def write_bokeh_asset(folder: Path) -> str:
+    """Write :func:`bokeh_js` once into ``folder/assets/`` (atomically; left alone when
+    it is already there, whole) and return its path relative to ``folder``."""
+    from suspscan.files import write_atomic
+
+    rel = f"{ASSETS}/{bokeh_asset_name()}"
+    path = Path(folder) / rel
+    data = bokeh_js().encode()
+    try:
+        current = path.stat().st_size == len(data) and path.read_bytes() == data
+    except OSError:
+        current = False
+    if not current:
+        # Another batch writing the same folder writes the same bytes: the last rename wins.
+        write_atomic(path, data)
+    return rel
 
 
 def detail_windows(spans: list[tuple[float, float]]) -> list[tuple[float, float]]:
@@ -87,20 +147,20 @@ def detail_spans(d: Diagnosis) -> tuple[list[tuple[float, float]], int]:
     return kept, len(spans)
 
 
-def plot_series(d: Diagnosis) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+def plot_series(d: Diagnosis, env: dict[str, np.ndarray] | None = None) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     """The points to draw: times [s] and each of :data:`SERIES` [m/s^2], a NaN row
-    between segments so that no line bridges a gap."""
+    between segments so that no line bridges a gap. ``env``: the series'
+    :func:`~suspscan.report.common.envelopes` (the static figure's), when already
+    computed."""
     t = d.signals.time_s
-    full = {
-        "a_s": d.signals.accel[:, 0],
-        "a_u": d.signals.accel[:, 1],
-        "r1": np.abs(d.judged[:, 0]),
-        "r2": np.abs(d.judged[:, 1]),
-    }
+    every = series(d)
+    full = {name: every[name] for name in SERIES}
+    if env is None:
+        env = {name: envelope_indices(t, x, PLOT_COLUMNS) for name, x in full.items()}
     spans, _ = detail_spans(d)
     keep = detail_mask(t, detail_windows(spans))
-    for x in full.values():
-        keep[envelope_indices(t, x, PLOT_COLUMNS)] = True
+    for name in SERIES:
+        keep[env[name]] = True
     rows = np.flatnonzero(keep)
     segment = np.zeros(len(t), dtype=int)
     for k, (start, _) in enumerate(d.signals.segments):
@@ -242,20 +302,13 @@ def _indicator_panel(d: Diagnosis, shared: dict[str, Any]) -> Any:
     return p
 
 
-def interactive_plot(d: Diagnosis, index: int = 0) -> dict[str, str]:
-    """The Bokeh plot of a diagnosis, the ``index``-th of its page, as the pieces the template
-    places: ``js`` (Bokeh's own, inline, once a page), ``script`` and ``div`` (the plot),
-    ``meta`` and ``blob`` (the samples), and ``note`` (what the plot leaves at the
-    envelope, if anything). Its data source is named ``samples-<index>`` and its time
-    range ``time-<index>``."""
-    from bokeh.embed import components
-    from bokeh.embed.bundle import bundle_for_objs_and_resources
+def plot_layout(d: Diagnosis, index: int = 0) -> Any:
+    """The Bokeh layout of a diagnosis' plot, the ``index``-th of its page, with no
+    samples: its data source is named ``samples-<index>`` and its time range
+    ``time-<index>``."""
     from bokeh.layouts import gridplot
     from bokeh.models import ColumnDataSource, Legend, LegendItem, Range1d
-    from bokeh.resources import INLINE
 
-    times, values = plot_series(d)
-    meta, blob = pack(times, values)
     source = ColumnDataSource({"t": [], **{name: [] for name in SERIES}}, name=f"samples-{index}")
     end = float(d.signals.time_s[-1]) if len(d.signals.time_s) else 1.0
     x_range = Range1d(0.0, max(end, 1e-3), bounds=(0.0, max(end, 1e-3)), name=f"time-{index}")
@@ -278,10 +331,21 @@ def interactive_plot(d: Diagnosis, index: int = 0) -> dict[str, str]:
     # One toolbar for the five panels, which share the time axis.
     layout = gridplot([[p] for p in plots], sizing_mode="stretch_width", merge_tools=True, toolbar_location="right")
     layout.toolbar.logo = None
-    script, div = components(layout)
+    return layout
+
+
+def interactive_plot(d: Diagnosis, index: int = 0, env: dict[str, np.ndarray] | None = None) -> dict[str, str]:
+    """The Bokeh plot of a diagnosis, the ``index``-th of its page (:func:`plot_layout`), as
+    the pieces the template places: ``script`` and ``div`` (the plot), ``meta`` and
+    ``blob`` (the samples, :func:`plot_series` of ``d`` with the envelopes ``env``), and ``note``
+    (what the plot leaves at the envelope, if anything). BokehJS is the page's part
+    (:func:`bokeh_js`)."""
+    from bokeh.embed import components
+
+    times, values = plot_series(d, env)
+    meta, blob = pack(times, values)
+    script, div = components(plot_layout(d, index))
     script += f"<script>{DECODE_JS % index}</script>"
-    bundle = bundle_for_objs_and_resources([layout], INLINE)
-    js = "".join("<script>" + raw.replace("</script", "<\\/script") + "</script>\n" for raw in bundle.js_raw)
     spans, total = detail_spans(d)
     which = "every flagged interval" if total == len(spans) else f"the longest {len(spans)} of {total} intervals"
     note = (
@@ -290,7 +354,6 @@ def interactive_plot(d: Diagnosis, index: int = 0) -> dict[str, str]:
     )
     # Only numbers and fixed names in the description; "<" is escaped all the same.
     return {
-        "js": js,
         "script": script,
         "div": div,
         "meta": json.dumps(meta).replace("<", "\\u003c"),

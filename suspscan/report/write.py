@@ -236,11 +236,20 @@ def plot_parity(cd: CarDiagnosis) -> Figure:
 
 
 def write_reports(
-    cd: CarDiagnosis, folder: str | Path, formats: Sequence[str] = ("json", "html", "pdf"), paper: str = "a4"
+    cd: CarDiagnosis,
+    folder: str | Path,
+    formats: Sequence[str] = ("json", "html", "pdf"),
+    paper: str = "a4",
+    js_src: str | None = None,
 ) -> tuple[dict[str, Any], list[str]]:
     """Render an analysis as ``summary.json``, ``report.html`` and ``report.pdf`` (those
     in ``formats``), each written whole into ``folder``. Returns the summary and the
-    names written. The log itself is never a target."""
+    names written. The log itself is never a target.
+
+    The page embeds BokehJS, or, with ``js_src`` (a batch's shared copy, relative to
+    ``folder``: :func:`suspscan.report.html.write_bokeh_asset`), loads it from there."""
+    from suspscan.report.common import envelopes
+
     folder = Path(folder)
     corners = {
         name: corner_summary(d, check_vehicle(d.vehicle), cd.ride_height(name)) for name, d in cd.corners.items()
@@ -254,9 +263,12 @@ def write_reports(
         # The top view needs the car's geometry: not for a rig.
         overview = figure_bytes(plot_overview(cd, s["sensors"]), "png") if cd.car.wheelbase > 0 else None
         parity = figure_bytes(plot_parity(cd), "png") if cd.parity is not None else None
-        figures = {name: figure_bytes(plot_diagnosis(d), "png") for name, d in cd.corners.items()}
+        # One envelope of each series a corner, for its static figure (the HTML's and the
+        # PDF's, rendered once) and its interactive plot.
+        env = {name: envelopes(d) for name, d in cd.corners.items()}
+        figures = {name: figure_bytes(plot_diagnosis(d, env[name]), "png") for name, d in cd.corners.items()}
         if "html" in formats:
-            files["report.html"] = render_html(cd, s, figures, overview, parity).encode()
+            files["report.html"] = render_html(cd, s, figures, overview, parity, env, js_src).encode()
         if "pdf" in formats:
             from suspscan.report.pdf import CornerPages, render_pdf
 
@@ -282,17 +294,20 @@ def render_html(
     figures: dict[str, bytes],
     overview: bytes | None,
     parity: bytes | None,
+    env: dict[str, dict[str, np.ndarray]] | None = None,
+    js_src: str | None = None,
 ) -> str:
-    """The self-contained HTML page: every string escaped, each corner's static figure
-    and interactive plot (:func:`suspscan.report.html.interactive_plot`) embedded."""
-    from suspscan.report.html import DETAIL_PAD_S, interactive_plot
+    """The HTML page: every string escaped, each corner's static figure and interactive
+    plot (:func:`suspscan.report.html.interactive_plot`, on the corner's envelopes
+    ``env``) embedded. Self-contained, or with ``js_src`` loading BokehJS from there."""
+    from suspscan.report.html import DETAIL_PAD_S, inline_js, interactive_plot
 
     def b64(png: bytes | None) -> str | None:
         return base64.b64encode(png).decode("ascii") if png is not None else None
 
     corners = []
     for k, (name, d) in enumerate(cd.corners.items()):
-        plot = interactive_plot(d, k)
+        plot = interactive_plot(d, k, (env or {}).get(name))
         corners.append(
             {
                 "name": name,
@@ -309,7 +324,8 @@ def render_html(
             s=s,
             corners=corners,
             many=len(s["corners"]) > 1,
-            plot_js=corners[0]["plot"]["js"] if corners else "",
+            plot_js="" if js_src or not corners else inline_js(),
+            plot_src=js_src if corners else None,
             overview=b64(overview),
             parity_png=b64(parity),
             time_reference=time_reference(first),
