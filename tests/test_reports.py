@@ -15,7 +15,7 @@ import pytest
 
 from suspscan.report.common import envelope_indices
 from suspscan.report.export import FIELDS, TOPICS
-from suspscan.report.html import DETAIL_PAD_S, detail_mask, detail_windows, pack
+from suspscan.report.html import DETAIL_PAD_S, detail_mask, detail_windows, pack, pack_flags
 
 ROOT = Path(__file__).parents[1]
 FIXTURES = ROOT / "fixtures"
@@ -194,16 +194,35 @@ def test_the_html_plot_zooms_to_a_clicked_interval_without_network(reports, corn
         x_range = "(r => [r.start, r.end])(Bokeh.documents[0].get_model_by_name('time-0'))"
         before = page.evaluate(x_range)
         n = page.evaluate("Bokeh.documents[0].get_model_by_name('samples-0').data.t.length")
+        # The plot is the same for every log; the page set this log's part of it.
+        find = "(n => Bokeh.documents.map(d => d.get_model_by_name(n)).find(Boolean))"
+        strips = page.evaluate(
+            f"(s => [Array.from(s.data.left), Array.from(s.data.right)])({find}('strips-0-0-residual_threshold'))"
+        )
+        onset = page.evaluate(f"{find}('onset-0-0').location")
+        flags = page.evaluate(f"(s => Array.from(s.data.fs))({find}('flags-0'))")
         row = page.locator("tr.zoom").nth(1)
         start, end = float(row.get_attribute("data-start")), float(row.get_attribute("data-end"))
         row.click()
         after = page.evaluate(x_range)
+        page.evaluate(f"{find}('time-0').reset()")  # the reset tool's
+        reset = page.evaluate(x_range)
         browser.close()
     assert not errors, errors
     assert all(u.startswith(("file:", "data:")) for u in requests), requests
     assert before == pytest.approx([0.0, s["log"]["duration_s"]], abs=0.01)
     assert after == pytest.approx([max(0.0, start - DETAIL_PAD_S), min(before[1], end + DETAIL_PAD_S)])
     assert n > 0.9 * s["log"]["duration_s"] * s["log"]["sample_rate_hz"]  # full resolution near the intervals
+    assert reset == before
+    baseline = [
+        (i["start_s"], i["end_s"])
+        for i in s["intervals"]
+        if i["detector"] == "residual_threshold" and i["sensor"] == "sprung"
+    ]
+    assert baseline and np.allclose(np.transpose(strips), baseline)
+    assert onset == pytest.approx(s["sensors"]["sprung"]["onset_s"])
+    decided = [f for f in flags if f is not None and f == f]  # not the warm-up (NaN)
+    assert set(decided) == {1.5, 2.5}  # F_s = 0 and 1, stacked above F_u
 
 
 def test_the_plot_keeps_every_sample_near_an_interval_and_the_column_extremes_elsewhere():
@@ -275,17 +294,15 @@ def test_a_long_interval_is_zoomed_on_its_first_seconds(tmp_path, genesis):
     assert caption.endswith(f"(its first {MAX_ZOOM_S:g} s)") and png.startswith(b"\x89PNG")
 
 
-def test_the_page_embeds_what_bokeh_would_bundle_for_the_plot(genesis):
+def test_the_page_embeds_what_bokeh_would_bundle_for_the_plot():
     """BOKEH_COMPONENTS is the part of BokehJS that Bokeh itself bundles for the plot: a
     plot that came to need widgets or WebGL would fail this, not a reader's page."""
     from bokeh.embed.bundle import bundle_for_objs_and_resources
     from bokeh.resources import INLINE
 
-    from suspscan.diagnosis.corner import diagnose
     from suspscan.report.html import bokeh_js, plot_layout
 
-    d = diagnose(FIXTURES / "fig09_rect_bias.csv", genesis)
-    bundle = bundle_for_objs_and_resources([plot_layout(d, 0)], INLINE)
+    bundle = bundle_for_objs_and_resources([plot_layout(0)], INLINE)
     assert not bundle.js_files and not bundle.css_raw
     assert bokeh_js() == "\n;\n".join(bundle.js_raw) + "\n"
 
@@ -307,3 +324,19 @@ def test_the_static_figure_and_the_plot_share_one_envelope_of_each_series(genesi
     fig = plot_diagnosis(d, env)
     drawn = [len(line.get_xdata()) for ax in fig.axes[:4] for line in ax.get_lines()]
     assert [n for n in drawn if n > 2] == [2 * ENVELOPE_COLUMNS] * 6  # not the labelled onsets' lines
+
+
+def test_the_packed_indicators_decode_to_the_decided_windows():
+    """The Python half of the page's indicator decoder."""
+    import base64
+    import zlib
+
+    t = np.arange(0, 3, 0.25)
+    indicators = np.random.default_rng(1).uniform(size=(len(t), 2)) > 0.5
+    valid = np.ones((len(t), 2), dtype=bool)
+    valid[:3, 1] = False  # the wheel residual still warming up
+    n, blob = pack_flags(t, valid, indicators)
+    raw = zlib.decompress(base64.b64decode(blob))
+    np.testing.assert_allclose(np.cumsum(np.frombuffer(raw[: 8 * n], "<i8")) / 1e6, t)
+    codes = np.frombuffer(raw[8 * n :], np.int8).reshape(2, n).T
+    assert (codes[~valid] == -1).all() and (codes[valid] == indicators[valid]).all()

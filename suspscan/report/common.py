@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import base64
 import datetime
+import functools
 import io
 from typing import Any
 
@@ -26,8 +27,8 @@ from suspscan.version import __version__
 
 
 def figure_bytes(fig: Figure, fmt: str) -> bytes:
-    """Render a figure to PNG or SVG bytes. Every figure here has a constrained layout,
-    so it is rendered once, with no tight-box pass."""
+    """Render a figure to PNG or SVG bytes. Every figure here has a constrained layout
+    or fixed margins, so it is rendered once, with no tight-box pass."""
     buf = io.BytesIO()
     fig.savefig(buf, format=fmt, dpi=120, metadata=_reproducible_metadata(fmt))
     return buf.getvalue()
@@ -90,8 +91,11 @@ def plot_eigenvalue_search(
     return fig
 
 
+@functools.cache
 def environment() -> jinja2.Environment:
-    # Autoescape everything: names and sources come from user configs and logs.
+    # Autoescape everything: names and sources come from user configs and logs. One
+    # environment a process, so that each template is compiled once, not once a page
+    # (compiling the report's two took longer than rendering them).
     return jinja2.Environment(
         loader=jinja2.PackageLoader("suspscan.templates", "."),
         autoescape=True,
@@ -233,8 +237,13 @@ def plot_diagnosis(d: Diagnosis, env: dict[str, np.ndarray] | None = None) -> Fi
     low-passed; in colour, with the common motion out, as the SVM judges them), the
     fault indicators F_s and F_u, with flagged intervals shaded. ``env``: the series'
     :func:`envelopes`, when already computed."""
-    fig = Figure(figsize=(11, 9), layout="constrained")
-    axes = fig.subplots(5, 1, sharex=True, height_ratios=[1, 1, 1, 1, 0.6])
+    # Fixed margins, not a constrained layout: its two tight-box passes over the five
+    # axes took longer than drawing them, and this figure's layout never changes.
+    fig = Figure(figsize=(11, 9))
+    grid = fig.add_gridspec(
+        5, 1, height_ratios=[1, 1, 1, 1, 0.6], left=0.075, right=0.985, top=0.965, bottom=0.06, hspace=0.12
+    )
+    axes = grid.subplots(sharex=True)
     t = d.signals.time_s
     full = series(d)
     if env is None:
@@ -280,7 +289,7 @@ def plot_diagnosis(d: Diagnosis, env: dict[str, np.ndarray] | None = None) -> Fi
     if d.truth:
         handles.append(matplotlib.lines.Line2D([], [], color="k", ls="--", label="labelled fault onset"))
     # Above the axes, so that it covers no interval.
-    fig.legend(handles=handles, loc="outside upper center", fontsize=7, ncol=len(handles))
+    fig.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, 1.0), fontsize=7, ncol=len(handles))
     return fig
 
 

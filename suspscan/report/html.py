@@ -196,27 +196,65 @@ def pack(time_s: np.ndarray, values: dict[str, np.ndarray]) -> tuple[dict[str, A
     return {"n": int(len(time_s)), "chunk": CHUNK, "series": list(values), "scales": scales}, blob
 
 
+def pack_flags(time_s: np.ndarray, valid: np.ndarray, indicators: np.ndarray) -> tuple[int, str]:
+    """The SVM's fault indicators as the page decodes them: how many windows, and a
+    base64 blob of their deflated int64 microsecond time steps, then F_s and F_u as
+    int8 (-1 where a window is not decided)."""
+    micro = np.round(np.asarray(time_s, dtype=float) * 1e6).astype(np.int64)
+    valid = np.asarray(valid, dtype=bool)
+    decided = valid if valid.ndim == 2 else valid[:, None]  # per sensor, or one for both
+    codes = np.where(decided, np.asarray(indicators), -1).astype(np.int8)
+    raw = np.diff(micro, prepend=0).astype("<i8").tobytes() + codes[:, 0].tobytes() + codes[:, 1].tobytes()
+    return int(len(micro)), base64.b64encode(zlib.compress(raw, 9)).decode("ascii")
+
+
 DECODE_JS = """
-// Inflate corner K's samples into its plot's data source once Bokeh has built its
-// document; when every plot of the page has its samples, say so on the body.
+// Fill corner K's plot once Bokeh has built its document: its time range, each panel's
+// intervals and onset, and the samples and fault indicators, inflated; when every plot
+// of the page has its data, say so on the body. The plot itself is the same for every
+// log (built once a process), so all that is the log's comes from here.
 (async (k) => {
   const find = (name) => window.Bokeh && Bokeh.documents.map((doc) => doc.get_model_by_name(name)).find(Boolean);
   while (!find("samples-" + k)) {
     await new Promise((done) => setTimeout(done, 20));
   }
-  const source = find("samples-" + k);
+  const inflate = async (id) => {
+    const text = atob(document.getElementById(id).textContent.trim());
+    const bytes = new Uint8Array(text.length);
+    for (let i = 0; i < text.length; i++) bytes[i] = text.charCodeAt(i);
+    const stream = new Blob([bytes]).stream().pipeThrough(new DecompressionStream("deflate"));
+    return await new Response(stream).arrayBuffer();
+  };
+  const times = (buffer, n) => {
+    const steps = new BigInt64Array(buffer, 0, n);
+    const t = new Float64Array(n);
+    let micro = 0n;
+    for (let i = 0; i < n; i++) { micro += steps[i]; t[i] = Number(micro) / 1e6; }
+    return t;
+  };
   const meta = JSON.parse(document.getElementById("suspscan-meta-" + k).textContent);
-  const text = atob(document.getElementById("suspscan-blob-" + k).textContent.trim());
-  const bytes = new Uint8Array(text.length);
-  for (let i = 0; i < text.length; i++) bytes[i] = text.charCodeAt(i);
-  const stream = new Blob([bytes]).stream().pipeThrough(new DecompressionStream("deflate"));
-  const buffer = await new Response(stream).arrayBuffer();
+  find("time-" + k).setv({bounds: [0, meta.end], start: 0, end: meta.end, reset_start: 0, reset_end: meta.end});
+  meta.panels.forEach((panel, i) => {
+    Object.entries(panel.strips).forEach(([det, spans]) => {
+      find(`strips-${k}-${i}-${det}`).data = {left: spans.map((s) => s[0]), right: spans.map((s) => s[1])};
+    });
+    if (panel.onset !== null) {
+      const [onset, spread] = panel.onset;
+      find(`band-${k}-${i}`).data = {x0: [onset - spread], x1: [onset + spread]};
+      find(`onset-${k}-${i}`).location = onset;
+    }
+  });
+  const m = meta.flags_n;
+  const fb = await inflate("suspscan-flags-" + k);
+  const ft = times(fb, m);
+  const decided = (code, shift) => code < 0 ? NaN : code + shift;
+  const fs = new Int8Array(fb, 8 * m, m), fu = new Int8Array(fb, 9 * m, m);
+  find("flags-" + k).data = {
+    t: ft, fs: Float64Array.from(fs, (c) => decided(c, 1.5)), fu: Float64Array.from(fu, (c) => decided(c, 0)),
+  };
+  const buffer = await inflate("suspscan-blob-" + k);
   const n = meta.n;
-  const steps = new BigInt64Array(buffer, 0, n);
-  const t = new Float64Array(n);
-  let micro = 0n;
-  for (let i = 0; i < n; i++) { micro += steps[i]; t[i] = Number(micro) / 1e6; }
-  const data = {t: t};
+  const data = {t: times(buffer, n)};
   meta.series.forEach((name, k) => {
     const codes = new Int16Array(buffer, 8 * n + 2 * n * k, n);
     const x = new Float64Array(n);
@@ -228,7 +266,7 @@ DECODE_JS = """
     }
     data[name] = x;
   });
-  source.data = data;
+  find("samples-" + k).data = data;
   window.suspscanPlotsReady = (window.suspscanPlotsReady || 0) + 1;
   if (window.suspscanPlotsReady === Number(document.body.dataset.plots)) {
     document.body.dataset.plotReadyMs = performance.now().toFixed(0);
@@ -247,11 +285,13 @@ PANELS = (
 
 
 def _signal_panel(
-    d: Diagnosis, source: Any, shared: dict[str, Any], name: str, sensor: str, label: str, legend_items: dict[str, list]
+    index: int, i: int, source: Any, shared: dict[str, Any], name: str, label: str, legend_items: dict[str, list]
 ) -> Any:
-    """One signal panel: the series, each detector's intervals on a strip of its own and the
-    estimated onset. Appends the strips to ``legend_items`` by detector."""
-    from bokeh.models import Range1d, Span
+    """Signal panel ``i`` of plot ``index``: the series, each detector's intervals on a
+    strip of its own (sources ``strips-<index>-<i>-<detector>``) and the estimated onset
+    (``onset-<index>-<i>``, its band ``band-<index>-<i>``), all empty until the page fills
+    them. Appends the strips to ``legend_items`` by detector."""
+    from bokeh.models import ColumnDataSource, Range1d, Span
     from bokeh.plotting import figure
 
     p = figure(height=150, y_axis_label=label, **shared)
@@ -260,38 +300,37 @@ def _signal_panel(
     # the data's autoscale.
     p.extra_y_ranges = {"strips": Range1d(0, len(COLOURS))}
     for k, (det, colour) in enumerate(COLOURS.items()):
-        spans = d.intervals[det][sensor]
+        spans = ColumnDataSource({"left": [], "right": []}, name=f"strips-{index}-{i}-{det}")
         strips = p.quad(
-            left=[a for a, _ in spans],
-            right=[b for _, b in spans],
+            left="left",
+            right="right",
             bottom=k,
             top=k + 1,
+            source=spans,
             y_range_name="strips",
             fill_color=colour,
             fill_alpha=0.25,
             line_width=0,
         )
         legend_items.setdefault(det, []).append(strips)
-    v = d.verdicts[sensor]
-    if v.onset_s is not None:
-        # The estimated onset, dashed, with its 95 % interval in grey.
-        spread = v.onset_uncertainty_s or 0.0
-        band = {"fill_color": "#777777", "fill_alpha": 0.2, "line_color": None}
-        p.vstrip(x0=[v.onset_s - spread], x1=[v.onset_s + spread], **band)
-        p.add_layout(Span(location=v.onset_s, dimension="height", line_dash="dashed", line_color="black"))
+    # The estimated onset, dashed, with its 95 % interval in grey; none until the page
+    # sets them.
+    band = ColumnDataSource({"x0": [], "x1": []}, name=f"band-{index}-{i}")
+    p.vstrip(x0="x0", x1="x1", source=band, fill_color="#777777", fill_alpha=0.2, line_color=None)
+    onset = Span(location=None, dimension="height", line_dash="dashed", line_color="black", name=f"onset-{index}-{i}")
+    p.add_layout(onset)
     line = p.line("t", name, source=source, line_width=0.8, color="#333333")
     p.y_range.renderers = [line]  # the data's autoscale: not the strips
     return p
 
 
-def _indicator_panel(d: Diagnosis, shared: dict[str, Any]) -> Any:
-    """The SVM's fault indicators F_s and F_u over the windows, stacked on one panel."""
+def _indicator_panel(index: int, shared: dict[str, Any]) -> Any:
+    """The SVM's fault indicators F_s and F_u over the windows, stacked on one panel
+    (source ``flags-<index>``, empty until the page fills it)."""
     from bokeh.models import ColumnDataSource
     from bokeh.plotting import figure
 
-    ft = d.features.time_s
-    shown = np.where(d.features.valid, d.indicators, np.nan).astype(float)
-    flags = ColumnDataSource({"t": ft.astype(float), "fs": shown[:, 0] + 1.5, "fu": shown[:, 1]})
+    flags = ColumnDataSource({"t": [], "fs": [], "fu": []}, name=f"flags-{index}")
     p = figure(height=110, **shared)
     p.step("t", "fs", source=flags, mode="after", color=COLOURS["verdict"], legend_label="F_s (body)")
     p.step("t", "fu", source=flags, mode="after", color="#9467bd", legend_label="F_u (wheel)")
@@ -302,16 +341,16 @@ def _indicator_panel(d: Diagnosis, shared: dict[str, Any]) -> Any:
     return p
 
 
-def plot_layout(d: Diagnosis, index: int = 0) -> Any:
-    """The Bokeh layout of a diagnosis' plot, the ``index``-th of its page, with no
-    samples: its data source is named ``samples-<index>`` and its time range
-    ``time-<index>``."""
+def plot_layout(index: int = 0) -> Any:
+    """The Bokeh layout of the ``index``-th plot of a page, with no data: the same for
+    every log, so that it is built and serialised once a process (:func:`plot_components`).
+    The page fills its sources, spans and time range (``time-<index>``) from the log's
+    description and blobs (:data:`DECODE_JS`)."""
     from bokeh.layouts import gridplot
     from bokeh.models import ColumnDataSource, Legend, LegendItem, Range1d
 
     source = ColumnDataSource({"t": [], **{name: [] for name in SERIES}}, name=f"samples-{index}")
-    end = float(d.signals.time_s[-1]) if len(d.signals.time_s) else 1.0
-    x_range = Range1d(0.0, max(end, 1e-3), bounds=(0.0, max(end, 1e-3)), name=f"time-{index}")
+    x_range = Range1d(0.0, 1.0, bounds=(0.0, 1.0), name=f"time-{index}")
     # The panels share the time axis and the tools: pan and wheel-zoom in time.
     shared = {
         "sizing_mode": "stretch_width",
@@ -320,8 +359,10 @@ def plot_layout(d: Diagnosis, index: int = 0) -> Any:
         "active_scroll": "xwheel_zoom",
     }
     legend_items: dict[str, list[Any]] = {}
-    plots = [_signal_panel(d, source, shared, name, sensor, label, legend_items) for name, sensor, label in PANELS]
-    plots.append(_indicator_panel(d, shared))
+    plots = [
+        _signal_panel(index, i, source, shared, name, label, legend_items) for i, (name, _, label) in enumerate(PANELS)
+    ]
+    plots.append(_indicator_panel(index, shared))
     legend = Legend(
         items=[LegendItem(label=detector_labels()[det], renderers=r) for det, r in legend_items.items()],
         orientation="horizontal",
@@ -334,18 +375,35 @@ def plot_layout(d: Diagnosis, index: int = 0) -> Any:
     return layout
 
 
-def interactive_plot(d: Diagnosis, index: int = 0, env: dict[str, np.ndarray] | None = None) -> dict[str, str]:
-    """The Bokeh plot of a diagnosis, the ``index``-th of its page (:func:`plot_layout`), as
-    the pieces the template places: ``script`` and ``div`` (the plot), ``meta`` and
-    ``blob`` (the samples, :func:`plot_series` of ``d`` with the envelopes ``env``), and ``note``
-    (what the plot leaves at the envelope, if anything). BokehJS is the page's part
-    (:func:`bokeh_js`)."""
+@functools.cache
+def plot_components(index: int) -> tuple[str, str]:
+    """The ``script`` and ``div`` of :func:`plot_layout` (Bokeh's model building and
+    serialisation cost more than the rest of a page: done once a process, not a log)."""
     from bokeh.embed import components
 
+    script, div = components(plot_layout(index))
+    return script + f"<script>{DECODE_JS % index}</script>", div
+
+
+def interactive_plot(d: Diagnosis, index: int = 0, env: dict[str, np.ndarray] | None = None) -> dict[str, str]:
+    """The Bokeh plot of a diagnosis, the ``index``-th of its page, as the pieces the
+    template places: ``script`` and ``div`` (the plot, :func:`plot_components`), ``meta``
+    (the log's time range, intervals and onsets, and the blobs' description), ``blob``
+    (the samples, :func:`plot_series` of ``d`` with the envelopes ``env``), ``flags``
+    (the fault indicators, :func:`pack_flags`) and ``note`` (what the plot leaves at the
+    envelope, if anything). BokehJS is the page's part (:func:`bokeh_js`)."""
     times, values = plot_series(d, env)
     meta, blob = pack(times, values)
-    script, div = components(plot_layout(d, index))
-    script += f"<script>{DECODE_JS % index}</script>"
+    end = float(d.signals.time_s[-1]) if len(d.signals.time_s) else 1.0
+    panels = []
+    for _, sensor, _ in PANELS:
+        v = d.verdicts[sensor]
+        onset = None if v.onset_s is None else [float(v.onset_s), float(v.onset_uncertainty_s or 0.0)]
+        strips = {det: [[float(a), float(b)] for a, b in d.intervals[det][sensor]] for det in COLOURS}
+        panels.append({"strips": strips, "onset": onset})
+    meta |= {"end": max(end, 1e-3), "panels": panels}
+    meta["flags_n"], flags = pack_flags(d.features.time_s, d.features.valid, d.indicators)
+    script, div = plot_components(index)
     spans, total = detail_spans(d)
     which = "every flagged interval" if total == len(spans) else f"the longest {len(spans)} of {total} intervals"
     note = (
@@ -356,7 +414,8 @@ def interactive_plot(d: Diagnosis, index: int = 0, env: dict[str, np.ndarray] | 
     return {
         "script": script,
         "div": div,
-        "meta": json.dumps(meta).replace("<", "\\u003c"),
+        "meta": json.dumps(meta, allow_nan=False).replace("<", "\\u003c"),
         "blob": blob,
+        "flags": flags,
         "note": note,
     }
