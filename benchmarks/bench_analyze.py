@@ -11,7 +11,11 @@
 3. Writes 20 ten-minute logs (500 Hz; one simulated drive, each log with its own sensor
    noise and half of them with a fault) and times ``batch`` with 1 and 2 local workers,
    then on a local Dask cluster (scheduler and 2 workers on loopback) and checks that
-   its summary equals the local one.
+   its summary equals the local one. In a fresh process, it also times the single
+   analyses of the same logs (``analyze``'s path, HTML and JSON, after one warm-up log so
+   that the imports are not counted), so that 1 worker can be set against their sum in
+   the same run; each figure has the machine's load average beside it (the machine is
+   shared).
 
 Writes ``benchmarks/results/analyze.json``.
 
@@ -131,6 +135,30 @@ def batch_time(logs: list[Path], out: Path, workers: int, scheduler: str | None 
     return time.perf_counter() - start
 
 
+def child_singles(out: str, logs: list[str]) -> None:
+    """Run in a fresh process: each log analysed alone as ``analyze`` does it (HTML with
+    BokehJS embedded, and JSON), timed; one warm-up log first, not counted."""
+    from threadpoolctl import threadpool_limits
+
+    from suspscan.api import analyze_and_report
+
+    threadpool_limits(1)  # as a batch worker: one core
+    analyze_and_report(logs[0], "genesis_coupe", Path(out) / "warm-up", formats=("html", "json"))
+    per_log = []
+    for k, log in enumerate(logs):
+        start = time.perf_counter()
+        analyze_and_report(log, "genesis_coupe", Path(out) / f"single{k:02d}", formats=("html", "json"))
+        per_log.append(time.perf_counter() - start)
+    print(json.dumps({"per_log_s": per_log, "sum_s": sum(per_log)}))
+
+
+def load_average() -> float:
+    """The 1-minute load average: the machine is shared, so each figure carries it."""
+    import os
+
+    return round(os.getloadavg()[0], 2)
+
+
 def summary_rows(out: Path) -> list:
     return [
         {k: v for k, v in r.items() if k != "report"} for r in json.loads((out / "summary.json").read_text())["rows"]
@@ -242,9 +270,13 @@ def main() -> None:
     parser.add_argument("--html-only", action="store_true", help="only the one-hour, 50-interval HTML report")
     parser.add_argument("--batch-only", action="store_true", help="only the batch part, reusing --workdir logs")
     parser.add_argument("--child", nargs=2, help=argparse.SUPPRESS)
+    parser.add_argument("--singles", nargs="+", help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.child:
         child_analyze(*args.child)
+        return
+    if args.singles:
+        child_singles(args.singles[0], args.singles[1:])
         return
     work = args.workdir or Path(tempfile.mkdtemp(prefix="suspscan-e2e-"))
     work.mkdir(parents=True, exist_ok=True)
@@ -271,22 +303,42 @@ def main() -> None:
             if i % 2:
                 y[t >= 300, i % 4 // 2] += 0.5  # a bias on one of the sensors in every other log
             mcap_log(path, t, y)
-        for old in ("b1", "b2", "bd"):
+        for old in ("b1", "b2", "bd", "singles"):
             shutil.rmtree(work / old, ignore_errors=True)
+        load = {"before_singles": load_average()}
+        singles = subprocess.run(
+            [sys.executable, __file__, "--singles", str(work / "singles"), *map(str, logs)],
+            check=True,
+            capture_output=True,
+            text=True,
+        )
+        single = json.loads(singles.stdout.strip().splitlines()[-1])
+        load["before_one_worker"] = load_average()
         one_worker = batch_time(logs, work / "b1", 1)
+        load["before_two_workers"] = load_average()
         two_workers = batch_time(logs, work / "b2", 2)
         from distributed import LocalCluster
 
         with LocalCluster(
             n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None
         ) as cluster:
+            load["before_dask"] = load_average()
             dask_s = batch_time(logs, work / "bd", 2, cluster.scheduler_address)
+        load["after_dask"] = load_average()
+        pages = list((work / "b2").glob("*/report.html"))
         doc["batch_20_logs_10_min"] = {
             "one_worker_s": one_worker,
             "two_workers_s": two_workers,
             "throughput_ratio": one_worker / two_workers,
             "dask_2_workers_s": dask_s,
             "dask_summary_equals_local": summary_rows(work / "bd") == summary_rows(work / "b2"),
+            "sum_single_analyses_s": single["sum_s"],
+            "one_worker_over_sum_single": one_worker / single["sum_s"],
+            "dask_over_local_2_workers": dask_s / two_workers,
+            "bokeh_js_copies": len(list((work / "b2" / "assets").glob("*.js"))),
+            "html_mb_per_log": sum(p.stat().st_size for p in pages) / len(pages) / 1e6,
+            "single_html_mb": (work / "singles" / "single00" / "report.html").stat().st_size / 1e6,
+            "load_average_1min": load,
         }
         print(json.dumps(doc["batch_20_logs_10_min"], indent=1), flush=True)
     doc["machine"] = {"python": platform.python_version(), "machine": platform.machine()}
