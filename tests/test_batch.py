@@ -159,12 +159,17 @@ def test_dask_cluster_on_loopback_gives_the_same_summary(tmp_path):
                 "--scheduler",
                 cluster.scheduler_address,
                 "--format",
-                "json",
+                "html,json",
                 "--quiet",
             ],
         )
     assert result.exit_code == 0, result.output
     assert verdicts(tmp_path / "dask") == verdicts(local)
+    # The Dask workers' pages link the one copy the driver wrote.
+    (asset,) = (tmp_path / "dask" / "assets").iterdir()
+    pages = list((tmp_path / "dask").glob("*/report.html"))
+    assert len(pages) == len(LOGS)
+    assert all(f'src="../assets/{asset.name}"' in p.read_text() for p in pages)
 
 
 def test_globs_and_bad_inputs(tmp_path):
@@ -292,3 +297,17 @@ def test_the_shared_bokeh_copy_is_written_whole_once_and_left_alone(tmp_path):
     write_bokeh_asset(tmp_path)
     assert path.read_text() == bokeh_js()
     assert [p.name for p in path.parent.iterdir()] == [path.name]  # no staging left
+
+
+def test_concurrent_writers_of_the_shared_bokeh_copy_leave_one_whole_file(tmp_path):
+    """Two batches started on one folder at once: each writes the copy atomically, so
+    whichever rename lands last, the file is whole and nothing staged is left."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from suspscan.report.html import bokeh_js, write_bokeh_asset
+
+    with ThreadPoolExecutor(4) as pool:
+        names = set(pool.map(lambda _: write_bokeh_asset(tmp_path), range(8)))
+    (rel,) = names
+    assert (tmp_path / rel).read_text() == bokeh_js()
+    assert [p.name for p in (tmp_path / "assets").iterdir()] == [rel.split("/")[1]]
