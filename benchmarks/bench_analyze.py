@@ -138,18 +138,20 @@ def batch_time(logs: list[Path], out: Path, workers: int, scheduler: str | None 
 def child_singles(out: str, logs: list[str]) -> None:
     """Run in a fresh process: each log analysed alone as ``analyze`` does it (HTML with
     BokehJS embedded, and JSON), timed; one warm-up log first, not counted."""
+    start = time.perf_counter()
     from threadpoolctl import threadpool_limits
 
     from suspscan.api import analyze_and_report
 
     threadpool_limits(1)  # as a batch worker: one core
     analyze_and_report(logs[0], "genesis_coupe", Path(out) / "warm-up", formats=("html", "json"))
+    warm_up = time.perf_counter() - start  # the imports and what is built once a process
     per_log = []
     for k, log in enumerate(logs):
         start = time.perf_counter()
         analyze_and_report(log, "genesis_coupe", Path(out) / f"single{k:02d}", formats=("html", "json"))
         per_log.append(time.perf_counter() - start)
-    print(json.dumps({"per_log_s": per_log, "sum_s": sum(per_log)}))
+    print(json.dumps({"per_log_s": per_log, "sum_s": sum(per_log), "warm_up_s": warm_up}))
 
 
 def load_average() -> float:
@@ -333,6 +335,7 @@ def main() -> None:
             "dask_2_workers_s": dask_s,
             "dask_summary_equals_local": summary_rows(work / "bd") == summary_rows(work / "b2"),
             "sum_single_analyses_s": single["sum_s"],
+            "single_warm_up_s": single["warm_up_s"],
             "one_worker_over_sum_single": one_worker / single["sum_s"],
             "dask_over_local_2_workers": dask_s / two_workers,
             "bokeh_js_copies": len(list((work / "b2" / "assets").glob("*.js"))),

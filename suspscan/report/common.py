@@ -512,8 +512,10 @@ def plot_zoom(d: Diagnosis, sensor: str, start_s: float, end_s: float) -> Figure
     t = d.signals.time_s
     sel = (t >= start_s - ZOOM_PAD_S) & (t <= end_s + ZOOM_PAD_S)
     k = 0 if sensor == "sprung" else 1
-    fig = Figure(figsize=(10, 3.6), layout="constrained")
-    axes = fig.subplots(3, 1, sharex=True)
+    # Fixed margins, as plot_diagnosis: up to MAX_ZOOMS of these a PDF, and a constrained
+    # layout's passes cost more than drawing one.
+    fig = Figure(figsize=(10, 3.6))
+    axes = fig.add_gridspec(3, 1, left=0.085, right=0.985, top=0.955, bottom=0.135, hspace=0.12).subplots(sharex=True)
     series = [
         (d.signals.accel[sel, 0], "a_s [m/s²]"),
         (d.signals.accel[sel, 1], "a_u [m/s²]"),
