@@ -126,12 +126,27 @@ def child_analyze(path: str, out: str) -> None:
     )
 
 
+def cpu_seconds() -> float:
+    """User and system CPU time of this process and of its reaped children [s]: a figure
+    that the other jobs of a shared machine disturb far less than wall time."""
+    import resource
+
+    own, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
+
+
+LAST_CPU: dict[str, float] = {}
+
+
 def batch_time(logs: list[Path], out: Path, workers: int, scheduler: str | None = None) -> float:
+    """The wall time of a batch; its CPU time (driver and local workers, whose processes
+    end with the batch) goes to ``LAST_CPU["s"]``."""
     from suspscan.batch import run_batch
 
-    start = time.perf_counter()
+    cpu, start = cpu_seconds(), time.perf_counter()
     rows = run_batch(logs, "genesis_coupe", out, workers=workers, scheduler=scheduler, formats=("html", "json"))
     assert all(r["status"] == "ok" for r in rows), [r["error"] for r in rows if r["status"] != "ok"]
+    LAST_CPU["s"] = cpu_seconds() - cpu
     return time.perf_counter() - start
 
 
@@ -146,12 +161,13 @@ def child_singles(out: str, logs: list[str]) -> None:
     threadpool_limits(1)  # as a batch worker: one core
     analyze_and_report(logs[0], "genesis_coupe", Path(out) / "warm-up", formats=("html", "json"))
     warm_up = time.perf_counter() - start  # the imports and what is built once a process
-    per_log = []
+    per_log, cpu = [], time.process_time()
     for k, log in enumerate(logs):
         start = time.perf_counter()
         analyze_and_report(log, "genesis_coupe", Path(out) / f"single{k:02d}", formats=("html", "json"))
         per_log.append(time.perf_counter() - start)
-    print(json.dumps({"per_log_s": per_log, "sum_s": sum(per_log), "warm_up_s": warm_up}))
+    doc = {"per_log_s": per_log, "sum_s": sum(per_log), "warm_up_s": warm_up}
+    print(json.dumps(doc | {"sum_cpu_s": time.process_time() - cpu}))
 
 
 def load_average() -> float:
@@ -305,18 +321,28 @@ def main() -> None:
             if i % 2:
                 y[t >= 300, i % 4 // 2] += 0.5  # a bias on one of the sensors in every other log
             mcap_log(path, t, y)
-        for old in ("b1", "b2", "bd", "singles"):
+        for old in ("b1", "b2", "bd", "singles", "singles-after"):
             shutil.rmtree(work / old, ignore_errors=True)
         load = {"before_singles": load_average()}
-        singles = subprocess.run(
-            [sys.executable, __file__, "--singles", str(work / "singles"), *map(str, logs)],
-            check=True,
-            capture_output=True,
-            text=True,
-        )
-        single = json.loads(singles.stdout.strip().splitlines()[-1])
+
+        def singles(name: str) -> dict:
+            """The single analyses, in a process of their own."""
+            run = subprocess.run(
+                [sys.executable, __file__, "--singles", str(work / name), *map(str, logs)],
+                check=True,
+                capture_output=True,
+                text=True,
+            )
+            return json.loads(run.stdout.strip().splitlines()[-1])
+
+        # Single analyses before and after the 1-worker batch, so that a change in the
+        # other jobs' load shows as a difference between the two.
+        single = singles("singles")
         load["before_one_worker"] = load_average()
         one_worker = batch_time(logs, work / "b1", 1)
+        one_worker_cpu = LAST_CPU["s"]
+        load["after_one_worker"] = load_average()
+        single_after = singles("singles-after")
         load["before_two_workers"] = load_average()
         two_workers = batch_time(logs, work / "b2", 2)
         from distributed import LocalCluster
@@ -334,9 +360,13 @@ def main() -> None:
             "throughput_ratio": one_worker / two_workers,
             "dask_2_workers_s": dask_s,
             "dask_summary_equals_local": summary_rows(work / "bd") == summary_rows(work / "b2"),
-            "sum_single_analyses_s": single["sum_s"],
+            "sum_single_analyses_s": [single["sum_s"], single_after["sum_s"]],
             "single_warm_up_s": single["warm_up_s"],
-            "one_worker_over_sum_single": one_worker / single["sum_s"],
+            "one_worker_over_sum_single": one_worker / np.mean([single["sum_s"], single_after["sum_s"]]),
+            "one_worker_cpu_s": one_worker_cpu,
+            "sum_single_analyses_cpu_s": [single["sum_cpu_s"], single_after["sum_cpu_s"]],
+            "one_worker_cpu_over_sum_single_cpu": one_worker_cpu
+            / np.mean([single["sum_cpu_s"], single_after["sum_cpu_s"]]),
             "dask_over_local_2_workers": dask_s / two_workers,
             "bokeh_js_copies": len(list((work / "b2" / "assets").glob("*.js"))),
             "html_mb_per_log": sum(p.stat().st_size for p in pages) / len(pages) / 1e6,
