@@ -176,8 +176,9 @@ def _current(
         and row.get("suspscan_version") == __version__
         and row.get("model_sha256") == model_sha
         and row.get("options", {}) == options
-        # A row from before the shared copy had its page embed BokehJS.
-        and row.get("html_js", "embedded" if html_js is not None else None) == html_js
+        # When a page is asked for, it must have BokehJS the way asked (a row from before
+        # the shared copy embedded it); a run without pages takes any.
+        and (html_js is None or row.get("html_js", "embedded") == html_js)
         and row.get("input_hash") == input_hash(log)
     ):
         return row
