@@ -92,21 +92,19 @@ def simulate(
 
 
 def child_analyze(path: str, out: str) -> None:
-    """Run in a fresh process: the stages of analyze, timed, and the peak memory."""
-    from suspscan import load_vehicle
-    from suspscan.config.car import load_car
-    from suspscan.diagnosis.car import one_corner
-    from suspscan.diagnosis.corner import diagnose
+    """Run in a fresh process: the stages of analyze, timed, and the peak memory; through
+    the library's entry point, as the CLI runs it (one BLAS thread)."""
+    from suspscan.api import analyze
     from suspscan.diagnosis.evaluator import load_model
     from suspscan.report.write import write_reports
 
-    v = load_vehicle("genesis_coupe")
     ev = load_model()
     timings: dict[str, float] = {}
     start = time.perf_counter()
-    d = diagnose(path, v, ev, timings=timings)
+    cd = analyze(path, "genesis_coupe", model=ev, timings=timings)
+    d = cd.corners["rig"]
     t0 = time.perf_counter()
-    write_reports(one_corner(load_car("genesis_coupe"), "rig", d), Path(out), ["html", "pdf", "json"])
+    write_reports(cd, Path(out), ["html", "pdf", "json"])
     timings["report"] = time.perf_counter() - t0
     timings["total"] = time.perf_counter() - start
     hwm = next(
