@@ -106,8 +106,9 @@ class ObserverCheck:
 
     ``judged`` is each residual (N, p) in units of its sensor's bias [m/s^2, or m for a
     ride-height sensor], low-passed and averaged over ``window_s`` [s], on ``time_s``
-    [s]; ``limit`` (N, p) the level test's limit at each sample in the same units, and
-    ``slopes`` its calibrated factors c_k on the excitation [-]; ``intervals`` each
+    [s]; ``limit`` (N, p) the level test's limit at each sample in the same units (of
+    the window nearest its limit), and ``slopes`` the shortest window's calibrated factors
+    m b on the excitation, of its limit m (a + b e_k(t)) [-]; ``intervals`` each
     sensor's flagged intervals [(start, end), s]; ``ratio`` each residual's H-/H-infinity
     index (14)-(15) over the config's band.
     """
