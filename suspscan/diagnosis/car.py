@@ -16,6 +16,7 @@ with its kind and estimated factor (:class:`~suspscan.diagnosis.types.ParityChec
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import replace
@@ -118,10 +119,12 @@ def diagnose_car(
         return named.get(sensor) or default_channels(corner.vehicle, fmt)[sensor]
 
     selectors = [selector(c, sensor) for c in car.corners.values() for sensor in c.sensors]
+    started = time.perf_counter()
     try:
         recording = read_with_axes(Path(path), selectors, progress, reading)
     except SuspscanError:
         recording = None
+    read_s = time.perf_counter() - started
     corners = {}
     for name in both:
         # A corner read alone (the one of a rig) reports its own read's progress when
@@ -143,10 +146,17 @@ def diagnose_car(
         with _named_errors(car, name):
             checks = {s: check_alone(recording, selector(corner, s), name, s, corner.vehicle, rule) for s in others}
             alone |= {f"{name}.{s}": c for s, c in _observed(corner, checks, corners.get(name), rule).items()}
+    if options.get("timings") is not None and "ingest" in options["timings"]:
+        options["timings"]["ingest"] += read_s  # the one read of the log is part of the ingest
     parity = None
     body = tuple(n for n, c in car.corners.items() if "sprung" in c.sensors)
     if len(body) == 4:
         parity = _parity(car, corners, alone, body, rule)
+    if recording is not None:
+        # What the car's diagnosis keeps of the log: the sensors' channels, not an Imu's
+        # other axes (read for its mount tilt).
+        kept = {s: recording.channels[s] for s in selectors if s in recording.channels}
+        recording = replace(recording, channels=kept)
     return CarDiagnosis(car, corners, parity, alone, recording)
 
 
