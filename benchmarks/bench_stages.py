@@ -41,6 +41,10 @@ def _rss_mb(key: str = "VmRSS") -> float:
 
 def child(log: str) -> None:
     """In a fresh process: the stages of one analysis, timed, with their memory peaks."""
+    if os.environ.get("SUSPSCAN_AGAINST"):
+        # The other checkout whole: an editable install's finder would still map
+        # suspscan.templates to this checkout's templates/.
+        sys.meta_path = [f for f in sys.meta_path if "editable" not in getattr(f, "__module__", "")]
     from threadpoolctl import threadpool_limits
 
     import suspscan.diagnosis.corner as corner
@@ -93,6 +97,7 @@ def run_one(log: Path, pythonpath: str | None) -> dict:
     env = dict(os.environ)
     if pythonpath:
         env["PYTHONPATH"] = pythonpath
+        env["SUSPSCAN_AGAINST"] = "1"
     out = subprocess.run(
         [sys.executable, __file__, "--child", str(log)], check=True, capture_output=True, text=True, env=env
     )
@@ -134,7 +139,12 @@ def table(doc: dict) -> str:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--log", type=Path, default=None, help="a one-hour log (else simulated into a temp folder)")
-    parser.add_argument("--against", type=Path, default=None, help="a checkout of another commit")
+    parser.add_argument(
+        "--against",
+        type=Path,
+        default=None,
+        help="a checkout of another commit, with suspscan/templates linked to its templates/ (as a wheel has it)",
+    )
     parser.add_argument("--repeats", type=int, default=2)
     parser.add_argument("--child", default=None, help=argparse.SUPPRESS)
     args = parser.parse_args()
