@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import resource
 import shutil
@@ -437,7 +438,9 @@ def main() -> None:
             make_mcap(workdir, args.seconds, args.rate)
         doc = json.loads(args.out.read_text()) if args.out.exists() else {"results": {}}
         doc["results"]["mcap-floor"] = {"messages": int(2 * args.seconds * args.rate), **run_floor(str(mcap_path))}
-        doc["results"]["mcap-floor"]["machine_note"] = "shared 2-core machine, other jobs running; best of 3 in turn"
+        doc["results"]["mcap-floor"]["machine_note"] = (
+            f"2-core machine, 1-min load average {os.getloadavg()[0]:.2f} at the end; best of 3 in turn"
+        )
         print(json.dumps(doc["results"]["mcap-floor"], indent=2))
         args.out.write_text(json.dumps(doc, indent=2) + "\n")
         return
