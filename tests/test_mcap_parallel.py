@@ -119,10 +119,11 @@ def test_a_damaged_chunk_gives_the_same_warnings_on_one_and_two_workers(tmp_path
     assert 0 < len(two.channels[SELS[0]].values) < 3000
 
 
-@pytest.mark.parametrize("error", [-1000, -1, 0, 1, 10**6, None])
+@pytest.mark.parametrize("error", [-1000, -1, 0, 1, 10**6, 2**62, None])
 def test_the_reserved_arrays_give_the_same_recording_whatever_the_statistics_say(tmp_path, monkeypatch, error):
     # The statistics' message counts size the arrays the blocks are copied into; a file
-    # whose counts are short, long or absent reads the same, the extra blocks joined on.
+    # whose counts are short, long (beyond what numpy can allocate) or absent reads the
+    # same, the extra blocks joined on.
     path = tmp_path / "imus.mcap"
     write_imus(path, CompressionType.ZSTD)
     plain = mcaplog.read(path, SELS, workers=1)

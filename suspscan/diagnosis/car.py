@@ -124,7 +124,7 @@ def diagnose_car(
         recording = read_with_axes(Path(path), selectors, progress, reading)
     except SuspscanError:
         recording = None
-    read_s = time.perf_counter() - started
+    read_s, shared = time.perf_counter() - started, recording is not None
     corners = {}
     for name in both:
         # A corner read alone (the one of a rig) reports its own read's progress when
@@ -146,8 +146,8 @@ def diagnose_car(
         with _named_errors(car, name):
             checks = {s: check_alone(recording, selector(corner, s), name, s, corner.vehicle, rule) for s in others}
             alone |= {f"{name}.{s}": c for s, c in _observed(corner, checks, corners.get(name), rule).items()}
-    if options.get("timings") is not None and "ingest" in options["timings"]:
-        options["timings"]["ingest"] += read_s  # the one read of the log is part of the ingest
+    if shared and both and options.get("timings") is not None:
+        options["timings"]["ingest"] += read_s  # the corners' one read of the log is part of the ingest
     parity = None
     body = tuple(n for n, c in car.corners.items() if "sprung" in c.sensors)
     if len(body) == 4:

@@ -615,7 +615,7 @@ class ChannelCollector:
         if topic not in self._store and self._reserved.get(topic, 0) > 0:
             try:
                 self._store[topic] = [np.empty(self._reserved[topic], c.dtype) for c in columns]
-            except MemoryError:
+            except (MemoryError, ValueError, OverflowError):  # beyond what numpy can allocate
                 self._reserved[topic] = 0
             self._filled[topic] = 0
         store, at = self._store.get(topic), self._filled.get(topic, 0)

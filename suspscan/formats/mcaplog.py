@@ -686,6 +686,9 @@ def _add_group(collector: ChannelCollector, wanted: dict[int, str], data: np.nda
         collector.add_block(wanted[cid], times, data, starts, lengths)
 
 
+MAX_RESERVED = 1 << 32
+"""The most messages reserved for a topic, whatever a summary states (more are kept as
+blocks): 4.3 billion, 50 days at 1 kHz. [-]"""
 MESSAGE_RECORD_MIN = 31
 """The least bytes of an MCAP message record: opcode, length, channel, sequence and two times. [B]"""
 
@@ -702,7 +705,7 @@ def _expected_counts(summary: Any, wanted: dict[int, str]) -> dict[str, int]:
     for index in summary.chunk_indexes:
         for topic in {wanted[c] for c in index.message_index_offsets if c in wanted}:
             room[topic] = room.get(topic, 0) + index.uncompressed_size // MESSAGE_RECORD_MIN
-    return {topic: max(0, min(n, room.get(topic, 0))) for topic, n in counts.items()}
+    return {topic: max(0, min(n, room.get(topic, 0), MAX_RESERVED)) for topic, n in counts.items()}
 
 
 def _index_spans(summary: Any) -> dict[int, list[int]]:
