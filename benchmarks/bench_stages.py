@@ -112,8 +112,10 @@ def commit(path: Path) -> str:
 
 
 def best(runs: list[dict], key: str, stage: str | None = None) -> float:
-    """The least of the runs' ``key`` (of ``stage``, else of the total)."""
-    return min((r["stages"][stage] if stage else r["total"] if key != "peak_rss_mb" else r)[key] for r in runs)
+    """The least of the runs' ``key`` (of ``stage``, else of the whole run)."""
+    if stage:
+        return min(r["stages"][stage][key] for r in runs)
+    return min((r if key == "peak_rss_mb" else r["total"])[key] for r in runs)
 
 
 def table(doc: dict) -> str:
@@ -125,7 +127,7 @@ def table(doc: dict) -> str:
         cells = []
         for s in sides:
             runs = doc[s]["runs"]
-            rss = best(runs, "peak_rss_mb", name) if name else best(runs, "peak_rss_mb")
+            rss = best(runs, "peak_rss_mb", name)
             cells.append(f"{best(runs, 'wall_s', name):.2f} / {best(runs, 'cpu_s', name):.2f}, {rss:.0f}")
         lines.append(f"| {name or '**total**'} | " + " | ".join(cells) + " |")
     loads = ", ".join(f"{r['load_average']:.1f}" for s in sides for r in doc[s]["runs"])

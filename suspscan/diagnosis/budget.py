@@ -17,7 +17,6 @@ design and one frozen model: the file records them (``design``) and
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from functools import cache
 from importlib import resources
@@ -27,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from suspscan.datatypes import SENSORS
-from suspscan.diagnosis.evaluator import ModelError
+from suspscan.diagnosis.evaluator import ModelError, read_model_document
 
 SCHEMA = "suspscan.budget/1"
 PER_SENSOR_PER_H = 0.05
@@ -109,12 +108,7 @@ def budget_from_dict(doc: Any) -> Budget:
 def load_budget(path: Path | None = None) -> Budget:
     """The committed budget (``models/budget.json``) or the one at ``path``. Raises
     :class:`ModelError` when it cannot be read or is not a budget."""
-    path = path or budget_path()
-    try:
-        doc = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
-        raise ModelError(f"{path}: cannot read the false-alarm budget ({err})") from None
-    return budget_from_dict(doc)
+    return budget_from_dict(read_model_document(path or budget_path(), "the false-alarm budget"))
 
 
 @cache

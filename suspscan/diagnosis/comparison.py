@@ -28,7 +28,6 @@ The statistics (one value per sample, or per window for the SVM):
 from __future__ import annotations
 
 import hashlib
-import json
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from importlib import resources
@@ -41,7 +40,13 @@ from suspscan.config.vehicle import Vehicle
 from suspscan.datatypes import SENSORS
 from suspscan.diagnosis.adaptive import AdaptiveThreshold, road_excitation
 from suspscan.diagnosis.corner import MIN_SAMPLE_RATE_HZ
-from suspscan.diagnosis.evaluator import Evaluator, IntervalRule, ModelError, intervals_from_indicator
+from suspscan.diagnosis.evaluator import (
+    Evaluator,
+    IntervalRule,
+    ModelError,
+    intervals_from_indicator,
+    read_model_document,
+)
 from suspscan.diagnosis.features import FeaturePipeline, WindowFeatures
 from suspscan.diagnosis.metrics import score
 from suspscan.diagnosis.sequential import KINDS, calibration_path, fault_templates, load_calibration, sequential_test
@@ -339,12 +344,7 @@ def thresholds_from_dict(doc: Any) -> Thresholds:
 def load_thresholds(path: Path | None = None) -> Thresholds:
     """The committed thresholds (``models/comparison_thresholds.json``) or those at ``path``.
     Raises :class:`ModelError` when the file cannot be read or is not a thresholds file."""
-    path = path or thresholds_path()
-    try:
-        doc = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
-        raise ModelError(f"{path}: cannot read the comparison thresholds ({err})") from None
-    return thresholds_from_dict(doc)
+    return thresholds_from_dict(read_model_document(path or thresholds_path(), "the comparison thresholds"))
 
 
 def check_design(thresholds: Thresholds, c: CornerInput) -> str | None:

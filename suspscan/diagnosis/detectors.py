@@ -656,13 +656,12 @@ def rate_of_change(signals: Signals) -> np.ndarray:
     the threshold (``RATE_OF_CHANGE_THRESHOLD``, :func:`rate_of_change_flags`). [-]"""
     out = rate_excitation(signals)  # then, in place, the limit and each step over it
     out += rate_floor(signals)
+    inside = np.zeros(len(out), dtype=bool)
     for start, stop in signals.segments:
         np.divide(np.abs(np.diff(signals.accel[start:stop], axis=0)), out[start + 1 : stop], out=out[start + 1 : stop])
         out[start] = 0.0
-    outside = np.ones(len(out), dtype=bool)
-    for start, stop in signals.segments:
-        outside[start:stop] = False
-    out[outside] = 0.0
+        inside[start:stop] = True
+    out[~inside] = 0.0
     return out
 
 

@@ -48,6 +48,15 @@ class ModelError(SuspscanError, ValueError):
     """A model file that cannot be used: foreign, tampered or mismatched."""
 
 
+def read_model_document(path: Path, what: str) -> Any:
+    """The JSON document of a committed model file (``what`` names it in the error).
+    Raises :class:`ModelError` when it cannot be read or is not JSON."""
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
+        raise ModelError(f"{path}: cannot read {what} ({err})") from None
+
+
 @dataclass(frozen=True)
 class FrozenClassifier:
     """One residual's SVM as arrays: f(x) = sum_i a_i K(sv_i, z) + b, z the standardised
