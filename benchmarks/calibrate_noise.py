@@ -12,14 +12,18 @@ the reading exceeds hypot(limit, NOISE_ROAD_RATIO road). This script:
   ``WHOLE_BAND_ROAD_RATIO``), 500 Hz and 1 kHz (the split band), cycling the
   controllers, with the effect ``texture`` (ISO 8608's slope to 20 cycles/m, through the
   tyre's contact patch on half the drives and unfiltered on the others) and, in turn,
-  none or one of ``powertrain``, ``imbalance`` and ``mount``;
+  none or one of ``powertrain``, ``imbalance`` and ``mount``, or every effect (``all``);
+- reads the body channel as :func:`suspscan.diagnosis.car.check_alone` does for a body
+  sensor without a wheel sensor (both columns the body's; at 100 Hz its limit follows
+  the road read on its own channel, ``ALONE_ROAD_RATIO``);
 - on calibration drives: the smallest factor that leaves every healthy window
   unflagged, sqrt(max(white^2 - limit^2, 0)) / road at its largest, for each sensor
   and mode (the shipped factors are set above them);
 - on held-out drives (other seeds, other speeds) the healthy windows flagged at
   the shipped factor, counted as alarm groups per hour with their 95 % upper bound, and
   on the same drives with white noise from 10 s (0.032 m/s^2/sqrt(Hz) on the body, 0.32
-  and 0.13 on the wheel) the runs flagged within 3 s;
+  and 0.13 on the wheel; at 100 Hz, 3 times the drive's own median healthy reading
+  on each sensor, the body alone too) the runs flagged within 3 s;
 - a figure: each healthy and noisy window's reading against the road's density at 500 Hz
   and 1 kHz, with the limit.
 
@@ -43,15 +47,15 @@ import numpy as np
 
 from suspscan.config.vehicle import builtin_vehicles, load_vehicle
 from suspscan.diagnosis.conditioning import Signals
-from suspscan.diagnosis.detectors import NOISE_ROAD_RATIO, WHOLE_BAND_ROAD_RATIO, noise_reading
+from suspscan.diagnosis.detectors import ALONE_ROAD_RATIO, NOISE_ROAD_RATIO, WHOLE_BAND_ROAD_RATIO, noise_reading
 from suspscan.simulation import roads
 from suspscan.simulation.quarter_car import simulate
 from suspscan.simulation.roads import parse_road
 
 RESULTS = Path(__file__).parent / "results"
 EFFECTS = ("texture",)
-EXTRA = ((), ("powertrain",), ("imbalance",), ("mount",))
-"""Besides texture, each drive has one of these (or none), in turn."""
+EXTRA = ((), ("powertrain",), ("imbalance",), ("mount",), ("all",))
+"""Besides texture, each drive has one of these (or none, or every effect), in turn."""
 CLASSES = "ABCDE"
 RATES = (100.0, 500.0, 1000.0)
 CONTROLLERS = ("passive", "skyhook", "groundhook", "random")
@@ -68,6 +72,11 @@ ONSET_S = 10.0
 WITHIN_S = 3.0
 NOISE = {"body 0.032": (0, 0.032), "wheel 0.32": (1, 0.32), "wheel 0.13": (1, 0.13)}
 """Noise faults added from ONSET_S: (channel, density [m/s^2/sqrt(Hz)])."""
+BAND_FACTOR = 3.0
+"""Where the whole band is read (100 Hz), noise of this many times the drive's own
+median healthy reading is added from ONSET_S too (issue 27's level there). [-]"""
+WHOLE_BAND_NOISE = {"body 3x band": (0, False), "wheel 3x band": (1, False), "body alone 3x band": (0, True)}
+"""The 100 Hz noise faults: (channel, read alone)."""
 
 
 def _rig_configs() -> list[str]:
@@ -113,35 +122,46 @@ def _windows(job: tuple) -> dict:
     limits = (vehicle.sprung_noise_limit, vehicle.unsprung_noise_limit)
     rng = np.random.default_rng(seed + 10**6)
 
-    def read(accel: np.ndarray) -> tuple:
+    def read(accel: np.ndarray, alone: bool = False) -> tuple:
+        if alone:  # the body's channel in both columns, as check_alone reads a body sensor alone
+            accel = np.column_stack([accel[:, 0], accel[:, 0]])
         signals = Signals(t, accel, np.ones(n, bool), np.zeros((n, 2), bool), rate, [(0, n)], {})
-        r = noise_reading(signals, hop, limits)
+        r = noise_reading(signals, hop, (limits[0], limits[0]) if alone else limits, alone=alone)
         e = r.estimate
         return e.time_s, e.density, e.road, np.column_stack([r.limit(0), r.limit(1)]), r
 
-    time_s, white, road, limit, reading = read(sim.measured)
-    out = {
-        "job": list(job),
-        "whole_band": reading.estimate.whole_band,
-        "limits": list(reading.limits),  # the whole-band ones where they apply
-        "time_s": time_s.tolist(),
-        "white": white.tolist(),
-        "road": road.tolist(),
-        "limit": limit.tolist(),
-        "faults": {},
-    }
-    for label, (k, density) in NOISE.items():
+    def run(alone: bool) -> dict:
+        time_s, white, road, limit, reading = read(sim.measured, alone)
+        return {
+            "job": list(job),
+            "whole_band": reading.estimate.whole_band,
+            "limits": list(reading.limits),  # the whole-band ones where they apply
+            "time_s": time_s.tolist(),
+            "white": white.tolist(),
+            "road": road.tolist(),
+            "limit": limit.tolist(),
+        }
+
+    def fault(k: int, density: float, alone: bool = False) -> dict:
         noisy = sim.measured.copy()
         # A white-noise density d is a standard deviation d sqrt(fs / 2) at the rate fs.
         noisy[t >= ONSET_S, k] += density * math.sqrt(rate / 2) * rng.standard_normal(int((t >= ONSET_S).sum()))
-        ft, fw, fr, fl, _ = read(noisy)
+        ft, fw, fr, fl, _ = read(noisy, alone)
         after = ft >= ONSET_S
         flagged = ft[after][fw[after, k] > fl[after, k]]
-        out["faults"][label] = {
+        return {
             "first_s": float(flagged[0] - ONSET_S) if len(flagged) else None,
             "white": fw[after, k].tolist(),
             "road": fr[after, k].tolist(),
         }
+
+    out = run(alone=False) | {"alone": run(alone=True), "faults": {}}
+    for label, (k, density) in NOISE.items():
+        out["faults"][label] = fault(k, density)
+    if out["whole_band"]:
+        for label, (k, alone) in WHOLE_BAND_NOISE.items():
+            healthy = np.array((out["alone"] if alone else out)["white"])[:, k]
+            out["faults"][label] = fault(k, BAND_FACTOR * float(np.median(healthy)), alone)
     return out
 
 
@@ -234,7 +254,11 @@ def main() -> None:
         "vehicles": _rig_configs(),
         "rates_hz": list(RATES),
         "duration_s": DURATION_S,
-        "shipped_ratio": {"split": NOISE_ROAD_RATIO, "whole_band": list(WHOLE_BAND_ROAD_RATIO)},
+        "shipped_ratio": {
+            "split": NOISE_ROAD_RATIO,
+            "whole_band": list(WHOLE_BAND_ROAD_RATIO),
+            "body_alone": ALONE_ROAD_RATIO,
+        },
         "calibration": {"drives": len(calibration), "hours": len(calibration) * DURATION_S / 3600, **CALIBRATION},
         "held_out": {"drives": len(held_out), "hours": len(held_out) * DURATION_S / 3600, **HELD_OUT},
     }
@@ -248,9 +272,19 @@ def main() -> None:
         doc["held_out"][f"{sensor}_alarms"] = groups
         doc["held_out"][f"{sensor}_alarms_by_rate"] = by_rate
         doc["held_out"][f"{sensor}_alarms_per_h_95"] = _upper_95(groups, hours)
+    # A body sensor alone: read on its own channel; its limit differs only at 100 Hz.
+    needed, worst = _ratio([r["alone"] for r in calibration if r["whole_band"]], 0)
+    doc["calibration"]["body_alone_whole_band_ratio_needed"] = needed
+    doc["calibration"]["body_alone_whole_band_worst"] = worst
+    groups, hours, by_rate = _alarms([r["alone"] for r in held_out], 0)
+    doc["held_out"] |= {
+        "body_alone_alarms": groups, "body_alone_alarms_by_rate": by_rate,
+        "body_alone_alarms_per_h_95": _upper_95(groups, hours),
+    }  # fmt: skip
     faults = {}
-    for label in NOISE:
-        firsts = [r["faults"][label]["first_s"] for r in held_out]
+    for label in [*NOISE, *WHOLE_BAND_NOISE]:
+        runs = [r for r in held_out if label in r["faults"]]
+        firsts = [r["faults"][label]["first_s"] for r in runs]
         found = [f for f in firsts if f is not None and f <= WITHIN_S]
 
         def share(runs: list[dict], label: str = label) -> str:
@@ -261,11 +295,11 @@ def main() -> None:
             "runs": len(firsts),
             f"found_within_{WITHIN_S:g}_s": len(found),
             "median_s": float(np.median(found)) if found else None,
-            "by_class": {c: share([r for r in held_out if r["job"][1].startswith(f"iso:{c}")]) for c in CLASSES},
+            "by_class": {c: share([r for r in runs if r["job"][1].startswith(f"iso:{c}")]) for c in CLASSES},
             "by_effect": {
-                "+".join(e) or "texture only": share([r for r in held_out if tuple(r["job"][6]) == e]) for e in EXTRA
+                "+".join(e) or "texture only": share([r for r in runs if tuple(r["job"][6]) == e]) for e in EXTRA
             },
-            "by_rate": {f"{f:g} Hz": share([r for r in held_out if r["job"][2] == f]) for f in RATES},
+            "by_rate": {f"{f:g} Hz": share([r for r in runs if r["job"][2] == f]) for f in RATES},
         }
     doc["held_out"]["noise_found"] = faults
     doc["seconds"] = round(time.time() - began, 1)

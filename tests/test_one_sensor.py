@@ -5,6 +5,7 @@ axis checked against gravity."""
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import jsonschema
@@ -16,10 +17,15 @@ import suspscan
 from suspscan import api
 from suspscan.cli import app
 from suspscan.config.car import load_car
+from suspscan.config.vehicle import load_vehicle
 from suspscan.datatypes import Channel
+from suspscan.diagnosis import detectors
 from suspscan.diagnosis.conditioning import STANDARD_GRAVITY, condition
 from suspscan.diagnosis.verdict import SensorVerdict, verdict_text
 from suspscan.report.write import write_reports
+from suspscan.simulation.faults import parse_fault
+from suspscan.simulation.logs import simulate_log
+from suspscan.simulation.roads import parse_road
 
 ROOT = Path(__file__).resolve().parent.parent
 SCHEMA = json.loads((ROOT / "docs" / "summary.schema.json").read_text())
@@ -178,3 +184,27 @@ def test_gravity_on_another_axis_of_the_imu_is_named(x_level, z_level, warned):
         ]
     else:
         assert named == []
+
+
+def test_a_body_imu_alone_at_100_hz_keeps_its_bracket_mode_out_of_the_noise_test(tmp_path, monkeypatch):
+    """A body sensor alone, logged at 100 Hz, is read on the whole noise band (34-45 Hz on
+    this car), where its 40 Hz bracket mode lifts a healthy reading on ISO E far above
+    the whole-band limit. Without a wheel sensor the road is read on the body's own
+    wheel-hop band, and the limit follows it by ``ALONE_ROAD_RATIO``: with the factor of
+    a pair's body (read on the wheel) the same drive is flagged (the 20 noise alarms in
+    5 h of ``benchmarks/layouts_integrity.py`` before), and heavy noise is still found."""
+    vehicle = replace(load_vehicle("mathworks_qcar"), fitted=("sprung",))
+
+    def noise_intervals(faults: list) -> tuple[str, list]:
+        log = tmp_path / f"drive{len(faults)}.mcap"
+        simulate_log(
+            vehicle, parse_road("iso:E@70"), log, 30.0, 100.0, "groundhook", faults, seed=71186, effects=("all",)
+        )
+        cd = api.analyze(log, vehicle)
+        return cd.status("rig", "sprung"), cd.alone["rig.sprung"].intervals.get("noise", [])
+
+    assert noise_intervals([]) == ("undecided", [])
+    status, noise = noise_intervals([parse_fault("sprung:noise:1.5/rtHz@10")])
+    assert status == "fault" and 10.0 <= noise[0][0] <= 12.0
+    monkeypatch.setattr(detectors, "ALONE_ROAD_RATIO", detectors.WHOLE_BAND_ROAD_RATIO[0])
+    assert noise_intervals([])[1]

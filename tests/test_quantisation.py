@@ -171,6 +171,27 @@ def test_the_movement_rule_finds_a_hold_on_a_slow_quiet_signal():
     assert b.tolist() == [105] and unlikely_runs(x, a, b, Q, 100.0).tolist() == [False]
 
 
+def test_a_quiet_run_just_before_a_speed_bump_is_no_dropout():
+    """The noise is the sensor's, the same on both sides of a run: a bump on one side bends
+    the signal there by far more (its second differences read as a sigma of metres per
+    second squared), so each side bounds the noise alone and the smaller bound is kept.
+    A quiet body that flickers between two levels before the bump holds its levels for
+    5-8 samples as a matter of course (a healthy 100 Hz drive over bumps was flagged so);
+    the same hold amid the noise of the bump's far side is still a dropout."""
+    rng = np.random.default_rng(8)
+    quiet = -Q * (np.arange(102) // 6 % 2)  # runs of 6 samples at 0 and -q
+    t = np.arange(60) / 100.0
+    bump = _quantised(8.0 * np.sin(2 * np.pi * 2.0 * t) + 0.5 * rng.standard_normal(60))
+    x = np.concatenate([quiet, bump])
+    a, b = repeat_runs(x, 5)
+    assert 101 in b and not unlikely_runs(x, a, b, Q, 100.0).any()
+    noisy = _quantised(4 * Q * rng.standard_normal(100))
+    y = np.concatenate([noisy, bump])
+    y[40:48] = y[39]  # held amid noise of sigma 4 q on both sides
+    a, b = repeat_runs(y, 8)
+    assert b.tolist() == [47] and unlikely_runs(y, a, b, Q, 100.0).tolist() == [True]
+
+
 # ------------------------------------------------------------------ flat line
 
 

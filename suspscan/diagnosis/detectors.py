@@ -104,6 +104,12 @@ WHOLE_BAND_ROAD_RATIO = (0.1, 1.5)
 limits rise with the wheel's road density in the wheel-hop band by these factors: a body
 mount mode in the band and ISO D and E at speed lift healthy readings beyond the
 whole-band limits. Set as ``NOISE_ROAD_RATIO`` is. [-]"""
+ALONE_ROAD_RATIO = 1.2
+"""A body sensor checked alone (no wheel sensor beside it) reads the road's excitation on
+its own channel's wheel-hop band instead, and its whole-band limit rises with that by
+this factor: its bracket mode in the band (40 Hz at 100 Hz sampling) lifts its readings
+far above :data:`WHOLE_BAND_LIMITS` on rough roads (0.5 m/s^2/sqrt(Hz) on ISO E). Set
+as ``NOISE_ROAD_RATIO`` is (1.07 needed). [-]"""
 MIN_NOISE_BAND_RATIO = 2.5
 """The band must span this ratio of frequencies for the two halves to tell a 1/f fall
 from a flat floor: about 190 Hz of sample rate on Table I. [-]"""
@@ -340,28 +346,37 @@ class NoiseReading:
 
     estimate: NoiseEstimate
     limits: tuple[float, float]
+    alone: bool = False
+    """Both columns are one sensor's channel (checked alone): the road is read on it."""
 
     def limit(self, k: int) -> np.ndarray:
         """Channel ``k``'s limit in each window: the configured one, raised with the
         motion the reading is the difference from, hypot(limit, ratio road) with
-        ``NOISE_ROAD_RATIO`` (``WHOLE_BAND_ROAD_RATIO[k]`` where the whole band is read),
-        since the spread of a difference of two estimated powers grows with them
-        (texture that no tyre envelopes lifts a healthy wheel's reading to about 0.8 of
-        it at 105 km/h). [m/s^2/sqrt(Hz)]"""
+        ``NOISE_ROAD_RATIO`` (``WHOLE_BAND_ROAD_RATIO[k]`` where the whole band is read,
+        ``ALONE_ROAD_RATIO`` for a body sensor read alone there), since the spread of a
+        difference of two estimated powers grows with them (texture that no tyre
+        envelopes lifts a healthy wheel's reading to about 0.8 of it at 105 km/h).
+        [m/s^2/sqrt(Hz)]"""
         road = self.estimate.road
         if road is None or not len(road):
             return np.full(len(self.estimate.time_s), self.limits[k])
-        ratio = WHOLE_BAND_ROAD_RATIO[k] if self.estimate.whole_band else NOISE_ROAD_RATIO
+        ratio = NOISE_ROAD_RATIO
+        if self.estimate.whole_band:
+            ratio = ALONE_ROAD_RATIO if self.alone and k == 0 else WHOLE_BAND_ROAD_RATIO[k]
         return np.hypot(self.limits[k], ratio * road[:, k])
 
 
-def noise_reading(signals: Signals, wheel_hop_hz: float, limits: tuple[float, float]) -> NoiseReading:
+def noise_reading(
+    signals: Signals, wheel_hop_hz: float, limits: tuple[float, float], alone: bool = False
+) -> NoiseReading:
     """The noise test of both channels against the configured ``limits``
-    [m/s^2/sqrt(Hz)]; the wheel-hop frequency [Hz] places its band."""
+    [m/s^2/sqrt(Hz)]; the wheel-hop frequency [Hz] places its band. ``alone``: both
+    columns hold one sensor's channel, as :func:`suspscan.diagnosis.car.check_alone`
+    passes it, so the road's excitation is read on that sensor itself."""
     estimate = noise_density(signals, wheel_hop_hz)
     if estimate.whole_band:  # the band's whole density, road included: the higher limits
         limits = (max(limits[0], WHOLE_BAND_LIMITS[0]), max(limits[1], WHOLE_BAND_LIMITS[1]))
-    return NoiseReading(estimate, limits)
+    return NoiseReading(estimate, limits, alone)
 
 
 def noise_warnings(reading: NoiseReading, sample_rate: float, wheel_hop_hz: float) -> list[str]:
@@ -435,23 +450,31 @@ def repeat_runs(x: np.ndarray, shortest: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _neighbour_scale(
-    x: np.ndarray, ordinary: np.ndarray, curve: np.ndarray, window: np.ndarray, q: float
+    x: np.ndarray, ordinary: np.ndarray, curve: np.ndarray, sides: tuple[np.ndarray, np.ndarray], q: float
 ) -> tuple[float, float]:
     """The largest step [m/s^2] and a lower bound on the noise sigma [m/s^2] around a
-    run, over the steps and second differences at ``window`` (indices) that touch no
-    run. For white noise of sigma a second difference has the deviation sqrt(6) sigma,
-    so its median magnitude is 0.6745 sqrt(6) sigma; the quantisation errors (within a
-    width of q each) move a second difference by under 2 q, so the signal's median is at
-    least the samples' less 2 q. A quantised channel cannot tell noise much below its
-    quantum: the bound is 0 there (a signal that flickers between two levels)."""
-    steps = window[window < len(x) - 1]
-    step = np.abs(x[steps + 1] - x[steps])[ordinary[steps]]
-    inner = window[(window >= 1) & (window <= len(x) - 2)]
-    second = curve[inner - 1][ordinary[inner - 1] & ordinary[inner]]
-    largest = float(step.max()) if step.size else 0.0
-    if second.size < 3:
-        return largest, 0.0
-    return largest, max(float(np.median(np.abs(second))) - 2 * q, 0.0) / (0.6745 * math.sqrt(6.0))
+    run, over the steps and second differences at the indices of ``sides`` (before and
+    after it) that touch no run. For white noise of sigma a second difference has the
+    deviation sqrt(6) sigma, so its median magnitude is 0.6745 sqrt(6) sigma; the
+    quantisation errors (within a width of q each) move a second difference by under
+    2 q, so the signal's median is at least the samples' less 2 q. A quantised channel
+    cannot tell noise much below its quantum: the bound is 0 there (a signal that
+    flickers between two levels). Each side gives its own bound and the smaller is kept:
+    a bump on one side of the run bends the signal there by far more than its noise,
+    and a healthy run just before a speed bump read as a dropout (noise is the sensor's,
+    the same on both sides)."""
+    largest, sigma = 0.0, math.inf
+    for window in sides:
+        steps = window[window < len(x) - 1]
+        step = np.abs(x[steps + 1] - x[steps])[ordinary[steps]]
+        inner = window[(window >= 1) & (window <= len(x) - 2)]
+        second = curve[inner - 1][ordinary[inner - 1] & ordinary[inner]]
+        largest = max(largest, float(step.max()) if step.size else 0.0)
+        if second.size >= 3:
+            sigma = min(sigma, max(float(np.median(np.abs(second))) - 2 * q, 0.0) / (0.6745 * math.sqrt(6.0)))
+        elif window.size >= 3:  # a side all in runs: a signal that moves less than its quantum
+            sigma = 0.0
+    return largest, sigma if math.isfinite(sigma) else 0.0
 
 
 def unlikely_runs(x: np.ndarray, starts: np.ndarray, ends: np.ndarray, q: float | None, fs: float) -> np.ndarray:
@@ -462,7 +485,8 @@ def unlikely_runs(x: np.ndarray, starts: np.ndarray, ends: np.ndarray, q: float 
 
     Around the run (``HOLD_NEIGHBOURS_S`` each side, on samples outside every run) the
     largest step D and a lower bound on the noise sigma, from the median of the second
-    differences less what quantisation can add to them (:func:`_neighbour_scale`),
+    differences less what quantisation can add to them, the smaller of the two sides'
+    (:func:`_neighbour_scale`),
     describe the signal; the model is a smooth signal s plus white Gaussian noise of
     sigma, quantised with an error within a width of q per sample (rounding or
     truncation). A lower bound on sigma makes both rules below err towards "healthy".
@@ -497,8 +521,8 @@ def unlikely_runs(x: np.ndarray, starts: np.ndarray, ends: np.ndarray, q: float 
     m = max(HOLD_MIN_SAMPLES, int(round(HOLD_NEIGHBOURS_S * fs)))
     big = np.zeros((len(starts), 2), dtype=bool)  # the step into the run, the step out of it
     for i, (a, b) in enumerate(zip(starts.tolist(), ends.tolist(), strict=True)):
-        window = np.concatenate([np.arange(max(0, a - m - 1), a - 1), np.arange(b + 1, min(len(x), b + 1 + m))])
-        largest, sigma = _neighbour_scale(x, ordinary, curve, window, q)
+        sides = (np.arange(max(0, a - m - 1), a - 1), np.arange(b + 1, min(len(x), b + 1 + m)))
+        largest, sigma = _neighbour_scale(x, ordinary, curve, sides, q)
         limit = largest + 2 * q + HOLD_SIGMAS * 2 * sigma
         big[i] = (a > 0 and abs(x[a] - x[a - 1]) > limit, b + 1 < len(x) and abs(x[b + 1] - x[b]) > limit)
         # The noise seen within m samples of the run speaks for as many of its samples:

@@ -80,7 +80,7 @@ class VerdictContext:
     """The inputs every verdict detector may read: the conditioned signals, the interval
     rule, the limit checks (a baseline too), the configured noise limits of the two
     columns [m/s^2/sqrt(Hz)], the wheel-hop frequency [Hz], and the residuals' part,
-    None for a sensor checked alone (no observer)."""
+    None for a sensor checked alone (no observer; both columns then hold its channel)."""
 
     signals: Signals
     rule: IntervalRule
@@ -757,7 +757,7 @@ VERDICT_DETECTORS: dict[str, VerdictDetector] = {
         VerdictDetector(
             "noise",
             "noise test",
-            lambda c: noise_reading(c.signals, c.wheel_hop_hz, c.noise_limits),
+            lambda c: noise_reading(c.signals, c.wheel_hop_hz, c.noise_limits, alone=c.residual is None),
             (
                 FaultKind(
                     "noise",
