@@ -1,8 +1,8 @@
 """Calibrate the level test of every sensor layout other than the paper's pair.
 
-Healthy simulated drives of every training vehicle (ISO 8608 A-E at 30-120 km/h and
-bumps, every damper controller, body load 0.8-1.2 in turn, 60 s at 500 Hz, seeds
-1001+: 108 drives, 1.8 h), each
+Healthy simulated drives of every training vehicle (ISO 8608 A-E at 15-120 km/h and
+bumps at 10 and 30 km/h, every damper controller, body load 0.8-1.2 in turn, 60 s at
+500 Hz, seeds 1001+: 132 drives, 2.2 h), each
 measured by the default accelerometers and a ride-height sensor of 0.2 mm rms noise.
 For each layout, sensor and window of :data:`~suspscan.diagnosis.layout.WINDOWS_S`, the
 judged residual |r_W,k(t)| (:func:`suspscan.diagnosis.layout.judged_residuals`) of every
@@ -56,7 +56,12 @@ RATE = 500.0
 DURATION_S = 60.0
 DEFLECTION_NOISE_M = 2e-4
 BINS = 40
-ROADS = ("iso:A@120", "iso:B@100", "iso:B@60", "iso:C@80", "iso:C@40", "iso:D@50", "iso:D@30", "iso:E@30", "bumps@30")
+ROADS = (
+    "iso:A@120", "iso:B@100", "iso:B@60", "iso:C@80", "iso:C@40", "iso:D@50", "iso:D@30", "iso:E@30", "iso:E@15",
+    "bumps@30", "bumps@10",
+)  # fmt: skip
+"""Town speeds too: with roads at 30 km/h and above only, the held-out drives of the bus
+on ISO E and bumps at 20 km/h passed the limits (1-3 false alarms in 5 h per layout)."""
 LOADS = (0.8, 1.0, 1.2)
 CONTROLLERS = ("passive", "skyhook", "groundhook", "random")
 LAYOUTS = [c for k in (1, 2, 3) for c in itertools.combinations(OUTPUTS, k) if "deflection" in c]
@@ -128,7 +133,7 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=2)
     args = parser.parse_args()
     began = time.time()
-    # Every vehicle, road and controller; the load cycling over them (108 drives, 1.8 h).
+    # Every vehicle, road and controller; the load cycling over them (132 drives, 2.2 h).
     grid = itertools.product(TRAINING_VEHICLES, ROADS, CONTROLLERS)
     cases = [(v, road, LOADS[i % len(LOADS)], c, 1001 + i) for i, (v, road, c) in enumerate(grid)]
     with ProcessPoolExecutor(args.workers) as pool:

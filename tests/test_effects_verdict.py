@@ -45,7 +45,7 @@ def test_each_effect_is_healthy_on_its_own_and_a_fault_under_it_is_found(effect,
         if effect == "mount" and kind == "noise":
             # A shortfall, stated: the mount mode lifts the band's lower half, which the
             # noise floor is read against, so body noise is found late or not at all
-            # (20/58 held-out drives with it in benchmarks/results/noise_road.json).
+            # (17/41 held-out drives with it in benchmarks/results/noise_road.json).
             assert first is None or first >= 10.0, (effect, spec)
             continue
         assert d.verdicts[sensor].status == "fault" and d.verdicts[sensor].kind == kind, (effect, spec)

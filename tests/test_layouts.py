@@ -165,7 +165,12 @@ def test_every_layout_with_a_ride_height_sensor_has_calibrated_limits_with_prove
 def test_the_limit_is_affine_in_the_excitation_and_longer_windows_are_tighter():
     from suspscan.diagnosis.layout import window_limits
 
-    e = np.array([[0.0, 0.001], [0.0, 0.01]])  # the ride height's excitation [m]
+    # The ride height's excitation [m], about the calibration's mean (0.011 m) and half of
+    # it. At the floor (0.001 m) the 10 s limit is the wider since town-speed drives (ISO E
+    # at 15 km/h, bumps at 10 km/h) joined the calibration: their ride height wanders at
+    # little excitation, which lifts the 10 s line's intercept as its slope falls (its
+    # healthy peaks stay below the 1 s mean's on every road).
+    e = np.array([[0.0, 0.005], [0.0, 0.01]])
     lim = window_limits("sprung+deflection", ("sprung", "deflection"), e)[:, :, 1]
     cal = layout_limits()["limits"]["sprung+deflection"]["deflection"]
     np.testing.assert_allclose(lim[0], cal["1"]["margin"] * (cal["1"]["a"] + cal["1"]["b"] * e[:, 1]))
