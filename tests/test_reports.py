@@ -15,7 +15,15 @@ import pytest
 
 from suspscan.report.common import envelope_indices
 from suspscan.report.export import FIELDS, TOPICS
-from suspscan.report.html import DETAIL_PAD_S, detail_mask, detail_windows, pack, pack_flags
+from suspscan.report.html import (
+    DETAIL_PAD_S,
+    LEVELS,
+    detail_mask,
+    detail_windows,
+    pack,
+    pack_flags,
+    resolution,
+)
 
 ROOT = Path(__file__).parents[1]
 FIXTURES = ROOT / "fixtures"
@@ -201,6 +209,10 @@ def test_the_html_plot_zooms_to_a_clicked_interval_without_network(reports, corn
         )
         onset = page.evaluate(f"{find}('onset-0-0').location")
         flags = page.evaluate(f"(s => Array.from(s.data.fs))({find}('flags-0'))")
+        drawn = page.evaluate(
+            f"(s => Object.fromEntries(['t', 'a_s', 'a_u', 'r1', 'r2'].map(k => [k, Array.from(s.data[k])])))"
+            f"({find}('samples-0'))"
+        )
         row = page.locator("tr.zoom").nth(1)
         start, end = float(row.get_attribute("data-start")), float(row.get_attribute("data-end"))
         row.click()
@@ -214,6 +226,12 @@ def test_the_html_plot_zooms_to_a_clicked_interval_without_network(reports, corn
     assert after == pytest.approx([max(0.0, start - DETAIL_PAD_S), min(before[1], end + DETAIL_PAD_S)])
     assert n > 0.9 * s["log"]["duration_s"] * s["log"]["sample_rate_hz"]  # full resolution near the intervals
     assert reset == before
+    # The page's decoder gives what the Python half does (which the tests above check).
+    meta = json.loads(re.search(r'id="suspscan-meta-0">(.*?)</script>', html, re.S).group(1))
+    t, values = _unpack(meta, re.search(r'id="suspscan-blob-0">(.*?)</script>', html, re.S).group(1).strip())
+    np.testing.assert_array_equal(np.array(drawn["t"], dtype=float), t)
+    for name, x in values.items():
+        np.testing.assert_array_equal(np.array(drawn[name], dtype=float), x)
     baseline = [
         (i["start_s"], i["end_s"])
         for i in s["intervals"]
@@ -237,23 +255,61 @@ def test_the_plot_keeps_every_sample_near_an_interval_and_the_column_extremes_el
     assert 70_000 in columns and len(columns) == 200
 
 
-def test_the_packed_samples_decode_to_within_a_quantum():
-    """The Python half of the page's decoder: the steps add up to the codes."""
-    t = np.r_[np.arange(0, 5, 0.002), 6.0]
-    x = np.r_[np.random.default_rng(0).normal(0, 3, len(t) - 1), np.nan]
-    meta, blob = pack(t, {"x": x})
+def _unpack(meta: dict, blob: str) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """The Python half of the page's decoder: times [s] and each series, from the
+    microsecond steps and each series' 16-bit steps in two byte planes (low, high)."""
     import base64
     import zlib
 
     raw = zlib.decompress(base64.b64decode(blob))
     n = meta["n"]
-    micro = np.cumsum(np.frombuffer(raw[: 8 * n], "<i8"))
-    codes = (np.cumsum(np.frombuffer(raw[8 * n :], "<i2").astype(np.int64)) + 32768) % 65536 - 32768
-    lo, step = np.repeat(np.array(meta["scales"]["x"]), meta["chunk"], axis=0)[:n].T
-    back = np.where(codes == -32768, np.nan, lo + (codes + 32767) * step)
-    np.testing.assert_allclose(micro / 1e6, t, atol=1e-6)
-    np.testing.assert_allclose(back[:-1], x[:-1], atol=step.max())
-    assert np.isnan(back[-1])
+    assert len(raw) == 8 * n + 2 * n * len(meta["series"])
+    t = np.cumsum(np.frombuffer(raw[: 8 * n], "<i8")) / 1e6
+    out = {}
+    for k, name in enumerate(meta["series"]):
+        planes = np.frombuffer(raw[8 * n + 2 * n * k : 8 * n + 2 * n * (k + 1)], np.uint8).reshape(2, n)
+        steps = (planes[0].astype(np.int64) | planes[1].astype(np.int64) << 8).astype(np.uint16).view(np.int16)
+        codes = (np.cumsum(steps.astype(np.int64)) + 32768) % 65536 - 32768
+        lo, step = np.repeat(np.array(meta["scales"][name]), meta["chunk"], axis=0)[:n].T
+        out[name] = np.where(codes == -32768, np.nan, lo + (codes + 32767) * step)
+    return t, out
+
+
+def test_the_packed_samples_decode_to_within_a_quantum():
+    t = np.r_[np.arange(0, 5, 0.002), 6.0]
+    x = np.r_[np.random.default_rng(0).normal(0, 3, len(t) - 1), np.nan]
+    meta, blob = pack(t, {"x": x})
+    back_t, back = _unpack(meta, blob)
+    np.testing.assert_allclose(back_t, t, atol=1e-6)
+    step = np.array(meta["scales"]["x"])[:, 1]
+    np.testing.assert_allclose(back["x"][:-1], x[:-1], atol=step.max())
+    assert np.isnan(back["x"][-1])
+    assert resolution(x) is None and step.tolist() == [(np.nanmax(x) - np.nanmin(x)) / LEVELS]  # no grid
+
+
+def test_a_series_on_a_converter_grid_travels_exactly():
+    """A converter's samples (here 16 bits over +-490 m/s^2, the wheel sensor's) are coded
+    in its own step: the page draws them exactly, in fewer bytes than 65 534 levels of each
+    block's range would take."""
+    lsb = 2 * 490.3325 / 2**16
+    rng = np.random.default_rng(2)
+    t = np.arange(0, 20, 0.001)
+    x = np.round((3.0 * np.sin(2 * np.pi * 1.3 * t) + rng.normal(0, 0.2, len(t))) / lsb) * lsb + 0.05
+    x[7000:8000] = np.nan  # a gap
+    assert resolution(x) == pytest.approx(lsb, rel=1e-9)
+    meta, blob = pack(t, {"a_u": x})
+    assert {step for _, step in meta["scales"]["a_u"]} == {resolution(x)}
+    _, back = _unpack(meta, blob)
+    np.testing.assert_allclose(back["a_u"], x, rtol=0, atol=1e-9 * lsb * 2**15)
+    assert np.isnan(back["a_u"][7000:8000]).all()
+    # One sample off the grid (by no fraction of a step that makes a grid of its own): the
+    # blocks' own quanta again, and more bytes.
+    y = x.copy()
+    y[123] += lsb / np.pi
+    assert resolution(y) is None
+    meta, blob_y = pack(t, {"a_u": y})
+    assert len(blob_y) > len(blob)
+    np.testing.assert_allclose(_unpack(meta, blob_y)[1]["a_u"], y, atol=max(s for _, s in meta["scales"]["a_u"]))
 
 
 def test_the_foxglove_layout_shows_exported_topics():

@@ -12,8 +12,10 @@ What the plot holds, so that a one-hour log stays light:
   time columns, in their order, so that spikes and clipping stay visible.
 
 Every point drawn is a real sample. The samples travel compressed: times as microsecond
-steps and values as 16-bit steps, each block of :data:`CHUNK` points quantised to its own
-range (65 534 levels), deflated and base64-encoded. The page inflates them with the
+steps and values as 16-bit steps (their low bytes, then their high bytes), deflated and
+base64-encoded. A series whose values lie on a grid (a converter's step: :func:`resolution`)
+is coded in that step, exactly; any other, each block of :data:`CHUNK` points in
+:data:`LEVELS` levels of its own range. The page inflates them with the
 browser's own ``DecompressionStream``. Bokeh's JavaScript (:func:`bokeh_js`) is embedded
 in the page (no network), or, in a batch, written once to the batch folder
 (:func:`write_bokeh_asset`) and loaded by each page from there. No string from the log or
@@ -59,6 +61,11 @@ CHUNK = 4096
 """Points per quantisation block."""
 NAN_CODE = -32768
 """The 16-bit code of a missing value (a gap, a warm-up)."""
+LEVELS = 65534
+"""Codes of a block's range (-32767 to 32767): NAN_CODE is the 65 536th."""
+GRID_TOLERANCE = 1e-3
+"""A series is on a grid when every value is within this fraction of a step of it: the
+page then draws each sample to within a thousandth of the log's own resolution."""
 COLOURS = {
     "verdict": detector_styles()["svm"][1],
     **{name: colour for name, (_, colour) in BASELINE_STYLES.items()},
@@ -171,28 +178,56 @@ def plot_series(d: Diagnosis, env: dict[str, np.ndarray] | None = None) -> tuple
     return times, values
 
 
+def resolution(x: np.ndarray) -> float | None:
+    """The step of the grid that every finite value of ``x`` lies on (a converter's least
+    significant bit, a DBC signal's factor, a CSV's last decimal) [units of ``x``], when
+    that grid is no finer than :data:`LEVELS` levels of the range of ``x``; else None (the
+    values are not on a grid, or it is finer than the blocks' own quanta)."""
+    u = np.unique(x[np.isfinite(x)])
+    if len(u) < 2:
+        return None
+    span = float(u[-1] - u[0])
+    step = float(np.diff(u).min())
+    if step < span / LEVELS:
+        return None
+    # The span over its whole number of steps: one difference carries its two values' rounding.
+    step = span / round(span / step)
+    k = (u - u[0]) / step
+    return step if float(np.abs(k - np.round(k)).max()) <= GRID_TOLERANCE else None
+
+
 def pack(time_s: np.ndarray, values: dict[str, np.ndarray]) -> tuple[dict[str, Any], str]:
     """The compressed form the page decodes: a description and a base64 blob of the
-    deflated int64 microsecond steps of ``time_s``, then each series' int16 steps."""
+    deflated int64 microsecond steps of ``time_s``, then each series' int16 steps, as
+    two planes (their low bytes, then their high bytes). A series on a grid
+    (:func:`resolution`) is coded in its own steps, exactly; any other in :data:`LEVELS`
+    levels of each block's range."""
     micro = np.round(time_s * 1e6).astype(np.int64)
     parts = [np.diff(micro, prepend=0).astype("<i8").tobytes()]
     scales = {}
     for name, x in values.items():
+        grid = resolution(x)
         codes = np.full(len(x), NAN_CODE, dtype=np.int32)
         blocks = []
         for start in range(0, len(x), CHUNK):
             block = x[start : start + CHUNK]
             finite = np.isfinite(block)
             lo = float(block[finite].min()) if finite.any() else 0.0
-            step = (float(block[finite].max()) - lo) / 65534 if finite.any() else 0.0
-            step = step or 1.0
+            step = (float(block[finite].max()) - lo) / LEVELS if finite.any() else 0.0
+            # The log's own step where it has one: no finer than the samples, and exact.
+            step = grid or step or 1.0
             codes[start : start + CHUNK][finite] = np.round((block[finite] - lo) / step).astype(np.int32) - 32767
             blocks.append([lo, step])
         scales[name] = blocks
         # Steps modulo 2^16: the page adds them up with the same wrap-around.
         steps = np.diff(codes, prepend=0).astype(np.int64)
-        parts.append(((steps + 32768) % 65536 - 32768).astype("<i2").tobytes())
-    blob = base64.b64encode(zlib.compress(b"".join(parts), 9)).decode("ascii")
+        wrapped = ((steps + 32768) % 65536 - 32768).astype("<i2")
+        # The low bytes of all steps, then their high bytes (mostly 0x00 or 0xff: small steps
+        # either way): deflate packs these planes 18 % smaller than the bytes interleaved.
+        parts.append(wrapped.view(np.uint8).reshape(-1, 2).T.tobytes())
+    # zlib's default level: on the byte planes of an hour's detail, level 9 took 1.7 s of
+    # CPU against 0.25 s for 1 % fewer bytes.
+    blob = base64.b64encode(zlib.compress(b"".join(parts), 6)).decode("ascii")
     return {"n": int(len(time_s)), "chunk": CHUNK, "series": list(values), "scales": scales}, blob
 
 
@@ -256,11 +291,11 @@ DECODE_JS = """
   const n = meta.n;
   const data = {t: times(buffer, n)};
   meta.series.forEach((name, k) => {
-    const codes = new Int16Array(buffer, 8 * n + 2 * n * k, n);
+    const low = new Uint8Array(buffer, 8 * n + 2 * n * k, n), high = new Uint8Array(buffer, 8 * n + 2 * n * k + n, n);
     const x = new Float64Array(n);
     let code = 0;
     for (let i = 0; i < n; i++) {
-      code = ((code + codes[i]) << 16) >> 16;
+      code = ((code + (high[i] << 8 | low[i])) << 16) >> 16;
       const [lo, step] = meta.scales[name][Math.floor(i / meta.chunk)];
       x[i] = code === -32768 ? NaN : lo + (code + 32767) * step;
     }
