@@ -18,7 +18,9 @@ from suspscan.report.export import FIELDS, TOPICS
 from suspscan.report.html import (
     DETAIL_PAD_S,
     LEVELS,
+    MAX_DETAIL,
     detail_mask,
+    detail_spans,
     detail_windows,
     pack,
     pack_flags,
@@ -310,6 +312,29 @@ def test_a_series_on_a_converter_grid_travels_exactly():
     meta, blob_y = pack(t, {"a_u": y})
     assert len(blob_y) > len(blob)
     np.testing.assert_allclose(_unpack(meta, blob_y)[1]["a_u"], y, atol=max(s for _, s in meta["scales"]["a_u"]))
+
+
+def test_intervals_whose_detail_overlaps_count_once():
+    """Intervals of both sensors over the same seconds (the rows of the plot are shared)
+    are one group of detail: 60 intervals in 30 places all get their detail, and their
+    samples count once against the cap."""
+    from types import SimpleNamespace
+
+    from suspscan.report.html import MAX_DETAIL_POINTS
+
+    body = [(100.0 * k, 100.0 * k + 1.0) for k in range(30)]
+    wheel = [(100.0 * k + 0.5, 100.0 * k + 2.0) for k in range(30)]
+    d = SimpleNamespace(intervals={"verdict": {"sprung": body, "unsprung": wheel}}, signals=SimpleNamespace())
+    # Each place's windows merge into 12 s (its two intervals' windows add up to 22.5 s):
+    # 720 000 samples at 2 kHz, 1 350 000 if counted twice.
+    d.signals.sample_rate = 2000.0
+    assert 30 * 12 * 2000 <= MAX_DETAIL_POINTS < 30 * 22.5 * 2000 and 60 > MAX_DETAIL
+    kept, total = detail_spans(d)
+    assert total == 60 and kept == sorted(body + wheel)
+    # At 3 kHz the places come to 1 080 000 samples: 27 of them (36 000 each) fit, whole.
+    d.signals.sample_rate = 3000.0
+    kept, _ = detail_spans(d)
+    assert len(kept) == 54 and all(((a, a + 1.0) in kept) == ((a + 0.5, a + 2.0) in kept) for a, _ in body)
 
 
 def test_the_foxglove_layout_shows_exported_topics():

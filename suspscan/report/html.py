@@ -7,7 +7,8 @@ What the plot holds, so that a one-hour log stays light:
 - every sample within :data:`DETAIL_PAD_S` of a flagged interval of the verdict; of a
   long interval, its first and last :data:`DETAIL_EDGE_S` (a 30-minute bias keeps its
   onset and its end, not 30 minutes of samples); the longest :data:`MAX_DETAIL`
-  intervals, as long as they hold :data:`MAX_DETAIL_POINTS` samples in all;
+  intervals, as long as they hold :data:`MAX_DETAIL_POINTS` samples in all (intervals
+  whose windows overlap, of either sensor, count as one, and their seconds once);
 - elsewhere, the minimum and the maximum sample of each of :data:`PLOT_COLUMNS` equal
   time columns, in their order, so that spikes and clipping stay visible.
 
@@ -50,13 +51,15 @@ PLOT_COLUMNS = ENVELOPE_COLUMNS
 """Time columns of the whole-log envelope; more than a screen's pixel columns (the
 static figure's too: the two share their envelopes)."""
 MAX_DETAIL = 50
-"""At most this many flagged intervals get full resolution: the longest."""
+"""At most this many groups of flagged intervals get full resolution, the longest: the
+intervals whose detail windows overlap are one group (:func:`detail_groups`)."""
 DETAIL_PAD_S = 5.0
 """Full resolution this far either side of a flagged interval. [s]"""
 DETAIL_EDGE_S = 10.0
 """Of a longer interval, full resolution over its first and last this long. [s]"""
 MAX_DETAIL_POINTS = 1_000_000
-"""At most this many samples at full resolution (1000 s at 1 kHz): the HTML's size."""
+"""At most this many samples at full resolution (1000 s at 1 kHz), each counted once:
+the HTML's size."""
 CHUNK = 4096
 """Points per quantisation block."""
 NAN_CODE = -32768
@@ -140,18 +143,59 @@ def detail_mask(time_s: np.ndarray, windows: list[tuple[float, float]]) -> np.nd
     return keep
 
 
+def merged(windows: list[tuple[float, float]]) -> list[tuple[float, float]]:
+    """``windows`` [s] sorted, those that overlap or touch joined into one."""
+    out: list[list[float]] = []
+    for a, b in sorted(windows):
+        if out and a <= out[-1][1]:
+            out[-1][1] = max(out[-1][1], b)
+        else:
+            out.append([a, b])
+    return [(a, b) for a, b in out]
+
+
+def detail_groups(spans: list[tuple[float, float]]) -> list[list[tuple[float, float]]]:
+    """``spans`` [s] grouped where their detail windows (:func:`detail_windows`) overlap or
+    touch, directly or through other spans of the group: the plot stores those seconds
+    once, whichever detector or sensor flagged them."""
+    parent = list(range(len(spans)))
+
+    def root(i: int) -> int:
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    windows = sorted((w, i) for i, span in enumerate(spans) for w in detail_windows([span]))
+    end, first = -np.inf, 0
+    for (a, b), i in windows:
+        if a <= end:
+            parent[root(i)] = root(first)  # in the current run of overlapping windows
+        else:
+            first = i
+        end = max(end, b)
+    groups: dict[int, list[tuple[float, float]]] = {}
+    for i, span in enumerate(spans):
+        groups.setdefault(root(i), []).append(span)
+    return list(groups.values())
+
+
 def detail_spans(d: Diagnosis) -> tuple[list[tuple[float, float]], int]:
-    """The verdict's flagged intervals of both sensors that get full resolution (the
-    longest :data:`MAX_DETAIL`, within :data:`MAX_DETAIL_POINTS`), and how many there
-    are in all."""
+    """The verdict's flagged intervals of both sensors that get full resolution, and how
+    many there are in all. Intervals whose detail windows overlap (:func:`detail_groups`)
+    come together and count once: the groups of the longest intervals, at most
+    :data:`MAX_DETAIL`, as long as their merged windows hold :data:`MAX_DETAIL_POINTS`
+    samples in all."""
     spans = [span for per in d.intervals["verdict"].values() for span in per]
-    kept, points = [], 0
-    for span in sorted(spans, key=lambda s: s[1] - s[0], reverse=True)[:MAX_DETAIL]:
-        points += sum(b - a for a, b in detail_windows([span])) * d.signals.sample_rate
+    groups = sorted(detail_groups(spans), key=lambda g: max(b - a for a, b in g), reverse=True)
+    kept: list[tuple[float, float]] = []
+    points = 0.0
+    for group in groups[:MAX_DETAIL]:
+        points += sum(b - a for a, b in merged(detail_windows(group))) * d.signals.sample_rate
         if points > MAX_DETAIL_POINTS:
             break
-        kept.append(span)
-    return kept, len(spans)
+        kept += group
+    return sorted(kept), len(spans)
 
 
 def plot_series(d: Diagnosis, env: dict[str, np.ndarray] | None = None) -> tuple[np.ndarray, dict[str, np.ndarray]]:
