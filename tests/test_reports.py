@@ -215,6 +215,15 @@ def test_the_html_plot_zooms_to_a_clicked_interval_without_network(reports, corn
             f"(s => Object.fromEntries(['t', 'a_s', 'a_u', 'r1', 'r2'].map(k => [k, Array.from(s.data[k])])))"
             f"({find}('samples-0'))"
         )
+        # One static figure: hidden under its closed details, shown open, and in print.
+        shown = "getComputedStyle(document.getElementById('figure-0')).display"
+        figure = [page.evaluate(shown)]
+        page.locator("details.figure > summary").click()
+        figure.append(page.evaluate(shown))
+        page.locator("details.figure > summary").click()
+        page.emulate_media(media="print")
+        figure.append(page.evaluate(shown))
+        page.emulate_media(media="screen")
         row = page.locator("tr.zoom").nth(1)
         start, end = float(row.get_attribute("data-start")), float(row.get_attribute("data-end"))
         row.click()
@@ -228,6 +237,7 @@ def test_the_html_plot_zooms_to_a_clicked_interval_without_network(reports, corn
     assert after == pytest.approx([max(0.0, start - DETAIL_PAD_S), min(before[1], end + DETAIL_PAD_S)])
     assert n > 0.9 * s["log"]["duration_s"] * s["log"]["sample_rate_hz"]  # full resolution near the intervals
     assert reset == before
+    assert figure == ["none", "block", "block"]
     # The page's decoder gives what the Python half does (which the tests above check).
     meta = json.loads(re.search(r'id="suspscan-meta-0">(.*?)</script>', html, re.S).group(1))
     t, values = _unpack(meta, re.search(r'id="suspscan-blob-0">(.*?)</script>', html, re.S).group(1).strip())
@@ -335,6 +345,44 @@ def test_intervals_whose_detail_overlaps_count_once():
     d.signals.sample_rate = 3000.0
     kept, _ = detail_spans(d)
     assert len(kept) == 54 and all(((a, a + 1.0) in kept) == ((a + 0.5, a + 2.0) in kept) for a, _ in body)
+
+
+def test_the_page_stores_each_sample_near_overlapping_intervals_once_and_exactly(tmp_path, genesis):
+    """The written page, read back: stuck spells of both sensors over the same seconds
+    (flagged by several detectors each) leave every sample within DETAIL_PAD_S of each
+    flagged interval in the plot once, the converter's samples exact, and one copy of the
+    static figure."""
+    from suspscan.api import analyze
+    from suspscan.report.common import series
+    from suspscan.report.write import write_reports
+    from suspscan.simulation.faults import parse_fault
+    from suspscan.simulation.logs import simulate_log
+    from suspscan.simulation.roads import parse_road
+
+    log = tmp_path / "spells.csv"
+    faults = [parse_fault(f) for f in ("sprung:stuck@22-23", "unsprung:stuck@22.5-23.5", "sprung:stuck@31-32")]
+    simulate_log(genesis, parse_road("iso:C@60"), log, 45.0, 500.0, faults=faults, seed=4)
+    cd = analyze(log, genesis)
+    (d,) = cd.corners.values()
+    write_reports(cd, tmp_path / "report", ["html"])
+    html = (tmp_path / "report" / "report.html").read_text()
+    meta = json.loads(re.search(r'id="suspscan-meta-0">(.*?)</script>', html, re.S).group(1))
+    blob = re.search(r'id="suspscan-blob-0">(.*?)</script>', html, re.S).group(1).strip()
+    t, values = _unpack(meta, blob)
+    spans = [span for per in d.intervals["verdict"].values() for span in per]
+    assert d.intervals["verdict"]["sprung"] and d.intervals["verdict"]["unsprung"]
+    assert "every flagged interval" in html
+    assert np.all(np.diff(t) > 0)  # each sample once (one segment: no break rows)
+    every = series(d)
+    time_s = d.signals.time_s
+    near = detail_mask(time_s, detail_windows(spans))
+    rows = np.searchsorted(t, time_s[near])
+    np.testing.assert_allclose(t[rows], time_s[near], rtol=0, atol=1e-6)  # every sample near an interval
+    for name in ("a_s", "a_u"):
+        assert resolution(every[name]) is not None  # the converter's grid
+        np.testing.assert_allclose(values[name][rows], every[name][near], rtol=0, atol=1e-9)
+    (figure,) = re.findall(r'alt="Raw accelerations, residuals[^"]*" src="data:image/png;base64,([^"]+)"', html)
+    assert html.count(figure) == 1
 
 
 def test_the_foxglove_layout_shows_exported_topics():
