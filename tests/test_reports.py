@@ -308,7 +308,10 @@ def test_a_series_on_a_converter_grid_travels_exactly():
     t = np.arange(0, 20, 0.001)
     x = np.round((3.0 * np.sin(2 * np.pi * 1.3 * t) + rng.normal(0, 0.2, len(t))) / lsb) * lsb + 0.05
     x[7000:8000] = np.nan  # a gap
-    assert resolution(x) == pytest.approx(lsb, rel=1e-9)
+    # Clipped at both ends of the converter's range, 65 535 steps apart: more than the
+    # 16-bit codes of one block, not than any block's own range.
+    x[100:200], x[19000:19100] = -(2**15) * lsb + 0.05, (2**15 - 1) * lsb + 0.05
+    assert resolution(x) == pytest.approx(lsb, rel=1e-9) and (np.nanmax(x) - np.nanmin(x)) / lsb > LEVELS
     meta, blob = pack(t, {"a_u": x})
     assert {step for _, step in meta["scales"]["a_u"]} == {resolution(x)}
     _, back = _unpack(meta, blob)

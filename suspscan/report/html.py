@@ -69,6 +69,10 @@ LEVELS = 65534
 GRID_TOLERANCE = 1e-3
 """A series is on a grid when every value is within this fraction of a step of it: the
 page then draws each sample to within a thousandth of the log's own resolution."""
+MAX_GRID_STEPS = 2**24
+"""At most this many steps of a grid over a series' range: float64 then places a value
+on it to 2^-28 of a step, far within GRID_TOLERANCE (a series of continuous values, whose
+smallest difference is far finer, has none)."""
 COLOURS = {
     "verdict": detector_styles()["svm"][1],
     **{name: colour for name, (_, colour) in BASELINE_STYLES.items()},
@@ -224,15 +228,15 @@ def plot_series(d: Diagnosis, env: dict[str, np.ndarray] | None = None) -> tuple
 
 def resolution(x: np.ndarray) -> float | None:
     """The step of the grid that every finite value of ``x`` lies on (a converter's least
-    significant bit, a DBC signal's factor, a CSV's last decimal) [units of ``x``], when
-    that grid is no finer than :data:`LEVELS` levels of the range of ``x``; else None (the
-    values are not on a grid, or it is finer than the blocks' own quanta)."""
+    significant bit, a DBC signal's factor, a CSV's last decimal) [units of ``x``]; None
+    when they are not on one (within :data:`GRID_TOLERANCE` of a step), or not on one of
+    at most :data:`MAX_GRID_STEPS` steps over their range."""
     u = np.unique(x[np.isfinite(x)])
     if len(u) < 2:
         return None
     span = float(u[-1] - u[0])
     step = float(np.diff(u).min())
-    if step < span / LEVELS:
+    if span / step > MAX_GRID_STEPS:
         return None
     # The span over its whole number of steps: one difference carries its two values' rounding.
     step = span / round(span / step)
@@ -244,8 +248,9 @@ def pack(time_s: np.ndarray, values: dict[str, np.ndarray]) -> tuple[dict[str, A
     """The compressed form the page decodes: a description and a base64 blob of the
     deflated int64 microsecond steps of ``time_s``, then each series' int16 steps, as
     two planes (their low bytes, then their high bytes). A series on a grid
-    (:func:`resolution`) is coded in its own steps, exactly; any other in :data:`LEVELS`
-    levels of each block's range."""
+    (:func:`resolution`) is coded in its own steps, exactly, in each block whose range
+    holds at most :data:`LEVELS` of them; any other block in :data:`LEVELS` levels of its
+    range."""
     micro = np.round(time_s * 1e6).astype(np.int64)
     parts = [np.diff(micro, prepend=0).astype("<i8").tobytes()]
     scales = {}
@@ -257,9 +262,10 @@ def pack(time_s: np.ndarray, values: dict[str, np.ndarray]) -> tuple[dict[str, A
             block = x[start : start + CHUNK]
             finite = np.isfinite(block)
             lo = float(block[finite].min()) if finite.any() else 0.0
-            step = (float(block[finite].max()) - lo) / LEVELS if finite.any() else 0.0
-            # The log's own step where it has one: no finer than the samples, and exact.
-            step = grid or step or 1.0
+            quantum = (float(block[finite].max()) - lo) / LEVELS if finite.any() else 0.0
+            # The log's own step where the block's range holds at most LEVELS of them: no
+            # finer than the samples, and exact.
+            step = (grid if grid is not None and grid >= quantum else quantum) or 1.0
             codes[start : start + CHUNK][finite] = np.round((block[finite] - lo) / step).astype(np.int32) - 32767
             blocks.append([lo, step])
         scales[name] = blocks
