@@ -15,7 +15,17 @@ import pytest
 
 from suspscan.report.common import envelope_indices
 from suspscan.report.export import FIELDS, TOPICS
-from suspscan.report.html import DETAIL_PAD_S, detail_mask, detail_windows, pack, pack_flags
+from suspscan.report.html import (
+    DETAIL_PAD_S,
+    LEVELS,
+    MAX_DETAIL,
+    detail_mask,
+    detail_spans,
+    detail_windows,
+    pack,
+    pack_flags,
+    resolution,
+)
 
 ROOT = Path(__file__).parents[1]
 FIXTURES = ROOT / "fixtures"
@@ -201,6 +211,19 @@ def test_the_html_plot_zooms_to_a_clicked_interval_without_network(reports, corn
         )
         onset = page.evaluate(f"{find}('onset-0-0').location")
         flags = page.evaluate(f"(s => Array.from(s.data.fs))({find}('flags-0'))")
+        drawn = page.evaluate(
+            f"(s => Object.fromEntries(['t', 'a_s', 'a_u', 'r1', 'r2'].map(k => [k, Array.from(s.data[k])])))"
+            f"({find}('samples-0'))"
+        )
+        # One static figure: hidden under its closed details, shown open, and in print.
+        shown = "getComputedStyle(document.getElementById('figure-0')).display"
+        figure = [page.evaluate(shown)]
+        page.locator("details.figure > summary").click()
+        figure.append(page.evaluate(shown))
+        page.locator("details.figure > summary").click()
+        page.emulate_media(media="print")
+        figure.append(page.evaluate(shown))
+        page.emulate_media(media="screen")
         row = page.locator("tr.zoom").nth(1)
         start, end = float(row.get_attribute("data-start")), float(row.get_attribute("data-end"))
         row.click()
@@ -214,6 +237,13 @@ def test_the_html_plot_zooms_to_a_clicked_interval_without_network(reports, corn
     assert after == pytest.approx([max(0.0, start - DETAIL_PAD_S), min(before[1], end + DETAIL_PAD_S)])
     assert n > 0.9 * s["log"]["duration_s"] * s["log"]["sample_rate_hz"]  # full resolution near the intervals
     assert reset == before
+    assert figure == ["none", "block", "block"]
+    # The page's decoder gives what the Python half does (which the tests above check).
+    meta = json.loads(re.search(r'id="suspscan-meta-0">(.*?)</script>', html, re.S).group(1))
+    t, values = _unpack(meta, re.search(r'id="suspscan-blob-0">(.*?)</script>', html, re.S).group(1).strip())
+    np.testing.assert_array_equal(np.array(drawn["t"], dtype=float), t)
+    for name, x in values.items():
+        np.testing.assert_array_equal(np.array(drawn[name], dtype=float), x)
     baseline = [
         (i["start_s"], i["end_s"])
         for i in s["intervals"]
@@ -237,23 +267,125 @@ def test_the_plot_keeps_every_sample_near_an_interval_and_the_column_extremes_el
     assert 70_000 in columns and len(columns) == 200
 
 
-def test_the_packed_samples_decode_to_within_a_quantum():
-    """The Python half of the page's decoder: the steps add up to the codes."""
-    t = np.r_[np.arange(0, 5, 0.002), 6.0]
-    x = np.r_[np.random.default_rng(0).normal(0, 3, len(t) - 1), np.nan]
-    meta, blob = pack(t, {"x": x})
+def _unpack(meta: dict, blob: str) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """The Python half of the page's decoder: times [s] and each series, from the
+    microsecond steps and each series' 16-bit steps in two byte planes (low, high)."""
     import base64
     import zlib
 
     raw = zlib.decompress(base64.b64decode(blob))
     n = meta["n"]
-    micro = np.cumsum(np.frombuffer(raw[: 8 * n], "<i8"))
-    codes = (np.cumsum(np.frombuffer(raw[8 * n :], "<i2").astype(np.int64)) + 32768) % 65536 - 32768
-    lo, step = np.repeat(np.array(meta["scales"]["x"]), meta["chunk"], axis=0)[:n].T
-    back = np.where(codes == -32768, np.nan, lo + (codes + 32767) * step)
-    np.testing.assert_allclose(micro / 1e6, t, atol=1e-6)
-    np.testing.assert_allclose(back[:-1], x[:-1], atol=step.max())
-    assert np.isnan(back[-1])
+    assert len(raw) == 8 * n + 2 * n * len(meta["series"])
+    t = np.cumsum(np.frombuffer(raw[: 8 * n], "<i8")) / 1e6
+    out = {}
+    for k, name in enumerate(meta["series"]):
+        planes = np.frombuffer(raw[8 * n + 2 * n * k : 8 * n + 2 * n * (k + 1)], np.uint8).reshape(2, n)
+        steps = (planes[0].astype(np.int64) | planes[1].astype(np.int64) << 8).astype(np.uint16).view(np.int16)
+        codes = (np.cumsum(steps.astype(np.int64)) + 32768) % 65536 - 32768
+        lo, step = np.repeat(np.array(meta["scales"][name]), meta["chunk"], axis=0)[:n].T
+        out[name] = np.where(codes == -32768, np.nan, lo + (codes + 32767) * step)
+    return t, out
+
+
+def test_the_packed_samples_decode_to_within_a_quantum():
+    t = np.r_[np.arange(0, 5, 0.002), 6.0]
+    x = np.r_[np.random.default_rng(0).normal(0, 3, len(t) - 1), np.nan]
+    meta, blob = pack(t, {"x": x})
+    back_t, back = _unpack(meta, blob)
+    np.testing.assert_allclose(back_t, t, atol=1e-6)
+    step = np.array(meta["scales"]["x"])[:, 1]
+    np.testing.assert_allclose(back["x"][:-1], x[:-1], atol=step.max())
+    assert np.isnan(back["x"][-1])
+    assert resolution(x) is None and step.tolist() == [(np.nanmax(x) - np.nanmin(x)) / LEVELS]  # no grid
+
+
+def test_a_series_on_a_converter_grid_travels_exactly():
+    """A converter's samples (here 16 bits over +-490 m/s^2, the wheel sensor's) are coded
+    in its own step: the page draws them exactly, in fewer bytes than 65 534 levels of each
+    block's range would take."""
+    lsb = 2 * 490.3325 / 2**16
+    rng = np.random.default_rng(2)
+    t = np.arange(0, 20, 0.001)
+    x = np.round((3.0 * np.sin(2 * np.pi * 1.3 * t) + rng.normal(0, 0.2, len(t))) / lsb) * lsb + 0.05
+    x[7000:8000] = np.nan  # a gap
+    # Clipped at both ends of the converter's range, 65 535 steps apart: more than the
+    # 16-bit codes of one block, not than any block's own range.
+    x[100:200], x[19000:19100] = -(2**15) * lsb + 0.05, (2**15 - 1) * lsb + 0.05
+    assert resolution(x) == pytest.approx(lsb, rel=1e-9) and (np.nanmax(x) - np.nanmin(x)) / lsb > LEVELS
+    meta, blob = pack(t, {"a_u": x})
+    assert {step for _, step in meta["scales"]["a_u"]} == {resolution(x)}
+    _, back = _unpack(meta, blob)
+    np.testing.assert_allclose(back["a_u"], x, rtol=0, atol=1e-9 * lsb * 2**15)
+    assert np.isnan(back["a_u"][7000:8000]).all()
+    # One sample off the grid (by no fraction of a step that makes a grid of its own): the
+    # blocks' own quanta again, and more bytes.
+    y = x.copy()
+    y[123] += lsb / np.pi
+    assert resolution(y) is None
+    meta, blob_y = pack(t, {"a_u": y})
+    assert len(blob_y) > len(blob)
+    np.testing.assert_allclose(_unpack(meta, blob_y)[1]["a_u"], y, atol=max(s for _, s in meta["scales"]["a_u"]))
+
+
+def test_intervals_whose_detail_overlaps_count_once():
+    """Intervals of both sensors over the same seconds (the rows of the plot are shared)
+    are one group of detail: 60 intervals in 30 places all get their detail, and their
+    samples count once against the cap."""
+    from types import SimpleNamespace
+
+    from suspscan.report.html import MAX_DETAIL_POINTS
+
+    body = [(100.0 * k, 100.0 * k + 1.0) for k in range(30)]
+    wheel = [(100.0 * k + 0.5, 100.0 * k + 2.0) for k in range(30)]
+    d = SimpleNamespace(intervals={"verdict": {"sprung": body, "unsprung": wheel}}, signals=SimpleNamespace())
+    # Each place's windows merge into 12 s (its two intervals' windows add up to 22.5 s):
+    # 720 000 samples at 2 kHz, 1 350 000 if counted twice.
+    d.signals.sample_rate = 2000.0
+    assert 30 * 12 * 2000 <= MAX_DETAIL_POINTS < 30 * 22.5 * 2000 and 60 > MAX_DETAIL
+    kept, total = detail_spans(d)
+    assert total == 60 and kept == sorted(body + wheel)
+    # At 3 kHz the places come to 1 080 000 samples: 27 of them (36 000 each) fit, whole.
+    d.signals.sample_rate = 3000.0
+    kept, _ = detail_spans(d)
+    assert len(kept) == 54 and all(((a, a + 1.0) in kept) == ((a + 0.5, a + 2.0) in kept) for a, _ in body)
+
+
+def test_the_page_stores_each_sample_near_overlapping_intervals_once_and_exactly(tmp_path, genesis):
+    """The written page, read back: stuck spells of both sensors over the same seconds
+    (flagged by several detectors each) leave every sample within DETAIL_PAD_S of each
+    flagged interval in the plot once, the converter's samples exact, and one copy of the
+    static figure."""
+    from suspscan.api import analyze
+    from suspscan.report.common import series
+    from suspscan.report.write import write_reports
+    from suspscan.simulation.faults import parse_fault
+    from suspscan.simulation.logs import simulate_log
+    from suspscan.simulation.roads import parse_road
+
+    log = tmp_path / "spells.csv"
+    faults = [parse_fault(f) for f in ("sprung:stuck@22-23", "unsprung:stuck@22.5-23.5", "sprung:stuck@31-32")]
+    simulate_log(genesis, parse_road("iso:C@60"), log, 45.0, 500.0, faults=faults, seed=4)
+    cd = analyze(log, genesis)
+    (d,) = cd.corners.values()
+    write_reports(cd, tmp_path / "report", ["html"])
+    html = (tmp_path / "report" / "report.html").read_text()
+    meta = json.loads(re.search(r'id="suspscan-meta-0">(.*?)</script>', html, re.S).group(1))
+    blob = re.search(r'id="suspscan-blob-0">(.*?)</script>', html, re.S).group(1).strip()
+    t, values = _unpack(meta, blob)
+    spans = [span for per in d.intervals["verdict"].values() for span in per]
+    assert d.intervals["verdict"]["sprung"] and d.intervals["verdict"]["unsprung"]
+    assert "every flagged interval" in html
+    assert np.all(np.diff(t) > 0)  # each sample once (one segment: no break rows)
+    every = series(d)
+    time_s = d.signals.time_s
+    near = detail_mask(time_s, detail_windows(spans))
+    rows = np.searchsorted(t, time_s[near])
+    np.testing.assert_allclose(t[rows], time_s[near], rtol=0, atol=1e-6)  # every sample near an interval
+    for name in ("a_s", "a_u"):
+        assert resolution(every[name]) is not None  # the converter's grid
+        np.testing.assert_allclose(values[name][rows], every[name][near], rtol=0, atol=1e-9)
+    (figure,) = re.findall(r'alt="Raw accelerations, residuals[^"]*" src="data:image/png;base64,([^"]+)"', html)
+    assert html.count(figure) == 1
 
 
 def test_the_foxglove_layout_shows_exported_topics():

@@ -7,13 +7,16 @@ What the plot holds, so that a one-hour log stays light:
 - every sample within :data:`DETAIL_PAD_S` of a flagged interval of the verdict; of a
   long interval, its first and last :data:`DETAIL_EDGE_S` (a 30-minute bias keeps its
   onset and its end, not 30 minutes of samples); the longest :data:`MAX_DETAIL`
-  intervals, as long as they hold :data:`MAX_DETAIL_POINTS` samples in all;
+  intervals, as long as they hold :data:`MAX_DETAIL_POINTS` samples in all (intervals
+  whose windows overlap, of either sensor, count as one, and their seconds once);
 - elsewhere, the minimum and the maximum sample of each of :data:`PLOT_COLUMNS` equal
   time columns, in their order, so that spikes and clipping stay visible.
 
 Every point drawn is a real sample. The samples travel compressed: times as microsecond
-steps and values as 16-bit steps, each block of :data:`CHUNK` points quantised to its own
-range (65 534 levels), deflated and base64-encoded. The page inflates them with the
+steps and values as 16-bit steps (their low bytes, then their high bytes), deflated and
+base64-encoded. A series whose values lie on a grid (a converter's step: :func:`resolution`)
+is coded in that step, exactly; any other, each block of :data:`CHUNK` points in
+:data:`LEVELS` levels of its own range. The page inflates them with the
 browser's own ``DecompressionStream``. Bokeh's JavaScript (:func:`bokeh_js`) is embedded
 in the page (no network), or, in a batch, written once to the batch folder
 (:func:`write_bokeh_asset`) and loaded by each page from there. No string from the log or
@@ -48,17 +51,28 @@ PLOT_COLUMNS = ENVELOPE_COLUMNS
 """Time columns of the whole-log envelope; more than a screen's pixel columns (the
 static figure's too: the two share their envelopes)."""
 MAX_DETAIL = 50
-"""At most this many flagged intervals get full resolution: the longest."""
+"""At most this many groups of flagged intervals get full resolution, the longest: the
+intervals whose detail windows overlap are one group (:func:`detail_groups`)."""
 DETAIL_PAD_S = 5.0
 """Full resolution this far either side of a flagged interval. [s]"""
 DETAIL_EDGE_S = 10.0
 """Of a longer interval, full resolution over its first and last this long. [s]"""
 MAX_DETAIL_POINTS = 1_000_000
-"""At most this many samples at full resolution (1000 s at 1 kHz): the HTML's size."""
+"""At most this many samples at full resolution (1000 s at 1 kHz), each counted once:
+the HTML's size."""
 CHUNK = 4096
 """Points per quantisation block."""
 NAN_CODE = -32768
 """The 16-bit code of a missing value (a gap, a warm-up)."""
+LEVELS = 65534
+"""Codes of a block's range (-32767 to 32767): NAN_CODE is the 65 536th."""
+GRID_TOLERANCE = 1e-3
+"""A series is on a grid when every value is within this fraction of a step of it: the
+page then draws each sample to within a thousandth of the log's own resolution."""
+MAX_GRID_STEPS = 2**24
+"""At most this many steps of a grid over a series' range: float64 then places a value
+on it to 2^-28 of a step, far within GRID_TOLERANCE (a series of continuous values, whose
+smallest difference is far finer, has none)."""
 COLOURS = {
     "verdict": detector_styles()["svm"][1],
     **{name: colour for name, (_, colour) in BASELINE_STYLES.items()},
@@ -133,18 +147,59 @@ def detail_mask(time_s: np.ndarray, windows: list[tuple[float, float]]) -> np.nd
     return keep
 
 
+def merged(windows: list[tuple[float, float]]) -> list[tuple[float, float]]:
+    """``windows`` [s] sorted, those that overlap or touch joined into one."""
+    out: list[list[float]] = []
+    for a, b in sorted(windows):
+        if out and a <= out[-1][1]:
+            out[-1][1] = max(out[-1][1], b)
+        else:
+            out.append([a, b])
+    return [(a, b) for a, b in out]
+
+
+def detail_groups(spans: list[tuple[float, float]]) -> list[list[tuple[float, float]]]:
+    """``spans`` [s] grouped where their detail windows (:func:`detail_windows`) overlap or
+    touch, directly or through other spans of the group: the plot stores those seconds
+    once, whichever detector or sensor flagged them."""
+    parent = list(range(len(spans)))
+
+    def root(i: int) -> int:
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    windows = sorted((w, i) for i, span in enumerate(spans) for w in detail_windows([span]))
+    end, first = -np.inf, 0
+    for (a, b), i in windows:
+        if a <= end:
+            parent[root(i)] = root(first)  # in the current run of overlapping windows
+        else:
+            first = i
+        end = max(end, b)
+    groups: dict[int, list[tuple[float, float]]] = {}
+    for i, span in enumerate(spans):
+        groups.setdefault(root(i), []).append(span)
+    return list(groups.values())
+
+
 def detail_spans(d: Diagnosis) -> tuple[list[tuple[float, float]], int]:
-    """The verdict's flagged intervals of both sensors that get full resolution (the
-    longest :data:`MAX_DETAIL`, within :data:`MAX_DETAIL_POINTS`), and how many there
-    are in all."""
+    """The verdict's flagged intervals of both sensors that get full resolution, and how
+    many there are in all. Intervals whose detail windows overlap (:func:`detail_groups`)
+    come together and count once: the groups of the longest intervals, at most
+    :data:`MAX_DETAIL`, as long as their merged windows hold :data:`MAX_DETAIL_POINTS`
+    samples in all."""
     spans = [span for per in d.intervals["verdict"].values() for span in per]
-    kept, points = [], 0
-    for span in sorted(spans, key=lambda s: s[1] - s[0], reverse=True)[:MAX_DETAIL]:
-        points += sum(b - a for a, b in detail_windows([span])) * d.signals.sample_rate
+    groups = sorted(detail_groups(spans), key=lambda g: max(b - a for a, b in g), reverse=True)
+    kept: list[tuple[float, float]] = []
+    points = 0.0
+    for group in groups[:MAX_DETAIL]:
+        points += sum(b - a for a, b in merged(detail_windows(group))) * d.signals.sample_rate
         if points > MAX_DETAIL_POINTS:
             break
-        kept.append(span)
-    return kept, len(spans)
+        kept += group
+    return sorted(kept), len(spans)
 
 
 def plot_series(d: Diagnosis, env: dict[str, np.ndarray] | None = None) -> tuple[np.ndarray, dict[str, np.ndarray]]:
@@ -171,28 +226,58 @@ def plot_series(d: Diagnosis, env: dict[str, np.ndarray] | None = None) -> tuple
     return times, values
 
 
+def resolution(x: np.ndarray) -> float | None:
+    """The step of the grid that every finite value of ``x`` lies on (a converter's least
+    significant bit, a DBC signal's factor, a CSV's last decimal) [units of ``x``]; None
+    when they are not on one (within :data:`GRID_TOLERANCE` of a step), or not on one of
+    at most :data:`MAX_GRID_STEPS` steps over their range."""
+    u = np.unique(x[np.isfinite(x)])
+    if len(u) < 2:
+        return None
+    span = float(u[-1] - u[0])
+    step = float(np.diff(u).min())
+    if span / step > MAX_GRID_STEPS:
+        return None
+    # The span over its whole number of steps: one difference carries its two values' rounding.
+    step = span / round(span / step)
+    k = (u - u[0]) / step
+    return step if float(np.abs(k - np.round(k)).max()) <= GRID_TOLERANCE else None
+
+
 def pack(time_s: np.ndarray, values: dict[str, np.ndarray]) -> tuple[dict[str, Any], str]:
     """The compressed form the page decodes: a description and a base64 blob of the
-    deflated int64 microsecond steps of ``time_s``, then each series' int16 steps."""
+    deflated int64 microsecond steps of ``time_s``, then each series' int16 steps, as
+    two planes (their low bytes, then their high bytes). A series on a grid
+    (:func:`resolution`) is coded in its own steps, exactly, in each block whose range
+    holds at most :data:`LEVELS` of them; any other block in :data:`LEVELS` levels of its
+    range."""
     micro = np.round(time_s * 1e6).astype(np.int64)
     parts = [np.diff(micro, prepend=0).astype("<i8").tobytes()]
     scales = {}
     for name, x in values.items():
+        grid = resolution(x)
         codes = np.full(len(x), NAN_CODE, dtype=np.int32)
         blocks = []
         for start in range(0, len(x), CHUNK):
             block = x[start : start + CHUNK]
             finite = np.isfinite(block)
             lo = float(block[finite].min()) if finite.any() else 0.0
-            step = (float(block[finite].max()) - lo) / 65534 if finite.any() else 0.0
-            step = step or 1.0
+            quantum = (float(block[finite].max()) - lo) / LEVELS if finite.any() else 0.0
+            # The log's own step where the block's range holds at most LEVELS of them: no
+            # finer than the samples, and exact.
+            step = (grid if grid is not None and grid >= quantum else quantum) or 1.0
             codes[start : start + CHUNK][finite] = np.round((block[finite] - lo) / step).astype(np.int32) - 32767
             blocks.append([lo, step])
         scales[name] = blocks
         # Steps modulo 2^16: the page adds them up with the same wrap-around.
         steps = np.diff(codes, prepend=0).astype(np.int64)
-        parts.append(((steps + 32768) % 65536 - 32768).astype("<i2").tobytes())
-    blob = base64.b64encode(zlib.compress(b"".join(parts), 9)).decode("ascii")
+        wrapped = ((steps + 32768) % 65536 - 32768).astype("<i2")
+        # The low bytes of all steps, then their high bytes (mostly 0x00 or 0xff: small steps
+        # either way): deflate packs these planes 18 % smaller than the bytes interleaved.
+        parts.append(wrapped.view(np.uint8).reshape(-1, 2).T.tobytes())
+    # zlib's default level: on the byte planes of an hour's detail, level 9 took 1.7 s of
+    # CPU against 0.25 s for 1 % fewer bytes.
+    blob = base64.b64encode(zlib.compress(b"".join(parts), 6)).decode("ascii")
     return {"n": int(len(time_s)), "chunk": CHUNK, "series": list(values), "scales": scales}, blob
 
 
@@ -256,11 +341,11 @@ DECODE_JS = """
   const n = meta.n;
   const data = {t: times(buffer, n)};
   meta.series.forEach((name, k) => {
-    const codes = new Int16Array(buffer, 8 * n + 2 * n * k, n);
+    const low = new Uint8Array(buffer, 8 * n + 2 * n * k, n), high = new Uint8Array(buffer, 8 * n + 2 * n * k + n, n);
     const x = new Float64Array(n);
     let code = 0;
     for (let i = 0; i < n; i++) {
-      code = ((code + codes[i]) << 16) >> 16;
+      code = ((code + (high[i] << 8 | low[i])) << 16) >> 16;
       const [lo, step] = meta.scales[name][Math.floor(i / meta.chunk)];
       x[i] = code === -32768 ? NaN : lo + (code + 32767) * step;
     }
