@@ -12,11 +12,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from suspscan import SuspscanError
+from suspscan import SuspscanError, api
 from suspscan.config.car import load_car
 from suspscan.config.vehicle import load_vehicle
 from suspscan.datatypes import DEFLECTION, OUTPUTS, SensorLog
 from suspscan.formats import input_format, output_format, write_log
+from suspscan.formats.canlog import DEFAULT_DBC
 from suspscan.formats.ingest import default_channels, read_log
 from suspscan.simulation.faults import DEFLECTION_ZERO, FAULTS, Fault, parse_fault
 from suspscan.simulation.logs import faulty_deflection, inject, simulate_log
@@ -181,21 +182,48 @@ def test_a_deflection_fault_spec_parses_with_its_units_in_metres():
 
 
 def test_what_a_ride_height_channel_cannot_be_written_to_is_refused(tmp_path, vehicle):
-    with pytest.raises(SuspscanError, match="not to CAN logs"):
-        _simulated(tmp_path, vehicle, [], "log.blf")
     with pytest.raises(SuspscanError, match="not protobuf"):
         _simulated(tmp_path, vehicle, [], "log.mcap", fmt="mcap-protobuf")
     with pytest.raises(SuspscanError, match="fits no deflection sensor"):
         _simulated(tmp_path, load_vehicle("genesis_coupe"), ["deflection:bias@1"])
 
 
-@pytest.mark.parametrize("fmt", ["csv", "mcap", "ros1", "mdf4"])
+@pytest.mark.parametrize(("fmt", "name"), [("blf", "log.blf"), ("asc", "log.asc"), ("candump", "log.log")])
+def test_a_ride_height_channel_round_trips_through_each_can_writer(tmp_path, vehicle, run, fmt, name):
+    """A CAN log carries the ride height in a message of its own (``SUSP_HEIGHT`` of
+    suspscan's DBC, 0.01 mm a bit), a frame of it beside each frame of the accelerations,
+    decoded with that DBC."""
+    spec = output_format(tmp_path / name, fmt)
+    channels = default_channels(vehicle, spec)
+    assert channels[DEFLECTION] == "SUSP_HEIGHT.RideHeight"
+    deflection, _ = faulty_deflection(run, default_height_sensor(vehicle), [], np.random.default_rng(0))
+    log = SensorLog(run.time_s, run.measured, None, {}, deflection=deflection)
+    path = tmp_path / name
+    write_log(path, log, channels, [], {"schema": "suspscan.labels/1"}, fmt)
+    rec = read_log(path, list(channels.values()), dbc=[DEFAULT_DBC])
+    got = rec.channels[channels[DEFLECTION]]
+    assert len(got.values) == len(run.time_s) and got.unit == "m"
+    np.testing.assert_allclose(got.values, deflection, rtol=0, atol=0.5e-5 + 1e-12)  # half the DBC's step
+    np.testing.assert_allclose(rec.channels[channels["sprung"]].values, run.measured[:, 0], rtol=0, atol=0.5e-3 + 1e-12)
+    np.testing.assert_allclose(got.log_ns - got.log_ns[0], log.stamps_ns - log.start_ns, atol=1e3)
+
+
+def test_a_ride_height_bias_in_a_blf_log_is_found(tmp_path, vehicle):
+    out = tmp_path / "drive.blf"
+    simulate_log(vehicle, parse_road("iso:B@60"), out, 20.0, 500.0, faults=[parse_fault("deflection:bias:0.02@8")])
+    cd = api.analyze(out, vehicle)
+    assert cd.status("rig", DEFLECTION) == "fault"
+    assert cd.status("rig", "sprung") == cd.status("rig", "unsprung") == "ok"
+
+
+@pytest.mark.parametrize("fmt", ["csv", "mcap", "ros1", "mdf4", "blf"])
 def test_inject_adds_a_deflection_bias_to_a_written_log(tmp_path, vehicle, fmt):
-    src, doc = _simulated(tmp_path, vehicle, [], WRITTEN[fmt], fmt=fmt)
+    src, doc = _simulated(tmp_path, vehicle, [], WRITTEN.get(fmt, "log.blf"), fmt=fmt)
     dest = tmp_path / f"faulty{src.suffix}"
-    out = inject(src, dest, [parse_fault("deflection:bias:0.005@1")], doc["channels"])
+    dbc = [DEFAULT_DBC] if fmt == "blf" else None
+    out = inject(src, dest, [parse_fault("deflection:bias:0.005@1")], doc["channels"], dbc=dbc)
     channels = doc["channels"]
-    before, after = read_log(src, list(channels.values())), read_log(dest, list(channels.values()))
+    before, after = (read_log(path, list(channels.values()), dbc=dbc) for path in (src, dest))
     old, new = before.channels[channels[DEFLECTION]].values, after.channels[channels[DEFLECTION]].values
     t = (after.channels[channels[DEFLECTION]].log_ns - after.first_ns) / 1e9
     np.testing.assert_array_equal(new[t < 1], old[t < 1])

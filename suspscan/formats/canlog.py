@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from suspscan.datatypes import Channel, Recording, SensorLog, Topic
+from suspscan.datatypes import DEFLECTION, Channel, Recording, SensorLog, Topic
 from suspscan.errors import SuspscanError
 from suspscan.formats import blf, cantext
 from suspscan.formats.base import Fields, LogError, Targets, guarded, library_call, reason
@@ -441,41 +441,51 @@ def read(
 
 def _message_frames(
     log: SensorLog, channels: dict[str, str], dbc: Sequence[Path | str] | None
-) -> tuple[Any, np.ndarray]:
-    """The frames of the message that carries both accelerations: (message, payloads),
-    with a rolling counter in every signal whose name says counter."""
+) -> list[tuple[Any, np.ndarray]]:
+    """The frames of the messages that carry the log's channels: (message, payloads) for
+    each, the two accelerations in one message, a ride height (where the log has one) in
+    its own or the same, with a rolling counter in every signal whose name says counter."""
     signals = dbc_signals(load_dbcs(dbc or [DEFAULT_DBC]))
+    values = {"sprung": log.accel[:, 0], "unsprung": log.accel[:, 1]}
+    if DEFLECTION in channels and log.deflection is not None:
+        values[DEFLECTION] = log.deflection
     chosen = []
-    for k, sensor in enumerate(("sprung", "unsprung")):
+    for sensor, x in values.items():
         sel = channels[sensor]
         sig = signals.get(sel)
         if sig is None:
             raise SuspscanError(f"selector {sel!r}: not a MESSAGE.SIGNAL of the DBC the CAN log is written with")
-        chosen.append((sig, log.accel[:, k]))
-    message = chosen[0][0].message
-    if chosen[1][0].message is not message:
+        chosen.append((sig, x))
+    if chosen[1][0].message is not chosen[0][0].message:
         raise SuspscanError("the CAN writer packs both accelerations into one message; choose two of its signals")
-    data = np.zeros((len(log.stamps_ns), message.length), dtype=np.uint8)
-    for sig, values in chosen:
-        pack(data, sig.layout, values)
-    for signal in message.signals:
-        if "counter" in signal.name.lower() or signal.name.upper().endswith(("_CNT", "_ALIVE")):
-            lay = layout(signal)
-            pack(data, lay, (np.arange(len(data)) % (1 << lay.length)) * lay.scale + lay.offset)
-    return message, data
+    out = []
+    for message in dict.fromkeys(sig.message for sig, _ in chosen):
+        data = np.zeros((len(log.stamps_ns), message.length), dtype=np.uint8)
+        for sig, x in chosen:
+            if sig.message is message:
+                pack(data, sig.layout, x)
+        for signal in message.signals:
+            if "counter" in signal.name.lower() or signal.name.upper().endswith(("_CNT", "_ALIVE")):
+                lay = layout(signal)
+                pack(data, lay, (np.arange(len(data)) % (1 << lay.length)) * lay.scale + lay.offset)
+        out.append((message, data))
+    return out
 
 
-def _frames_to_messages(message: Any, stamps_ns: np.ndarray, data: np.ndarray) -> Iterator[Any]:
+def _frames_to_messages(messages: list[tuple[Any, np.ndarray]], stamps_ns: np.ndarray) -> Iterator[Any]:
+    """python-can messages of each sample's frames, in time order: per sample, one frame
+    of each message."""
     can = _can()
-    for ns, row in zip(stamps_ns.tolist(), data, strict=True):
-        yield can.Message(
-            timestamp=ns / 1e9,
-            arbitration_id=message.frame_id,
-            is_extended_id=message.is_extended_frame,
-            data=row.tobytes(),
-            channel=0,
-            is_rx=False,
-        )
+    for i, ns in enumerate(stamps_ns.tolist()):
+        for message, data in messages:
+            yield can.Message(
+                timestamp=ns / 1e9,
+                arbitration_id=message.frame_id,
+                is_extended_id=message.is_extended_frame,
+                data=data[i].tobytes(),
+                channel=0,
+                is_rx=False,
+            )
 
 
 def write(
@@ -486,11 +496,11 @@ def write(
     container: str = "blf",
     dbc: Sequence[Path | str] | None = None,
 ) -> None:
-    """Write a :class:`SensorLog` as a CAN log: one frame per sample on CAN1 (a 1 ms
-    cycle at 1 kHz), the accelerations packed by the DBC's factor and offset. The labels
-    stay in the sidecar."""
-    message, data = _message_frames(log, channels, dbc)
-    _write_messages(path, container, _frames_to_messages(message, log.stamps_ns, data), _asc_date(log.start_ns))
+    """Write a :class:`SensorLog` as a CAN log: one frame of each message per sample on
+    CAN1 (a 1 ms cycle at 1 kHz), the accelerations and a ride height packed by the DBC's
+    factor and offset. The labels stay in the sidecar."""
+    messages = _message_frames(log, channels, dbc)
+    _write_messages(path, container, _frames_to_messages(messages, log.stamps_ns), _asc_date(log.start_ns))
 
 
 def _write_messages(path: Path, container: str, messages: Iterator[Any], date: str) -> None:

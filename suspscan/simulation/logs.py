@@ -160,8 +160,8 @@ def simulate_log(
     car of several corners on the full car, its log holding every corner's two channels
     named by each corner's config channels. A corner that fits a ride-height sensor
     (``[sensors] fitted``) gets its deflection channel too [m]
-    (:func:`~suspscan.simulation.sensors.default_height_sensor`), in every format but the
-    CAN logs (refused).
+    (:func:`~suspscan.simulation.sensors.default_height_sensor`), in every format (a CAN
+    log's in a message of its own, ``SUSP_HEIGHT.RideHeight`` of suspscan's DBC).
 
     Parameters
     ----------
@@ -249,10 +249,6 @@ def _simulate_rig(
     spec = output_format(out, fmt)
     channels = default_channels(vehicle, spec)
     check_fitted(faults, tuple(channels), vehicle.name)
-    if DEFLECTION in channels and spec.signals:
-        raise SuspscanError(
-            f"--out {out}: a ride-height channel is written to csv, mcap, ROS bags and MDF; not to CAN logs"
-        )
     body, wheel = default_sensors(vehicle, gravity)
     sensors = effect_sensors(
         options["effects"], (replace(body, tilt_deg=tilt_deg[0]), replace(wheel, tilt_deg=tilt_deg[1]))
