@@ -304,3 +304,107 @@ def test_files_that_hold_no_frames_give_one_line(tmp_path, content, message):
     with pytest.raises(SuspscanError, match=message) as err:
         canlog.scan(path, "blf", None)
     assert str(err.value).startswith(str(path)) and "\n" not in str(err.value)
+
+
+# ---------------------------------------------------------------- the uniform-stream path
+
+
+def _general(monkeypatch: pytest.MonkeyPatch, path: Path) -> blf.BlfFrames:
+    """blf.read of a file through the general walk, the uniform-stream path turned off."""
+    with monkeypatch.context() as m:
+        m.setattr(blf, "_uniform", lambda *args: None)
+        return blf.read(path)
+
+
+def assert_same_as_general(monkeypatch: pytest.MonkeyPatch, path: Path) -> bool:
+    """blf.read equals the general walk's read, field for field; whether it took the uniform path."""
+    taken = []
+    uniform = blf._uniform
+
+    def spy(*args):
+        got = uniform(*args)
+        taken.append(got is not None)
+        return got
+
+    monkeypatch.setattr(blf, "_uniform", spy)
+    got, want = blf.read(path), _general(monkeypatch, path)
+    for name in ("t_s", "channel", "can_id", "extended", "remote", "length"):
+        np.testing.assert_array_equal(getattr(got, name), getattr(want, name), err_msg=name)
+        assert getattr(got, name).dtype == getattr(want, name).dtype, name
+    np.testing.assert_array_equal(got.rows(), want.rows())
+    np.testing.assert_array_equal(got.rows(np.arange(len(got.t_s))[::3]), want.rows(np.arange(len(want.t_s))[::3]))
+    assert (got.errors, got.damage, got.notes) == (want.errors, want.damage, want.notes)
+    return taken == [True]
+
+
+def _classic(n: int, seed: int) -> list[can.Message]:
+    """Classic frames only (remote ones too, three channels, 11- and 29-bit): objects of one size."""
+    return [m for m in _messages(n, seed) if not (m.is_fd or m.is_error_frame)]
+
+
+@pytest.mark.parametrize(
+    "options",
+    [{}, {"compression_level": 0}, {"max_container_size": 1000}, {"max_container_size": 777, "compression_level": 0}],
+    ids=["zlib", "uncompressed", "many-containers", "many-uncompressed"],
+)
+def test_a_uniform_stream_reads_as_the_general_walk_reads_it(tmp_path, monkeypatch, options):
+    path = _write(tmp_path / "classic.blf", _classic(3000, seed=8), **options)
+    assert assert_same_as_general(monkeypatch, path)
+    got = assert_same_frames(path)
+    assert got.remote.any() and got.extended.any() and len(set(got.channel.tolist())) == 3
+    assert_same_scan(path)
+    assert_same_scan(path, {int(got.can_id[7]) | (1 << 31 if got.extended[7] else 0)})
+
+
+def test_hand_built_uniform_objects_read_as_python_can_reads_them(tmp_path, monkeypatch):
+    # CAN_MESSAGE2 with v2 headers, 10 us and ns stamps, a dlc beyond 8, a count beyond 2**53.
+    objs = [
+        _object(86, struct.pack("<HBBL8s", 1, 0, 8, 0x123, b"ABCDEFGH"), 1_000, version=2, flags=1),
+        _object(86, struct.pack("<HBBL8s", 2, 0, 3, 0x18FF0001 | 1 << 31, b"xyz\0\0\0\0\0"), 2_000_000, version=2),
+        _object(86, struct.pack("<HBBL8s", 1, 0x80, 4, 0x124, bytes(8)), 2_500_000, version=2),  # remote
+        _object(86, struct.pack("<HBBL8s", 1, 0, 15, 0x125, b"12345678"), 2_600_000, version=2),
+        _object(86, struct.pack("<HBBL8s", 1, 0, 2, 0x127, b"ok\0\0\0\0\0\0"), (1 << 54) + 12345, version=2),
+    ]
+    path = tmp_path / "uniform.blf"
+    path.write_bytes(_file(b"".join(objs), 50, 2))
+    assert assert_same_as_general(monkeypatch, path)
+    got = assert_same_frames(path)
+    assert got.length.tolist() == [8, 3, 0, 8, 2]
+    assert_same_scan(path)
+
+
+def test_truncations_and_damage_of_a_uniform_stream_read_as_before(tmp_path, monkeypatch):
+    raw = _write(tmp_path / "whole.blf", _classic(500, seed=9), max_container_size=900).read_bytes()
+    cut = tmp_path / "cut.blf"
+    for end in range(144, len(raw), 89):
+        cut.write_bytes(raw[:end])
+        assert_same_as_general(monkeypatch, cut)
+        assert_same_frames(cut)
+    rng = np.random.default_rng(10)
+    objects = [k for k in range(len(raw)) if raw.startswith(b"LOBJ", k)]
+    bad = tmp_path / "bad.blf"
+    stopped = 0
+    for _ in range(40):  # a container's deflate bytes spoiled: the read stops there, as python-can's does
+        data = bytearray(raw)
+        at = objects[int(rng.integers(len(objects)))] + 32 + int(rng.integers(2, 40))
+        data[at : at + 4] = bytes(rng.integers(0, 256, 4, dtype=np.uint8))
+        bad.write_bytes(data)
+        assert_same_as_general(monkeypatch, bad)
+        stopped += "does not inflate" in (assert_same_frames(bad, damaged=True).damage or "")
+    assert stopped > 10
+
+
+@pytest.mark.parametrize("declared", [0, 1, 10**9])
+def test_a_container_that_declares_another_size_reads_as_python_can_reads_it(tmp_path, declared):
+    # The stream is laid out by the declared sizes; a lie is met by growing it, as python-can ignores them.
+    raw = bytearray(_write(tmp_path / "whole.blf", _classic(400, seed=11), max_container_size=900).read_bytes())
+    at = 144
+    while at < len(raw):
+        size = struct.unpack_from("<L", raw, at + 8)[0]
+        struct.pack_into("<L", raw, at + 24, declared)
+        at += size + size % 4
+    path = tmp_path / "declared.blf"
+    path.write_bytes(raw)
+    got = assert_same_frames(path)
+    assert got.damage is None and len(got.t_s) > 250
+    assert_same_scan(path)

@@ -83,13 +83,18 @@ class BlfFrames:
     source: np.ndarray = field(repr=False)  # where each frame's payload starts in the stream
     present: np.ndarray = field(repr=False)  # how many payload bytes the object holds (the rest is zero)
 
-    def rows(self, which: np.ndarray) -> np.ndarray:
-        """The payloads of frames ``which`` as zero-padded rows (width: the longest, at least 1)."""
-        length, present, source = self.length[which], self.present[which], self.source[which]
+    def rows(self, which: np.ndarray | None = None) -> np.ndarray:
+        """The payloads of frames ``which`` (all when None) as zero-padded rows (width: the
+        longest, at least 1)."""
+        length, present, source = (
+            (self.length, self.present, self.source)
+            if which is None
+            else (self.length[which], self.present[which], self.source[which])
+        )
         width = int(length.max(initial=0))
         if width and np.all(present == width):
             return _gather(self.stream, source, width)  # every payload whole and of one length
-        data = np.zeros((len(which), max(width, 1)), dtype=np.uint8)
+        data = np.zeros((len(length), max(width, 1)), dtype=np.uint8)
         row, col = np.nonzero(np.arange(data.shape[1]) < present[:, None])
         data[row, col] = self.stream[source[row] + col]
         return data
@@ -149,38 +154,72 @@ def _start_time(header: tuple) -> float:
         return 0
 
 
-def _containers(raw: bytes, at: int, notes: list[str]) -> tuple[list[bytes], str | None]:
-    """The inner-object bytes of every LOG_CONTAINER from byte ``at`` on, and why the walk
-    stopped early (None at the end). A container cut short gives what it holds."""
-    parts, end = [], len(raw)
+def _containers(raw: bytes, at: int, notes: list[str]) -> tuple[np.ndarray, str | None]:
+    """The inner-object bytes of every LOG_CONTAINER from byte ``at`` on, joined, then
+    ``SLACK`` zero bytes; and why the walk stopped early (None at the end). A container
+    cut short gives what it holds."""
+    bodies, why, end = [], None, len(raw)
+    view = memoryview(raw)
     skipped: dict[int, int] = {}
     while at < end:
         if end - at < BASE.size:
-            return parts, f"an object header cut short at byte {at}"
+            why = f"an object header cut short at byte {at}"
+            break
         signature, _, _, size, kind = BASE.unpack_from(raw, at)
         if signature != b"LOBJ":
-            return parts, f"no object at byte {at}"
+            why = f"no object at byte {at}"
+            break
         # An object size below its header reads to the end of the file, as python-can does.
         stop = end if size < BASE.size else min(at + size, end)
-        body, at = raw[at + BASE.size : stop], stop + size % 4
+        start, at = at + BASE.size, stop + size % 4
         if kind != LOG_CONTAINER:
             continue
-        if len(body) < CONTAINER.size:
-            return parts, f"a container header cut short at byte {stop - len(body)}"
-        method = CONTAINER.unpack_from(body)[0]
-        if method == 0:
-            parts.append(body[CONTAINER.size :])
-        elif method == 2:
-            try:
-                # ISA-L's inflate (the zlib format, about twice as fast as zlib's here)
-                parts.append(isal_zlib.decompressobj().decompress(body[CONTAINER.size :]))
-            except isal_zlib.error as err:
-                return parts, f"a container that does not inflate at byte {stop - len(body) - BASE.size} ({err})"
+        if stop - start < CONTAINER.size:
+            why = f"a container header cut short at byte {start}"
+            break
+        method, inflated = CONTAINER.unpack_from(raw, start)
+        if method in (0, 2):
+            bodies.append((start, view[start + CONTAINER.size : stop], method, inflated))
         else:
             skipped[method] = skipped.get(method, 0) + 1
-    for method, n in skipped.items():
-        notes.append(f"{n} BLF containers of unknown compression method {method} skipped (python-can skips them too)")
-    return parts, None
+    stream, why = _inflate(bodies, why)
+    if why is None:
+        for method, n in skipped.items():
+            notes.append(
+                f"{n} BLF containers of unknown compression method {method} skipped (python-can skips them too)"
+            )
+    return stream, why
+
+
+def _inflate(bodies: list[tuple[int, memoryview, int, int]], why: str | None) -> tuple[np.ndarray, str | None]:
+    """The containers' bodies (byte of the body, its bytes, method, uncompressed size)
+    inflated one after the other into one array and ``SLACK`` zero bytes, up to the first
+    that does not inflate (then its error replaces ``why``). Written in place: no list of
+    parts and no join, each a pass over fresh memory."""
+    # The sizes the headers declare, each at most what deflate can expand its bytes to.
+    total = sum(
+        len(body) if method == 0 else min(inflated, 1032 * len(body) + 64) for _, body, method, inflated in bodies
+    )
+    out, pos = np.empty(total + SLACK, dtype=np.uint8), 0
+    for start, body, method, _ in bodies:
+        if method == 0:
+            part: bytes | memoryview = body
+        else:
+            try:
+                # ISA-L's inflate (the zlib format, about twice as fast as zlib's here)
+                part = isal_zlib.decompressobj().decompress(body)
+            except isal_zlib.error as err:
+                why = f"a container that does not inflate at byte {start - BASE.size} ({err})"
+                break
+        if pos + len(part) + SLACK > len(out):  # a header declared less than it holds
+            grown = np.empty(2 * len(out) + len(part), dtype=np.uint8)
+            grown[:pos] = out[:pos]
+            out = grown
+        out[pos : pos + len(part)] = np.frombuffer(part, dtype=np.uint8)
+        pos += len(part)
+    out = out[: pos + SLACK]
+    out[pos:] = 0
+    return out, why
 
 
 def _candidates(stream: np.ndarray, phases: range) -> np.ndarray:
@@ -313,13 +352,66 @@ def read(path: Path) -> BlfFrames:
         raise LogError(f"{path}: not a readable BLF file (no LOGG signature)")
     notes: list[str] = []
     # A header size below the fixed part makes python-can read the rest of the file as header.
-    parts, damage = _containers(raw, header[1] if header[1] >= FILE_HEADER.size else len(raw), notes)
+    stream, damage = _containers(raw, header[1] if header[1] >= FILE_HEADER.size else len(raw), notes)
     del raw
-    parts.append(bytes(SLACK))
-    stream = np.frombuffer(b"".join(parts), dtype=np.uint8)
     n = len(stream) - SLACK
+    uniform = _uniform(stream, n, _start_time(header), damage, notes)
+    if uniform is not None:
+        return uniform
     objects, members, inner = _walk(stream, n)
     return _frames(stream, objects, members, _start_time(header), inner or damage, notes)
+
+
+def _uniform(stream: np.ndarray, n: int, start: float, damage: str | None, notes: list[str]) -> BlfFrames | None:
+    """The frames of a stream of classic CAN objects of one type, header version and size,
+    back to back to its end (every file of classic frames python-can writes), read through
+    column views of the stream: no search for objects, no gathers. None for any other stream.
+
+    Such a stream is the chain :func:`_walk` finds (each object followed where it ends, the
+    last ending the data), so the frames are those :func:`_frames` gives, field for field.
+    """
+    if n < BASE.size:
+        return None
+    size = int(stream[8:12].view("<u4")[0])
+    if size < BASE.size or size % 8 or n % size:
+        return None
+    count = n // size
+    # Two 8-byte words per object: signature, header size and version; object size and type.
+    words = stream[:n].reshape(count, size)[:, : BASE.size].view("<u8")
+    first, second = int(words[0, 0]), int(words[0, 1])
+    version, kind = first >> 48, second >> 32
+    if first & 0xFFFFFFFF != LOBJ or version not in HEADER or kind not in (CAN_MESSAGE, CAN_MESSAGE2):
+        return None
+    if size < NEED[version, kind] or (words[:, 0] != first).any() or (words[:, 1] != second).any():
+        return None
+    block = stream[:n].reshape(count, size)
+
+    def get(offset: int, dtype: str) -> np.ndarray:
+        return block[:, offset : offset + np.dtype(dtype).itemsize].view(dtype)[:, 0]
+
+    body = BASE.size + HEADER[version]
+    # channel (u16), flags (u8), dlc (u8), identifier (u32), then the 8 data bytes.
+    ident = get(body + 4, "<u4")
+    remote = (get(body + 2, "u1") & REMOTE) != 0
+    length = np.minimum(get(body + 3, "u1"), 8).astype(np.int64)
+    if remote.any():  # python-can drops their data
+        length[remote] = 0
+    channel = get(body, "<u2").astype(np.int64)
+    channel -= 1
+    return BlfFrames(
+        t_s=_stamps(get, start),
+        channel=channel,
+        can_id=(ident & 0x1FFFFFFF).astype(np.uint32),
+        extended=(ident & EXTENDED) != 0,
+        remote=remote,
+        length=length.astype(np.int16),
+        errors=0,
+        damage=damage,
+        notes=notes,
+        stream=stream,
+        source=np.arange(body + 8, n, size, dtype=np.int64),
+        present=length,
+    )
 
 
 def _frames(

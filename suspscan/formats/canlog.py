@@ -13,6 +13,7 @@ numpy, all frames of a message at once.
 
 from __future__ import annotations
 
+import dataclasses
 import io
 from array import array
 from collections.abc import Iterator, Sequence
@@ -123,32 +124,46 @@ def _scan_blf(path: Path, wanted: set[int] | None) -> _Scan:
     """:func:`scan` of a BLF file with :mod:`~suspscan.formats.blf`: the same frames and
     warnings as python-can's reader gives, as arrays."""
     got = blf.read(path)
-    data = ~got.remote
-    count, errors, remote = int(np.count_nonzero(data)), got.errors, int(np.count_nonzero(got.remote))
+    remote = int(np.count_nonzero(got.remote))
+    # The data frames' indexes, where remote frames are to be left out (else all: no copies).
+    data = np.flatnonzero(~got.remote) if remote else None
+    count, errors = len(got.t_s) - remote, got.errors
+
+    def kept(values: np.ndarray) -> np.ndarray:
+        return values if data is None else values[data]
+
     warnings = list(got.notes)
     if got.damage is not None:
         if not count:
             raise LogError(f"{path}: damaged BLF file ({got.damage})")
-        t = got.t_s[data]
+        t = kept(got.t_s)
         warnings.append(
             f"damaged BLF file: read {count + errors + remote} frames, {t[-1] - t[0]:.3f} s, "
             f"before the damage ({got.damage}); the rest is lost"
         )
     if not count:
         raise SuspscanError(f"{path}: the BLF file holds no data frames ({errors} error frames)")
-    bus, buses = _buses(got.channel[data])
+    bus, buses = _buses(kept(got.channel))
+    t_ns = kept(got.t_s) * 1e9
+    np.rint(t_ns, out=t_ns)
     every = Frames(
-        t_ns=np.rint(got.t_s[data] * 1e9).astype(np.int64),
-        can_id=got.can_id[data],
-        extended=got.extended[data],
+        t_ns=t_ns.astype(np.int64),
+        can_id=kept(got.can_id),
+        extended=kept(got.extended),
         bus=bus,
-        length=got.length[data],
+        length=kept(got.length),
         data=np.zeros((0, 0), dtype=np.uint8),
         buses=buses,
     )
-    rows = np.arange(count) if wanted is None else np.flatnonzero(np.isin(keys(every), sorted(wanted)))
-    frames = every.subset(rows, got.rows(np.flatnonzero(data)[rows]))
-    return _Scan(frames, frame_counts(every), errors, remote, warnings)
+    del t_ns
+    every_key = keys(every)
+    chosen = None if wanted is None else np.isin(every_key, sorted(wanted))
+    if chosen is None or chosen.all():  # every frame kept: no copies of the frames
+        frames = dataclasses.replace(every, data=got.rows(data))
+    else:
+        rows = np.flatnonzero(chosen)
+        frames = every.subset(rows, got.rows(rows if data is None else data[rows]))
+    return _Scan(frames, frame_counts(every, every_key), errors, remote, warnings)
 
 
 def _buses(channel: np.ndarray, names: list[str] | None = None) -> tuple[np.ndarray, tuple[str, ...]]:
@@ -241,11 +256,16 @@ def _rows(payload: bytearray, lengths: np.ndarray) -> np.ndarray:
     return data
 
 
-def frame_counts(frames: Frames) -> dict[tuple[str, int], list[int]]:
-    """(bus, identifier key) -> [frames, first ns, last ns, longest payload], from arrays."""
+def frame_counts(frames: Frames, frame_keys: np.ndarray | None = None) -> dict[tuple[str, int], list[int]]:
+    """(bus, identifier key) -> [frames, first ns, last ns, longest payload], from arrays;
+    ``frame_keys`` the frames' :func:`keys` where they are at hand."""
     if not len(frames.t_ns):
         return {}
-    code = frames.bus.astype(np.int64) << 33 | keys(frames)
+    code = frames.bus.astype(np.int64) << 33 | (keys(frames) if frame_keys is None else frame_keys)
+    if not (code != code[0]).any():  # one identifier on one bus: no sort
+        t, size = frames.t_ns, frames.length
+        row = [len(code), int(t.min()), int(t.max()), int(size.max())]
+        return {(frames.buses[int(code[0] >> 33)], int(code[0] & ((1 << 33) - 1))): row}
     order = np.argsort(code, kind="stable")
     code = code[order]
     starts = np.flatnonzero(np.concatenate([[True], code[1:] != code[:-1]]))
