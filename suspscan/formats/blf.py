@@ -82,6 +82,7 @@ class BlfFrames:
     stream: np.ndarray = field(repr=False)  # the joined inner objects and SLACK zeros, uint8
     source: np.ndarray = field(repr=False)  # where each frame's payload starts in the stream
     present: np.ndarray = field(repr=False)  # how many payload bytes the object holds (the rest is zero)
+    stride: int = field(default=0, repr=False)  # when not 0: source[k] is source[0] + k * stride, for every k
 
     def rows(self, which: np.ndarray | None = None) -> np.ndarray:
         """The payloads of frames ``which`` (all when None) as zero-padded rows (width: the
@@ -92,8 +93,12 @@ class BlfFrames:
             else (self.length[which], self.present[which], self.source[which])
         )
         width = int(length.max(initial=0))
-        if width and np.all(present == width):
-            return _gather(self.stream, source, width)  # every payload whole and of one length
+        if width and np.all(present == width):  # every payload whole and of one length
+            if which is None and self.stride:  # evenly spaced: one strided copy, no offsets
+                start = int(source[0])
+                view = self.stream[start : start + self.stride * (len(source) - 1) + width]
+                return np.lib.stride_tricks.as_strided(view, (len(source), width), (self.stride, 1)).copy()
+            return _gather(self.stream, source, width)
         data = np.zeros((len(length), max(width, 1)), dtype=np.uint8)
         row, col = np.nonzero(np.arange(data.shape[1]) < present[:, None])
         data[row, col] = self.stream[source[row] + col]
@@ -332,10 +337,12 @@ def _stamps(get: Fields, start: float) -> np.ndarray:
     ticks = get(BASE.size + 8, "<u8")
     tens = flags == TEN_MICROSECONDS
     per = np.where(tens, 1e5, 1e9) if tens.any() else 1e9
-    t = ticks.astype(np.float64) / per  # IEEE division rounds as float(Decimal(ticks) * 1e-9) does
+    t = ticks.astype(np.float64)
+    t /= per  # IEEE division rounds as float(Decimal(ticks) * 1e-9) does; in place: no fresh memory
     for k in np.flatnonzero(ticks >= 1 << 53).tolist():  # beyond 2**53 the float of the count rounds
         t[k] = float(Decimal(int(ticks[k])) * (Decimal("1e-5") if flags[k] == TEN_MICROSECONDS else Decimal("1e-9")))
-    return t + start
+    t += start
+    return t
 
 
 def read(path: Path) -> BlfFrames:
@@ -393,7 +400,7 @@ def _uniform(stream: np.ndarray, n: int, start: float, damage: str | None, notes
     # channel (u16), flags (u8), dlc (u8), identifier (u32), then the 8 data bytes.
     ident = get(body + 4, "<u4")
     remote = (get(body + 2, "u1") & REMOTE) != 0
-    length = np.minimum(get(body + 3, "u1"), 8).astype(np.int64)
+    length = np.minimum(get(body + 3, "u1"), 8).astype(np.int16)
     if remote.any():  # python-can drops their data
         length[remote] = 0
     channel = get(body, "<u2").astype(np.int64)
@@ -404,13 +411,14 @@ def _uniform(stream: np.ndarray, n: int, start: float, damage: str | None, notes
         can_id=(ident & 0x1FFFFFFF).astype(np.uint32),
         extended=(ident & EXTENDED) != 0,
         remote=remote,
-        length=length.astype(np.int16),
+        length=length,
         errors=0,
         damage=damage,
         notes=notes,
         stream=stream,
         source=np.arange(body + 8, n, size, dtype=np.int64),
-        present=length,
+        present=length,  # every payload whole: python-can pads CAN_MESSAGE data to 8 bytes
+        stride=size,
     )
 
 

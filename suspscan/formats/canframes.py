@@ -251,7 +251,11 @@ def frame_key(can_id: int, extended: bool) -> int:
 
 
 def keys(frames: Frames) -> np.ndarray:
-    return frames.can_id.astype(np.int64) | np.where(frames.extended, 1 << 31, 0)
+    """Each frame's :func:`frame_key`, as int64."""
+    out = frames.can_id.astype(np.int64)
+    if frames.extended.any():  # most logs are of 11-bit identifiers alone: no second array
+        out[frames.extended] |= 1 << 31
+    return out
 
 
 def id_text(key: int) -> str:

@@ -144,7 +144,8 @@ def _scan_blf(path: Path, wanted: set[int] | None) -> _Scan:
     if not count:
         raise SuspscanError(f"{path}: the BLF file holds no data frames ({errors} error frames)")
     bus, buses = _buses(kept(got.channel))
-    t_ns = kept(got.t_s) * 1e9
+    # In place where the times are got's own (no remote frames): each fresh array costs a pass.
+    t_ns = np.multiply(got.t_s, 1e9, out=got.t_s) if data is None else got.t_s[data] * 1e9
     np.rint(t_ns, out=t_ns)
     every = Frames(
         t_ns=t_ns.astype(np.int64),
@@ -163,6 +164,7 @@ def _scan_blf(path: Path, wanted: set[int] | None) -> _Scan:
     else:
         rows = np.flatnonzero(chosen)
         frames = every.subset(rows, got.rows(rows if data is None else data[rows]))
+    del got, chosen  # the inflated stream: freed before the counts need memory
     return _Scan(frames, frame_counts(every, every_key), errors, remote, warnings)
 
 
@@ -261,7 +263,9 @@ def frame_counts(frames: Frames, frame_keys: np.ndarray | None = None) -> dict[t
     ``frame_keys`` the frames' :func:`keys` where they are at hand."""
     if not len(frames.t_ns):
         return {}
-    code = frames.bus.astype(np.int64) << 33 | (keys(frames) if frame_keys is None else frame_keys)
+    code = frames.bus.astype(np.int64)
+    code <<= 33
+    code |= keys(frames) if frame_keys is None else frame_keys
     if not (code != code[0]).any():  # one identifier on one bus: no sort
         t, size = frames.t_ns, frames.length
         row = [len(code), int(t.min()), int(t.max()), int(size.max())]
