@@ -163,8 +163,8 @@ def test_a_long_file_of_many_containers_reads_the_same(tmp_path):
     assert path.read_bytes().count(b"LOBJ") > 50
     got = blf.read(path)
     np.testing.assert_array_equal(got.rows(np.arange(n)), payloads)
-    np.testing.assert_array_equal(got.rows(), payloads)  # the uniform stream's strided copy
-    assert got.stride == 48
+    np.testing.assert_array_equal(got.rows(), payloads)  # the uniform stream's payloads, read as it inflates
+    assert got.stride == 8
     assert_same_scan(path)
 
 

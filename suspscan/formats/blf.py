@@ -159,10 +159,14 @@ def _start_time(header: tuple) -> float:
         return 0
 
 
-def _containers(raw: bytes, at: int, notes: list[str]) -> tuple[np.ndarray, str | None]:
-    """The inner-object bytes of every LOG_CONTAINER from byte ``at`` on, joined, then
-    ``SLACK`` zero bytes; and why the walk stopped early (None at the end). A container
-    cut short gives what it holds."""
+Body = tuple[int, memoryview, int, int]
+"""A container's body: its byte in the file, its bytes, compression method, uncompressed size."""
+
+
+def _bodies(raw: bytes, at: int) -> tuple[list[Body], str | None, dict[int, int]]:
+    """The body of every LOG_CONTAINER from byte ``at`` on (views of ``raw``), why the walk
+    stopped early (None at the end), and how many containers of each unknown compression
+    method it skipped. A container cut short gives what it holds."""
     bodies, why, end = [], None, len(raw)
     view = memoryview(raw)
     skipped: dict[int, int] = {}
@@ -187,35 +191,43 @@ def _containers(raw: bytes, at: int, notes: list[str]) -> tuple[np.ndarray, str 
             bodies.append((start, view[start + CONTAINER.size : stop], method, inflated))
         else:
             skipped[method] = skipped.get(method, 0) + 1
-    stream, why = _inflate(bodies, why)
-    if why is None:
-        for method, n in skipped.items():
-            notes.append(
-                f"{n} BLF containers of unknown compression method {method} skipped (python-can skips them too)"
-            )
-    return stream, why
+    return bodies, why, skipped
 
 
-def _inflate(bodies: list[tuple[int, memoryview, int, int]], why: str | None) -> tuple[np.ndarray, str | None]:
-    """The containers' bodies (byte of the body, its bytes, method, uncompressed size)
-    inflated one after the other into one array and ``SLACK`` zero bytes, up to the first
-    that does not inflate (then its error replaces ``why``). Written in place: no list of
-    parts and no join, each a pass over fresh memory."""
-    # The sizes the headers declare, each at most what deflate can expand its bytes to.
-    total = sum(
-        len(body) if method == 0 else min(inflated, 1032 * len(body) + 64) for _, body, method, inflated in bodies
+def _skipped_notes(skipped: dict[int, int], notes: list[str]) -> None:
+    for method, n in skipped.items():
+        notes.append(f"{n} BLF containers of unknown compression method {method} skipped (python-can skips them too)")
+
+
+def _part(body: Body) -> bytes | memoryview | str:
+    """A container's inner-object bytes, or why it does not inflate."""
+    start, data, method, _ = body
+    if method == 0:
+        return data
+    try:
+        # ISA-L's inflate (the zlib format, about twice as fast as zlib's here)
+        return isal_zlib.decompressobj().decompress(data)
+    except isal_zlib.error as err:
+        return f"a container that does not inflate at byte {start - BASE.size} ({err})"
+
+
+def _capacity(bodies: list[Body]) -> int:
+    """The inner bytes the containers declare, each at most what deflate can expand its bytes to."""
+    return sum(
+        len(data) if method == 0 else min(inflated, 1032 * len(data) + 64) for _, data, method, inflated in bodies
     )
-    out, pos = np.empty(total + SLACK, dtype=np.uint8), 0
-    for start, body, method, _ in bodies:
-        if method == 0:
-            part: bytes | memoryview = body
-        else:
-            try:
-                # ISA-L's inflate (the zlib format, about twice as fast as zlib's here)
-                part = isal_zlib.decompressobj().decompress(body)
-            except isal_zlib.error as err:
-                why = f"a container that does not inflate at byte {start - BASE.size} ({err})"
-                break
+
+
+def _inflate(bodies: list[Body], why: str | None) -> tuple[np.ndarray, str | None]:
+    """The containers' inner bytes one after the other in one array and ``SLACK`` zero
+    bytes, up to the first that does not inflate (then its error replaces ``why``).
+    Written in place: no list of parts and no join, each a pass over fresh memory."""
+    out, pos = np.empty(_capacity(bodies) + SLACK, dtype=np.uint8), 0
+    for body in bodies:
+        part = _part(body)
+        if isinstance(part, str):
+            why = part
+            break
         if pos + len(part) + SLACK > len(out):  # a header declared less than it holds
             grown = np.empty(2 * len(out) + len(part), dtype=np.uint8)
             grown[:pos] = out[:pos]
@@ -359,67 +371,105 @@ def read(path: Path) -> BlfFrames:
         raise LogError(f"{path}: not a readable BLF file (no LOGG signature)")
     notes: list[str] = []
     # A header size below the fixed part makes python-can read the rest of the file as header.
-    stream, damage = _containers(raw, header[1] if header[1] >= FILE_HEADER.size else len(raw), notes)
-    del raw
-    n = len(stream) - SLACK
-    uniform = _uniform(stream, n, _start_time(header), damage, notes)
+    bodies, why, skipped = _bodies(raw, header[1] if header[1] >= FILE_HEADER.size else len(raw))
+    uniform = _uniform(bodies, why, _start_time(header), notes)
     if uniform is not None:
+        if uniform.damage is None:
+            _skipped_notes(skipped, notes)
         return uniform
+    stream, damage = _inflate(bodies, why)
+    del raw, bodies
+    if damage is None:
+        _skipped_notes(skipped, notes)
+    n = len(stream) - SLACK
     objects, members, inner = _walk(stream, n)
     return _frames(stream, objects, members, _start_time(header), inner or damage, notes)
 
 
-def _uniform(stream: np.ndarray, n: int, start: float, damage: str | None, notes: list[str]) -> BlfFrames | None:
-    """The frames of a stream of classic CAN objects of one type, header version and size,
-    back to back to its end (every file of classic frames python-can writes), read through
-    column views of the stream: no search for objects, no gathers. None for any other stream.
+def _uniform(bodies: list[Body], why: str | None, start: float, notes: list[str]) -> BlfFrames | None:
+    """The frames of containers that hold classic CAN objects of one type, header version
+    and size, back to back to the end of the data (every file of classic frames python-can
+    writes), read container by container as they inflate: the inflated stream is never
+    whole in memory, and each object's fields are columns of a view. None (having inflated
+    some containers in vain) as soon as the data is not such a stream.
 
     Such a stream is the chain :func:`_walk` finds (each object followed where it ends, the
     last ending the data), so the frames are those :func:`_frames` gives, field for field.
     """
-    if n < BASE.size:
+    capacity, carry, count = _capacity(bodies), b"", 0
+    size = version = first = second = 0
+    out: dict[str, np.ndarray] = {}
+    for body in bodies:
+        part = _part(body)
+        if isinstance(part, str):
+            why = part
+            break
+        chunk = carry + bytes(part) if carry else part
+        if not size:  # the first object tells the stream's type, version and size
+            if len(chunk) < BASE.size:
+                carry = bytes(chunk)
+                continue
+            first, second = struct.unpack_from("<QQ", chunk)
+            size, version, kind = second & 0xFFFFFFFF, first >> 48, second >> 32
+            if first & 0xFFFFFFFF != LOBJ or version not in HEADER or kind not in (CAN_MESSAGE, CAN_MESSAGE2):
+                return None
+            if size < NEED[version, kind] or size % 8:
+                return None
+            room = capacity // size + 1
+            out = {
+                "t_s": np.empty(room, dtype=np.float64),
+                "channel": np.empty(room, dtype=np.int64),
+                "ident": np.empty(room, dtype=np.uint32),
+                "remote": np.empty(room, dtype=bool),
+                "length": np.empty(room, dtype=np.int16),
+                "data": np.empty((room, 8), dtype=np.uint8),
+            }
+        whole = len(chunk) // size
+        if count + whole > len(out["t_s"]):  # a container declared less than it holds
+            return None
+        block = np.frombuffer(chunk, dtype=np.uint8, count=whole * size).reshape(whole, size)
+        words = block[:, : BASE.size].view("<u8")
+        if whole and ((words[:, 0] != first).any() or (words[:, 1] != second).any()):
+            return None
+        _columns(block, version, start, {key: value[count : count + whole] for key, value in out.items()})
+        carry, count = bytes(chunk[whole * size :]), count + whole
+    if not size or carry:
         return None
-    size = int(stream[8:12].view("<u4")[0])
-    if size < BASE.size or size % 8 or n % size:
-        return None
-    count = n // size
-    # Two 8-byte words per object: signature, header size and version; object size and type.
-    words = stream[:n].reshape(count, size)[:, : BASE.size].view("<u8")
-    first, second = int(words[0, 0]), int(words[0, 1])
-    version, kind = first >> 48, second >> 32
-    if first & 0xFFFFFFFF != LOBJ or version not in HEADER or kind not in (CAN_MESSAGE, CAN_MESSAGE2):
-        return None
-    if size < NEED[version, kind] or (words[:, 0] != first).any() or (words[:, 1] != second).any():
-        return None
-    block = stream[:n].reshape(count, size)
+    ident, length = out["ident"][:count], out["length"][:count]
+    return BlfFrames(
+        t_s=out["t_s"][:count],
+        channel=out["channel"][:count],
+        can_id=ident & 0x1FFFFFFF,
+        extended=(ident & EXTENDED) != 0,
+        remote=out["remote"][:count],
+        length=length,
+        errors=0,
+        damage=why,
+        notes=notes,
+        stream=out["data"][:count].reshape(-1),
+        source=np.arange(0, 8 * count, 8, dtype=np.int64),
+        present=length,  # every payload whole: python-can pads CAN_MESSAGE data to 8 bytes
+        stride=8,
+    )
+
+
+def _columns(block: np.ndarray, version: int, start: float, out: dict[str, np.ndarray]) -> None:
+    """The fields of classic CAN objects, one a row of ``block``, into the rows of ``out``."""
 
     def get(offset: int, dtype: str) -> np.ndarray:
         return block[:, offset : offset + np.dtype(dtype).itemsize].view(dtype)[:, 0]
 
     body = BASE.size + HEADER[version]
     # channel (u16), flags (u8), dlc (u8), identifier (u32), then the 8 data bytes.
-    ident = get(body + 4, "<u4")
-    remote = (get(body + 2, "u1") & REMOTE) != 0
-    length = np.minimum(get(body + 3, "u1"), 8).astype(np.int16)
-    if remote.any():  # python-can drops their data
-        length[remote] = 0
-    channel = get(body, "<u2").astype(np.int64)
-    channel -= 1
-    return BlfFrames(
-        t_s=_stamps(get, start),
-        channel=channel,
-        can_id=(ident & 0x1FFFFFFF).astype(np.uint32),
-        extended=(ident & EXTENDED) != 0,
-        remote=remote,
-        length=length,
-        errors=0,
-        damage=damage,
-        notes=notes,
-        stream=stream,
-        source=np.arange(body + 8, n, size, dtype=np.int64),
-        present=length,  # every payload whole: python-can pads CAN_MESSAGE data to 8 bytes
-        stride=size,
-    )
+    out["t_s"][:] = _stamps(get, start)
+    out["channel"][:] = get(body, "<u2")
+    out["channel"] -= 1
+    out["ident"][:] = get(body + 4, "<u4")
+    remote = out["remote"]
+    np.not_equal(get(body + 2, "u1") & REMOTE, 0, out=remote)
+    np.minimum(get(body + 3, "u1"), 8, out=out["length"])
+    out["length"][remote] = 0  # python-can drops their data
+    out["data"][:] = block[:, body + 8 : body + 16]
 
 
 def _frames(
