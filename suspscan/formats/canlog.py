@@ -158,7 +158,7 @@ def _scan_blf(path: Path, wanted: set[int] | None) -> _Scan:
     )
     del t_ns
     every_key = keys(every)
-    chosen = None if wanted is None else np.isin(every_key, sorted(wanted))
+    chosen = None if wanted is None else _member(every_key, wanted)
     if chosen is None or chosen.all():  # every frame kept: no copies of the frames
         frames = dataclasses.replace(every, data=got.rows(data))
     else:
@@ -166,6 +166,17 @@ def _scan_blf(path: Path, wanted: set[int] | None) -> _Scan:
         frames = every.subset(rows, got.rows(rows if data is None else data[rows]))
     del got, chosen  # the inflated stream: freed before the counts need memory
     return _Scan(frames, frame_counts(every, every_key), errors, remote, warnings)
+
+
+def _member(values: np.ndarray, wanted: set[int]) -> np.ndarray:
+    """Whether each value is in ``wanted``: one comparison per key for the few keys a
+    selection names (np.isin's lookup table costs a subtraction and a gather per value)."""
+    if len(wanted) > 8:
+        return np.isin(values, sorted(wanted))
+    out = np.zeros(len(values), dtype=bool)
+    for key in wanted:
+        out |= values == key
+    return out
 
 
 def _buses(channel: np.ndarray, names: list[str] | None = None) -> tuple[np.ndarray, tuple[str, ...]]:
