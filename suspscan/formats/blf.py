@@ -82,14 +82,24 @@ class BlfFrames:
     stream: np.ndarray = field(repr=False)  # the joined inner objects and SLACK zeros, uint8
     source: np.ndarray = field(repr=False)  # where each frame's payload starts in the stream
     present: np.ndarray = field(repr=False)  # how many payload bytes the object holds (the rest is zero)
+    stride: int = field(default=0, repr=False)  # when not 0: source[k] is source[0] + k * stride, for every k
 
-    def rows(self, which: np.ndarray) -> np.ndarray:
-        """The payloads of frames ``which`` as zero-padded rows (width: the longest, at least 1)."""
-        length, present, source = self.length[which], self.present[which], self.source[which]
+    def rows(self, which: np.ndarray | None = None) -> np.ndarray:
+        """The payloads of frames ``which`` (all when None) as zero-padded rows (width: the
+        longest, at least 1)."""
+        length, present, source = (
+            (self.length, self.present, self.source)
+            if which is None
+            else (self.length[which], self.present[which], self.source[which])
+        )
         width = int(length.max(initial=0))
-        if width and np.all(present == width):
-            return _gather(self.stream, source, width)  # every payload whole and of one length
-        data = np.zeros((len(which), max(width, 1)), dtype=np.uint8)
+        if width and np.all(present == width):  # every payload whole and of one length
+            if which is None and self.stride:  # evenly spaced: one strided copy, no offsets
+                start = int(source[0])
+                view = self.stream[start : start + self.stride * (len(source) - 1) + width]
+                return np.lib.stride_tricks.as_strided(view, (len(source), width), (self.stride, 1)).copy()
+            return _gather(self.stream, source, width)
+        data = np.zeros((len(length), max(width, 1)), dtype=np.uint8)
         row, col = np.nonzero(np.arange(data.shape[1]) < present[:, None])
         data[row, col] = self.stream[source[row] + col]
         return data
@@ -149,38 +159,84 @@ def _start_time(header: tuple) -> float:
         return 0
 
 
-def _containers(raw: bytes, at: int, notes: list[str]) -> tuple[list[bytes], str | None]:
-    """The inner-object bytes of every LOG_CONTAINER from byte ``at`` on, and why the walk
-    stopped early (None at the end). A container cut short gives what it holds."""
-    parts, end = [], len(raw)
+Body = tuple[int, memoryview, int, int]
+"""A container's body: its byte in the file, its bytes, compression method, uncompressed size."""
+
+
+def _bodies(raw: bytes, at: int) -> tuple[list[Body], str | None, dict[int, int]]:
+    """The body of every LOG_CONTAINER from byte ``at`` on (views of ``raw``), why the walk
+    stopped early (None at the end), and how many containers of each unknown compression
+    method it skipped. A container cut short gives what it holds."""
+    bodies, why, end = [], None, len(raw)
+    view = memoryview(raw)
     skipped: dict[int, int] = {}
     while at < end:
         if end - at < BASE.size:
-            return parts, f"an object header cut short at byte {at}"
+            why = f"an object header cut short at byte {at}"
+            break
         signature, _, _, size, kind = BASE.unpack_from(raw, at)
         if signature != b"LOBJ":
-            return parts, f"no object at byte {at}"
+            why = f"no object at byte {at}"
+            break
         # An object size below its header reads to the end of the file, as python-can does.
         stop = end if size < BASE.size else min(at + size, end)
-        body, at = raw[at + BASE.size : stop], stop + size % 4
+        start, at = at + BASE.size, stop + size % 4
         if kind != LOG_CONTAINER:
             continue
-        if len(body) < CONTAINER.size:
-            return parts, f"a container header cut short at byte {stop - len(body)}"
-        method = CONTAINER.unpack_from(body)[0]
-        if method == 0:
-            parts.append(body[CONTAINER.size :])
-        elif method == 2:
-            try:
-                # ISA-L's inflate (the zlib format, about twice as fast as zlib's here)
-                parts.append(isal_zlib.decompressobj().decompress(body[CONTAINER.size :]))
-            except isal_zlib.error as err:
-                return parts, f"a container that does not inflate at byte {stop - len(body) - BASE.size} ({err})"
+        if stop - start < CONTAINER.size:
+            why = f"a container header cut short at byte {start}"
+            break
+        method, inflated = CONTAINER.unpack_from(raw, start)
+        if method in (0, 2):
+            bodies.append((start, view[start + CONTAINER.size : stop], method, inflated))
         else:
             skipped[method] = skipped.get(method, 0) + 1
+    return bodies, why, skipped
+
+
+def _skipped_notes(skipped: dict[int, int], notes: list[str]) -> None:
     for method, n in skipped.items():
         notes.append(f"{n} BLF containers of unknown compression method {method} skipped (python-can skips them too)")
-    return parts, None
+
+
+def _part(body: Body) -> bytes | memoryview | str:
+    """A container's inner-object bytes, or why it does not inflate."""
+    start, data, method, _ = body
+    if method == 0:
+        return data
+    try:
+        # ISA-L's inflate (the zlib format, about twice as fast as zlib's here)
+        return isal_zlib.decompressobj().decompress(data)
+    except isal_zlib.error as err:
+        return f"a container that does not inflate at byte {start - BASE.size} ({err})"
+
+
+def _capacity(bodies: list[Body]) -> int:
+    """The inner bytes the containers declare, each at most what deflate can expand its bytes to."""
+    return sum(
+        len(data) if method == 0 else min(inflated, 1032 * len(data) + 64) for _, data, method, inflated in bodies
+    )
+
+
+def _inflate(bodies: list[Body], why: str | None) -> tuple[np.ndarray, str | None]:
+    """The containers' inner bytes one after the other in one array and ``SLACK`` zero
+    bytes, up to the first that does not inflate (then its error replaces ``why``).
+    Written in place: no list of parts and no join, each a pass over fresh memory."""
+    out, pos = np.empty(_capacity(bodies) + SLACK, dtype=np.uint8), 0
+    for body in bodies:
+        part = _part(body)
+        if isinstance(part, str):
+            why = part
+            break
+        if pos + len(part) + SLACK > len(out):  # a header declared less than it holds
+            grown = np.empty(2 * len(out) + len(part), dtype=np.uint8)
+            grown[:pos] = out[:pos]
+            out = grown
+        out[pos : pos + len(part)] = np.frombuffer(part, dtype=np.uint8)
+        pos += len(part)
+    out = out[: pos + SLACK]
+    out[pos:] = 0
+    return out, why
 
 
 def _candidates(stream: np.ndarray, phases: range) -> np.ndarray:
@@ -293,10 +349,12 @@ def _stamps(get: Fields, start: float) -> np.ndarray:
     ticks = get(BASE.size + 8, "<u8")
     tens = flags == TEN_MICROSECONDS
     per = np.where(tens, 1e5, 1e9) if tens.any() else 1e9
-    t = ticks.astype(np.float64) / per  # IEEE division rounds as float(Decimal(ticks) * 1e-9) does
+    t = ticks.astype(np.float64)
+    t /= per  # IEEE division rounds as float(Decimal(ticks) * 1e-9) does; in place: no fresh memory
     for k in np.flatnonzero(ticks >= 1 << 53).tolist():  # beyond 2**53 the float of the count rounds
         t[k] = float(Decimal(int(ticks[k])) * (Decimal("1e-5") if flags[k] == TEN_MICROSECONDS else Decimal("1e-9")))
-    return t + start
+    t += start
+    return t
 
 
 def read(path: Path) -> BlfFrames:
@@ -313,13 +371,105 @@ def read(path: Path) -> BlfFrames:
         raise LogError(f"{path}: not a readable BLF file (no LOGG signature)")
     notes: list[str] = []
     # A header size below the fixed part makes python-can read the rest of the file as header.
-    parts, damage = _containers(raw, header[1] if header[1] >= FILE_HEADER.size else len(raw), notes)
-    del raw
-    parts.append(bytes(SLACK))
-    stream = np.frombuffer(b"".join(parts), dtype=np.uint8)
+    bodies, why, skipped = _bodies(raw, header[1] if header[1] >= FILE_HEADER.size else len(raw))
+    uniform = _uniform(bodies, why, _start_time(header), notes)
+    if uniform is not None:
+        if uniform.damage is None:
+            _skipped_notes(skipped, notes)
+        return uniform
+    stream, damage = _inflate(bodies, why)
+    del raw, bodies
+    if damage is None:
+        _skipped_notes(skipped, notes)
     n = len(stream) - SLACK
     objects, members, inner = _walk(stream, n)
     return _frames(stream, objects, members, _start_time(header), inner or damage, notes)
+
+
+def _uniform(bodies: list[Body], why: str | None, start: float, notes: list[str]) -> BlfFrames | None:
+    """The frames of containers that hold classic CAN objects of one type, header version
+    and size, back to back to the end of the data (every file of classic frames python-can
+    writes), read container by container as they inflate: the inflated stream is never
+    whole in memory, and each object's fields are columns of a view. None (having inflated
+    some containers in vain) as soon as the data is not such a stream.
+
+    Such a stream is the chain :func:`_walk` finds (each object followed where it ends, the
+    last ending the data), so the frames are those :func:`_frames` gives, field for field.
+    """
+    capacity, carry, count = _capacity(bodies), b"", 0
+    size = version = first = second = 0
+    out: dict[str, np.ndarray] = {}
+    for body in bodies:
+        part = _part(body)
+        if isinstance(part, str):
+            why = part
+            break
+        chunk = carry + bytes(part) if carry else part
+        if not size:  # the first object tells the stream's type, version and size
+            if len(chunk) < BASE.size:
+                carry = bytes(chunk)
+                continue
+            first, second = struct.unpack_from("<QQ", chunk)
+            size, version, kind = second & 0xFFFFFFFF, first >> 48, second >> 32
+            if first & 0xFFFFFFFF != LOBJ or version not in HEADER or kind not in (CAN_MESSAGE, CAN_MESSAGE2):
+                return None
+            if size < NEED[version, kind] or size % 8:
+                return None
+            room = capacity // size + 1
+            out = {
+                "t_s": np.empty(room, dtype=np.float64),
+                "channel": np.empty(room, dtype=np.int64),
+                "ident": np.empty(room, dtype=np.uint32),
+                "remote": np.empty(room, dtype=bool),
+                "length": np.empty(room, dtype=np.int16),
+                "data": np.empty((room, 8), dtype=np.uint8),
+            }
+        whole = len(chunk) // size
+        if count + whole > len(out["t_s"]):  # a container declared less than it holds
+            return None
+        block = np.frombuffer(chunk, dtype=np.uint8, count=whole * size).reshape(whole, size)
+        words = block[:, : BASE.size].view("<u8")
+        if whole and ((words[:, 0] != first).any() or (words[:, 1] != second).any()):
+            return None
+        _columns(block, version, start, {key: value[count : count + whole] for key, value in out.items()})
+        carry, count = bytes(chunk[whole * size :]), count + whole
+    if not size or carry:
+        return None
+    ident, length = out["ident"][:count], out["length"][:count]
+    return BlfFrames(
+        t_s=out["t_s"][:count],
+        channel=out["channel"][:count],
+        can_id=ident & 0x1FFFFFFF,
+        extended=(ident & EXTENDED) != 0,
+        remote=out["remote"][:count],
+        length=length,
+        errors=0,
+        damage=why,
+        notes=notes,
+        stream=out["data"][:count].reshape(-1),
+        source=np.arange(0, 8 * count, 8, dtype=np.int64),
+        present=length,  # every payload whole: python-can pads CAN_MESSAGE data to 8 bytes
+        stride=8,
+    )
+
+
+def _columns(block: np.ndarray, version: int, start: float, out: dict[str, np.ndarray]) -> None:
+    """The fields of classic CAN objects, one a row of ``block``, into the rows of ``out``."""
+
+    def get(offset: int, dtype: str) -> np.ndarray:
+        return block[:, offset : offset + np.dtype(dtype).itemsize].view(dtype)[:, 0]
+
+    body = BASE.size + HEADER[version]
+    # channel (u16), flags (u8), dlc (u8), identifier (u32), then the 8 data bytes.
+    out["t_s"][:] = _stamps(get, start)
+    out["channel"][:] = get(body, "<u2")
+    out["channel"] -= 1
+    out["ident"][:] = get(body + 4, "<u4")
+    remote = out["remote"]
+    np.not_equal(get(body + 2, "u1") & REMOTE, 0, out=remote)
+    np.minimum(get(body + 3, "u1"), 8, out=out["length"])
+    out["length"][remote] = 0  # python-can drops their data
+    out["data"][:] = block[:, body + 8 : body + 16]
 
 
 def _frames(
