@@ -162,7 +162,7 @@ def test_every_layout_with_a_ride_height_sensor_has_calibrated_limits_with_prove
     assert doc["provenance"]["seeds"][0] > 999  # disjoint from the held-out seeds 1-999
 
 
-def test_the_limit_is_affine_in_the_excitation_and_longer_windows_are_tighter():
+def test_the_limit_is_affine_in_the_excitation_and_longer_windows_are_tighter_on_a_road():
     from suspscan.diagnosis.layout import window_limits
 
     # The ride height's excitation [m], about the calibration's mean (0.011 m) and half of

@@ -177,7 +177,7 @@ def test_a_quiet_run_just_before_a_speed_bump_is_no_dropout():
     second squared), so each side bounds the noise alone and the smaller bound is kept.
     A quiet body that flickers between two levels before the bump holds its levels for
     5-8 samples as a matter of course (a healthy 100 Hz drive over bumps was flagged so);
-    the same hold amid the noise of the bump's far side is still a dropout."""
+    the same hold amid noise, with the bump on its far side, is still a dropout."""
     rng = np.random.default_rng(8)
     quiet = -Q * (np.arange(102) // 6 % 2)  # runs of 6 samples at 0 and -q
     t = np.arange(60) / 100.0
@@ -187,9 +187,21 @@ def test_a_quiet_run_just_before_a_speed_bump_is_no_dropout():
     assert 101 in b and not unlikely_runs(x, a, b, Q, 100.0).any()
     noisy = _quantised(4 * Q * rng.standard_normal(100))
     y = np.concatenate([noisy, bump])
-    y[40:48] = y[39]  # held amid noise of sigma 4 q on both sides
+    y[85:93] = y[84]  # held amid noise of sigma 4 q, the bump within its after side
     a, b = repeat_runs(y, 8)
-    assert b.tolist() == [47] and unlikely_runs(y, a, b, Q, 100.0).tolist() == [True]
+    assert b.tolist() == [92] and unlikely_runs(y, a, b, Q, 100.0).tolist() == [True]
+
+
+@pytest.mark.parametrize("edge", ["start", "end"])
+def test_a_hold_near_a_segment_edge_is_judged_on_its_full_side(edge):
+    """A side cut short by the segment's edge (a few samples) says too little about the
+    noise to outvote the other: a sensor stuck for 15 samples right after a log's start
+    (or just before its end) amid noise of 4 quanta is a dropout."""
+    y = _quantised(4 * Q * np.random.default_rng(9).standard_normal(500))
+    at = 4 if edge == "start" else len(y) - 4 - 15
+    y[at : at + 15] = y[at]
+    a, b = repeat_runs(y, 15)
+    assert b.tolist() == [at + 14] and unlikely_runs(y, a, b, Q, 500.0).tolist() == [True]
 
 
 # ------------------------------------------------------------------ flat line

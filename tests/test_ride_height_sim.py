@@ -16,6 +16,7 @@ from suspscan import SuspscanError, api
 from suspscan.config.car import load_car
 from suspscan.config.vehicle import load_vehicle
 from suspscan.datatypes import DEFLECTION, OUTPUTS, SensorLog
+from suspscan.diagnosis.conditioning import quantum
 from suspscan.formats import input_format, output_format, write_log
 from suspscan.formats.canlog import DEFAULT_DBC
 from suspscan.formats.ingest import default_channels, read_log
@@ -191,8 +192,9 @@ def test_what_a_ride_height_channel_cannot_be_written_to_is_refused(tmp_path, ve
 @pytest.mark.parametrize(("fmt", "name"), [("blf", "log.blf"), ("asc", "log.asc"), ("candump", "log.log")])
 def test_a_ride_height_channel_round_trips_through_each_can_writer(tmp_path, vehicle, run, fmt, name):
     """A CAN log carries the ride height in a message of its own (``SUSP_HEIGHT`` of
-    suspscan's DBC, 0.01 mm a bit), a frame of it beside each frame of the accelerations,
-    decoded with that DBC."""
+    suspscan's DBC, in the default sensor's own step), a frame of it beside each frame of
+    the accelerations, decoded with that DBC to the same values: a finer DBC step would
+    hide the sensor's quantum, which the dropout test judges repeats by."""
     spec = output_format(tmp_path / name, fmt)
     channels = default_channels(vehicle, spec)
     assert channels[DEFLECTION] == "SUSP_HEIGHT.RideHeight"
@@ -203,7 +205,8 @@ def test_a_ride_height_channel_round_trips_through_each_can_writer(tmp_path, veh
     rec = read_log(path, list(channels.values()), dbc=[DEFAULT_DBC])
     got = rec.channels[channels[DEFLECTION]]
     assert len(got.values) == len(run.time_s) and got.unit == "m"
-    np.testing.assert_allclose(got.values, deflection, rtol=0, atol=0.5e-5 + 1e-12)  # half the DBC's step
+    np.testing.assert_allclose(got.values, deflection, rtol=0, atol=1e-12)
+    assert quantum(got.values) == pytest.approx(LSB)
     np.testing.assert_allclose(rec.channels[channels["sprung"]].values, run.measured[:, 0], rtol=0, atol=0.5e-3 + 1e-12)
     np.testing.assert_allclose(got.log_ns - got.log_ns[0], log.stamps_ns - log.start_ns, atol=1e3)
 
@@ -227,7 +230,8 @@ def test_inject_adds_a_deflection_bias_to_a_written_log(tmp_path, vehicle, fmt):
     old, new = before.channels[channels[DEFLECTION]].values, after.channels[channels[DEFLECTION]].values
     t = (after.channels[channels[DEFLECTION]].log_ns - after.first_ns) / 1e9
     np.testing.assert_array_equal(new[t < 1], old[t < 1])
-    np.testing.assert_allclose(new[t >= 1], old[t >= 1] + 0.005, atol=1e-9)
+    # A CAN signal carries the biased value in the DBC's step, the sensor's own (LSB).
+    np.testing.assert_allclose(new[t >= 1], old[t >= 1] + 0.005, atol=LSB / 2 + 1e-12 if dbc else 1e-9)
     for sensor in ("sprung", "unsprung"):  # no gravity taken off, nothing else touched
         np.testing.assert_array_equal(after.channels[channels[sensor]].values, before.channels[channels[sensor]].values)
     assert out["intervals"][DEFLECTION] == [[1.0, None]] and out["intervals"]["sprung"] == []

@@ -208,7 +208,7 @@ def check_alone(
     )
     limit = np.inf if ride_height else getattr(vehicle, f"{sensor}_noise_limit")
     context = verdict_context(
-        signals, (full_scale, full_scale), (limit, limit), vehicle.natural_frequencies_hz()[1], rule
+        signals, (full_scale, full_scale), (limit, limit), vehicle.natural_frequencies_hz()[1], rule, alone=True
     )
     checks = prepare_verdict(context)  # no residuals: the detectors that work alone
     names = [n for n in checks.prepared if not ride_height or n in DEFLECTION_DETECTORS]

@@ -22,7 +22,8 @@ raw channel only, so a fault on one sensor cannot raise it on the other.
   higher ``WHOLE_BAND_LIMITS``, so it finds only heavy noise there. Those limits rise
   with the road's excitation read on the wheel in the wheel-hop band (less the band's
   own power, which white noise on the wheel lifts as much): there the body's limit
-  depends on the wheel's channel, the one exception to the isolation above.
+  depends on the wheel's channel, the one exception to the isolation above. A body
+  sensor checked alone reads that excitation on its own channel (``ALONE_ROAD_RATIO``).
 - **Spikes.** A sample far off the straight line through its neighbours, by more than
   ``SPIKE_SIGMAS`` robust standard deviations of that prediction error over its second
   and by at least ``SPIKE_MIN`` and ``SPIKE_JERK`` times the sample interval, with its
@@ -449,32 +450,48 @@ def repeat_runs(x: np.ndarray, shortest: int) -> tuple[np.ndarray, np.ndarray]:
     return a[keep], b[keep]
 
 
+def _side_scale(
+    x: np.ndarray, ordinary: np.ndarray, curve: np.ndarray, window: np.ndarray, q: float
+) -> tuple[float, float | None]:
+    """The largest step [m/s^2] and a lower bound on the noise sigma [m/s^2] over the
+    steps and second differences at ``window`` (indices) that touch no run; the bound is
+    None with fewer than 3 such second differences. For white noise of sigma a second
+    difference has the deviation sqrt(6) sigma, so its median magnitude is 0.6745
+    sqrt(6) sigma; the quantisation errors (within a width of q each) move a second
+    difference by under 2 q, so the signal's median is at least the samples' less 2 q. A
+    quantised channel cannot tell noise much below its quantum: the bound is 0 there (a
+    signal that flickers between two levels)."""
+    steps = window[window < len(x) - 1]
+    step = np.abs(x[steps + 1] - x[steps])[ordinary[steps]]
+    inner = window[(window >= 1) & (window <= len(x) - 2)]
+    second = curve[inner - 1][ordinary[inner - 1] & ordinary[inner]]
+    largest = float(step.max()) if step.size else 0.0
+    if second.size < 3:
+        return largest, None
+    return largest, max(float(np.median(np.abs(second))) - 2 * q, 0.0) / (0.6745 * math.sqrt(6.0))
+
+
 def _neighbour_scale(
-    x: np.ndarray, ordinary: np.ndarray, curve: np.ndarray, sides: tuple[np.ndarray, np.ndarray], q: float
-) -> tuple[float, float]:
-    """The largest step [m/s^2] and a lower bound on the noise sigma [m/s^2] around a
-    run, over the steps and second differences at the indices of ``sides`` (before and
-    after it) that touch no run. For white noise of sigma a second difference has the
-    deviation sqrt(6) sigma, so its median magnitude is 0.6745 sqrt(6) sigma; the
-    quantisation errors (within a width of q each) move a second difference by under
-    2 q, so the signal's median is at least the samples' less 2 q. A quantised channel
-    cannot tell noise much below its quantum: the bound is 0 there (a signal that
-    flickers between two levels). Each side gives its own bound and the smaller is kept:
-    a bump on one side of the run bends the signal there by far more than its noise,
-    and a healthy run just before a speed bump read as a dropout (noise is the sensor's,
-    the same on both sides)."""
-    largest, sigma = 0.0, math.inf
+    x: np.ndarray, ordinary: np.ndarray, curve: np.ndarray, sides: tuple[np.ndarray, np.ndarray], q: float, full: int
+) -> tuple[float, float, float]:
+    """The largest step [m/s^2] around a run and two lower bounds on the noise sigma
+    [m/s^2], the smaller and the larger of its two ``sides`` (before and after it, each
+    up to ``full`` samples). Noise is the sensor's, the same on both sides, but a bump on
+    one side bends the signal there by far more than its noise: a healthy run just before
+    a speed bump read as a dropout. So each side bounds the noise alone, where it holds at
+    least a quarter of ``full`` samples (one cut short by the segment's edge says too
+    little; a side wholly in runs bounds it at 0, a signal moving less than its quantum);
+    where neither does, both sides together give one bound, as both rules need one."""
+    largest, bounds = 0.0, []
     for window in sides:
-        steps = window[window < len(x) - 1]
-        step = np.abs(x[steps + 1] - x[steps])[ordinary[steps]]
-        inner = window[(window >= 1) & (window <= len(x) - 2)]
-        second = curve[inner - 1][ordinary[inner - 1] & ordinary[inner]]
-        largest = max(largest, float(step.max()) if step.size else 0.0)
-        if second.size >= 3:
-            sigma = min(sigma, max(float(np.median(np.abs(second))) - 2 * q, 0.0) / (0.6745 * math.sqrt(6.0)))
-        elif window.size >= 3:  # a side all in runs: a signal that moves less than its quantum
-            sigma = 0.0
-    return largest, sigma if math.isfinite(sigma) else 0.0
+        step, sigma = _side_scale(x, ordinary, curve, window, q)
+        largest = max(largest, step)
+        if len(window) >= max(HOLD_MIN_SAMPLES, full // 4):
+            bounds.append(0.0 if sigma is None else sigma)
+    if not bounds:
+        sigma = _side_scale(x, ordinary, curve, np.concatenate(sides), q)[1]
+        bounds = [0.0 if sigma is None else sigma]
+    return largest, min(bounds), max(bounds)
 
 
 def unlikely_runs(x: np.ndarray, starts: np.ndarray, ends: np.ndarray, q: float | None, fs: float) -> np.ndarray:
@@ -485,11 +502,13 @@ def unlikely_runs(x: np.ndarray, starts: np.ndarray, ends: np.ndarray, q: float 
 
     Around the run (``HOLD_NEIGHBOURS_S`` each side, on samples outside every run) the
     largest step D and a lower bound on the noise sigma, from the median of the second
-    differences less what quantisation can add to them, the smaller of the two sides'
-    (:func:`_neighbour_scale`),
+    differences less what quantisation can add to them, on each side of the run
+    (:func:`_neighbour_scale`: the noise rule takes the smaller side's, the movement rule
+    the larger's),
     describe the signal; the model is a smooth signal s plus white Gaussian noise of
     sigma, quantised with an error within a width of q per sample (rounding or
-    truncation). A lower bound on sigma makes both rules below err towards "healthy".
+    truncation). A lower bound on sigma makes the noise rule err towards "healthy", and
+    the movement rule's margin takes the larger side's for the same reason.
 
     - **Noise.** A sample of noise sigma falls in one quantum bin with a probability of
       at most q / (sigma sqrt(2 pi)) (the density's peak times the bin), whatever the
@@ -522,8 +541,10 @@ def unlikely_runs(x: np.ndarray, starts: np.ndarray, ends: np.ndarray, q: float 
     big = np.zeros((len(starts), 2), dtype=bool)  # the step into the run, the step out of it
     for i, (a, b) in enumerate(zip(starts.tolist(), ends.tolist(), strict=True)):
         sides = (np.arange(max(0, a - m - 1), a - 1), np.arange(b + 1, min(len(x), b + 1 + m)))
-        largest, sigma = _neighbour_scale(x, ordinary, curve, sides, q)
-        limit = largest + 2 * q + HOLD_SIGMAS * 2 * sigma
+        # Each rule takes the bound that makes it err towards "healthy": the noise rule the
+        # smaller sigma, the movement rule's margin the larger.
+        largest, sigma, margin_sigma = _neighbour_scale(x, ordinary, curve, sides, q, m)
+        limit = largest + 2 * q + HOLD_SIGMAS * 2 * margin_sigma
         big[i] = (a > 0 and abs(x[a] - x[a - 1]) > limit, b + 1 < len(x) and abs(x[b + 1] - x[b]) > limit)
         # The noise seen within m samples of the run speaks for as many of its samples:
         # beyond, the signal may have calmed (a car that comes to rest).

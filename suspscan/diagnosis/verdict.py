@@ -80,7 +80,8 @@ class VerdictContext:
     """The inputs every verdict detector may read: the conditioned signals, the interval
     rule, the limit checks (a baseline too), the configured noise limits of the two
     columns [m/s^2/sqrt(Hz)], the wheel-hop frequency [Hz], and the residuals' part,
-    None for a sensor checked alone (no observer; both columns then hold its channel)."""
+    None for a sensor checked alone (no observer). ``alone``: both columns hold one
+    sensor's channel (:func:`suspscan.diagnosis.car.check_alone`)."""
 
     signals: Signals
     rule: IntervalRule
@@ -88,6 +89,7 @@ class VerdictContext:
     noise_limits: tuple[float, float]
     wheel_hop_hz: float
     residual: ResidualContext | None = None
+    alone: bool = False
 
     @property
     def sample_time_s(self) -> np.ndarray:
@@ -109,11 +111,13 @@ def verdict_context(
     wheel_hop_hz: float,
     rule: IntervalRule,
     residual: ResidualContext | None = None,
+    alone: bool = False,
 ) -> VerdictContext:
     """The common inputs of the verdict detectors, for a corner (with ``residual``) and
-    for a sensor checked alone (without): full scales ``ranges`` [m/s^2], configured
-    noise limits [m/s^2/sqrt(Hz)] and the wheel-hop frequency [Hz]."""
-    return VerdictContext(signals, rule, limit_check(signals, ranges), noise_limits, wheel_hop_hz, residual)
+    for a sensor checked alone (without, and ``alone``: its channel in both columns):
+    full scales ``ranges`` [m/s^2], configured noise limits [m/s^2/sqrt(Hz)] and the
+    wheel-hop frequency [Hz]."""
+    return VerdictContext(signals, rule, limit_check(signals, ranges), noise_limits, wheel_hop_hz, residual, alone)
 
 
 @dataclass(frozen=True)
@@ -757,7 +761,7 @@ VERDICT_DETECTORS: dict[str, VerdictDetector] = {
         VerdictDetector(
             "noise",
             "noise test",
-            lambda c: noise_reading(c.signals, c.wheel_hop_hz, c.noise_limits, alone=c.residual is None),
+            lambda c: noise_reading(c.signals, c.wheel_hop_hz, c.noise_limits, alone=c.alone),
             (
                 FaultKind(
                     "noise",

@@ -482,7 +482,9 @@ def _message_frames(
     its own or the same, with a rolling counter in every signal whose name says counter."""
     signals = dbc_signals(load_dbcs(dbc or [DEFAULT_DBC]))
     values = {"sprung": log.accel[:, 0], "unsprung": log.accel[:, 1]}
-    if DEFLECTION in channels and log.deflection is not None:
+    if DEFLECTION in channels:
+        if log.deflection is None:
+            raise SuspscanError(f"channel {channels[DEFLECTION]!r}: the log to write holds no ride-height samples")
         values[DEFLECTION] = log.deflection
     chosen = []
     for sensor, x in values.items():

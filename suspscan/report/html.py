@@ -490,7 +490,11 @@ def interactive_plot(d: Diagnosis, index: int = 0, env: dict[str, np.ndarray] | 
     meta["flags_n"], flags = pack_flags(d.features.time_s, d.features.valid, d.indicators)
     script, div = plot_components(index)
     spans, total = detail_spans(d)
-    which = "every flagged interval" if total == len(spans) else f"the longest {len(spans)} of {total} intervals"
+    which = (
+        "every flagged interval"
+        if total == len(spans)
+        else f"{len(spans)} of the {total} flagged intervals (the longest)"
+    )
     note = (
         f"Every sample within {DETAIL_PAD_S:g} s of {which} (of a longer one, over its first and last "
         f"{DETAIL_EDGE_S:g} s); elsewhere each of {PLOT_COLUMNS} time columns' minimum and maximum sample."

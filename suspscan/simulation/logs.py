@@ -160,8 +160,9 @@ def simulate_log(
     car of several corners on the full car, its log holding every corner's two channels
     named by each corner's config channels. A corner that fits a ride-height sensor
     (``[sensors] fitted``) gets its deflection channel too [m]
-    (:func:`~suspscan.simulation.sensors.default_height_sensor`), in every format (a CAN
-    log's in a message of its own, ``SUSP_HEIGHT.RideHeight`` of suspscan's DBC).
+    (:func:`~suspscan.simulation.sensors.default_height_sensor`), in every format but
+    protobuf MCAP (a CAN log's in a message of its own, ``SUSP_HEIGHT.RideHeight`` of
+    suspscan's DBC).
 
     Parameters
     ----------
