@@ -25,12 +25,39 @@ from suspscan.model.check import VehicleCheck
 from suspscan.model.observer import EigenvalueSearch
 from suspscan.version import __version__
 
+DPI = 120
+"""Pixels per inch of every rendered figure."""
+
 
 def figure_bytes(fig: Figure, fmt: str) -> bytes:
     """Render a figure to PNG or SVG bytes. Every figure here has a constrained layout
     or fixed margins, so it is rendered once, with no tight-box pass."""
+    if fmt == "png":
+        return _png(fig)
     buf = io.BytesIO()
-    fig.savefig(buf, format=fmt, dpi=120, metadata=_reproducible_metadata(fmt))
+    fig.savefig(buf, format=fmt, dpi=DPI, metadata=_reproducible_metadata(fmt))
+    return buf.getvalue()
+
+
+def _png(fig: Figure) -> bytes:
+    """A figure as a PNG, drawn by Agg at :data:`DPI`: RGB when every pixel is opaque (as
+    on the figures' white face), so that the file carries no alpha plane and the PDF no
+    soft mask; RGBA otherwise. No metadata but the resolution."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from PIL import Image
+
+    dpi = fig.dpi
+    canvas = FigureCanvasAgg(fig)
+    try:
+        fig.dpi = DPI
+        canvas.draw()
+        rgba = np.asarray(canvas.buffer_rgba())
+    finally:
+        fig.dpi = dpi
+    opaque = bool((rgba[..., 3] == 255).all())
+    image = Image.fromarray(np.ascontiguousarray(rgba[..., :3]) if opaque else np.array(rgba))
+    buf = io.BytesIO()
+    image.save(buf, format="png", dpi=(DPI, DPI))
     return buf.getvalue()
 
 
@@ -183,25 +210,45 @@ ENVELOPE_COLUMNS = 1600
 the static figure (11 in at 120 dpi)."""
 
 
+def column_starts(time_s: np.ndarray, columns: int) -> np.ndarray:
+    """The first index of each non-empty one of ``columns`` equal time columns over
+    ``time_s`` [s] (ascending), the last column closed at its end."""
+    if len(time_s) == 0:
+        return np.empty(0, dtype=np.intp)
+    edges = np.linspace(time_s[0], time_s[-1], columns + 1)
+    # A binary search per column edge, not one per sample: sample i is in the column of
+    # the last edge at or below it.
+    starts = np.searchsorted(time_s, edges[:-1], side="left")
+    return np.unique(starts[starts < len(time_s)])
+
+
+def column_extremes(x: np.ndarray, starts: np.ndarray) -> np.ndarray:
+    """The indices, sorted, of the minimum and of the maximum of ``x`` in each column
+    that begins at ``starts`` (:func:`column_starts`): NaN and infinities ignored; a
+    column with no finite value gives its first index; of equal extremes, the first."""
+    if len(starts) == 0:
+        return np.empty(0, dtype=np.intp)
+    finite = np.isfinite(x)
+    if not finite.all():
+        x = np.where(finite, x, np.nan)  # fmin and fmax skip NaN
+    counts = np.diff(starts, append=len(x))
+    first = []
+    for ufunc in (np.fmin, np.fmax):
+        extreme = ufunc.reduceat(x, starts)  # NaN only for a column of no finite value
+        hit = np.flatnonzero(x == np.repeat(extreme, counts))
+        column = np.searchsorted(starts, hit, side="right") - 1
+        head = np.r_[True, column[1:] != column[:-1]]  # the first hit of each column
+        index = starts.copy()
+        index[column[head]] = hit[head]
+        first.append(index)
+    return np.sort(np.concatenate(first))
+
+
 def envelope_indices(time_s: np.ndarray, x: np.ndarray, columns: int) -> np.ndarray:
     """The indices, sorted, of the minimum and of the maximum of ``x`` in each of
-    ``columns`` equal time columns (NaN ignored; a column with no finite value gives its
-    first index; of equal extremes, the first)."""
-    if len(time_s) == 0:
-        return np.empty(0, dtype=int)
-    edges = np.linspace(time_s[0], time_s[-1], columns + 1)
-    column = np.clip(np.searchsorted(edges, time_s, side="right") - 1, 0, columns - 1)
-    starts = np.flatnonzero(np.r_[True, column[1:] != column[:-1]])
-    finite = np.isfinite(x)
-    # Vectorised per column (reduceat), not a Python loop over 1600 columns: each
-    # column's extreme, then the first sample of the column that equals it.
-    rank = np.cumsum(np.r_[0, column[1:] != column[:-1]])  # each sample's column among those present
-    first = []
-    for values, ufunc in ((np.where(finite, x, np.inf), np.minimum), (np.where(finite, x, -np.inf), np.maximum)):
-        extreme = ufunc.reduceat(values, starts)
-        hit = np.flatnonzero(values == extreme[rank])
-        first.append(hit[np.r_[True, rank[hit][1:] != rank[hit][:-1]]])
-    return np.sort(np.concatenate(first))
+    ``columns`` equal time columns of ``time_s`` [s] (ascending; NaN ignored; a column
+    with no finite value gives its first index; of equal extremes, the first)."""
+    return column_extremes(x, column_starts(time_s, columns))
 
 
 def envelope(t: np.ndarray, x: np.ndarray, columns: int = ENVELOPE_COLUMNS) -> tuple[np.ndarray, np.ndarray]:
@@ -226,17 +273,23 @@ def series(d: Diagnosis) -> dict[str, np.ndarray]:
     }
 
 
-def envelopes(d: Diagnosis, columns: int = ENVELOPE_COLUMNS) -> dict[str, np.ndarray]:
-    """Each of :func:`series`' :func:`envelope_indices`: computed once a corner, and
-    shared by the static figure (HTML and PDF) and the interactive plot."""
-    return {name: envelope_indices(d.signals.time_s, x, columns) for name, x in series(d).items()}
+def envelopes(
+    d: Diagnosis, columns: int = ENVELOPE_COLUMNS, full: dict[str, np.ndarray] | None = None
+) -> dict[str, np.ndarray]:
+    """Each of :func:`series`' :func:`envelope_indices` (``full``: the series, when
+    already taken): computed once a corner, and shared by the static figure (HTML and
+    PDF) and the interactive plot. The columns are found once for all the series."""
+    starts = column_starts(d.signals.time_s, columns)
+    return {name: column_extremes(x, starts) for name, x in (full or series(d)).items()}
 
 
-def plot_diagnosis(d: Diagnosis, env: dict[str, np.ndarray] | None = None) -> Figure:
+def plot_diagnosis(
+    d: Diagnosis, env: dict[str, np.ndarray] | None = None, full: dict[str, np.ndarray] | None = None
+) -> Figure:
     """Figs. 12-17 style, on one time axis: raw a_s and a_u, |r1| and |r2| (scaled,
     low-passed; in colour, with the common motion out, as the SVM judges them), the
     fault indicators F_s and F_u, with flagged intervals shaded. ``env``: the series'
-    :func:`envelopes`, when already computed."""
+    :func:`envelopes`, and ``full`` the :func:`series`, when already computed."""
     # Fixed margins, not a constrained layout: its two tight-box passes over the five
     # axes took longer than drawing them, and this figure's layout never changes.
     fig = Figure(figsize=(11, 9))
@@ -245,9 +298,9 @@ def plot_diagnosis(d: Diagnosis, env: dict[str, np.ndarray] | None = None) -> Fi
     )
     axes = grid.subplots(sharex=True)
     t = d.signals.time_s
-    full = series(d)
+    full = full or series(d)
     if env is None:
-        env = envelopes(d)
+        env = envelopes(d, full=full)
     short = len(t) <= 2 * ENVELOPE_COLUMNS  # every sample, as envelope() does
 
     def drawn(name: str) -> tuple[np.ndarray, np.ndarray]:
@@ -280,8 +333,11 @@ def plot_diagnosis(d: Diagnosis, env: dict[str, np.ndarray] | None = None) -> Fi
     if len(ft):
         # No line while a residual warms up: it is not decided there, not healthy.
         shown = np.where(d.features.valid, d.indicators, np.nan)
-        ax.step(ft, shown[:, 0] + 1.5, where="post", color=styles["svm"][1], label="F_s")
-        ax.step(ft, shown[:, 1], where="post", color="#9467bd", label="F_u")
+        for k, (shift, color, label) in enumerate(((1.5, styles["svm"][1], "F_s"), (0.0, "#9467bd", "F_u"))):
+            # Its corners only, unsnapped: the same line, pixel for pixel, as every window's
+            # point (Agg snaps a short rectilinear path to the pixel grid, a long one not).
+            steps = step_corners(shown[:, k])
+            ax.step(ft[steps], shown[steps, k] + shift, where="post", color=color, label=label, snap=False)
     ax.set_yticks([0, 1, 1.5, 2.5], ["F_u=0", "F_u=1", "F_s=0", "F_s=1"], fontsize=7)
     ax.set_xlabel("time from the first message [s]")
     handles = [matplotlib.patches.Patch(color=c, alpha=0.4, label=f"{n} interval") for n, c in styles.values()]
@@ -291,6 +347,17 @@ def plot_diagnosis(d: Diagnosis, env: dict[str, np.ndarray] | None = None) -> Fi
     # Above the axes, so that it covers no interval.
     fig.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, 1.0), fontsize=7, ncol=len(handles))
     return fig
+
+
+def step_corners(y: np.ndarray) -> np.ndarray:
+    """The indices of ``y`` that a post-step line of it turns at: the first, each
+    change of value (NaN, a gap, counts as a value) and the last. The step through only
+    these is the same line: each other point only continues the level before it."""
+    if len(y) <= 2:
+        return np.arange(len(y))
+    same = (y[1:] == y[:-1]) | (np.isnan(y[1:]) & np.isnan(y[:-1]))
+    keep = np.r_[True, ~same[:-1], True]
+    return np.flatnonzero(keep)
 
 
 def _summary_intervals(d: Diagnosis) -> list[dict[str, Any]]:
@@ -304,8 +371,9 @@ def _summary_intervals(d: Diagnosis) -> list[dict[str, Any]]:
     for det in [*VERDICT_DETECTORS, *BASELINE_STYLES]:
         for k, sensor in enumerate(SENSORS):
             for a, b in d.intervals[det][sensor]:
-                sel = (t >= a) & (t <= b)
-                peak = float(np.nanmax(np.abs(low[sel, k]))) if sel.any() else 0.0
+                # The samples at a to b, by bisection of the ascending times.
+                lo, hi = np.searchsorted(t, a, side="left"), np.searchsorted(t, b, side="right")
+                peak = float(np.nanmax(np.abs(low[lo:hi, k]))) if hi > lo else 0.0
                 intervals.append(
                     {
                         "sensor": sensor,

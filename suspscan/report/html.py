@@ -39,9 +39,10 @@ from suspscan.diagnosis.types import Diagnosis
 from suspscan.report.common import (
     BASELINE_STYLES,
     ENVELOPE_COLUMNS,
+    column_extremes,
+    column_starts,
     detector_labels,
     detector_styles,
-    envelope_indices,
     series,
 )
 
@@ -202,16 +203,19 @@ def detail_spans(d: Diagnosis) -> tuple[list[tuple[float, float]], int]:
     return sorted(kept), len(spans)
 
 
-def plot_series(d: Diagnosis, env: dict[str, np.ndarray] | None = None) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+def plot_series(
+    d: Diagnosis, env: dict[str, np.ndarray] | None = None, every: dict[str, np.ndarray] | None = None
+) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     """The points to draw: times [s] and each of :data:`SERIES` [m/s^2], a NaN row
     between segments so that no line bridges a gap. ``env``: the series'
-    :func:`~suspscan.report.common.envelopes` (the static figure's), when already
-    computed."""
+    :func:`~suspscan.report.common.envelopes` (the static figure's), and ``every`` the
+    :func:`~suspscan.report.common.series`, when already computed."""
     t = d.signals.time_s
-    every = series(d)
+    every = every or series(d)
     full = {name: every[name] for name in SERIES}
     if env is None:
-        env = {name: envelope_indices(t, x, PLOT_COLUMNS) for name, x in full.items()}
+        starts = column_starts(t, PLOT_COLUMNS)
+        env = {name: column_extremes(x, starts) for name, x in full.items()}
     spans, _ = detail_spans(d)
     keep = detail_mask(t, detail_windows(spans))
     for name in SERIES:
@@ -470,14 +474,20 @@ def plot_components(index: int) -> tuple[str, str]:
     return script + f"<script>{DECODE_JS % index}</script>", div
 
 
-def interactive_plot(d: Diagnosis, index: int = 0, env: dict[str, np.ndarray] | None = None) -> dict[str, str]:
+def interactive_plot(
+    d: Diagnosis,
+    index: int = 0,
+    env: dict[str, np.ndarray] | None = None,
+    every: dict[str, np.ndarray] | None = None,
+) -> dict[str, str]:
     """The Bokeh plot of a diagnosis, the ``index``-th of its page, as the pieces the
     template places: ``script`` and ``div`` (the plot, :func:`plot_components`), ``meta``
     (the log's time range, intervals and onsets, and the blobs' description), ``blob``
-    (the samples, :func:`plot_series` of ``d`` with the envelopes ``env``), ``flags``
+    (the samples, :func:`plot_series` of ``d`` with the envelopes ``env`` of the series
+    ``every``), ``flags``
     (the fault indicators, :func:`pack_flags`) and ``note`` (what the plot leaves at the
     envelope, if anything). BokehJS is the page's part (:func:`bokeh_js`)."""
-    times, values = plot_series(d, env)
+    times, values = plot_series(d, env, every)
     meta, blob = pack(times, values)
     end = float(d.signals.time_s[-1]) if len(d.signals.time_s) else 1.0
     panels = []

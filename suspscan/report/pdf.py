@@ -16,6 +16,7 @@ from typing import Any
 from xml.sax.saxutils import escape
 
 import matplotlib
+from reportlab import rl_config
 from reportlab.lib import colors
 from reportlab.lib.pagesizes import A4, LETTER
 from reportlab.lib.styles import ParagraphStyle
@@ -274,7 +275,15 @@ def _document(story: list[Any], page: tuple[float, float], version: str, log_pat
         author="suspscan",
         invariant=True,  # no creation date or random id: the same summary gives the same bytes
     )
-    doc.build(story, canvasmaker=_numbered(footer[:110], page[0]))
+    # Binary streams, not ASCII85 text: reportlab encodes that in pure Python (without its
+    # optional C accelerator), which took longer than the rest of the PDF on an hour's
+    # figures; a PDF is a binary file either way, and 25 % smaller so.
+    a85 = rl_config.useA85
+    try:
+        rl_config.useA85 = 0
+        doc.build(story, canvasmaker=_numbered(footer[:110], page[0]))
+    finally:
+        rl_config.useA85 = a85
     return buf.getvalue()
 
 

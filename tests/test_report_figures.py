@@ -1,0 +1,87 @@
+"""The reports' figures drawn lighter show the same things: the vectorised envelope keeps
+each column's extremes as a plain loop finds them, a step through its corners is the
+step through every point, and a PNG drawn without savefig has savefig's pixels."""
+
+from __future__ import annotations
+
+import io
+
+import numpy as np
+import pytest
+from matplotlib.figure import Figure
+from PIL import Image
+
+from suspscan.report.common import column_extremes, column_starts, envelope_indices, figure_bytes, step_corners
+
+
+def _loop_envelope(t: np.ndarray, x: np.ndarray, columns: int) -> np.ndarray:
+    """The definition, one column at a time: the first minimum and the first maximum of
+    the finite values of each non-empty column, or its first index when it has none."""
+    edges = np.linspace(t[0], t[-1], columns + 1)
+    column = np.clip(np.searchsorted(edges, t, side="right") - 1, 0, columns - 1)
+    out = []
+    for c in np.unique(column):
+        idx = np.flatnonzero(column == c)
+        v = x[idx]
+        finite = np.isfinite(v)
+        if not finite.any():
+            out += [idx[0], idx[0]]
+            continue
+        out += [idx[np.argmin(np.where(finite, v, np.inf))], idx[np.argmax(np.where(finite, v, -np.inf))]]
+    return np.sort(np.array(out))
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_the_envelope_keeps_what_a_loop_over_the_columns_keeps(seed):
+    rng = np.random.default_rng(seed)
+    t = np.cumsum(rng.uniform(0.5e-3, 1.5e-3, 20_000))
+    t[8000:] += 3.0  # a gap: columns with no sample
+    x = np.round(rng.normal(0, 1, len(t)), 1)  # ties within a column
+    x[rng.integers(0, len(t), 300)] = np.nan
+    x[rng.integers(0, len(t), 20)] = np.inf
+    x[rng.integers(0, len(t), 20)] = -np.inf
+    x[100:400] = np.nan  # whole columns of no finite value
+    for columns in (1, 7, 100, 1600):
+        expected = _loop_envelope(t, x, columns)
+        np.testing.assert_array_equal(envelope_indices(t, x, columns), expected)
+        np.testing.assert_array_equal(column_extremes(x, column_starts(t, columns)), expected)
+
+
+def test_the_envelope_of_nothing_and_of_one_instant():
+    assert len(envelope_indices(np.empty(0), np.empty(0), 10)) == 0
+    np.testing.assert_array_equal(envelope_indices(np.zeros(3), np.array([2.0, 1.0, 3.0]), 10), [1, 2])
+
+
+def test_a_step_through_its_corners_is_the_step_through_every_point():
+    rng = np.random.default_rng(0)
+    y = rng.choice([0.0, 1.0, np.nan], size=5000, p=[0.6, 0.35, 0.05])
+    y[1000:3000] = 1.0
+    x = np.cumsum(rng.uniform(0.1, 1.0, len(y)))
+    keep = step_corners(y)
+    assert keep[0] == 0 and keep[-1] == len(y) - 1 and len(keep) < len(y)
+    # A post step's value at each original point, looked up on the corners alone.
+    at = keep[np.searchsorted(x[keep], x, side="right") - 1]
+    np.testing.assert_array_equal(y[at], y)
+    assert step_corners(np.array([1.0, 1.0])).tolist() == [0, 1]
+
+
+def _figure(face: str) -> Figure:
+    fig = Figure(figsize=(3, 2), facecolor=face)
+    ax = fig.add_subplot()
+    ax.plot(np.arange(50), np.sin(np.arange(50) / 5))
+    ax.set_title("m/s²")
+    return fig
+
+
+def test_a_png_has_the_pixels_savefig_draws_and_no_alpha_when_opaque():
+    fig = _figure("white")
+    png = figure_bytes(fig, "png")
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=120)
+    ours, theirs = Image.open(io.BytesIO(png)), Image.open(buf)
+    assert ours.mode == "RGB" and theirs.mode == "RGBA" and ours.size == theirs.size
+    assert np.array_equal(np.asarray(ours), np.asarray(theirs)[..., :3])
+    assert ours.info["dpi"] == theirs.info["dpi"]
+    assert fig.dpi == 100  # the figure's own resolution is left as it was
+    clear = Image.open(io.BytesIO(figure_bytes(_figure("none"), "png")))
+    assert clear.mode == "RGBA"  # a transparent face keeps its alpha
