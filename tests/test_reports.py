@@ -439,6 +439,32 @@ def test_the_page_embeds_what_bokeh_would_bundle_for_the_plot():
     assert bokeh_js() == "\n;\n".join(bundle.js_raw) + "\n"
 
 
+def test_the_plot_template_is_the_plot_bokeh_embeds():
+    """The committed template is what Bokeh writes for the installed version (else rerun
+    `python -m suspscan.report.html`), and each plot of a page from it is Bokeh's own
+    but for the names of its models and documents."""
+    from suspscan.report.html import DECODE_JS, PLOT_TEMPLATE, bokeh_components, plot_components, plot_template_text
+
+    text = plot_template_text()
+    assert (ROOT / "templates" / PLOT_TEMPLATE).read_text(encoding="utf-8") == text, (
+        "templates/plot.html.j2 is not Bokeh's plot: rerun `python -m suspscan.report.html`"
+    )
+
+    def named_in_order(html: str) -> str:
+        names: dict[str, str] = {}
+        uuid = r"[0-9a-f]{8}-[0-9a-f]{4}-[0-9a-f]{4}-[0-9a-f]{4}-[0-9a-f]{12}"
+        return re.sub(rf"{uuid}|\bp\d+n\d+\b|\bp\d+\b", lambda m: names.setdefault(m[0], f"<{len(names)}>"), html)
+
+    pages = [plot_components(k) for k in (0, 2)]
+    for k, (script, div) in zip((0, 2), pages, strict=True):
+        bokeh_script, bokeh_div = bokeh_components(k)
+        assert named_in_order(script + div) == named_in_order(
+            bokeh_script + f"<script>{DECODE_JS % k}</script>" + bokeh_div
+        )
+    ids = [set(re.findall(r'"(p\d+n\d+)"', script)) for script, _ in pages]
+    assert ids[0] and not ids[0] & ids[1]  # two plots of a page share no model id
+
+
 def test_the_static_figure_and_the_plot_share_one_envelope_of_each_series(genesis):
     from suspscan.diagnosis.corner import diagnose
     from suspscan.report.common import ENVELOPE_COLUMNS, envelopes, plot_diagnosis

@@ -29,6 +29,8 @@ import base64
 import functools
 import hashlib
 import json
+import re
+import uuid
 import zlib
 from pathlib import Path
 from typing import Any
@@ -466,12 +468,90 @@ def plot_layout(index: int = 0) -> Any:
 
 @functools.cache
 def plot_components(index: int) -> tuple[str, str]:
-    """The ``script`` and ``div`` of :func:`plot_layout` (Bokeh's model building and
-    serialisation cost more than the rest of a page: done once a process, not a log)."""
+    """The ``script`` and ``div`` of :func:`plot_layout`, and the page's decoder: from
+    the plot's template (:data:`PLOT_TEMPLATE`) where it was written for the installed
+    Bokeh, else built by Bokeh (:func:`bokeh_components`). Once a process."""
+    module = _plot_template()
+    if module is None:
+        script, div = bokeh_components(index)
+    else:
+        doc, root = str(uuid.uuid4()), str(uuid.uuid4())  # as Bokeh names a document and its root's element
+        script, div = str(module.script(index, doc, root)), str(module.div(index, root))
+    return script + f"<script>{DECODE_JS % index}</script>", div
+
+
+def bokeh_components(index: int) -> tuple[str, str]:
+    """The ``script`` and ``div`` of :func:`plot_layout` as Bokeh embeds it."""
     from bokeh.embed import components
 
-    script, div = components(plot_layout(index))
-    return script + f"<script>{DECODE_JS % index}</script>", div
+    return components(plot_layout(index))
+
+
+PLOT_TEMPLATE = "plot.html.j2"
+"""The plot's script and div as Bokeh embeds them (:func:`bokeh_components`), with the
+plot's index, its models' ids and its document's ids as parameters: the same for every
+log, so that a report neither imports Bokeh's model classes nor builds and serialises
+about 330 models (1.5 s and more, against 0.1 s to read BokehJS). Written by
+``python -m suspscan.report.html`` (:func:`plot_template_text`) for the Bokeh version on
+its first line, and used while that version is installed."""
+TEMPLATE_HEAD = "{#- suspscan's Bokeh plot, written by `python -m suspscan.report.html` for bokeh %s: do not edit -#}"
+_SENTINEL = 987_654_321
+"""The index the template is written from: a number found nowhere else in the plot."""
+_UUID = re.compile(r"[0-9a-f]{8}-[0-9a-f]{4}-[0-9a-f]{4}-[0-9a-f]{4}-[0-9a-f]{12}")
+_MODEL_ID = re.compile(r'"(p\d+)"')
+
+
+@functools.cache
+def _plot_template() -> Any:
+    """The macros ``script(k, doc, root)`` and ``div(k, root)`` of :data:`PLOT_TEMPLATE`
+    when it was written for the installed Bokeh; else None."""
+    from importlib.metadata import version
+
+    import jinja2
+
+    from suspscan.report.common import environment
+
+    env = environment()
+    try:
+        source, _, _ = env.loader.get_source(env, PLOT_TEMPLATE)
+    except jinja2.TemplateNotFound:
+        return None
+    if not source.startswith(TEMPLATE_HEAD % version("bokeh") + "\n"):
+        return None
+    return env.get_template(PLOT_TEMPLATE).module
+
+
+def plot_template_text() -> str:
+    """The text of :data:`PLOT_TEMPLATE` for the installed Bokeh: the plot of an
+    unmistakable index embedded by Bokeh, then its index, model ids (``p<k>n<j>``: the
+    page's plots must not share one), document id and root element id made
+    parameters."""
+    import bokeh
+
+    script, div = bokeh_components(_SENTINEL)
+    text = script + div
+    for syntax in ("{{", "{%", "{#"):  # Jinja's, which the plot's own text must not hold
+        if syntax in text:
+            raise ValueError(f"Bokeh's plot holds {syntax!r}: it cannot be a template as it is")
+    ids: dict[str, int] = {}
+    for found in _MODEL_ID.findall(text):
+        ids.setdefault(found, len(ids))
+    element = re.search(r'<div id="([^"]+)"', div)[1]
+    (doc,) = set(_UUID.findall(script)) - {element}
+
+    def parametrise(part: str) -> str:
+        part = part.replace(element, "{{ root }}").replace(doc, "{{ doc }}").replace(str(_SENTINEL), "{{ k }}")
+        part = _MODEL_ID.sub(lambda m: f'"p{{{{ k }}}}n{ids[m[1]]}"', part)
+        return re.sub(r'data-root-id="(p\d+)"', lambda m: f'data-root-id="p{{{{ k }}}}n{ids[m[1]]}"', part)
+
+    return (
+        TEMPLATE_HEAD % bokeh.__version__
+        + "\n{% macro script(k, doc, root) %}"
+        + parametrise(script)
+        + "{% endmacro %}\n{% macro div(k, root) %}"
+        + parametrise(div)
+        + "{% endmacro %}\n"
+    )
 
 
 def interactive_plot(
@@ -518,3 +598,10 @@ def interactive_plot(
         "flags": flags,
         "note": note,
     }
+
+
+if __name__ == "__main__":
+    # Rewrite the plot's template in the source tree, for the installed Bokeh.
+    target = Path(__file__).resolve().parents[2] / "templates" / PLOT_TEMPLATE
+    target.write_text(plot_template_text(), encoding="utf-8")
+    print(f"wrote {target}")
