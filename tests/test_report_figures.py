@@ -11,6 +11,7 @@ import pytest
 from matplotlib.figure import Figure
 from PIL import Image
 
+from suspscan.report import common
 from suspscan.report.common import column_extremes, column_starts, envelope_indices, figure_bytes, step_corners
 
 
@@ -31,8 +32,10 @@ def _loop_envelope(t: np.ndarray, x: np.ndarray, columns: int) -> np.ndarray:
     return np.sort(np.array(out))
 
 
+@pytest.mark.parametrize("block", [1 << 18, 500])  # the whole series at once, and in blocks
 @pytest.mark.parametrize("seed", range(4))
-def test_the_envelope_keeps_what_a_loop_over_the_columns_keeps(seed):
+def test_the_envelope_keeps_what_a_loop_over_the_columns_keeps(seed, block, monkeypatch):
+    monkeypatch.setattr(common, "BLOCK_SAMPLES", block)
     rng = np.random.default_rng(seed)
     t = np.cumsum(rng.uniform(0.5e-3, 1.5e-3, 20_000))
     t[8000:] += 3.0  # a gap: columns with no sample
@@ -41,10 +44,12 @@ def test_the_envelope_keeps_what_a_loop_over_the_columns_keeps(seed):
     x[rng.integers(0, len(t), 20)] = np.inf
     x[rng.integers(0, len(t), 20)] = -np.inf
     x[100:400] = np.nan  # whole columns of no finite value
-    for columns in (1, 7, 100, 1600):
-        expected = _loop_envelope(t, x, columns)
-        np.testing.assert_array_equal(envelope_indices(t, x, columns), expected)
-        np.testing.assert_array_equal(column_extremes(x, column_starts(t, columns)), expected)
+    clean = np.round(rng.normal(0, 1, len(t)), 1)  # every value finite: the direct path
+    for values in (x, clean):
+        for columns in (1, 7, 100, 1600):
+            expected = _loop_envelope(t, values, columns)
+            np.testing.assert_array_equal(envelope_indices(t, values, columns), expected)
+            np.testing.assert_array_equal(column_extremes(values, column_starts(t, columns)), expected)
 
 
 def test_the_envelope_of_nothing_and_of_one_instant():

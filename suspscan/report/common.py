@@ -222,24 +222,35 @@ def column_starts(time_s: np.ndarray, columns: int) -> np.ndarray:
     return np.unique(starts[starts < len(time_s)])
 
 
+BLOCK_SAMPLES = 1 << 18
+"""About this many samples of a series are searched at a time for their columns' extremes:
+their temporaries then stay in the cache, not a whole hour's 29 MB apiece."""
+
+
 def column_extremes(x: np.ndarray, starts: np.ndarray) -> np.ndarray:
     """The indices, sorted, of the minimum and of the maximum of ``x`` in each column
     that begins at ``starts`` (:func:`column_starts`): NaN and infinities ignored; a
     column with no finite value gives its first index; of equal extremes, the first."""
     if len(starts) == 0:
         return np.empty(0, dtype=np.intp)
-    finite = np.isfinite(x)
-    if not finite.all():
-        x = np.where(finite, x, np.nan)  # fmin and fmax skip NaN
-    counts = np.diff(starts, append=len(x))
+    bounds = np.append(starts, len(x))
+    counts = np.diff(bounds)
+    lows, highs = np.minimum.reduceat(x, starts), np.maximum.reduceat(x, starts)
+    if not (np.isfinite(lows).all() and np.isfinite(highs).all()):
+        # A NaN or an infinity somewhere: the extremes of the finite values (fmin and
+        # fmax skip NaN; NaN only for a column of no finite value, which finds no hit).
+        x = np.where(np.isfinite(x), x, np.nan)
+        lows, highs = np.fmin.reduceat(x, starts), np.fmax.reduceat(x, starts)
+    step = max(1, BLOCK_SAMPLES * len(starts) // len(x))  # columns a block
     first = []
-    for ufunc in (np.fmin, np.fmax):
-        extreme = ufunc.reduceat(x, starts)  # NaN only for a column of no finite value
-        hit = np.flatnonzero(x == np.repeat(extreme, counts))
-        column = np.searchsorted(starts, hit, side="right") - 1
-        head = np.r_[True, column[1:] != column[:-1]]  # the first hit of each column
+    for extreme in (lows, highs):
         index = starts.copy()
-        index[column[head]] = hit[head]
+        for a in range(0, len(starts), step):
+            b = min(a + step, len(starts))
+            hit = bounds[a] + np.flatnonzero(x[bounds[a] : bounds[b]] == np.repeat(extreme[a:b], counts[a:b]))
+            column = np.searchsorted(starts, hit, side="right") - 1
+            head = np.r_[True, column[1:] != column[:-1]]  # the first hit of each column
+            index[column[head]] = hit[head]
         first.append(index)
     return np.sort(np.concatenate(first))
 
