@@ -564,9 +564,9 @@ def interactive_plot(
     template places: ``script`` and ``div`` (the plot, :func:`plot_components`), ``meta``
     (the log's time range, intervals and onsets, and the blobs' description), ``blob``
     (the samples, :func:`plot_series` of ``d`` with the envelopes ``env`` of the series
-    ``every``), ``flags``
-    (the fault indicators, :func:`pack_flags`) and ``note`` (what the plot leaves at the
-    envelope, if anything). BokehJS is the page's part (:func:`bokeh_js`)."""
+    ``every``), ``flags`` (the fault indicators, :func:`pack_flags`) and ``note`` (what
+    the plot leaves at the envelope, if anything). BokehJS is the page's part
+    (:func:`bokeh_js`)."""
     times, values = plot_series(d, env, every)
     meta, blob = pack(times, values)
     end = float(d.signals.time_s[-1]) if len(d.signals.time_s) else 1.0
