@@ -589,7 +589,11 @@ def plot_zoom(d: Diagnosis, sensor: str, start_s: float, end_s: float) -> Figure
     """One flagged interval at full resolution, ``ZOOM_PAD_S`` either side: both raw
     accelerations and the flagged sensor's judged residual, the interval shaded."""
     t = d.signals.time_s
-    sel = (t >= start_s - ZOOM_PAD_S) & (t <= end_s + ZOOM_PAD_S)
+    # The samples within the padded span, by bisection of the ascending times: not a
+    # mask over the whole log for each of up to MAX_ZOOMS figures.
+    sel = slice(
+        np.searchsorted(t, start_s - ZOOM_PAD_S, side="left"), np.searchsorted(t, end_s + ZOOM_PAD_S, side="right")
+    )
     k = 0 if sensor == "sprung" else 1
     # Fixed margins, as plot_diagnosis: up to MAX_ZOOMS of these a PDF, and a constrained
     # layout's passes cost more than drawing one.
