@@ -17,6 +17,7 @@ warnings.
 
 from __future__ import annotations
 
+import functools
 import struct
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -306,6 +307,44 @@ def gather(buf: np.ndarray, at: np.ndarray, dtype: Any, runs: Runs | None = None
     return out
 
 
+def lattice_step(at: np.ndarray) -> int | None:
+    """The step [B] of byte offsets that are equally spaced and increasing (records of one
+    length, or of two channels of one length taking turns), else None; 1 for one offset."""
+    n = len(at)
+    if n < 2:
+        return 1 if n else None
+    step = int(at[1] - at[0])
+    if step <= 0 or (n > 2 and not np.all(np.diff(at) == step)):
+        return None
+    return step
+
+
+def strided_fields(
+    buf: np.ndarray, first: int, step: int, n: int, fields: Sequence[tuple[int, Any]]
+) -> np.ndarray | None:
+    """``n`` records of ``fields`` ((byte offset in the record, numpy type) each, named
+    ``f0``, ``f1``...), the first at byte ``first`` of a uint8 buffer and one every
+    ``step`` bytes: one structured view, no copy (each field a strided view of the
+    buffer), or None when they do not all lie inside the buffer."""
+    dtype = _record_dtype(tuple(fields))
+    if n < 1 or step < 1 or first < 0 or first + (n - 1) * step + dtype.itemsize > buf.size:
+        return None
+    return np.ndarray((n,), dtype, buffer=buf, offset=first, strides=(step,))
+
+
+@functools.lru_cache(maxsize=256)
+def _record_dtype(fields: tuple[tuple[int, Any], ...]) -> np.dtype:
+    """The structured type of :func:`strided_fields`: ``f0``... at their offsets."""
+    return np.dtype(
+        {
+            "names": [f"f{i}" for i in range(len(fields))],
+            "formats": [dt for _, dt in fields],
+            "offsets": [at for at, _ in fields],
+            "itemsize": max(at + np.dtype(dt).itemsize for at, dt in fields),
+        }
+    )
+
+
 Runs = list[tuple[int, int, int]]
 """[i, j) ranges of byte offsets with one step each, and the step."""
 
@@ -436,6 +475,59 @@ class FieldExtractor:
             self._layouts[len(raw(int(idx[0])))] = None
             return None
         return idx, values
+
+    def fast_view(
+        self, buf: np.ndarray, starts: np.ndarray, lengths: np.ndarray, step: int | None
+    ) -> np.ndarray | None:
+        """The fields of messages that all have one length with a probed layout, lie
+        ``step`` bytes apart (:func:`lattice_step` of ``starts``) and carry the probe's
+        encapsulation header: one structured view (``f0``... one field per path), or
+        None for any other messages (the exact path sorts those out).
+
+        Safe in a worker thread: it only reads the layouts that the calling thread's
+        :meth:`extract_buffer` probed. Nothing is verified here: see
+        :meth:`accept_gathered`.
+        """
+        n = len(starts)
+        if not self.fast or n == 0 or step is None:
+            return None
+        length = int(lengths[0])
+        layout = self._layouts.get(length)
+        if layout is None or (n > 1 and not np.all(lengths == length)):
+            return None
+        header, offsets = layout
+        kind = f"<u{len(header)}" if len(header) in (1, 2, 4, 8) else f"V{len(header)}"
+        view = strided_fields(buf, int(starts[0]), step, n, (*offsets, *(((0, kind),) if header else ())))
+        if view is None:
+            return None
+        if header and not np.all(view[f"f{len(offsets)}"] == np.frombuffer(header, kind)[0]):
+            return None
+        return view
+
+    def ends_match(self, raw: bytes, values: Sequence[Any]) -> bool:
+        """True when the generic decode of one message gives ``values`` (one per path)
+        bit for bit: the check of a gathered block's first and last message."""
+        expected = self.decode_values(raw)
+        return expected is not None and all(
+            np.float64(e).tobytes() == np.float64(v).tobytes() for e, v in zip(expected, values, strict=True)
+        )
+
+    def accept_gathered(self, length: int, ends_match: bool) -> bool:
+        """Whether a block gathered by a :class:`BlockGatherer` (messages of ``length``
+        bytes, its first and last message checked) is taken as :meth:`extract_buffer`
+        would take it, counting it in; called in message order.
+
+        False when the layout was refused meanwhile, when the block is the first of its
+        layout (whose check of 18 messages :meth:`extract_buffer` makes), or when its
+        ends do not match (the layout is refused then): the block then goes to
+        :meth:`extract_buffer`.
+        """
+        if self._layouts.get(length) is None or length not in self._checked:
+            return False
+        if not ends_match:
+            self._layouts[length] = None
+            return False
+        return True
 
     def _verified(self, raw: Callable[[int], bytes], idx: np.ndarray, values: list[np.ndarray]) -> bool:
         # The first block of a layout checks 18 messages, every later block its first
@@ -605,8 +697,66 @@ class ChannelCollector:
             # The first message had the field; a later one lacks it or holds no number.
             sels = ", ".join(sel for sel, _ in self.by_topic[topic])
             raise SuspscanError(f"{sels}: a later message of {topic} has no number in this field ({err})") from err
-        columns.append(log_ns)
-        self._keep(topic, columns)
+        self._keep(topic, self._final(topic, columns, log_ns))
+
+    def _final(self, topic: str, columns: list[np.ndarray], log_ns: np.ndarray) -> list[np.ndarray]:
+        """A block's columns as the topic keeps them: the selected fields' values, the
+        header stamps [ns] (from the seconds and nanoseconds columns) where the type has
+        them, and the log times [ns]."""
+        k = len(self.by_topic[topic])
+        if self._stamped[topic]:
+            return [*columns[:k], _header_ns(columns[k], columns[k + 1]), log_ns]
+        return [*columns[:k], log_ns]
+
+    def gatherer(self, topic: str, count: int, at: int | None) -> BlockGatherer | None:
+        """A :class:`BlockGatherer` for a block of at most ``count`` messages of ``topic``,
+        expected at ``at`` in the topic's reserved arrays (the messages of the blocks
+        before it), or None while the fast path cannot serve the topic (its first block
+        not extracted yet, no fast path). For a worker thread, ahead of :meth:`add_gathered`."""
+        extractor = self._extractors.get(topic)
+        if extractor is None or not extractor.fast or count <= 0:
+            return None
+        return BlockGatherer(
+            extractor, len(self.by_topic[topic]), self._stamped[topic], self._store.get(topic), count, at
+        )
+
+    def add_gathered(
+        self, blocks: Sequence[tuple[str, np.ndarray, np.ndarray, np.ndarray, np.ndarray, Gathered | None]]
+    ) -> None:
+        """Add a group of blocks in message order, as :meth:`add_block` would one by one:
+        (topic, log times [ns], buffer, starts, lengths, the block's
+        :meth:`BlockGatherer.result` or None).
+
+        A gathered block already in its place in the reserved arrays is checked and
+        counted in without a copy; one whose expected place was wrong (an earlier chunk
+        was damaged, a topic outgrew its reservation) is copied out first, so that the
+        blocks placed before it cannot overwrite it.
+        """
+        expected = {}
+        misplaced = False
+        for topic, _, _, starts, _, got in blocks:
+            at = expected.get(topic, self._filled.get(topic, 0))
+            if got is not None and got.at is not None and (got.at != at or self._parts[topic]):
+                misplaced = True
+            expected[topic] = at + len(starts)
+        if misplaced:
+            for *_, got in blocks:
+                if got is not None and got.at is not None:
+                    got.columns = [c.copy() for c in got.columns]
+                    got.at = None
+        for topic, log_ns, buf, starts, lengths, got in blocks:
+            self._flush(topic)
+            if not len(starts):
+                continue
+            extractor = self._extractors.get(topic)
+            if got is None or extractor is None or not extractor.accept_gathered(got.length, got.ends_match):
+                self._extract(topic, buf, starts, lengths, np.asarray(log_ns, dtype=np.int64))
+                continue
+            extractor.fast_count += len(starts)
+            if got.at is not None:
+                self._filled[topic] += len(starts)  # written in place by the gatherer
+            else:
+                self._keep(topic, got.columns)
 
     def _keep(self, topic: str, columns: list[np.ndarray]) -> None:
         """Copy a block's columns into the topic's reserved arrays while they have room,
@@ -645,7 +795,7 @@ class ChannelCollector:
                 continue
             cols = parts[0] if len(parts) == 1 else _columns(parts)
             log_ns = cols[-1]
-            header_ns = _header_ns(cols[len(sels)], cols[len(sels) + 1]) if self._stamped[topic] else None
+            header_ns = cols[len(sels)] if self._stamped[topic] else None
             for k, (sel, _) in enumerate(sels):
                 out[sel] = Channel(sel, msgtype, log_ns, cols[k], header_ns, self._frames.get(topic))
         return out
@@ -678,16 +828,119 @@ def _columns(parts: list[list[np.ndarray]]) -> list[np.ndarray]:
 _EMPTY = np.zeros(0)
 
 
-def _header_ns(sec: np.ndarray, nsec: np.ndarray) -> np.ndarray:
+def _header_ns(sec: np.ndarray, nsec: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
     """Header stamps [ns] from their seconds and nanoseconds (float columns, NaN where a
-    message did not decode: 0 there)."""
-    bad = ~(np.isfinite(sec) & np.isfinite(nsec))
+    message did not decode: 0 there), into ``out`` (int64) where given."""
     with np.errstate(invalid="ignore"):  # NaN casts to any integer: set to 0 below
-        out = sec.astype(np.int64)
+        if out is None:
+            out = sec.astype(np.int64)
+        else:
+            out[:] = sec
         out *= 1_000_000_000
         out += nsec.astype(np.int64)
-    out[bad] = 0
+    bad = ~(np.isfinite(sec) & np.isfinite(nsec))
+    if bad.any():
+        out[bad] = 0
     return out
+
+
+class BlockGatherer:
+    """Fills one block's columns by the fast path, a part (a chunk's messages) at a time
+    while the part is still in the cache, in a worker thread: the columns as the topic
+    keeps them (values, header stamps [ns] where it has them, log times [ns]) in its
+    reserved arrays where the block fits at ``at``, else in arrays of its own.
+
+    Every part must have the block's one length, lie on a lattice and have a layout
+    probed already (:meth:`FieldExtractor.fast_view`), else the block is left to the
+    exact path. The block's first and last message are checked against the generic
+    decode here, as :meth:`FieldExtractor.extract_buffer` checks every later block.
+    """
+
+    def __init__(
+        self,
+        extractor: FieldExtractor,
+        k: int,
+        stamped: bool,
+        store: list[np.ndarray] | None,
+        count: int,
+        at: int | None,
+    ) -> None:
+        self.extractor = extractor
+        self.k = k
+        self.stamped = stamped
+        self.at = at if store is not None and at is not None and 0 <= at and at + count <= len(store[0]) else None
+        if self.at is not None and store is not None:
+            self.columns = [a[self.at : self.at + count] for a in store]
+        else:
+            self.columns = [np.empty(count) for _ in range(k)] + [np.empty(count, np.int64) for _ in range(stamped + 1)]
+        self.filled = 0
+        self.length = -1
+        self.ok = True
+        # (raw bytes, stamps as read) of the block's first and last message so far
+        self.ends: list[tuple[bytes, list[Any]]] = []
+
+    def add(
+        self, buf: np.ndarray, starts: np.ndarray, lengths: np.ndarray, step: int | None, log_ns: np.ndarray
+    ) -> None:
+        """Gather one part: the messages at ``starts`` (``step`` bytes apart, or None)
+        with ``lengths`` in ``buf``, with their log times [ns]."""
+        n = len(starts)
+        if not self.ok or n == 0:
+            return
+        if self.filled == 0:
+            self.length = int(lengths[0])
+        view = None
+        if int(lengths[0]) == self.length and self.filled + n <= len(self.columns[0]):
+            view = self.extractor.fast_view(buf, starts, lengths, step)
+        if view is None:
+            self.ok = False
+            return
+        part = slice(self.filled, self.filled + n)
+        k = self.k
+        for j in range(k):
+            np.copyto(self.columns[j][part], view[f"f{j}"], casting="unsafe")
+        if self.stamped:
+            sec, nsec = view[f"f{k}"], view[f"f{k + 1}"]
+            header = self.columns[k][part]
+            if sec.dtype.kind in "iu" and nsec.dtype.kind in "iu" and max(sec.itemsize, nsec.itemsize) <= 4:
+                # Exact through float64 too, as the exact path reads them.
+                np.copyto(header, sec, casting="unsafe")
+                header *= 1_000_000_000
+                header += nsec
+            else:
+                _header_ns(sec.astype(float), nsec.astype(float), header)
+        self.columns[-1][part] = log_ns
+        for i in (0, n - 1) if self.filled == 0 else (n - 1,):
+            raw = buf[starts[i] : starts[i] + lengths[i]].tobytes()
+            stamps = [view[f"f{k}"][i], view[f"f{k + 1}"][i]] if self.stamped else []
+            if len(self.ends) == 2:
+                self.ends.pop()
+            self.ends.append((raw, stamps))
+        self.filled += n
+
+    def result(self) -> Gathered | None:
+        """The block's columns, or None when the fast path could not serve all of it."""
+        if not self.ok or self.filled == 0:
+            return None
+        n = self.filled
+        match = all(
+            self.extractor.ends_match(raw, [*(c[i] for c in self.columns[: self.k]), *stamps])
+            for i, (raw, stamps) in zip((0, n - 1), self.ends, strict=False)
+        )
+        return Gathered([c[:n] for c in self.columns], self.at, self.length, match)
+
+
+@dataclass
+class Gathered:
+    """A block's columns read by a :class:`BlockGatherer`: as the topic keeps them
+    (values, header stamps [ns] where it has them, log times [ns]), where they were
+    written in the topic's reserved arrays (None: arrays of their own), the block's one
+    message length [B], and whether its first and last message match the generic decode."""
+
+    columns: list[np.ndarray]
+    at: int | None
+    length: int
+    ends_match: bool
 
 
 class FieldError(SuspscanError, ValueError):

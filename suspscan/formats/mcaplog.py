@@ -4,6 +4,7 @@ file's own descriptor sets (:mod:`suspscan.formats.protobuf`)."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import struct
@@ -44,11 +45,14 @@ from suspscan.formats.base import (
 from suspscan.formats.decode import (
     ChannelCollector,
     Codec,
+    Gathered,
     gather,
+    lattice_step,
     offset_runs,
     register_definition,
     ros_codec,
     set_path,
+    strided_fields,
     topic_fields,
 )
 from suspscan.formats.ros import (
@@ -574,6 +578,11 @@ def _message_index(stream: IO[bytes], index: Any, channel_id: int) -> tuple[np.n
     return entries[:, 0].astype(np.int64), entries[:, 1].astype(np.int64)
 
 
+_RECORD_FIELDS = [(0, "u1"), (1, "<i8"), (9, "<u2"), (15, "<i8")]
+"""A Message record's opcode, length, channel and log time (byte offset, numpy type); the
+u64 fields read as int64, as :func:`_records` casts them."""
+
+
 def _records(
     data: np.ndarray, channel_id: int, times: np.ndarray, offsets: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -584,10 +593,32 @@ def _records(
     sequence, u64 log and publish times, then the payload) of that channel and log time
     whose payload ends inside the chunk; each field is one gather over all records.
     """
+    return _lattice_records(data, channel_id, times, offsets, lattice_step(offsets))[:3]
+
+
+def _lattice_records(
+    data: np.ndarray, channel_id: int, times: np.ndarray, offsets: np.ndarray, step: int | None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, int | None]:
+    """:func:`_records` of offsets ``step`` bytes apart (:func:`lattice_step`, None when
+    they are not), with the step."""
     if offsets.size == 0:
-        return times, offsets, offsets
-    if offsets.min() < 0 or offsets.max() + 31 > data.size:
+        return times, offsets, offsets, None
+    lo, hi = (offsets[0], offsets[-1]) if step is not None else (offsets.min(), offsets.max())
+    if lo < 0 or hi + 31 > data.size:
         raise _BadIndexError("a message index points past its chunk")
+    view = None if step is None else strided_fields(data, int(lo), step, len(offsets), _RECORD_FIELDS)
+    if view is not None:
+        # Records on one lattice (nearly always): each field is one strided view.
+        lengths = view["f1"] - 22
+        if not (
+            np.all(view["f0"] == 0x05)
+            and np.all(view["f2"] == channel_id)
+            and np.array_equal(view["f3"], times)
+            and lengths.min() >= 0
+            and np.all(offsets + 31 + lengths <= data.size)
+        ):
+            raise _BadIndexError("a message index entry does not point at its message")
+        return times, offsets + 31, lengths, step
     runs = offset_runs(offsets)
     lengths = gather(data, offsets + 1, "<u8", runs, np.int64) - 22
     if not (
@@ -598,7 +629,7 @@ def _records(
         and np.all(offsets + 31 + lengths <= data.size)
     ):
         raise _BadIndexError("a message index entry does not point at its message")
-    return times, offsets + 31, lengths
+    return times, offsets + 31, lengths, step
 
 
 def _indexed_messages(
@@ -611,8 +642,9 @@ def _indexed_messages(
 GROUP_BYTES = 4 << 20
 """Decompressed chunk bytes decoded together (:func:`_collect_indexed`). [B]"""
 
-Blocks = dict[int, list[tuple[np.ndarray, np.ndarray, np.ndarray]]]
-"""Per channel id, its messages in a group's records: (log times, payload starts, lengths)."""
+Blocks = dict[int, tuple[np.ndarray, np.ndarray, np.ndarray, Gathered | None]]
+"""Per channel id, its messages in a group's records, in log order: (log times, payload
+starts, lengths, the fields gathered by the fast path or None)."""
 
 
 @dataclass
@@ -621,11 +653,14 @@ class _Job:
 
     ``chunks`` holds each chunk's offset, its Chunk record (or why it could not be read)
     and the wanted channels' index entries (or why they do not parse, raised only when
-    the chunk itself is sound, as a serial read would).
+    the chunk itself is sound, as a serial read would). ``places`` holds where each
+    channel's messages are expected in its topic's reserved arrays, were no chunk of
+    the group damaged.
     """
 
     chunks: list[tuple[int, Chunk | LogError, dict[int, tuple[np.ndarray, np.ndarray] | _BadIndexError]]]
     last: int  # the position of the group's last chunk among the file's chunks
+    places: dict[int, int] = dataclasses.field(default_factory=dict)
 
 
 def _read_job(path: Path, stream: IO[bytes], group: list[tuple[int, Any]], wanted: dict[int, str]) -> _Job:
@@ -649,12 +684,36 @@ def _read_job(path: Path, stream: IO[bytes], group: list[tuple[int, Any]], wante
     return job
 
 
-def _decode_job(path: Path, job: _Job) -> tuple[np.ndarray, Blocks, list[tuple[int, str]]]:
+def _place(job: _Job, wanted: dict[int, str], cursor: dict[str, int]) -> None:
+    """Where each channel's messages of a group go in its topic's reserved arrays, the
+    groups placed one after the other from ``cursor`` (each topic's messages so far,
+    advanced here): the channels in the order :func:`_decode_job` meets them."""
+    for cid, n in _counts(job).items():
+        topic = wanted[cid]
+        job.places[cid] = cursor.get(topic, 0)
+        cursor[topic] = job.places[cid] + n
+
+
+def _counts(job: _Job) -> dict[int, int]:
+    """Each wanted channel's index entries in a group's chunks, in the order met."""
+    counts: dict[int, int] = {}
+    for _, _, entries in job.chunks:
+        for cid, found in entries.items():
+            counts[cid] = counts.get(cid, 0) + (0 if isinstance(found, _BadIndexError) else len(found[0]))
+    return counts
+
+
+def _decode_job(
+    path: Path, job: _Job, collector: ChannelCollector, wanted: dict[int, str], buf: np.ndarray | None = None
+) -> tuple[np.ndarray, Blocks, list[tuple[int, str]]]:
     """Decompress and check a group of chunks (in a worker thread): their records one
-    after the other, each wanted channel's messages in them, and the damaged chunks
-    with their reasons."""
-    parts: list[bytes] = []
-    blocks: Blocks = {}
+    after the other in one buffer (``buf`` where it is large enough: a buffer of an
+    earlier group, whose pages are already mapped), each wanted channel's messages in
+    them, the fields of those the fast path serves (written into the reserved arrays
+    chunk by chunk, while each chunk is in the cache), and the damaged chunks with their
+    reasons."""
+    found_parts: dict[int, list[tuple[np.ndarray, np.ndarray, np.ndarray]]] = {}
+    gatherers = {cid: collector.gatherer(wanted[cid], n, job.places.get(cid)) for cid, n in _counts(job).items()}
     damaged: list[tuple[int, str]] = []
     base = 0
     for offset, chunk, entries in job.chunks:
@@ -665,25 +724,42 @@ def _decode_job(path: Path, job: _Job) -> tuple[np.ndarray, Blocks, list[tuple[i
         except LogError as err:
             damaged.append((offset, str(err).removeprefix(f"{path}: ")))
             continue
-        data = np.frombuffer(raw, np.uint8)
+        n = len(raw)
+        if buf is None or buf.size < base + n:
+            grown = np.empty(max(base + n, 2 * base), np.uint8)
+            if base:
+                grown[:base] = buf[:base]
+            buf = grown
+        # The copy releases the GIL, and into mapped pages it costs a tenth of the
+        # page faults of a fresh buffer per group.
+        data = buf[base : base + n]
+        np.copyto(data, np.frombuffer(raw, np.uint8))
+        del raw
         for cid, found in entries.items():
             if isinstance(found, _BadIndexError):
                 raise found
-            times, starts, lengths = _records(data, cid, *found)
-            blocks.setdefault(cid, []).append((times, starts + base, lengths))
-        parts.append(raw)
-        base += len(raw)
-    # One buffer per group (bytes.join copies without the GIL).
-    return np.frombuffer(parts[0] if len(parts) == 1 else b"".join(parts), np.uint8), blocks, damaged
+            times, starts, lengths, step = _lattice_records(data, cid, *found, lattice_step(found[1]))
+            found_parts.setdefault(cid, []).append((times, starts + base, lengths))
+            gatherer = gatherers.get(cid)
+            if gatherer is not None:
+                gatherer.add(data, starts, lengths, step, times)
+        base += n
+    if buf is None:
+        buf = np.zeros(0, np.uint8)
+    blocks: Blocks = {}
+    for cid, found_in in found_parts.items():
+        if len(found_in) == 1:
+            times, starts, lengths = found_in[0]
+        else:
+            times, starts, lengths = (np.concatenate([p[k] for p in found_in]) for k in range(3))
+        gatherer = gatherers.get(cid)
+        blocks[cid] = (times, starts, lengths, None if gatherer is None else gatherer.result())
+    return buf, blocks, damaged
 
 
 def _add_group(collector: ChannelCollector, wanted: dict[int, str], data: np.ndarray, blocks: Blocks) -> None:
     """Hand a decoded group to the collector as one block per channel, in log order."""
-    for cid, parts in blocks.items():
-        times = np.concatenate([t for t, _, _ in parts])
-        starts = np.concatenate([s for _, s, _ in parts])
-        lengths = np.concatenate([n for _, _, n in parts])
-        collector.add_block(wanted[cid], times, data, starts, lengths)
+    collector.add_gathered([(wanted[cid], t, data, s, n, got) for cid, (t, s, n, got) in blocks.items()])
 
 
 MAX_RESERVED = 1 << 32
@@ -825,25 +901,39 @@ def _collect_indexed(
     """
     groups = _groups(summary, wanted)
     total = len(summary.chunk_indexes)
+    cursor: dict[str, int] = {}
+
+    def read_job(group: list[tuple[int, Any]]) -> _Job:
+        job = _read_job(path, stream, group, wanted)
+        _place(job, wanted, cursor)
+        return job
+
+    # Group buffers handed back once their group is consumed, for the next groups.
+    free: list[np.ndarray] = []
 
     def consume(decoded: tuple[np.ndarray, Blocks, list[tuple[int, str]]], last: int) -> None:
         data, blocks, bad = decoded
         damaged.update(bad)
         _add_group(collector, wanted, data, blocks)
+        if data.size <= 4 * GROUP_BYTES:
+            free.append(data)
         if progress is not None:
             progress((last + 1) / total)
 
+    def spare() -> np.ndarray | None:
+        return free.pop() if free else None
+
     if workers <= 1:
         for group in groups:
-            job = _read_job(path, stream, group, wanted)
-            consume(_decode_job(path, job), job.last)
+            job = read_job(group)
+            consume(_decode_job(path, job, collector, wanted, spare()), job.last)
         return
     pool = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="suspscan-mcap")
     try:
         pending: deque[tuple[Future, int]] = deque()
         for group in groups:
-            job = _read_job(path, stream, group, wanted)
-            pending.append((pool.submit(_decode_job, path, job), job.last))
+            job = read_job(group)
+            pending.append((pool.submit(_decode_job, path, job, collector, wanted, spare()), job.last))
             if len(pending) > workers:
                 future, last = pending.popleft()
                 consume(future.result(), last)
