@@ -14,7 +14,7 @@ from rosbags.typesys import Stores, get_typestore
 
 from suspscan.datatypes import Recording
 from suspscan.formats import mcaplog
-from suspscan.formats.decode import gather
+from suspscan.formats.decode import ChannelCollector, gather
 
 FIXTURES = Path(__file__).resolve().parent.parent / "fixtures"
 IMU = "sensor_msgs/msg/Imu"
@@ -145,3 +145,67 @@ def test_gather_reads_unaligned_values_in_runs_and_scattered():
         np.testing.assert_array_equal(gather(buf, at, "<u8"), expected)
     with pytest.raises(IndexError):
         gather(buf, np.array([4090]), "<u8")
+
+
+def gathered_blocks(monkeypatch) -> list[int | None]:
+    """Where each block that the workers gathered was written in its reserved arrays
+    (None: arrays of its own), as the collector takes them in."""
+    seen: list[int | None] = []
+    add = ChannelCollector.add_gathered
+
+    def spy(self, blocks):
+        seen.extend(got.at for *_, got in blocks if got is not None)
+        return add(self, blocks)
+
+    monkeypatch.setattr(ChannelCollector, "add_gathered", spy)
+    return seen
+
+
+def test_the_fields_gathered_by_the_workers_equal_the_exact_decode(tmp_path, small_groups, monkeypatch):
+    # /imu1's frame id changes length from message to message (the exact path), the
+    # other two topics keep one layout (gathered in the workers, into the reserved arrays).
+    path = tmp_path / "imus.mcap"
+    write_imus(path, CompressionType.ZSTD)
+    exact = mcaplog.read(path, SELS, fast=False, workers=1)
+    seen = gathered_blocks(monkeypatch)
+    assert_same(exact, mcaplog.read(path, SELS, workers=2))
+    assert seen and all(at is not None for at in seen)
+
+
+def test_blocks_after_a_damaged_chunk_move_down_to_their_place(tmp_path, small_groups, monkeypatch):
+    # The workers write each block where it would go were no chunk damaged; a damaged
+    # chunk leaves the later blocks short of that, and they are moved down.
+    path = tmp_path / "imus.mcap"
+    write_imus(path, CompressionType.ZSTD)
+    with open(path, "rb") as f:
+        offsets = sorted(i.chunk_start_offset for i in make_reader(f).get_summary().chunk_indexes)
+    data = bytearray(path.read_bytes())
+    data[offsets[6] + 120 : offsets[6] + 152] = bytes(32)
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(bytes(data))
+    exact = mcaplog.read(bad, SELS, fast=False, workers=1)
+    seen = gathered_blocks(monkeypatch)
+    assert_same(exact, mcaplog.read(bad, SELS, workers=2))
+    assert len(exact.channels[SELS[0]].values) < 3000
+    assert seen
+
+
+def test_a_topic_on_two_channels_reads_as_the_exact_decode(tmp_path, small_groups):
+    # Two channels of one topic taking turns: one topic's blocks come from both.
+    ts = get_typestore(Stores.ROS2_HUMBLE)
+    f64 = ts.types["std_msgs/msg/Float64"]
+    path = tmp_path / "two.mcap"
+    with open(path, "wb") as f:
+        w = Writer(f, compression=CompressionType.ZSTD, chunk_size=4000)
+        w.start(profile="ros2", library="test")
+        text, _ = ts.generate_msgdef("std_msgs/msg/Float64", ros_version=2)
+        sid = w.register_schema("std_msgs/msg/Float64", "ros2msg", text.encode())
+        ids = [w.register_channel("/h", "cdr", sid), w.register_channel("/h", "cdr", sid)]
+        for i in range(2000):
+            ns = 1_700_000_000_000_000_000 + i * 1_000_000
+            w.add_message(ids[(i // 7) % 2], ns, bytes(ts.serialize_cdr(f64(float(i)), "std_msgs/msg/Float64")), ns)
+        w.finish()
+    exact = mcaplog.read(path, ["/h.data"], fast=False, workers=1)
+    for workers in (1, 2):
+        assert_same(exact, mcaplog.read(path, ["/h.data"], workers=workers))
+    assert sorted(exact.channels["/h.data"].values) == list(np.arange(2000.0))

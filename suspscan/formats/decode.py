@@ -476,20 +476,21 @@ class FieldExtractor:
             return None
         return idx, values
 
-    def fast_view(
+    def fast_fields(
         self, buf: np.ndarray, starts: np.ndarray, lengths: np.ndarray, step: int | None
-    ) -> np.ndarray | None:
-        """The fields of messages that all have one length with a probed layout, lie
-        ``step`` bytes apart (:func:`lattice_step` of ``starts``) and carry the probe's
-        encapsulation header: one structured view (``f0``... one field per path), or
-        None for any other messages (the exact path sorts those out).
+    ) -> list[np.ndarray] | None:
+        """The fields of messages that all have one length with a probed layout and carry
+        the probe's encapsulation header, one array per path in each field's own type,
+        or None for any other messages (the exact path sorts those out). Messages
+        ``step`` bytes apart (:func:`lattice_step` of ``starts``; None when they are not)
+        are read through one structured view, no copy; others are gathered.
 
         Safe in a worker thread: it only reads the layouts that the calling thread's
         :meth:`extract_buffer` probed. Nothing is verified here: see
         :meth:`accept_gathered`.
         """
         n = len(starts)
-        if not self.fast or n == 0 or step is None:
+        if not self.fast or n == 0:
             return None
         length = int(lengths[0])
         layout = self._layouts.get(length)
@@ -497,12 +498,16 @@ class FieldExtractor:
             return None
         header, offsets = layout
         kind = f"<u{len(header)}" if len(header) in (1, 2, 4, 8) else f"V{len(header)}"
-        view = strided_fields(buf, int(starts[0]), step, n, (*offsets, *(((0, kind),) if header else ())))
-        if view is None:
+        fields = [*offsets, *([(0, kind)] if header else [])]
+        view = None if step is None else strided_fields(buf, int(starts[0]), step, n, fields)
+        if view is not None:
+            columns = [view[f"f{i}"] for i in range(len(fields))]
+        else:
+            runs = offset_runs(starts)
+            columns = [gather(buf, starts + at, dt, runs) for at, dt in fields]
+        if header and not np.all(columns.pop() == np.frombuffer(header, kind)[0]):
             return None
-        if header and not np.all(view[f"f{len(offsets)}"] == np.frombuffer(header, kind)[0]):
-            return None
-        return view
+        return columns
 
     def ends_match(self, raw: bytes, values: Sequence[Any]) -> bool:
         """True when the generic decode of one message gives ``values`` (one per path)
@@ -851,7 +856,7 @@ class BlockGatherer:
     reserved arrays where the block fits at ``at``, else in arrays of its own.
 
     Every part must have the block's one length, lie on a lattice and have a layout
-    probed already (:meth:`FieldExtractor.fast_view`), else the block is left to the
+    probed already (:meth:`FieldExtractor.fast_fields`), else the block is left to the
     exact path. The block's first and last message are checked against the generic
     decode here, as :meth:`FieldExtractor.extract_buffer` checks every later block.
     """
@@ -889,18 +894,18 @@ class BlockGatherer:
             return
         if self.filled == 0:
             self.length = int(lengths[0])
-        view = None
+        fields = None
         if int(lengths[0]) == self.length and self.filled + n <= len(self.columns[0]):
-            view = self.extractor.fast_view(buf, starts, lengths, step)
-        if view is None:
+            fields = self.extractor.fast_fields(buf, starts, lengths, step)
+        if fields is None:
             self.ok = False
             return
         part = slice(self.filled, self.filled + n)
         k = self.k
         for j in range(k):
-            np.copyto(self.columns[j][part], view[f"f{j}"], casting="unsafe")
+            np.copyto(self.columns[j][part], fields[j], casting="unsafe")
         if self.stamped:
-            sec, nsec = view[f"f{k}"], view[f"f{k + 1}"]
+            sec, nsec = fields[k], fields[k + 1]
             header = self.columns[k][part]
             if sec.dtype.kind in "iu" and nsec.dtype.kind in "iu" and max(sec.itemsize, nsec.itemsize) <= 4:
                 # Exact through float64 too, as the exact path reads them.
@@ -912,7 +917,7 @@ class BlockGatherer:
         self.columns[-1][part] = log_ns
         for i in (0, n - 1) if self.filled == 0 else (n - 1,):
             raw = buf[starts[i] : starts[i] + lengths[i]].tobytes()
-            stamps = [view[f"f{k}"][i], view[f"f{k + 1}"][i]] if self.stamped else []
+            stamps = [sec[i], nsec[i]] if self.stamped else []
             if len(self.ends) == 2:
                 self.ends.pop()
             self.ends.append((raw, stamps))
