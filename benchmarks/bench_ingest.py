@@ -27,6 +27,14 @@ cantools' within 1e-9), and records wall time and peak resident memory (ru_maxrs
 ``benchmarks/results/ingest.json``.
 
     python benchmarks/bench_ingest.py [--seconds 3600] [--rate 1000] [--workdir DIR] [--only csv blf ...]
+
+With ``--floor`` it measures instead, in turn in one run, the zstd decompression of every
+chunk of one MCAP file on one and on two threads (the compressed bytes read beforehand)
+against ``read_log`` of the file's two Imu topics, and their ratio (issue 29's target: the
+ingest within twice the two-thread floor); ``--mcap FILE`` takes an existing file, e.g.
+``bench_stages``' hour, instead of writing the drive:
+
+    python benchmarks/bench_ingest.py --floor [--mcap hour.mcap] [--workdir DIR]
 """
 
 from __future__ import annotations
@@ -345,18 +353,31 @@ def zstd_floor(path: str, workers: int) -> float:
     return time.perf_counter() - start
 
 
-def run_floor(path: str, repeats: int = 3) -> dict:
+def _message_count(path: Path) -> int:
+    """The messages an MCAP file's statistics count."""
+    from mcap.reader import make_reader
+
+    with open(path, "rb") as f:
+        return int(make_reader(f).get_summary().statistics.message_count)
+
+
+def run_floor(path: str, workdir: Path, repeats: int = 3) -> dict:
     """The 1- and 2-thread zstd floors and suspscan's ingest of one MCAP file, taken in
-    turn ``repeats`` times in this run (the best of each kept: the machine may be busy)."""
+    turn ``repeats`` times in this run (the best of each kept: the machine may be busy),
+    with the ingest's peak resident memory (the least of the runs)."""
     floors: dict[str, list[float]] = {"zstd_1_thread_s": [], "zstd_2_threads_s": [], "suspscan_read_log_s": []}
+    peaks = []
     for _ in range(repeats):
         floors["zstd_1_thread_s"].append(zstd_floor(path, 1))
         floors["zstd_2_threads_s"].append(zstd_floor(path, 2))
-        floors["suspscan_read_log_s"].append(measure("suspscan", Path(path), Path(path).with_suffix(".npz"))["wall_s"])
+        ours = measure("suspscan", Path(path), workdir / "floor_ours.npz")
+        floors["suspscan_read_log_s"].append(ours["wall_s"])
+        peaks.append(ours["peak_rss_mb"])
     best = {k: min(v) for k, v in floors.items()}
     return {
         "file_mb": Path(path).stat().st_size / 1e6,
         **best,
+        "suspscan_peak_rss_mb": min(peaks),
         "runs": floors,
         "ingest_over_2_thread_floor": best["suspscan_read_log_s"] / best["zstd_2_threads_s"],
         "ingest_over_1_thread_floor": best["suspscan_read_log_s"] / best["zstd_1_thread_s"],
@@ -425,6 +446,13 @@ def main() -> None:
         action="store_true",
         help="only the zstd decompression floor against suspscan's ingest of one plain MCAP file (key mcap-floor)",
     )
+    parser.add_argument(
+        "--mcap",
+        type=Path,
+        default=None,
+        help="with --floor: this MCAP file of the two Imu topics (e.g. an analyze benchmark's hour) instead of"
+        " the written drive; its result is kept under mcap-floor:NAME",
+    )
 
     args = parser.parse_args()
     if args.child:
@@ -433,15 +461,21 @@ def main() -> None:
     workdir = args.workdir or Path(tempfile.mkdtemp(prefix="suspscan-bench-"))
     workdir.mkdir(parents=True, exist_ok=True)
     if args.floor:
-        mcap_path = workdir / "drive.mcap"
-        if not (args.reuse and mcap_path.exists()):
-            make_mcap(workdir, args.seconds, args.rate)
+        key = "mcap-floor"
+        if args.mcap is not None:
+            mcap_path, key = args.mcap, f"mcap-floor:{args.mcap.name}"
+            messages = _message_count(mcap_path)
+        else:
+            mcap_path = workdir / "drive.mcap"
+            if not (args.reuse and mcap_path.exists()):
+                make_mcap(workdir, args.seconds, args.rate)
+            messages = int(2 * args.seconds * args.rate)
         doc = json.loads(args.out.read_text()) if args.out.exists() else {"results": {}}
-        doc["results"]["mcap-floor"] = {"messages": int(2 * args.seconds * args.rate), **run_floor(str(mcap_path))}
-        doc["results"]["mcap-floor"]["machine_note"] = (
+        doc["results"][key] = {"messages": messages, **run_floor(str(mcap_path), workdir)}
+        doc["results"][key]["machine_note"] = (
             f"2-core machine, 1-min load average {os.getloadavg()[0]:.2f} at the end; best of 3 in turn"
         )
-        print(json.dumps(doc["results"]["mcap-floor"], indent=2))
+        print(json.dumps(doc["results"][key], indent=2))
         args.out.write_text(json.dumps(doc, indent=2) + "\n")
         return
     start = time.perf_counter()
