@@ -314,7 +314,7 @@ def lattice_step(at: np.ndarray) -> int | None:
     if n < 2:
         return 1 if n else None
     step = int(at[1] - at[0])
-    if step <= 0 or (n > 2 and not np.all(np.diff(at) == step)):
+    if step <= 0 or (n > 2 and not (at[1:] - at[:-1] == step).all()):
         return None
     return step
 
@@ -494,7 +494,7 @@ class FieldExtractor:
             return None
         length = int(lengths[0])
         layout = self._layouts.get(length)
-        if layout is None or (n > 1 and not np.all(lengths == length)):
+        if layout is None or (n > 1 and lengths[-1] != length) or (n > 2 and not (lengths == length).all()):
             return None
         header, offsets = layout
         kind = f"<u{len(header)}" if len(header) in (1, 2, 4, 8) else f"V{len(header)}"
@@ -505,7 +505,7 @@ class FieldExtractor:
         else:
             runs = offset_runs(starts)
             columns = [gather(buf, starts + at, dt, runs) for at, dt in fields]
-        if header and not np.all(columns.pop() == np.frombuffer(header, kind)[0]):
+        if header and not (columns.pop() == np.frombuffer(header, kind)[0]).all():
             return None
         return columns
 
@@ -726,11 +726,13 @@ class ChannelCollector:
         )
 
     def add_gathered(
-        self, blocks: Sequence[tuple[str, np.ndarray, np.ndarray, np.ndarray, np.ndarray, Gathered | None]]
+        self,
+        blocks: Sequence[tuple[str, np.ndarray, Callable[[], np.ndarray], np.ndarray, np.ndarray, Gathered | None]],
     ) -> None:
         """Add a group of blocks in message order, as :meth:`add_block` would one by one:
-        (topic, log times [ns], buffer, starts, lengths, the block's
-        :meth:`BlockGatherer.result` or None).
+        (topic, log times [ns], a function giving the buffer, starts, lengths, the
+        block's :meth:`BlockGatherer.result` or None); the buffer is asked for only when
+        a block goes to the exact path.
 
         A gathered block already in its place in the reserved arrays is checked and
         counted in without a copy; one whose expected place was wrong (an earlier chunk
@@ -755,7 +757,7 @@ class ChannelCollector:
                 continue
             extractor = self._extractors.get(topic)
             if got is None or extractor is None or not extractor.accept_gathered(got.length, got.ends_match):
-                self._extract(topic, buf, starts, lengths, np.asarray(log_ns, dtype=np.int64))
+                self._extract(topic, buf(), starts, lengths, np.asarray(log_ns, dtype=np.int64))
                 continue
             extractor.fast_count += len(starts)
             if got.at is not None:

@@ -578,9 +578,10 @@ def _message_index(stream: IO[bytes], index: Any, channel_id: int) -> tuple[np.n
     return entries[:, 0].astype(np.int64), entries[:, 1].astype(np.int64)
 
 
-_RECORD_FIELDS = [(0, "u1"), (1, "<i8"), (9, "<u2"), (15, "<i8")]
-"""A Message record's opcode, length, channel and log time (byte offset, numpy type); the
-u64 fields read as int64, as :func:`_records` casts them."""
+_RECORD_FIELDS = ((0, "u1"), (1, "<i8"), (9, "<u2"), (15, "<i8"), (0, "<u8"), (7, "<u4"))
+"""A Message record's opcode, length, channel and log time (byte offset, numpy type; the
+u64 fields read as int64, as :func:`_records` casts them), and its first 11 bytes as two
+words."""
 
 
 def _records(
@@ -608,14 +609,29 @@ def _lattice_records(
         raise _BadIndexError("a message index points past its chunk")
     view = None if step is None else strided_fields(data, int(lo), step, len(offsets), _RECORD_FIELDS)
     if view is not None:
-        # Records on one lattice (nearly always): each field is one strided view.
+        # Records on one lattice (nearly always): each field is one strided view. Records
+        # of one length share their first 11 bytes (opcode, length, channel): two
+        # comparisons check them all, and the first record's length bounds every payload.
+        first = data[int(lo) : int(lo) + 11]
+        size = int(first[1:9].view("<i8")[0])
+        if (
+            first[0] == 0x05
+            and int(first[9:11].view("<u2")[0]) == channel_id
+            and (view["f4"] == view["f4"][0]).all()
+            and (view["f5"] == view["f5"][0]).all()
+            and size >= 22
+            and int(hi) + 31 + size - 22 <= data.size
+        ):
+            if not (view["f3"] == times).all():
+                raise _BadIndexError("a message index entry does not point at its message")
+            return times, offsets + 31, np.full(len(offsets), size - 22, np.int64), step
         lengths = view["f1"] - 22
         if not (
-            np.all(view["f0"] == 0x05)
-            and np.all(view["f2"] == channel_id)
+            (view["f0"] == 0x05).all()
+            and (view["f2"] == channel_id).all()
             and np.array_equal(view["f3"], times)
             and lengths.min() >= 0
-            and np.all(offsets + 31 + lengths <= data.size)
+            and (offsets + 31 + lengths <= data.size).all()
         ):
             raise _BadIndexError("a message index entry does not point at its message")
         return times, offsets + 31, lengths, step
@@ -703,15 +719,28 @@ def _counts(job: _Job) -> dict[int, int]:
     return counts
 
 
+class _GroupData:
+    """A group's decompressed chunks, joined into one buffer only when asked for (when a
+    block goes to the exact path): the fast path reads each chunk as it comes."""
+
+    def __init__(self) -> None:
+        self.parts: list[bytes] = []
+        self._joined: np.ndarray | None = None
+
+    def __call__(self) -> np.ndarray:
+        if self._joined is None:
+            self._joined = np.frombuffer(self.parts[0] if len(self.parts) == 1 else b"".join(self.parts), np.uint8)
+        return self._joined
+
+
 def _decode_job(
-    path: Path, job: _Job, collector: ChannelCollector, wanted: dict[int, str], buf: np.ndarray | None = None
-) -> tuple[np.ndarray, Blocks, list[tuple[int, str]]]:
+    path: Path, job: _Job, collector: ChannelCollector, wanted: dict[int, str]
+) -> tuple[_GroupData, Blocks, list[tuple[int, str]]]:
     """Decompress and check a group of chunks (in a worker thread): their records one
-    after the other in one buffer (``buf`` where it is large enough: a buffer of an
-    earlier group, whose pages are already mapped), each wanted channel's messages in
-    them, the fields of those the fast path serves (written into the reserved arrays
-    chunk by chunk, while each chunk is in the cache), and the damaged chunks with their
-    reasons."""
+    after the other, each wanted channel's messages in them, the fields of those the
+    fast path serves (written into the reserved arrays chunk by chunk, while each chunk
+    is in the cache), and the damaged chunks with their reasons."""
+    group = _GroupData()
     found_parts: dict[int, list[tuple[np.ndarray, np.ndarray, np.ndarray]]] = {}
     gatherers = {cid: collector.gatherer(wanted[cid], n, job.places.get(cid)) for cid, n in _counts(job).items()}
     damaged: list[tuple[int, str]] = []
@@ -724,17 +753,7 @@ def _decode_job(
         except LogError as err:
             damaged.append((offset, str(err).removeprefix(f"{path}: ")))
             continue
-        n = len(raw)
-        if buf is None or buf.size < base + n:
-            grown = np.empty(max(base + n, 2 * base), np.uint8)
-            if base:
-                grown[:base] = buf[:base]
-            buf = grown
-        # The copy releases the GIL, and into mapped pages it costs a tenth of the
-        # page faults of a fresh buffer per group.
-        data = buf[base : base + n]
-        np.copyto(data, np.frombuffer(raw, np.uint8))
-        del raw
+        data = np.frombuffer(raw, np.uint8)
         for cid, found in entries.items():
             if isinstance(found, _BadIndexError):
                 raise found
@@ -743,9 +762,8 @@ def _decode_job(
             gatherer = gatherers.get(cid)
             if gatherer is not None:
                 gatherer.add(data, starts, lengths, step, times)
-        base += n
-    if buf is None:
-        buf = np.zeros(0, np.uint8)
+        group.parts.append(raw)
+        base += len(raw)
     blocks: Blocks = {}
     for cid, found_in in found_parts.items():
         if len(found_in) == 1:
@@ -754,10 +772,10 @@ def _decode_job(
             times, starts, lengths = (np.concatenate([p[k] for p in found_in]) for k in range(3))
         gatherer = gatherers.get(cid)
         blocks[cid] = (times, starts, lengths, None if gatherer is None else gatherer.result())
-    return buf, blocks, damaged
+    return group, blocks, damaged
 
 
-def _add_group(collector: ChannelCollector, wanted: dict[int, str], data: np.ndarray, blocks: Blocks) -> None:
+def _add_group(collector: ChannelCollector, wanted: dict[int, str], data: _GroupData, blocks: Blocks) -> None:
     """Hand a decoded group to the collector as one block per channel, in log order."""
     collector.add_gathered([(wanted[cid], t, data, s, n, got) for cid, (t, s, n, got) in blocks.items()])
 
@@ -908,32 +926,24 @@ def _collect_indexed(
         _place(job, wanted, cursor)
         return job
 
-    # Group buffers handed back once their group is consumed, for the next groups.
-    free: list[np.ndarray] = []
-
-    def consume(decoded: tuple[np.ndarray, Blocks, list[tuple[int, str]]], last: int) -> None:
+    def consume(decoded: tuple[_GroupData, Blocks, list[tuple[int, str]]], last: int) -> None:
         data, blocks, bad = decoded
         damaged.update(bad)
         _add_group(collector, wanted, data, blocks)
-        if data.size <= 4 * GROUP_BYTES:
-            free.append(data)
         if progress is not None:
             progress((last + 1) / total)
-
-    def spare() -> np.ndarray | None:
-        return free.pop() if free else None
 
     if workers <= 1:
         for group in groups:
             job = read_job(group)
-            consume(_decode_job(path, job, collector, wanted, spare()), job.last)
+            consume(_decode_job(path, job, collector, wanted), job.last)
         return
     pool = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="suspscan-mcap")
     try:
         pending: deque[tuple[Future, int]] = deque()
         for group in groups:
             job = read_job(group)
-            pending.append((pool.submit(_decode_job, path, job, collector, wanted, spare()), job.last))
+            pending.append((pool.submit(_decode_job, path, job, collector, wanted), job.last))
             if len(pending) > workers:
                 future, last = pending.popleft()
                 consume(future.result(), last)
