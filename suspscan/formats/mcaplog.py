@@ -516,6 +516,65 @@ class _BadIndexError(Exception):
     """The summary's chunk and message indexes do not describe the file."""
 
 
+WINDOW_MAX = 256 << 20
+"""The most bytes of a chunk record and its message indexes read at once (a larger or
+implausible span is read record by record). [B]"""
+
+
+class _Window:
+    """Bytes of the file read at once: a chunk record and the message indexes after it."""
+
+    def __init__(self, start: int, data: bytes) -> None:
+        self.start = start
+        self.data = memoryview(data)
+
+    @classmethod
+    def read(cls, stream: IO[bytes], index: Any, size: int) -> _Window | None:
+        """The span of a chunk index's chunk and message indexes, or None when it is
+        implausible (beyond the file's ``size`` or WINDOW_MAX)."""
+        start, span = index.chunk_start_offset, index.chunk_length + index.message_index_length
+        if not (0 <= start and 0 < span <= WINDOW_MAX and start + span <= size):
+            return None
+        stream.seek(start)
+        return cls(start, stream.read(span))
+
+    def get(self, offset: int, n: int) -> memoryview | None:
+        """``n`` bytes from file offset ``offset``, or None when they are not all inside."""
+        at = offset - self.start
+        return self.data[at : at + n] if 0 <= at and n >= 0 and at + n <= len(self.data) else None
+
+
+def _window_chunk(window: _Window, index: Any) -> Chunk | None:
+    """The Chunk record at a chunk index's offset, parsed from ``window`` as the mcap
+    library parses it, or None unless the whole record lies inside (the library then
+    reads it, with its own errors)."""
+    base = index.chunk_start_offset + 1 + 8
+    head = window.get(base, 8 + 8 + 8 + 4 + 4)
+    if head is None:
+        return None
+    start_time, end_time, uncompressed_size, crc, name_length = struct.unpack("<QQQII", head)
+    name = window.get(base + 32, name_length)
+    size = window.get(base + 32 + name_length, 8)
+    if name is None or size is None:
+        return None
+    (data_length,) = struct.unpack("<Q", size)
+    data = window.get(base + 40 + name_length, data_length) if data_length else memoryview(b"")
+    if data is None:
+        return None
+    try:
+        compression = str(name, "utf-8")
+    except UnicodeDecodeError:
+        return None
+    return Chunk(
+        compression=compression,
+        data=bytes(data),
+        message_end_time=end_time,
+        message_start_time=start_time,
+        uncompressed_crc=crc,
+        uncompressed_size=uncompressed_size,
+    )
+
+
 def _chunk_record(path: Path, stream: IO[bytes], index: Any) -> Chunk:
     """The Chunk record (compressed) that a chunk index points at, through the mcap library."""
     with library_call(path, f"damaged MCAP chunk at byte {index.chunk_start_offset}"):
@@ -551,25 +610,32 @@ def _chunk_data(path: Path, stream: IO[bytes], index: Any) -> np.ndarray:
     return np.frombuffer(_inflate(path, index.chunk_start_offset, _chunk_record(path, stream, index)), np.uint8)
 
 
-def _message_index(stream: IO[bytes], index: Any, channel_id: int) -> tuple[np.ndarray, np.ndarray]:
+def _message_index(
+    stream: IO[bytes], index: Any, channel_id: int, window: _Window | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     """(log times [ns], record offsets [B]) of one channel's MessageIndex record in a chunk.
 
     The record (opcode 0x07, u64 length, u16 channel, then an array of (u64 log time, u64
     offset) pairs behind its u32 byte length) is read as one numpy array: the mcap
     library's parser reads it a field at a time, which took most of the ingest of a
-    one-hour log.
+    one-hour log. From ``window`` when the record lies inside it, else from the file.
     """
     offset = index.message_index_offsets[channel_id]
     if not 0 <= offset < 1 << 63:  # beyond what a file offset can be: seek() would raise
         raise _BadIndexError("a message index does not parse: its offset lies beyond any file")
-    stream.seek(offset)
-    head = stream.read(1 + 8 + 2 + 4)
+    head = None if window is None else window.get(offset, 15)
+    if head is None:
+        stream.seek(offset)
+        head = stream.read(1 + 8 + 2 + 4)
     if len(head) < 15 or head[0] != 0x07:
         raise _BadIndexError("a message index does not parse: no MessageIndex record at its offset")
     length, channel, size = struct.unpack_from("<QHI", head, 1)
     if channel != channel_id or size % 16 or size + 6 > length:
         raise _BadIndexError("a message index does not parse: its channel or lengths do not match")
-    body = stream.read(size)
+    body = None if window is None else window.get(offset + 15, size)
+    if body is None:
+        stream.seek(offset + 15)
+        body = stream.read(size)
     if len(body) < size:
         raise _BadIndexError("a message index does not parse: the file ends inside it")
     entries = np.frombuffer(body, dtype="<u8").reshape(-1, 2)
@@ -683,17 +749,23 @@ def _read_job(path: Path, stream: IO[bytes], group: list[tuple[int, Any]], wante
     """Read a group's chunk records and message indexes (in the calling thread: the file
     is not shared with the workers)."""
     job = _Job([], group[-1][0])
+    size = os.fstat(stream.fileno()).st_size
     for _, index in group:
         entries: dict[int, tuple[np.ndarray, np.ndarray] | _BadIndexError] = {}
+        # One read for the chunk and its message indexes where the index's lengths are
+        # plausible; whatever does not lie inside is read record by record.
+        window = _Window.read(stream, index, size)
         try:
-            chunk: Chunk | LogError = _chunk_record(path, stream, index)
+            chunk: Chunk | LogError | None = None if window is None else _window_chunk(window, index)
+            if chunk is None:
+                chunk = _chunk_record(path, stream, index)
         except LogError as err:
             chunk = err
         else:
             for cid in index.message_index_offsets:
                 if cid in wanted:
                     try:
-                        entries[cid] = _message_index(stream, index, cid)
+                        entries[cid] = _message_index(stream, index, cid, window)
                     except _BadIndexError as err:
                         entries[cid] = err
         job.chunks.append((index.chunk_start_offset, chunk, entries))
