@@ -11,6 +11,7 @@ import struct
 from collections import deque
 from collections.abc import Iterator
 from concurrent.futures import Future, ThreadPoolExecutor
+from contextlib import closing
 from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any
@@ -971,6 +972,54 @@ def default_workers() -> int:
     return min(2, os.cpu_count() or 1)
 
 
+Decoded = tuple[_GroupData, Blocks, list[tuple[int, str]], int]
+"""A decoded group of chunks: its data, each wanted channel's block (with the fields the
+workers gathered), its damaged chunks with their reasons, and the position of its last
+chunk among the file's chunks."""
+
+
+def _decoded_groups(
+    path: Path, stream: IO[bytes], summary: Any, collector: ChannelCollector, wanted: dict[int, str], workers: int
+) -> Iterator[Decoded]:
+    """The wanted channels' chunks decoded in groups, in file order.
+
+    Chunks are decoded in groups of GROUP_BYTES: with many topics a chunk holds few
+    messages of each, and every block handed to the collector costs a fixed amount.
+    With ``workers`` > 1 the groups are decompressed and gathered on that many threads
+    while this one reads the file; at most ``workers + 1`` groups are in flight, so
+    memory stays bounded, and they are yielded in file order, for the caller to hand to
+    the collector (:func:`_add_group`) or, later, to consume block by block.
+    """
+    cursor: dict[str, int] = {}
+
+    def read_job(group: list[tuple[int, Any]]) -> _Job:
+        job = _read_job(path, stream, group, wanted)
+        _place(job, wanted, cursor)
+        return job
+
+    groups = _groups(summary, wanted)
+    if workers <= 1:
+        for group in groups:
+            job = read_job(group)
+            yield (*_decode_job(path, job, collector, wanted), job.last)
+        return
+    pool = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="suspscan-mcap")
+    try:
+        pending: deque[tuple[Future, int]] = deque()
+        for group in groups:
+            job = read_job(group)
+            pending.append((pool.submit(_decode_job, path, job, collector, wanted), job.last))
+            if len(pending) > workers:
+                future, last = pending.popleft()
+                yield (*future.result(), last)
+        while pending:
+            future, last = pending.popleft()
+            yield (*future.result(), last)
+    finally:
+        # On an error, the groups not yet started are dropped, the running ones awaited.
+        pool.shutdown(wait=True, cancel_futures=True)
+
+
 def _collect_indexed(
     path: Path,
     stream: IO[bytes],
@@ -981,50 +1030,15 @@ def _collect_indexed(
     progress: Any,
     workers: int,
 ) -> None:
-    """Hand the wanted channels' messages to the collector, chunk by chunk in file order.
-
-    Chunks are decoded in groups of GROUP_BYTES: with many topics a chunk holds few
-    messages of each, and every block handed to the collector costs a fixed amount.
-    With ``workers`` > 1 the groups are decompressed on that many threads while this
-    one reads the file and extracts the fields; at most ``workers + 1`` groups are in
-    flight, so memory stays bounded, and they are handed on in file order.
-    """
-    groups = _groups(summary, wanted)
+    """Hand the wanted channels' messages to the collector, group by group in file order."""
     total = len(summary.chunk_indexes)
-    cursor: dict[str, int] = {}
-
-    def read_job(group: list[tuple[int, Any]]) -> _Job:
-        job = _read_job(path, stream, group, wanted)
-        _place(job, wanted, cursor)
-        return job
-
-    def consume(decoded: tuple[_GroupData, Blocks, list[tuple[int, str]]], last: int) -> None:
-        data, blocks, bad = decoded
-        damaged.update(bad)
-        _add_group(collector, wanted, data, blocks)
-        if progress is not None:
-            progress((last + 1) / total)
-
-    if workers <= 1:
-        for group in groups:
-            job = read_job(group)
-            consume(_decode_job(path, job, collector, wanted), job.last)
-        return
-    pool = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="suspscan-mcap")
-    try:
-        pending: deque[tuple[Future, int]] = deque()
-        for group in groups:
-            job = read_job(group)
-            pending.append((pool.submit(_decode_job, path, job, collector, wanted), job.last))
-            if len(pending) > workers:
-                future, last = pending.popleft()
-                consume(future.result(), last)
-        while pending:
-            future, last = pending.popleft()
-            consume(future.result(), last)
-    finally:
-        # On an error, the groups not yet started are dropped, the running ones awaited.
-        pool.shutdown(wait=True, cancel_futures=True)
+    # Closed at once on an error, so that the workers are stopped before it propagates.
+    with closing(_decoded_groups(path, stream, summary, collector, wanted, workers)) as decoded:
+        for data, blocks, bad, last in decoded:
+            damaged.update(bad)
+            _add_group(collector, wanted, data, blocks)
+            if progress is not None:
+                progress((last + 1) / total)
 
 
 def _read_indexed(
