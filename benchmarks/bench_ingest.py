@@ -315,12 +315,15 @@ def run_suspscan(path: str, out: str) -> dict[str, float] | None:
         np.savez(out, **{f"{c}|value": rec.channels[c].values for c in CSV_COLUMNS})
         return held
     selectors = [f"{t}.{FIELD}" for t in TOPICS]
+    start = time.perf_counter()
     rec = read_log(path, selectors)
+    read_s = time.perf_counter() - start  # without the writing of the arrays below
     arrays = {}
     for t, sel in zip(TOPICS, selectors, strict=True):
         arrays[f"{t}|stamp"] = rec.channels[sel].header_ns
         arrays[f"{t}|value"] = rec.channels[sel].values
     np.savez(out, **arrays)
+    return {"read_s": read_s}
 
 
 def zstd_floor(path: str, workers: int) -> float:
@@ -371,7 +374,7 @@ def run_floor(path: str, workdir: Path, repeats: int = 3) -> dict:
         floors["zstd_1_thread_s"].append(zstd_floor(path, 1))
         floors["zstd_2_threads_s"].append(zstd_floor(path, 2))
         ours = measure("suspscan", Path(path), workdir / "floor_ours.npz")
-        floors["suspscan_read_log_s"].append(ours["wall_s"])
+        floors["suspscan_read_log_s"].append(ours["read_s"])  # the read alone, not the saving of its arrays
         peaks.append(ours["peak_rss_mb"])
     best = {k: min(v) for k, v in floors.items()}
     return {
