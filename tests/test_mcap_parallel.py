@@ -209,3 +209,19 @@ def test_a_topic_on_two_channels_reads_as_the_exact_decode(tmp_path, small_group
     for workers in (1, 2):
         assert_same(exact, mcaplog.read(path, ["/h.data"], workers=workers))
     assert sorted(exact.channels["/h.data"].values) == list(np.arange(2000.0))
+
+
+@pytest.mark.parametrize("name", sorted(p.name for p in FIXTURES.glob("*.mcap")))
+def test_chunks_and_message_indexes_read_at_once_equal_the_record_by_record_read(name):
+    path = FIXTURES / name
+    with open(path, "rb") as f:
+        summary = make_reader(f).get_summary()
+        size = path.stat().st_size
+        for index in summary.chunk_indexes if summary is not None else []:
+            window = mcaplog._Window.read(f, index, size)
+            assert window is not None
+            assert mcaplog._window_chunk(window, index) == mcaplog._chunk_record(path, f, index)
+            for cid in index.message_index_offsets:
+                at_once = mcaplog._message_index(f, index, cid, window)
+                one_by_one = mcaplog._message_index(f, index, cid)
+                assert all(np.array_equal(a, b) for a, b in zip(at_once, one_by_one, strict=True))
