@@ -4,12 +4,14 @@ file's own descriptor sets (:mod:`suspscan.formats.protobuf`)."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import struct
 from collections import deque
 from collections.abc import Iterator
 from concurrent.futures import Future, ThreadPoolExecutor
+from contextlib import closing
 from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any
@@ -44,11 +46,14 @@ from suspscan.formats.base import (
 from suspscan.formats.decode import (
     ChannelCollector,
     Codec,
+    Gathered,
     gather,
+    lattice_step,
     offset_runs,
     register_definition,
     ros_codec,
     set_path,
+    strided_fields,
     topic_fields,
 )
 from suspscan.formats.ros import (
@@ -512,6 +517,65 @@ class _BadIndexError(Exception):
     """The summary's chunk and message indexes do not describe the file."""
 
 
+WINDOW_MAX = 256 << 20
+"""The most bytes of a chunk record and its message indexes read at once (a larger or
+implausible span is read record by record). [B]"""
+
+
+class _Window:
+    """Bytes of the file read at once: a chunk record and the message indexes after it."""
+
+    def __init__(self, start: int, data: bytes) -> None:
+        self.start = start
+        self.data = memoryview(data)
+
+    @classmethod
+    def read(cls, stream: IO[bytes], index: Any, size: int) -> _Window | None:
+        """The span of a chunk index's chunk and message indexes, or None when it is
+        implausible (beyond the file's ``size`` or WINDOW_MAX)."""
+        start, span = index.chunk_start_offset, index.chunk_length + index.message_index_length
+        if not (0 <= start and 0 < span <= WINDOW_MAX and start + span <= size):
+            return None
+        stream.seek(start)
+        return cls(start, stream.read(span))
+
+    def get(self, offset: int, n: int) -> memoryview | None:
+        """``n`` bytes from file offset ``offset``, or None when they are not all inside."""
+        at = offset - self.start
+        return self.data[at : at + n] if 0 <= at and n >= 0 and at + n <= len(self.data) else None
+
+
+def _window_chunk(window: _Window, index: Any) -> Chunk | None:
+    """The Chunk record at a chunk index's offset, parsed from ``window`` as the mcap
+    library parses it, or None unless the whole record lies inside (the library then
+    reads it, with its own errors)."""
+    base = index.chunk_start_offset + 1 + 8
+    head = window.get(base, 8 + 8 + 8 + 4 + 4)
+    if head is None:
+        return None
+    start_time, end_time, uncompressed_size, crc, name_length = struct.unpack("<QQQII", head)
+    name = window.get(base + 32, name_length)
+    size = window.get(base + 32 + name_length, 8)
+    if name is None or size is None:
+        return None
+    (data_length,) = struct.unpack("<Q", size)
+    data = window.get(base + 40 + name_length, data_length) if data_length else memoryview(b"")
+    if data is None:
+        return None
+    try:
+        compression = str(name, "utf-8")
+    except UnicodeDecodeError:
+        return None
+    return Chunk(
+        compression=compression,
+        data=bytes(data),
+        message_end_time=end_time,
+        message_start_time=start_time,
+        uncompressed_crc=crc,
+        uncompressed_size=uncompressed_size,
+    )
+
+
 def _chunk_record(path: Path, stream: IO[bytes], index: Any) -> Chunk:
     """The Chunk record (compressed) that a chunk index points at, through the mcap library."""
     with library_call(path, f"damaged MCAP chunk at byte {index.chunk_start_offset}"):
@@ -547,31 +611,44 @@ def _chunk_data(path: Path, stream: IO[bytes], index: Any) -> np.ndarray:
     return np.frombuffer(_inflate(path, index.chunk_start_offset, _chunk_record(path, stream, index)), np.uint8)
 
 
-def _message_index(stream: IO[bytes], index: Any, channel_id: int) -> tuple[np.ndarray, np.ndarray]:
+def _message_index(
+    stream: IO[bytes], index: Any, channel_id: int, window: _Window | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     """(log times [ns], record offsets [B]) of one channel's MessageIndex record in a chunk.
 
     The record (opcode 0x07, u64 length, u16 channel, then an array of (u64 log time, u64
     offset) pairs behind its u32 byte length) is read as one numpy array: the mcap
     library's parser reads it a field at a time, which took most of the ingest of a
-    one-hour log.
+    one-hour log. From ``window`` when the record lies inside it, else from the file.
     """
     offset = index.message_index_offsets[channel_id]
     if not 0 <= offset < 1 << 63:  # beyond what a file offset can be: seek() would raise
         raise _BadIndexError("a message index does not parse: its offset lies beyond any file")
-    stream.seek(offset)
-    head = stream.read(1 + 8 + 2 + 4)
+    head = None if window is None else window.get(offset, 15)
+    if head is None:
+        stream.seek(offset)
+        head = stream.read(1 + 8 + 2 + 4)
     if len(head) < 15 or head[0] != 0x07:
         raise _BadIndexError("a message index does not parse: no MessageIndex record at its offset")
     length, channel, size = struct.unpack_from("<QHI", head, 1)
     if channel != channel_id or size % 16 or size + 6 > length:
         raise _BadIndexError("a message index does not parse: its channel or lengths do not match")
-    body = stream.read(size)
+    body = None if window is None else window.get(offset + 15, size)
+    if body is None:
+        stream.seek(offset + 15)
+        body = stream.read(size)
     if len(body) < size:
         raise _BadIndexError("a message index does not parse: the file ends inside it")
     entries = np.frombuffer(body, dtype="<u8").reshape(-1, 2)
     if entries.size and entries.max() > MAX_NS:
         raise _BadIndexError("a message index holds a time or offset beyond 2^63")
     return entries[:, 0].astype(np.int64), entries[:, 1].astype(np.int64)
+
+
+_RECORD_FIELDS = ((0, "u1"), (1, "<i8"), (9, "<u2"), (15, "<i8"), (0, "<u8"), (7, "<u4"))
+"""A Message record's opcode, length, channel and log time (byte offset, numpy type; the
+u64 fields read as int64, as :func:`_records` casts them), and its first 11 bytes as two
+words."""
 
 
 def _records(
@@ -584,10 +661,47 @@ def _records(
     sequence, u64 log and publish times, then the payload) of that channel and log time
     whose payload ends inside the chunk; each field is one gather over all records.
     """
+    return _lattice_records(data, channel_id, times, offsets, lattice_step(offsets))[:3]
+
+
+def _lattice_records(
+    data: np.ndarray, channel_id: int, times: np.ndarray, offsets: np.ndarray, step: int | None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, int | None]:
+    """:func:`_records` of offsets ``step`` bytes apart (:func:`lattice_step`, None when
+    they are not), with the step."""
     if offsets.size == 0:
-        return times, offsets, offsets
-    if offsets.min() < 0 or offsets.max() + 31 > data.size:
+        return times, offsets, offsets, None
+    lo, hi = (offsets[0], offsets[-1]) if step is not None else (offsets.min(), offsets.max())
+    if lo < 0 or hi + 31 > data.size:
         raise _BadIndexError("a message index points past its chunk")
+    view = None if step is None else strided_fields(data, int(lo), step, len(offsets), _RECORD_FIELDS)
+    if view is not None:
+        # Records on one lattice (nearly always): each field is one strided view. Records
+        # of one length share their first 11 bytes (opcode, length, channel): two
+        # comparisons check them all, and the first record's length bounds every payload.
+        first = data[int(lo) : int(lo) + 11]
+        size = int(first[1:9].view("<i8")[0])
+        if (
+            first[0] == 0x05
+            and int(first[9:11].view("<u2")[0]) == channel_id
+            and (view["f4"] == view["f4"][0]).all()
+            and (view["f5"] == view["f5"][0]).all()
+            and size >= 22
+            and int(hi) + 31 + size - 22 <= data.size
+        ):
+            if not (view["f3"] == times).all():
+                raise _BadIndexError("a message index entry does not point at its message")
+            return times, offsets + 31, np.full(len(offsets), size - 22, np.int64), step
+        lengths = view["f1"] - 22
+        if not (
+            (view["f0"] == 0x05).all()
+            and (view["f2"] == channel_id).all()
+            and np.array_equal(view["f3"], times)
+            and lengths.min() >= 0
+            and (offsets + 31 + lengths <= data.size).all()
+        ):
+            raise _BadIndexError("a message index entry does not point at its message")
+        return times, offsets + 31, lengths, step
     runs = offset_runs(offsets)
     lengths = gather(data, offsets + 1, "<u8", runs, np.int64) - 22
     if not (
@@ -598,7 +712,7 @@ def _records(
         and np.all(offsets + 31 + lengths <= data.size)
     ):
         raise _BadIndexError("a message index entry does not point at its message")
-    return times, offsets + 31, lengths
+    return times, offsets + 31, lengths, step
 
 
 def _indexed_messages(
@@ -611,8 +725,9 @@ def _indexed_messages(
 GROUP_BYTES = 4 << 20
 """Decompressed chunk bytes decoded together (:func:`_collect_indexed`). [B]"""
 
-Blocks = dict[int, list[tuple[np.ndarray, np.ndarray, np.ndarray]]]
-"""Per channel id, its messages in a group's records: (log times, payload starts, lengths)."""
+Blocks = dict[int, tuple[np.ndarray, np.ndarray, np.ndarray, Gathered | None]]
+"""Per channel id, its messages in a group's records, in log order: (log times, payload
+starts, lengths, the fields gathered by the fast path or None)."""
 
 
 @dataclass
@@ -621,40 +736,86 @@ class _Job:
 
     ``chunks`` holds each chunk's offset, its Chunk record (or why it could not be read)
     and the wanted channels' index entries (or why they do not parse, raised only when
-    the chunk itself is sound, as a serial read would).
+    the chunk itself is sound, as a serial read would). ``places`` holds where each
+    channel's messages are expected in its topic's reserved arrays, were no chunk of
+    the group damaged.
     """
 
     chunks: list[tuple[int, Chunk | LogError, dict[int, tuple[np.ndarray, np.ndarray] | _BadIndexError]]]
     last: int  # the position of the group's last chunk among the file's chunks
+    places: dict[int, int] = dataclasses.field(default_factory=dict)
 
 
 def _read_job(path: Path, stream: IO[bytes], group: list[tuple[int, Any]], wanted: dict[int, str]) -> _Job:
     """Read a group's chunk records and message indexes (in the calling thread: the file
     is not shared with the workers)."""
     job = _Job([], group[-1][0])
+    size = os.fstat(stream.fileno()).st_size
     for _, index in group:
         entries: dict[int, tuple[np.ndarray, np.ndarray] | _BadIndexError] = {}
+        # One read for the chunk and its message indexes where the index's lengths are
+        # plausible; whatever does not lie inside is read record by record.
+        window = _Window.read(stream, index, size)
         try:
-            chunk: Chunk | LogError = _chunk_record(path, stream, index)
+            chunk: Chunk | LogError | None = None if window is None else _window_chunk(window, index)
+            if chunk is None:
+                chunk = _chunk_record(path, stream, index)
         except LogError as err:
             chunk = err
         else:
             for cid in index.message_index_offsets:
                 if cid in wanted:
                     try:
-                        entries[cid] = _message_index(stream, index, cid)
+                        entries[cid] = _message_index(stream, index, cid, window)
                     except _BadIndexError as err:
                         entries[cid] = err
         job.chunks.append((index.chunk_start_offset, chunk, entries))
     return job
 
 
-def _decode_job(path: Path, job: _Job) -> tuple[np.ndarray, Blocks, list[tuple[int, str]]]:
+def _place(job: _Job, wanted: dict[int, str], cursor: dict[str, int]) -> None:
+    """Where each channel's messages of a group go in its topic's reserved arrays, the
+    groups placed one after the other from ``cursor`` (each topic's messages so far,
+    advanced here): the channels in the order :func:`_decode_job` meets them."""
+    for cid, n in _counts(job).items():
+        topic = wanted[cid]
+        job.places[cid] = cursor.get(topic, 0)
+        cursor[topic] = job.places[cid] + n
+
+
+def _counts(job: _Job) -> dict[int, int]:
+    """Each wanted channel's index entries in a group's chunks, in the order met."""
+    counts: dict[int, int] = {}
+    for _, _, entries in job.chunks:
+        for cid, found in entries.items():
+            counts[cid] = counts.get(cid, 0) + (0 if isinstance(found, _BadIndexError) else len(found[0]))
+    return counts
+
+
+class _GroupData:
+    """A group's decompressed chunks, joined into one buffer only when asked for (when a
+    block goes to the exact path): the fast path reads each chunk as it comes."""
+
+    def __init__(self) -> None:
+        self.parts: list[bytes] = []
+        self._joined: np.ndarray | None = None
+
+    def __call__(self) -> np.ndarray:
+        if self._joined is None:
+            self._joined = np.frombuffer(self.parts[0] if len(self.parts) == 1 else b"".join(self.parts), np.uint8)
+        return self._joined
+
+
+def _decode_job(
+    path: Path, job: _Job, collector: ChannelCollector, wanted: dict[int, str]
+) -> tuple[_GroupData, Blocks, list[tuple[int, str]]]:
     """Decompress and check a group of chunks (in a worker thread): their records one
-    after the other, each wanted channel's messages in them, and the damaged chunks
-    with their reasons."""
-    parts: list[bytes] = []
-    blocks: Blocks = {}
+    after the other, each wanted channel's messages in them, the fields of those the
+    fast path serves (written into the reserved arrays chunk by chunk, while each chunk
+    is in the cache), and the damaged chunks with their reasons."""
+    group = _GroupData()
+    found_parts: dict[int, list[tuple[np.ndarray, np.ndarray, np.ndarray]]] = {}
+    gatherers = {cid: collector.gatherer(wanted[cid], n, job.places.get(cid)) for cid, n in _counts(job).items()}
     damaged: list[tuple[int, str]] = []
     base = 0
     for offset, chunk, entries in job.chunks:
@@ -669,21 +830,27 @@ def _decode_job(path: Path, job: _Job) -> tuple[np.ndarray, Blocks, list[tuple[i
         for cid, found in entries.items():
             if isinstance(found, _BadIndexError):
                 raise found
-            times, starts, lengths = _records(data, cid, *found)
-            blocks.setdefault(cid, []).append((times, starts + base, lengths))
-        parts.append(raw)
+            times, starts, lengths, step = _lattice_records(data, cid, *found, lattice_step(found[1]))
+            found_parts.setdefault(cid, []).append((times, starts + base, lengths))
+            gatherer = gatherers.get(cid)
+            if gatherer is not None:
+                gatherer.add(data, starts, lengths, step, times)
+        group.parts.append(raw)
         base += len(raw)
-    # One buffer per group (bytes.join copies without the GIL).
-    return np.frombuffer(parts[0] if len(parts) == 1 else b"".join(parts), np.uint8), blocks, damaged
+    blocks: Blocks = {}
+    for cid, found_in in found_parts.items():
+        if len(found_in) == 1:
+            times, starts, lengths = found_in[0]
+        else:
+            times, starts, lengths = (np.concatenate([p[k] for p in found_in]) for k in range(3))
+        gatherer = gatherers.get(cid)
+        blocks[cid] = (times, starts, lengths, None if gatherer is None else gatherer.result())
+    return group, blocks, damaged
 
 
-def _add_group(collector: ChannelCollector, wanted: dict[int, str], data: np.ndarray, blocks: Blocks) -> None:
+def _add_group(collector: ChannelCollector, wanted: dict[int, str], data: _GroupData, blocks: Blocks) -> None:
     """Hand a decoded group to the collector as one block per channel, in log order."""
-    for cid, parts in blocks.items():
-        times = np.concatenate([t for t, _, _ in parts])
-        starts = np.concatenate([s for _, s, _ in parts])
-        lengths = np.concatenate([n for _, _, n in parts])
-        collector.add_block(wanted[cid], times, data, starts, lengths)
+    collector.add_gathered([(wanted[cid], t, data, s, n, got) for cid, (t, s, n, got) in blocks.items()])
 
 
 MAX_RESERVED = 1 << 32
@@ -805,6 +972,54 @@ def default_workers() -> int:
     return min(2, os.cpu_count() or 1)
 
 
+Decoded = tuple[_GroupData, Blocks, list[tuple[int, str]], int]
+"""A decoded group of chunks: its data, each wanted channel's block (with the fields the
+workers gathered), its damaged chunks with their reasons, and the position of its last
+chunk among the file's chunks."""
+
+
+def _decoded_groups(
+    path: Path, stream: IO[bytes], summary: Any, collector: ChannelCollector, wanted: dict[int, str], workers: int
+) -> Iterator[Decoded]:
+    """The wanted channels' chunks decoded in groups, in file order.
+
+    Chunks are decoded in groups of GROUP_BYTES: with many topics a chunk holds few
+    messages of each, and every block handed to the collector costs a fixed amount.
+    With ``workers`` > 1 the groups are decompressed and gathered on that many threads
+    while this one reads the file; at most ``workers + 1`` groups are in flight, so
+    memory stays bounded, and they are yielded in file order, for the caller to hand to
+    the collector (:func:`_add_group`) or, later, to consume block by block.
+    """
+    cursor: dict[str, int] = {}
+
+    def read_job(group: list[tuple[int, Any]]) -> _Job:
+        job = _read_job(path, stream, group, wanted)
+        _place(job, wanted, cursor)
+        return job
+
+    groups = _groups(summary, wanted)
+    if workers <= 1:
+        for group in groups:
+            job = read_job(group)
+            yield (*_decode_job(path, job, collector, wanted), job.last)
+        return
+    pool = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="suspscan-mcap")
+    try:
+        pending: deque[tuple[Future, int]] = deque()
+        for group in groups:
+            job = read_job(group)
+            pending.append((pool.submit(_decode_job, path, job, collector, wanted), job.last))
+            if len(pending) > workers:
+                future, last = pending.popleft()
+                yield (*future.result(), last)
+        while pending:
+            future, last = pending.popleft()
+            yield (*future.result(), last)
+    finally:
+        # On an error, the groups not yet started are dropped, the running ones awaited.
+        pool.shutdown(wait=True, cancel_futures=True)
+
+
 def _collect_indexed(
     path: Path,
     stream: IO[bytes],
@@ -815,44 +1030,15 @@ def _collect_indexed(
     progress: Any,
     workers: int,
 ) -> None:
-    """Hand the wanted channels' messages to the collector, chunk by chunk in file order.
-
-    Chunks are decoded in groups of GROUP_BYTES: with many topics a chunk holds few
-    messages of each, and every block handed to the collector costs a fixed amount.
-    With ``workers`` > 1 the groups are decompressed on that many threads while this
-    one reads the file and extracts the fields; at most ``workers + 1`` groups are in
-    flight, so memory stays bounded, and they are handed on in file order.
-    """
-    groups = _groups(summary, wanted)
+    """Hand the wanted channels' messages to the collector, group by group in file order."""
     total = len(summary.chunk_indexes)
-
-    def consume(decoded: tuple[np.ndarray, Blocks, list[tuple[int, str]]], last: int) -> None:
-        data, blocks, bad = decoded
-        damaged.update(bad)
-        _add_group(collector, wanted, data, blocks)
-        if progress is not None:
-            progress((last + 1) / total)
-
-    if workers <= 1:
-        for group in groups:
-            job = _read_job(path, stream, group, wanted)
-            consume(_decode_job(path, job), job.last)
-        return
-    pool = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="suspscan-mcap")
-    try:
-        pending: deque[tuple[Future, int]] = deque()
-        for group in groups:
-            job = _read_job(path, stream, group, wanted)
-            pending.append((pool.submit(_decode_job, path, job), job.last))
-            if len(pending) > workers:
-                future, last = pending.popleft()
-                consume(future.result(), last)
-        while pending:
-            future, last = pending.popleft()
-            consume(future.result(), last)
-    finally:
-        # On an error, the groups not yet started are dropped, the running ones awaited.
-        pool.shutdown(wait=True, cancel_futures=True)
+    # Closed at once on an error, so that the workers are stopped before it propagates.
+    with closing(_decoded_groups(path, stream, summary, collector, wanted, workers)) as decoded:
+        for data, blocks, bad, last in decoded:
+            damaged.update(bad)
+            _add_group(collector, wanted, data, blocks)
+            if progress is not None:
+                progress((last + 1) / total)
 
 
 def _read_indexed(
