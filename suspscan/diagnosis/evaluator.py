@@ -42,6 +42,8 @@ KERNELS: dict[str, dict[str, Any]] = {
 """Kernel name -> scikit-learn SVC parameters (Tables III-IV)."""
 DEFAULT_KERNEL = "rbf-2"
 MEAN_CEILING = 2.0  # |mean| feature ceiling: a bias this large is plainly a fault [m/s^2]
+DECISION_ROWS = 2048
+"""Windows per block of the decision function (a multiple of 256, see there). [-]"""
 
 
 class ModelError(SuspscanError, ValueError):
@@ -75,17 +77,29 @@ class FrozenClassifier:
 
     def decision_function(self, X: np.ndarray) -> np.ndarray:
         """Signed distance to the boundary; positive means faulty."""
+        if self.kernel not in ("linear", "poly", "rbf"):
+            raise ModelError(f"unknown kernel {self.kernel!r} in the model")
         z = (np.minimum(np.asarray(X, dtype=float), self.upper) - self.mean) / self.scale
+        out = np.empty(len(z))
+        # In blocks of rows: an hour's kernel matrix is 100 MB a temporary, a block's stays
+        # in cache. Blocks a multiple of 256 rows long keep every row at its place in the
+        # BLAS kernels' row groups, and the last block takes the remainder (a lone row
+        # would go to another kernel), so the result equals one product's bit for bit.
+        starts = list(range(0, len(z) - DECISION_ROWS + 1, DECISION_ROWS))[:-1] or [0]
+        for i, j in zip(starts, [*starts[1:], len(z)], strict=True):
+            out[i:j] = self._decision(z[i:j])
+        return out
+
+    def _decision(self, z: np.ndarray) -> np.ndarray:
+        """The decision of standardised inputs ``z`` (n, 2)."""
         sv = self.support_vectors
         if self.kernel == "linear":
             K = z @ sv.T
         elif self.kernel == "poly":
             K = (self.gamma * (z @ sv.T) + self.coef0) ** self.degree
-        elif self.kernel == "rbf":
+        else:
             d2 = (z**2).sum(1)[:, None] + (sv**2).sum(1)[None, :] - 2 * z @ sv.T
             K = np.exp(-self.gamma * np.maximum(d2, 0))
-        else:
-            raise ModelError(f"unknown kernel {self.kernel!r} in the model")
         return K @ self.dual_coef + self.intercept
 
     def predict(self, X: np.ndarray) -> np.ndarray:

@@ -42,6 +42,7 @@ noise over ``max(WINDOWS_S)`` is partly taken into the moving baseline.
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import dataclass, field, replace
 from functools import cache
 from importlib import resources
@@ -49,7 +50,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import scipy.fft
 import scipy.signal
+import scipy.special
 
 from suspscan.datatypes import SENSORS
 from suspscan.diagnosis.budget import committed_budget
@@ -159,13 +162,64 @@ def window_estimates(x: np.ndarray, template: np.ndarray, windows: np.ndarray) -
     taken off: (len(windows), n), NaN where the window does not fit; and the first
     index at which the longest window fits."""
     out = np.full((len(windows), len(x)), np.nan)
+    padded = _Padded(x, windows)
     for i, L in enumerate(windows):
         g = template[:L]
         if len(x) >= L:
             # sum_j g_j x_{t-L+1+j} for every t >= L-1: one correlation, by overlap-add
             # FFTs of a few template lengths (twice as fast as one FFT of the whole log).
-            out[i, L - 1 :] = scipy.signal.oaconvolve(x, g[::-1], mode="valid") / float(g @ g)
+            out[i, L - 1 :] = padded.correlate(g) / float(g @ g)
     return out, int(windows.max()) - 1
+
+
+def _overlap_add_lengths(n: int, m: int) -> tuple[int, int] | None:
+    """The FFT block length and input step with which ``scipy.signal.oaconvolve`` convolves
+    n samples with m taps (m < n), or None where it takes one FFT of the whole instead."""
+    if m == 1 or m >= n / 2:
+        return None
+    overlap = m - 1
+    # The block length minimising the work per output sample, N = K ln(2 N e) for an
+    # overlap K (a Lambert W solution), rounded up to a fast FFT length.
+    best = -overlap * scipy.special.lambertw(-1 / (2 * math.e * overlap), k=-1).real
+    block = scipy.fft.next_fast_len(math.ceil(best))
+    return None if block >= n else (block, block - overlap)
+
+
+class _Padded:
+    """``x`` (n,) once, zero-padded for the overlap-add of every window length in
+    ``windows``: ``scipy.signal.oaconvolve(x, g[::-1], mode="valid")`` bit for bit (the same
+    blocks, FFT lengths and sums), without padding a copy of x for each length."""
+
+    def __init__(self, x: np.ndarray, windows: np.ndarray) -> None:
+        self.x, n = np.asarray(x, dtype=float), len(x)
+        need = n
+        for m in windows:
+            lengths = _overlap_add_lengths(n, int(m)) if n > m else None
+            if lengths is not None:
+                need = max(need, self._steps(n, m, *lengths) * lengths[1])
+        self.buffer = np.zeros(need)
+        self.buffer[:n] = self.x
+
+    @staticmethod
+    def _steps(n: int, m: int, block: int, step: int) -> int:
+        """How many blocks of ``step`` input samples the n + m - 1 outputs take."""
+        steps = math.ceil((n + 1) / step)
+        return steps + 1 if step * steps < n + m - 1 else steps
+
+    def correlate(self, g: np.ndarray) -> np.ndarray:
+        """sum_j g_j x_{t-m+1+j} for t = m-1 .. n-1 (len(g) = m <= n)."""
+        n, m = len(self.x), len(g)
+        lengths = _overlap_add_lengths(n, m) if n > m else None
+        if lengths is None:
+            return scipy.signal.oaconvolve(self.x, g[::-1], mode="valid")
+        block, step = lengths
+        steps = self._steps(n, m, block, step)
+        blocks = self.buffer[: steps * step].reshape(steps, step)
+        spectrum = scipy.fft.rfftn(blocks, [block], axes=[1]) * scipy.fft.rfftn(g[None, ::-1], [block], axes=[1])
+        full = scipy.fft.irfftn(spectrum, [block], axes=[1])
+        # Overlap-add: each block's tail onto the next block's head.
+        full[1:, : m - 1] += full[:-1, step:]
+        return full[:, :step].reshape(-1)[m - 1 : n].copy()
 
 
 def _moving_baseline(x: np.ndarray, lag: int, span: int) -> np.ndarray:
@@ -198,13 +252,8 @@ def segment_estimates(
     """Window estimates (len(WINDOWS_S), n) per kind (of ``kinds``) of a decimated
     residual x (n,) of sensor k from its warm-up on, against its moving baseline, NaN
     where not tested; with ``frozen`` = (i, m), the baseline is m from sample i on."""
-    fs = templates.rate_hz
-    windows = np.maximum(1, np.round(np.asarray(WINDOWS_S) * fs).astype(int))
-    lag = int(windows.max())
-    baseline = _moving_baseline(x, lag, int(round(BASELINE_S * fs)))
-    baseline[: lag + int(round(MIN_BASELINE_S * fs))] = np.nan
-    if frozen is not None:
-        baseline[frozen[0] :] = frozen[1]
+    windows = _windows(templates)
+    baseline = _baseline(x, templates, frozen)
     out = {}
     for kind, template in (("step", templates.step[:, k]), ("ramp", templates.ramp[:, k])):
         if kind in kinds:
@@ -212,16 +261,42 @@ def segment_estimates(
     return out
 
 
-def _statistic(est: np.ndarray, scale: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """max_L z_L^2 / 2 (the GLR of a Gaussian change of unknown size) and its window;
-    ``est`` is overwritten (an hour's estimates are 68 MB a kind)."""
-    z2 = est
-    z2 /= scale[:, None]
-    np.square(z2, out=z2)
-    z2 /= 2
-    z2[~np.isfinite(z2)] = -1.0
-    best = np.argmax(z2, axis=0)
-    stat = z2[best, np.arange(z2.shape[1])]
+def _windows(templates: Templates) -> np.ndarray:
+    """The window lengths ``WINDOWS_S`` in samples at the test's rate."""
+    return np.maximum(1, np.round(np.asarray(WINDOWS_S) * templates.rate_hz).astype(int))
+
+
+def _baseline(x: np.ndarray, templates: Templates, frozen: tuple[int, float] | None) -> np.ndarray:
+    """Each sample's baseline (:func:`_moving_baseline`), NaN until ``MIN_BASELINE_S`` of it
+    lies behind the longest window; with ``frozen`` = (i, m), m from sample i on."""
+    fs, lag = templates.rate_hz, int(_windows(templates).max())
+    baseline = _moving_baseline(x, lag, int(round(BASELINE_S * fs)))
+    baseline[: lag + int(round(MIN_BASELINE_S * fs))] = np.nan
+    if frozen is not None:
+        baseline[frozen[0] :] = frozen[1]
+    return baseline
+
+
+def _statistic_of(
+    raw: np.ndarray, baseline: np.ndarray, template: np.ndarray, windows: np.ndarray, scale: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """max_L z_L^2 / 2 (the GLR of a Gaussian change of unknown size), z_L the
+    :func:`_estimates` over ``scale``, and its window, from the raw window estimates
+    (:func:`window_estimates`, kept for another baseline), a window at a time: no
+    (len(windows), n) copy (an hour's estimates are 46 MB a kind)."""
+    stat, best = np.empty(0), np.zeros(raw.shape[1], dtype=np.intp)
+    for i, L in enumerate(windows):
+        z2 = raw[i] - template[:L].sum() / float(template[:L] @ template[:L]) * baseline
+        z2 /= scale[i]
+        np.square(z2, out=z2)
+        z2 /= 2
+        z2[~np.isfinite(z2)] = -1.0
+        if i == 0:
+            stat = z2
+            continue
+        larger = z2 > stat  # strictly: the first of equal windows, as argmax takes it
+        stat[larger] = z2[larger]
+        best[larger] = i
     return np.where(stat < 0, np.nan, stat), best
 
 
@@ -293,14 +368,18 @@ def _test_segment(
     """Both kinds on one decimated segment of sensor k; the baseline frozen at the first
     alarm's onset and the test run again from there (see the module)."""
     sensor, fs = SENSORS[k], templates.rate_hz
-    windows = np.maximum(1, np.round(np.asarray(WINDOWS_S) * fs).astype(int))
+    windows = _windows(templates)
     frozen: tuple[int, float] | None = None
+    shapes = {"step": templates.step[:, k], "ramp": templates.ramp[:, k]}
+    raw: dict[str, np.ndarray] = {}  # the window sums do not depend on the baseline: kept for the second pass
     for _ in range(2):
         stats, best = {}, {}
-        for kind in KINDS:  # one kind's estimates at a time
-            est = segment_estimates(x, templates, k, frozen, (kind,))[kind]
-            stats[kind], best[kind] = _statistic(est, cal.scale[sensor][kind])
-            del est
+        baseline = _baseline(x, templates, frozen)
+        for kind in KINDS:
+            if kind not in raw:
+                raw[kind] = window_estimates(x, shapes[kind], windows)[0]
+            scale = cal.scale[sensor][kind]
+            stats[kind], best[kind] = _statistic_of(raw[kind], baseline, shapes[kind], windows, scale)
         over = {kind: np.nan_to_num(stats[kind]) > cal.threshold[sensor][kind] for kind in KINDS}
         flags = over["step"] | over["ramp"]
         if frozen is not None or not flags.any():
