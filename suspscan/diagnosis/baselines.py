@@ -60,6 +60,11 @@ def limit_check(signals: Signals, ranges: tuple[float, float]) -> tuple[LimitChe
             seg = x[start:stop]
             if len(seg) < n_flat:
                 continue
+            # A still window has every step in it below the tolerance (a step is at most the
+            # peak-to-peak): without a run of n_flat - 1 such steps nothing is still, and the
+            # running extremes are not needed. A NaN step does not break a run here.
+            if not _has_run(~(np.abs(np.diff(seg)) >= FLATLINE_TOLERANCE), n_flat - 1):
+                continue
             # Peak-to-peak over the window ending at each sample, by O(n) running extremes.
             hi = scipy.ndimage.maximum_filter1d(seg, n_flat, origin=(n_flat - 1) // 2)
             lo = scipy.ndimage.minimum_filter1d(seg, n_flat, origin=(n_flat - 1) // 2)
@@ -77,6 +82,18 @@ def limit_check(signals: Signals, ranges: tuple[float, float]) -> tuple[LimitChe
         beyond = np.zeros(len(x), dtype=bool) if signals.over_range is None else signals.over_range[:, k].copy()
         out.append(LimitCheck(signals.clipped[:, k].copy(), flat & valid, rate, beyond))
     return out[0], out[1]
+
+
+def _has_run(flags: np.ndarray, n: int) -> bool:
+    """Whether ``flags`` (m,) holds n True in a row."""
+    if n <= 0:
+        return True
+    if len(flags) < n or not flags.any():
+        return False
+    # Run lengths from the indices of the False: the longest gap between two of them.
+    breaks = np.flatnonzero(~flags)
+    edges = np.concatenate([[-1], breaks, [len(flags)]])
+    return bool(np.max(np.diff(edges)) - 1 >= n)
 
 
 def residual_threshold(scaled_lowpassed: np.ndarray, threshold: float = RESIDUAL_THRESHOLD) -> np.ndarray:

@@ -334,7 +334,7 @@ def _judge(evaluator: Evaluator, res: _Residuals, signals: Signals, rule: Interv
     """The judge stage: the SVM and the level test on the residuals; neither decides
     below the sample rate the FIO + SVM was validated at."""
     features, indicators, judged, levels = _judge_residuals(
-        evaluator, res.feature_pipeline, res.residuals, signals, res.warmups, rule
+        evaluator, res.feature_pipeline, res.residuals, signals, res.warmups, rule, res.lowpassed
     )
     undecided = None
     if signals.sample_rate < MIN_SAMPLE_RATE_HZ:
@@ -476,6 +476,7 @@ def _judge_residuals(
     signals: Signals,
     warmups: list[tuple[float, float]],
     rule: IntervalRule,
+    lowpassed: np.ndarray | None = None,
 ) -> tuple[WindowFeatures, np.ndarray, np.ndarray, np.ndarray]:
     """Window features, SVM indicators, the judged series they come from
     (:meth:`FeaturePipeline.judged`) and the level test's flags on it. A sensor the SVM
@@ -489,7 +490,7 @@ def _judge_residuals(
     excluded = saturated(signals)
     near_saturation = recently(excluded, int(round(feature_pipeline.settle_s * fs)))[:, None]
     for _ in range(LATCH_PASSES):
-        series = feature_pipeline.judged(r, fs, t, segments, since)
+        series = feature_pipeline.judged(r, fs, t, segments, since, lowpassed)
         features = feature_pipeline.windows(series, fs, t, segments, warmups, excluded)
         indicators = evaluator.indicators(features)
         levels = level_flags(series, fs, segments, feature_pipeline.eigenvalues, warmups) & ~near_saturation

@@ -262,6 +262,15 @@ def _spectrogram(x: np.ndarray, fs: float, frame: int) -> tuple[np.ndarray, np.n
     return f, tau, p
 
 
+def _median_last(a: np.ndarray) -> np.ndarray:
+    """``np.median(a, axis=-1)``, the same values, by one sort of the short last axis
+    (3x faster than a selection per row); NaN rows are left to np.median."""
+    if a.shape[-1] == 0 or np.isnan(a).any():
+        return np.median(a, axis=-1)
+    s, h = np.sort(a, axis=-1), a.shape[-1] // 2
+    return s[..., h] if a.shape[-1] % 2 else (s[..., h - 1] + s[..., h]) / 2
+
+
 def noise_density(signals: Signals, wheel_hop_hz: float) -> NoiseEstimate:
     """The white-noise density of each channel, window by window (see the module)."""
     fs = signals.sample_rate
@@ -308,7 +317,7 @@ def noise_density(signals: Signals, wheel_hop_hz: float) -> NoiseEstimate:
                 # ln 2 times its mean, so both halves read their power alike. A median of the
                 # halves' means would not: 3 bins are spread more than 9, and the lower half
                 # then reads low by ~10 %, which a 1/f road's upper half turns into white noise.
-                bins = np.median(p[:, :, frames], axis=3) / math.log(2.0)  # (2, bins, windows)
+                bins = _median_last(p[:, :, frames]) / math.log(2.0)  # (2, bins, windows)
                 # A tone (an engine order, a wheel's once-per-revolution line, a mount mode)
                 # stands out of its neighbours in frequency, where the road's f^-2 and white
                 # noise barely change: each bin is capped at TONE_CAP times the median of
@@ -572,21 +581,40 @@ def _judged_runs(signals: Signals, k: int, start: int, stop: int) -> tuple[np.nd
     return a, b, unlikely_runs(x, a, b, signals.quanta[k], fs)
 
 
-def hold_flags(signals: Signals) -> np.ndarray:
+JudgedRuns = dict[tuple[int, int, int], tuple[np.ndarray, np.ndarray, np.ndarray]]
+"""Per (channel k, segment start, segment stop): :func:`_judged_runs` of it."""
+
+
+def judged_runs(signals: Signals) -> JudgedRuns:
+    """Every channel's runs of equal samples in every segment and whether each is
+    unlikely, for :func:`hold_flags`, :func:`flat_line_flags` and :func:`flat_line_notes`
+    to share (each found them again: 0.3 s an hour)."""
+    segments = signals.segments
+    return {(k, start, stop): _judged_runs(signals, k, start, stop) for start, stop in segments for k in range(2)}
+
+
+def _runs_of(
+    signals: Signals, k: int, start: int, stop: int, runs: JudgedRuns | None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`_judged_runs` from ``runs`` where given, else found."""
+    return runs[(k, start, stop)] if runs is not None else _judged_runs(signals, k, start, stop)
+
+
+def hold_flags(signals: Signals, runs: JudgedRuns | None = None) -> np.ndarray:
     """True on runs of exactly repeated values from ``HOLD_MIN_S`` up to the flat-line
     window that the signal around them makes unlikely at the channel's quantum (see the
-    module), (N, 2)."""
+    module), (N, 2). ``runs``: :func:`judged_runs` of ``signals``, else found."""
     longest = int(round(FLATLINE_S * signals.sample_rate))
     out = np.zeros(signals.accel.shape, dtype=bool)
     for start, stop in signals.segments:
         for k in range(2):
-            a, b, unlikely = _judged_runs(signals, k, start, stop)
+            a, b, unlikely = _runs_of(signals, k, start, stop, runs)
             keep = (b - a + 1 < longest) & unlikely
             out[start:stop, k] = runs_mask(stop - start, a[keep], b[keep] + 1)
     return out & ~signals.clipped
 
 
-def _natural_flat_runs(signals: Signals, k: int) -> list[tuple[int, int]]:
+def _natural_flat_runs(signals: Signals, k: int, runs: JudgedRuns | None = None) -> list[tuple[int, int]]:
     """Channel k's runs of one value at least ``FLATLINE_S`` long that its quantum
     explains (:func:`unlikely_runs` says no), as [start, stop) on the grid; none on a
     channel without a quantum or one finer than the flat-line tolerance."""
@@ -596,32 +624,34 @@ def _natural_flat_runs(signals: Signals, k: int) -> list[tuple[int, int]]:
     longest = int(round(FLATLINE_S * signals.sample_rate))
     out = []
     for start, stop in signals.segments:
-        a, b, unlikely = _judged_runs(signals, k, start, stop)
+        a, b, unlikely = _runs_of(signals, k, start, stop, runs)
         keep = (b - a + 1 >= longest) & ~unlikely
         out += [(start + int(i), start + int(j) + 1) for i, j in zip(a[keep], b[keep], strict=True)]
     return out
 
 
-def flat_line_flags(signals: Signals, checks: tuple[LimitCheck, LimitCheck]) -> np.ndarray:
+def flat_line_flags(
+    signals: Signals, checks: tuple[LimitCheck, LimitCheck], runs: JudgedRuns | None = None
+) -> np.ndarray:
     """The flat-line check's flags (N, 2), less the runs of one value that a channel's
-    quantum explains (see the module)."""
+    quantum explains (see the module). ``runs``: :func:`judged_runs`, else found."""
     out = np.column_stack([check.flatline for check in checks])
     for k in range(2):
-        for start, stop in _natural_flat_runs(signals, k):
+        for start, stop in _natural_flat_runs(signals, k, runs):
             out[start:stop, k] = False
     return out
 
 
-def flat_line_notes(signals: Signals) -> list[str]:
+def flat_line_notes(signals: Signals, runs: JudgedRuns | None = None) -> list[str]:
     """What the flat-line test says of the runs it left to the quantum: per channel, how
-    many, the longest [s] and the quantum [m/s^2]."""
+    many, the longest [s] and the quantum [m/s^2]. ``runs``: :func:`judged_runs`, else found."""
     notes = []
     for k, name in enumerate(SENSORS):
-        runs = _natural_flat_runs(signals, k)
-        if runs:
-            longest = max(stop - start for start, stop in runs) / signals.sample_rate
+        natural = _natural_flat_runs(signals, k, runs)
+        if natural:
+            longest = max(stop - start for start, stop in natural) / signals.sample_rate
             notes.append(
-                f"{name}: held one value {len(runs)} times for {FLATLINE_S:g} s or more (up to {longest:.1f} s) "
+                f"{name}: held one value {len(natural)} times for {FLATLINE_S:g} s or more (up to {longest:.1f} s) "
                 f"while the signal around moved less than its quantum of {signals.quanta[k]:.4g} m/s^2; "
                 "a still vehicle and a stuck sensor look alike at this resolution, so the flat-line test "
                 "did not judge these"

@@ -282,22 +282,32 @@ def _statistic_of(
 ) -> tuple[np.ndarray, np.ndarray]:
     """max_L z_L^2 / 2 (the GLR of a Gaussian change of unknown size), z_L the
     :func:`_estimates` over ``scale``, and its window, from the raw window estimates
-    (:func:`window_estimates`, kept for another baseline), a window at a time: no
-    (len(windows), n) copy (an hour's estimates are 46 MB a kind)."""
-    stat, best = np.empty(0), np.zeros(raw.shape[1], dtype=np.intp)
-    for i, L in enumerate(windows):
-        z2 = raw[i] - template[:L].sum() / float(template[:L] @ template[:L]) * baseline
-        z2 /= scale[i]
-        np.square(z2, out=z2)
-        z2 /= 2
-        z2[~np.isfinite(z2)] = -1.0
-        if i == 0:
-            stat = z2
-            continue
-        larger = z2 > stat  # strictly: the first of equal windows, as argmax takes it
-        stat[larger] = z2[larger]
-        best[larger] = i
+    (:func:`window_estimates`, kept for another baseline): a block of samples at a time,
+    every window in cache, and no (len(windows), n) copy (an hour's estimates are 46 MB
+    a kind)."""
+    n = raw.shape[1]
+    stat, best = np.empty(n), np.zeros(n, dtype=np.intp)
+    offsets = [template[:L].sum() / float(template[:L] @ template[:L]) for L in windows]
+    for a in range(0, n, STATISTIC_BLOCK):
+        b = min(n, a + STATISTIC_BLOCK)
+        top, at = stat[a:b], best[a:b]
+        for i in range(len(windows)):
+            z2 = raw[i, a:b] - offsets[i] * baseline[a:b]
+            z2 /= scale[i]
+            np.square(z2, out=z2)
+            z2 /= 2
+            z2[~np.isfinite(z2)] = -1.0
+            if i == 0:
+                top[:] = z2
+                continue
+            larger = z2 > top  # strictly: the first of equal windows, as argmax takes it
+            top[larger] = z2[larger]
+            at[larger] = i
     return np.where(stat < 0, np.nan, stat), best
+
+
+STATISTIC_BLOCK = 1 << 14
+"""Samples of the statistic computed together. [-]"""
 
 
 def _extended(templates: Templates, k: int, kind: str, n: int) -> np.ndarray:

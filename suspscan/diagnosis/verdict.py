@@ -21,6 +21,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, replace
+from functools import cached_property
 from typing import Any
 
 import numpy as np
@@ -30,10 +31,12 @@ from suspscan.datatypes import SENSORS
 from suspscan.diagnosis.baselines import LimitCheck, limit_check
 from suspscan.diagnosis.conditioning import Signals
 from suspscan.diagnosis.detectors import (
+    JudgedRuns,
     NoiseReading,
     flat_line_flags,
     flat_line_notes,
     hold_flags,
+    judged_runs,
     noise_reading,
     noise_warnings,
     rate_of_change,
@@ -98,6 +101,12 @@ class VerdictContext:
     @property
     def accel(self) -> np.ndarray:
         return self.signals.accel
+
+    @cached_property
+    def judged_runs(self) -> JudgedRuns:
+        """The runs of equal samples the flat-line and dropout tests share
+        (:func:`~suspscan.diagnosis.detectors.judged_runs`), found once."""
+        return judged_runs(self.signals)
 
     @property
     def gravity_removed(self) -> tuple[bool, bool]:
@@ -698,7 +707,7 @@ VERDICT_DETECTORS: dict[str, VerdictDetector] = {
         VerdictDetector(
             "flat_line",
             "flat line",
-            lambda c: (c.sample_time_s, flat_line_flags(c.signals, c.limit_checks)),
+            lambda c: (c.sample_time_s, flat_line_flags(c.signals, c.limit_checks, c.judged_runs)),
             (
                 FaultKind(
                     "stuck",
@@ -720,7 +729,7 @@ VERDICT_DETECTORS: dict[str, VerdictDetector] = {
             onset=_sample_onset,
             alone=True,
             recurring=True,
-            notes=lambda r, c: flat_line_notes(c.signals),  # runs a coarse quantum explains
+            notes=lambda r, c: flat_line_notes(c.signals, c.judged_runs),  # runs a coarse quantum explains
         ),
         VerdictDetector(
             "full_scale",
@@ -801,7 +810,7 @@ VERDICT_DETECTORS: dict[str, VerdictDetector] = {
         VerdictDetector(
             "dropout",
             "dropout test",
-            lambda c: (c.sample_time_s, hold_flags(c.signals)),
+            lambda c: (c.sample_time_s, hold_flags(c.signals, c.judged_runs)),
             (
                 FaultKind(
                     "dropout",
