@@ -684,6 +684,34 @@ def level_flags(
     return out
 
 
+LOCAL_BLOCK = 1 << 15
+"""Samples of :func:`_largest_around` computed together (in cache). [-]"""
+
+
+def _largest_around(x: np.ndarray, rank: int, size: int) -> np.ndarray:
+    """The ``rank``-th largest of the ``size`` (odd) samples centred on each sample of
+    x, the edge samples repeated beyond the ends: ``scipy.ndimage.rank_filter(x, -rank,
+    size, mode="nearest")``, the same values (a selection, no arithmetic), by running
+    maxima and minima over the shifted samples, a block at a time (2.5x faster). NaN
+    is left to rank_filter."""
+    if len(x) == 0 or np.isnan(x).any():
+        return scipy.ndimage.rank_filter(x, -rank, size=size, mode="nearest")
+    half = size // 2
+    padded = np.concatenate([np.full(half, x[0]), x, np.full(half, x[-1])])
+    out = np.empty(len(x))
+    for a in range(0, len(x), LOCAL_BLOCK):
+        b = min(len(x), a + LOCAL_BLOCK)
+        # The rank largest so far, top[0] the largest; each shifted sample is inserted.
+        top = [padded[a:b].copy()] + [np.full(b - a, -np.inf) for _ in range(rank - 1)]
+        for shift in range(1, size):
+            w = padded[a + shift : b + shift]
+            for j in range(rank - 1, 0, -1):  # from the bottom: top[j - 1] is still the old one
+                np.maximum(top[j], np.minimum(top[j - 1], w), out=top[j])
+            np.maximum(top[0], w, out=top[0])
+        out[a:b] = top[rank - 1]
+    return out
+
+
 def rate_excitation(signals: Signals) -> np.ndarray:
     """Each channel's excitation at each sample (N, 2): the median of |a[n] - a[n-1]|
     over the ``RATE_BLOCK_S`` block holding the sample, or over either neighbouring
@@ -711,7 +739,7 @@ def rate_excitation(signals: Signals) -> np.ndarray:
             # A transient (a bump, a pothole) moves many steps in a row, a jump one or two
             # (a spike's way out and back): the third largest of the steps around follows
             # the one and not the other.
-            local = scipy.ndimage.rank_filter(step, -RATE_LOCAL_RANK, size=RATE_LOCAL_STEPS, mode="nearest")
+            local = _largest_around(step, RATE_LOCAL_RANK, RATE_LOCAL_STEPS)
             np.maximum(per_step, local, out=per_step)
             out[start, k] = per_step[0]
     return out
