@@ -144,6 +144,7 @@ class CornerInput:
     features: WindowFeatures
     evaluator: Evaluator
     deflection: np.ndarray | None = None
+    decisions: np.ndarray | None = None  # (n_windows, 2) the SVM's on ``features``, when the diagnosis kept them
 
 
 def _decided(x: np.ndarray, c: CornerInput, k: int) -> np.ndarray:
@@ -179,7 +180,12 @@ def _svm(c: CornerInput) -> Statistic:
     # Below the rate the FIO + SVM was validated at it decides nothing, as in the verdict.
     decides = len(c.features.time_s) > 0 and c.sample_rate >= MIN_SAMPLE_RATE_HZ
     for k, sensor in enumerate(SENSORS):
-        d = c.evaluator.classifiers[k].decision_function(c.features.X(k)) if decides else np.zeros(0)
+        if not decides:
+            d = np.zeros(0)
+        elif c.decisions is not None:  # the diagnosis's own: computed once
+            d = c.decisions[:, k]
+        else:
+            d = c.evaluator.classifiers[k].decision_function(c.features.X(k))
         value[sensor] = (
             np.where(c.features.valid[:, k], d, np.nan) if decides else np.full(len(c.features.time_s), np.nan)
         )
@@ -395,6 +401,7 @@ def corner_input(d: Diagnosis, deflection: np.ndarray | None = None) -> CornerIn
         features=d.features,
         evaluator=d.evaluator,
         deflection=deflection,
+        decisions=d.decisions,
     )
 
 

@@ -208,6 +208,7 @@ def diagnose(
         judged=judged.judged,
         features=judged.features,
         indicators=judged.indicators,
+        decisions=judged.decisions,
         intervals=intervals,
         limit_checks=checks,
         truth=truth,
@@ -321,19 +322,21 @@ def _residuals(signals: Signals, vehicle: Vehicle, evaluator: Evaluator) -> _Res
 @dataclass(frozen=True)
 class _Judged:
     """The judge stage's output: window features, SVM indicators, the judged residuals
-    [m/s^2], the level test's flags, and why the FIO + SVM did not decide (None if it did)."""
+    [m/s^2], the level test's flags, why the FIO + SVM did not decide (None if it did),
+    and the SVM's decision values on the windows (for the comparison's FIO + SVM)."""
 
     features: WindowFeatures
     indicators: np.ndarray
     judged: np.ndarray
     levels: np.ndarray
     undecided: str | None
+    decisions: np.ndarray
 
 
 def _judge(evaluator: Evaluator, res: _Residuals, signals: Signals, rule: IntervalRule) -> _Judged:
     """The judge stage: the SVM and the level test on the residuals; neither decides
     below the sample rate the FIO + SVM was validated at."""
-    features, indicators, judged, levels = _judge_residuals(
+    features, decisions, indicators, judged, levels = _judge_residuals(
         evaluator, res.feature_pipeline, res.residuals, signals, res.warmups, rule, res.lowpassed
     )
     undecided = None
@@ -343,7 +346,7 @@ def _judge(evaluator: Evaluator, res: _Residuals, signals: Signals, rule: Interv
             "the FIO + SVM was validated; log at 100 Hz or more"
         )
         indicators, levels = np.zeros_like(indicators), np.zeros_like(levels)
-    return _Judged(features, indicators, judged, levels, undecided)
+    return _Judged(features, indicators, judged, levels, undecided, decisions)
 
 
 def _verdict(
@@ -477,8 +480,8 @@ def _judge_residuals(
     warmups: list[tuple[float, float]],
     rule: IntervalRule,
     lowpassed: np.ndarray | None = None,
-) -> tuple[WindowFeatures, np.ndarray, np.ndarray, np.ndarray]:
-    """Window features, SVM indicators, the judged series they come from
+) -> tuple[WindowFeatures, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Window features, the SVM's decisions and indicators, the judged series they come from
     (:meth:`FeaturePipeline.judged`) and the level test's flags on it. A sensor the SVM
     or the level test finds faulty is the other's common-mode reference only with its
     bias taken off, from its first flagged interval on
@@ -492,13 +495,14 @@ def _judge_residuals(
     for _ in range(LATCH_PASSES):
         series = feature_pipeline.judged(r, fs, t, segments, since, lowpassed)
         features = feature_pipeline.windows(series, fs, t, segments, warmups, excluded)
-        indicators = evaluator.indicators(features)
+        decisions = evaluator.decisions(features)
+        indicators = evaluator.indicators(features, decisions)
         levels = level_flags(series, fs, segments, feature_pipeline.eigenvalues, warmups) & ~near_saturation
         first = tuple(_first_flagged(rule, (features.time_s, indicators[:, k]), (t, levels[:, k])) for k in range(2))
         if first == since:
             break
         since = first
-    return features, indicators, series, levels
+    return features, decisions, indicators, series, levels
 
 
 def read_options(

@@ -173,12 +173,19 @@ class Evaluator:
     model_id: str = ""
     sha256: str = ""
 
-    def indicators(self, features: WindowFeatures) -> np.ndarray:
+    def decisions(self, features: WindowFeatures) -> np.ndarray:
+        """Each classifier's decision value per window, shape (n, 2), warm-ups included
+        (positive means faulty)."""
+        if len(features.time_s) == 0:
+            return np.zeros((0, 2))
+        return np.column_stack([self.classifiers[k].decision_function(features.X(k)) for k in range(2)])
+
+    def indicators(self, features: WindowFeatures, decisions: np.ndarray | None = None) -> np.ndarray:
         """Fault indicators F_s, F_u per window, shape (n, 2) of bool; False while a
-        residual warms up."""
+        residual warms up. ``decisions``: :meth:`decisions` of ``features``, else computed."""
         if len(features.time_s) == 0:
             return np.zeros((0, 2), dtype=bool)
-        return np.column_stack([self.classifiers[k].predict(features.X(k)) for k in range(2)]) & features.valid
+        return ((self.decisions(features) if decisions is None else decisions) > 0) & features.valid
 
     def to_json(self) -> str:
         """Canonical JSON, with the sha256 of everything else in it."""

@@ -51,6 +51,7 @@ class Diagnosis:
     warnings: list[str] = field(default_factory=list)
     model_warnings: list[str] = field(default_factory=list)  # why the SVM extrapolates, if it does
     verdict_input: VerdictInput | None = None  # what the verdict detectors looked at
+    decisions: np.ndarray | None = None  # (n_windows, 2) the SVM's decision values, warm-ups included
 
     @property
     def duration_s(self) -> float:
