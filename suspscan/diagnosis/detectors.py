@@ -419,9 +419,13 @@ def spike_flags(signals: Signals) -> np.ndarray:
         n = len(x)
         if n < 3:
             continue
+        # In place, in one array: each temporary of an hour is 58 MB of new memory.
         error = np.zeros_like(x)
-        error[1:-1] = x[1:-1] - 0.5 * (x[:-2] + x[2:])
-        error = np.abs(error)
+        inner = error[1:-1]
+        np.add(x[:-2], x[2:], out=inner)
+        inner *= 0.5
+        np.subtract(x[1:-1], inner, out=inner)
+        np.abs(error, out=error)
         # Robust spread of the prediction error per second of data, by the median
         # absolute deviation (the last second may be short).
         full = n // n_block * n_block
@@ -431,7 +435,11 @@ def spike_flags(signals: Signals) -> np.ndarray:
         if full < n:
             mad[-1] = median(error[full:], axis=0)
         limit = np.maximum(SPIKE_SIGMAS * (1.4826 * mad), floor)
-        big = np.flatnonzero(error > np.repeat(limit, n_block, axis=0)[:n])
+        over = np.empty(error.shape, dtype=bool)  # each block against its own limit
+        np.greater(error[:full].reshape(-1, n_block, 2), limit[: full // n_block, None, :],
+                   out=over[:full].reshape(-1, n_block, 2))  # fmt: skip
+        np.greater(error[full:], limit[-1], out=over[full:])
+        big = np.flatnonzero(over)
         # Only those candidates are tested further. A one-sample spike leaves its
         # neighbours on one level (|x[n+1] - x[n-1]| small beside e[n]); a step in
         # acceleration, as at a rig profile's corner, does not. And the steps into and
@@ -716,6 +724,13 @@ def rate_excitation(signals: Signals) -> np.ndarray:
     """Each channel's excitation at each sample (N, 2): the median of |a[n] - a[n-1]|
     over the ``RATE_BLOCK_S`` block holding the sample, or over either neighbouring
     block of the segment where that is larger. NaN outside the segments. [m/s^2 a step]"""
+    return _excitation(signals)
+
+
+def _excitation(signals: Signals, floor: np.ndarray | None = None) -> np.ndarray:
+    """:func:`rate_excitation`; with the channels' ``floor`` (2,) [m/s^2 a step], each
+    step over its excitation plus the floor instead (:func:`rate_of_change` but at each
+    segment's first sample), from the steps already at hand."""
     out = np.full(signals.accel.shape, np.nan)
     n_block = max(RATE_BLOCK_MIN, int(round(RATE_BLOCK_S * signals.sample_rate)))
     for start, stop in signals.segments:
@@ -741,7 +756,11 @@ def rate_excitation(signals: Signals) -> np.ndarray:
             # the one and not the other.
             local = _largest_around(step, RATE_LOCAL_RANK, RATE_LOCAL_STEPS)
             np.maximum(per_step, local, out=per_step)
-            out[start, k] = per_step[0]
+            if floor is None:
+                out[start, k] = per_step[0]
+            else:
+                per_step += floor[k]
+                np.divide(step, per_step, out=per_step)
     return out
 
 
@@ -757,11 +776,9 @@ def rate_of_change(signals: Signals) -> np.ndarray:
     excitation plus its floor (:func:`rate_excitation`, :func:`rate_floor`); 0 at each
     segment's first sample and outside the segments. A jump is a sample where it exceeds
     the threshold (``RATE_OF_CHANGE_THRESHOLD``, :func:`rate_of_change_flags`). [-]"""
-    out = rate_excitation(signals)  # then, in place, the limit and each step over it
-    out += rate_floor(signals)
+    out = _excitation(signals, rate_floor(signals))
     inside = np.zeros(len(out), dtype=bool)
     for start, stop in signals.segments:
-        np.divide(np.abs(np.diff(signals.accel[start:stop], axis=0)), out[start + 1 : stop], out=out[start + 1 : stop])
         out[start] = 0.0
         inside[start:stop] = True
     out[~inside] = 0.0
