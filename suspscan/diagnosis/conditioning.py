@@ -14,6 +14,8 @@ warning.
 
 from __future__ import annotations
 
+import math
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -312,32 +314,42 @@ def quantum(x: np.ndarray) -> float | None:
     largest magnitude). None for a float channel (no common step) or one with fewer than
     :data:`QUANTUM_MIN_STEPS` non-zero steps."""
     x = np.asarray(x, dtype=float)
-    x = x[np.isfinite(x)]
+    if not np.isfinite(x).all():
+        x = x[np.isfinite(x)]
     if len(x) < 2:
         return None
-    tolerance = QUANTUM_ROUNDING * float(np.max(np.abs(x)))
-    steps = np.abs(np.diff(x))
-    steps = steps[steps > tolerance]
-    if len(steps) < QUANTUM_MIN_STEPS:
+    # A block of samples at a time, every temporary in cache (an hour's steps and their
+    # remainders are 29 MB an array): 4x faster than whole arrays, the same values.
+    tolerance = QUANTUM_ROUNDING * max(float(np.max(x)), -float(np.min(x)))  # the largest magnitude
+    smallest, count = math.inf, 0
+    for steps in _steps(x, tolerance):
+        if len(steps):
+            smallest, count = min(smallest, float(steps.min())), count + len(steps)
+    if count < QUANTUM_MIN_STEPS:
         return None
-    smallest = float(steps.min())
     for divisor in range(1, QUANTUM_DIVISORS + 1):
         q = smallest / divisor
         if q <= 1e3 * tolerance:  # every step would be near a multiple of so fine a step
             return None
-        # The whole multiples counted a block of steps at a time (in cache, 2x faster).
         # Once the blocks so far miss more than the whole may, q is not the quantum
         # whatever the rest holds (a float channel's usual case: one block decides).
         misses = 0
-        for a in range(0, len(steps), QUANTUM_BLOCK):
-            block = steps[a : a + QUANTUM_BLOCK]
-            whole = np.abs(block - np.round(block / q) * q) <= tolerance * (1 + block / q)
-            misses += len(block) - int(np.count_nonzero(whole))
-            if (len(steps) - misses) / len(steps) < QUANTUM_SHARE - 1e-9:
+        for steps in _steps(x, tolerance):
+            whole = np.abs(steps - np.round(steps / q) * q) <= tolerance * (1 + steps / q)
+            misses += len(steps) - int(np.count_nonzero(whole))
+            if (count - misses) / count < QUANTUM_SHARE - 1e-9:
                 break
-        if (len(steps) - misses) / len(steps) >= QUANTUM_SHARE:  # the share of whole multiples
+        if (count - misses) / count >= QUANTUM_SHARE:  # the share of whole multiples
             return q
     return None
+
+
+def _steps(x: np.ndarray, tolerance: float) -> Iterator[np.ndarray]:
+    """The magnitudes of the steps between samples of x beyond ``tolerance``, a block
+    of ``QUANTUM_BLOCK`` steps at a time."""
+    for a in range(0, len(x) - 1, QUANTUM_BLOCK):
+        steps = np.abs(np.diff(x[a : a + QUANTUM_BLOCK + 1]))
+        yield steps[steps > tolerance]
 
 
 GRAVITY_HEAD_S = 2.0
