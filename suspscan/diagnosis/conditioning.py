@@ -241,22 +241,27 @@ def _clean(
         t, x = t[ok], x[ok]
     if len(t) < 2:
         raise SuspscanError(f"{ch.selector}: fewer than two usable samples for the {name} sensor")
-    backwards = int(np.count_nonzero(np.diff(t) < 0))
+    dt = np.diff(t)  # the steps of t, taken again only where t changes
+    backwards = int(np.count_nonzero(dt < 0))
     if backwards:
         order = np.argsort(t, kind="stable")
         t, x = t[order], x[order]
         warnings.append(f"{name}: {backwards} time stamps go backwards; the samples are sorted")
-    keep = np.concatenate([[True], np.diff(t) > 0])
+        dt = np.diff(t)
+    keep = np.concatenate([[True], dt > 0])
     if not keep.all():
         warnings.append(f"{name}: {int((~keep).sum())} duplicate time stamps; the later samples are dropped")
         t, x = t[keep], x[keep]
+        dt = np.diff(t)
     if len(t) < 2:
         raise SuspscanError(f"{ch.selector}: fewer than two distinct time stamps for the {name} sensor")
     clipped = np.zeros(len(x), dtype=bool)
     over_range = clipped
     if full_scale is not None:
-        clipped = np.abs(x) >= clip_level(full_scale, quantum(x))
-        over_range = np.abs(x) > BEYOND_FULL_SCALE * full_scale
+        magnitude = np.abs(x)
+        clipped = magnitude >= clip_level(full_scale, quantum(x))
+        over_range = magnitude > BEYOND_FULL_SCALE * full_scale
+        del magnitude
         if clipped.any():
             warnings.append(
                 f"{name}: {int(clipped.sum())} samples ({clipped.mean():.1%}) at the sensor range "
@@ -270,7 +275,7 @@ def _clean(
     elif reading == "+g":
         x = x - STANDARD_GRAVITY
         removed[name] = "removed"
-    return _Clean(t, x, clipped, float(np.median(np.diff(t))), over_range, quantum(x))
+    return _Clean(t, x, clipped, float(np.median(dt)), over_range, quantum(x))
 
 
 def clip_level(full_scale: float, q: float | None) -> float:
