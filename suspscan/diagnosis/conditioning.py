@@ -650,9 +650,9 @@ range; a single clipped sample is an impulse (a spike) the low-pass takes out. [
 def saturated(signals: Signals) -> np.ndarray:
     """True (N,) in every run of clipped samples, on either channel, of at least
     ``SATURATION_MIN_S``: there the residuals, which use both channels, are not judged."""
+    if not signals.clipped.any():  # the usual case
+        return np.zeros(len(signals.clipped), dtype=bool)
     clipped = signals.clipped.any(axis=1)
-    if not clipped.any():  # the usual case
-        return np.zeros(len(clipped), dtype=bool)
     edges = np.diff(np.concatenate([[0], clipped.astype(np.int8), [0]]))
     a, b = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
     shortest = max(2, int(np.ceil(SATURATION_MIN_S * signals.sample_rate - 1e-9)))

@@ -176,13 +176,15 @@ class FeaturePipeline:
                 reference[i0:] -= level
             other = retimed(reference, sample_rate, lam[j], lam[k])
             del reference
-            # In place where it can be: an hour at 1 kHz is 29 MB a column.
-            common = np.where(np.abs(low[:, k]) <= np.abs(other), low[:, k], other)
-            del other
-            np.clip(common, -bound, bound, out=common)
-            if faulty_since[k] is not None:
-                common[int(faulty_since[k]) :] = 0.0  # k is faulty: judged as it is from then on
-            np.subtract(low[:, k], common, out=out[:, k])
+            # A block of samples at a time, in cache: an hour at 1 kHz is 29 MB a column.
+            judged_from = len(low) if faulty_since[k] is None else int(faulty_since[k])
+            for a in range(0, len(low), COMMON_BLOCK):
+                b = min(len(low), a + COMMON_BLOCK)
+                own, theirs = low[a:b, k], other[a:b]
+                common = np.where(np.abs(own) <= np.abs(theirs), own, theirs)
+                np.clip(common, -bound, bound, out=common)
+                common[max(0, judged_from - a) :] = 0.0  # k is faulty: judged as it is from then on
+                np.subtract(own, common, out=out[a:b, k])
         return out
 
     def judged(
@@ -266,6 +268,10 @@ class FeaturePipeline:
         if not times:
             return WindowFeatures(np.zeros(0), np.zeros((0, 2)), np.zeros((0, 2)), np.zeros((0, 2), dtype=bool))
         return WindowFeatures(np.concatenate(times), np.concatenate(means), np.concatenate(stds), np.concatenate(valid))
+
+
+COMMON_BLOCK = 1 << 15
+"""Samples of :meth:`FeaturePipeline.common_mode_free` taken together. [-]"""
 
 
 def retimed(x: np.ndarray, sample_rate: float, lam_from: float, lam_to: float) -> np.ndarray:
