@@ -161,14 +161,17 @@ def window_estimates(x: np.ndarray, template: np.ndarray, windows: np.ndarray) -
     for each window length L in ``windows``, in ``x`` (n,) with its baseline already
     taken off: (len(windows), n), NaN where the window does not fit; and the first
     index at which the longest window fits."""
-    out = np.full((len(windows), len(x)), np.nan)
+    out = np.empty((len(windows), len(x)))
     padded = _Padded(x, windows)
     for i, L in enumerate(windows):
         g = template[:L]
+        out[i, : L - 1] = np.nan
         if len(x) >= L:
             # sum_j g_j x_{t-L+1+j} for every t >= L-1: one correlation, by overlap-add
             # FFTs of a few template lengths (twice as fast as one FFT of the whole log).
-            out[i, L - 1 :] = padded.correlate(g) / float(g @ g)
+            np.divide(padded.correlate(g), float(g @ g), out=out[i, L - 1 :])
+        else:
+            out[i] = np.nan
     return out, int(windows.max()) - 1
 
 
@@ -219,7 +222,7 @@ class _Padded:
         full = scipy.fft.irfftn(spectrum, [block], axes=[1])
         # Overlap-add: each block's tail onto the next block's head.
         full[1:, : m - 1] += full[:-1, step:]
-        return full[:, :step].reshape(-1)[m - 1 : n].copy()
+        return full[:, :step].reshape(-1)[m - 1 : n]
 
 
 def _moving_baseline(x: np.ndarray, lag: int, span: int) -> np.ndarray:
