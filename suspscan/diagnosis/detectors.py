@@ -667,6 +667,10 @@ def flat_line_notes(signals: Signals, runs: JudgedRuns | None = None) -> list[st
     return notes
 
 
+LEVEL_BLOCK = 1 << 15
+"""Samples of the level test's running mean taken together. [-]"""
+
+
 def level_flags(
     judged: np.ndarray,
     sample_rate: float,
@@ -687,8 +691,11 @@ def level_flags(
             c = np.empty(len(x) + 1)
             c[0] = 0.0
             np.cumsum(retimed(x, sample_rate, eigenvalues[k], min(eigenvalues[k], LEVEL_EIGENVALUE)), out=c[1:])
-            mean = (c[first:] - c[first - n : len(x) + 1 - n]) / n  # mean of y[i - n + 1 .. i] for i >= first - 1
-            out[start + first - 1 : stop, k] = np.abs(mean) > LEVEL_LIMIT
+            # The mean of y[i - n + 1 .. i] for i >= first - 1, a block at a time (in cache).
+            for a in range(first, len(x) + 1, LEVEL_BLOCK):
+                b = min(len(x) + 1, a + LEVEL_BLOCK)
+                mean = (c[a:b] - c[a - n : b - n]) / n
+                out[start + a - 1 : start + b - 1, k] = np.abs(mean) > LEVEL_LIMIT
     return out
 
 

@@ -257,9 +257,9 @@ class FeaturePipeline:
             ends = np.arange(first, stop - start + 1, hop)  # exclusive window ends
             if len(ends) == 0:
                 continue
-            mean = _window_mean(low, ends, w)
+            mean, mean_square = _window_means(low, ends, w)
             means.append(mean)
-            stds.append(np.sqrt(np.maximum(_window_mean(low**2, ends, w) - mean**2, 0)))
+            stds.append(np.sqrt(np.maximum(mean_square - mean**2, 0)))
             times.append(time_s[start + ends - 1])
             ok = ends[:, None] >= warmup[None, :]
             if touched is not None:
@@ -296,9 +296,22 @@ def recently(mask: np.ndarray, n: int) -> np.ndarray:
     return count > 0
 
 
-def _window_mean(x: np.ndarray, ends: np.ndarray, w: int) -> np.ndarray:
-    """Mean of x[end - w : end] for every end, by cumulative sums: O(n)."""
+def _window_means(x: np.ndarray, ends: np.ndarray, w: int) -> tuple[np.ndarray, np.ndarray]:
+    """Means of x and of x**2 over x[end - w : end] for every end, by cumulative sums:
+    O(n), in one array of sums (an hour's is 58 MB, and x**2 as many): the squares' sums
+    taken a block at a time, each block's first square added to the sum before it, so
+    that every sum is the one a single cumulative sum gives."""
     c = np.empty((len(x) + 1, x.shape[1]))
     c[0] = 0.0
-    np.cumsum(x, axis=0, out=c[1:])  # into place: a joined copy held the log twice
-    return (c[ends] - c[ends - w]) / w
+    np.cumsum(x, axis=0, out=c[1:])
+    mean = (c[ends] - c[ends - w]) / w
+    for a in range(0, len(x), WINDOW_BLOCK):
+        b = min(len(x), a + WINDOW_BLOCK)
+        squares = x[a:b] ** 2
+        squares[0] += c[a]  # c[a]: the sum of the squares before this block
+        np.cumsum(squares, axis=0, out=c[a + 1 : b + 1])
+    return mean, (c[ends] - c[ends - w]) / w
+
+
+WINDOW_BLOCK = 1 << 15
+"""Samples of :func:`_window_means` squared together. [-]"""
