@@ -46,6 +46,7 @@ from suspscan.diagnosis.evaluator import (
     ModelError,
     intervals_from_indicator,
     read_model_document,
+    segment_cuts,
 )
 from suspscan.diagnosis.features import FeaturePipeline, WindowFeatures
 from suspscan.diagnosis.metrics import score
@@ -280,9 +281,13 @@ RULE = IntervalRule()
 """Flags become intervals as the product's detectors' do (0.3 s minimum, 1 s hold)."""
 
 
-def intervals(stat: Statistic, sensor: str, threshold: float, rule: IntervalRule = RULE) -> list[tuple[float, float]]:
-    """The flagged intervals [s] of one sensor's statistic beyond ``threshold``."""
-    return intervals_from_indicator(stat.time_s, np.nan_to_num(stat.value[sensor], nan=-np.inf) > threshold, rule)
+def intervals(
+    stat: Statistic, sensor: str, threshold: float, rule: IntervalRule = RULE, cuts: np.ndarray | None = None
+) -> list[tuple[float, float]]:
+    """The flagged intervals [s] of one sensor's statistic beyond ``threshold``
+    (``cuts``: :func:`~suspscan.diagnosis.evaluator.segment_cuts` of its times, else found)."""
+    flags = np.nan_to_num(stat.value[sensor], nan=-np.inf) > threshold
+    return intervals_from_indicator(stat.time_s, flags, rule, cuts)
 
 
 RULES = {"limit_check": replace(RULE, recurring=True)}
@@ -295,8 +300,13 @@ def compared_intervals(
     stats: dict[str, Statistic], thresholds: Thresholds
 ) -> dict[str, dict[str, list[tuple[float, float]]]]:
     """Each method's flagged intervals per sensor it covers, at the calibrated thresholds."""
+    # Most methods share the samples' times: their gaps' cuts found once a times array.
+    cuts = {id(stat.time_s): segment_cuts(stat.time_s) for stat in stats.values() if len(stat.time_s)}
     return {
-        name: {s: intervals(stat, s, thresholds.threshold[name][s], RULES.get(name, RULE)) for s in stat.value}
+        name: {
+            s: intervals(stat, s, thresholds.threshold[name][s], RULES.get(name, RULE), cuts.get(id(stat.time_s)))
+            for s in stat.value
+        }
         for name, stat in stats.items()
     }
 

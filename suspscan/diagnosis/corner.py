@@ -17,7 +17,14 @@ from suspscan.diagnosis.baselines import LimitCheck, residual_threshold
 from suspscan.diagnosis.budget import RERUN, committed_budget, design_problem
 from suspscan.diagnosis.conditioning import Signals, condition, imu_axes, saturated, sibling_axes, signal_axes
 from suspscan.diagnosis.detectors import level_flags
-from suspscan.diagnosis.evaluator import Evaluator, IntervalRule, design_warnings, intervals_from_indicator, load_model
+from suspscan.diagnosis.evaluator import (
+    Evaluator,
+    IntervalRule,
+    design_warnings,
+    intervals_from_indicator,
+    load_model,
+    segment_cuts,
+)
 from suspscan.diagnosis.features import FeaturePipeline, WindowFeatures, recently
 from suspscan.diagnosis.metrics import score
 from suspscan.diagnosis.sequential import fault_templates, sequential_test, verdict_calibration
@@ -430,13 +437,17 @@ def _baselines(
     """The baselines' intervals: limit checking as one combined check, and the fixed
     residual threshold on the scaled low-passed residuals."""
     threshold = residual_threshold(lowpassed)
+    limits = [checks[k].any for k in range(2)]
+    # The gaps' cuts once, where anything is flagged at all.
+    flagged = any(f.any() for f in limits) or threshold.any()
+    cuts = segment_cuts(signals.time_s) if flagged and len(signals.time_s) else None
     return {
         "limit_check": {
-            s: intervals_from_indicator(signals.time_s, checks[k].any, replace(rule, recurring=True))
+            s: intervals_from_indicator(signals.time_s, limits[k], replace(rule, recurring=True), cuts)
             for k, s in enumerate(SENSORS)
         },
         "residual_threshold": {
-            s: intervals_from_indicator(signals.time_s, threshold[:, k], rule) for k, s in enumerate(SENSORS)
+            s: intervals_from_indicator(signals.time_s, threshold[:, k], rule, cuts) for k, s in enumerate(SENSORS)
         },
     }
 
@@ -492,13 +503,19 @@ def _judge_residuals(
     # Saturated spans (either sensor feeds both residuals) are not decided on.
     excluded = saturated(signals)
     near_saturation = recently(excluded, int(round(feature_pipeline.settle_s * fs)))[:, None]
+    sample_cuts = None  # segment_cuts(t), once something is flagged at the samples
     for _ in range(LATCH_PASSES):
         series = feature_pipeline.judged(r, fs, t, segments, since, lowpassed)
         features = feature_pipeline.windows(series, fs, t, segments, warmups, excluded)
         decisions = evaluator.decisions(features)
         indicators = evaluator.indicators(features, decisions)
         levels = level_flags(series, fs, segments, feature_pipeline.eigenvalues, warmups) & ~near_saturation
-        first = tuple(_first_flagged(rule, (features.time_s, indicators[:, k]), (t, levels[:, k])) for k in range(2))
+        if sample_cuts is None and levels.any():
+            sample_cuts = segment_cuts(t)
+        first = tuple(
+            _first_flagged(rule, (features.time_s, indicators[:, k], None), (t, levels[:, k], sample_cuts))
+            for k in range(2)
+        )
         if first == since:
             break
         since = first
@@ -535,9 +552,10 @@ def read_with_axes(
     return read_log(path, selectors, progress=progress, **options)
 
 
-def _first_flagged(rule: IntervalRule, *flags: tuple[np.ndarray, np.ndarray]) -> float | None:
-    """The earliest start of an interval among (times [s], flags) series, or None."""
-    starts = [spans[0][0] for t, f in flags if (spans := intervals_from_indicator(t, f, rule))]
+def _first_flagged(rule: IntervalRule, *flags: tuple[np.ndarray, np.ndarray, np.ndarray | None]) -> float | None:
+    """The earliest start of an interval among (times [s], flags, their segment cuts or
+    None) series, or None."""
+    starts = [spans[0][0] for t, f, cuts in flags if (spans := intervals_from_indicator(t, f, rule, cuts))]
     return min(starts, default=None)
 
 

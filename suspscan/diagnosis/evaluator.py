@@ -329,21 +329,29 @@ class IntervalRule:
     recurring: bool = False
 
 
+def segment_cuts(time_s: np.ndarray) -> np.ndarray:
+    """The indices at which a run of flags at ``time_s`` [s] breaks: after each jump of
+    over 1.5 times the median step (a gap between two segments)."""
+    step = np.diff(time_s)
+    return np.flatnonzero(step > 1.5 * np.median(step)) + 1 if len(step) else np.zeros(0, dtype=int)
+
+
 def intervals_from_indicator(
-    time_s: np.ndarray, flags: np.ndarray, rule: IntervalRule | None = None
+    time_s: np.ndarray, flags: np.ndarray, rule: IntervalRule | None = None, cuts: np.ndarray | None = None
 ) -> list[tuple[float, float]]:
     """(start, end) [s] of flagged intervals from a boolean series at ``time_s``, by
     :class:`IntervalRule`: minimum duration per run, then merging.
 
     A run never spans a jump in ``time_s`` of over 1.5 times its median step: the
     windows of two segments sit side by side in the arrays, with a gap between them.
+    ``cuts``: :func:`segment_cuts` of ``time_s`` where the caller has them (an hour's
+    median step takes 20 ms), else found.
     """
     rule = rule or IntervalRule()
     if len(time_s) == 0 or not np.any(flags):
         return []
     f = np.asarray(flags, dtype=np.int8)
-    step = np.diff(time_s)
-    cuts = np.flatnonzero(step > 1.5 * np.median(step)) + 1 if len(step) else np.zeros(0, dtype=int)
+    cuts = segment_cuts(time_s) if cuts is None else cuts
     runs = []
     for a, b in zip(np.r_[0, cuts], np.r_[cuts, len(f)], strict=True):
         edges = np.diff(np.concatenate([[0], f[a:b], [0]]))

@@ -43,7 +43,7 @@ from suspscan.diagnosis.detectors import (
     rate_of_change_flags,
     spike_flags,
 )
-from suspscan.diagnosis.evaluator import IntervalRule, intervals_from_indicator
+from suspscan.diagnosis.evaluator import IntervalRule, intervals_from_indicator, segment_cuts
 from suspscan.diagnosis.features import WindowFeatures
 from suspscan.diagnosis.sequential import RATE_HZ, Alarm, SequentialResult
 
@@ -101,6 +101,11 @@ class VerdictContext:
     @property
     def accel(self) -> np.ndarray:
         return self.signals.accel
+
+    @cached_property
+    def sample_cuts(self) -> np.ndarray:
+        """:func:`~suspscan.diagnosis.evaluator.segment_cuts` of the samples' times, found once."""
+        return segment_cuts(self.signals.time_s)
 
     @cached_property
     def judged_runs(self) -> JudgedRuns:
@@ -232,7 +237,9 @@ class VerdictDetector:
 
     def detect(self, v: VerdictInput, k: int) -> Intervals:
         """Sensor k's flagged intervals [(start, end)] [s]."""
-        return intervals_from_indicator(*self.flags(v, k), self.rule(v))
+        t, flags = self.flags(v, k)
+        cuts = v.context.sample_cuts if t is v.context.sample_time_s else None
+        return intervals_from_indicator(t, flags, self.rule(v), cuts)
 
     def confirmed_s(self, v: VerdictInput, k: int, start_s: float) -> float:
         """When the interval starting at ``start_s`` became one: its first flag at least
