@@ -14,6 +14,8 @@ warning.
 
 from __future__ import annotations
 
+import math
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -239,22 +241,27 @@ def _clean(
         t, x = t[ok], x[ok]
     if len(t) < 2:
         raise SuspscanError(f"{ch.selector}: fewer than two usable samples for the {name} sensor")
-    backwards = int(np.count_nonzero(np.diff(t) < 0))
+    dt = np.diff(t)  # the steps of t, taken again only where t changes
+    backwards = int(np.count_nonzero(dt < 0))
     if backwards:
         order = np.argsort(t, kind="stable")
         t, x = t[order], x[order]
         warnings.append(f"{name}: {backwards} time stamps go backwards; the samples are sorted")
-    keep = np.concatenate([[True], np.diff(t) > 0])
+        dt = np.diff(t)
+    keep = np.concatenate([[True], dt > 0])
     if not keep.all():
         warnings.append(f"{name}: {int((~keep).sum())} duplicate time stamps; the later samples are dropped")
         t, x = t[keep], x[keep]
+        dt = np.diff(t)
     if len(t) < 2:
         raise SuspscanError(f"{ch.selector}: fewer than two distinct time stamps for the {name} sensor")
     clipped = np.zeros(len(x), dtype=bool)
     over_range = clipped
     if full_scale is not None:
-        clipped = np.abs(x) >= clip_level(full_scale, quantum(x))
-        over_range = np.abs(x) > BEYOND_FULL_SCALE * full_scale
+        magnitude = np.abs(x)
+        clipped = magnitude >= clip_level(full_scale, quantum(x))
+        over_range = magnitude > BEYOND_FULL_SCALE * full_scale
+        del magnitude
         if clipped.any():
             warnings.append(
                 f"{name}: {int(clipped.sum())} samples ({clipped.mean():.1%}) at the sensor range "
@@ -268,7 +275,7 @@ def _clean(
     elif reading == "+g":
         x = x - STANDARD_GRAVITY
         removed[name] = "removed"
-    return _Clean(t, x, clipped, float(np.median(np.diff(t))), over_range, quantum(x))
+    return _Clean(t, x, clipped, float(np.median(dt)), over_range, quantum(x))
 
 
 def clip_level(full_scale: float, q: float | None) -> float:
@@ -300,6 +307,10 @@ QUANTUM_DIVISORS = 4
 never steps by a single quantum (it moves fast) still has a common step. [-]"""
 
 
+QUANTUM_BLOCK = 1 << 16
+"""Steps checked together for whole multiples of a quantum. [-]"""
+
+
 def quantum(x: np.ndarray) -> float | None:
     """The step of the converter behind the samples ``x`` [m/s^2]: the largest q, the
     smallest non-zero step between samples divided by 1 to :data:`QUANTUM_DIVISORS`,
@@ -308,23 +319,42 @@ def quantum(x: np.ndarray) -> float | None:
     largest magnitude). None for a float channel (no common step) or one with fewer than
     :data:`QUANTUM_MIN_STEPS` non-zero steps."""
     x = np.asarray(x, dtype=float)
-    x = x[np.isfinite(x)]
+    if not np.isfinite(x).all():
+        x = x[np.isfinite(x)]
     if len(x) < 2:
         return None
-    tolerance = QUANTUM_ROUNDING * float(np.max(np.abs(x)))
-    steps = np.abs(np.diff(x))
-    steps = steps[steps > tolerance]
-    if len(steps) < QUANTUM_MIN_STEPS:
+    # A block of samples at a time, every temporary in cache (an hour's steps and their
+    # remainders are 29 MB an array): 4x faster than whole arrays, the same values.
+    tolerance = QUANTUM_ROUNDING * max(float(np.max(x)), -float(np.min(x)))  # the largest magnitude
+    smallest, count = math.inf, 0
+    for steps in _steps(x, tolerance):
+        if len(steps):
+            smallest, count = min(smallest, float(steps.min())), count + len(steps)
+    if count < QUANTUM_MIN_STEPS:
         return None
-    smallest = float(steps.min())
     for divisor in range(1, QUANTUM_DIVISORS + 1):
         q = smallest / divisor
         if q <= 1e3 * tolerance:  # every step would be near a multiple of so fine a step
             return None
-        off = np.abs(steps - np.round(steps / q) * q)
-        if np.mean(off <= tolerance * (1 + steps / q)) >= QUANTUM_SHARE:
+        # Once the blocks so far miss more than the whole may, q is not the quantum
+        # whatever the rest holds (a float channel's usual case: one block decides).
+        misses = 0
+        for steps in _steps(x, tolerance):
+            whole = np.abs(steps - np.round(steps / q) * q) <= tolerance * (1 + steps / q)
+            misses += len(steps) - int(np.count_nonzero(whole))
+            if (count - misses) / count < QUANTUM_SHARE - 1e-9:
+                break
+        if (count - misses) / count >= QUANTUM_SHARE:  # the share of whole multiples
             return q
     return None
+
+
+def _steps(x: np.ndarray, tolerance: float) -> Iterator[np.ndarray]:
+    """The magnitudes of the steps between samples of x beyond ``tolerance``, a block
+    of ``QUANTUM_BLOCK`` steps at a time."""
+    for a in range(0, len(x) - 1, QUANTUM_BLOCK):
+        steps = np.abs(np.diff(x[a : a + QUANTUM_BLOCK + 1]))
+        yield steps[steps > tolerance]
 
 
 GRAVITY_HEAD_S = 2.0
@@ -508,9 +538,13 @@ def _resample(
     for k, (name, c) in enumerate(zip(SENSORS, cleaned, strict=True)):
         accel[:, k] = np.interp(grid, c.t, c.x)
         long_gap = max(GAP_FACTOR * c.step, bridge_s)
+        steps = np.diff(c.t)
+        # Without a long gap or a clipped or beyond-range sample in the channel, no grid
+        # point needs its source samples (the usual case: 3x faster).
+        gapless = not (steps > long_gap).any() and not c.clipped.any() and not c.over_range.any()
         # A block of the grid at a time: the masks' temporaries of an hour at 1 kHz
         # held 230 MB at once.
-        for a in range(0, n, RESAMPLE_BLOCK):
+        for a in range(0 if not gapless else n, n, RESAMPLE_BLOCK):
             g = grid[a : a + RESAMPLE_BLOCK]
             # Grid points between two source samples further apart than a gap are invalid.
             right = np.clip(np.searchsorted(c.t, g, side="left"), 1, len(c.t) - 1)
@@ -519,7 +553,6 @@ def _resample(
             valid[a : a + RESAMPLE_BLOCK] &= ~((span > long_gap) & ~exact)
             clipped[a : a + RESAMPLE_BLOCK, k] = c.clipped[right] | c.clipped[right - 1]
             over_range[a : a + RESAMPLE_BLOCK, k] = c.over_range[right] | c.over_range[right - 1]
-        steps = np.diff(c.t)
         bridged = np.flatnonzero((steps > GAP_FACTOR * c.step) & (steps <= long_gap))
         if bridged.size:
             warnings.append(
@@ -617,6 +650,8 @@ range; a single clipped sample is an impulse (a spike) the low-pass takes out. [
 def saturated(signals: Signals) -> np.ndarray:
     """True (N,) in every run of clipped samples, on either channel, of at least
     ``SATURATION_MIN_S``: there the residuals, which use both channels, are not judged."""
+    if not signals.clipped.any():  # the usual case
+        return np.zeros(len(signals.clipped), dtype=bool)
     clipped = signals.clipped.any(axis=1)
     edges = np.diff(np.concatenate([[0], clipped.astype(np.int8), [0]]))
     a, b = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)

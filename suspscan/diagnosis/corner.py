@@ -17,7 +17,14 @@ from suspscan.diagnosis.baselines import LimitCheck, residual_threshold
 from suspscan.diagnosis.budget import RERUN, committed_budget, design_problem
 from suspscan.diagnosis.conditioning import Signals, condition, imu_axes, saturated, sibling_axes, signal_axes
 from suspscan.diagnosis.detectors import level_flags
-from suspscan.diagnosis.evaluator import Evaluator, IntervalRule, design_warnings, intervals_from_indicator, load_model
+from suspscan.diagnosis.evaluator import (
+    Evaluator,
+    IntervalRule,
+    design_warnings,
+    intervals_from_indicator,
+    load_model,
+    segment_cuts,
+)
 from suspscan.diagnosis.features import FeaturePipeline, WindowFeatures, recently
 from suspscan.diagnosis.metrics import score
 from suspscan.diagnosis.sequential import fault_templates, sequential_test, verdict_calibration
@@ -208,6 +215,7 @@ def diagnose(
         judged=judged.judged,
         features=judged.features,
         indicators=judged.indicators,
+        decisions=judged.decisions,
         intervals=intervals,
         limit_checks=checks,
         truth=truth,
@@ -321,20 +329,22 @@ def _residuals(signals: Signals, vehicle: Vehicle, evaluator: Evaluator) -> _Res
 @dataclass(frozen=True)
 class _Judged:
     """The judge stage's output: window features, SVM indicators, the judged residuals
-    [m/s^2], the level test's flags, and why the FIO + SVM did not decide (None if it did)."""
+    [m/s^2], the level test's flags, why the FIO + SVM did not decide (None if it did),
+    and the SVM's decision values on the windows (for the comparison's FIO + SVM)."""
 
     features: WindowFeatures
     indicators: np.ndarray
     judged: np.ndarray
     levels: np.ndarray
     undecided: str | None
+    decisions: np.ndarray
 
 
 def _judge(evaluator: Evaluator, res: _Residuals, signals: Signals, rule: IntervalRule) -> _Judged:
     """The judge stage: the SVM and the level test on the residuals; neither decides
     below the sample rate the FIO + SVM was validated at."""
-    features, indicators, judged, levels = _judge_residuals(
-        evaluator, res.feature_pipeline, res.residuals, signals, res.warmups, rule
+    features, decisions, indicators, judged, levels = _judge_residuals(
+        evaluator, res.feature_pipeline, res.residuals, signals, res.warmups, rule, res.lowpassed
     )
     undecided = None
     if signals.sample_rate < MIN_SAMPLE_RATE_HZ:
@@ -343,7 +353,7 @@ def _judge(evaluator: Evaluator, res: _Residuals, signals: Signals, rule: Interv
             "the FIO + SVM was validated; log at 100 Hz or more"
         )
         indicators, levels = np.zeros_like(indicators), np.zeros_like(levels)
-    return _Judged(features, indicators, judged, levels, undecided)
+    return _Judged(features, indicators, judged, levels, undecided, decisions)
 
 
 def _verdict(
@@ -427,13 +437,17 @@ def _baselines(
     """The baselines' intervals: limit checking as one combined check, and the fixed
     residual threshold on the scaled low-passed residuals."""
     threshold = residual_threshold(lowpassed)
+    limits = [checks[k].any for k in range(2)]
+    # The gaps' cuts once, where anything is flagged at all.
+    flagged = any(f.any() for f in limits) or threshold.any()
+    cuts = segment_cuts(signals.time_s) if flagged and len(signals.time_s) else None
     return {
         "limit_check": {
-            s: intervals_from_indicator(signals.time_s, checks[k].any, replace(rule, recurring=True))
+            s: intervals_from_indicator(signals.time_s, limits[k], replace(rule, recurring=True), cuts)
             for k, s in enumerate(SENSORS)
         },
         "residual_threshold": {
-            s: intervals_from_indicator(signals.time_s, threshold[:, k], rule) for k, s in enumerate(SENSORS)
+            s: intervals_from_indicator(signals.time_s, threshold[:, k], rule, cuts) for k, s in enumerate(SENSORS)
         },
     }
 
@@ -476,8 +490,9 @@ def _judge_residuals(
     signals: Signals,
     warmups: list[tuple[float, float]],
     rule: IntervalRule,
-) -> tuple[WindowFeatures, np.ndarray, np.ndarray, np.ndarray]:
-    """Window features, SVM indicators, the judged series they come from
+    lowpassed: np.ndarray | None = None,
+) -> tuple[WindowFeatures, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Window features, the SVM's decisions and indicators, the judged series they come from
     (:meth:`FeaturePipeline.judged`) and the level test's flags on it. A sensor the SVM
     or the level test finds faulty is the other's common-mode reference only with its
     bias taken off, from its first flagged interval on
@@ -488,16 +503,23 @@ def _judge_residuals(
     # Saturated spans (either sensor feeds both residuals) are not decided on.
     excluded = saturated(signals)
     near_saturation = recently(excluded, int(round(feature_pipeline.settle_s * fs)))[:, None]
+    sample_cuts = None  # segment_cuts(t), once something is flagged at the samples
     for _ in range(LATCH_PASSES):
-        series = feature_pipeline.judged(r, fs, t, segments, since)
+        series = feature_pipeline.judged(r, fs, t, segments, since, lowpassed)
         features = feature_pipeline.windows(series, fs, t, segments, warmups, excluded)
-        indicators = evaluator.indicators(features)
+        decisions = evaluator.decisions(features)
+        indicators = evaluator.indicators(features, decisions)
         levels = level_flags(series, fs, segments, feature_pipeline.eigenvalues, warmups) & ~near_saturation
-        first = tuple(_first_flagged(rule, (features.time_s, indicators[:, k]), (t, levels[:, k])) for k in range(2))
+        if sample_cuts is None and levels.any():
+            sample_cuts = segment_cuts(t)
+        first = tuple(
+            _first_flagged(rule, (features.time_s, indicators[:, k], None), (t, levels[:, k], sample_cuts))
+            for k in range(2)
+        )
         if first == since:
             break
         since = first
-    return features, indicators, series, levels
+    return features, decisions, indicators, series, levels
 
 
 def read_options(
@@ -530,9 +552,10 @@ def read_with_axes(
     return read_log(path, selectors, progress=progress, **options)
 
 
-def _first_flagged(rule: IntervalRule, *flags: tuple[np.ndarray, np.ndarray]) -> float | None:
-    """The earliest start of an interval among (times [s], flags) series, or None."""
-    starts = [spans[0][0] for t, f in flags if (spans := intervals_from_indicator(t, f, rule))]
+def _first_flagged(rule: IntervalRule, *flags: tuple[np.ndarray, np.ndarray, np.ndarray | None]) -> float | None:
+    """The earliest start of an interval among (times [s], flags, their segment cuts or
+    None) series, or None."""
+    starts = [spans[0][0] for t, f, cuts in flags if (spans := intervals_from_indicator(t, f, rule, cuts))]
     return min(starts, default=None)
 
 

@@ -262,6 +262,15 @@ def _spectrogram(x: np.ndarray, fs: float, frame: int) -> tuple[np.ndarray, np.n
     return f, tau, p
 
 
+def _median_last(a: np.ndarray) -> np.ndarray:
+    """``np.median(a, axis=-1)``, the same values, by one sort of the short last axis
+    (3x faster than a selection per row); NaN rows are left to np.median."""
+    if a.shape[-1] == 0 or np.isnan(a).any():
+        return np.median(a, axis=-1)
+    s, h = np.sort(a, axis=-1), a.shape[-1] // 2
+    return s[..., h] if a.shape[-1] % 2 else (s[..., h - 1] + s[..., h]) / 2
+
+
 def noise_density(signals: Signals, wheel_hop_hz: float) -> NoiseEstimate:
     """The white-noise density of each channel, window by window (see the module)."""
     fs = signals.sample_rate
@@ -308,7 +317,7 @@ def noise_density(signals: Signals, wheel_hop_hz: float) -> NoiseEstimate:
                 # ln 2 times its mean, so both halves read their power alike. A median of the
                 # halves' means would not: 3 bins are spread more than 9, and the lower half
                 # then reads low by ~10 %, which a 1/f road's upper half turns into white noise.
-                bins = np.median(p[:, :, frames], axis=3) / math.log(2.0)  # (2, bins, windows)
+                bins = _median_last(p[:, :, frames]) / math.log(2.0)  # (2, bins, windows)
                 # A tone (an engine order, a wheel's once-per-revolution line, a mount mode)
                 # stands out of its neighbours in frequency, where the road's f^-2 and white
                 # noise barely change: each bin is capped at TONE_CAP times the median of
@@ -410,9 +419,13 @@ def spike_flags(signals: Signals) -> np.ndarray:
         n = len(x)
         if n < 3:
             continue
+        # In place, in one array: each temporary of an hour is 58 MB of new memory.
         error = np.zeros_like(x)
-        error[1:-1] = x[1:-1] - 0.5 * (x[:-2] + x[2:])
-        error = np.abs(error)
+        inner = error[1:-1]
+        np.add(x[:-2], x[2:], out=inner)
+        inner *= 0.5
+        np.subtract(x[1:-1], inner, out=inner)
+        np.abs(error, out=error)
         # Robust spread of the prediction error per second of data, by the median
         # absolute deviation (the last second may be short).
         full = n // n_block * n_block
@@ -422,7 +435,11 @@ def spike_flags(signals: Signals) -> np.ndarray:
         if full < n:
             mad[-1] = median(error[full:], axis=0)
         limit = np.maximum(SPIKE_SIGMAS * (1.4826 * mad), floor)
-        big = np.flatnonzero(error > np.repeat(limit, n_block, axis=0)[:n])
+        over = np.empty(error.shape, dtype=bool)  # each block against its own limit
+        np.greater(error[:full].reshape(-1, n_block, 2), limit[: full // n_block, None, :],
+                   out=over[:full].reshape(-1, n_block, 2))  # fmt: skip
+        np.greater(error[full:], limit[-1], out=over[full:])
+        big = np.flatnonzero(over)
         # Only those candidates are tested further. A one-sample spike leaves its
         # neighbours on one level (|x[n+1] - x[n-1]| small beside e[n]); a step in
         # acceleration, as at a rig profile's corner, does not. And the steps into and
@@ -572,21 +589,40 @@ def _judged_runs(signals: Signals, k: int, start: int, stop: int) -> tuple[np.nd
     return a, b, unlikely_runs(x, a, b, signals.quanta[k], fs)
 
 
-def hold_flags(signals: Signals) -> np.ndarray:
+JudgedRuns = dict[tuple[int, int, int], tuple[np.ndarray, np.ndarray, np.ndarray]]
+"""Per (channel k, segment start, segment stop): :func:`_judged_runs` of it."""
+
+
+def judged_runs(signals: Signals) -> JudgedRuns:
+    """Every channel's runs of equal samples in every segment and whether each is
+    unlikely, for :func:`hold_flags`, :func:`flat_line_flags` and :func:`flat_line_notes`
+    to share (each found them again: 0.3 s an hour)."""
+    segments = signals.segments
+    return {(k, start, stop): _judged_runs(signals, k, start, stop) for start, stop in segments for k in range(2)}
+
+
+def _runs_of(
+    signals: Signals, k: int, start: int, stop: int, runs: JudgedRuns | None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`_judged_runs` from ``runs`` where given, else found."""
+    return runs[(k, start, stop)] if runs is not None else _judged_runs(signals, k, start, stop)
+
+
+def hold_flags(signals: Signals, runs: JudgedRuns | None = None) -> np.ndarray:
     """True on runs of exactly repeated values from ``HOLD_MIN_S`` up to the flat-line
     window that the signal around them makes unlikely at the channel's quantum (see the
-    module), (N, 2)."""
+    module), (N, 2). ``runs``: :func:`judged_runs` of ``signals``, else found."""
     longest = int(round(FLATLINE_S * signals.sample_rate))
     out = np.zeros(signals.accel.shape, dtype=bool)
     for start, stop in signals.segments:
         for k in range(2):
-            a, b, unlikely = _judged_runs(signals, k, start, stop)
+            a, b, unlikely = _runs_of(signals, k, start, stop, runs)
             keep = (b - a + 1 < longest) & unlikely
             out[start:stop, k] = runs_mask(stop - start, a[keep], b[keep] + 1)
     return out & ~signals.clipped
 
 
-def _natural_flat_runs(signals: Signals, k: int) -> list[tuple[int, int]]:
+def _natural_flat_runs(signals: Signals, k: int, runs: JudgedRuns | None = None) -> list[tuple[int, int]]:
     """Channel k's runs of one value at least ``FLATLINE_S`` long that its quantum
     explains (:func:`unlikely_runs` says no), as [start, stop) on the grid; none on a
     channel without a quantum or one finer than the flat-line tolerance."""
@@ -596,37 +632,43 @@ def _natural_flat_runs(signals: Signals, k: int) -> list[tuple[int, int]]:
     longest = int(round(FLATLINE_S * signals.sample_rate))
     out = []
     for start, stop in signals.segments:
-        a, b, unlikely = _judged_runs(signals, k, start, stop)
+        a, b, unlikely = _runs_of(signals, k, start, stop, runs)
         keep = (b - a + 1 >= longest) & ~unlikely
         out += [(start + int(i), start + int(j) + 1) for i, j in zip(a[keep], b[keep], strict=True)]
     return out
 
 
-def flat_line_flags(signals: Signals, checks: tuple[LimitCheck, LimitCheck]) -> np.ndarray:
+def flat_line_flags(
+    signals: Signals, checks: tuple[LimitCheck, LimitCheck], runs: JudgedRuns | None = None
+) -> np.ndarray:
     """The flat-line check's flags (N, 2), less the runs of one value that a channel's
-    quantum explains (see the module)."""
+    quantum explains (see the module). ``runs``: :func:`judged_runs`, else found."""
     out = np.column_stack([check.flatline for check in checks])
     for k in range(2):
-        for start, stop in _natural_flat_runs(signals, k):
+        for start, stop in _natural_flat_runs(signals, k, runs):
             out[start:stop, k] = False
     return out
 
 
-def flat_line_notes(signals: Signals) -> list[str]:
+def flat_line_notes(signals: Signals, runs: JudgedRuns | None = None) -> list[str]:
     """What the flat-line test says of the runs it left to the quantum: per channel, how
-    many, the longest [s] and the quantum [m/s^2]."""
+    many, the longest [s] and the quantum [m/s^2]. ``runs``: :func:`judged_runs`, else found."""
     notes = []
     for k, name in enumerate(SENSORS):
-        runs = _natural_flat_runs(signals, k)
-        if runs:
-            longest = max(stop - start for start, stop in runs) / signals.sample_rate
+        natural = _natural_flat_runs(signals, k, runs)
+        if natural:
+            longest = max(stop - start for start, stop in natural) / signals.sample_rate
             notes.append(
-                f"{name}: held one value {len(runs)} times for {FLATLINE_S:g} s or more (up to {longest:.1f} s) "
+                f"{name}: held one value {len(natural)} times for {FLATLINE_S:g} s or more (up to {longest:.1f} s) "
                 f"while the signal around moved less than its quantum of {signals.quanta[k]:.4g} m/s^2; "
                 "a still vehicle and a stuck sensor look alike at this resolution, so the flat-line test "
                 "did not judge these"
             )
     return notes
+
+
+LEVEL_BLOCK = 1 << 15
+"""Samples of the level test's running mean taken together. [-]"""
 
 
 def level_flags(
@@ -649,8 +691,39 @@ def level_flags(
             c = np.empty(len(x) + 1)
             c[0] = 0.0
             np.cumsum(retimed(x, sample_rate, eigenvalues[k], min(eigenvalues[k], LEVEL_EIGENVALUE)), out=c[1:])
-            mean = (c[first:] - c[first - n : len(x) + 1 - n]) / n  # mean of y[i - n + 1 .. i] for i >= first - 1
-            out[start + first - 1 : stop, k] = np.abs(mean) > LEVEL_LIMIT
+            # The mean of y[i - n + 1 .. i] for i >= first - 1, a block at a time (in cache).
+            for a in range(first, len(x) + 1, LEVEL_BLOCK):
+                b = min(len(x) + 1, a + LEVEL_BLOCK)
+                mean = (c[a:b] - c[a - n : b - n]) / n
+                out[start + a - 1 : start + b - 1, k] = np.abs(mean) > LEVEL_LIMIT
+    return out
+
+
+LOCAL_BLOCK = 1 << 15
+"""Samples of :func:`_largest_around` computed together (in cache). [-]"""
+
+
+def _largest_around(x: np.ndarray, rank: int, size: int) -> np.ndarray:
+    """The ``rank``-th largest of the ``size`` (odd) samples centred on each sample of
+    x, the edge samples repeated beyond the ends: ``scipy.ndimage.rank_filter(x, -rank,
+    size, mode="nearest")``, the same values (a selection, no arithmetic), by running
+    maxima and minima over the shifted samples, a block at a time (2.5x faster). NaN
+    is left to rank_filter."""
+    if len(x) == 0 or np.isnan(x).any():
+        return scipy.ndimage.rank_filter(x, -rank, size=size, mode="nearest")
+    half = size // 2
+    padded = np.concatenate([np.full(half, x[0]), x, np.full(half, x[-1])])
+    out = np.empty(len(x))
+    for a in range(0, len(x), LOCAL_BLOCK):
+        b = min(len(x), a + LOCAL_BLOCK)
+        # The rank largest so far, top[0] the largest; each shifted sample is inserted.
+        top = [padded[a:b].copy()] + [np.full(b - a, -np.inf) for _ in range(rank - 1)]
+        for shift in range(1, size):
+            w = padded[a + shift : b + shift]
+            for j in range(rank - 1, 0, -1):  # from the bottom: top[j - 1] is still the old one
+                np.maximum(top[j], np.minimum(top[j - 1], w), out=top[j])
+            np.maximum(top[0], w, out=top[0])
+        out[a:b] = top[rank - 1]
     return out
 
 
@@ -658,6 +731,13 @@ def rate_excitation(signals: Signals) -> np.ndarray:
     """Each channel's excitation at each sample (N, 2): the median of |a[n] - a[n-1]|
     over the ``RATE_BLOCK_S`` block holding the sample, or over either neighbouring
     block of the segment where that is larger. NaN outside the segments. [m/s^2 a step]"""
+    return _excitation(signals)
+
+
+def _excitation(signals: Signals, floor: np.ndarray | None = None) -> np.ndarray:
+    """:func:`rate_excitation`; with the channels' ``floor`` (2,) [m/s^2 a step], each
+    step over its excitation plus the floor instead (:func:`rate_of_change` but at each
+    segment's first sample), from the steps already at hand."""
     out = np.full(signals.accel.shape, np.nan)
     n_block = max(RATE_BLOCK_MIN, int(round(RATE_BLOCK_S * signals.sample_rate)))
     for start, stop in signals.segments:
@@ -681,9 +761,13 @@ def rate_excitation(signals: Signals) -> np.ndarray:
             # A transient (a bump, a pothole) moves many steps in a row, a jump one or two
             # (a spike's way out and back): the third largest of the steps around follows
             # the one and not the other.
-            local = scipy.ndimage.rank_filter(step, -RATE_LOCAL_RANK, size=RATE_LOCAL_STEPS, mode="nearest")
+            local = _largest_around(step, RATE_LOCAL_RANK, RATE_LOCAL_STEPS)
             np.maximum(per_step, local, out=per_step)
-            out[start, k] = per_step[0]
+            if floor is None:
+                out[start, k] = per_step[0]
+            else:
+                per_step += floor[k]
+                np.divide(step, per_step, out=per_step)
     return out
 
 
@@ -699,11 +783,9 @@ def rate_of_change(signals: Signals) -> np.ndarray:
     excitation plus its floor (:func:`rate_excitation`, :func:`rate_floor`); 0 at each
     segment's first sample and outside the segments. A jump is a sample where it exceeds
     the threshold (``RATE_OF_CHANGE_THRESHOLD``, :func:`rate_of_change_flags`). [-]"""
-    out = rate_excitation(signals)  # then, in place, the limit and each step over it
-    out += rate_floor(signals)
+    out = _excitation(signals, rate_floor(signals))
     inside = np.zeros(len(out), dtype=bool)
     for start, stop in signals.segments:
-        np.divide(np.abs(np.diff(signals.accel[start:stop], axis=0)), out[start + 1 : stop], out=out[start + 1 : stop])
         out[start] = 0.0
         inside[start:stop] = True
     out[~inside] = 0.0

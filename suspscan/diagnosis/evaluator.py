@@ -42,6 +42,8 @@ KERNELS: dict[str, dict[str, Any]] = {
 """Kernel name -> scikit-learn SVC parameters (Tables III-IV)."""
 DEFAULT_KERNEL = "rbf-2"
 MEAN_CEILING = 2.0  # |mean| feature ceiling: a bias this large is plainly a fault [m/s^2]
+DECISION_ROWS = 2048
+"""Windows per block of the decision function (a multiple of 256, see there). [-]"""
 
 
 class ModelError(SuspscanError, ValueError):
@@ -75,17 +77,29 @@ class FrozenClassifier:
 
     def decision_function(self, X: np.ndarray) -> np.ndarray:
         """Signed distance to the boundary; positive means faulty."""
+        if self.kernel not in ("linear", "poly", "rbf"):
+            raise ModelError(f"unknown kernel {self.kernel!r} in the model")
         z = (np.minimum(np.asarray(X, dtype=float), self.upper) - self.mean) / self.scale
+        out = np.empty(len(z))
+        # In blocks of rows: an hour's kernel matrix is 100 MB a temporary, a block's stays
+        # in cache. Blocks a multiple of 256 rows long keep every row at its place in the
+        # BLAS kernels' row groups, and the last block takes the remainder (a lone row
+        # would go to another kernel), so the result equals one product's bit for bit.
+        starts = list(range(0, len(z) - DECISION_ROWS + 1, DECISION_ROWS))[:-1] or [0]
+        for i, j in zip(starts, [*starts[1:], len(z)], strict=True):
+            out[i:j] = self._decision(z[i:j])
+        return out
+
+    def _decision(self, z: np.ndarray) -> np.ndarray:
+        """The decision of standardised inputs ``z`` (n, 2)."""
         sv = self.support_vectors
         if self.kernel == "linear":
             K = z @ sv.T
         elif self.kernel == "poly":
             K = (self.gamma * (z @ sv.T) + self.coef0) ** self.degree
-        elif self.kernel == "rbf":
+        else:
             d2 = (z**2).sum(1)[:, None] + (sv**2).sum(1)[None, :] - 2 * z @ sv.T
             K = np.exp(-self.gamma * np.maximum(d2, 0))
-        else:
-            raise ModelError(f"unknown kernel {self.kernel!r} in the model")
         return K @ self.dual_coef + self.intercept
 
     def predict(self, X: np.ndarray) -> np.ndarray:
@@ -159,12 +173,19 @@ class Evaluator:
     model_id: str = ""
     sha256: str = ""
 
-    def indicators(self, features: WindowFeatures) -> np.ndarray:
+    def decisions(self, features: WindowFeatures) -> np.ndarray:
+        """Each classifier's decision value per window, shape (n, 2), warm-ups included
+        (positive means faulty)."""
+        if len(features.time_s) == 0:
+            return np.zeros((0, 2))
+        return np.column_stack([self.classifiers[k].decision_function(features.X(k)) for k in range(2)])
+
+    def indicators(self, features: WindowFeatures, decisions: np.ndarray | None = None) -> np.ndarray:
         """Fault indicators F_s, F_u per window, shape (n, 2) of bool; False while a
-        residual warms up."""
+        residual warms up. ``decisions``: :meth:`decisions` of ``features``, else computed."""
         if len(features.time_s) == 0:
             return np.zeros((0, 2), dtype=bool)
-        return np.column_stack([self.classifiers[k].predict(features.X(k)) for k in range(2)]) & features.valid
+        return ((self.decisions(features) if decisions is None else decisions) > 0) & features.valid
 
     def to_json(self) -> str:
         """Canonical JSON, with the sha256 of everything else in it."""
@@ -308,21 +329,29 @@ class IntervalRule:
     recurring: bool = False
 
 
+def segment_cuts(time_s: np.ndarray) -> np.ndarray:
+    """The indices at which a run of flags at ``time_s`` [s] breaks: after each jump of
+    over 1.5 times the median step (a gap between two segments)."""
+    step = np.diff(time_s)
+    return np.flatnonzero(step > 1.5 * np.median(step)) + 1 if len(step) else np.zeros(0, dtype=int)
+
+
 def intervals_from_indicator(
-    time_s: np.ndarray, flags: np.ndarray, rule: IntervalRule | None = None
+    time_s: np.ndarray, flags: np.ndarray, rule: IntervalRule | None = None, cuts: np.ndarray | None = None
 ) -> list[tuple[float, float]]:
     """(start, end) [s] of flagged intervals from a boolean series at ``time_s``, by
     :class:`IntervalRule`: minimum duration per run, then merging.
 
     A run never spans a jump in ``time_s`` of over 1.5 times its median step: the
     windows of two segments sit side by side in the arrays, with a gap between them.
+    ``cuts``: :func:`segment_cuts` of ``time_s`` where the caller has them (an hour's
+    median step takes 20 ms), else found.
     """
     rule = rule or IntervalRule()
     if len(time_s) == 0 or not np.any(flags):
         return []
     f = np.asarray(flags, dtype=np.int8)
-    step = np.diff(time_s)
-    cuts = np.flatnonzero(step > 1.5 * np.median(step)) + 1 if len(step) else np.zeros(0, dtype=int)
+    cuts = segment_cuts(time_s) if cuts is None else cuts
     runs = []
     for a, b in zip(np.r_[0, cuts], np.r_[cuts, len(f)], strict=True):
         edges = np.diff(np.concatenate([[0], f[a:b], [0]]))

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, replace
+from functools import cached_property
 from typing import Any
 
 import numpy as np
@@ -30,17 +31,19 @@ from suspscan.datatypes import SENSORS
 from suspscan.diagnosis.baselines import LimitCheck, limit_check
 from suspscan.diagnosis.conditioning import Signals
 from suspscan.diagnosis.detectors import (
+    JudgedRuns,
     NoiseReading,
     flat_line_flags,
     flat_line_notes,
     hold_flags,
+    judged_runs,
     noise_reading,
     noise_warnings,
     rate_of_change,
     rate_of_change_flags,
     spike_flags,
 )
-from suspscan.diagnosis.evaluator import IntervalRule, intervals_from_indicator
+from suspscan.diagnosis.evaluator import IntervalRule, intervals_from_indicator, segment_cuts
 from suspscan.diagnosis.features import WindowFeatures
 from suspscan.diagnosis.sequential import RATE_HZ, Alarm, SequentialResult
 
@@ -98,6 +101,17 @@ class VerdictContext:
     @property
     def accel(self) -> np.ndarray:
         return self.signals.accel
+
+    @cached_property
+    def sample_cuts(self) -> np.ndarray:
+        """:func:`~suspscan.diagnosis.evaluator.segment_cuts` of the samples' times, found once."""
+        return segment_cuts(self.signals.time_s)
+
+    @cached_property
+    def judged_runs(self) -> JudgedRuns:
+        """The runs of equal samples the flat-line and dropout tests share
+        (:func:`~suspscan.diagnosis.detectors.judged_runs`), found once."""
+        return judged_runs(self.signals)
 
     @property
     def gravity_removed(self) -> tuple[bool, bool]:
@@ -223,7 +237,9 @@ class VerdictDetector:
 
     def detect(self, v: VerdictInput, k: int) -> Intervals:
         """Sensor k's flagged intervals [(start, end)] [s]."""
-        return intervals_from_indicator(*self.flags(v, k), self.rule(v))
+        t, flags = self.flags(v, k)
+        cuts = v.context.sample_cuts if t is v.context.sample_time_s else None
+        return intervals_from_indicator(t, flags, self.rule(v), cuts)
 
     def confirmed_s(self, v: VerdictInput, k: int, start_s: float) -> float:
         """When the interval starting at ``start_s`` became one: its first flag at least
@@ -698,7 +714,7 @@ VERDICT_DETECTORS: dict[str, VerdictDetector] = {
         VerdictDetector(
             "flat_line",
             "flat line",
-            lambda c: (c.sample_time_s, flat_line_flags(c.signals, c.limit_checks)),
+            lambda c: (c.sample_time_s, flat_line_flags(c.signals, c.limit_checks, c.judged_runs)),
             (
                 FaultKind(
                     "stuck",
@@ -720,7 +736,7 @@ VERDICT_DETECTORS: dict[str, VerdictDetector] = {
             onset=_sample_onset,
             alone=True,
             recurring=True,
-            notes=lambda r, c: flat_line_notes(c.signals),  # runs a coarse quantum explains
+            notes=lambda r, c: flat_line_notes(c.signals, c.judged_runs),  # runs a coarse quantum explains
         ),
         VerdictDetector(
             "full_scale",
@@ -801,7 +817,7 @@ VERDICT_DETECTORS: dict[str, VerdictDetector] = {
         VerdictDetector(
             "dropout",
             "dropout test",
-            lambda c: (c.sample_time_s, hold_flags(c.signals)),
+            lambda c: (c.sample_time_s, hold_flags(c.signals, c.judged_runs)),
             (
                 FaultKind(
                     "dropout",
