@@ -90,3 +90,37 @@ def test_a_png_has_the_pixels_savefig_draws_and_no_alpha_when_opaque():
     assert fig.dpi == 100  # the figure's own resolution is left as it was
     clear = Image.open(io.BytesIO(figure_bytes(_figure("none"), "png")))
     assert clear.mode == "RGBA"  # a transparent face keeps its alpha
+
+
+@pytest.mark.parametrize("block", [1 << 18, 500])
+def test_a_gap_longer_than_a_block_of_columns_keeps_its_first_index(block, monkeypatch):
+    """A logger's dropout is NaN on the grid; a block of columns all NaN has no extreme."""
+    monkeypatch.setattr(common, "BLOCK_SAMPLES", block)
+    t = np.arange(20_000) * 1e-3
+    x = np.sin(t)
+    x[2000:15_000] = np.nan
+    for values in (x, np.full(len(t), np.nan)):
+        np.testing.assert_array_equal(envelope_indices(t, values, 1600), _loop_envelope(t, values, 1600))
+    np.testing.assert_array_equal(
+        envelope_indices(np.arange(50.0), np.full(50, np.nan), 1600), np.repeat(np.arange(50), 2)
+    )
+
+
+@pytest.mark.parametrize("points", [30, 511, 513, 3000])  # Agg snaps a step of up to 1024 vertices
+def test_the_indicator_drawn_through_its_corners_has_the_pixels_of_every_point(points):
+    rng = np.random.default_rng(points)
+    t = np.arange(points) * 0.1  # the windows' hop
+    y = np.repeat(rng.choice([0.0, 1.0], size=points // 10 + 1), 10)[:points]
+
+    def drawn(step) -> np.ndarray:
+        fig = Figure(figsize=(11, 2))
+        ax = fig.add_subplot()
+        step(ax, t, y)
+        ax.set_xlim(t[0], t[-1])
+        ax.set_ylim(-0.5, 1.5)
+        return np.asarray(Image.open(io.BytesIO(figure_bytes(fig, "png"))))
+
+    def through_corners(ax, x, v):
+        common.step_through_corners(ax, x, v)
+
+    assert np.array_equal(drawn(through_corners), drawn(lambda ax, x, v: ax.step(x, v, where="post")))

@@ -443,8 +443,20 @@ def test_the_plot_template_is_the_plot_bokeh_embeds():
     """The committed template is what Bokeh writes for the installed version (else rerun
     `python -m suspscan.report.html`), and each plot of a page from it is Bokeh's own
     but for the names of its models and documents."""
-    from suspscan.report.html import DECODE_JS, PLOT_TEMPLATE, bokeh_components, plot_components, plot_template_text
+    import bokeh
 
+    from suspscan.report.html import (
+        DECODE_JS,
+        PLOT_TEMPLATE,
+        TEMPLATE_HEAD,
+        bokeh_components,
+        plot_components,
+        plot_template_text,
+    )
+
+    committed = (ROOT / "templates" / PLOT_TEMPLATE).read_text(encoding="utf-8")
+    if not committed.startswith(TEMPLATE_HEAD % bokeh.__version__ + "\n"):
+        pytest.skip(f"templates/{PLOT_TEMPLATE} is for another Bokeh than {bokeh.__version__}: the plot is built live")
     text = plot_template_text()
     assert (ROOT / "templates" / PLOT_TEMPLATE).read_text(encoding="utf-8") == text, (
         "templates/plot.html.j2 is not Bokeh's plot: rerun `python -m suspscan.report.html`"
@@ -463,6 +475,24 @@ def test_the_plot_template_is_the_plot_bokeh_embeds():
         )
     ids = [set(re.findall(r'"(p\d+n\d+)"', script)) for script, _ in pages]
     assert ids[0] and not ids[0] & ids[1]  # two plots of a page share no model id
+
+
+def test_a_plot_template_for_another_bokeh_is_not_used(monkeypatch):
+    """With the installed Bokeh not the template's, the plot is Bokeh's own, built live."""
+    import bokeh
+
+    from suspscan.report import html
+
+    monkeypatch.setattr(bokeh, "__version__", "0.0.0")
+    html._plot_template.cache_clear()
+    html.plot_components.cache_clear()
+    try:
+        assert html._plot_template() is None
+        script, div = html.plot_components(0)
+        assert re.search(r'"p\d+"', script) and not re.search(r'"p\d+n\d+"', script)  # Bokeh's own ids
+    finally:
+        html._plot_template.cache_clear()
+        html.plot_components.cache_clear()
 
 
 def test_the_static_figure_and_the_plot_share_one_envelope_of_each_series(genesis):

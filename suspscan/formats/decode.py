@@ -512,7 +512,10 @@ class FieldExtractor:
     def ends_match(self, raw: bytes, values: Sequence[Any]) -> bool:
         """True when the generic decode of one message gives ``values`` (one per path)
         bit for bit: the check of a gathered block's first and last message."""
-        expected = self.decode_values(raw)
+        try:
+            expected = self.decode_values(raw)
+        except Exception:  # noqa: BLE001 - in a worker: the exact path on the caller's thread says why, in one line
+            return False
         return expected is not None and all(
             np.float64(e).tobytes() == np.float64(v).tobytes() for e, v in zip(expected, values, strict=True)
         )

@@ -66,8 +66,6 @@ def _reproducible_metadata(fmt: str) -> dict[str, str | None]:
     # same bytes.
     if fmt == "svg":
         return {"Date": None, "Creator": None}
-    if fmt == "png":
-        return {"Software": None}
     return {}
 
 
@@ -248,6 +246,8 @@ def column_extremes(x: np.ndarray, starts: np.ndarray) -> np.ndarray:
         for a in range(0, len(starts), step):
             b = min(a + step, len(starts))
             hit = bounds[a] + np.flatnonzero(x[bounds[a] : bounds[b]] == np.repeat(extreme[a:b], counts[a:b]))
+            if not len(hit):  # a block of columns with no finite value (a long gap)
+                continue
             column = np.searchsorted(starts, hit, side="right") - 1
             head = np.r_[True, column[1:] != column[:-1]]  # the first hit of each column
             index[column[head]] = hit[head]
@@ -345,10 +345,7 @@ def plot_diagnosis(
         # No line while a residual warms up: it is not decided there, not healthy.
         shown = np.where(d.features.valid, d.indicators, np.nan)
         for k, (shift, color, label) in enumerate(((1.5, styles["svm"][1], "F_s"), (0.0, "#9467bd", "F_u"))):
-            # Its corners only, unsnapped: the same line, pixel for pixel, as every window's
-            # point (Agg snaps a short rectilinear path to the pixel grid, a long one not).
-            steps = step_corners(shown[:, k])
-            ax.step(ft[steps], shown[steps, k] + shift, where="post", color=color, label=label, snap=False)
+            step_through_corners(ax, ft, shown[:, k] + shift, color=color, label=label)
     ax.set_yticks([0, 1, 1.5, 2.5], ["F_u=0", "F_u=1", "F_s=0", "F_s=1"], fontsize=7)
     ax.set_xlabel("time from the first message [s]")
     handles = [matplotlib.patches.Patch(color=c, alpha=0.4, label=f"{n} interval") for n, c in styles.values()]
@@ -369,6 +366,15 @@ def step_corners(y: np.ndarray) -> np.ndarray:
     same = (y[1:] == y[:-1]) | (np.isnan(y[1:]) & np.isnan(y[:-1]))
     keep = np.r_[True, ~same[:-1], True]
     return np.flatnonzero(keep)
+
+
+def step_through_corners(ax: Any, x: np.ndarray, y: np.ndarray, **style: Any) -> None:
+    """``ax.step(x, y, where="post")`` drawn through the step's corners only
+    (:func:`step_corners`): the same pixels from far fewer vertices, snapped as the
+    step through every point would be (Agg snaps a rectilinear path of at most 1024
+    vertices to the pixel grid; a step through n points has 2n - 1)."""
+    keep = step_corners(y)
+    ax.step(x[keep], y[keep], where="post", snap=2 * len(x) - 1 <= 1024, **style)
 
 
 def _summary_intervals(d: Diagnosis) -> list[dict[str, Any]]:

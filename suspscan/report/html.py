@@ -505,8 +505,7 @@ _MODEL_ID = re.compile(r'"(p\d+)"')
 def _plot_template() -> Any:
     """The macros ``script(k, doc, root)`` and ``div(k, root)`` of :data:`PLOT_TEMPLATE`
     when it was written for the installed Bokeh; else None."""
-    from importlib.metadata import version
-
+    import bokeh
     import jinja2
 
     from suspscan.report.common import environment
@@ -516,7 +515,7 @@ def _plot_template() -> Any:
         source, _, _ = env.loader.get_source(env, PLOT_TEMPLATE)
     except jinja2.TemplateNotFound:
         return None
-    if not source.startswith(TEMPLATE_HEAD % version("bokeh") + "\n"):
+    if not source.startswith(TEMPLATE_HEAD % bokeh.__version__ + "\n"):
         return None
     return env.get_template(PLOT_TEMPLATE).module
 
@@ -541,8 +540,7 @@ def plot_template_text() -> str:
 
     def parametrise(part: str) -> str:
         part = part.replace(element, "{{ root }}").replace(doc, "{{ doc }}").replace(str(_SENTINEL), "{{ k }}")
-        part = _MODEL_ID.sub(lambda m: f'"p{{{{ k }}}}n{ids[m[1]]}"', part)
-        return re.sub(r'data-root-id="(p\d+)"', lambda m: f'data-root-id="p{{{{ k }}}}n{ids[m[1]]}"', part)
+        return _MODEL_ID.sub(lambda m: f'"p{{{{ k }}}}n{ids[m[1]]}"', part)  # data-root-id's too
 
     return (
         TEMPLATE_HEAD % bokeh.__version__
@@ -601,7 +599,8 @@ def interactive_plot(
 
 
 if __name__ == "__main__":
-    # Rewrite the plot's template in the source tree, for the installed Bokeh.
+    # Rewrite the plot's template in a source checkout (templates/ beside suspscan/),
+    # for the installed Bokeh.
     target = Path(__file__).resolve().parents[2] / "templates" / PLOT_TEMPLATE
     target.write_text(plot_template_text(), encoding="utf-8")
     print(f"wrote {target}")

@@ -263,15 +263,17 @@ def write_reports(
         # The top view needs the car's geometry: not for a rig.
         overview = figure_bytes(plot_overview(cd, s["sensors"]), "png") if cd.car.wheelbase > 0 else None
         parity = figure_bytes(plot_parity(cd), "png") if cd.parity is not None else None
-        # The series of each corner taken once, and one envelope of each, for its static
-        # figure (the HTML's and the PDF's, rendered once) and its interactive plot.
-        full = {name: series(d) for name, d in cd.corners.items()}
-        env = {name: envelopes(d, full=full[name]) for name, d in cd.corners.items()}
-        figures = {
-            name: figure_bytes(plot_diagnosis(d, env[name], full[name]), "png") for name, d in cd.corners.items()
-        }
+        # One envelope of each corner's series, for its static figure (the HTML's and
+        # the PDF's, rendered once) and its interactive plot. One corner's series at a
+        # time: their four |.| copies of an hour at 1 kHz hold 115 MB.
+        env, figures = {}, {}
+        for name, d in cd.corners.items():
+            full = series(d)
+            env[name] = envelopes(d, full=full)
+            figures[name] = figure_bytes(plot_diagnosis(d, env[name], full), "png")
+            del full
         if "html" in formats:
-            files["report.html"] = render_html(cd, s, figures, overview, parity, env, js_src, full).encode()
+            files["report.html"] = render_html(cd, s, figures, overview, parity, env, js_src).encode()
         if "pdf" in formats:
             from suspscan.report.pdf import CornerPages, render_pdf
 
@@ -299,11 +301,10 @@ def render_html(
     parity: bytes | None,
     env: dict[str, dict[str, np.ndarray]] | None = None,
     js_src: str | None = None,
-    full: dict[str, dict[str, np.ndarray]] | None = None,
 ) -> str:
     """The HTML page: every string escaped, each corner's static figure and interactive
     plot (:func:`suspscan.report.html.interactive_plot`, on the corner's envelopes
-    ``env`` of its series ``full``) embedded. Self-contained, or with ``js_src`` loading
+    ``env``) embedded. Self-contained, or with ``js_src`` loading
     BokehJS from there."""
     from suspscan.report.html import DETAIL_PAD_S, inline_js, interactive_plot
 
@@ -312,7 +313,7 @@ def render_html(
 
     corners = []
     for k, (name, d) in enumerate(cd.corners.items()):
-        plot = interactive_plot(d, k, (env or {}).get(name), (full or {}).get(name))
+        plot = interactive_plot(d, k, (env or {}).get(name))
         corners.append(
             {
                 "name": name,
