@@ -264,7 +264,8 @@ def _spectrogram(x: np.ndarray, fs: float, frame: int) -> tuple[np.ndarray, np.n
 
 def _median_last(a: np.ndarray) -> np.ndarray:
     """``np.median(a, axis=-1)``, the same values, by one sort of the short last axis
-    (3x faster than a selection per row); NaN rows are left to np.median."""
+    (3x faster than a selection per row); NaN rows are left to np.median. For
+    non-negative ``a`` (a -0.0 may come out as 0.0)."""
     if a.shape[-1] == 0 or np.isnan(a).any():
         return np.median(a, axis=-1)
     s, h = np.sort(a, axis=-1), a.shape[-1] // 2

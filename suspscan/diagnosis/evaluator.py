@@ -84,7 +84,10 @@ class FrozenClassifier:
         # In blocks of rows: an hour's kernel matrix is 100 MB a temporary, a block's stays
         # in cache. Blocks a multiple of 256 rows long keep every row at its place in the
         # BLAS kernels' row groups, and the last block takes the remainder (a lone row
-        # would go to another kernel), so the result equals one product's bit for bit.
+        # would go to another kernel), so the result equals one product's bit for bit on
+        # one BLAS thread (as analyze runs it); with several threads some OpenBLAS kernels
+        # split the product's sums by thread, and differ in the last bits (1e-13), as one
+        # whole product differs between thread counts there.
         starts = list(range(0, len(z) - DECISION_ROWS + 1, DECISION_ROWS))[:-1] or [0]
         for i, j in zip(starts, [*starts[1:], len(z)], strict=True):
             out[i:j] = self._decision(z[i:j])
