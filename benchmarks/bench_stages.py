@@ -14,6 +14,9 @@ the process held after importing suspscan. Then the process's peak (VmHWM).
 
     python benchmarks/bench_stages.py [--log hour.mcap] [--against DIR] [--repeats 2]
 
+DIR is a checkout of the other commit with its templates where the package finds them
+without an install: ``ln -s ../templates DIR/suspscan/templates`` in a plain clone.
+
 Writes ``benchmarks/results/stages.json`` and ``stages.md``.
 """
 
