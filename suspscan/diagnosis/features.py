@@ -292,7 +292,7 @@ def recently(mask: np.ndarray, n: int) -> np.ndarray:
         return np.zeros(len(mask), dtype=bool)
     # How many hold in [i - n + 1, i], by a cumulative count: 4x faster than a running maximum.
     count = np.cumsum(mask, dtype=np.int64)
-    count[n:] -= count[:-n].copy()
+    count[n:] -= count[:-n]  # numpy copies an overlapping operand first
     return count > 0
 
 
