@@ -20,7 +20,11 @@ its largest change from the baseline.
 
 Writes ``benchmarks/results/effects_heldout.json`` and ``effects_heldout.md``.
 
-    python benchmarks/effects_heldout.py [--workers 2] [--drives 240] [--car-drives 16]
+    python benchmarks/effects_heldout.py [--workers 2] [--drives 240] [--car-drives 16] [--checkpoint F]
+
+A long run (``--drives 1200``, 20 h of driving, about two hours here) can be stopped and
+started again with the same ``--checkpoint``: each finished drive is appended to that
+JSON-lines file, and the drives already in it are not run again.
 """
 
 from __future__ import annotations
@@ -134,6 +138,29 @@ def _car(k: int) -> dict[str, Any]:
     }
 
 
+def _key(task: tuple[str, Any]) -> str:
+    kind, what = task
+    return f"drive {what['seed']}" if kind == "drive" else f"car {what}"
+
+
+def _task(task: tuple[str, Any]) -> dict[str, Any]:
+    kind, what = task
+    return _one(what) if kind == "drive" else _car(what)
+
+
+def _resumed(path: Path | None) -> dict[str, Any]:
+    """The drives a checkpoint file holds, by key; a torn last line (a killed run) is skipped."""
+    out: dict[str, Any] = {}
+    if path is not None and path.exists():
+        for line in path.read_text().splitlines():
+            try:
+                entry = json.loads(line)
+            except json.JSONDecodeError:
+                continue
+            out[entry["key"]] = entry["result"]
+    return out
+
+
 def _found(v: dict[str, Any]) -> bool:
     """A bias found: the sensor at fault, named a bias, first flagged after the onset."""
     return v["status"] == "fault" and v["kind"] == "bias" and (v["first_s"] or 0.0) >= ONSET_S
@@ -144,11 +171,20 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--drives", type=int, default=240)
     parser.add_argument("--car-drives", type=int, default=16)
+    parser.add_argument("--checkpoint", type=Path, help="JSON-lines file of finished drives, to resume from")
     args = parser.parse_args()
     began = time.time()
+    done = _resumed(args.checkpoint)
+    todo = [("drive", job) for job in _jobs(args.drives)] + [("car", k) for k in range(args.car_drives)]
     with ProcessPoolExecutor(args.workers) as pool:
-        runs = list(pool.map(_one, _jobs(args.drives)))
-        cars = list(pool.map(_car, range(args.car_drives)))
+        pending = [t for t in todo if _key(t) not in done]
+        for task, result in zip(pending, pool.map(_task, pending), strict=True):
+            done[_key(task)] = result
+            if args.checkpoint:
+                with args.checkpoint.open("a") as f:
+                    f.write(json.dumps({"key": _key(task), "result": result}) + "\n")
+    runs = [done[_key(t)] for t in todo if t[0] == "drive"]
+    cars = [done[_key(t)] for t in todo if t[0] == "car"]
     hours = sum(r["healthy"]["duration_s"] for r in runs) / 3600
     doc: dict[str, Any] = {
         "command": f"python benchmarks/effects_heldout.py --workers {args.workers} --drives {args.drives} "
