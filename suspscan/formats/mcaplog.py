@@ -692,24 +692,20 @@ def _lattice_records(
             if not (view["f3"] == times).all():
                 raise _BadIndexError("a message index entry does not point at its message")
             return times, offsets + 31, np.full(len(offsets), size - 22, np.int64), step
-        lengths = view["f1"] - 22
-        if not (
-            (view["f0"] == 0x05).all()
-            and (view["f2"] == channel_id).all()
-            and np.array_equal(view["f3"], times)
-            and lengths.min() >= 0
-            and (offsets + 31 + lengths <= data.size).all()
-        ):
-            raise _BadIndexError("a message index entry does not point at its message")
-        return times, offsets + 31, lengths, step
-    runs = offset_runs(offsets)
-    lengths = gather(data, offsets + 1, "<u8", runs, np.int64) - 22
+        opcodes, sizes, channels, log_times = view["f0"], view["f1"], view["f2"], view["f3"]
+    else:
+        runs = offset_runs(offsets)
+        opcodes = gather(data, offsets, "u1", runs)
+        sizes = gather(data, offsets + 1, "<u8", runs, np.int64)
+        channels = gather(data, offsets + 9, "<u2", runs)
+        log_times = gather(data, offsets + 15, "<u8", runs, np.int64)
+    lengths = sizes - 22
     if not (
-        np.all(gather(data, offsets, "u1", runs) == 0x05)
-        and np.all(gather(data, offsets + 9, "<u2", runs) == channel_id)
-        and np.array_equal(gather(data, offsets + 15, "<u8", runs, np.int64), times)
-        and np.all(lengths >= 0)
-        and np.all(offsets + 31 + lengths <= data.size)
+        (opcodes == 0x05).all()
+        and (channels == channel_id).all()
+        and np.array_equal(log_times, times)
+        and lengths.min() >= 0
+        and (offsets + 31 + lengths <= data.size).all()
     ):
         raise _BadIndexError("a message index entry does not point at its message")
     return times, offsets + 31, lengths, step
