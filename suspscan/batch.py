@@ -15,19 +15,16 @@ written once by the driver before any worker starts (or each page embeds its own
 from __future__ import annotations
 
 import csv
-import ctypes
-import ctypes.util
-import functools
 import glob
 import hashlib
 import io
 import json
-import os
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
 from suspscan.errors import SuspscanError
+from suspscan.memory import keep_freed_memory
 from suspscan.version import __version__
 
 SCHEMA = "suspscan.batch/3"
@@ -157,38 +154,14 @@ def _html_js(formats: list[str] | tuple[str, ...], js_src: str | None) -> str | 
 
 
 def _analyze_one_alone(*task: Any) -> dict[str, Any]:
-    """:func:`analyze_one` on one core: a Dask worker has no initialiser to limit numpy's
-    thread pools, and two workers on two cores must not each run several threads."""
+    """:func:`analyze_one` on one core, with suspscan's malloc settings
+    (:func:`~suspscan.memory.keep_freed_memory`): a Dask worker has no initialiser, and
+    two workers on two cores must not each run several threads."""
     from threadpoolctl import threadpool_limits
 
-    _sliding_malloc_thresholds()
+    keep_freed_memory()
     with threadpool_limits(1):
         return analyze_one(*task)
-
-
-MMAP_THRESHOLD = 32 << 20
-"""glibc's largest sliding mmap threshold on 64-bit (DEFAULT_MMAP_THRESHOLD_MAX). [B]"""
-
-
-@functools.cache
-def _sliding_malloc_thresholds() -> None:
-    """Undo, in this worker process, what Dask's nanny sets for its workers
-    (``MALLOC_TRIM_THRESHOLD_=65536``): a fixed trim threshold also stops glibc from
-    raising its mmap threshold as large blocks are freed, so every numpy temporary over
-    128 KiB is mapped and unmapped again, its pages faulted in and zeroed each time:
-    three 10-minute logs took 8.2-10.2 s so, against 4.3-6.2 s without the variable
-    (one process each, four runs a side on a busy 2-core machine). Set the thresholds the sliding rule settles at on such a workload instead: mmap
-    at 32 MiB, trim at twice that. Only where the variable is set, and only on glibc."""
-    if os.environ.get("MALLOC_TRIM_THRESHOLD_") is None:
-        return
-    try:
-        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
-        mallopt = libc.mallopt
-    except (OSError, AttributeError):  # not glibc: nothing was fixed, nothing to undo
-        return
-    m_trim_threshold, m_mmap_threshold = -1, -3  # <malloc.h>
-    mallopt(m_mmap_threshold, MMAP_THRESHOLD)
-    mallopt(m_trim_threshold, 2 * MMAP_THRESHOLD)
 
 
 def _current(
@@ -217,9 +190,10 @@ def _current(
 
 def _one_thread() -> None:
     """Worker initialiser: one core per worker, so N workers do not oversubscribe N cores
-    with numpy's thread pools."""
+    with numpy's thread pools, and suspscan's malloc settings."""
     from threadpoolctl import threadpool_limits
 
+    keep_freed_memory()
     threadpool_limits(1)
 
 

@@ -30,6 +30,7 @@ from suspscan.diagnosis.layout import TABLE_NOTE
 from suspscan.errors import SuspscanError
 from suspscan.evaluation.training import results_markdown
 from suspscan.formats import FORMATS, format_of, input_suffix_text, output_suffixes
+from suspscan.memory import keep_freed_memory
 from suspscan.model.check import CarCheck, VehicleCheck
 from suspscan.model.observer import PerformanceIndex
 from suspscan.report.common import SENSOR_WORDS
@@ -81,6 +82,7 @@ def _main(
     ] = False,
 ) -> None:
     """Diagnose suspension accelerometers with a fault isolation observer and an SVM."""
+    keep_freed_memory()  # this process is suspscan's own: see suspscan.memory
 
 
 def _json(data: Any) -> None:

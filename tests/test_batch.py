@@ -313,26 +313,27 @@ def test_concurrent_writers_of_the_shared_bokeh_copy_leave_one_whole_file(tmp_pa
     assert [p.name for p in (tmp_path / "assets").iterdir()] == [rel.split("/")[1]]
 
 
-def test_a_dask_worker_gets_glibc_sliding_malloc_thresholds_back():
+def test_suspscan_processes_reuse_freed_memory_even_under_dasks_malloc_setting():
     """Dask's nanny starts workers with MALLOC_TRIM_THRESHOLD_ set, which pins glibc's
     mmap threshold at 128 KiB: every 1 MiB numpy temporary is then mapped afresh and its
-    256 pages faulted in. After the batch task's fix they come from the heap again."""
+    256 pages faulted in. After keep_freed_memory (the CLI's and every batch task's) a
+    freed block is reused from the heap."""
     if not sys.platform.startswith("linux"):
         pytest.skip("glibc malloc only")
     child = (
         "import resource, numpy as np\n"
-        "from suspscan.batch import _sliding_malloc_thresholds\n"
+        "from suspscan.memory import keep_freed_memory\n"
         "def faults():\n"
         "    before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt\n"
         "    for _ in range(200):\n"
         "        np.ones(1 << 17)  # 1 MiB, freed at once\n"
         "    return resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before\n"
         "pinned = faults()\n"
-        "_sliding_malloc_thresholds()\n"
-        "print(pinned, faults())\n"
+        "print(pinned, keep_freed_memory(), faults())\n"
     )
     env = {**os.environ, "MALLOC_TRIM_THRESHOLD_": "65536"}
     run = subprocess.run([sys.executable, "-c", child], env=env, capture_output=True, text=True, check=True)
-    pinned, fixed = map(int, run.stdout.split())
-    assert pinned > 200 * 200  # each array mapped and faulted in anew
-    assert fixed < 2000
+    pinned, applied, kept = run.stdout.split()
+    assert applied == "True"
+    assert int(pinned) > 200 * 200  # each array mapped and faulted in anew
+    assert int(kept) < 2000
