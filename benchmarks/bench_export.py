@@ -1,9 +1,10 @@
 """``analyze --export`` at disk speed: the results MCAP of one hour at 1 kHz.
 
-Simulates (or reuses, in ``--workdir``) the one-hour log of ``bench_analyze.py`` (genesis_coupe,
-ISO 8608 class C at 60 km/h, 1 kHz, a +0.5 m/s^2 body bias from 1800 s; two Imu topics in a
-zstd MCAP), diagnoses it once, then times only the export (``export_mcap``) ``--runs`` times,
-with two references measured in the same run on the same machine:
+Simulates (or reuses, in ``--workdir``; or reads ``--log``) the one-hour log of
+``bench_analyze.py`` (genesis_coupe, ISO 8608 class C at 60 km/h, 1 kHz, a +0.5 m/s^2 body
+bias from 1800 s; two Imu topics in a zstd MCAP), diagnoses it once, then times only the
+export (``export_mcap``) ``--runs`` times, interleaved with two references measured in the
+same run on the same machine:
 
 - ``numpy.save`` of the arrays the export holds (grid times, the six residual columns,
   the window times, features, decided flags and indicators) to the same folder;
@@ -12,11 +13,21 @@ with two references measured in the same run on the same machine:
 and, for the size, the six residual columns alone as float32, zstd-compressed (what any
 per-sample message of them cannot go below with zstd).
 
+The file's size is split into its chunks (compressed) and its message indexes (16 bytes a
+message, not compressed, and needed by Foxglove's indexed reader). For each column the
+export decimates, the reconstruction error is measured: the kept samples (float32, as
+written) joined by straight lines, as a plot draws them, against every grid sample up to
+the last kept one (max, RMS, 99.99th percentile of the absolute error [m/s^2]), beside the
+column's standard deviation and the fraction of its variance above the topic's Nyquist
+frequency (Welch). For reference the export with r1, r2 at the full grid rate is written
+once too. With ``--sweep`` each zstd level and chunk size of ``SWEEP`` is written
+(best of ``--runs``). The load average is recorded before and after.
+
 The machine is shared, so each figure is recorded absolute and as a ratio to these. With
 ``--json-baseline`` the JSON export it replaces (commit dfe8584, ``git show``) is timed once
 on the same diagnosis too. Writes ``benchmarks/results/export.json``.
 
-    python benchmarks/bench_export.py [--workdir DIR] [--runs 3] [--json-baseline]
+    python benchmarks/bench_export.py [--log LOG | --workdir DIR] [--runs 3] [--sweep] [--json-baseline]
 """
 
 from __future__ import annotations
@@ -36,6 +47,8 @@ import numpy as np
 
 RESULTS = Path(__file__).parent / "results" / "export.json"
 JSON_EXPORT_COMMIT = "dfe8584"
+SWEEP = [(1, 10_000), (1, 20_000), (1, 80_000), (1, 160_000), (2, 40_000), (3, 40_000), (5, 40_000)]
+"""(zstd level, grid samples per chunk) written with ``--sweep``, beside the export's own."""
 
 
 def hour_log(work: Path) -> Path:
@@ -54,6 +67,61 @@ def arrays(d) -> list[np.ndarray]:
     f_ = d.features
     return [d.signals.time_s, d.residuals, d.scaled_lowpassed, d.judged, f_.time_s, f_.mean, f_.std, f_.valid,
             d.indicators]  # fmt: skip
+
+
+def composition(path: Path) -> dict[str, float]:
+    """An MCAP file's chunks (compressed and not) and message indexes [MB], from its summary."""
+    from mcap.reader import make_reader
+
+    with open(path, "rb") as f:
+        s = make_reader(f).get_summary()
+    return {
+        "file_mb": path.stat().st_size / 1e6,
+        "chunks_compressed_mb": sum(c.compressed_size for c in s.chunk_indexes) / 1e6,
+        "chunks_uncompressed_mb": sum(c.uncompressed_size for c in s.chunk_indexes) / 1e6,
+        "message_indexes_mb": sum(c.message_index_length for c in s.chunk_indexes) / 1e6,
+    }
+
+
+def reconstruction(d, every: dict[str, int]) -> dict[str, dict[str, float]]:
+    """Per decimated column: the error of straight lines between its kept float32 samples
+    against the full-rate diagnosis array [m/s^2], and the column's spectrum above the
+    topic's Nyquist frequency (see the module docstring)."""
+    import scipy.signal
+
+    t, fs = d.signals.time_s, d.signals.sample_rate
+    columns = {
+        "/suspscan/residuals": {"r1": d.residuals[:, 0], "r2": d.residuals[:, 1]},
+        "/suspscan/lowpassed": {
+            "r1_scaled_lowpassed": d.scaled_lowpassed[:, 0],
+            "r2_scaled_lowpassed": d.scaled_lowpassed[:, 1],
+            "r1_judged": d.judged[:, 0],
+            "r2_judged": d.judged[:, 1],
+        },
+    }
+    out = {}
+    for topic, values in columns.items():
+        n = every[topic]
+        kept = np.arange(0, len(t), n)
+        upto = kept[-1] + 1  # beyond the last kept sample a plot draws nothing
+        nyquist = fs / n / 2
+        for name, x in values.items():
+            ok = np.isfinite(x[:upto])
+            line = np.interp(t[:upto], t[kept], x[kept].astype(np.float32).astype(float))
+            e = np.abs(line - x[:upto])[ok]
+            f, p = scipy.signal.welch(x[np.isfinite(x)] - np.nanmean(x), fs=fs, nperseg=min(1 << 16, ok.sum()))
+            out[f"{topic}.{name}"] = {
+                "rate_hz": fs / n,
+                "max_error": float(e.max()),
+                "rms_error": float(np.sqrt(np.mean(e**2))),
+                "p9999_error": float(np.quantile(e, 0.9999)),
+                "std": float(np.nanstd(x)),
+                # Jumps of the judged series (where the common part switches sensor) are
+                # one sample wide at any rate: a plot of kept samples moves them by < 1/rate.
+                "one_sample_steps_over_0.01": int((np.abs(np.diff(x)) > 0.01).sum()),
+                "variance_above_nyquist": float(p[f > nyquist].sum() / p.sum()),
+            }
+    return out
 
 
 def timed(fn) -> float:
@@ -102,6 +170,8 @@ def json_export(root: Path, work: Path):
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--workdir", type=Path, default=None)
+    parser.add_argument("--log", type=Path, default=None, help="the one-hour log (read only); else simulated")
+    parser.add_argument("--sweep", action="store_true")
     parser.add_argument("--runs", type=int, default=3)
     parser.add_argument("--json-baseline", action="store_true")
     args = parser.parse_args()
@@ -112,7 +182,8 @@ def main() -> None:
 
     work = args.workdir or Path(tempfile.mkdtemp(prefix="bench-export-"))
     work.mkdir(parents=True, exist_ok=True)
-    log = hour_log(work)
+    load_before = os.getloadavg()
+    log = args.log or hour_log(work)
     start = time.perf_counter()
     report = api.analyze_and_report(log, "genesis_coupe", work / "report", formats=["json"])
     analyze_s = time.perf_counter() - start
@@ -127,8 +198,11 @@ def main() -> None:
         counts = export.export_mcap(d, s, out)
         runs.append(time.perf_counter() - start)
     with open(out, "rb") as f:
-        stats = make_reader(f).get_summary().statistics
+        summary = make_reader(f).get_summary()
+    stats = summary.statistics
     assert stats.message_count == sum(counts.values()), (stats, counts)
+    (layout,) = (m for m in summary.metadata_indexes if m.name == "suspscan.export")
+    every = export.strides(d.signals.sample_rate)
     median = float(np.median(runs))
     doc = {
         "what": "export_mcap of one hour at 1 kHz (the diagnosis built once; only the export timed)",
@@ -140,12 +214,40 @@ def main() -> None:
         "chunks": stats.chunk_count,
         "export_s": runs,
         "export_median_s": median,
+        "export_best_s": min(runs),
         "export_mb": out.stat().st_size / 1e6,
+        "layout_version": export.LAYOUT_VERSION,
+        "grid_rate_hz": d.signals.sample_rate,
+        "every": every,
+        "composition": composition(out),
+        "reconstruction": reconstruction(d, every),
         "references": refs,
         "ratio_to_numpy_save": [r / ref["numpy_save_s"] for r, ref in zip(runs, refs, strict=True)],
         "ratio_to_zstd": [r / ref["zstd_s"] for r, ref in zip(runs, refs, strict=True)],
         "targets": {"export_s": 5.0, "export_mb": 60.0},
     }
+    assert layout.name == "suspscan.export"
+    # The same export with r1, r2 at the full grid rate, once: what that rate costs.
+    full = work / "hour.results-full-rate.mcap"
+    rate = export.RESIDUALS_HZ
+    try:
+        export.RESIDUALS_HZ = d.signals.sample_rate
+        seconds = timed(lambda: export.export_mcap(d, s, full))
+    finally:
+        export.RESIDUALS_HZ = rate
+    doc["full_rate_residuals"] = {"export_s": seconds, **composition(full)}
+    full.unlink()
+    if args.sweep:
+        level, chunk = export.ZSTD_LEVEL, export.SAMPLES_PER_CHUNK
+        doc["sweep"] = []
+        try:
+            for zstd_level, samples_per_chunk in [(level, chunk), *SWEEP]:
+                export.ZSTD_LEVEL, export.SAMPLES_PER_CHUNK = zstd_level, samples_per_chunk
+                seconds = min(timed(lambda: export.export_mcap(d, s, out)) for _ in range(args.runs))
+                doc["sweep"].append({"zstd_level": export.ZSTD_LEVEL, "samples_per_chunk": export.SAMPLES_PER_CHUNK,
+                                     "best_s": seconds, "mb": out.stat().st_size / 1e6})  # fmt: skip
+        finally:
+            export.ZSTD_LEVEL, export.SAMPLES_PER_CHUNK = level, chunk
     if args.json_baseline:
         old = work / "hour.results-json.mcap"
         ref = references(d, work, export.ZSTD_LEVEL)
@@ -157,6 +259,9 @@ def main() -> None:
             "ratio_to_numpy_save": seconds / ref["numpy_save_s"],
         }
         old.unlink()
+    doc["load_average_1_5_15_min"] = {"before": load_before, "after": os.getloadavg()}
+    doc["command"] = "python " + " ".join(sys.argv)
+    out.unlink()
     RESULTS.write_text(json.dumps(doc, indent=1, sort_keys=True) + "\n")
     print(json.dumps(doc, indent=1, sort_keys=True))
 

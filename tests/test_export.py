@@ -1,6 +1,7 @@
 """The results export (``analyze --export``) read back with the mcap library, by its
-summary (indexed) and as a stream, every CDR message decoded by rosbags from the file's
-own ``ros2msg`` schemas and compared with the Diagnosis arrays it was written from."""
+summary (indexed), as a stream and record by record, every CDR message decoded by rosbags
+from the file's own ``ros2msg`` schemas and compared with the Diagnosis arrays it was
+written from (the decimated topics with the same arrays decimated)."""
 
 from __future__ import annotations
 
@@ -25,10 +26,12 @@ runner = CliRunner()
 SMALL_CHUNKS = 3000  # samples per chunk in the exports below, so that each has several chunks
 
 
-def _export(tmp: Path, log: Path) -> tuple[object, dict, Path]:
+def _export(tmp: Path, log: Path, residuals_hz: float | None = None) -> tuple[object, dict, Path]:
     path = tmp / "results.mcap"
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(export, "SAMPLES_PER_CHUNK", SMALL_CHUNKS)
+        if residuals_hz is not None:
+            mp.setattr(export, "RESIDUALS_HZ", residuals_hz)
         report = api.analyze_and_report(log, "genesis_coupe", tmp / "r", formats=["json"], export=path)
     ((name, d),) = report.diagnosis.corners.items()
     return d, report.summary["corners"][name], path
@@ -64,9 +67,22 @@ def stamped(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def unstamped(tmp_path_factory):
-    """fig09 (CSV: no header stamps)."""
+    """fig09 (CSV: no header stamps, 500 Hz), with r1, r2 at the full grid rate."""
     log = FIXTURES / "fig09_rect_bias.csv"
-    return (*_export(tmp_path_factory.mktemp("unstamped"), log), log)
+    return (*_export(tmp_path_factory.mktemp("unstamped"), log, residuals_hz=1000.0), log)
+
+
+def _layout(path: Path) -> dict[str, str]:
+    """The file's ``suspscan.export`` metadata record."""
+    with open(path, "rb") as f:
+        (m,) = [m for m in make_reader(f).iter_metadata() if m.name == "suspscan.export"]
+    return m.metadata
+
+
+def _every(path: Path) -> tuple[int, int]:
+    """Every how many grid samples ``/suspscan/residuals`` and ``/suspscan/lowpassed`` take one."""
+    layout = _layout(path)
+    return int(layout["residuals_every"]), int(layout["lowpassed_every"])
 
 
 def _typestore(schemas) -> object:
@@ -118,16 +134,34 @@ def _source(log: Path) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     return {topic: tuple(np.array(c, np.int64) for c in zip(*rows, strict=True)) for topic, rows in out.items()}
 
 
+def test_the_rates_follow_the_grid():
+    assert export.strides(1000.0) == {"/suspscan/residuals": 4, "/suspscan/lowpassed": 20}
+    assert export.strides(500.0) == {"/suspscan/residuals": 2, "/suspscan/lowpassed": 10}
+    # At or below RESIDUALS_HZ every grid sample is kept; never fewer than one in one.
+    assert export.strides(200.0) == {"/suspscan/residuals": 1, "/suspscan/lowpassed": 4}
+    assert export.strides(20.0) == {"/suspscan/residuals": 1, "/suspscan/lowpassed": 1}
+
+
 @pytest.mark.parametrize("which", ["stamped", "unstamped"])
 def test_every_message_decodes_to_the_diagnosis_arrays(which, request):
     d, s, path, _ = request.getfixturevalue(which)
     got, _ = _read(path)
-    residuals, features, indicators = (got[t] for t in BINARY)
-    assert len(residuals) == len(d.signals.time_s) and len(features) == len(indicators) == len(d.features.time_s)
-    r = np.column_stack([d.residuals, d.scaled_lowpassed, d.judged])
+    n_raw, n_low = _every(path)
+    # stamped: 1 kHz at the default rates (every 4th and 20th sample); unstamped: 500 Hz,
+    # r1, r2 at the full rate.
+    assert (n_raw, n_low) == ((4, 20) if which == "stamped" else (1, 10))
+    assert _layout(path)["layout_version"] == str(export.LAYOUT_VERSION) == "2"
+    assert float(_layout(path)["grid_rate_hz"]) == d.signals.sample_rate
+    residuals, lowpassed, features, indicators = (got[t] for t in BINARY)
+    t = d.signals.time_s
+    assert len(residuals) == len(t[::n_raw]) and len(lowpassed) == len(t[::n_low])
+    assert len(features) == len(indicators) == len(d.features.time_s)
     for k, name in enumerate(export.RESIDUAL_FIELDS):
-        np.testing.assert_array_equal(_column(residuals, name), r[:, k].astype(np.float32))
-    np.testing.assert_array_equal(_column(residuals, "t_s"), d.signals.time_s)
+        np.testing.assert_array_equal(_column(residuals, name), d.residuals[::n_raw, k].astype(np.float32))
+    low = np.column_stack([d.scaled_lowpassed, d.judged])[::n_low]
+    for k, name in enumerate(export.LOWPASSED_FIELDS):
+        np.testing.assert_array_equal(_column(lowpassed, name), low[:, k].astype(np.float32))
+    assert np.isfinite(low).any() and not np.array_equal(low[:, 0], low[:, 2])  # not all NaN, judged apart
     f_ = d.features
     for k in range(2):
         np.testing.assert_array_equal(_column(features, f"mean_r{k + 1}"), f_.mean[:, k].astype(np.float32))
@@ -141,13 +175,26 @@ def test_every_message_decodes_to_the_diagnosis_arrays(which, request):
         log_time, publish, seq = (np.array(c) for c in list(zip(*got[topic], strict=True))[:3])
         assert (log_time == publish).all() and (seq == 0).all()
         assert (np.diff(log_time.astype(np.int64)) >= 0).all()
-        # A window's message is at the log time of its grid time, as a sample's is.
         assert all(hasattr(v, "header") == (which == "stamped") for *_, v, _ in got[topic][:5])
-    window_at = np.searchsorted(d.signals.time_s, f_.time_s)
-    exact = d.signals.time_s[np.minimum(window_at, len(d.signals.time_s) - 1)] == f_.time_s
-    assert exact.any()
-    res_ns = np.array([m[0] for m in residuals])
-    np.testing.assert_array_equal(np.array([m[0] for m in features])[exact], res_ns[window_at[exact]])
+        per_window = topic in ("/suspscan/features", "/suspscan/indicators")
+        assert all(hasattr(v, "t_s") == per_window for *_, v, _ in got[topic][:5])  # per sample: the log time
+    # The decimated topics' messages are at the log times of their own grid samples: the
+    # samples both keep, and a window's grid time, get the same log time.
+    res_ns, low_ns = (np.array([m[0] for m in got[topic]]) for topic in ("/suspscan/residuals", "/suspscan/lowpassed"))
+    both = np.arange(0, len(t), np.lcm(n_raw, n_low))
+    np.testing.assert_array_equal(res_ns[both // n_raw], low_ns[both // n_low])
+    window_at = np.searchsorted(t, f_.time_s)
+    on_grid = t[np.minimum(window_at, len(t) - 1)] == f_.time_s
+    assert on_grid.any()
+    feature_ns = np.array([m[0] for m in features])
+    kept = on_grid & (window_at % n_raw == 0)  # every window where r1, r2 are at the full rate
+    assert kept.any() == (n_raw == 1)
+    np.testing.assert_array_equal(feature_ns[kept], res_ns[window_at[kept] // n_raw])
+    # Else between the residual messages of the kept samples either side (if any is after).
+    before = window_at[on_grid] // n_raw
+    inner = before + 1 < len(res_ns)
+    assert (res_ns[before] <= feature_ns[on_grid]).all() and inner.sum() >= len(before) - 1
+    assert (feature_ns[on_grid][inner] <= res_ns[before[inner] + 1]).all()
     assert len(got["/suspscan/intervals"]) == len(s["intervals"]) and len(got["/suspscan/verdict"]) == 2
     for topic, schema in SCHEMAS.items():
         for *_, m, _ in got[topic]:
@@ -163,12 +210,13 @@ def test_the_times_are_the_source_logs_log_times_and_header_stamps(stamped):
     got, _ = _read(path)
     source = _source(log)
     log_ns, header_ns = source["/suspension/sprung_imu"]
-    residuals = got["/suspscan/residuals"]
-    # fig07's grid is its body sensor's messages, one for one: each sample's log time and
-    # header stamp are that message's.
-    assert len(residuals) == len(log_ns) and (np.diff(header_ns) > 0).all()
-    np.testing.assert_array_equal(np.array([m[0] for m in residuals]), log_ns)
-    np.testing.assert_array_equal(_stamps(residuals), header_ns)
+    # fig07's grid is its body sensor's messages, one for one: each kept sample's log time
+    # and header stamp are that message's.
+    assert len(d.signals.time_s) == len(log_ns) and (np.diff(header_ns) > 0).all()
+    for topic, every in zip(("/suspscan/residuals", "/suspscan/lowpassed"), _every(path), strict=True):
+        assert every > 1  # decimated
+        np.testing.assert_array_equal(np.array([m[0] for m in got[topic]]), log_ns[::every])
+        np.testing.assert_array_equal(_stamps(got[topic]), header_ns[::every])
     assert (header_ns != log_ns).any()  # header stamps and log times differ, so this tells them apart
     # Windows: header stamps at their grid times too (between messages, interpolated).
     at = np.searchsorted(d.signals.time_s, d.features.time_s)
@@ -198,7 +246,7 @@ def test_the_summary_indexes_every_chunk_and_the_stream_reads_the_same(stamped):
         assert {t: summary.statistics.channel_message_counts[i] for t, i in by_topic.items()} == counts
         assert summary.statistics.message_count == sum(counts.values())
         assert summary.statistics.chunk_count == len(summary.chunk_indexes) >= len(d.signals.time_s) // SMALL_CHUNKS
-        assert len(summary.schemas) == len(summary.channels) == 5
+        assert len(summary.schemas) == len(summary.channels) == 6
         data_chunks = summary.chunk_indexes[:-1]  # the last holds the JSON topics, over the whole log
         for a, b in zip(data_chunks, data_chunks[1:], strict=False):
             assert a.message_end_time < b.message_start_time  # chunks by time span, not overlapping
@@ -209,12 +257,39 @@ def test_the_summary_indexes_every_chunk_and_the_stream_reads_the_same(stamped):
         ranged = [m.log_time for _, c, m in reader.iter_messages(topics=["/suspscan/residuals"], start_time=lo,
                                                                   end_time=hi + 1)]  # fmt: skip
     times = np.array([m[0] for m in _read(path)[0]["/suspscan/residuals"]])
-    assert ranged == times[(times >= lo) & (times <= hi)].tolist() and len(ranged) > SMALL_CHUNKS
+    assert ranged == times[(times >= lo) & (times <= hi)].tolist() and len(ranged) > SMALL_CHUNKS // _every(path)[0]
     streamed, _ = _read(path, indexed=False)
     indexed, _ = _read(path)
     assert {t: [m[4] for m in v] for t, v in streamed.items()} == {
         t: [m[4] for m in sorted(v, key=lambda m: m[0])] for t, v in indexed.items()
     }
+
+
+@pytest.mark.parametrize("which", ["stamped", "unstamped"])
+def test_every_record_reads_back_with_its_crcs(which, request):
+    """The mcap library's stream reader, record by record with every CRC checked: one
+    metadata record (the one the summary indexes), a message index entry per message of
+    each chunk, and the summary's statistics."""
+    from mcap.records import Chunk, Message, MessageIndex, Metadata, MetadataIndex, Statistics
+    from mcap.stream_reader import StreamReader
+
+    _, _, path, _ = request.getfixturevalue(which)
+    with open(path, "rb") as f:
+        records = list(StreamReader(f, emit_chunks=True, validate_crcs=True).records)
+    chunks = [r for r in records if isinstance(r, Chunk)]
+    with open(path, "rb") as f:
+        inside = [r for r in StreamReader(f, validate_crcs=True).records if isinstance(r, Message)]
+    indexed = sum(len(r.records) for r in records if isinstance(r, MessageIndex))
+    (stats,) = [r for r in records if isinstance(r, Statistics)]
+    assert len(inside) == indexed == stats.message_count and len(chunks) == stats.chunk_count
+    (meta,) = [r for r in records if isinstance(r, Metadata)]
+    (meta_index,) = [r for r in records if isinstance(r, MetadataIndex)]
+    assert meta.name == meta_index.name == "suspscan.export" and stats.metadata_count == 1
+    assert meta.metadata == _layout(path)
+    with open(path, "rb") as f:
+        f.seek(meta_index.offset)
+        raw = f.read(meta_index.length)
+    assert raw[0] == 0x0C and int.from_bytes(raw[1:9], "little") == meta_index.length - 9  # the whole record
 
 
 def test_analyze_exports_through_the_cli(tmp_path, corner_of):
@@ -227,7 +302,11 @@ def test_analyze_exports_through_the_cli(tmp_path, corner_of):
     assert result.exit_code == 0, result.output
     s = corner_of(json.loads((tmp_path / "r" / "summary.json").read_text()))
     got, _ = _read(out)
-    assert len(got["/suspscan/residuals"]) == round(s["log"]["duration_s"] * s["log"]["sample_rate_hz"])
+    samples = round(s["log"]["duration_s"] * s["log"]["sample_rate_hz"])
+    n_raw, n_low = _every(out)
+    assert len(got["/suspscan/residuals"]) == -(-samples // n_raw) and len(got["/suspscan/lowpassed"]) == -(
+        -samples // n_low
+    )
     assert len(got["/suspscan/features"]) == len(got["/suspscan/indicators"]) > 100
     assert len(got["/suspscan/intervals"]) == len(s["intervals"]) and len(got["/suspscan/verdict"]) == 2
-    assert all(hasattr(v, "header") for *_, v, _ in got["/suspscan/residuals"][:10])
+    assert all(hasattr(v, "header") for t in ("/suspscan/residuals", "/suspscan/lowpassed") for *_, v, _ in got[t][:10])

@@ -5,11 +5,16 @@ Every message's log time (and publish time) is the source log's own log time of 
 moment it describes [ns since the Unix epoch]: the grid's sample times mapped back
 through the sensor messages' log times. With ``--time header`` the per-sample and
 per-window messages also carry a ``std_msgs/Header header`` whose stamp is the source
-messages' header stamp of that moment. Topics:
+messages' header stamp of that moment. The file's ``suspscan.export`` metadata record
+gives the layout's version (``LAYOUT_VERSION``), the grid rate and every how many grid
+samples each per-sample topic takes one. Topics (layout 2):
 
-- ``/suspscan/residuals`` (ROS 2 CDR, ``suspscan/msg/Residuals``): per sample, its time
-  from the log's first message ``t_s`` [s], the FIO's residuals r1, r2 (8), the scaled
-  and low-passed residuals and the judged ones the SVM sees [m/s^2];
+- ``/suspscan/residuals`` (ROS 2 CDR, ``suspscan/msg/Residuals``): the FIO's residuals
+  r1, r2 (8) [m/s^2] at ``RESIDUALS_HZ`` (250 Hz: every 4th sample of a 1 kHz grid, every
+  sample of a grid at 250 Hz or slower);
+- ``/suspscan/lowpassed`` (CDR, ``suspscan/msg/Lowpassed``): the scaled and low-passed
+  residuals and the judged ones the SVM's windows are taken from [m/s^2], at
+  ``LOWPASSED_HZ`` (50 Hz);
 - ``/suspscan/features`` (CDR, ``suspscan/msg/Features``): per window, ``t_s`` [s], the
   SVM's features (mean, standard deviation of the low-passed scaled residuals [m/s^2])
   and whether the window is decided;
@@ -21,9 +26,33 @@ messages' header stamp of that moment. Topics:
   log's first message and again at its last, so that a viewer shows it over the whole
   drive.
 
-Times ``t_s`` are float64; the values float32 (7 significant digits, finer than the 6
-decimals of the JSON messages this replaced; with float64 one hour was 249 MB, with
-float32 178 MB); NaN where the diagnosis has none.
+``t_s`` [s from the log's first message] is float64, on the per-window topics only (the
+per-sample ones have the message's log time, which a plot's x axis uses); the values
+float32 (7 significant digits; float16 is no ROS 2 message type, so no viewer would
+decode it); NaN where the diagnosis has none. Decimation is plain: each message is the
+diagnosis at that grid sample, no filter.
+
+Why these rates (figures of one hour at 1 kHz, ``benchmarks/results/export.json``):
+every message costs a 16-byte entry in its chunk's message index, not compressed, and
+Foxglove's indexed reader refuses a chunk without one; so a topic at 1 kHz costs 57.6 MB
+an hour before any data, and with r1, r2 at 1 kHz the hour was 121.8 MB (layout 1, all
+six columns at 1 kHz: 178 MB). What each column carries:
+
+- r1, r2: the road reaches them across 0.2-20 Hz; 0.23 % of their variance lies above
+  125 Hz, the sensors' noise through the observer. Straight lines between the 250 Hz
+  samples, as a plot draws them, are within 0.022 m/s^2 RMS of every grid sample (r1,
+  whose standard deviation is 0.38 m/s^2);
+- the scaled low-passed residuals: a 2nd-order Butterworth low-pass at 0.5 Hz
+  (``FeaturePipeline.lowpass_hz``) leaves 2e-6 of their variance above 25 Hz; lines
+  between the 50 Hz samples are within 5.1e-4 m/s^2 of every grid sample;
+- the judged residuals: the low-passed ones less the common part, which can switch from
+  one sensor's to the other's in one sample (about a thousand steps over 0.01 m/s^2 an
+  hour on r1), so at any rate below the grid's a plot moves such a step by less than a
+  period (20 ms at 50 Hz): up to 0.066 m/s^2 at the step, 0.0016 m/s^2 RMS over the hour.
+  The SVM's windows (``/suspscan/features``) are taken from the full-rate series.
+
+The hour is then 37 MB. zstd levels 1 to 5 and 10,000 to 160,000 grid samples per chunk
+all give 37.0-38.5 MB; level 1 is the fastest.
 
 Why ROS 2 CDR and not protobuf: a message of float64, float32 and bool fields (and a header with
 an empty frame id) has one fixed layout, so a whole chunk of MCAP Message records is one
@@ -32,9 +61,9 @@ protobuf runtime to build its FileDescriptorSet and its varint-coded header stam
 no fixed width. The ``ros2msg`` schema is text, which rosbags and Foxglove read.
 
 Why the records are framed here: the mcap library's writer takes one Python call per
-message (3.6 million an hour); here each chunk's records are packed by numpy, zstd
+message (1.1 million an hour); here each chunk's records are packed by numpy, zstd
 compresses the chunk in one call, and the framing (chunk, message index, summary with
-schemas, channels, statistics, chunk indexes and summary offsets) is written with
+schemas, channels, statistics, metadata and chunk indexes, summary offsets) is written with
 ``mcap.records``.
 """
 
@@ -54,16 +83,26 @@ from suspscan.diagnosis.types import Diagnosis
 from suspscan.files import produce_atomic
 
 SAMPLES_PER_CHUNK = 40_000
-"""Residual messages per chunk (about 3.6 MB before compression; 90 chunks an hour)."""
+"""Grid samples per chunk (40 s at 1 kHz; 90 chunks an hour)."""
 ZSTD_LEVEL = 1
-"""zstd level 1: on the residual records both faster and smaller than 3 (one hour, 1 kHz)."""
+"""zstd level 1 (see ``benchmarks/results/export.json`` for the levels measured)."""
+LAYOUT_VERSION = 2
+"""The layout of the topics below, in the file's ``suspscan.export`` metadata record:
+1 had one per-sample topic with ``t_s`` and all six residual columns; 2 splits it."""
+RESIDUALS_HZ = 250.0
+"""Rate of ``/suspscan/residuals`` (r1, r2) [Hz]: every ``grid rate / RESIDUALS_HZ``-th grid
+sample (rounded; every sample on grids at or below it). See the module docstring."""
+LOWPASSED_HZ = 50.0
+"""Rate of ``/suspscan/lowpassed`` (the scaled low-passed and the judged residuals) [Hz]."""
 
-RESIDUAL_FIELDS = ("r1", "r2", "r1_scaled_lowpassed", "r2_scaled_lowpassed", "r1_judged", "r2_judged")
+RESIDUAL_FIELDS = ("r1", "r2")
+LOWPASSED_FIELDS = ("r1_scaled_lowpassed", "r2_scaled_lowpassed", "r1_judged", "r2_judged")
 FEATURE_FIELDS = ("mean_r1", "mean_r2", "std_r1", "std_r2")
 DECIDED_FIELDS = ("decided_r1", "decided_r2")
 INDICATOR_FIELDS = ("F_s", "F_u")
 BINARY = {
-    "/suspscan/residuals": ("suspscan/msg/Residuals", (("t_s", "float64"), *((f, "float32") for f in RESIDUAL_FIELDS))),
+    "/suspscan/residuals": ("suspscan/msg/Residuals", tuple((f, "float32") for f in RESIDUAL_FIELDS)),
+    "/suspscan/lowpassed": ("suspscan/msg/Lowpassed", tuple((f, "float32") for f in LOWPASSED_FIELDS)),
     "/suspscan/features": (
         "suspscan/msg/Features",
         (("t_s", "float64"), *((f, "float32") for f in FEATURE_FIELDS), *((f, "bool") for f in DECIDED_FIELDS)),
@@ -188,12 +227,14 @@ def _clock(d: Diagnosis) -> tuple[Callable[[np.ndarray], np.ndarray], Callable[[
 
 class Columns:
     """One CDR topic's messages: their grid times [s], log times and header stamps [ns]
-    and their fields' values, as whole arrays."""
+    and their fields' values (every field of the topic, ``t_s`` too where it has one),
+    as whole arrays."""
 
     def __init__(
         self, topic: str, time_s: np.ndarray, log_ns: np.ndarray, header_ns: np.ndarray | None, **values: np.ndarray
     ) -> None:
         self.topic, self.time_s, self.log_ns, self.header_ns, self.values = topic, time_s, log_ns, header_ns, values
+        assert set(values) == {name for name, _ in BINARY[topic][1]}, (topic, sorted(values))
         self.dtype = record_dtype(cdr_dtype(topic, header_ns is not None))
 
     def __len__(self) -> int:
@@ -212,7 +253,6 @@ class Columns:
         if self.header_ns is not None:
             sec, nanosec = np.divmod(self.header_ns[lo:hi], 1_000_000_000)
             data["sec"], data["nanosec"], data["frame_id_length"] = sec, nanosec, 1
-        data["t_s"] = self.time_s[lo:hi]
         for name, value in self.values.items():
             data[name] = value[lo:hi]
         return rec
@@ -242,6 +282,7 @@ class McapOut:
         self.schemas: list[Any] = []
         self.channels: list[Any] = []
         self.chunk_indexes: list[Any] = []
+        self.metadata_indexes: list[Any] = []
         self.stats = Statistics(
             attachment_count=0,
             channel_count=0,
@@ -262,6 +303,15 @@ class McapOut:
         for r in records:
             r.write(b)
         self.f.write(b.end())
+
+    def metadata(self, name: str, values: dict[str, str]) -> None:
+        """A Metadata record, written now and indexed in the summary."""
+        from mcap.records import Metadata, MetadataIndex
+
+        offset = self.f.tell()
+        self._put(Metadata(name=name, metadata=values))
+        self.metadata_indexes.append(MetadataIndex(offset=offset, length=self.f.tell() - offset, name=name))
+        self.stats.metadata_count += 1
 
     def channel(self, topic: str, schema_name: str, schema_encoding: str, schema: bytes, encoding: str) -> int:
         """A new schema and its channel, written now; the channel's id."""
@@ -343,7 +393,8 @@ class McapOut:
         b = self.builder()
         offsets = []
         groups = (Opcode.SCHEMA, self.schemas), (Opcode.CHANNEL, self.channels), (Opcode.STATISTICS, [self.stats])
-        for opcode, group in (*groups, (Opcode.CHUNK_INDEX, self.chunk_indexes)):
+        indexes = (Opcode.METADATA_INDEX, self.metadata_indexes), (Opcode.CHUNK_INDEX, self.chunk_indexes)
+        for opcode, group in (*groups, *indexes):
             at = b.count
             for r in group:
                 r.write(b)
@@ -374,22 +425,39 @@ def _json_records(channel_id: int, messages: list[tuple[int, dict[str, Any]]]) -
     return b.end(), np.array([ns for ns, _ in messages], np.int64), np.array(offsets, np.int64)
 
 
+def strides(sample_rate: float) -> dict[str, int]:
+    """Every how many grid samples each per-sample topic takes one, on a grid of
+    ``sample_rate`` [Hz]: the grid rate over the topic's rate, rounded, at least 1."""
+    rates = {"/suspscan/residuals": RESIDUALS_HZ, "/suspscan/lowpassed": LOWPASSED_HZ}
+    return {topic: max(1, round(sample_rate / hz)) for topic, hz in rates.items()}
+
+
 def _cdr_columns(
     d: Diagnosis, log_ns: Callable[[np.ndarray], np.ndarray], header_ns: Callable[[np.ndarray], np.ndarray] | None
 ) -> list[Columns]:
-    """The three CDR topics of ``d`` on the source log's clock (see :func:`_clock`)."""
+    """The CDR topics of ``d`` on the source log's clock (see :func:`_clock`)."""
 
     def cols(topic: str, t: np.ndarray, **values: np.ndarray) -> Columns:
         return Columns(topic, t, log_ns(t), header_ns(t) if header_ns is not None else None, **values)
 
     f_ = d.features
-    r = [d.residuals[:, 0], d.residuals[:, 1], d.scaled_lowpassed[:, 0], d.scaled_lowpassed[:, 1], d.judged[:, 0]]
-    r.append(d.judged[:, 1])  # RESIDUAL_FIELDS' order
+    t, every = d.signals.time_s, strides(d.signals.sample_rate)
+    # Plain decimation, no filter: each message is the diagnosis at that grid sample.
+    raw, low = slice(None, None, every["/suspscan/residuals"]), slice(None, None, every["/suspscan/lowpassed"])
     return [
-        cols("/suspscan/residuals", d.signals.time_s, **dict(zip(RESIDUAL_FIELDS, r, strict=True))),
+        cols("/suspscan/residuals", t[raw], r1=d.residuals[raw, 0], r2=d.residuals[raw, 1]),
+        cols(
+            "/suspscan/lowpassed",
+            t[low],
+            r1_scaled_lowpassed=d.scaled_lowpassed[low, 0],
+            r2_scaled_lowpassed=d.scaled_lowpassed[low, 1],
+            r1_judged=d.judged[low, 0],
+            r2_judged=d.judged[low, 1],
+        ),
         cols(
             "/suspscan/features",
             f_.time_s,
+            t_s=f_.time_s,
             mean_r1=f_.mean[:, 0],
             mean_r2=f_.mean[:, 1],
             std_r1=f_.std[:, 0],
@@ -397,7 +465,7 @@ def _cdr_columns(
             decided_r1=f_.valid[:, 0],
             decided_r2=f_.valid[:, 1],
         ),
-        cols("/suspscan/indicators", f_.time_s, F_s=d.indicators[:, 0], F_u=d.indicators[:, 1]),
+        cols("/suspscan/indicators", f_.time_s, t_s=f_.time_s, F_s=d.indicators[:, 0], F_u=d.indicators[:, 1]),
     ]
 
 
@@ -421,6 +489,10 @@ def export_mcap(
     verdict = {"log": summary["log"]["path"], **summary["sensors"]}
     ends = log_ns(np.array([0.0, float(t[-1]) if len(t) else 0.0]))
     verdicts = [(end, verdict) for end in dict.fromkeys(ends.tolist())]
+    fs, every = d.signals.sample_rate, strides(d.signals.sample_rate)
+    layout = {"layout_version": str(LAYOUT_VERSION), "grid_rate_hz": repr(float(fs))}
+    for topic, n in every.items():
+        layout[f"{topic.rsplit('/', 1)[1]}_every"] = str(n)
 
     def produce(tmp: Path) -> None:
         with open(tmp, "wb") as f:
@@ -432,6 +504,7 @@ def export_mcap(
                 for c in columns
             ]
             json_ids = [out.channel(topic, topic[1:], "jsonschema", SCHEMAS[topic], "json") for topic in SCHEMAS]
+            out.metadata("suspscan.export", layout)
             for k in range(len(starts) + 1):
                 parts = []
                 for c, cid, b in zip(columns, ids, bounds, strict=True):
