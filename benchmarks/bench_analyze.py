@@ -245,7 +245,7 @@ def html_one_hour(work: Path, doc: dict) -> None:
     one = json.loads(result.stdout.strip().splitlines()[-1])
     summary = json.loads((out / "summary.json").read_text())
     flagged = [i for i in summary["corners"]["rig"]["intervals"] if i["detector"] in ("flat_line",)]
-    # The same analysis with the results exported to MCAP (3.6 million residual messages).
+    # The same analysis with the results exported to MCAP (layout 2: 1.1 million messages).
     export = work / "hour-50.results.mcap"
     start = time.perf_counter()
     subprocess.run(

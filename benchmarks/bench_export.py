@@ -20,14 +20,16 @@ written) joined by straight lines, as a plot draws them, against every grid samp
 the last kept one (max, RMS, 99.99th percentile of the absolute error [m/s^2]), beside the
 column's standard deviation and the fraction of its variance above the topic's Nyquist
 frequency (Welch). For reference the export with r1, r2 at the full grid rate is written
-once too. With ``--sweep`` each zstd level and chunk size of ``SWEEP`` is written
-(best of ``--runs``). The load average is recorded before and after.
+once too. With ``--before COMMIT`` that commit's export is timed in each run too, after
+this one's (its size split the same way). With ``--sweep`` each zstd level and chunk size
+of ``SWEEP`` is written (best of ``--runs``). The load average is recorded before and after.
 
 The machine is shared, so each figure is recorded absolute and as a ratio to these. With
 ``--json-baseline`` the JSON export it replaces (commit dfe8584, ``git show``) is timed once
 on the same diagnosis too. Writes ``benchmarks/results/export.json``.
 
-    python benchmarks/bench_export.py [--log LOG | --workdir DIR] [--runs 3] [--sweep] [--json-baseline]
+    python benchmarks/bench_export.py [--log LOG | --workdir DIR] [--runs 3] [--sweep] [--before COMMIT]
+                                      [--json-baseline]
 """
 
 from __future__ import annotations
@@ -110,17 +112,18 @@ def reconstruction(d, every: dict[str, int]) -> dict[str, dict[str, float]]:
             line = np.interp(t[:upto], t[kept], x[kept].astype(np.float32).astype(float))
             e = np.abs(line - x[:upto])[ok]
             f, p = scipy.signal.welch(x[np.isfinite(x)] - np.nanmean(x), fs=fs, nperseg=min(1 << 16, ok.sum()))
-            out[f"{topic}.{name}"] = {
+            out[f"{topic}.{name}"] = row = {
                 "rate_hz": fs / n,
                 "max_error": float(e.max()),
                 "rms_error": float(np.sqrt(np.mean(e**2))),
                 "p9999_error": float(np.quantile(e, 0.9999)),
                 "std": float(np.nanstd(x)),
-                # Jumps of the judged series (where the common part switches sensor) are
-                # one sample wide at any rate: a plot of kept samples moves them by < 1/rate.
-                "one_sample_steps_over_0.01": int((np.abs(np.diff(x)) > 0.01).sum()),
                 "variance_above_nyquist": float(p[f > nyquist].sum() / p.sum()),
             }
+            if topic == "/suspscan/lowpassed":
+                # The judged series steps in one sample where the common part switches
+                # sensor: at any rate a plot of kept samples moves a step by < 1/rate.
+                row["one_sample_steps_over_0.01"] = int((np.abs(np.diff(x)) > 0.01).sum())
     return out
 
 
@@ -153,15 +156,15 @@ def references(d, work: Path, level: int) -> dict[str, float]:
     return ref
 
 
-def json_export(root: Path, work: Path):
-    """The JSON export of commit JSON_EXPORT_COMMIT, loaded from git as a module."""
+def export_at(root: Path, work: Path, commit: str):
+    """``export_mcap`` of ``suspscan/report/export.py`` at ``commit``, loaded from git as a module."""
     text = subprocess.run(
-        ["git", "-C", str(root), "show", f"{JSON_EXPORT_COMMIT}:suspscan/report/export.py"],
+        ["git", "-C", str(root), "show", f"{commit}:suspscan/report/export.py"],
         check=True, capture_output=True, text=True,
     ).stdout  # fmt: skip
-    path = work / "json_export.py"
+    path = work / f"export_{commit}.py"
     path.write_text(text)
-    spec = importlib.util.spec_from_file_location("json_export", path)
+    spec = importlib.util.spec_from_file_location(f"export_{commit}", path)
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module.export_mcap
@@ -172,6 +175,7 @@ def main() -> None:
     parser.add_argument("--workdir", type=Path, default=None)
     parser.add_argument("--log", type=Path, default=None, help="the one-hour log (read only); else simulated")
     parser.add_argument("--sweep", action="store_true")
+    parser.add_argument("--before", default=None, help="a commit whose export is timed too, interleaved")
     parser.add_argument("--runs", type=int, default=3)
     parser.add_argument("--json-baseline", action="store_true")
     args = parser.parse_args()
@@ -192,11 +196,15 @@ def main() -> None:
     out = work / "hour.results.mcap"
     runs, refs = [], []
     counts: dict[str, int] = {}
+    before = export_at(Path(__file__).parents[1], work, args.before) if args.before else None
+    before_out, before_runs = work / "hour.results-before.mcap", []
     for _ in range(args.runs):
         refs.append(references(d, work, export.ZSTD_LEVEL))
         start = time.perf_counter()
         counts = export.export_mcap(d, s, out)
         runs.append(time.perf_counter() - start)
+        if before is not None:
+            before_runs.append(timed(lambda: before(d, s, before_out)))
     with open(out, "rb") as f:
         summary = make_reader(f).get_summary()
     stats = summary.statistics
@@ -227,6 +235,10 @@ def main() -> None:
         "targets": {"export_s": 5.0, "export_mb": 60.0},
     }
     assert layout.name == "suspscan.export"
+    if before is not None:
+        doc["before"] = {"commit": args.before, "export_s": before_runs, "best_s": min(before_runs),
+                         **composition(before_out)}  # fmt: skip
+        before_out.unlink()
     # The same export with r1, r2 at the full grid rate, once: what that rate costs.
     full = work / "hour.results-full-rate.mcap"
     rate = export.RESIDUALS_HZ
@@ -251,7 +263,7 @@ def main() -> None:
     if args.json_baseline:
         old = work / "hour.results-json.mcap"
         ref = references(d, work, export.ZSTD_LEVEL)
-        seconds = timed(lambda: json_export(Path(__file__).parents[1], work)(d, s, old))
+        seconds = timed(lambda: export_at(Path(__file__).parents[1], work, JSON_EXPORT_COMMIT)(d, s, old))
         doc["json_export_" + JSON_EXPORT_COMMIT] = {
             "export_s": seconds,
             "export_mb": old.stat().st_size / 1e6,

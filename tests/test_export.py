@@ -151,7 +151,9 @@ def test_every_message_decodes_to_the_diagnosis_arrays(which, request):
     # r1, r2 at the full rate.
     assert (n_raw, n_low) == ((4, 20) if which == "stamped" else (1, 10))
     assert _layout(path)["layout_version"] == str(export.LAYOUT_VERSION) == "2"
-    assert float(_layout(path)["grid_rate_hz"]) == d.signals.sample_rate
+    layout = _layout(path)
+    assert float(layout["grid_rate_hz"]) == d.signals.sample_rate
+    assert layout["time_source"] == ("header" if which == "stamped" else "log") == d.signals.time_source
     residuals, lowpassed, features, indicators = (got[t] for t in BINARY)
     t = d.signals.time_s
     assert len(residuals) == len(t[::n_raw]) and len(lowpassed) == len(t[::n_low])
@@ -178,6 +180,14 @@ def test_every_message_decodes_to_the_diagnosis_arrays(which, request):
         assert all(hasattr(v, "header") == (which == "stamped") for *_, v, _ in got[topic][:5])
         per_window = topic in ("/suspscan/features", "/suspscan/indicators")
         assert all(hasattr(v, "t_s") == per_window for *_, v, _ in got[topic][:5])  # per sample: the log time
+    # Layout 1's per-sample t_s, from the metadata's zero and clock, to the ns.
+    stamps = [
+        (np.array([m[0] for m in got[topic]]) if which == "unstamped" else _stamps(got[topic]))
+        - int(layout["time_zero_ns"])
+        for topic in ("/suspscan/residuals", "/suspscan/lowpassed")
+    ]
+    np.testing.assert_allclose(stamps[0] / 1e9, t[::n_raw], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(stamps[1] / 1e9, t[::n_low], rtol=0, atol=1e-9)
     # The decimated topics' messages are at the log times of their own grid samples: the
     # samples both keep, and a window's grid time, get the same log time.
     res_ns, low_ns = (np.array([m[0] for m in got[topic]]) for topic in ("/suspscan/residuals", "/suspscan/lowpassed"))

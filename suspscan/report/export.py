@@ -6,8 +6,9 @@ moment it describes [ns since the Unix epoch]: the grid's sample times mapped ba
 through the sensor messages' log times. With ``--time header`` the per-sample and
 per-window messages also carry a ``std_msgs/Header header`` whose stamp is the source
 messages' header stamp of that moment. The file's ``suspscan.export`` metadata record
-gives the layout's version (``LAYOUT_VERSION``), the grid rate and every how many grid
-samples each per-sample topic takes one. Topics (layout 2):
+gives the layout's version (``LAYOUT_VERSION``), the grid rate, every how many grid
+samples each per-sample topic takes one, and the grid's zero ``time_zero_ns`` (the log's
+first log time) and clock ``time_source`` (``log`` or ``header``). Topics (layout 2):
 
 - ``/suspscan/residuals`` (ROS 2 CDR, ``suspscan/msg/Residuals``): the FIO's residuals
   r1, r2 (8) [m/s^2] at ``RESIDUALS_HZ`` (250 Hz: every 4th sample of a 1 kHz grid, every
@@ -38,7 +39,7 @@ Foxglove's indexed reader refuses a chunk without one; so a topic at 1 kHz costs
 an hour before any data, and with r1, r2 at 1 kHz the hour was 121.8 MB (layout 1, all
 six columns at 1 kHz: 178 MB). What each column carries:
 
-- r1, r2: the road reaches them across 0.2-20 Hz; 0.23 % of their variance lies above
+- r1, r2: the road reaches them across 0.2-20 Hz; 0.22-0.23 % of their variance lies above
   125 Hz, the sensors' noise through the observer. Straight lines between the 250 Hz
   samples, as a plot draws them, are within 0.022 m/s^2 RMS of every grid sample (r1,
   whose standard deviation is 0.38 m/s^2);
@@ -491,6 +492,9 @@ def export_mcap(
     verdicts = [(end, verdict) for end in dict.fromkeys(ends.tolist())]
     fs, every = d.signals.sample_rate, strides(d.signals.sample_rate)
     layout = {"layout_version": str(LAYOUT_VERSION), "grid_rate_hz": repr(float(fs))}
+    # The grid's zero and clock: a sample's time [s] is (its log time, or its header stamp
+    # on the header clock, less time_zero_ns) / 1e9, as layout 1's per-sample t_s was.
+    layout |= {"time_zero_ns": str(d.log.first_ns), "time_source": d.signals.time_source}
     for topic, n in every.items():
         layout[f"{topic.rsplit('/', 1)[1]}_every"] = str(n)
 
