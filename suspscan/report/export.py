@@ -40,9 +40,9 @@ an hour before any data, and with r1, r2 at 1 kHz the hour was 121.8 MB (layout 
 six columns at 1 kHz: 178 MB). What each column carries:
 
 - r1, r2: the road reaches them across 0.2-20 Hz; 0.22-0.23 % of their variance lies above
-  125 Hz, the sensors' noise through the observer. Straight lines between the 250 Hz
-  samples, as a plot draws them, are within 0.022 m/s^2 RMS of every grid sample (r1,
-  whose standard deviation is 0.38 m/s^2);
+  125 Hz. Straight lines between the 250 Hz samples, as a plot draws them, are within
+  0.022 m/s^2 RMS (0.19 at most) of every grid sample (r1, whose standard deviation is
+  0.38 m/s^2);
 - the scaled low-passed residuals: a 2nd-order Butterworth low-pass at 0.5 Hz
   (``FeaturePipeline.lowpass_hz``) leaves 2e-6 of their variance above 25 Hz; lines
   between the 50 Hz samples are within 5.1e-4 m/s^2 of every grid sample;
