@@ -93,7 +93,8 @@ def simulate(
 
 def child_analyze(path: str, out: str) -> None:
     """Run in a fresh process: the stages of analyze, timed, and the peak memory; through
-    the library's entry point, as the CLI runs it (one BLAS thread)."""
+    the library's entry point, as the CLI runs it (one BLAS thread, its malloc settings)."""
+    as_the_cli()
     from suspscan.api import analyze
     from suspscan.diagnosis.evaluator import load_model
     from suspscan.report.write import write_reports
@@ -122,6 +123,16 @@ def child_analyze(path: str, out: str) -> None:
             }
         )
     )
+
+
+def as_the_cli() -> None:
+    """The process settings the command line makes (:mod:`suspscan.memory`), where the
+    checkout measured has them."""
+    try:
+        from suspscan.memory import keep_freed_memory
+    except ImportError:  # a checkout from before them
+        return
+    keep_freed_memory()
 
 
 def cpu_seconds() -> float:
@@ -156,7 +167,8 @@ def child_singles(out: str, logs: list[str]) -> None:
 
     from suspscan.api import analyze_and_report
 
-    threadpool_limits(1)  # as a batch worker: one core
+    threadpool_limits(1)  # as a batch worker: one core, the CLI's malloc settings
+    as_the_cli()
     analyze_and_report(logs[0], "genesis_coupe", Path(out) / "warm-up", formats=("html", "json"))
     warm_up = time.perf_counter() - start  # the imports and what is built once a process
     per_log, cpu = [], time.process_time()

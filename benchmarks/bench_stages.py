@@ -48,6 +48,7 @@ def child(log: str) -> None:
         # The other checkout whole: an editable install's finder would still map
         # suspscan.templates to this checkout's templates/.
         sys.meta_path = [f for f in sys.meta_path if "editable" not in getattr(f, "__module__", "")]
+    from bench_analyze import as_the_cli
     from threadpoolctl import threadpool_limits
 
     import suspscan.diagnosis.corner as corner
@@ -57,6 +58,7 @@ def child(log: str) -> None:
     from suspscan.diagnosis.evaluator import load_model
     from suspscan.report.write import write_reports
 
+    as_the_cli()
     vehicle, evaluator = load_vehicle("genesis_coupe"), load_model()
     stage = ["imports"]
     peaks: dict[str, float] = {}
