@@ -35,7 +35,7 @@ import json
 import platform
 import tempfile
 import time
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 from typing import Any
 
@@ -148,16 +148,29 @@ def _task(task: tuple[str, Any]) -> dict[str, Any]:
     return _one(what) if kind == "drive" else _car(what)
 
 
+def _same_task(task: tuple[str, Any], result: dict[str, Any] | None) -> bool:
+    """Whether a checkpoint's result is of this task: a drive's job as drawn now (another
+    vehicle list or road table draws other jobs from the same seeds), a car drive's seed.
+    The code that judged it is not checked: start a new checkpoint after a change."""
+    if result is None:
+        return False
+    kind, what = task
+    return result["job"] == what if kind == "drive" else result["seed"] == FIRST_SEED + 10_000 + what
+
+
 def _resumed(path: Path | None) -> dict[str, Any]:
-    """The drives a checkpoint file holds, by key; a torn last line (a killed run) is skipped."""
+    """The drives a checkpoint file holds, by key. A torn last line (a killed run) is cut
+    off the file, so that the next line appended starts a line of its own."""
     out: dict[str, Any] = {}
-    if path is not None and path.exists():
-        for line in path.read_text().splitlines():
-            try:
-                entry = json.loads(line)
-            except json.JSONDecodeError:
-                continue
-            out[entry["key"]] = entry["result"]
+    if path is None or not path.exists():
+        return out
+    text = path.read_text()
+    whole = text[: text.rfind("\n") + 1]
+    if whole != text:
+        path.write_text(whole)
+    for line in whole.splitlines():
+        entry = json.loads(line)
+        out[entry["key"]] = entry["result"]
     return out
 
 
@@ -177,8 +190,9 @@ def main() -> None:
     done = _resumed(args.checkpoint)
     todo = [("drive", job) for job in _jobs(args.drives)] + [("car", k) for k in range(args.car_drives)]
     with ProcessPoolExecutor(args.workers) as pool:
-        pending = [t for t in todo if _key(t) not in done]
-        for task, result in zip(pending, pool.map(_task, pending), strict=True):
+        futures = {pool.submit(_task, t): t for t in todo if not _same_task(t, done.get(_key(t)))}
+        for future in as_completed(futures):  # each as it ends: a kill loses only what runs
+            task, result = futures[future], future.result()
             done[_key(task)] = result
             if args.checkpoint:
                 with args.checkpoint.open("a") as f:

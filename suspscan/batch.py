@@ -24,7 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from suspscan.errors import SuspscanError
-from suspscan.memory import keep_freed_memory
+from suspscan.memory import freed_memory_kept, give_back_freed_memory, keep_freed_memory
 from suspscan.version import __version__
 
 SCHEMA = "suspscan.batch/3"
@@ -154,14 +154,21 @@ def _html_js(formats: list[str] | tuple[str, ...], js_src: str | None) -> str | 
 
 
 def _analyze_one_alone(*task: Any) -> dict[str, Any]:
-    """:func:`analyze_one` on one core, with suspscan's malloc settings
-    (:func:`~suspscan.memory.keep_freed_memory`): a Dask worker has no initialiser, and
+    """:func:`analyze_one` on one core, with suspscan's malloc settings for the task
+    (:func:`~suspscan.memory.freed_memory_kept`): a Dask worker has no initialiser, and
     two workers on two cores must not each run several threads."""
     from threadpoolctl import threadpool_limits
 
-    keep_freed_memory()
-    with threadpool_limits(1):
+    with freed_memory_kept(), threadpool_limits(1):
         return analyze_one(*task)
+
+
+def _analyze_one_here(*task: Any) -> dict[str, Any]:
+    """:func:`analyze_one` in a local worker, its free memory given back after each log."""
+    try:
+        return analyze_one(*task)
+    finally:
+        give_back_freed_memory()
 
 
 def _current(
@@ -203,7 +210,7 @@ def _local(tasks: list[tuple], workers: int) -> Iterator[dict[str, Any]]:
     with ProcessPoolExecutor(max_workers=workers, initializer=_one_thread) as pool:
         # No list of the futures kept: as_completed lets go of each one it yields, so
         # the rows of a long batch are not held twice.
-        for future in as_completed([pool.submit(analyze_one, *t) for t in tasks]):
+        for future in as_completed([pool.submit(_analyze_one_here, *t) for t in tasks]):
             yield future.result()
 
 

@@ -82,7 +82,6 @@ def _main(
     ] = False,
 ) -> None:
     """Diagnose suspension accelerometers with a fault isolation observer and an SVM."""
-    keep_freed_memory()  # this process is suspscan's own: see suspscan.memory
 
 
 def _json(data: Any) -> None:
@@ -767,6 +766,7 @@ def main() -> None:
     exit 2, as library errors do in each command; anything else reaching here is a bug,
     reported in one line (the traceback with SUSPSCAN_DEBUG=1).
     """
+    keep_freed_memory()  # this process is suspscan's own: see suspscan.memory
     try:
         code = app(standalone_mode=False)
     except Exception as e:  # noqa: BLE001 - the last line of defence against tracebacks

@@ -313,27 +313,58 @@ def test_concurrent_writers_of_the_shared_bokeh_copy_leave_one_whole_file(tmp_pa
     assert [p.name for p in (tmp_path / "assets").iterdir()] == [rel.split("/")[1]]
 
 
-def test_suspscan_processes_reuse_freed_memory_even_under_dasks_malloc_setting():
+ALLOCATOR_CHILD = """
+import json, resource, sys
+from concurrent.futures import ProcessPoolExecutor
+import numpy as np
+import suspscan.batch as batch
+from suspscan.memory import keep_freed_memory
+
+def faults():  # page faults of 200 numpy temporaries of 1 MiB, each freed at once
+    before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+    for _ in range(200):
+        np.ones(1 << 17)
+    return resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before
+
+def rss_mb():
+    return int(open("/proc/self/statm").read().split()[1]) * 4096 / 1e6
+
+def dask_task(*task):  # stands in for analyze_one in the Dask task
+    big = [np.ones(1 << 22) for _ in range(50)]  # 1.7 GB, freed on return
+    del big
+    return {"faults": faults()}
+
+if __name__ == "__main__":
+    out = {"pinned": faults()}
+    with ProcessPoolExecutor(1, initializer=batch._one_thread) as pool:
+        out["local_worker"] = pool.submit(faults).result()
+    batch.analyze_one = dask_task
+    out["dask_task"] = batch._analyze_one_alone()["faults"]
+    out["after_dask_task"] = faults()
+    out["rss_after_dask_task_mb"] = rss_mb()
+    out["cli"] = keep_freed_memory()
+    out["after_cli"] = faults()
+    print(json.dumps(out))
+"""
+
+
+def test_suspscan_processes_reuse_freed_memory_even_under_dasks_malloc_setting(tmp_path):
     """Dask's nanny starts workers with MALLOC_TRIM_THRESHOLD_ set, which pins glibc's
     mmap threshold at 128 KiB: every 1 MiB numpy temporary is then mapped afresh and its
-    256 pages faulted in. After keep_freed_memory (the CLI's and every batch task's) a
-    freed block is reused from the heap."""
-    if not sys.platform.startswith("linux"):
-        pytest.skip("glibc malloc only")
-    child = (
-        "import resource, numpy as np\n"
-        "from suspscan.memory import keep_freed_memory\n"
-        "def faults():\n"
-        "    before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt\n"
-        "    for _ in range(200):\n"
-        "        np.ones(1 << 17)  # 1 MiB, freed at once\n"
-        "    return resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before\n"
-        "pinned = faults()\n"
-        "print(pinned, keep_freed_memory(), faults())\n"
-    )
+    256 pages faulted in. A local batch worker and the command line reuse freed blocks
+    from the heap; a Dask task does for its duration, and leaves the worker as Dask set
+    it, its free memory given back."""
+    import platform
+
+    if platform.libc_ver()[0] != "glibc":
+        pytest.skip("glibc's malloc only")
+    script = tmp_path / "child.py"
+    script.write_text(ALLOCATOR_CHILD)
     env = {**os.environ, "MALLOC_TRIM_THRESHOLD_": "65536"}
-    run = subprocess.run([sys.executable, "-c", child], env=env, capture_output=True, text=True, check=True)
-    pinned, applied, kept = run.stdout.split()
-    assert applied == "True"
-    assert int(pinned) > 200 * 200  # each array mapped and faulted in anew
-    assert int(kept) < 2000
+    run = subprocess.run([sys.executable, str(script)], env=env, capture_output=True, text=True, check=True)
+    got = json.loads(run.stdout)
+    mapped_afresh = 200 * 200  # each array faulted in anew: about 256 pages each
+    assert got["pinned"] > mapped_afresh and got["after_dask_task"] > mapped_afresh
+    assert got["local_worker"] < 2000 and got["dask_task"] < 2000 and got["after_cli"] < 2000
+    assert got["cli"] is True
+    assert got["rss_after_dask_task_mb"] < 500  # the task's 1.7 GB given back

@@ -198,7 +198,7 @@ def test_every_message_decodes_to_the_diagnosis_arrays(which, request):
     assert on_grid.any()
     feature_ns = np.array([m[0] for m in features])
     kept = on_grid & (window_at % n_raw == 0)  # every window where r1, r2 are at the full rate
-    assert kept.any() == (n_raw == 1)
+    assert kept.any() or n_raw > 1
     np.testing.assert_array_equal(feature_ns[kept], res_ns[window_at[kept] // n_raw])
     # Else between the residual messages of the kept samples either side (if any is after).
     before = window_at[on_grid] // n_raw

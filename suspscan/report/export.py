@@ -11,8 +11,8 @@ samples each per-sample topic takes one, and the grid's zero ``time_zero_ns`` (t
 first log time) and clock ``time_source`` (``log`` or ``header``). Topics (layout 2):
 
 - ``/suspscan/residuals`` (ROS 2 CDR, ``suspscan/msg/Residuals``): the FIO's residuals
-  r1, r2 (8) [m/s^2] at ``RESIDUALS_HZ`` (250 Hz: every 4th sample of a 1 kHz grid, every
-  sample of a grid at 250 Hz or slower);
+  r1, r2 (8) [m/s^2] at ``RESIDUALS_HZ`` at most (250 Hz: every 4th sample of a 1 kHz
+  grid, every 2nd of a 500 Hz one, every sample of a grid at 250 Hz or slower);
 - ``/suspscan/lowpassed`` (CDR, ``suspscan/msg/Lowpassed``): the scaled and low-passed
   residuals and the judged ones the SVM's windows are taken from [m/s^2], at
   ``LOWPASSED_HZ`` (50 Hz);
@@ -71,6 +71,7 @@ schemas, channels, statistics, metadata and chunk indexes, summary offsets) is w
 from __future__ import annotations
 
 import json
+import math
 import struct
 import zlib
 from collections.abc import Callable
@@ -91,10 +92,10 @@ LAYOUT_VERSION = 2
 """The layout of the topics below, in the file's ``suspscan.export`` metadata record:
 1 had one per-sample topic with ``t_s`` and all six residual columns; 2 splits it."""
 RESIDUALS_HZ = 250.0
-"""Rate of ``/suspscan/residuals`` (r1, r2) [Hz]: every ``grid rate / RESIDUALS_HZ``-th grid
-sample (rounded; every sample on grids at or below it). See the module docstring."""
+"""Rate of ``/suspscan/residuals`` (r1, r2) at most [Hz]: every ``grid rate / RESIDUALS_HZ``-th
+grid sample (rounded up; every sample on grids at or below it). See the module docstring."""
 LOWPASSED_HZ = 50.0
-"""Rate of ``/suspscan/lowpassed`` (the scaled low-passed and the judged residuals) [Hz]."""
+"""Rate of ``/suspscan/lowpassed`` (the scaled low-passed and the judged residuals) at most [Hz]."""
 
 RESIDUAL_FIELDS = ("r1", "r2")
 LOWPASSED_FIELDS = ("r1_scaled_lowpassed", "r2_scaled_lowpassed", "r1_judged", "r2_judged")
@@ -428,9 +429,10 @@ def _json_records(channel_id: int, messages: list[tuple[int, dict[str, Any]]]) -
 
 def strides(sample_rate: float) -> dict[str, int]:
     """Every how many grid samples each per-sample topic takes one, on a grid of
-    ``sample_rate`` [Hz]: the grid rate over the topic's rate, rounded, at least 1."""
+    ``sample_rate`` [Hz]: the grid rate over the topic's rate, rounded up (a topic is
+    never faster than its rate), at least 1."""
     rates = {"/suspscan/residuals": RESIDUALS_HZ, "/suspscan/lowpassed": LOWPASSED_HZ}
-    return {topic: max(1, round(sample_rate / hz)) for topic, hz in rates.items()}
+    return {topic: max(1, math.ceil(sample_rate / hz - 1e-9)) for topic, hz in rates.items()}
 
 
 def _cdr_columns(
