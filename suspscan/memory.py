@@ -42,11 +42,10 @@ def keep_freed_memory() -> bool:
     reuse (``M_MMAP_MAX`` 0, a trim threshold of 2 GiB), for the rest of the process;
     True when set, False where the C library is not glibc.
 
-    Measured on one hour of two sensors at 1 kHz (``suspscan analyze``, the reports
-    written, against the commit before, in turn, two runs a side on a busy 2-core
-    machine): system time 4.4 / 4.0 -> 2.5 / 2.4 s, wall 19.2 / 21.2 -> 16.6 / 18.6 s,
-    peak RSS 1098 / 1096 -> 1164 / 1164 MB (freed blocks stay in the heap), the
-    summary the same.
+    Measured on one hour of two sensors at 1 kHz with the reports
+    (``benchmarks/bench_stages.py --against`` the commit before, best of 3 a side in
+    turn on a busy 2-core machine, ``benchmarks/results/stages.md``): 19.6 / 11.1 s wall
+    / CPU against 21.9 / 12.1 s, the peak RSS 1068 MB against 1062 MB.
     """
     libc = _glibc()
     return (
