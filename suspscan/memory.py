@@ -43,7 +43,7 @@ def keep_freed_memory() -> bool:
     True when set, False where the C library is not glibc.
 
     Measured on one hour of two sensors at 1 kHz with the reports
-    (``benchmarks/bench_stages.py --against`` the commit before, best of 3 a side in
+    (``benchmarks/bench_stages.py --against`` 72f454a, before it, best of 3 a side in
     turn on a busy 2-core machine, ``benchmarks/results/stages.md``): 19.6 / 11.1 s wall
     / CPU against 21.9 / 12.1 s, the peak RSS 1068 MB against 1062 MB.
     """
