@@ -14,6 +14,12 @@ SENSORS = ("sprung", "unsprung")
 DEFLECTION = "deflection"
 """A corner's ride-height sensor: the suspension deflection z_s - z_u. [m]"""
 
+DAMPER_COMMAND = "damper_command"
+"""A corner's damper command channel: the command of its semi-active damper, in the
+unit of the config's ``[damper]`` section (the control damping c_u [N s/m], or a valve
+current [A]). Not a sensor: the gain test of :mod:`suspscan.diagnosis.damper_gain`
+reads it."""
+
 OUTPUTS = (*SENSORS, DEFLECTION)
 """Every sensor a corner may carry, in the order of the observer's outputs: the body and
 wheel accelerations [m/s^2] and the suspension deflection [m]."""
@@ -59,6 +65,9 @@ class SensorLog:
         one column per corner that fits one, (N, K), in its channels' order. [m]
     deflection_truth : array (N,) of bool, optional
         Ground truth of the ride-height sensor: True where it is faulty.
+    command : array (N,), optional
+        The damper command channel (:data:`DAMPER_COMMAND`), where one is written, in
+        the unit of the config's ``[damper]`` section. [N s/m or A]
     meta : dict
         Provenance (vehicle, road, seed, faults, ...), written to the labels sidecar.
     start_ns : int
@@ -78,6 +87,7 @@ class SensorLog:
     deflection: np.ndarray | None = None
     deflection_truth: np.ndarray | None = None
     receive_ns: dict[str, np.ndarray] | None = None
+    command: np.ndarray | None = None
 
     @staticmethod
     def is_deflection(key: str) -> bool:
@@ -85,9 +95,17 @@ class SensorLog:
         ``deflection``, or ``CORNER.deflection`` in a car's log."""
         return key.rpartition(".")[2] == DEFLECTION
 
+    @staticmethod
+    def is_scalar(key: str) -> bool:
+        """True for a writer's channel key of a plain number per sample (a ride height,
+        a damper command), which message logs carry as ``std_msgs/Float64``; False for
+        an accelerometer's (an Imu's axis)."""
+        return key.rpartition(".")[2] in (DEFLECTION, DAMPER_COMMAND)
+
     def channel_values(self, keys: Iterable[str]) -> dict[str, np.ndarray]:
         """Each writer channel's samples, by key: the ride-height keys take the columns
-        of ``deflection`` in order [m], the others those of ``accel`` [m/s^2]."""
+        of ``deflection`` in order [m], ``damper_command`` takes ``command``, the others
+        the columns of ``accel`` [m/s^2]."""
         # Both kept as columns so that a rig's (N,) and a car's (N, K) read alike.
         heights = (
             np.empty((len(self.time_s), 0))
@@ -97,6 +115,11 @@ class SensorLog:
         counts = {True: 0, False: 0}
         out = {}
         for key in keys:
+            if key == DAMPER_COMMAND:
+                if self.command is None:
+                    raise ValueError(f"channel {key!r}: the log holds no damper command for it")
+                out[key] = self.command
+                continue
             height = self.is_deflection(key)
             source = heights if height else self.accel
             if counts[height] >= source.shape[1]:

@@ -30,6 +30,16 @@ GRAVITY_READINGS = ("auto", "+g", "-g", "none")
 """What a vertical accelerometer channel reads at rest, as a config states it."""
 FORMAT_VERSION = 1
 
+DAMPER_MAPS = ("linear", "asymmetric", "digressive")
+"""Damper force maps: linear F = c v; asymmetric halves the damping in compression;
+digressive divides it by 1 + |v| / 0.3 m/s. Every map is clipped to the config's
+total damping bounds."""
+DIGRESSIVE_VELOCITY = 0.3
+"""Relative velocity at which the digressive map halves the damping. [m/s]"""
+COMMAND_UNITS = ("N s/m", "A")
+"""Units of a damper command channel: the control damping c_u itself, or a valve
+current, mapped linearly onto c_u by ``damper.command_range``."""
+
 
 # The whole config format in one table: section -> key -> Key. "" is the top level.
 SCHEMA: dict[str, dict[str, Key]] = {
@@ -71,9 +81,19 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "deflection": Key("string", False, "-", "ROS/MCAP selector of the ride height (suspension deflection)"),
         "deflection_column": Key("string", False, "-", "CSV column or MDF channel of the ride height"),
         "deflection_signal": Key("string", False, "-", "CAN signal MESSAGE.SIGNAL of the ride height"),
+        "damper_command": Key("string", False, "-", "ROS/MCAP selector of the damper command (see [damper])"),
+        "damper_command_column": Key("string", False, "-", "CSV column or MDF channel of the damper command"),
         "sprung_signal": Key("string", False, "-", "CAN signal MESSAGE.SIGNAL of the body acceleration"),
         "unsprung_signal": Key("string", False, "-", "CAN signal MESSAGE.SIGNAL of the wheel acceleration"),
         "dbc": Key("string", False, "-", "DBC file of the CAN signals, relative to this config"),
+    },
+    "damper": {
+        "command_unit": Key("string", False, "-", 'unit of the damper command channel: "N s/m" (c_u, default) or "A"'),
+        "command_range": Key(
+            "pair", False, "unit", "command at the least and greatest c_u; default control_damping (N s/m only)"
+        ),
+        "map": Key("string", False, "-", 'force map: "linear" (default), "asymmetric" or "digressive"'),
+        "bandwidth_hz": Key("number", False, "Hz", "actuator corner frequency from command to damping; default 30"),
     },
     "published_design": {
         "source": Key("string", False, "-", "where the printed observer comes from"),
@@ -97,8 +117,47 @@ class Channels:
     deflection: str | None = None
     deflection_column: str | None = None
     deflection_signal: str | None = None
+    damper_command: str | None = None
+    damper_command_column: str | None = None
     dbc: str | None = None
     """The DBC's path, resolved against the config's folder when it is relative."""
+
+
+@dataclass(frozen=True)
+class DamperCommand:
+    """How a log's damper command channel sets the damping (the ``[damper]`` section).
+
+    ``unit`` is one of :data:`COMMAND_UNITS`; ``command_range`` the command at the least
+    and at the greatest control damping c_u (a valve current may fall as the damping
+    rises), in ``unit``, None for the control damping range itself; ``map`` the force
+    map of :data:`DAMPER_MAPS`; ``bandwidth_hz`` the corner frequency of the first-order
+    actuator lag from command to damping [Hz].
+    """
+
+    unit: str = "N s/m"
+    command_range: tuple[float, float] | None = None
+    map: str = "linear"
+    bandwidth_hz: float = 30.0
+
+    def control_damping(self, command: np.ndarray, control_range: tuple[float, float]) -> np.ndarray:
+        """The control damping c_u a ``command`` (in ``unit``) asks for, linear between
+        the ends of ``command_range`` and clipped to ``control_range`` [N s/m]."""
+        lo, hi = control_range
+        if self.command_range is None:
+            return np.clip(np.asarray(command, dtype=float), lo, hi)
+        a, b = self.command_range
+        share = (np.asarray(command, dtype=float) - a) / (b - a)
+        return np.clip(lo + share * (hi - lo), lo, hi)
+
+    def command_of(self, control: np.ndarray, control_range: tuple[float, float]) -> np.ndarray:
+        """The command in ``unit`` that asks for the control damping ``control`` [N s/m]:
+        the inverse of :meth:`control_damping` within the range."""
+        if self.command_range is None:
+            return np.asarray(control, dtype=float)
+        lo, hi = control_range
+        a, b = self.command_range
+        share = (np.asarray(control, dtype=float) - lo) / (hi - lo) if hi > lo else np.zeros_like(control)
+        return a + share * (b - a)
 
 
 @dataclass(frozen=True)
@@ -173,6 +232,7 @@ class Vehicle:
     post_gain: tuple[float, float] = (1.0, 1.0)
     band_hz: tuple[float, float] = (0.2, 20.0)
     channels: Channels = field(default_factory=Channels)
+    damper: DamperCommand = field(default_factory=DamperCommand)
     published_design: PublishedDesign | None = None
     description: str = ""
     source: str = ""
@@ -325,6 +385,12 @@ def vehicle_from_data(data: dict[str, Any], origin: str) -> Vehicle:
         channels=Channels(
             **{k: get("channels", k) for k in SCHEMA["channels"]} | {"dbc": _dbc_path(get("channels", "dbc"), origin)}
         ),
+        damper=DamperCommand(
+            unit=get("damper", "command_unit", "N s/m"),
+            command_range=get("damper", "command_range"),
+            map=get("damper", "map", "linear"),
+            bandwidth_hz=get("damper", "bandwidth_hz", 30.0),
+        ),
         published_design=published,
         path=origin,
     )
@@ -396,6 +462,15 @@ def _check_values(v: Vehicle, origin: str) -> None:
             except SelectorError as err:
                 fail(f"channels.{key}", str(err))
 
+    for key in ("damper_command", "damper_command_column"):
+        text = getattr(v.channels, key)
+        if text:
+            try:
+                parse_selector(text)
+            except SelectorError as err:
+                fail(f"channels.{key}", str(err))
+    _check_damper(v, fail)
+
     for key in ("sprung_gravity", "unsprung_gravity"):
         if getattr(v, key) not in GRAVITY_READINGS:
             fail(f"sensors.{key}", f"expected one of {', '.join(GRAVITY_READINGS)}, found {getattr(v, key)!r}")
@@ -460,6 +535,24 @@ def _check_values(v: Vehicle, origin: str) -> None:
     f1, f2 = v.band_hz
     if not 0 < f1 < f2:
         fail("observer.band_hz", f"expected [low, high] with 0 < low < high, found [{f1:g}, {f2:g}]")
+
+
+def _check_damper(v: Vehicle, fail: Any) -> None:
+    """Refuse a ``[damper]`` section that cannot map a command to damping."""
+    d = v.damper
+    if d.unit not in COMMAND_UNITS:
+        fail("damper.command_unit", f'expected "N s/m" or "A", found {d.unit!r}')
+    if d.map not in DAMPER_MAPS:
+        fail(
+            "damper.map", f"expected one of {', '.join(DAMPER_MAPS)}, found {d.map!r}{did_you_mean(d.map, DAMPER_MAPS)}"
+        )
+    if not d.bandwidth_hz > 0:
+        fail("damper.bandwidth_hz", f"must be positive, found {d.bandwidth_hz:g}")
+    if d.command_range is None and d.unit != "N s/m":
+        fail("damper.command_range", f"a command in {d.unit} needs its range: the command at the least and greatest "
+             "c_u, e.g. [1.6, 0.3] for a valve that is softest at 1.6 A")  # fmt: skip
+    if d.command_range is not None and d.command_range[0] == d.command_range[1]:
+        fail("damper.command_range", f"the two ends must differ, found {list(d.command_range)}")
 
 
 def plausibility_findings(v: Vehicle) -> list[Finding]:

@@ -247,6 +247,29 @@ DEFAULT_CHANNELS = {
 ride height is a ``std_msgs/msg/Float64`` topic in ROS and MCAP logs."""
 
 
+DEFAULT_COMMAND_CHANNELS = {"column": "damper_command", "topic": "/suspension/damper_command.data"}
+"""suspscan's own names of a damper command channel, in the formats that carry one, where
+the config names a command channel (``channels.damper_command`` or
+``channels.damper_command_column``) but not in this format's family; a ROS or MCAP
+command is a ``std_msgs/msg/Float64`` topic."""
+
+COMMAND_FORMATS = ("csv", "mcap", "mcap-json", "mcap-ros1", "ros1", "ros2-sqlite3", "ros2-mcap")
+"""The formats whose writers and readers carry a damper command channel."""
+
+
+def command_channel(vehicle: Vehicle, fmt: LogFormat) -> str | None:
+    """The selector of the vehicle's damper command channel in a log of ``fmt``: the
+    config's (``damper_command`` for ROS and MCAP, ``damper_command_column`` for CSV),
+    else :data:`DEFAULT_COMMAND_CHANNELS`'; None where the config names no command
+    channel or the format carries none (:data:`COMMAND_FORMATS`)."""
+    ch = vehicle.channels
+    if not (ch.damper_command or ch.damper_command_column) or fmt.name not in COMMAND_FORMATS:
+        return None
+    family = "column" if fmt.selector_kind == "column" else "topic"
+    named = ch.damper_command_column if family == "column" else ch.damper_command
+    return named or DEFAULT_COMMAND_CHANNELS[family]
+
+
 def default_channels(vehicle: Vehicle, fmt: LogFormat) -> dict[str, str]:
     """The vehicle's log channels in a format: the first selector of
     :func:`config_channels` (a CAN signal, a CSV column or MDF channel, an MDF file's

@@ -129,10 +129,12 @@ def _imu_payloads(encoding: str, log: SensorLog, values: np.ndarray, axis: str, 
 
 
 def _height_payloads(encoding: str, values: np.ndarray) -> Iterator[bytes]:
-    """The serialised Float64 messages of a ride-height channel's ``values`` [m]."""
+    """The serialised Float64 messages of a ride-height (or damper command) channel's ``values``."""
     if encoding == "protobuf":
         # suspscan's protobuf descriptor set holds its Imu and label types only.
-        raise SuspscanError("a ride-height channel is written to MCAP as ROS 2 CDR, ROS 1 or JSON, not protobuf")
+        raise SuspscanError(
+            "a ride-height or damper command channel is written to MCAP as ROS 2 CDR, ROS 1 or JSON, not protobuf"
+        )
     msgs = height_messages(1 if encoding == "ros1" else 2, values)
     return (_encode(encoding, m, FLOAT64) for m in msgs)
 
@@ -146,14 +148,14 @@ def _label_payload(encoding: str, state: tuple[bool, bool]) -> bytes:
 def write(path: Path, log: SensorLog, channels: dict[str, str], labels: list, encoding: str = "cdr") -> None:
     """Write a :class:`SensorLog` as an MCAP file, zstd chunks, Imu messages in a
     message encoding: ROS 2 CDR, ROS 1, JSON or protobuf (suspscan.Imu, laid out like
-    sensor_msgs/Imu's header and linear acceleration); a ride-height channel as
-    std_msgs/Float64 (not in protobuf)."""
+    sensor_msgs/Imu's header and linear acceleration); a ride-height or damper command
+    channel as std_msgs/Float64 (not in protobuf)."""
     with open(path, "wb") as stream:
         writer = Writer(stream, compression=CompressionType.ZSTD)
         writer.start(profile=PROFILES.get(encoding, ""), library=LIBRARY)
         streams = []
         for sensor, values in log.channel_values(channels).items():  # in the order of channels
-            if SensorLog.is_deflection(sensor):
+            if SensorLog.is_scalar(sensor):
                 topic = height_topic(channels[sensor])
                 cid = writer.register_channel(topic, encoding, _schema(writer, FLOAT64, encoding))
                 streams.append((cid, _height_payloads(encoding, values)))

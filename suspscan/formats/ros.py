@@ -125,7 +125,7 @@ def write_bag(
     serialize = ts.serialize_ros1 if ros_version == 1 else ts.serialize_cdr
     streams = []
     for sensor, values in log.channel_values(channels).items():
-        if SensorLog.is_deflection(sensor):
+        if SensorLog.is_scalar(sensor):
             conn = writer.add_connection(height_topic(channels[sensor]), FLOAT64, typestore=ts)
             streams.append((conn, FLOAT64, height_messages(ros_version, values)))
             continue

@@ -13,20 +13,13 @@ from collections.abc import Callable
 
 import numpy as np
 
-from suspscan.config.vehicle import Vehicle
+from suspscan.config.vehicle import DAMPER_MAPS as DAMPER_MAPS  # re-exported: the simulator's damper maps
+from suspscan.config.vehicle import DIGRESSIVE_VELOCITY, Vehicle
 
 CONTROLLERS = ("passive", "skyhook", "groundhook", "random")
 """Damper controllers: passive holds c_u at the middle of its range (total damping c0);
 skyhook and groundhook are the clipped continuous laws of Karnopp; random switches c_u
 to a random level every 0.05-0.5 s."""
-
-DAMPER_MAPS = ("linear", "asymmetric", "digressive")
-"""Damper force maps: linear F = c v; asymmetric halves the damping in compression;
-digressive divides it by 1 + |v| / 0.3 m/s. Every map is clipped to the config's
-total damping bounds."""
-
-DIGRESSIVE_VELOCITY = 0.3
-"""Relative velocity at which the digressive map halves the damping. [m/s]"""
 
 
 def controller_commands(
@@ -88,7 +81,9 @@ class SemiActiveDamper:
     moves c_u one step of the actuator lag towards the controller's command.
     """
 
-    __slots__ = ("cn", "cu_min", "cu_max", "c_max", "lag", "command", "skyhook", "groundhook", "law", "c_u", "total")
+    __slots__ = (
+        "cn", "cu_min", "cu_max", "c_max", "lag", "command", "skyhook", "groundhook", "law", "c_u", "total", "target",
+    )  # fmt: skip
 
     def __init__(self, vehicle: Vehicle, controller: str, damper: str, lag: float, command: np.ndarray | None) -> None:
         """``lag`` from :func:`actuator_lag`; ``command`` from :func:`controller_commands`
@@ -103,6 +98,9 @@ class SemiActiveDamper:
         # Plain floats: a numpy scalar would turn every float of the integration into one (slow).
         self.c_u = command.item(0) if command is not None else 0.5 * (self.cu_min + self.cu_max)
         self.total = self.cn + self.c_u
+        # The controller's last command c_u within the control range, before the lag:
+        # what a damper's electronics log (a log's damper command channel). [N s/m]
+        self.target = self.c_u
 
     def update(self, k: int, body_v: float, wheel_v: float) -> None:
         """Step ``k``: the command from the body point and wheel velocities [m/s], then the lag."""
@@ -116,5 +114,6 @@ class SemiActiveDamper:
         else:
             target = self.c_u
         target = self.cu_min if target < self.cu_min else (self.cu_max if target > self.cu_max else target)
+        self.target = target
         self.c_u += self.lag * (target - self.c_u)
         self.total = self.cn + self.c_u

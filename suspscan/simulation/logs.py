@@ -22,11 +22,11 @@ import numpy as np
 
 from suspscan.config.car import Car, rig_car
 from suspscan.config.vehicle import Vehicle
-from suspscan.datatypes import DEFLECTION, OUTPUTS, SensorLog
+from suspscan.datatypes import DAMPER_COMMAND, DEFLECTION, OUTPUTS, SensorLog
 from suspscan.diagnosis.conditioning import gravity_reading
 from suspscan.errors import SuspscanError
 from suspscan.formats import LogFormat, labels_path, output_format, read_labels, read_targets, rewrite_log, write_log
-from suspscan.formats.ingest import default_channels, vehicle_dbc
+from suspscan.formats.ingest import command_channel, default_channels, vehicle_dbc
 from suspscan.simulation.effects import Effect, Effects, effect_rng, latency_meta, parse_effects, receive_times
 from suspscan.simulation.effects import sensor_models as effect_sensors
 from suspscan.simulation.faults import (
@@ -162,7 +162,10 @@ def simulate_log(
     (``[sensors] fitted``) gets its deflection channel too [m]
     (:func:`~suspscan.simulation.sensors.default_height_sensor`), in every format but
     protobuf MCAP (a CAN log's in a message of its own, ``SUSP_HEIGHT.RideHeight`` of
-    suspscan's DBC).
+    suspscan's DBC). A rig whose config names a damper command channel gets it too, in
+    the formats of :data:`~suspscan.formats.ingest.COMMAND_FORMATS`: the controller's
+    command c_u before the actuator lag, in the unit of the config's ``[damper]``
+    section (:meth:`~suspscan.config.vehicle.DamperCommand.command_of`).
 
     Parameters
     ----------
@@ -263,8 +266,16 @@ def _simulate_rig(
         deflection, deflection_truth = faulty_deflection(sim, height, faults, np.random.default_rng([seed, 2]))
         meta = {**sim.meta, "sensors": {**sim.meta["sensors"], DEFLECTION: height.__dict__}}
         log = replace(log, meta=meta, deflection=deflection, deflection_truth=deflection_truth)
+    sensors_logged = tuple(channels)
+    command = command_channel(vehicle, spec)
+    if command is not None and sim.command is not None:
+        # The controller's command before the actuator lag, in the config's unit: what
+        # a damper's electronics log. Last of the channels, so that the others' latency
+        # draws stay those of a log without it.
+        channels[DAMPER_COMMAND] = command
+        log = replace(log, command=vehicle.damper.command_of(sim.command, vehicle.control_damping))
     log = _latency(log, channels, spec, options["effects"], seed)
-    doc = _labels_doc(channels, log.start_ns, len(sim.time_s) / rate, faults, log.meta, tuple(channels))
+    doc = _labels_doc(channels, log.start_ns, len(sim.time_s) / rate, faults, log.meta, sensors_logged)
     events = label_events(log.start_ns, fault_intervals(faults))
     if spec.signals:
         writer_options = {"dbc": dbc or vehicle_dbc(vehicle), **(writer_options or {})}
@@ -355,6 +366,7 @@ def _latency(log: SensorLog, channels: dict[str, str], spec: LogFormat, effects:
             truth=rows(log.truth),
             deflection=rows(log.deflection),
             deflection_truth=rows(log.deflection_truth),
+            command=rows(log.command),
         )
     meta = dict(log.meta)
     effects_meta = dict(meta.get("effects", {}))

@@ -53,6 +53,10 @@ class Simulation:
         The suspension deflection z_s - z_u from static equilibrium (state x[0]) after
         the anti-alias filter, as a ride-height sensor samples it; None where a run
         keeps none. [m]
+    command : array (N,), optional
+        The damper controller's command c_u at each sample, within the control range and
+        before the actuator lag: what a damper command channel logs; None where a run
+        keeps none. [N s/m]
     """
 
     time_s: np.ndarray
@@ -65,6 +69,7 @@ class Simulation:
     sample_rate: float
     meta: dict[str, object] = field(default_factory=dict)
     deflection: np.ndarray | None = None
+    command: np.ndarray | None = None
 
 
 def run_meta(
@@ -142,10 +147,12 @@ def simulate(
     corner = SemiActiveDamper(vehicle, controller, damper, actuator_lag(actuator_bandwidth_hz, grid.h), command)
     law = corner.law
     damping = np.empty(grid.n)
+    commanded = np.empty(grid.n)
 
     def hold(k: int, x: Sequence[float]) -> None:
         damping[k] = law(corner.total, x[1] - x[3])
         corner.update(k, x[1], x[3])
+        commanded[k] = corner.target
 
     def deriv(x: Sequence[float], u: list[float]) -> tuple[float, float, float, float]:
         a, b, c, d = x
@@ -221,6 +228,7 @@ def simulate(
             ),
         },
         deflection=true_deflection(states[:, 0], grid.internal_rate, rate),
+        command=commanded[:: grid.factor],
     )
 
 
