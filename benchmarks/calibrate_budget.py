@@ -54,7 +54,7 @@ from suspscan.diagnosis.sequential import (
     sequential_test,
     threshold_for_rate,
 )
-from suspscan.diagnosis.verdict import VERDICT_DETECTORS
+from suspscan.diagnosis.verdict import budgeted_detectors
 from suspscan.model.observer import design_for_vehicle
 from suspscan.simulation.logs import simulate_log
 from suspscan.simulation.roads import parse_road
@@ -124,7 +124,7 @@ def one(job: dict[str, Any]) -> dict[str, Any]:
     return {
         "job": job,
         "duration_s": d.duration_s,
-        "alarms": {name: {s: len(d.intervals[name][s]) for s in SENSORS} for name in VERDICT_DETECTORS},
+        "alarms": {name: {s: len(d.intervals[name][s]) for s in SENSORS} for name in budgeted_detectors()},
         "statistic": {r.sensor: {c: r.statistic[c].astype(np.float32) for c in KINDS} for r in tests},
     }
 
@@ -215,7 +215,7 @@ def main() -> None:
     if args.figure:
         figure(json.loads(budget_path().read_text(encoding="utf-8")), RESULTS / "budget.png")
         return
-    assert set(SHARES) == set(VERDICT_DETECTORS), "every verdict detector needs a share"
+    assert set(SHARES) == set(budgeted_detectors()), "every verdict detector that always runs needs a share"
     assert abs(sum(SHARES.values()) - PER_SENSOR_PER_H) < 1e-12
     fios = [design_for_vehicle(load_vehicle(v))[0] for v in rigs()]
     designs = {(fio.eigenvalues, fio.post_gain) for fio in fios}

@@ -25,7 +25,7 @@ from suspscan.diagnosis.budget import (
 from suspscan.diagnosis.corner import diagnose
 from suspscan.diagnosis.evaluator import ModelError, load_model
 from suspscan.diagnosis.sequential import KINDS, verdict_calibration
-from suspscan.diagnosis.verdict import VERDICT_DETECTORS
+from suspscan.diagnosis.verdict import budgeted_detectors
 from suspscan.model.observer import design_for_vehicle
 from suspscan.simulation.faults import parse_fault
 from suspscan.simulation.logs import simulate_log
@@ -35,7 +35,7 @@ from suspscan.simulation.roads import parse_road
 def test_the_committed_budget_splits_one_rate_among_every_verdict_detector():
     b = load_budget()
     assert b.per_sensor_per_h == PER_SENSOR_PER_H
-    assert set(b.shares) == set(VERDICT_DETECTORS)
+    assert set(b.shares) == set(budgeted_detectors())
     assert sum(s.per_h for s in b.shares.values()) == pytest.approx(PER_SENSOR_PER_H)
     assert all(s.how in HOW and s.per_h > 0 for s in b.shares.values())
     seq = b.shares["sequential"]

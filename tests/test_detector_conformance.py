@@ -20,6 +20,7 @@ from suspscan.diagnosis.types import Diagnosis
 from suspscan.diagnosis.verdict import (
     VERDICT_DETECTORS,
     ResidualContext,
+    budgeted_detectors,
     prepare_verdict,
     verdict_context,
     verdict_intervals,
@@ -57,7 +58,9 @@ INJECTED = {"full_scale"}
 """Faults put into the healthy drive's log by :func:`inject`, past the simulated
 converter's saturation: a reading beyond full scale is a sensor whose real range exceeds
 the configured one, which a simulated converter (saturating at it) never outputs."""
-DETECTORS = list(VERDICT_DETECTORS)
+DETECTORS = list(budgeted_detectors())
+"""Every detector that runs on any log: the damper-command gain test, which needs the
+command channel and puts a gain on the pair, is tested in tests/test_damper_gain.py."""
 ALONE = [name for name in DETECTORS if VERDICT_DETECTORS[name].alone]
 
 
@@ -89,7 +92,7 @@ def drive(tmp_path_factory, vehicle):
 
 
 def test_every_detector_names_a_fault_of_the_library():
-    assert set(FAULT_OF) == set(VERDICT_DETECTORS), "add the new detector's fault to FAULT_OF"
+    assert set(FAULT_OF) == set(budgeted_detectors()), "add the new detector's fault to FAULT_OF"
     for faults in FAULT_OF.values():
         assert {f.split(":")[0] for f in faults.values()} <= set(FAULTS)
 

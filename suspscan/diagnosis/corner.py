@@ -15,7 +15,16 @@ from suspscan.config.vehicle import Vehicle
 from suspscan.datatypes import DEFLECTION, SENSORS, Recording
 from suspscan.diagnosis.baselines import LimitCheck, residual_threshold
 from suspscan.diagnosis.budget import RERUN, committed_budget, design_problem
-from suspscan.diagnosis.conditioning import Signals, condition, imu_axes, saturated, sibling_axes, signal_axes
+from suspscan.diagnosis.conditioning import (
+    Signals,
+    condition,
+    imu_axes,
+    message_times,
+    saturated,
+    sibling_axes,
+    signal_axes,
+)
+from suspscan.diagnosis.damper_gain import DamperInput, command_on_grid
 from suspscan.diagnosis.detectors import level_flags
 from suspscan.diagnosis.evaluator import (
     Evaluator,
@@ -36,6 +45,7 @@ from suspscan.diagnosis.verdict import (
     ResidualContext,
     SensorVerdict,
     VerdictInput,
+    damper_gain_note,
     decided_intervals,
     fault_kind,
     judge,
@@ -48,7 +58,14 @@ from suspscan.diagnosis.verdict import (
 from suspscan.errors import SuspscanError
 from suspscan.formats import format_of, input_format, read_labels
 from suspscan.formats.canframes import dbc_signals, load_dbcs
-from suspscan.formats.ingest import acceleration_problem, default_channels, read_log, select_channels, vehicle_dbc
+from suspscan.formats.ingest import (
+    acceleration_problem,
+    command_channel,
+    default_channels,
+    read_log,
+    select_channels,
+    vehicle_dbc,
+)
 from suspscan.formats.ros import LABEL_TOPIC
 from suspscan.model.observer import FaultIsolationObserver, design_for_vehicle, residuals, start_from_data
 from suspscan.selectors import resolve
@@ -182,6 +199,7 @@ def diagnose(
     checks_warnings = _channel_checks(path, rec, chosen, force_channel)
     signals = _condition(rec, chosen, vehicle, "auto" if time_column else time, gravity, units)
     truth = read_truth(path, rec, time_column, time_unit)
+    damper, damper_notes = _damper_command(path, rec, signals, vehicle, options)
     # The two chosen channels are what the diagnosis keeps of the log: an Imu's other
     # axes served the mount tilt, and an hour of them at 1 kHz holds 115 MB.
     rec = replace(rec, channels={sel: rec.channels[sel] for sel in dict.fromkeys(chosen.values())})
@@ -191,14 +209,14 @@ def diagnose(
     judged = _judge(evaluator, res, signals, rule)
     clock.lap("evaluator")
     refused = sequential_refused(res.fio, evaluator)
-    verdict_input, intervals, verdicts = _verdict(signals, vehicle, refused is None, res, judged, rule)
+    verdict_input, intervals, verdicts = _verdict(signals, vehicle, refused is None, res, judged, rule, damper)
     checks = verdict_input.context.limit_checks
     intervals |= _baselines(signals, checks, res.lowpassed, rule)
     clock.lap("baselines")
     model_warnings = design_warnings(evaluator, vehicle)
     if refused:
         model_warnings.append(f"the sequential test did not run: {refused}")
-    head = list(rec.warnings) + notes + checks_warnings + list(signals.warnings)
+    head = list(rec.warnings) + notes + checks_warnings + list(signals.warnings) + damper_notes
     warnings = head + _verdict_warnings(verdict_input, verdicts) + model_warnings
     duration = float(signals.time_s[-1]) if len(signals.time_s) else 0.0
     metrics = None
@@ -356,12 +374,58 @@ def _judge(evaluator: Evaluator, res: _Residuals, signals: Signals, rule: Interv
     return _Judged(features, indicators, judged, levels, undecided, decisions)
 
 
+def damper_signals(path: str | Path, vehicle: Vehicle) -> tuple[Signals, DamperInput | None, list[str]]:
+    """A log read and conditioned as :func:`diagnose` reads it, with its damper command
+    on the grid where the config names the channel and the log has it, and the warnings
+    about the command: what the gain test of :mod:`suspscan.diagnosis.damper_gain` looks
+    at, without the rest of the diagnosis (its calibration runs on this)."""
+    path = Path(path)
+    options = read_options(path, vehicle)
+    rec, chosen, _ = _read(path, vehicle, None, None, None, options, None)
+    signals = _condition(rec, chosen, vehicle, "auto", "auto", ("auto", "auto"))
+    damper, notes = _damper_command(path, rec, signals, vehicle, options)
+    return signals, damper, notes
+
+
+def _damper_command(
+    path: Path, rec: Recording, signals: Signals, vehicle: Vehicle, options: dict[str, Any]
+) -> tuple[DamperInput | None, list[str]]:
+    """The damper command on the signals' grid where the config names its channel and
+    the log has it (:func:`~suspscan.diagnosis.damper_gain.command_on_grid`), and a
+    warning where the config names one that the log lacks. None without: the diagnosis
+    is then the one of a log without the channel."""
+    selector = command_channel(vehicle, input_format(path))
+    if selector is None:
+        return None, []
+    try:
+        found = read_log(path, [selector], **{k: v for k, v in options.items() if k != "dbc"})
+    except SuspscanError:
+        return None, [
+            f"the config names the damper command channel {selector!r}, which the log does not hold: "
+            "no damper-command gain test"
+        ]
+    ch = found.channels[selector]
+    # A command is a plain number: its log times, on the grid's zero (the log's first message).
+    t = message_times(ch, "log", rec.first_ns)
+    control = command_on_grid(signals, t, np.asarray(ch.values, dtype=float), vehicle)
+    if not np.isfinite(control).any():
+        return None, [f"damper command {selector!r}: no command within the accelerations' time: no gain test"]
+    return DamperInput(vehicle, control, selector), []
+
+
 def _verdict(
-    signals: Signals, vehicle: Vehicle, sequential_holds: bool, res: _Residuals, j: _Judged, rule: IntervalRule
+    signals: Signals,
+    vehicle: Vehicle,
+    sequential_holds: bool,
+    res: _Residuals,
+    j: _Judged,
+    rule: IntervalRule,
+    damper: DamperInput | None = None,
 ) -> tuple[VerdictInput, dict[str, dict[str, Intervals]], dict[str, SensorVerdict]]:
     """The verdict stage: every verdict detector on the common inputs (the sequential
-    test where the budget ``sequential_holds`` for this design), each sensor's
-    three-state verdict, and a fault's kind, size and onset."""
+    test where the budget ``sequential_holds`` for this design, the damper-command gain
+    test where the log carries the command), each sensor's three-state verdict, and a
+    fault's kind, size and onset."""
     fp = res.feature_pipeline
     sequential: tuple = ()
     if j.undecided is None and sequential_holds:
@@ -389,6 +453,7 @@ def _verdict(
         vehicle.natural_frequencies_hz()[1],
         rule,
         residual,
+        damper=damper,
     )
     verdict_input = prepare_verdict(context)
     intervals = verdict_intervals(verdict_input)
@@ -399,8 +464,10 @@ def _verdict(
         if v.status == "fault":
             kind, size, unit = fault_kind(verdict_input, intervals, sensor)
             start, spread = onset(verdict_input, intervals, sensor, kind)
+            # A gain the damper-command test puts on the pair says so, with both readings.
+            note = damper_gain_note(verdict_input, intervals) if kind == "gain" else None
             verdicts[sensor] = replace(
-                v, kind=kind, size=size, size_unit=unit, onset_s=start, onset_uncertainty_s=spread
+                v, kind=kind, size=size, size_unit=unit, onset_s=start, onset_uncertainty_s=spread, note=note
             )
     intervals["verdict"] = {s: union([intervals[name][s] for name in verdict_input.prepared]) for s in SENSORS}
     return verdict_input, intervals, verdicts

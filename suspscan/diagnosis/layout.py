@@ -409,7 +409,10 @@ def sensor_detectors(car: Car, corner: str, sensor: str) -> dict[str, tuple[str,
     c = car.corners[corner]
     out: dict[str, tuple[str, ...]] = {}
     pair = set(SENSORS) <= set(c.sensors) and sensor in SENSORS
+    commanded = bool(c.vehicle.channels.damper_command or c.vehicle.channels.damper_command_column)
     for name, d in VERDICT_DETECTORS.items():
+        if d.needs_damper and not commanded:
+            continue  # the damper-command gain test needs the command channel named in the config
         usable = pair if not d.alone else sensor != DEFLECTION or name in DEFLECTION_DETECTORS
         if usable:
             out[name] = tuple(k.name for k in d.kinds)

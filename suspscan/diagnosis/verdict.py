@@ -30,6 +30,8 @@ from suspscan.config.vehicle import STANDARD_GRAVITY
 from suspscan.datatypes import SENSORS
 from suspscan.diagnosis.baselines import LimitCheck, limit_check
 from suspscan.diagnosis.conditioning import Signals
+from suspscan.diagnosis.damper_gain import WINDOW_S as DAMPER_GAIN_WINDOW_S
+from suspscan.diagnosis.damper_gain import DamperGainTest, DamperInput, damper_gain_test, sensor_factors
 from suspscan.diagnosis.detectors import (
     JudgedRuns,
     NoiseReading,
@@ -93,6 +95,7 @@ class VerdictContext:
     wheel_hop_hz: float
     residual: ResidualContext | None = None
     alone: bool = False
+    damper: DamperInput | None = None
 
     @property
     def sample_time_s(self) -> np.ndarray:
@@ -126,12 +129,15 @@ def verdict_context(
     rule: IntervalRule,
     residual: ResidualContext | None = None,
     alone: bool = False,
+    damper: DamperInput | None = None,
 ) -> VerdictContext:
     """The common inputs of the verdict detectors, for a corner (with ``residual``) and
     for a sensor checked alone (without, and ``alone``: its channel in both columns):
     full scales ``ranges`` [m/s^2], configured noise limits [m/s^2/sqrt(Hz)] and the
-    wheel-hop frequency [Hz]."""
-    return VerdictContext(signals, rule, limit_check(signals, ranges), noise_limits, wheel_hop_hz, residual, alone)
+    wheel-hop frequency [Hz]; ``damper`` the logged damper command, where there is one."""
+    return VerdictContext(
+        signals, rule, limit_check(signals, ranges), noise_limits, wheel_hop_hz, residual, alone, damper
+    )
 
 
 @dataclass(frozen=True)
@@ -208,7 +214,8 @@ class VerdictDetector:
       span, and ``rank`` orders the detectors for that (the lowest that fired names the
       kind; detectors of one rank judge together, from their earliest span); ``onset``
       dates a fault of its kinds;
-    - ``notes`` its warnings about a diagnosis (a test that did not run).
+    - ``notes`` its warnings about a diagnosis (a test that did not run);
+    - ``needs_damper``: it runs only where the log carries the damper command.
     """
 
     name: str
@@ -224,6 +231,7 @@ class VerdictDetector:
     hold_s: float = 0.0
     style: str | None = None
     notes: Callable[[Any, VerdictContext], list[str]] | None = None
+    needs_damper: bool = False
 
     def rule(self, v: VerdictInput) -> IntervalRule:
         rule = v.context.rule
@@ -252,9 +260,22 @@ class VerdictDetector:
 
 def prepare_verdict(context: VerdictContext) -> VerdictInput:
     """Every applicable detector's statistic: all of them on a corner, those that work
-    alone on a sensor checked alone (``context.residual`` None)."""
-    names = [n for n, d in VERDICT_DETECTORS.items() if d.alone or context.residual is not None]
+    alone on a sensor checked alone (``context.residual`` None); the damper-command gain
+    test only where the log carries the command."""
+    names = [
+        n
+        for n, d in VERDICT_DETECTORS.items()
+        if (d.alone or context.residual is not None) and (not d.needs_damper or context.damper is not None)
+    ]
     return VerdictInput(context, {n: VERDICT_DETECTORS[n].prepare(context) for n in names})
+
+
+def budgeted_detectors() -> tuple[str, ...]:
+    """The verdict detectors that run on every corner, among which the false-alarm
+    budget is split (:mod:`suspscan.diagnosis.budget`): all but those that need the
+    damper command, whose healthy alarms are measured on their own
+    (``benchmarks/damper_gain.py``)."""
+    return tuple(n for n, d in VERDICT_DETECTORS.items() if not d.needs_damper)
 
 
 def alone_detectors() -> tuple[str, ...]:
@@ -316,6 +337,8 @@ class SensorVerdict:
     size: float | None = None
     size_unit: str | None = None
     onset_uncertainty_s: float | None = None
+    note: str | None = None
+    """A sentence the verdict adds (the pair a gain is put on), None for most."""
 
     @property
     def decided_s(self) -> float:
@@ -655,8 +678,41 @@ GAIN = FaultKind(
     unit="x",
 )
 CAR_KINDS = (GAIN,)
-"""The kinds only the whole car's parity check names (its gain test,
-:func:`suspscan.diagnosis.parity.gain_fits`); it names bias and inversion too."""
+"""The kinds the whole car's parity check names besides the verdict detectors' (its gain
+test, :func:`suspscan.diagnosis.parity.gain_fits`); it names bias and inversion too."""
+
+
+def _damper_gain_flag(stat: DamperGainTest, k: int) -> Flags:
+    return stat.fits.time_s, stat.fits.flagged & stat.named[:, k]
+
+
+def _damper_gain_kind(stat: DamperGainTest, v: VerdictInput, k: int, span: Span) -> tuple[str, float | None]:
+    """A gain of the factor this sensor would have, from the ratio fitted over the span."""
+    return "gain", sensor_factors(stat.run_ratio(span))[k]
+
+
+def _window_onset(v: VerdictInput, intervals: dict, sensor: str, kind: str, d: VerdictDetector) -> Onset:
+    """A window test's first flagged window saw the fault somewhere in its length: the
+    onset is its middle, within half a window either side."""
+    spans = intervals.get(d.name, {}).get(sensor) or []
+    if not spans:
+        return None, None
+    return spans[0][0] - 0.5 * DAMPER_GAIN_WINDOW_S, 0.5 * DAMPER_GAIN_WINDOW_S
+
+
+def damper_gain_note(v: VerdictInput, intervals: dict[str, dict[str, Intervals]]) -> str | None:
+    """The sentence a verdict adds where the damper-command gain test put a gain on the
+    pair, not on one sensor: both readings of the factor."""
+    stat = v.prepared.get("damper_gain")
+    spans = intervals.get("damper_gain", {})
+    first = sorted(s for sensor in SENSORS for s in spans.get(sensor, []))
+    if stat is None or not first or not stat.pair(first[0]):
+        return None
+    body, wheel = sensor_factors(stat.run_ratio(first[0]))
+    return (
+        f"The body and wheel readings disagree by a factor of {body:.2f}: the body sensor reads {body:.2f}x or "
+        f"the wheel sensor {wheel:.2f}x; no gravity reading tells which, so both are named"
+    )
 
 
 def _limit(attribute: str) -> Callable[[VerdictContext], Flags]:
@@ -815,6 +871,18 @@ VERDICT_DETECTORS: dict[str, VerdictDetector] = {
             hold_s=RECURRING_HOLD_S,
         ),
         VerdictDetector(
+            "damper_gain",
+            "damper-command gain test",
+            lambda c: damper_gain_test(c.signals, c.damper),
+            (GAIN,),
+            _damper_gain_kind,
+            rank=4,
+            onset=_window_onset,
+            flag=_damper_gain_flag,
+            style="#17becf",
+            needs_damper=True,
+        ),
+        VerdictDetector(
             "dropout",
             "dropout test",
             lambda c: (c.sample_time_s, hold_flags(c.signals, c.judged_runs)),
@@ -862,7 +930,8 @@ def verdict_text(v: SensorVerdict, duration_s: float) -> str:
             began = f" began at about {start:.1f} s{spread}"
         else:
             began = " was found"
-        return f"FAULT. {_kind_words(v)}{began} (detected at {v.first_detection_s:.2f} s, by {labels})"
+        note = f". {v.note}" if v.note else ""
+        return f"FAULT. {_kind_words(v)}{began} (detected at {v.first_detection_s:.2f} s, by {labels}){note}"
     if v.status == "undecided":
         return f"UNDECIDED: {v.undecided_reason}"
     start, end = v.decided[0][0], v.decided[-1][1]

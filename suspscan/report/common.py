@@ -318,7 +318,8 @@ def plot_diagnosis(
         keep = slice(None) if short else env[name]
         return t[keep], full[name][keep]
 
-    styles = detector_styles()
+    # The detectors that ran: the damper-command gain test only on a log with the command.
+    styles = {det: style for det, style in detector_styles().items() if det in d.intervals}
     panels = [
         (axes[0], "a_s", "a_s [m/s²]", "sprung"),
         (axes[1], "a_u", "a_u [m/s²]", "unsprung"),
@@ -385,7 +386,7 @@ def _summary_intervals(d: Diagnosis) -> list[dict[str, Any]]:
     low = d.scaled_lowpassed
     t = d.signals.time_s
     intervals = []
-    for det in [*VERDICT_DETECTORS, *BASELINE_STYLES]:
+    for det in [name for name in [*VERDICT_DETECTORS, *BASELINE_STYLES] if name in d.intervals]:
         for k, sensor in enumerate(SENSORS):
             for a, b in d.intervals[det][sensor]:
                 # The samples at a to b, by bisection of the ascending times.
@@ -479,11 +480,25 @@ def corner_summary(d: Diagnosis, check: VehicleCheck, ride_height: np.ndarray | 
                 **{s: {"flagged": bool(d.intervals[det][s]), "first_s": d.first_detection(s, det)} for s in SENSORS},
             }
             for det in ("verdict", *detector_styles())
+            if det in d.intervals
         ],
         "metrics": d.metrics,
         "methods_compared": methods_compared(d, ride_height),
         "warnings": list(d.warnings),
+        **_damper_gain_part(d),
     }
+
+
+def _damper_gain_part(d: Diagnosis) -> dict[str, Any]:
+    """``damper_gain`` of a corner whose log carries the damper command (added within
+    ``suspscan.summary/3``); nothing for a log without, whose summary stays as it was."""
+    from suspscan.diagnosis.damper_gain import damper_gain_summary
+
+    test = d.verdict_input.prepared.get("damper_gain") if d.verdict_input else None
+    damper = d.verdict_input.context.damper if d.verdict_input else None
+    if test is None or damper is None:
+        return {}
+    return {"damper_gain": damper_gain_summary(test, damper.channel, d.intervals.get("damper_gain", {}))}
 
 
 def methods_compared(d: Diagnosis, ride_height: np.ndarray | None = None) -> dict[str, Any]:
@@ -580,7 +595,7 @@ def zoom_figures(d: Diagnosis) -> list[tuple[str, bytes]]:
         names = [
             VERDICT_DETECTORS[name].label
             for name in VERDICT_DETECTORS
-            if any(x <= b and y >= a for x, y in d.intervals[name][sensor])
+            if any(x <= b and y >= a for x, y in d.intervals.get(name, {}).get(sensor, []))
         ]
         caption = f"{SENSOR_NAMES[sensor]}: {a:.2f}-{b:.2f} s, flagged by {', '.join(names)}"
         if b - a > MAX_ZOOM_S:

@@ -1,0 +1,169 @@
+"""The damper command channel (issue 27, item 8): its config keys, the simulator's
+writers, and the gain test of the body equation with the logged command. Logs are
+written by the real writers; a log without the channel is diagnosed as before."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+from pathlib import Path
+
+import jsonschema
+import numpy as np
+import pytest
+
+from suspscan import SuspscanError, api
+from suspscan.config.vehicle import Vehicle, load_vehicle, parse_vehicle
+from suspscan.diagnosis.damper_gain import (
+    check_calibration,
+    damper_gain_calibration,
+    design,
+    limit,
+    named_sensors,
+)
+from suspscan.errors import ConfigError
+from suspscan.formats.ingest import read_log
+from suspscan.model.check import check_vehicle
+from suspscan.report.common import corner_summary
+from suspscan.simulation.faults import parse_fault
+from suspscan.simulation.logs import simulate_log
+from suspscan.simulation.roads import parse_road
+
+ROOT = Path(__file__).resolve().parent.parent
+SUMMARY_SCHEMA = json.loads((ROOT / "docs" / "summary.schema.json").read_text())
+COMMAND_TOPIC = "/suspension/damper_command.data"
+BASE = (ROOT / "suspscan" / "config" / "vehicles" / "genesis_coupe.toml").read_text()
+
+
+def commanded(unit_lines: str = "") -> Vehicle:
+    """Table I with the damper command channel named, and ``unit_lines`` in [damper]."""
+    text = BASE.replace("[channels]\n", f'[channels]\ndamper_command = "{COMMAND_TOPIC}"\n')
+    if unit_lines:
+        text += f"\n[damper]\n{unit_lines}\n"
+    return parse_vehicle(text, origin="test.toml")
+
+
+def drive(tmp_path: Path, vehicle: Vehicle, faults: list[str], name: str = "log.mcap") -> Path:
+    out = tmp_path / name
+    simulate_log(
+        vehicle, parse_road("iso:C@60"), out, 40.0, 500.0, "skyhook",
+        faults=[parse_fault(f) for f in faults], seed=95917, effects=("all",),
+    )  # fmt: skip
+    return out
+
+
+@pytest.mark.parametrize(
+    ("lines", "message"),
+    [
+        ('command_unit = "mA"', 'damper.command_unit: expected "N s/m" or "A"'),
+        ('map = "linaer"', "did you mean 'linear'"),
+        ('command_unit = "A"', "damper.command_range: a command in A needs its range"),
+        ("command_range = [1.0, 1.0]", "damper.command_range: the two ends must differ"),
+        ("bandwidth_hz = 0", "damper.bandwidth_hz: must be positive"),
+        ("stroke = 1", "unknown key damper.stroke"),
+    ],
+)
+def test_damper_section_refused_with_one_line(lines: str, message: str) -> None:
+    with pytest.raises(ConfigError) as err:
+        commanded(lines)
+    assert message in str(err.value) and str(err.value).startswith("test.toml: ")
+    assert "\n" not in str(err.value)
+
+
+def test_command_selector_checked() -> None:
+    text = BASE.replace("[channels]\n", "[channels]\ndamper_command = 5\n")
+    with pytest.raises(ConfigError, match="channels.damper_command"):
+        parse_vehicle(text, origin="test.toml")
+
+
+def test_current_command_maps_onto_the_control_range() -> None:
+    v = commanded('command_unit = "A"\ncommand_range = [1.6, 0.3]')
+    lo, hi = v.control_damping
+    assert np.allclose(v.damper.control_damping(np.array([1.6, 0.3, 0.95, 2.0]), v.control_damping),
+                       [lo, hi, 0.5 * (lo + hi), lo])  # fmt: skip
+    assert np.allclose(v.damper.command_of(np.array([lo, hi]), v.control_damping), [1.6, 0.3])
+
+
+def test_builtin_configs_name_no_command() -> None:
+    v = load_vehicle("genesis_coupe")
+    assert v.channels.damper_command is None and v.damper.unit == "N s/m"
+
+
+@pytest.mark.parametrize("name", ["log.csv", "log.mcap", "log.bag"])
+def test_simulate_writes_the_command(tmp_path: Path, name: str) -> None:
+    v = commanded('command_unit = "A"\ncommand_range = [1.6, 0.3]')
+    out = tmp_path / name
+    doc = simulate_log(v, parse_road("sine"), out, 2.0, 200.0, "random", seed=3)
+    selector = doc["channels"]["damper_command"]
+    values = read_log(out, [selector]).channels[selector].values
+    assert len(values) == 400 and values.min() >= 0.3 - 1e-9 and values.max() <= 1.6 + 1e-9
+    assert len(np.unique(values)) > 2  # the random controller's levels, not a constant
+
+
+def test_calibration_refused_for_another_design() -> None:
+    doc = dict(damper_gain_calibration())
+    assert check_calibration(doc) is doc
+    other = {**doc, "design": {**design(), "window_s": 4.0}}
+    with pytest.raises(SuspscanError, match="calibrated for another design.*calibrate_damper_gain.py"):
+        check_calibration(other)
+    with pytest.raises(SuspscanError):
+        check_calibration({**doc, "schema": "suspscan.damper_gain/0"})
+    assert 0 < limit() < np.log(1.5)  # a 1.5x gain is beyond the calibrated limit
+
+
+def test_gravity_names_the_sensor() -> None:
+    # The wheel channel carried gravity and reads it as 1 g: the body is named.
+    assert named_sensors(1.5, np.array([0.0, 0.02]), {"unsprung": "+g"}) == ("sprung",)
+    # The body channel carried gravity and its level fits 1.5x: it is named.
+    assert named_sensors(1.5, np.array([0.5 * 9.80665, 0.0]), {"sprung": "+g"}) == ("sprung",)
+    # No gravity reading: the pair.
+    assert named_sensors(1.5, np.array([0.0, 0.0]), {}) == ("sprung", "unsprung")
+
+
+def test_gain_found_with_its_factor(tmp_path: Path) -> None:
+    v = commanded()
+    d = api.analyze(drive(tmp_path, v, ["sprung:gain:1.5@12"]), v)
+    corner = d.corners["rig"]
+    body, wheel = corner.verdicts["sprung"], corner.verdicts["unsprung"]
+    assert body.status == wheel.status == "fault"
+    assert body.kind == wheel.kind == "gain" and "damper_gain" in body.detected_by
+    assert body.size == pytest.approx(1.5, abs=0.1)
+    assert wheel.size == pytest.approx(1 / 1.5, abs=0.05)
+    assert body.onset_s - body.onset_uncertainty_s <= 12.0 <= body.onset_s + body.onset_uncertainty_s
+    # Neither channel carries gravity: the pair is named, with both readings of the factor.
+    assert "both are named" in body.note
+    summary = corner_summary(corner, check_vehicle(v))
+    part = summary["damper_gain"]
+    assert part["channel"] == COMMAND_TOPIC and len(part["findings"]) == 1
+    assert part["findings"][0]["sensors"] == ["sprung", "unsprung"]
+    assert part["findings"][0]["factors"]["sprung"] == pytest.approx(1.5, abs=0.1)
+    # The corner's part against its definition, with the schema's $defs for its references.
+    corner_schema = {**SUMMARY_SCHEMA, **SUMMARY_SCHEMA["$defs"]["corner"]}
+    jsonschema.validate(json.loads(json.dumps(summary, default=float)), corner_schema)
+
+
+def test_healthy_with_the_command_stays_ok(tmp_path: Path) -> None:
+    v = commanded()
+    corner = api.analyze(drive(tmp_path, v, []), v).corners["rig"]
+    assert {s: x.status for s, x in corner.verdicts.items()} == {"sprung": "ok", "unsprung": "ok"}
+    test = corner.verdict_input.prepared["damper_gain"]
+    assert test.fits.decided.sum() > 10 and not test.fits.flagged.any()
+    assert np.all(np.abs(np.log(test.fits.ratio[test.fits.decided])) < limit())
+
+
+def test_log_without_the_command_unchanged(tmp_path: Path) -> None:
+    plain = load_vehicle("genesis_coupe")
+    log = drive(tmp_path, plain, ["sprung:gain:1.5@12"])
+    before = api.analyze(log, plain).corners["rig"]
+    # The config names the channel, the log lacks it: a warning, and the same diagnosis.
+    after = api.analyze(log, commanded()).corners["rig"]
+    assert "damper_gain" not in after.verdict_input.prepared
+    assert any("damper command channel" in w for w in after.warnings)
+    assert after.intervals == before.intervals
+    assert after.verdicts == before.verdicts
+    assert "damper_gain" not in corner_summary(after, check_vehicle(commanded()))
+
+
+def test_no_command_keeps_the_registry_out(tmp_path: Path) -> None:
+    v = replace(commanded(), channels=load_vehicle("genesis_coupe").channels)
+    assert v.channels.damper_command is None
