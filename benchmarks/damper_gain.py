@@ -6,11 +6,13 @@ command channel named (N s/m, the ``[damper]`` defaults), every real-car effect
 (``effects=("all",)``), 40 s drives. Each seed takes its road (ISO 8608 B at 90 km/h,
 C at 40, E at 30, bumps at 30: none of them a calibration road), its controller and its
 rate (100, 500, 1000 Hz) in turn. Seeds 96000+ (disjoint from training, the held-out
-sets and every calibration, 95000+ included). Each drive is written as MCAP by the real
+sets and every calibration, 95000+ included): the four cases share seeds 96000+, the
+gravity cases (1.5 on the body and 0.6 on the wheel, both channels reporting +g at
+rest) take 96200+, the healthy drives 96500+. Each drive is written as MCAP by the real
 writer and analysed by ``suspscan.analyze``.
 
 Per case: found (the headline verdict of the faulty sensor is ``fault`` of kind
-``gain`` from the damper-command gain test), the sensors named (the pair: neither
+``gain`` from the damper-command gain test), the sensors named (the pair where neither
 channel carries gravity), the factor's error on the faulty sensor, the delay from the
 onset to the first detection, and the excitation (band RMS of the body reading) of the
 windows judged. Healthy drives: every flagged interval of either sensor by the gain test
@@ -19,7 +21,7 @@ is a false alarm, counted per hour with the 95 % upper bound
 
 Written to ``results/damper_gain.json`` and ``results/damper_gain.md``.
 
-    python benchmarks/damper_gain.py [--seeds 20] [--healthy 24] [--workers 1]
+    python benchmarks/damper_gain.py [--seeds 20] [--healthy 24] [--gravity-seeds 10] [--workers 1]
 """
 
 from __future__ import annotations
@@ -50,6 +52,8 @@ DURATION_S = 40.0
 ONSET_S = 10.0
 SEED0 = 96000
 CASES = ("sprung:gain:1.5", "sprung:gain:0.6", "unsprung:gain:1.5", "unsprung:gain:0.6")
+GRAVITY_CASES = ("sprung:gain:1.5", "unsprung:gain:0.6")
+"""Run again with both channels reporting gravity (+g at rest): the static level names the sensor."""
 HERE = Path(__file__).resolve().parent
 
 
@@ -58,25 +62,27 @@ def setting(seed: int) -> tuple[str, str, float]:
     return ROADS[seed % len(ROADS)], CONTROLLERS[(seed // len(ROADS)) % len(CONTROLLERS)], RATES[seed % len(RATES)]
 
 
-def one_run(job: tuple[str | None, int]) -> dict:
-    """Simulate, write and analyse one drive (``case`` None: healthy)."""
+def one_run(job: tuple[str | None, int, bool]) -> dict:
+    """Simulate, write and analyse one drive (``case`` None: healthy; ``gravity``: the
+    channels report gravity)."""
     from calibrate_damper_gain import with_command
 
-    case, seed = job
+    case, seed, gravity = job
     road, controller, rate = setting(seed)
     vehicle = with_command(load_vehicle("genesis_coupe"))
     faults = [parse_fault(f"{case}@{ONSET_S:g}")] if case else []
     with tempfile.TemporaryDirectory() as tmp:
         log = Path(tmp) / "drive.mcap"
         simulate_log(vehicle, parse_road(road), log, DURATION_S, rate, controller, faults=faults, seed=seed,
-                     effects=("all",))  # fmt: skip
+                     effects=("all",), gravity=gravity)  # fmt: skip
         corner = suspscan.analyze(log, vehicle).corners["rig"]
     test = corner.verdict_input.prepared["damper_gain"]
     f = test.fits
     spans = corner.intervals["damper_gain"]
     out = {
-        "case": case or "healthy",
+        "case": (case or "healthy") + (" +g" if gravity else ""),
         "seed": seed,
+        "gravity": gravity,
         "road": road,
         "controller": controller,
         "rate_hz": rate,
@@ -111,23 +117,23 @@ def one_run(job: tuple[str | None, int]) -> dict:
 def table(runs: list[dict], hours: float) -> list[str]:
     lines = [
         "| case | runs | found (kind gain, by the damper-command test) | pair named | factor error median / max "
-        "| delay median / 95th pct / max [s] | excitation median [m/s^2] |",
-        "| --- | --- | --- | --- | --- | --- | --- |",
+        "| delay median / 95th pct / max [s] | excitation median [m/s^2] | faulty sensor alone named |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
-    for case in CASES:
+    for case in [*CASES, *(f"{c} +g" for c in GRAVITY_CASES)]:
         mine = [r for r in runs if r["case"] == case]
+        if not mine:
+            continue
         found = [r for r in mine if r["found"]]
         errors = [r["factor_error"] for r in found]
         delays = [r["delay_s"] for r in found]
         pair = sum(r["named"] == ["sprung", "unsprung"] for r in found)
+        alone = sum(r["named"] == [r["sensor"]] for r in found)
         ex = [r["excitation_after_onset"] for r in mine if r["excitation_after_onset"] is not None]
         err = f"{np.median(errors):.3f} / {max(errors):.3f}" if errors else "-"
         dl = f"{np.median(delays):.1f} / {np.percentile(delays, 95):.1f} / {max(delays):.1f}" if delays else "-"
-        lines.append(
-            f"| {case} | {len(mine)} | {len(found)} | {pair} | {err} | {dl} | {np.median(ex):.2f} |"
-            if ex
-            else f"| {case} | {len(mine)} | {len(found)} | {pair} | {err} | {dl} | - |"
-        )
+        exc = f"{np.median(ex):.2f}" if ex else "-"
+        lines.append(f"| {case} | {len(mine)} | {len(found)} | {pair} | {err} | {dl} | {exc} | {alone} |")
     return lines
 
 
@@ -135,10 +141,12 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, default=20)
     parser.add_argument("--healthy", type=int, default=24)
+    parser.add_argument("--gravity-seeds", type=int, default=10)
     parser.add_argument("--workers", type=int, default=1)
     args = parser.parse_args()
-    jobs = [(case, SEED0 + i) for case, i in itertools.product(CASES, range(args.seeds))]
-    jobs += [(None, SEED0 + 500 + i) for i in range(args.healthy)]
+    jobs = [(case, SEED0 + i, False) for case, i in itertools.product(CASES, range(args.seeds))]
+    jobs += [(case, SEED0 + 200 + i, True) for case, i in itertools.product(GRAVITY_CASES, range(args.gravity_seeds))]
+    jobs += [(None, SEED0 + 500 + i, False) for i in range(args.healthy)]
     started = time.time()
     with ProcessPoolExecutor(args.workers) as pool:
         runs = list(pool.map(one_run, jobs))
@@ -152,7 +160,7 @@ def main() -> None:
     doc = {
         "commit": commit.stdout.strip(),
         "command": f"python benchmarks/damper_gain.py --seeds {args.seeds} --healthy {args.healthy} "
-        f"--workers {args.workers}",
+        f"--gravity-seeds {args.gravity_seeds} --workers {args.workers}",
         "elapsed_s": elapsed,
         "limit_ratio": float(np.exp(limit())),
         "healthy": {
@@ -178,8 +186,10 @@ def main() -> None:
         f"Healthy drives with the channel: {len(healthy)} ({hours:.2f} h), {alarms} gain-test alarms "
         f"(95 % upper bound {bound:.2f} /h); {headline} headline faults on either sensor.",
         "",
-        "Neither channel carries gravity here, so every gain found is put on the pair (both sensors "
-        "named, each with the factor it would have); the factor error is that of the faulty sensor's.",
+        "Without gravity on the channels a gain found is put on the pair (both sensors named, each with the "
+        "factor it would have); the rows marked +g have both channels reporting gravity, whose static level "
+        "names the sensor. The factor error is the faulty sensor's. The delay counts from the onset to the "
+        "first detection (the end of the first flagged 8 s window).",
     ]
     (HERE / "results" / "damper_gain.md").write_text("\n".join(lines) + "\n", encoding="utf-8")
     print("\n".join(lines))
