@@ -167,3 +167,16 @@ def test_log_without_the_command_unchanged(tmp_path: Path) -> None:
 def test_no_command_keeps_the_registry_out(tmp_path: Path) -> None:
     v = replace(commanded(), channels=load_vehicle("genesis_coupe").channels)
     assert v.channels.damper_command is None
+
+
+def test_check_says_a_gain_is_isolated_only_with_a_stated_gravity_reading() -> None:
+    from suspscan.config.car import rig_car
+    from suspscan.diagnosis.layout import decisions
+
+    def gain_rows(v: Vehicle) -> dict[str, tuple[tuple[str, ...], bool]]:
+        return {r.sensor: (r.detectors, r.isolated) for r in decisions(rig_car(v), ("gain",))}
+
+    assert gain_rows(load_vehicle("genesis_coupe")) == {"sprung": ((), False), "unsprung": ((), False)}
+    assert gain_rows(commanded()) == {"sprung": (("damper_gain",), False), "unsprung": (("damper_gain",), False)}
+    pinned = replace(commanded(), unsprung_gravity="+g")
+    assert gain_rows(pinned) == {"sprung": (("damper_gain",), True), "unsprung": (("damper_gain",), True)}

@@ -444,7 +444,9 @@ def decisions(car: Car, kinds: tuple[str, ...]) -> list[Decision]:
     (the fault library's).
 
     A detector on the sensor's own signal or residual isolates by construction (the
-    FIO's fault transfer is diagonal, (13)). The parity check alone isolates a body
+    FIO's fault transfer is diagonal, (13)); the damper-command gain test only where the
+    config states that a channel carries gravity
+    (:func:`~suspscan.diagnosis.damper_gain.named_sensors`). The parity check alone isolates a body
     sensor through the corners' FIO bias estimates (:func:`~suspscan.diagnosis.parity.isolate`):
     it names the sensor when its corner has an estimate, or when it is the only body
     corner without one.
@@ -456,7 +458,10 @@ def decisions(car: Car, kinds: tuple[str, ...]) -> list[Decision]:
             available = sensor_detectors(car, name, sensor)
             for kind in kinds:
                 found = tuple(d for d, named in available.items() if kind in named)
-                own = [d for d in found if d != "parity"]
-                isolated = bool(own) or (bool(found) and (name not in without or len(without) == 1))
+                # The damper-command gain test gives the pair's ratio: it names one sensor only
+                # by a gravity reading, which the config must state (auto may find none).
+                pinned = any(g in ("+g", "-g") for g in (c.vehicle.sprung_gravity, c.vehicle.unsprung_gravity))
+                own = [d for d in found if d != "parity" and (d != "damper_gain" or pinned)]
+                isolated = bool(own) or ("parity" in found and (name not in without or len(without) == 1))
                 rows.append(Decision(name, sensor, kind, found, isolated))
     return rows
