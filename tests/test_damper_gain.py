@@ -113,9 +113,9 @@ def test_calibration_refused_for_another_design() -> None:
 
 def test_gravity_names_the_sensor() -> None:
     # The wheel channel carried gravity and reads it as 1 g: the body is named.
-    assert named_sensors(1.5, np.array([0.0, 0.02]), {"unsprung": "+g"}) == ("sprung",)
+    assert named_sensors(1.5, np.array([0.0, 0.02]), {"unsprung": "removed"}) == ("sprung",)
     # The body channel carried gravity and its level fits 1.5x: it is named.
-    assert named_sensors(1.5, np.array([0.5 * 9.80665, 0.0]), {"sprung": "+g"}) == ("sprung",)
+    assert named_sensors(1.5, np.array([0.5 * 9.80665, 0.0]), {"sprung": "removed"}) == ("sprung",)
     # No gravity reading: the pair.
     assert named_sensors(1.5, np.array([0.0, 0.0]), {}) == ("sprung", "unsprung")
 

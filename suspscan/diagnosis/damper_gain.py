@@ -11,8 +11,12 @@ second integrals of sensor i's reading y_i:
 
     m_s y_s + k_s D_s + c V_s = rho (k_s D_u + c V_u),   rho = g_s / g_u.
 
-Both sides are known from the log and the command, so a window's least-squares slope
-of the left side P on the right side Q estimates rho. The relation is homogeneous in
+Both sides are known from the log and the command, so a window's fit of the right side
+Q on the left side P estimates rho as sum(P^2) / sum(P Q). Q is the regressand because
+it carries the larger errors: the wheel sensor's noise (ten times the body's) and, at
+low rates, road texture aliased past the anti-alias filter, both integrated twice; a
+slope of P on Q would be biased towards 0 by them (measured: 0.70-0.95 against
+0.83-1.08 on a healthy 100 Hz drive). The relation is homogeneous in
 (1 / g_s, 1 / g_u): it gives the ratio, never which sensor. A healthy pair has rho = 1;
 a body sensor reading 1.5x gives 1.5, a wheel sensor reading 0.6x gives 1 / 0.6.
 
@@ -38,6 +42,7 @@ from importlib import resources
 from typing import Any
 
 import numpy as np
+import scipy.integrate
 import scipy.signal
 
 from suspscan.config.vehicle import DIGRESSIVE_VELOCITY, STANDARD_GRAVITY, Vehicle
@@ -75,12 +80,15 @@ EXPLAINED_MIN = 0.8
 GRAVITY_GAIN_TOLERANCE = 0.1
 """A gravity channel's gain read from its static level counts as 1 (or as the factor
 the ratio implies for it) within this. [-]"""
+ESTIMATOR = "Q regressed on P, trapezoidal integrals"
+"""How a window's ratio is fitted, part of the design a calibration holds for."""
 SCHEMA = "suspscan.damper_gain/1"
 
 
 def design() -> dict[str, Any]:
     """The settings a calibration of the test holds for."""
     return {
+        "estimator": ESTIMATOR,
         "pre_band_hz": list(PRE_BAND_HZ),
         "highpass_hz": HIGHPASS_HZ,
         "band_hz": list(BAND_HZ),
@@ -124,7 +132,7 @@ class DamperGainFits:
     the band RMS of the body reading, what the detection is reported against [m/s^2];
     ``levels`` (M, 2) each channel's median conditioned reading [m/s^2] (a gravity
     channel's static level); ``decided`` where the window could be judged, ``flagged``
-    where it judged a gain; ``spq`` and ``sqq`` the sums P Q and Q^2 of each window, so
+    where it judged a gain; ``spq`` and ``spp`` the sums P Q and P^2 of each window, so
     that a run of windows is fitted as one [N^2].
     """
 
@@ -136,7 +144,7 @@ class DamperGainFits:
     decided: np.ndarray
     flagged: np.ndarray
     spq: np.ndarray
-    sqq: np.ndarray
+    spp: np.ndarray
 
 
 def command_on_grid(signals: Signals, command_time_s: np.ndarray, command: np.ndarray, vehicle: Vehicle) -> np.ndarray:
@@ -191,8 +199,10 @@ def body_terms(
     pre = scipy.signal.butter(2, (PRE_BAND_HZ[0], high), "bandpass", fs=rate, output="sos")
     hp = scipy.signal.butter(2, HIGHPASS_HZ, "highpass", fs=rate, output="sos")
     y = scipy.signal.sosfiltfilt(pre, accel - accel.mean(axis=0), axis=0)
-    velocity = scipy.signal.sosfiltfilt(hp, np.cumsum(y, axis=0) / rate, axis=0)
-    travel = scipy.signal.sosfiltfilt(hp, np.cumsum(velocity, axis=0) / rate, axis=0)
+    # Trapezoidal sums: a running sum would lag each integral by half a sample, which at
+    # 100 Hz is a phase error of 0.16 rad at 5 Hz between the terms of P.
+    velocity = scipy.signal.sosfiltfilt(hp, _integral(y, rate), axis=0)
+    travel = scipy.signal.sosfiltfilt(hp, _integral(velocity, rate), axis=0)
     c = effective_damping(vehicle, control, velocity[:, 0] - velocity[:, 1])
     ms, ks = vehicle.sprung_mass, vehicle.spring_stiffness
     p = ms * y[:, 0] + ks * travel[:, 0] + c * velocity[:, 0]
@@ -200,6 +210,11 @@ def body_terms(
     band = scipy.signal.butter(2, BAND_HZ, "bandpass", fs=rate, output="sos")
     p, q, body = (scipy.signal.sosfiltfilt(band, x) for x in (p, q, y[:, 0]))
     return p, q, body
+
+
+def _integral(x: np.ndarray, rate: float) -> np.ndarray:
+    """The running trapezoidal integral of ``x`` (n, ...) sampled at ``rate`` [Hz], from 0."""
+    return scipy.integrate.cumulative_trapezoid(x, dx=1.0 / rate, axis=0, initial=0.0)
 
 
 def damper_gain_fits(signals: Signals, control: np.ndarray, vehicle: Vehicle, limit_ln: float) -> DamperGainFits:
@@ -221,11 +236,11 @@ def damper_gain_fits(signals: Signals, control: np.ndarray, vehicle: Vehicle, li
         for end in range(edge + n, b - a - edge + 1, step):
             start = end - n
             spq, sqq, spp = cpq[end] - cpq[start], cqq[end] - cqq[start], cpp[end] - cpp[start]
-            ratio = spq / sqq if sqq > 0 else np.nan
+            ratio = spp / spq if spq != 0 else np.nan  # Q regressed on P: Q = P / rho
             explained = spq**2 / (sqq * spp) if sqq * spp > 0 else 0.0
             excitation = float(np.sqrt((cbb[end] - cbb[start]) / n))
             levels = np.median(signals.accel[a + start : a + end], axis=0)
-            rows.append((signals.time_s[a + end - 1], ratio, explained, excitation, *levels, spq, sqq))
+            rows.append((signals.time_s[a + end - 1], ratio, explained, excitation, *levels, spq, spp))
     table = np.array(rows, dtype=float).reshape(-1, 8)
     ratio, explained, excitation = table[:, 1], table[:, 2], table[:, 3]
     decided = (excitation >= EXCITATION_MIN) & (explained >= EXPLAINED_MIN) & (ratio > 0)
@@ -244,8 +259,8 @@ def sensor_factors(ratio: float) -> tuple[float, float]:
 
 def named_sensors(ratio: float, levels: np.ndarray, gravity: dict[str, str]) -> tuple[str, ...]:
     """The sensors a gain of ratio ``ratio`` is put on: by the static ``levels`` [m/s^2]
-    of the channels that carried gravity (``gravity``: sensor -> the reading removed,
-    as :attr:`Signals.gravity_removed`), else both (the pair).
+    of the channels that carried gravity (``gravity``: the sensors whose reading had
+    standard gravity taken off, :attr:`Signals.gravity_removed`), else both (the pair).
 
     A gravity channel of gain g reads (g - 1) 9.81 m/s^2 after gravity removal: within
     ``GRAVITY_GAIN_TOLERANCE`` of gain 1 it is cleared, within it of the factor the
@@ -253,7 +268,7 @@ def named_sensors(ratio: float, levels: np.ndarray, gravity: dict[str, str]) -> 
     factors = dict(zip(SENSORS, sensor_factors(ratio), strict=True))
     cleared, implicated = set(), set()
     for k, sensor in enumerate(SENSORS):
-        if gravity.get(sensor) not in ("+g", "-g"):
+        if sensor not in gravity:  # "removed" (+g) or "flipped" (-g, sign flipped): g was taken off
             continue
         own = 1.0 + float(levels[k]) / STANDARD_GRAVITY
         if abs(own - 1.0) <= GRAVITY_GAIN_TOLERANCE:
@@ -295,7 +310,7 @@ class DamperGainTest:
         chosen = within if within.any() else inside
         if not chosen.any():
             return float("nan")
-        return float(f.spq[chosen].sum() / f.sqq[chosen].sum())
+        return float(f.spp[chosen].sum() / f.spq[chosen].sum())
 
     def pair(self, span: tuple[float, float]) -> bool:
         """True when the windows of ``span`` name both sensors: the gain is not isolated."""
