@@ -15,8 +15,9 @@ Per case: found (the headline verdict of the faulty sensor is ``fault`` of kind
 ``gain`` from the damper-command gain test), the sensors named (the pair where neither
 channel carries gravity), the factor's error on the faulty sensor, the delay from the
 onset to the first detection, and the excitation (band RMS of the body reading) of the
-windows judged. Healthy drives: every flagged interval of either sensor by the gain test
-is a false alarm, counted per hour with the 95 % upper bound
+windows judged. Healthy drives: every flagged interval of a sensor by the gain test is a
+false alarm on it (a finding on the pair counts on both), per sensor and hour with the
+95 % upper bound
 (:func:`~suspscan.diagnosis.metrics.false_alarm_upper_bound`); also any headline fault.
 
 Written to ``results/damper_gain.json`` and ``results/damper_gain.md``.
@@ -89,6 +90,7 @@ def one_run(job: tuple[str | None, int, bool]) -> dict:
         "windows": int(len(f.time_s)),
         "decided": int(f.decided.sum()),
         "excitation_median": float(np.median(f.excitation[f.decided])) if f.decided.any() else None,
+        "max_abs_ln_ratio": float(np.abs(np.log(f.ratio[f.decided])).max()) if f.decided.any() else None,
         "gain_intervals": {s: [list(x) for x in v] for s, v in spans.items()},
         "status": {s: v.status for s, v in corner.verdicts.items()},
         "kind": {s: v.kind for s, v in corner.verdicts.items()},
@@ -153,9 +155,11 @@ def main() -> None:
     elapsed = time.time() - started
     healthy = [r for r in runs if r["case"] == "healthy"]
     hours = len(healthy) * DURATION_S / 3600
-    alarms = sum(len(v) for r in healthy for v in r["gain_intervals"].values())
-    headline = sum(s == "fault" for r in healthy for s in r["status"].values())
-    bound = false_alarm_upper_bound(alarms, hours)
+    strays = [r["max_abs_ln_ratio"] for r in healthy if r["max_abs_ln_ratio"] is not None]
+    # Per sensor, as the budget counts: a finding on the pair is an alarm on each.
+    alarms = {s: sum(len(r["gain_intervals"][s]) for r in healthy) for s in ("sprung", "unsprung")}
+    headline = {s: sum(r["status"][s] == "fault" for r in healthy) for s in ("sprung", "unsprung")}
+    bound = {s: false_alarm_upper_bound(n, hours) for s, n in alarms.items()}
     commit = subprocess.run(["git", "describe", "--always", "--dirty"], capture_output=True, text=True, cwd=HERE)
     doc = {
         "commit": commit.stdout.strip(),
@@ -183,8 +187,11 @@ def main() -> None:
         "",
         *table([r for r in runs if r["case"] != "healthy"], hours),
         "",
-        f"Healthy drives with the channel: {len(healthy)} ({hours:.2f} h), {alarms} gain-test alarms "
-        f"(95 % upper bound {bound:.2f} /h); {headline} headline faults on either sensor.",
+        f"Healthy drives with the channel: {len(healthy)} ({hours:.2f} h); gain-test alarms body / wheel "
+        f"{alarms['sprung']} / {alarms['unsprung']} (95 % upper bound {bound['sprung']:.2f} / "
+        f"{bound['unsprung']:.2f} per hour); headline faults body / wheel {headline['sprung']} / "
+        f"{headline['unsprung']}. Largest healthy |ln rho| of a decided window: "
+        f"{max(strays):.3f} (limit {limit():.3f}); {len(healthy) - len(strays)} drives had no decided window.",
         "",
         "Without gravity on the channels a gain found is put on the pair (both sensors named, each with the "
         "factor it would have); the rows marked +g have both channels reporting gravity, whose static level "

@@ -70,11 +70,12 @@ COMMAND_HOLD_S = 0.5
 EXCITATION_MIN = 0.2
 """The band RMS of the body reading a window needs to be judged: below it the forces the
 equation leaves out (the powertrain's on the body, the mounts) weigh against the
-suspension's, and the healthy ratio strays. Set from the calibration drives' windows
+suspension's, and the healthy ratio strays. Set at 0.2 on a first calibration run with
+the slope of P on Q (healthy |ln rho| up to 0.307 at 0.10-0.15 m/s^2, 0.223 at
+0.15-0.20, 0.157 above); with the fit of Q on P the committed calibration's windows
 (``benchmarks/results/damper_gain_calibration.json`` holds every fitted window, whatever
-its excitation): healthy
-|ln rho| reached 0.307 at 0.10-0.15 m/s^2 and 0.223 at 0.15-0.20, at most 0.157 from
-0.20 up. [m/s^2]"""
+its excitation) stray up to 0.176 at 0.10-0.15, 0.099 at 0.15-0.20 and 0.146 from 0.20
+up. [m/s^2]"""
 EXPLAINED_MIN = 0.8
 """The share of P's band variance the fit must explain for a window to count. [-]"""
 GRAVITY_GAIN_TOLERANCE = 0.1
