@@ -108,6 +108,8 @@ def test_calibration_refused_for_another_design() -> None:
         check_calibration(other)
     with pytest.raises(SuspscanError):
         check_calibration({**doc, "schema": "suspscan.damper_gain/0"})
+    with pytest.raises(SuspscanError, match="limit: expected a positive number"):
+        check_calibration({k: v for k, v in doc.items() if k != "limit"})
     assert 0 < limit() < np.log(1.5)  # a 1.5x gain is beyond the calibrated limit
 
 

@@ -111,6 +111,12 @@ def damper_gain_calibration() -> dict[str, Any]:
 
 def check_calibration(doc: dict[str, Any]) -> dict[str, Any]:
     """``doc`` when it is a calibration of this design, else a one-line error."""
+    value = doc.get("limit") if isinstance(doc, dict) else None
+    if not isinstance(value, (int, float)) or not value > 0:
+        raise SuspscanError(
+            f"suspscan/diagnosis/models/damper_gain.json: limit: expected a positive number, found {value!r}; "
+            "rerun benchmarks/calibrate_damper_gain.py"
+        )
     if doc.get("schema") != SCHEMA or doc.get("design") != design():
         raise SuspscanError(
             "suspscan/diagnosis/models/damper_gain.json was calibrated for another design of the damper-command "
