@@ -251,6 +251,14 @@ def _corner_vehicle(
             value.replace("{corner}", corner_names.get(name, name.lower())) if isinstance(value, str) else value
         )
     sections["sensors"]["fitted"] = list(sensors)  # the corner's own vehicle carries what the corner does
+    for key in ("damper_command", "damper_command_column"):
+        if key in sections["channels"]:
+            # The gain test's equation (1) is the quarter car's; a rigid body's pitch, roll
+            # and anti-roll bars add forces it leaves out, and no car drive calibrates it.
+            raise ConfigError(
+                f"{origin}: corners.{name}: channels.{key}: the damper-command gain test is for one-corner "
+                "(format 1) configs only; remove the key from this car config"
+            )
     one = {"format": 1, "name": f"{data.get('name', '')}_{name.lower()}", **{k: v for k, v in sections.items() if v}}
     vehicle = vehicle_from_data(one, f"{origin} [corners.{name}]")
     return vehicle, sensors, position

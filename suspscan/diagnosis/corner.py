@@ -394,9 +394,12 @@ def _damper_command(
     the log has it (:func:`~suspscan.diagnosis.damper_gain.command_on_grid`), and a
     warning where the config names one that the log lacks. None without: the diagnosis
     is then the one of a log without the channel."""
-    selector = command_channel(vehicle, input_format(path))
+    fmt = input_format(path)
+    selector = command_channel(vehicle, fmt)
     if selector is None:
-        return None, []
+        named = vehicle.channels.damper_command or vehicle.channels.damper_command_column
+        return None, [f"the config names a damper command channel, which suspscan does not read from {fmt.name} "
+                      "logs: no damper-command gain test"] if named else []  # fmt: skip
     try:
         found = read_log(path, [selector], **{k: v for k, v in options.items() if k != "dbc"})
     except SuspscanError:
@@ -407,10 +410,28 @@ def _damper_command(
     ch = found.channels[selector]
     # A command is a plain number: its log times, on the grid's zero (the log's first message).
     t = message_times(ch, "log", rec.first_ns)
+    if "header" in signals.time_source:
+        # The accelerations are on their sensors' own stamps, the command on the logger's
+        # receive clock: move it by the accelerometers' median receive latency, the best
+        # estimate of its own (a command 20 ms late reads as a ratio of about 0.8).
+        t = t + _header_offset_s(rec)
     control = command_on_grid(signals, t, np.asarray(ch.values, dtype=float), vehicle)
     if not np.isfinite(control).any():
         return None, [f"damper command {selector!r}: no command within the accelerations' time: no gain test"]
     return DamperInput(vehicle, control, selector), []
+
+
+def _header_offset_s(rec: Recording) -> float:
+    """The median of (header stamp - log time) over the log's channels that have header
+    stamps on the log's clock (within 60 s of it, as conditioning takes them), 0 when
+    none has. [s]"""
+    offsets = [
+        float(np.median(ch.header_ns - ch.log_ns)) / 1e9
+        for ch in rec.channels.values()
+        if ch.header_ns is not None and np.count_nonzero(ch.header_ns) >= len(ch.header_ns) // 2 > 0
+    ]
+    near = [x for x in offsets if abs(x) <= 60]
+    return float(np.median(near)) if near else 0.0
 
 
 def _verdict(

@@ -229,7 +229,10 @@ def damper_gain_fits(signals: Signals, control: np.ndarray, vehicle: Vehicle, li
     (:func:`command_on_grid`) [N s/m]; windows flagged beyond |ln rho| > ``limit_ln``."""
     rate = signals.sample_rate
     n, step, edge = (int(round(x * rate)) for x in (WINDOW_S, STEP_S, EDGE_S))
-    usable = signals.valid & np.isfinite(signals.accel).all(axis=1) & np.isfinite(control)
+    # A clipped reading is no reading of g_i a_i: no window holds one (the residuals'
+    # saturated spans are left out for the same reason).
+    usable = signals.valid & ~signals.clipped.any(axis=1) & np.isfinite(signals.accel).all(axis=1)
+    usable &= np.isfinite(control)
     rows: list[tuple[float, ...]] = []
     for a, b in _runs(usable):
         if b - a < n + 2 * edge:
@@ -267,7 +270,8 @@ def sensor_factors(ratio: float) -> tuple[float, float]:
 def named_sensors(ratio: float, levels: np.ndarray, gravity: dict[str, str]) -> tuple[str, ...]:
     """The sensors a gain of ratio ``ratio`` is put on: by the static ``levels`` [m/s^2]
     of the channels that carried gravity (``gravity``: the sensors whose reading had
-    standard gravity taken off, :attr:`Signals.gravity_removed`), else both (the pair).
+    standard gravity taken off, :attr:`Signals.gravity_removed`), else both (the pair);
+    none when both readings clear their sensors.
 
     A gravity channel of gain g reads (g - 1) 9.81 m/s^2 after gravity removal: within
     ``GRAVITY_GAIN_TOLERANCE`` of gain 1 it is cleared, within it of the factor the
@@ -284,8 +288,9 @@ def named_sensors(ratio: float, levels: np.ndarray, gravity: dict[str, str]) -> 
             implicated.add(sensor)
     if len(implicated) == 1:
         return tuple(implicated)
-    rest = tuple(s for s in SENSORS if s not in cleared)
-    return rest if rest else SENSORS
+    # Both readings clear their sensors: the ratio is off, but not by a sensor's gain (a
+    # wrong [damper] section or mass, the command's timing), so no sensor is named.
+    return tuple(s for s in SENSORS if s not in cleared)
 
 
 @dataclass(frozen=True)
@@ -318,6 +323,20 @@ class DamperGainTest:
         if not chosen.any():
             return float("nan")
         return float(f.spp[chosen].sum() / f.spq[chosen].sum())
+
+    def unexplained(self) -> list[str]:
+        """Warnings for flagged windows that name no sensor: both gravity readings cleared
+        their sensors, so the model, not a sensor, is in question."""
+        f = self.fits
+        lone = f.flagged & ~self.named.any(axis=1)
+        if not lone.any():
+            return []
+        ratio = float(f.spp[lone].sum() / f.spq[lone].sum())
+        return [
+            f"damper-command gain test: a body/wheel ratio of {ratio:.2f} in {int(lone.sum())} windows, which "
+            "both sensors' gravity readings contradict: no sensor is put at fault; check the [damper] section "
+            "(unit, range, map, bandwidth), the sprung mass and the command's timing"
+        ]
 
     def pair(self, span: tuple[float, float]) -> bool:
         """True when the windows of ``span`` name both sensors: the gain is not isolated."""

@@ -881,6 +881,7 @@ VERDICT_DETECTORS: dict[str, VerdictDetector] = {
             flag=_damper_gain_flag,
             style="#17becf",
             needs_damper=True,
+            notes=lambda r, c: r.unexplained(),
         ),
         VerdictDetector(
             "dropout",
