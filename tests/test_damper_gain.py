@@ -120,6 +120,60 @@ def test_gravity_names_the_sensor() -> None:
     assert named_sensors(1.5, np.array([0.5 * 9.80665, 0.0]), {"sprung": "removed"}) == ("sprung",)
     # No gravity reading: the pair.
     assert named_sensors(1.5, np.array([0.0, 0.0]), {}) == ("sprung", "unsprung")
+    # Both read 1 g: no sensor's gain explains the ratio, so none is named.
+    assert named_sensors(1.5, np.array([0.01, -0.02]), {"sprung": "removed", "unsprung": "removed"}) == ()
+
+
+def test_a_ratio_both_gravity_readings_contradict_is_a_warning_not_a_fault() -> None:
+    from suspscan.diagnosis.damper_gain import DamperGainFits, DamperGainTest
+
+    n = 6
+    flagged = np.array([False, True, True, False, False, False])
+    fits = DamperGainFits(
+        np.arange(n, dtype=float), np.full(n, 1.3), np.ones(n), np.ones(n), np.zeros((n, 2)),
+        np.ones(n, bool), flagged, np.full(n, 1.0), np.full(n, 1.3),
+    )  # fmt: skip
+    unnamed = DamperGainTest(fits, np.zeros((n, 2), bool))
+    (note,) = unnamed.unexplained()
+    assert "ratio of 1.30 in 2 windows" in note and "[damper]" in note
+    assert DamperGainTest(fits, np.ones((n, 2), bool)).unexplained() == []
+
+
+def test_clipped_samples_are_in_no_window(tmp_path: Path) -> None:
+    from suspscan.diagnosis.corner import damper_signals
+    from suspscan.diagnosis.damper_gain import WINDOW_S, damper_gain_fits
+
+    v = commanded()
+    signals, damper, _ = damper_signals(drive(tmp_path, v, []), v)
+    whole = damper_gain_fits(signals, damper.control, v, limit())
+    clipped = signals.clipped.copy()
+    middle = np.searchsorted(signals.time_s, 20.0)
+    clipped[middle : middle + 5, 0] = True  # 10 ms of the body reading at its range
+    cut = damper_gain_fits(replace(signals, clipped=clipped), damper.control, v, limit())
+    held = lambda f: (f.time_s - WINDOW_S <= 20.0) & (f.time_s >= 20.0)  # noqa: E731
+    assert held(whole).any() and not held(cut).any()
+
+
+def test_the_command_goes_onto_the_accelerations_header_clock() -> None:
+    from suspscan.datatypes import Channel, Recording
+    from suspscan.diagnosis.corner import _header_offset_s
+
+    log = np.arange(0, 10_000_000_000, 1_000_000, dtype=np.int64)
+    zeros = np.zeros(len(log))
+    late = Channel("/imu.z", "sensor_msgs/msg/Imu", log, zeros, log - 20_000_000)  # received 20 ms after its stamp
+    other = Channel("/clock.z", "sensor_msgs/msg/Imu", log, zeros, log - 100_000_000_000)  # another clock: not used
+    rec = Recording("x.mcap", "mcap", (), {"a": late, "b": other}, int(log[0]))
+    assert _header_offset_s(rec) == pytest.approx(-0.020)
+
+
+def test_a_car_config_refuses_the_damper_command(tmp_path: Path) -> None:
+    from suspscan.config.car import load_car
+
+    text = (ROOT / "suspscan" / "config" / "vehicles" / "genesis_coupe_car.toml").read_text()
+    path = tmp_path / "car.toml"
+    path.write_text(text.replace("[channels]\n", '[channels]\ndamper_command = "/damper/{corner}/command.data"\n', 1))
+    with pytest.raises(ConfigError, match="damper_command: the damper-command gain test is for one-corner"):
+        load_car(path)
 
 
 def test_gain_found_with_its_factor(tmp_path: Path) -> None:
