@@ -528,3 +528,35 @@ def test_the_packed_indicators_decode_to_the_decided_windows():
     np.testing.assert_allclose(np.cumsum(np.frombuffer(raw[: 8 * n], "<i8")) / 1e6, t)
     codes = np.frombuffer(raw[8 * n :], np.int8).reshape(2, n).T
     assert (codes[~valid] == -1).all() and (codes[valid] == indicators[valid]).all()
+
+
+def test_the_reports_run_on_one_blas_thread_and_give_what_two_gave(tmp_path, genesis, monkeypatch):
+    """write_reports limits BLAS to one thread while it runs (its vehicle checks and the
+    compared methods are small products that threads slow down), restores the caller's
+    setting after, and its summary is the one the reports gave on two threads."""
+    from threadpoolctl import threadpool_info, threadpool_limits
+
+    import suspscan.report.write as write
+    from suspscan.api import analyze
+
+    def blas_threads() -> set[int]:
+        return {i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"}
+
+    cd = analyze(FIXTURES / "fig07_sine_bias.mcap", genesis)
+    seen, corner_summary = [], write.corner_summary
+
+    def spy(*args, **kwargs):
+        seen.append(blas_threads())
+        return corner_summary(*args, **kwargs)
+
+    with threadpool_limits(limits=2, user_api="blas"):
+        before = blas_threads()
+        monkeypatch.setattr(write, "corner_summary", spy)
+        limited, _ = write.write_reports(cd, tmp_path / "one", ["json"])
+        assert seen == [{1}] and blas_threads() == before
+        monkeypatch.setattr(write, "corner_summary", corner_summary)
+        unlimited, _ = write.write_reports.__wrapped__(cd, tmp_path / "two", ["json"])  # as before the limit
+    assert before == {2}
+    for s in (limited, unlimited):
+        s.pop("generated_at")
+    assert limited == unlimited

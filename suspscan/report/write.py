@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
+from threadpoolctl import threadpool_limits
 
 from suspscan.datatypes import DEFLECTION, SENSORS
 from suspscan.diagnosis.evaluator import Evaluator
@@ -235,6 +236,11 @@ def plot_parity(cd: CarDiagnosis) -> Figure:
     return fig
 
 
+# One BLAS thread, as the analysis runs (suspscan.api.analyze): the summary's vehicle checks
+# and compared methods design small observers (4 x 4 matrix exponentials, a few hundred of
+# them), which BLAS threads slow down; on this busy 2-core machine, a four-corner car's
+# reports of a one-minute log took 9.1-10.1 s with two threads, 7.2-7.4 s with one.
+@threadpool_limits.wrap(limits=1, user_api="blas")
 def write_reports(
     cd: CarDiagnosis,
     folder: str | Path,
