@@ -448,3 +448,42 @@ def test_the_car_pdf_lists_every_sensor_and_the_parity_check(car_report, need):
     # Each corner's own pages follow, in order.
     at = [words.index(f"Corner {c} ") for c in CORNERS]
     assert at == sorted(at) and words.count("Signals, residuals and fault indicators") == 4
+
+
+def _diagnosis_bytes(cd) -> list:
+    """What a car's diagnosis decides and every array it computed, to compare two runs exactly."""
+    out = []
+    for name, d in cd.corners.items():
+        out.append(repr((name, d.intervals, d.verdicts, d.warnings, d.metrics)))
+        for a in (d.signals.accel, d.residuals, d.scaled_lowpassed, d.judged, d.indicators, d.decisions):
+            out.append(np.ascontiguousarray(a).tobytes())
+    p = cd.parity
+    out.append(repr((p.intervals, p.isolated, p.kinds, p.factors)))
+    out += [np.ascontiguousarray(a).tobytes() for a in (p.time_s, p.level, p.baseline)]
+    return out
+
+
+def test_the_corners_diagnosed_on_two_threads_are_those_diagnosed_one_after_another(monkeypatch):
+    """diagnose_car diagnoses the corners of its one read two at a time: the same
+    diagnoses, bit for bit, as one after the other, in the car's corner order; an error
+    names the first failing corner, as before."""
+    import os
+
+    import suspscan.diagnosis.car as car_module
+    from suspscan.diagnosis.car import corner_workers, diagnose_car
+
+    log, car = ROOT / "fixtures" / "car_iso_c_fr_body_bias.mcap", load_car("genesis_coupe_car")
+    assert corner_workers(4) == min(2, os.cpu_count() or 1) and corner_workers(1) == 1
+    monkeypatch.setattr(car_module, "corner_workers", lambda n: 2)
+    threaded = diagnose_car(log, car)
+    assert list(threaded.corners) == list(CORNERS)
+    monkeypatch.setattr(car_module, "corner_workers", lambda n: 1)
+    assert _diagnosis_bytes(threaded) == _diagnosis_bytes(diagnose_car(log, car))
+
+    def refuse(path, vehicle, *args, **kwargs):
+        raise car_module.SuspscanError(f"refused {vehicle.name}")
+
+    monkeypatch.setattr(car_module, "corner_workers", lambda n: 2)
+    monkeypatch.setattr(car_module, "diagnose", refuse)
+    with pytest.raises(car_module.SuspscanError, match="^corner FL: refused"):
+        diagnose_car(log, car)
