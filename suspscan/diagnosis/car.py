@@ -16,10 +16,8 @@ with its kind and estimated factor (:class:`~suspscan.diagnosis.types.ParityChec
 
 from __future__ import annotations
 
-import os
 import time
 from collections.abc import Callable, Iterator
-from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
 from dataclasses import replace
 from pathlib import Path
@@ -127,25 +125,16 @@ def diagnose_car(
     except SuspscanError:
         recording = None
     read_s, shared = time.perf_counter() - started, recording is not None
-
-    def corner(name: str) -> Diagnosis:
+    corners = {}
+    for name in both:
         # A corner read alone (the one of a rig) reports its own read's progress when
         # the pass above could not read its channels.
         own = progress if recording is None and len(car.corners) == 1 else None
         with _named_errors(car, name):
-            return diagnose(
+            corners[name] = diagnose(
                 path, car.corners[name].vehicle, evaluator, named.get("sprung"), named.get("unsprung"),
                 rule=rule, progress=own, recording=recording, **options,
             )  # fmt: skip
-
-    workers = corner_workers(len(both)) if shared else 1
-    if workers > 1:
-        # The corners share nothing but the recording, which they only read: two at a
-        # time, on two threads, the same diagnoses (their numpy work releases the GIL).
-        with ThreadPoolExecutor(max_workers=workers, thread_name_prefix="suspscan-corner") as pool:
-            corners = dict(zip(both, pool.map(corner, both), strict=True))
-    else:
-        corners = {name: corner(name) for name in both}
     alone = {}
     for name, corner in car.corners.items():
         # The sensors outside a corner's accelerometer pair: a lone accelerometer, a ride height.
@@ -169,12 +158,6 @@ def diagnose_car(
         kept = {s: recording.channels[s] for s in selectors if s in recording.channels}
         recording = replace(recording, channels=kept)
     return CarDiagnosis(car, corners, parity, alone, recording)
-
-
-def corner_workers(corners: int) -> int:
-    """Threads that diagnose a car's corners read in one pass: two, or one on a one-core
-    machine or for one corner."""
-    return max(1, min(2, os.cpu_count() or 1, corners))
 
 
 @contextmanager
