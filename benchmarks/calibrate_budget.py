@@ -54,6 +54,7 @@ from suspscan.diagnosis.sequential import (
     sequential_test,
     threshold_for_rate,
 )
+from suspscan.diagnosis.types import Diagnosis
 from suspscan.diagnosis.verdict import budgeted_detectors
 from suspscan.model.observer import design_for_vehicle
 from suspscan.simulation.logs import simulate_log
@@ -106,15 +107,22 @@ def jobs(drives: int) -> list[dict[str, Any]]:
     return out
 
 
-def one(job: dict[str, Any]) -> dict[str, Any]:
-    """One healthy drive: each detector's alarm intervals per sensor, and the sequential
-    test's statistic per sensor and kind with no threshold (nothing frozen)."""
+def healthy_diagnosis(job: dict[str, Any]) -> Diagnosis:
+    """One healthy calibration drive of :func:`jobs`, written as an MCAP log with the real
+    writer and diagnosed from the file, as ``analyze`` does."""
     vehicle = load_vehicle(job["vehicle"])
     with tempfile.TemporaryDirectory() as tmp:
         log = Path(tmp) / "healthy.mcap"
         simulate_log(vehicle, parse_road(job["road"]), log, DRIVE_S, job["rate"], job["controller"], [],
                      seed=job["seed"], effects=tuple(job["effects"]))  # fmt: skip
-        d = diagnose(log, vehicle)
+        return diagnose(log, vehicle)
+
+
+def one(job: dict[str, Any]) -> dict[str, Any]:
+    """One healthy drive: each detector's alarm intervals per sensor, and the sequential
+    test's statistic per sensor and kind with no threshold (nothing frozen)."""
+    vehicle = load_vehicle(job["vehicle"])
+    d = healthy_diagnosis(job)
     fio, _, _ = design_for_vehicle(vehicle)
     fs = d.signals.sample_rate
     unbounded = replace(load_calibration(), threshold={s: dict.fromkeys(KINDS, np.inf) for s in SENSORS})

@@ -31,24 +31,19 @@ from __future__ import annotations
 import argparse
 import json
 import subprocess
-import tempfile
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import scipy.optimize
-from calibrate_budget import DRIVE_S, jobs
+from calibrate_budget import DRIVE_S, healthy_diagnosis, jobs
 
-from suspscan.config.vehicle import load_vehicle
 from suspscan.datatypes import SENSORS
 from suspscan.diagnosis.conditioning import saturated
-from suspscan.diagnosis.corner import diagnose
 from suspscan.diagnosis.detectors import LEVEL_EIGENVALUE, LEVEL_LIMIT, LEVEL_MEAN_S
 from suspscan.diagnosis.features import recently, retimed
 from suspscan.diagnosis.layout import excitation
-from suspscan.simulation.logs import simulate_log
-from suspscan.simulation.roads import parse_road
 
 RESULTS = Path(__file__).parent / "results"
 BLOCK_S = 0.5
@@ -58,12 +53,7 @@ QUINTILES = 5
 def one(job: dict[str, Any]) -> dict[str, Any]:
     """One healthy drive: per sensor and 0.5 s block, the level statistic's largest
     |value| [m/s^2] and the excitation at that sample [m/s^2]."""
-    vehicle = load_vehicle(job["vehicle"])
-    with tempfile.TemporaryDirectory() as tmp:
-        log = Path(tmp) / "healthy.mcap"
-        simulate_log(vehicle, parse_road(job["road"]), log, DRIVE_S, job["rate"], job["controller"], [],
-                     seed=job["seed"], effects=tuple(job["effects"]))  # fmt: skip
-        d = diagnose(log, vehicle)
+    d = healthy_diagnosis(job)
     s = d.signals
     fs = s.sample_rate
     e = excitation(SENSORS, np.nan_to_num(s.accel), fs)

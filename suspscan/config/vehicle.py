@@ -454,15 +454,8 @@ def _check_values(v: Vehicle, origin: str) -> None:
     def fail(where: str, message: str) -> None:
         raise ConfigError(f"{origin}: {where}: {message}")
 
-    for key in (f"{o}{suffix}" for o in OUTPUTS for suffix in ("", "_column", "_signal")):
-        text = getattr(v.channels, key)
-        if text:
-            try:
-                parse_selector(text)
-            except SelectorError as err:
-                fail(f"channels.{key}", str(err))
-
-    for key in ("damper_command", "damper_command_column"):
+    selectors = [f"{o}{suffix}" for o in OUTPUTS for suffix in ("", "_column", "_signal")]
+    for key in (*selectors, "damper_command", "damper_command_column"):
         text = getattr(v.channels, key)
         if text:
             try:
