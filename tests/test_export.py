@@ -247,11 +247,12 @@ def test_the_bytes_are_what_rosbags_serialises(stamped, unstamped):
 
 def test_the_summary_indexes_every_chunk_and_the_stream_reads_the_same(stamped):
     d, _, path, _ = stamped
+    indexed, _ = _read(path)  # read once: the mcap library decodes a message a call
     with open(path, "rb") as f:
         reader = make_reader(f)
         summary = reader.get_summary()
         by_topic = {c.topic: c.id for c in summary.channels.values()}
-        counts = {t: len(v) for t, v in _read(path)[0].items()}
+        counts = {t: len(v) for t, v in indexed.items()}
         assert set(by_topic) == set(TOPICS)
         assert {t: summary.statistics.channel_message_counts[i] for t, i in by_topic.items()} == counts
         assert summary.statistics.message_count == sum(counts.values())
@@ -266,10 +267,9 @@ def test_the_summary_indexes_every_chunk_and_the_stream_reads_the_same(stamped):
         lo, hi = data_chunks[1].message_start_time, data_chunks[2].message_end_time
         ranged = [m.log_time for _, c, m in reader.iter_messages(topics=["/suspscan/residuals"], start_time=lo,
                                                                   end_time=hi + 1)]  # fmt: skip
-    times = np.array([m[0] for m in _read(path)[0]["/suspscan/residuals"]])
+    times = np.array([m[0] for m in indexed["/suspscan/residuals"]])
     assert ranged == times[(times >= lo) & (times <= hi)].tolist() and len(ranged) > SMALL_CHUNKS // _every(path)[0]
     streamed, _ = _read(path, indexed=False)
-    indexed, _ = _read(path)
     assert {t: [m[4] for m in v] for t, v in streamed.items()} == {
         t: [m[4] for m in sorted(v, key=lambda m: m[0])] for t, v in indexed.items()
     }
