@@ -317,7 +317,7 @@ class DamperGainTest:
         those that start after the first flagged window ended, where there are any (the
         first windows straddle the onset and hold healthy samples). [-]"""
         f = self.fits
-        inside = self.flagged_in(span)
+        inside = f.flagged & (f.time_s >= span[0]) & (f.time_s <= span[1])
         within = inside & (f.time_s >= span[0] + WINDOW_S)
         chosen = within if within.any() else inside
         if not chosen.any():
@@ -338,14 +338,10 @@ class DamperGainTest:
             "(unit, range, map, bandwidth), the sprung mass and the command's timing"
         ]
 
-    def flagged_in(self, span: tuple[float, float]) -> np.ndarray:
-        """The flagged windows that end within ``span`` [s]."""
-        f = self.fits
-        return f.flagged & (f.time_s >= span[0]) & (f.time_s <= span[1])
-
     def pair(self, span: tuple[float, float]) -> bool:
         """True when the windows of ``span`` name both sensors: the gain is not isolated."""
-        inside = self.flagged_in(span)
+        f = self.fits
+        inside = f.flagged & (f.time_s >= span[0]) & (f.time_s <= span[1])
         return bool(inside.any() and self.named[inside].all(axis=1).any())
 
 
@@ -367,13 +363,17 @@ def damper_gain_summary(
     ratio, the windows judged, what they were judged against (the excitation, the band
     RMS of the body reading [m/s^2]), and each finding (``spans``: the sensors' flagged
     intervals [s]) with its ratio, the sensors named and the factor each would have."""
-    from suspscan.diagnosis.verdict import union  # at call time: the verdict imports this module
-
     f = test.fits
     findings = []
-    for a, b in union(list(spans.values())):
+    merged: list[list[float]] = []
+    for a, b in sorted(x for per in spans.values() for x in per):
+        if merged and a <= merged[-1][1]:
+            merged[-1][1] = max(merged[-1][1], b)
+        else:
+            merged.append([a, b])
+    for a, b in merged:
         ratio = test.run_ratio((a, b))
-        inside = test.flagged_in((a, b))
+        inside = f.flagged & (f.time_s >= a) & (f.time_s <= b)
         body, wheel = sensor_factors(ratio)
         findings.append(
             {
