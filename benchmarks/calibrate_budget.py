@@ -10,13 +10,25 @@ controllers, three in four with every real-car effect (``--effect all``) and one
 with none. Each drive is written as an MCAP log with the real writer and diagnosed from
 the file, as ``analyze`` does.
 
-- ``calibrated``: the sequential test's thresholds, per sensor and kind (step, ramp),
-  for half the detector's share each, along the fitted exceedance tail of its statistic
-  on these drives (:func:`suspscan.diagnosis.sequential.threshold_for_rate`; never below
-  the healthy peak, so these drives raise none by construction).
+- ``calibrated``: each threshold for its detector's share, along the fitted exceedance
+  tail of its statistic on these drives (:func:`suspscan.diagnosis.budget.fitted_threshold`;
+  never below the healthy peak, so these drives raise none by construction):
+  - the sequential test's, per sensor and kind (step, ramp), for half the share each
+    (:func:`suspscan.diagnosis.sequential.threshold_for_rate`);
+  - the level test's limit per sensor, on its retimed 0.5 s mean;
+  - the noise test's scale per sensor on its road-following limit, for the split band
+    (500 Hz and 1 kHz) and for the whole band (100 Hz) each, since a drive is read in one.
+  For the level and noise tests, an alarm episode is counted as the verdict counts an
+  interval (:func:`~suspscan.diagnosis.evaluator.intervals_from_indicator` with the
+  verdict's rule: flags held 0.3 s, merged within 1 s), on a grid of levels.
 - ``fixed``: every other detector keeps its physical or frozen limit (the model, the
-  configured full scale, the noise limits calibrated by ``calibrate_noise.py``); its
-  alarms on these drives are counted, so the budget says what its share rests on.
+  configured full scale); its alarms on these drives are counted, so the budget says
+  what its share rests on.
+
+The judged residual the level statistic is read on comes from the diagnosis at the
+committed thresholds: where those flag a sensor, the common-mode step (the latch) has
+already taken its bias off from there. Re-running the calibration with its own output
+therefore moves the level limits slightly; run it once per change of the verdict.
 
 Writes the budget file, ``benchmarks/results/budget.{json,md}`` (the README's table) and
 ``budget.png`` (the sequential test's healthy tail, its fit and thresholds).
@@ -42,9 +54,19 @@ from drives import RATES, ROADS, drawn_drive, rigs
 
 from suspscan.config.vehicle import load_vehicle
 from suspscan.datatypes import SENSORS
-from suspscan.diagnosis.budget import PER_SENSOR_PER_H, SCHEMA, budget_from_dict, budget_path
-from suspscan.diagnosis.corner import diagnose, unsaturated_segments
-from suspscan.diagnosis.evaluator import load_model
+from suspscan.diagnosis.budget import (
+    NOISE_BANDS,
+    PER_SENSOR_PER_H,
+    SCHEMA,
+    budget_from_dict,
+    budget_path,
+    fitted_threshold,
+)
+from suspscan.diagnosis.conditioning import saturated
+from suspscan.diagnosis.corner import DEFAULT_RULE, diagnose, unsaturated_segments
+from suspscan.diagnosis.detectors import LEVEL_LIMIT, level_statistic
+from suspscan.diagnosis.evaluator import intervals_from_indicator, load_model, segment_cuts
+from suspscan.diagnosis.features import recently
 from suspscan.diagnosis.metrics import false_alarm_upper_bound
 from suspscan.diagnosis.sequential import (
     KINDS,
@@ -80,6 +102,10 @@ SHARES = {
 }
 """Each verdict detector's share of ``PER_SENSOR_PER_H`` [1/h]: the sequential test,
 the one that reaches smallest biases, gets the most."""
+LEVEL_GRID = np.round(np.arange(0.05, 1.5001, 0.005), 4)
+"""The level test's candidate limits [m/s^2]."""
+NOISE_GRID = np.round(np.arange(0.2, 8.0001, 0.01), 3)
+"""The noise test's candidate scales on its limit [-]."""
 
 STATISTICS = {
     "sequential": "GLR max_L z_L^2/2 of a step or a ramp in the judged residual",
@@ -118,9 +144,50 @@ def healthy_diagnosis(job: dict[str, Any]) -> Diagnosis:
         return diagnose(log, vehicle)
 
 
+def episodes_beyond(time_s: np.ndarray, statistic: np.ndarray, grid: np.ndarray) -> np.ndarray:
+    """How many intervals the verdict would make of ``statistic > u`` for each level u of
+    ``grid`` (NaN never beyond), by its rule; 0 above the statistic's peak."""
+    counts = np.zeros(len(grid), dtype=int)
+    peak = np.nanmax(statistic) if np.isfinite(statistic).any() else -np.inf
+    cuts = segment_cuts(time_s)
+    for i, u in enumerate(grid):
+        if u >= peak:
+            break
+        counts[i] = len(intervals_from_indicator(time_s, np.nan_to_num(statistic, nan=-np.inf) > u, DEFAULT_RULE, cuts))
+    return counts
+
+
+def level_and_noise(d: Diagnosis) -> dict[str, Any]:
+    """The level and noise tests' episode counts on their grids per sensor, with the
+    judged hours: the level statistic as :func:`~suspscan.diagnosis.detectors.level_flags`
+    forms it (not where a saturation was near, as the judge stage leaves it), and the noise
+    reading over its limit at a scale of 1, with the band it was read in."""
+    fs, t = d.signals.sample_rate, d.signals.time_s
+    fp = d.feature_pipeline
+    level = level_statistic(d.judged, fs, d.signals.segments, fp.eigenvalues, d.warmups_s)
+    level[recently(saturated(d.signals), int(round(fp.settle_s * fs)))] = np.nan
+    out: dict[str, Any] = {
+        "level": {s: episodes_beyond(t, level[:, k], LEVEL_GRID).tolist() for k, s in enumerate(SENSORS)},
+        "level_hours": {s: float(np.isfinite(level[:, k]).sum() / fs / 3600.0) for k, s in enumerate(SENSORS)},
+        "noise": None,
+    }
+    reading = d.verdict_input.prepared["noise"] if d.verdict_input else None
+    if reading is not None and reading.estimate.judged and len(reading.estimate.time_s):
+        unscaled = replace(reading, scale=(1.0, 1.0))
+        e = reading.estimate
+        ratio = {s: e.density[:, k] / unscaled.limit(k) for k, s in enumerate(SENSORS)}
+        out["noise"] = {
+            "band": "whole_band" if e.whole_band else "band",
+            "episodes": {s: episodes_beyond(e.time_s, ratio[s], NOISE_GRID).tolist() for s in SENSORS},
+            "hours": d.duration_s / 3600.0,
+        }
+    return out
+
+
 def one(job: dict[str, Any]) -> dict[str, Any]:
-    """One healthy drive: each detector's alarm intervals per sensor, and the sequential
-    test's statistic per sensor and kind with no threshold (nothing frozen)."""
+    """One healthy drive: each detector's alarm intervals per sensor, the sequential
+    test's statistic per sensor and kind with no threshold (nothing frozen), and the
+    level and noise tests' episodes on their grids."""
     vehicle = load_vehicle(job["vehicle"])
     d = healthy_diagnosis(job)
     fio, _, _ = design_for_vehicle(vehicle)
@@ -134,6 +201,7 @@ def one(job: dict[str, Any]) -> dict[str, Any]:
         "duration_s": d.duration_s,
         "alarms": {name: {s: len(d.intervals[name][s]) for s in SENSORS} for name in budgeted_detectors()},
         "statistic": {r.sensor: {c: r.statistic[c].astype(np.float32) for c in KINDS} for r in tests},
+        **level_and_noise(d),
     }
 
 
@@ -152,15 +220,27 @@ def table(doc: dict[str, Any]) -> str:
             threshold = "step {:.1f} / {:.1f}, ramp {:.1f} / {:.1f} (body / wheel)".format(
                 h["sprung"]["step"], h["unsprung"]["step"], h["sprung"]["ramp"], h["unsprung"]["ramp"]
             )
+        elif name == "level" and e["how"] == "calibrated":
+            h = e["threshold"]
+            threshold = "{:.3f} / {:.3f} m/s^2 (body / wheel)".format(h["sprung"], h["unsprung"])
+        elif name == "noise" and e["how"] == "calibrated":
+            t = e["threshold"]
+            threshold = ("x {:.2f} / {:.2f} on the split band's limit, x {:.2f} / {:.2f} on the whole band's "
+                         "(body / wheel)").format(t["sprung"]["band"], t["unsprung"]["band"],
+                                                  t["sprung"]["whole_band"], t["unsprung"]["whole_band"])  # fmt: skip
         else:
             threshold = e["threshold"].get("words", "-")
         a, hours = e["alarms"], e["hours"]
         seen = f"{a['sprung']} / {a['unsprung']} in {hours:.2f} h ({false_alarm_upper_bound(a['sprung'], hours):.2f} / "
         seen += f"{false_alarm_upper_bound(a['unsprung'], hours):.2f})"
-        if name == "sequential":
+        if name == "sequential" or (name == "level" and e["how"] == "calibrated"):
             tested = e["tested_hours"]
             seen = (f"none by construction (each threshold is at least the healthy peak), tested "
                     f"{tested['sprung']:.2f} / {tested['unsprung']:.2f} h")  # fmt: skip
+        elif name == "noise" and e["how"] == "calibrated":
+            tested = e["tested_hours"]
+            seen = (f"none by construction (each scale is at least the healthy peak's), tested "
+                    f"{tested['band']:.2f} h split band / {tested['whole_band']:.2f} h whole band")  # fmt: skip
         rows.append(f"| {name} | {e['statistic']} | {threshold} | {e['per_h']:g} ({e['how']}) | {seen} |")
     rows.append("")
     rows.append(
@@ -173,8 +253,6 @@ def table(doc: dict[str, Any]) -> str:
 
 FIXED_WORDS = {
     "svm": "the frozen model's decision 0 (models/default.json)",
-    "level": "0.3 m/s^2 (detectors.LEVEL_LIMIT)",
-    "noise": "the config's noise limits, widened by the road (calibrate_noise.py)",
     "rate_of_change": "10 (detectors.RATE_OF_CHANGE_THRESHOLD, calibrate_rate.py)",
     "spikes": "8 robust sigmas and 3 m/s^2 (detectors.SPIKE_SIGMAS, SPIKE_MIN)",
     "dropout": "a repeat of probability 1e-4 (detectors.HOLD_FALSE_ALARM)",
@@ -212,6 +290,38 @@ def figure(doc: dict[str, Any], path: Path) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def calibrated_level(done: list[dict[str, Any]], per_h: float) -> dict[str, Any]:
+    """The level test's budget entry: a limit per sensor for its share, at least
+    ``LEVEL_LIMIT`` [m/s^2]."""
+    threshold, fits, hours = {}, {}, {}
+    for s in SENSORS:
+        hours[s] = sum(r["level_hours"][s] for r in done)
+        counts = np.sum([r["level"][s] for r in done], axis=0)
+        fits[s] = fitted_threshold(LEVEL_GRID, counts, hours[s], per_h)
+        # Never below the fixed limit: it clears the in-spec offsets, which are healthy by definition.
+        threshold[s] = max(fits[s]["threshold"], LEVEL_LIMIT)
+    return {"how": "calibrated", "threshold": threshold, "fit": fits, "alarms": dict.fromkeys(SENSORS, 0),
+            "hours": min(hours.values()), "tested_hours": hours}  # fmt: skip
+
+
+def calibrated_noise(done: list[dict[str, Any]], per_h: float) -> dict[str, Any]:
+    """The noise test's budget entry: a scale per sensor and band on its limit, at least
+    1 [-], each band for the whole share (a drive is read in one band)."""
+    threshold: dict[str, dict[str, float]] = {s: {} for s in SENSORS}
+    fits: dict[str, dict[str, Any]] = {s: {} for s in SENSORS}
+    hours = {}
+    for band in NOISE_BANDS:
+        runs = [r["noise"] for r in done if r["noise"] and r["noise"]["band"] == band]
+        hours[band] = sum(n["hours"] for n in runs)
+        for s in SENSORS:
+            counts = np.sum([n["episodes"][s] for n in runs], axis=0)
+            fits[s][band] = fitted_threshold(NOISE_GRID, counts, hours[band], per_h)
+            # Never below 1: noise within the sensor's configured limit is healthy by definition.
+            threshold[s][band] = max(fits[s][band]["threshold"], 1.0)
+    return {"how": "calibrated", "threshold": threshold, "fit": fits, "alarms": dict.fromkeys(SENSORS, 0),
+            "hours": min(hours.values()), "tested_hours": hours}  # fmt: skip
 
 
 def main() -> None:
@@ -259,6 +369,10 @@ def main() -> None:
             # No alarm on these drives, by construction: each threshold is at least their healthy peak.
             entry |= {"how": "calibrated", "threshold": threshold, "fit": fits, "alarms": dict.fromkeys(SENSORS, 0),
                       "hours": min(tested.values()), "tested_hours": tested}  # fmt: skip
+        if name == "level":
+            entry |= calibrated_level(done, per_h)
+        if name == "noise":
+            entry |= calibrated_noise(done, per_h)
         shares[name] = entry
     git = ["git", "rev-parse", "--short", "HEAD"]
     commit = subprocess.run(git, capture_output=True, text=True, cwd=ROOT).stdout.strip()

@@ -6,12 +6,15 @@ written by ``benchmarks/calibrate_budget.py`` from healthy calibration drives of
 own (seeds apart from training's and the held-out sets', ISO A-E and bumps, 100, 500
 and 1000 Hz, every real-car effect of :mod:`suspscan.simulation.effects`). Each entry
 names its detector's statistic, its share [1/h], how its threshold was set
-(``calibrated``: for its share, along the statistic's fitted exceedance tail;
-``fixed``: a physical or frozen limit whose healthy rate the calibration measures), and
-the alarms it raised on the calibration drives with their hours.
+(``calibrated``: for its share, along the statistic's fitted exceedance tail
+(:func:`fitted_threshold`); ``fixed``: a physical or frozen limit whose healthy rate the
+calibration measures), and the alarms it raised on the calibration drives with their hours.
 
-The thresholds on the judged residuals (the sequential test's) hold for one observer
-design and one frozen model: the file records them (``design``) and
+Calibrated: the sequential test's thresholds (per sensor and kind), the level test's
+limit per sensor [m/s^2], and the noise test's scale on its road-following limit per
+sensor, for the split band and for the whole band (below ``min_noise_rate_hz``) [-].
+The thresholds on the judged residuals (the sequential and level tests') hold for one
+observer design and one frozen model: the file records them (``design``) and
 :func:`design_problem` refuses it for another.
 """
 
@@ -32,6 +35,9 @@ SCHEMA = "suspscan.budget/1"
 PER_SENSOR_PER_H = 0.05
 """The verdict's healthy false-alarm rate per sensor, the sum of the detectors' shares. [1/h]"""
 HOW = ("calibrated", "fixed")
+NOISE_BANDS = ("band", "whole_band")
+"""The noise test's two readings, each with its own calibrated scale: the split band
+above the wheel hop, and the whole band where the sample rate leaves no split."""
 RERUN = "rerun `python benchmarks/calibrate_budget.py`"
 
 
@@ -66,6 +72,24 @@ class Budget:
         """The sequential test's alarm threshold on max_L z_L^2/2 for ``kind`` (step, ramp). [-]"""
         return float(self.shares["sequential"].threshold[sensor][kind])
 
+    def level_limits(self) -> tuple[float, float] | None:
+        """The level test's limits (body, wheel) on the retimed 0.5 s mean [m/s^2], or
+        None where its share is ``fixed`` (``detectors.LEVEL_LIMIT`` then holds)."""
+        share = self.shares["level"]
+        if share.how != "calibrated":
+            return None
+        return (float(share.threshold["sprung"]), float(share.threshold["unsprung"]))
+
+    def noise_scales(self) -> dict[str, tuple[float, float]] | None:
+        """The noise test's scales (body, wheel) on its road-following limit, per band
+        (``band``: the split band; ``whole_band``: below ``min_noise_rate_hz``) [-], or
+        None where its share is ``fixed`` (a scale of 1)."""
+        share = self.shares["noise"]
+        if share.how != "calibrated":
+            return None
+        t = share.threshold
+        return {b: (float(t["sprung"][b]), float(t["unsprung"][b])) for b in NOISE_BANDS}
+
 
 def budget_path() -> Path:
     """The committed budget file."""
@@ -93,6 +117,9 @@ def budget_from_dict(doc: Any) -> Budget:
             for kind in ("step", "ramp"):
                 if not budget.sequential_threshold(s, kind) > 0:
                     raise ValueError(f"sequential {s} {kind} threshold")
+        thresholds = list(budget.level_limits() or ()) + [x for v in (budget.noise_scales() or {}).values() for x in v]
+        if not all(np.isfinite(x) and x > 0 for x in thresholds):
+            raise ValueError(f"level or noise thresholds {thresholds}")
         for key in ("eigenvalues", "post_gain", "model_sha256"):
             budget.design[key]  # noqa: B018 (checked present)
     except (KeyError, TypeError, ValueError, AttributeError) as err:
@@ -115,6 +142,37 @@ def load_budget(path: Path | None = None) -> Budget:
 def committed_budget() -> Budget:
     """The committed budget, read once."""
     return load_budget()
+
+
+def fitted_threshold(levels: np.ndarray, episodes: np.ndarray, hours: float, target_per_h: float) -> dict[str, Any]:
+    """The threshold at which a healthy statistic makes ``target_per_h`` alarm episodes
+    per hour, from its episode counts ``episodes`` beyond each of the increasing
+    ``levels`` over ``hours`` [h] of healthy calibration drives. The log of the rate is
+    fitted as a line in the level over the tail (the levels crossed at least 3 and at
+    most 30 times; a Gaussian statistic's tail falls faster, so the line errs high) and
+    extrapolated when the target lies below the rates these hours can show. Never below
+    the first level no episode crossed, so these drives raise none at the threshold.
+    Returns the threshold, the extrapolation, the peak, the fit and the tail's counts."""
+    levels, episodes = np.asarray(levels, dtype=float), np.asarray(episodes)
+    crossed = np.flatnonzero(episodes > 0)
+    clear = float(levels[crossed[-1] + 1]) if crossed.size and crossed[-1] + 1 < len(levels) else float(levels[0])
+    if crossed.size and crossed[-1] + 1 >= len(levels):
+        raise ValueError(f"healthy episodes beyond the last level {levels[-1]:g}: widen the levels")
+    tail = (episodes >= 3) & (episodes <= 30)
+    if tail.sum() < 3:
+        tail = episodes >= 1
+    slope, intercept = (np.polyfit(levels[tail], np.log(episodes[tail] / hours), 1) if tail.sum() >= 2
+                        else (0.0, 0.0))  # fmt: skip
+    h = (np.log(target_per_h) - intercept) / slope if slope < 0 else 2 * clear
+    return {
+        "threshold": float(max(h, clear)),
+        "extrapolated": float(h),
+        "first_clear_level": clear,
+        "fit": {"slope_per_unit": float(slope), "intercept_log_per_h": float(intercept)},
+        "levels": [round(float(u), 4) for u in levels[tail]],
+        "episodes": [int(c) for c in episodes[tail]],
+        "hours": hours,
+    }
 
 
 def design_problem(

@@ -25,7 +25,7 @@ from suspscan.diagnosis.conditioning import (
     signal_axes,
 )
 from suspscan.diagnosis.damper_gain import DamperInput, command_on_grid
-from suspscan.diagnosis.detectors import level_flags
+from suspscan.diagnosis.detectors import LEVEL_LIMIT, level_flags
 from suspscan.diagnosis.evaluator import (
     Evaluator,
     IntervalRule,
@@ -206,9 +206,9 @@ def diagnose(
     clock.lap("ingest")
     res = _residuals(signals, vehicle, evaluator)
     clock.lap("residuals")
-    judged = _judge(evaluator, res, signals, rule)
-    clock.lap("evaluator")
     refused = sequential_refused(res.fio, evaluator)
+    judged = _judge(evaluator, res, signals, rule, level_limits(refused is None))
+    clock.lap("evaluator")
     verdict_input, intervals, verdicts = _verdict(signals, vehicle, refused is None, res, judged, rule, damper)
     checks = verdict_input.context.limit_checks
     intervals |= _baselines(signals, checks, res.lowpassed, rule)
@@ -358,11 +358,21 @@ class _Judged:
     decisions: np.ndarray
 
 
-def _judge(evaluator: Evaluator, res: _Residuals, signals: Signals, rule: IntervalRule) -> _Judged:
-    """The judge stage: the SVM and the level test on the residuals; neither decides
-    below the sample rate the FIO + SVM was validated at."""
+def level_limits(budget_holds: bool) -> tuple[float, float]:
+    """The level test's limits (body, wheel) [m/s^2]: the false-alarm budget's where it
+    holds for this design (they are on the judged residual, like the sequential test's
+    thresholds) and is calibrated, else the fixed ``LEVEL_LIMIT``."""
+    calibrated = committed_budget().level_limits() if budget_holds else None
+    return calibrated or (LEVEL_LIMIT, LEVEL_LIMIT)
+
+
+def _judge(
+    evaluator: Evaluator, res: _Residuals, signals: Signals, rule: IntervalRule, limits: tuple[float, float]
+) -> _Judged:
+    """The judge stage: the SVM and the level test (its ``limits`` [m/s^2]) on the
+    residuals; neither decides below the sample rate the FIO + SVM was validated at."""
     features, decisions, indicators, judged, levels = _judge_residuals(
-        evaluator, res.feature_pipeline, res.residuals, signals, res.warmups, rule, res.lowpassed
+        evaluator, res.feature_pipeline, res.residuals, signals, res.warmups, rule, res.lowpassed, limits
     )
     undecided = None
     if signals.sample_rate < MIN_SAMPLE_RATE_HZ:
@@ -516,7 +526,10 @@ def sequential_refused(fio: FaultIsolationObserver, evaluator: Evaluator) -> str
     """Why the false-alarm budget's sequential thresholds do not hold for this design and
     model (:func:`~suspscan.diagnosis.budget.design_problem`), with the fix; None when they do."""
     problem = design_problem(committed_budget(), fio.eigenvalues, fio.post_gain, evaluator.sha256)
-    return f"{problem}; the other detectors still judge the log ({RERUN} for this design)" if problem else None
+    if problem is None:
+        return None
+    return (f"{problem}; the other detectors still judge the log, the level test at its fixed {LEVEL_LIMIT:g} m/s^2 "
+            f"({RERUN} for this design)")  # fmt: skip
 
 
 def _baselines(
@@ -579,6 +592,7 @@ def _judge_residuals(
     warmups: list[tuple[float, float]],
     rule: IntervalRule,
     lowpassed: np.ndarray | None = None,
+    limits: tuple[float, float] = (LEVEL_LIMIT, LEVEL_LIMIT),
 ) -> tuple[WindowFeatures, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Window features, the SVM's decisions and indicators, the judged series they come from
     (:meth:`FeaturePipeline.judged`) and the level test's flags on it. A sensor the SVM
@@ -597,7 +611,7 @@ def _judge_residuals(
         features = feature_pipeline.windows(series, fs, t, segments, warmups, excluded)
         decisions = evaluator.decisions(features)
         indicators = evaluator.indicators(features, decisions)
-        levels = level_flags(series, fs, segments, feature_pipeline.eigenvalues, warmups) & ~near_saturation
+        levels = level_flags(series, fs, segments, feature_pipeline.eigenvalues, warmups, limits) & ~near_saturation
         if sample_cuts is None and levels.any():
             sample_cuts = segment_cuts(t)
         first = tuple(

@@ -68,6 +68,7 @@ first, so that a single one never makes an interval.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
@@ -359,6 +360,8 @@ class NoiseReading:
     limits: tuple[float, float]
     alone: bool = False
     """Both columns are one sensor's channel (checked alone): the road is read on it."""
+    scale: tuple[float, float] = (1.0, 1.0)
+    """The false-alarm budget's scale on each channel's limit, for this reading's band. [-]"""
 
     def limit(self, k: int) -> np.ndarray:
         """Channel ``k``'s limit in each window: the configured one, raised with the
@@ -366,28 +369,35 @@ class NoiseReading:
         ``NOISE_ROAD_RATIO`` (``WHOLE_BAND_ROAD_RATIO[k]`` where the whole band is read,
         ``ALONE_ROAD_RATIO`` for a body sensor read alone there), since the spread of a
         difference of two estimated powers grows with them (texture that no tyre
-        envelopes lifts a healthy wheel's reading to about 0.8 of it at 105 km/h).
-        [m/s^2/sqrt(Hz)]"""
+        envelopes lifts a healthy wheel's reading to about 0.8 of it at 105 km/h),
+        times the budget's ``scale``. [m/s^2/sqrt(Hz)]"""
         road = self.estimate.road
         if road is None or not len(road):
-            return np.full(len(self.estimate.time_s), self.limits[k])
+            return np.full(len(self.estimate.time_s), self.scale[k] * self.limits[k])
         ratio = NOISE_ROAD_RATIO
         if self.estimate.whole_band:
             ratio = ALONE_ROAD_RATIO if self.alone and k == 0 else WHOLE_BAND_ROAD_RATIO[k]
-        return np.hypot(self.limits[k], ratio * road[:, k])
+        return self.scale[k] * np.hypot(self.limits[k], ratio * road[:, k])
 
 
 def noise_reading(
-    signals: Signals, wheel_hop_hz: float, limits: tuple[float, float], alone: bool = False
+    signals: Signals,
+    wheel_hop_hz: float,
+    limits: tuple[float, float],
+    alone: bool = False,
+    scales: dict[str, tuple[float, float]] | None = None,
 ) -> NoiseReading:
     """The noise test of both channels against the configured ``limits``
     [m/s^2/sqrt(Hz)]; the wheel-hop frequency [Hz] places its band. ``alone``: both
     columns hold one sensor's channel, as :func:`suspscan.diagnosis.car.check_alone`
-    passes it, so the road's excitation is read on that sensor itself."""
+    passes it, so the road's excitation is read on that sensor itself. ``scales``: the
+    false-alarm budget's scales (body, wheel) on the limits per band, ``band`` and
+    ``whole_band`` (:meth:`~suspscan.diagnosis.budget.Budget.noise_scales`); 1 without."""
     estimate = noise_density(signals, wheel_hop_hz)
     if estimate.whole_band:  # the band's whole density, road included: the higher limits
         limits = (max(limits[0], WHOLE_BAND_LIMITS[0]), max(limits[1], WHOLE_BAND_LIMITS[1]))
-    return NoiseReading(estimate, limits, alone)
+    scale = (scales or {}).get("whole_band" if estimate.whole_band else "band", (1.0, 1.0))
+    return NoiseReading(estimate, limits, alone, scale)
 
 
 def noise_warnings(reading: NoiseReading, sample_rate: float, wheel_hop_hz: float) -> list[str]:
@@ -672,16 +682,15 @@ LEVEL_BLOCK = 1 << 15
 """Samples of the level test's running mean taken together. [-]"""
 
 
-def level_flags(
+def _level_blocks(
     judged: np.ndarray,
     sample_rate: float,
     segments: list[tuple[int, int]],
     eigenvalues: tuple[float, float],
     warmups_s: list[tuple[float, float]],
-) -> np.ndarray:
-    """True where a judged residual (N, 2) [m/s^2], retimed and averaged, lies beyond
-    ``LEVEL_LIMIT``; each segment from its warm-up ``warmups_s`` [s] on (see the module)."""
-    out = np.zeros(judged.shape, dtype=bool)
+) -> Iterator[tuple[int, int, np.ndarray]]:
+    """The level test's statistic a block at a time: (sensor k, first sample index, the
+    retimed 0.5 s mean [m/s^2] from there); each segment from its warm-up on."""
     n = max(1, int(round(LEVEL_MEAN_S * sample_rate)))
     for (start, stop), warmup in zip(segments, warmups_s, strict=True):
         for k in range(2):
@@ -695,8 +704,38 @@ def level_flags(
             # The mean of y[i - n + 1 .. i] for i >= first - 1, a block at a time (in cache).
             for a in range(first, len(x) + 1, LEVEL_BLOCK):
                 b = min(len(x) + 1, a + LEVEL_BLOCK)
-                mean = (c[a:b] - c[a - n : b - n]) / n
-                out[start + a - 1 : start + b - 1, k] = np.abs(mean) > LEVEL_LIMIT
+                yield k, start + a - 1, (c[a:b] - c[a - n : b - n]) / n
+
+
+def level_flags(
+    judged: np.ndarray,
+    sample_rate: float,
+    segments: list[tuple[int, int]],
+    eigenvalues: tuple[float, float],
+    warmups_s: list[tuple[float, float]],
+    limits: tuple[float, float] = (LEVEL_LIMIT, LEVEL_LIMIT),
+) -> np.ndarray:
+    """True where a judged residual (N, 2) [m/s^2], retimed and averaged, lies beyond its
+    sensor's limit [m/s^2] (the false-alarm budget's, else ``LEVEL_LIMIT``); each segment
+    from its warm-up ``warmups_s`` [s] on (see the module)."""
+    out = np.zeros(judged.shape, dtype=bool)
+    for k, i, mean in _level_blocks(judged, sample_rate, segments, eigenvalues, warmups_s):
+        out[i : i + len(mean), k] = np.abs(mean) > limits[k]
+    return out
+
+
+def level_statistic(
+    judged: np.ndarray,
+    sample_rate: float,
+    segments: list[tuple[int, int]],
+    eigenvalues: tuple[float, float],
+    warmups_s: list[tuple[float, float]],
+) -> np.ndarray:
+    """The level test's statistic (N, 2): the |retimed 0.5 s mean| that
+    :func:`level_flags` compares with its limits, NaN where it does not judge. [m/s^2]"""
+    out = np.full(judged.shape, np.nan)
+    for k, i, mean in _level_blocks(judged, sample_rate, segments, eigenvalues, warmups_s):
+        out[i : i + len(mean), k] = np.abs(mean)
     return out
 
 

@@ -55,7 +55,7 @@ import scipy.signal
 import scipy.special
 
 from suspscan.datatypes import SENSORS
-from suspscan.diagnosis.budget import committed_budget
+from suspscan.diagnosis.budget import committed_budget, fitted_threshold
 from suspscan.diagnosis.features import FeaturePipeline
 from suspscan.model.observer import FaultIsolationObserver, residuals
 
@@ -524,23 +524,10 @@ def threshold_for_rate(
 ) -> dict[str, Any]:
     """The threshold h at which healthy runs' statistics make ``target_per_h`` alarm
     episodes per hour. For a Gaussian z the rate of excursions of z^2/2 beyond u falls as
-    exp(-u) (Rice), so log(rate) is fitted as a line in u over the tail (the levels
-    crossed at least 3 and at most 30 times) and extrapolated when the target lies below
-    the rates these hours can show. Returns h, the fit and the counts."""
+    exp(-u) (Rice), so :func:`~suspscan.diagnosis.budget.fitted_threshold` fits log(rate)
+    as a line in u, on 59 levels up to the healthy peak. Returns h, the fit and the counts."""
     peak = max(float(np.nanmax(s)) for s in stats if s.size and np.isfinite(s).any())
     merge = int(round(max(WINDOWS_S) * rate_hz))
     levels = np.linspace(0.0, peak, 60)[1:]
     counts = np.array([sum(episodes(s, u, merge) for s in stats) for u in levels])
-    tail = (counts >= 3) & (counts <= 30)
-    if tail.sum() < 3:
-        tail = counts >= 1
-    slope, intercept = np.polyfit(levels[tail], np.log(counts[tail] / hours), 1)
-    h = (np.log(target_per_h) - intercept) / slope if slope < 0 else 2 * peak
-    return {
-        "threshold": float(max(h, peak)),  # never below the healthy peak of these hours
-        "extrapolated": float(h),
-        "healthy_peak": float(peak),
-        "fit": {"slope_per_unit": float(slope), "intercept_log_per_h": float(intercept)},
-        "levels": [round(float(u), 3) for u in levels[tail]],
-        "episodes": [int(c) for c in counts[tail]],
-    }
+    return fitted_threshold(levels, counts, hours, target_per_h) | {"healthy_peak": peak}

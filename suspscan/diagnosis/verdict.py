@@ -29,6 +29,7 @@ import numpy as np
 from suspscan.config.vehicle import STANDARD_GRAVITY
 from suspscan.datatypes import SENSORS
 from suspscan.diagnosis.baselines import LimitCheck, limit_check
+from suspscan.diagnosis.budget import committed_budget
 from suspscan.diagnosis.conditioning import Signals
 from suspscan.diagnosis.damper_gain import WINDOW_S as DAMPER_GAIN_WINDOW_S
 from suspscan.diagnosis.damper_gain import DamperGainTest, DamperInput, damper_gain_test, sensor_factors
@@ -86,7 +87,8 @@ class VerdictContext:
     rule, the limit checks (a baseline too), the configured noise limits of the two
     columns [m/s^2/sqrt(Hz)], the wheel-hop frequency [Hz], and the residuals' part,
     None for a sensor checked alone (no observer). ``alone``: both columns hold one
-    sensor's channel (:func:`suspscan.diagnosis.car.check_alone`)."""
+    sensor's channel (:func:`suspscan.diagnosis.car.check_alone`). ``noise_scales``: the
+    false-alarm budget's scales on the noise limits per band (None: 1)."""
 
     signals: Signals
     rule: IntervalRule
@@ -96,6 +98,7 @@ class VerdictContext:
     residual: ResidualContext | None = None
     alone: bool = False
     damper: DamperInput | None = None
+    noise_scales: dict[str, tuple[float, float]] | None = None
 
     @property
     def sample_time_s(self) -> np.ndarray:
@@ -134,10 +137,12 @@ def verdict_context(
     """The common inputs of the verdict detectors, for a corner (with ``residual``) and
     for a sensor checked alone (without, and ``alone``: its channel in both columns):
     full scales ``ranges`` [m/s^2], configured noise limits [m/s^2/sqrt(Hz)] and the
-    wheel-hop frequency [Hz]; ``damper`` the logged damper command, where there is one."""
+    wheel-hop frequency [Hz]; ``damper`` the logged damper command, where there is one.
+    The noise limits are scaled as the committed false-alarm budget says."""
     return VerdictContext(
-        signals, rule, limit_check(signals, ranges), noise_limits, wheel_hop_hz, residual, alone, damper
-    )
+        signals, rule, limit_check(signals, ranges), noise_limits, wheel_hop_hz, residual, alone, damper,
+        committed_budget().noise_scales(),
+    )  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -833,7 +838,7 @@ VERDICT_DETECTORS: dict[str, VerdictDetector] = {
         VerdictDetector(
             "noise",
             "noise test",
-            lambda c: noise_reading(c.signals, c.wheel_hop_hz, c.noise_limits, alone=c.alone),
+            lambda c: noise_reading(c.signals, c.wheel_hop_hz, c.noise_limits, c.alone, c.noise_scales),
             (
                 FaultKind(
                     "noise",
