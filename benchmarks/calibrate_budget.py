@@ -15,17 +15,19 @@ the file, as ``analyze`` does.
   never below the healthy peak, so these drives raise none by construction):
   - the sequential test's, per sensor and kind (step, ramp), for half the share each
     (:func:`suspscan.diagnosis.sequential.threshold_for_rate`);
+  - the threshold on the frozen SVM's decision value per residual (the paper's
+    classifier decides at 0; the verdict's FIO + SVM at its share's threshold);
   - the level test's limit per sensor, on its retimed 0.5 s mean;
   - the noise test's scale per sensor on its road-following limit, for the split band
     (500 Hz and 1 kHz) and for the whole band (100 Hz) each, since a drive is read in one.
-  For the level and noise tests, an alarm episode is counted as the verdict counts an
+  For the SVM, the level and noise tests, an alarm episode is counted as the verdict counts an
   interval (:func:`~suspscan.diagnosis.evaluator.intervals_from_indicator` with the
   verdict's rule: flags held 0.3 s, merged within 1 s), on a grid of levels.
 - ``fixed``: every other detector keeps its physical or frozen limit (the model, the
   configured full scale); its alarms on these drives are counted, so the budget says
   what its share rests on.
 
-The judged residual the level statistic is read on comes from the diagnosis at the
+The judged residual the SVM's and the level test's statistics are read on comes from the diagnosis at the
 committed thresholds: where those flag a sensor, the common-mode step (the latch) has
 already taken its bias off from there. Re-running the calibration with its own output
 therefore moves the level limits slightly; run it once per change of the verdict.
@@ -106,6 +108,8 @@ LEVEL_GRID = np.round(np.arange(0.05, 1.5001, 0.005), 4)
 """The level test's candidate limits [m/s^2]."""
 NOISE_GRID = np.round(np.arange(0.2, 8.0001, 0.01), 3)
 """The noise test's candidate scales on its limit [-]."""
+SVM_GRID = np.round(np.arange(-1.0, 6.0001, 0.01), 3)
+"""The candidate thresholds on the SVM's decision value [-]."""
 
 STATISTICS = {
     "sequential": "GLR max_L z_L^2/2 of a step or a ramp in the judged residual",
@@ -157,16 +161,22 @@ def episodes_beyond(time_s: np.ndarray, statistic: np.ndarray, grid: np.ndarray)
     return counts
 
 
-def level_and_noise(d: Diagnosis) -> dict[str, Any]:
-    """The level and noise tests' episode counts on their grids per sensor, with the
-    judged hours: the level statistic as :func:`~suspscan.diagnosis.detectors.level_flags`
-    forms it (not where a saturation was near, as the judge stage leaves it), and the noise
-    reading over its limit at a scale of 1, with the band it was read in."""
+def grid_episodes(d: Diagnosis) -> dict[str, Any]:
+    """The SVM's, the level and the noise tests' episode counts on their grids per
+    sensor, with the judged hours: the SVM's decision value on its valid windows, the
+    level statistic as :func:`~suspscan.diagnosis.detectors.level_flags` forms it (not
+    where a saturation was near, as the judge stage leaves it), and the noise reading over
+    its limit at a scale of 1, with the band it was read in."""
     fs, t = d.signals.sample_rate, d.signals.time_s
     fp = d.feature_pipeline
+    w = d.features
+    decision = np.where(w.valid, d.decisions, np.nan)
+    hop = float(np.median(np.diff(w.time_s))) if len(w.time_s) > 1 else 0.0
     level = level_statistic(d.judged, fs, d.signals.segments, fp.eigenvalues, d.warmups_s)
     level[recently(saturated(d.signals), int(round(fp.settle_s * fs)))] = np.nan
     out: dict[str, Any] = {
+        "svm": {s: episodes_beyond(w.time_s, decision[:, k], SVM_GRID).tolist() for k, s in enumerate(SENSORS)},
+        "svm_hours": {s: float(w.valid[:, k].sum() * hop / 3600.0) for k, s in enumerate(SENSORS)},
         "level": {s: episodes_beyond(t, level[:, k], LEVEL_GRID).tolist() for k, s in enumerate(SENSORS)},
         "level_hours": {s: float(np.isfinite(level[:, k]).sum() / fs / 3600.0) for k, s in enumerate(SENSORS)},
         "noise": None,
@@ -187,7 +197,7 @@ def level_and_noise(d: Diagnosis) -> dict[str, Any]:
 def one(job: dict[str, Any]) -> dict[str, Any]:
     """One healthy drive: each detector's alarm intervals per sensor, the sequential
     test's statistic per sensor and kind with no threshold (nothing frozen), and the
-    level and noise tests' episodes on their grids."""
+    SVM's, the level and the noise tests' episodes on their grids."""
     vehicle = load_vehicle(job["vehicle"])
     d = healthy_diagnosis(job)
     fio, _, _ = design_for_vehicle(vehicle)
@@ -201,7 +211,7 @@ def one(job: dict[str, Any]) -> dict[str, Any]:
         "duration_s": d.duration_s,
         "alarms": {name: {s: len(d.intervals[name][s]) for s in SENSORS} for name in budgeted_detectors()},
         "statistic": {r.sensor: {c: r.statistic[c].astype(np.float32) for c in KINDS} for r in tests},
-        **level_and_noise(d),
+        **grid_episodes(d),
     }
 
 
@@ -220,6 +230,9 @@ def table(doc: dict[str, Any]) -> str:
             threshold = "step {:.1f} / {:.1f}, ramp {:.1f} / {:.1f} (body / wheel)".format(
                 h["sprung"]["step"], h["unsprung"]["step"], h["sprung"]["ramp"], h["unsprung"]["ramp"]
             )
+        elif name == "svm" and e["how"] == "calibrated":
+            h = e["threshold"]
+            threshold = "decision {:.2f} / {:.2f} (r1 / r2; the model's own is 0)".format(h["sprung"], h["unsprung"])
         elif name == "level" and e["how"] == "calibrated":
             h = e["threshold"]
             threshold = "{:.3f} / {:.3f} m/s^2 (body / wheel)".format(h["sprung"], h["unsprung"])
@@ -233,7 +246,7 @@ def table(doc: dict[str, Any]) -> str:
         a, hours = e["alarms"], e["hours"]
         seen = f"{a['sprung']} / {a['unsprung']} in {hours:.2f} h ({false_alarm_upper_bound(a['sprung'], hours):.2f} / "
         seen += f"{false_alarm_upper_bound(a['unsprung'], hours):.2f})"
-        if name == "sequential" or (name == "level" and e["how"] == "calibrated"):
+        if name == "sequential" or (name in ("svm", "level") and e["how"] == "calibrated"):
             tested = e["tested_hours"]
             seen = (f"none by construction (each threshold is at least the healthy peak), tested "
                     f"{tested['sprung']:.2f} / {tested['unsprung']:.2f} h")  # fmt: skip
@@ -252,7 +265,6 @@ def table(doc: dict[str, Any]) -> str:
 
 
 FIXED_WORDS = {
-    "svm": "the frozen model's decision 0 (models/default.json)",
     "rate_of_change": "10 (detectors.RATE_OF_CHANGE_THRESHOLD, calibrate_rate.py)",
     "spikes": "8 robust sigmas and 3 m/s^2 (detectors.SPIKE_SIGMAS, SPIKE_MIN)",
     "dropout": "a repeat of probability 1e-4 (detectors.HOLD_FALSE_ALARM)",
@@ -290,6 +302,20 @@ def figure(doc: dict[str, Any], path: Path) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def calibrated_svm(done: list[dict[str, Any]], per_h: float) -> dict[str, Any]:
+    """The SVM's budget entry: a threshold per residual on its decision value for its
+    share, at least the frozen model's 0 [-]."""
+    threshold, fits, hours = {}, {}, {}
+    for s in SENSORS:
+        hours[s] = sum(r["svm_hours"][s] for r in done)
+        counts = np.sum([r["svm"][s] for r in done], axis=0)
+        fits[s] = fitted_threshold(SVM_GRID, counts, hours[s], per_h)
+        # Never below the model's own 0: the verdict is at most as eager as the paper's classifier.
+        threshold[s] = max(fits[s]["threshold"], 0.0)
+    return {"how": "calibrated", "threshold": threshold, "fit": fits, "alarms": dict.fromkeys(SENSORS, 0),
+            "hours": min(hours.values()), "tested_hours": hours}  # fmt: skip
 
 
 def calibrated_level(done: list[dict[str, Any]], per_h: float) -> dict[str, Any]:
@@ -369,6 +395,8 @@ def main() -> None:
             # No alarm on these drives, by construction: each threshold is at least their healthy peak.
             entry |= {"how": "calibrated", "threshold": threshold, "fit": fits, "alarms": dict.fromkeys(SENSORS, 0),
                       "hours": min(tested.values()), "tested_hours": tested}  # fmt: skip
+        if name == "svm":
+            entry |= calibrated_svm(done, per_h)
         if name == "level":
             entry |= calibrated_level(done, per_h)
         if name == "noise":

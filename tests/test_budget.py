@@ -107,3 +107,50 @@ def test_another_design_diagnoses_without_the_sequential_test_and_says_why(tmp_p
     assert v.size == pytest.approx(0.6, abs=0.1)
     assert abs(v.onset_s - 40.0) <= max(v.onset_uncertainty_s, 0.5)
     assert np.isfinite(v.onset_uncertainty_s)
+
+
+def test_the_level_and_noise_tests_use_the_budgets_thresholds_and_a_budget_can_set_them(tmp_path, monkeypatch):
+    from suspscan.diagnosis import corner, verdict
+    from suspscan.diagnosis.detectors import LEVEL_LIMIT
+
+    b = committed_budget()
+    limits = b.level_limits()
+    scales = b.noise_scales()
+    for calibrated in (limits, *(scales or {}).values()):
+        assert calibrated is None or min(calibrated) > 0
+    # The level limits are at least the fixed one (in-spec offsets are healthy), the
+    # noise scales at least 1 (noise within the configured limit is healthy).
+    assert limits is None or min(limits) >= LEVEL_LIMIT
+    assert scales is None or min(x for v in scales.values() for x in v) >= 1.0
+
+    genesis = load_vehicle("genesis_coupe")
+    # At 500 Hz, where the noise test reads its split band; noise at half the body's
+    # configured limit (healthy), so that a scale well below 1 finds it.
+    noise = [f"sprung:noise:{genesis.sprung_noise_limit / 2}/rtHz@0"]
+    log = tmp_path / "within_spec.csv"
+    simulate_log(genesis, parse_road("iso:B@60"), log, 40.0, 500.0, faults=[parse_fault(f) for f in noise], seed=5)
+    d = diagnose(log, genesis)
+    reading = d.verdict_input.prepared["noise"]
+    assert reading.estimate.judged and not reading.estimate.whole_band
+    band = "whole_band" if reading.estimate.whole_band else "band"
+    assert reading.scale == (scales[band] if scales else (1.0, 1.0))
+
+    # A budget with other thresholds moves both tests: a level limit below the healthy
+    # residual flags it, a noise scale below the healthy reading flags it.
+    doc = json.loads(budget_path().read_text())
+    doc["shares"]["level"] |= {"how": "calibrated", "threshold": {"sprung": 1e-3, "unsprung": 1e-3}}
+    doc["shares"]["noise"] |= {"how": "calibrated",
+                               "threshold": {s: {"band": 1e-3, "whole_band": 1e-3} for s in SENSORS}}  # fmt: skip
+    strict = budget_from_dict(doc)
+    monkeypatch.setattr(corner, "committed_budget", lambda: strict)
+    monkeypatch.setattr(verdict, "committed_budget", lambda: strict)
+    tight = diagnose(log, genesis)
+    scaled = tight.verdict_input.prepared["noise"]
+    assert scaled.scale == (1e-3, 1e-3)
+    for k in range(2):
+        np.testing.assert_allclose(scaled.limit(k), 1e-3 * reading.limit(k) / reading.scale[k])
+    assert tight.intervals["noise"]["sprung"] and not d.intervals["noise"]["sprung"]
+    assert all(tight.intervals["level"][s] for s in SENSORS) and not any(d.intervals["level"][s] for s in SENSORS)
+    # Another design keeps the fixed level limit: the budget's is on its judged residual.
+    assert corner.residual_thresholds(False) == corner.ResidualThresholds((0.0, 0.0), (LEVEL_LIMIT, LEVEL_LIMIT))
+    assert corner.residual_thresholds(True).level == (1e-3, 1e-3)

@@ -10,11 +10,12 @@ names its detector's statistic, its share [1/h], how its threshold was set
 (:func:`fitted_threshold`); ``fixed``: a physical or frozen limit whose healthy rate the
 calibration measures), and the alarms it raised on the calibration drives with their hours.
 
-Calibrated: the sequential test's thresholds (per sensor and kind), the level test's
-limit per sensor [m/s^2], and the noise test's scale on its road-following limit per
-sensor, for the split band and for the whole band (below ``min_noise_rate_hz``) [-].
-The thresholds on the judged residuals (the sequential and level tests') hold for one
-observer design and one frozen model: the file records them (``design``) and
+Calibrated: the sequential test's thresholds (per sensor and kind), the threshold on
+the frozen SVM's decision per residual [-], the level test's limit per sensor [m/s^2],
+and the noise test's scale on its road-following limit per sensor, for the split band
+and for the whole band (below ``min_noise_rate_hz``) [-]. The thresholds on the
+residuals (the sequential, SVM and level tests') hold for one observer design and one
+frozen model: the file records them (``design``) and
 :func:`design_problem` refuses it for another.
 """
 
@@ -80,6 +81,14 @@ class Budget:
             return None
         return (float(share.threshold["sprung"]), float(share.threshold["unsprung"]))
 
+    def svm_thresholds(self) -> tuple[float, float] | None:
+        """The verdict's thresholds (r1, r2) on the frozen SVM's decision value, or None
+        where its share is ``fixed`` (the model's own 0 then holds). [-]"""
+        share = self.shares["svm"]
+        if share.how != "calibrated":
+            return None
+        return (float(share.threshold["sprung"]), float(share.threshold["unsprung"]))
+
     def noise_scales(self) -> dict[str, tuple[float, float]] | None:
         """The noise test's scales (body, wheel) on its road-following limit, per band
         (``band``: the split band; ``whole_band``: below ``min_noise_rate_hz``) [-], or
@@ -120,6 +129,8 @@ def budget_from_dict(doc: Any) -> Budget:
         thresholds = list(budget.level_limits() or ()) + [x for v in (budget.noise_scales() or {}).values() for x in v]
         if not all(np.isfinite(x) and x > 0 for x in thresholds):
             raise ValueError(f"level or noise thresholds {thresholds}")
+        if not all(np.isfinite(x) and x >= 0 for x in budget.svm_thresholds() or ()):
+            raise ValueError(f"svm thresholds {budget.svm_thresholds()}")
         for key in ("eigenvalues", "post_gain", "model_sha256"):
             budget.design[key]  # noqa: B018 (checked present)
     except (KeyError, TypeError, ValueError, AttributeError) as err:

@@ -207,7 +207,7 @@ def diagnose(
     res = _residuals(signals, vehicle, evaluator)
     clock.lap("residuals")
     refused = sequential_refused(res.fio, evaluator)
-    judged = _judge(evaluator, res, signals, rule, level_limits(refused is None))
+    judged = _judge(evaluator, res, signals, rule, residual_thresholds(refused is None))
     clock.lap("evaluator")
     verdict_input, intervals, verdicts = _verdict(signals, vehicle, refused is None, res, judged, rule, damper)
     checks = verdict_input.context.limit_checks
@@ -358,21 +358,32 @@ class _Judged:
     decisions: np.ndarray
 
 
-def level_limits(budget_holds: bool) -> tuple[float, float]:
-    """The level test's limits (body, wheel) [m/s^2]: the false-alarm budget's where it
-    holds for this design (they are on the judged residual, like the sequential test's
-    thresholds) and is calibrated, else the fixed ``LEVEL_LIMIT``."""
-    calibrated = committed_budget().level_limits() if budget_holds else None
-    return calibrated or (LEVEL_LIMIT, LEVEL_LIMIT)
+@dataclass(frozen=True)
+class ResidualThresholds:
+    """The verdict's thresholds on the residuals: the SVM's on its decision value (r1,
+    r2) [-] and the level test's limits (body, wheel) [m/s^2]."""
+
+    svm: tuple[float, float] = (0.0, 0.0)
+    level: tuple[float, float] = (LEVEL_LIMIT, LEVEL_LIMIT)
+
+
+def residual_thresholds(budget_holds: bool) -> ResidualThresholds:
+    """The false-alarm budget's calibrated thresholds where it holds for this design
+    (they are on its residuals, like the sequential test's), else the frozen model's 0
+    and the fixed ``LEVEL_LIMIT``."""
+    budget, fixed = committed_budget(), ResidualThresholds()
+    if not budget_holds:
+        return fixed
+    return ResidualThresholds(budget.svm_thresholds() or fixed.svm, budget.level_limits() or fixed.level)
 
 
 def _judge(
-    evaluator: Evaluator, res: _Residuals, signals: Signals, rule: IntervalRule, limits: tuple[float, float]
+    evaluator: Evaluator, res: _Residuals, signals: Signals, rule: IntervalRule, thresholds: ResidualThresholds
 ) -> _Judged:
-    """The judge stage: the SVM and the level test (its ``limits`` [m/s^2]) on the
-    residuals; neither decides below the sample rate the FIO + SVM was validated at."""
+    """The judge stage: the SVM and the level test, at ``thresholds``, on the residuals;
+    neither decides below the sample rate the FIO + SVM was validated at."""
     features, decisions, indicators, judged, levels = _judge_residuals(
-        evaluator, res.feature_pipeline, res.residuals, signals, res.warmups, rule, res.lowpassed, limits
+        evaluator, res.feature_pipeline, res.residuals, signals, res.warmups, rule, res.lowpassed, thresholds
     )
     undecided = None
     if signals.sample_rate < MIN_SAMPLE_RATE_HZ:
@@ -528,8 +539,8 @@ def sequential_refused(fio: FaultIsolationObserver, evaluator: Evaluator) -> str
     problem = design_problem(committed_budget(), fio.eigenvalues, fio.post_gain, evaluator.sha256)
     if problem is None:
         return None
-    return (f"{problem}; the other detectors still judge the log, the level test at its fixed {LEVEL_LIMIT:g} m/s^2 "
-            f"({RERUN} for this design)")  # fmt: skip
+    return (f"{problem}; the other detectors still judge the log, the SVM at its decision 0 and the level test at "
+            f"its fixed {LEVEL_LIMIT:g} m/s^2 ({RERUN} for this design)")  # fmt: skip
 
 
 def _baselines(
@@ -592,7 +603,7 @@ def _judge_residuals(
     warmups: list[tuple[float, float]],
     rule: IntervalRule,
     lowpassed: np.ndarray | None = None,
-    limits: tuple[float, float] = (LEVEL_LIMIT, LEVEL_LIMIT),
+    thresholds: ResidualThresholds | None = None,
 ) -> tuple[WindowFeatures, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Window features, the SVM's decisions and indicators, the judged series they come from
     (:meth:`FeaturePipeline.judged`) and the level test's flags on it. A sensor the SVM
@@ -601,6 +612,7 @@ def _judge_residuals(
     (:meth:`FeaturePipeline.common_mode_free`); that can reveal a fault on the other
     sensor, and so on: repeat until the first detections settle."""
     since: tuple[float | None, float | None] = (None, None)
+    thresholds = thresholds or ResidualThresholds()
     fs, t, segments = signals.sample_rate, signals.time_s, signals.segments
     # Saturated spans (either sensor feeds both residuals) are not decided on.
     excluded = saturated(signals)
@@ -610,8 +622,9 @@ def _judge_residuals(
         series = feature_pipeline.judged(r, fs, t, segments, since, lowpassed)
         features = feature_pipeline.windows(series, fs, t, segments, warmups, excluded)
         decisions = evaluator.decisions(features)
-        indicators = evaluator.indicators(features, decisions)
-        levels = level_flags(series, fs, segments, feature_pipeline.eigenvalues, warmups, limits) & ~near_saturation
+        indicators = evaluator.indicators(features, decisions, thresholds.svm)
+        levels = level_flags(series, fs, segments, feature_pipeline.eigenvalues, warmups, thresholds.level)
+        levels &= ~near_saturation
         if sample_cuts is None and levels.any():
             sample_cuts = segment_cuts(t)
         first = tuple(

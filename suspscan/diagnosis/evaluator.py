@@ -183,12 +183,20 @@ class Evaluator:
             return np.zeros((0, 2))
         return np.column_stack([self.classifiers[k].decision_function(features.X(k)) for k in range(2)])
 
-    def indicators(self, features: WindowFeatures, decisions: np.ndarray | None = None) -> np.ndarray:
-        """Fault indicators F_s, F_u per window, shape (n, 2) of bool; False while a
-        residual warms up. ``decisions``: :meth:`decisions` of ``features``, else computed."""
+    def indicators(
+        self,
+        features: WindowFeatures,
+        decisions: np.ndarray | None = None,
+        thresholds: tuple[float, float] = (0.0, 0.0),
+    ) -> np.ndarray:
+        """Fault indicators F_s, F_u per window, shape (n, 2) of bool: the decision beyond
+        ``thresholds`` (0, the paper's classifier; the verdict takes the false-alarm
+        budget's); False while a residual warms up. ``decisions``: :meth:`decisions` of
+        ``features``, else computed."""
         if len(features.time_s) == 0:
             return np.zeros((0, 2), dtype=bool)
-        return ((self.decisions(features) if decisions is None else decisions) > 0) & features.valid
+        d = self.decisions(features) if decisions is None else decisions
+        return (d > np.asarray(thresholds)) & features.valid
 
     def to_json(self) -> str:
         """Canonical JSON, with the sha256 of everything else in it."""
