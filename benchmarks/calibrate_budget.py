@@ -32,8 +32,9 @@ committed thresholds: where those flag a sensor, the common-mode step (the latch
 already taken its bias off from there. Re-running the calibration with its own output
 therefore moves the level limits slightly; run it once per change of the verdict.
 
-Writes the budget file, ``benchmarks/results/budget.{json,md}`` (the README's table) and
-``budget.png`` (the sequential test's healthy tail, its fit and thresholds).
+Writes the budget file, ``benchmarks/results/budget.{json,md}`` (the README's table),
+``budget.png`` (the sequential test's healthy tail, its fit and thresholds) and
+``budget_tails.png`` (the same for the SVM, the level and the noise tests).
 
     python benchmarks/calibrate_budget.py [--workers 2] [--drives 180] [--figure]
 """
@@ -350,6 +351,41 @@ def calibrated_noise(done: list[dict[str, Any]], per_h: float) -> dict[str, Any]
             "hours": min(hours.values()), "tested_hours": hours}  # fmt: skip
 
 
+def tails_figure(doc: dict[str, Any], path: Path) -> None:
+    """The SVM's, the level and the noise tests' healthy episodes per hour against the
+    threshold on their statistic, per sensor, with the fitted tail, the share and the
+    threshold taken (never below the physical floor)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    panels = [("svm", None, "SVM decision value [-]"), ("level", None, "level |retimed 0.5 s mean| [m/s^2]"),
+              ("noise", "band", "noise: scale on the split band's limit [-]"),
+              ("noise", "whole_band", "noise: scale on the whole band's limit [-]")]  # fmt: skip
+    fig, axes = plt.subplots(1, len(panels), figsize=(16, 4))
+    for ax, (name, band, label) in zip(axes, panels, strict=True):
+        share = doc["shares"][name]
+        for sensor, colour in zip(SENSORS, ("#1565c0", "#c62828"), strict=True):
+            fit = share["fit"][sensor] if band is None else share["fit"][sensor][band]
+            h = share["threshold"][sensor] if band is None else share["threshold"][sensor][band]
+            u = np.asarray(fit["levels"])
+            if u.size:
+                ax.semilogy(u, np.asarray(fit["episodes"]) / fit["hours"], "o", color=colour, ms=4,
+                            label=f"{sensor}: healthy episodes ({fit['hours']:.2f} h)")  # fmt: skip
+                line = np.linspace(u.min(), max(h, u.max()), 50)
+                f = fit["fit"]
+                ax.semilogy(line, np.exp(f["intercept_log_per_h"] + f["slope_per_unit"] * line), "-", color=colour)
+            ax.axvline(h, color=colour, ls="--", lw=1, label=f"{sensor} threshold {h:.3g}")
+        ax.axhline(share["per_h"], color="0.4", lw=0.8, ls=":", label=f"share {share['per_h']:g}/h")
+        ax.set_xlabel(label)
+        ax.legend(fontsize=7)
+    axes[0].set_ylabel("alarm episodes per hour beyond the threshold")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--workers", type=int, default=2)
@@ -357,7 +393,9 @@ def main() -> None:
     parser.add_argument("--figure", action="store_true", help="only redraw the figure from the committed budget")
     args = parser.parse_args()
     if args.figure:
-        figure(json.loads(budget_path().read_text(encoding="utf-8")), RESULTS / "budget.png")
+        doc = json.loads(budget_path().read_text(encoding="utf-8"))
+        figure(doc, RESULTS / "budget.png")
+        tails_figure(doc, RESULTS / "budget_tails.png")
         return
     assert set(SHARES) == set(budgeted_detectors()), "every verdict detector that always runs needs a share"
     assert abs(sum(SHARES.values()) - PER_SENSOR_PER_H) < 1e-12
@@ -443,6 +481,7 @@ def main() -> None:
     )
     (RESULTS / "budget.md").write_text("# The false-alarm budget\n\n" + table(doc), encoding="utf-8")
     figure(doc, RESULTS / "budget.png")
+    tails_figure(doc, RESULTS / "budget_tails.png")
     print(table(doc))
 
 

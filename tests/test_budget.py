@@ -134,6 +134,10 @@ def test_the_level_and_noise_tests_use_the_budgets_thresholds_and_a_budget_can_s
     assert reading.estimate.judged and not reading.estimate.whole_band
     band = "whole_band" if reading.estimate.whole_band else "band"
     assert reading.scale == (scales[band] if scales else (1.0, 1.0))
+    # The verdict's FIO + SVM decides at the budget's thresholds on the decision value.
+    svm = b.svm_thresholds() or (0.0, 0.0)
+    assert min(svm) >= 0.0
+    np.testing.assert_array_equal(d.indicators, (d.decisions > np.asarray(svm)) & d.features.valid)
 
     # A budget with other thresholds moves both tests: a level limit below the healthy
     # residual flags it, a noise scale below the healthy reading flags it.
@@ -154,3 +158,20 @@ def test_the_level_and_noise_tests_use_the_budgets_thresholds_and_a_budget_can_s
     # Another design keeps the fixed level limit: the budget's is on its judged residual.
     assert corner.residual_thresholds(False) == corner.ResidualThresholds((0.0, 0.0), (LEVEL_LIMIT, LEVEL_LIMIT))
     assert corner.residual_thresholds(True).level == (1e-3, 1e-3)
+
+
+def test_the_fitted_threshold_extrapolates_an_exponential_tail_and_never_sits_below_the_healthy_peak():
+    from suspscan.diagnosis.budget import fitted_threshold
+
+    levels = np.round(np.arange(0.0, 3.0001, 0.05), 3)
+    hours = 10.0
+    # 50 episodes per hour beyond 0, falling e-fold every 0.2: rate(u) = 50 exp(-5 u).
+    episodes = np.floor(hours * 50 * np.exp(-5 * levels)).astype(int)
+    fit = fitted_threshold(levels, episodes, hours, 0.005)
+    assert fit["fit"]["slope_per_unit"] == pytest.approx(-5.0, rel=0.15)
+    assert fit["threshold"] == pytest.approx(np.log(50 / 0.005) / 5, rel=0.1)  # 1.84
+    # A share the drives already show is met at the first level they never crossed.
+    loose = fitted_threshold(levels, episodes, hours, 100.0)
+    assert loose["threshold"] == levels[np.flatnonzero(episodes)[-1] + 1]
+    with pytest.raises(ValueError, match="widen the levels"):
+        fitted_threshold(levels, np.ones(len(levels), dtype=int), hours, 0.005)

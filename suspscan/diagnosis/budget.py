@@ -166,9 +166,9 @@ def fitted_threshold(levels: np.ndarray, episodes: np.ndarray, hours: float, tar
     Returns the threshold, the extrapolation, the peak, the fit and the tail's counts."""
     levels, episodes = np.asarray(levels, dtype=float), np.asarray(episodes)
     crossed = np.flatnonzero(episodes > 0)
-    clear = float(levels[crossed[-1] + 1]) if crossed.size and crossed[-1] + 1 < len(levels) else float(levels[0])
     if crossed.size and crossed[-1] + 1 >= len(levels):
         raise ValueError(f"healthy episodes beyond the last level {levels[-1]:g}: widen the levels")
+    clear = float(levels[crossed[-1] + 1]) if crossed.size else float(levels[0])
     tail = (episodes >= 3) & (episodes <= 30)
     if tail.sum() < 3:
         tail = episodes >= 1
