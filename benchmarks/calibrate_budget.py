@@ -378,6 +378,7 @@ def tails_figure(doc: dict[str, Any], path: Path) -> None:
                 ax.semilogy(line, np.exp(f["intercept_log_per_h"] + f["slope_per_unit"] * line), "-", color=colour)
             ax.axvline(h, color=colour, ls="--", lw=1, label=f"{sensor} threshold {h:.3g}")
         ax.axhline(share["per_h"], color="0.4", lw=0.8, ls=":", label=f"share {share['per_h']:g}/h")
+        ax.set_ylim(bottom=share["per_h"] / 10)  # a floored threshold's line falls far below
         ax.set_xlabel(label)
         ax.legend(fontsize=7)
     axes[0].set_ylabel("alarm episodes per hour beyond the threshold")

@@ -46,8 +46,9 @@ raw channel only, so a fault on one sensor cannot raise it on the other.
   the observer's eigenvalue (9): on Table I the wheel residual at lambda_2 = -0.35 /s
   takes 2 s to reach half of it. The level test retimes each judged residual to at
   least ``LEVEL_EIGENVALUE`` (:func:`suspscan.diagnosis.features.retimed`, DC gain 1, so a bias
-  still reads at its size), averages it over ``LEVEL_MEAN_S`` and flags it beyond
-  ``LEVEL_LIMIT``, above the +-0.1 m/s^2 in-spec offsets and the common motion that
+  still reads at its size), averages it over ``LEVEL_MEAN_S`` and flags it beyond its
+  limit: the false-alarm budget's per sensor (:mod:`suspscan.diagnosis.budget`), never
+  below ``LEVEL_LIMIT``, above the +-0.1 m/s^2 in-spec offsets and the common motion that
   stays after the common-motion step. Faster retiming lifts the road's share of the
   residual faster than it shortens the delay (``benchmarks/level_test.py``).
 
@@ -136,8 +137,8 @@ LEVEL_EIGENVALUE = -0.5
 LEVEL_MEAN_S = 0.5
 """The level test averages the retimed residual over this long. [s]"""
 LEVEL_LIMIT = 0.3
-"""The level test flags a retimed residual beyond this, the fault bound of 0.25 m/s^2
-with room for the healthy residual's own excursions. [m/s^2]"""
+"""The level test's least limit, the fault bound of 0.25 m/s^2 with room for the healthy
+residual's own excursions; the budget's calibrated limits are at least this. [m/s^2]"""
 RATE_BLOCK_S = 1.0
 """The rate-of-change test reads the channel's excitation as the median step over blocks
 of this long (at least ``RATE_BLOCK_MIN`` samples). [s]"""
