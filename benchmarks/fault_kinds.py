@@ -132,7 +132,7 @@ def one(args: tuple[Case, Scenario, str]) -> dict[str, Any]:
     v = d.verdicts[faulty]
     confirmed = [
         VERDICT_DETECTORS[name].confirmed_s(d.verdict_input, k, a)
-        for name in VERDICT_DETECTORS
+        for name in d.verdict_input.prepared  # the detectors that ran (the damper test needs its channel)
         for a, _ in d.intervals[name][faulty]
         if a >= ONSET_S - EARLY_S
     ]
