@@ -791,59 +791,206 @@ def _counts(job: _Job) -> dict[int, int]:
 
 
 class _GroupData:
-    """A group's decompressed chunks, joined into one buffer only when asked for (when a
-    block goes to the exact path): the fast path reads each chunk as it comes."""
+    """A group's decompressed chunks, one after the other in one buffer (a view of a
+    :class:`_Buffers` array, handed back once the collector is done with the group)."""
 
-    def __init__(self) -> None:
-        self.parts: list[bytes] = []
-        self._joined: np.ndarray | None = None
+    def __init__(self, data: np.ndarray, owner: np.ndarray | None = None) -> None:
+        self.data = data
+        self.owner = owner  # the pooled array ``data`` is a view of
 
     def __call__(self) -> np.ndarray:
-        if self._joined is None:
-            self._joined = np.frombuffer(self.parts[0] if len(self.parts) == 1 else b"".join(self.parts), np.uint8)
-        return self._joined
+        return self.data
 
 
-def _decode_job(
-    path: Path, job: _Job, collector: ChannelCollector, wanted: dict[int, str]
-) -> tuple[_GroupData, Blocks, list[tuple[int, str]]]:
-    """Decompress and check a group of chunks (in a worker thread): their records one
-    after the other, each wanted channel's messages in them, the fields of those the
-    fast path serves (written into the reserved arrays chunk by chunk, while each chunk
-    is in the cache), and the damaged chunks with their reasons."""
-    group = _GroupData()
-    found_parts: dict[int, list[tuple[np.ndarray, np.ndarray, np.ndarray]]] = {}
-    gatherers = {cid: collector.gatherer(wanted[cid], n, job.places.get(cid)) for cid, n in _counts(job).items()}
-    damaged: list[tuple[int, str]] = []
-    base = 0
-    for offset, chunk, entries in job.chunks:
+class _Buffers:
+    """Arrays that groups are decompressed into, reused from group to group: a fresh
+    array for each group had its pages faulted in and zeroed by the kernel each time
+    (2.6 GB over an hour of two Imus at 1 kHz). At most one array per group in flight."""
+
+    def __init__(self) -> None:
+        self._free: list[np.ndarray] = []
+
+    def take(self, size: int) -> np.ndarray:
+        """An array of at least ``size`` bytes (safe in a worker thread: list.pop is atomic)."""
+        try:
+            buf = self._free.pop()
+        except IndexError:
+            buf = np.empty(0, np.uint8)
+        if len(buf) < size:
+            buf = np.empty(size + size // 4, np.uint8)  # room for the next, slightly larger group
+        return buf
+
+    def give(self, data: _GroupData) -> None:
+        """Take back a group's array, once nothing refers to its bytes any more."""
+        if data.owner is not None:
+            self._free.append(data.owner)
+            data.owner = None
+
+
+STREAMED_MAX = WINDOW_MAX
+"""The most bytes of zstd chunks decompressed straight into one group's buffer, as their
+records state their sizes; the chunks beyond are decompressed on their own first, so that
+damaged sizes cannot make the buffer huge. [B]"""
+
+
+def _zstd_into(chunk: Chunk, out: memoryview) -> bool:
+    """Decompress a zstd chunk into ``out`` (its stated uncompressed size); True when the
+    frame held exactly that many bytes, ended there and its CRC matches. Anything else
+    (a damaged chunk) is left to :func:`_inflate`, which says why as a serial read would."""
+    try:
+        reader = zstandard.ZstdDecompressor().stream_reader(chunk.data, read_size=len(chunk.data) or 1)
+        got = 0
+        while got < len(out):
+            n = reader.readinto(out[got:])
+            if n == 0:
+                return False
+            got += n
+        if reader.read(1):
+            return False
+    except Exception:  # noqa: BLE001 - any failure: _inflate says what it is
+        return False
+    return not chunk.uncompressed_crc or crc32(out) == chunk.uncompressed_crc
+
+
+Piece = tuple[int, int, dict[int, tuple[np.ndarray, np.ndarray] | _BadIndexError]]
+"""A decompressed chunk of a group: where it starts in the group's buffer, its size [B],
+and the wanted channels' index entries in it."""
+
+
+def _inflate_group(
+    path: Path, job: _Job, buffers: _Buffers
+) -> tuple[np.ndarray, np.ndarray, list[Piece], list[tuple[int, str]]]:
+    """A group's sound chunks decompressed one after the other into one pooled array:
+    (the array, the view of the bytes used, the chunks placed, the damaged chunks with
+    their reasons in file order)."""
+    reasons: dict[int, str] = {}
+    raws: dict[int, bytes] = {}  # chunks decompressed on their own first
+    streamed = 0
+    for k, (offset, chunk, _) in enumerate(job.chunks):
         try:
             if isinstance(chunk, LogError):
                 raise chunk
-            raw = _inflate(path, offset, chunk)
+            if chunk.compression == "zstd" and streamed + chunk.uncompressed_size <= STREAMED_MAX:
+                streamed += chunk.uncompressed_size
+                continue
+            raws[k] = _inflate(path, offset, chunk)
         except LogError as err:
-            damaged.append((offset, str(err).removeprefix(f"{path}: ")))
+            reasons[k] = str(err).removeprefix(f"{path}: ")
+    owner = buffers.take(streamed + sum(map(len, raws.values())))
+    view = memoryview(owner)
+    pieces: list[Piece] = []
+    base = 0
+    for k, (offset, chunk, entries) in enumerate(job.chunks):
+        if k in reasons:
             continue
-        data = np.frombuffer(raw, np.uint8)
+        raw = raws.get(k)
+        if raw is None:
+            n = chunk.uncompressed_size
+            if not _zstd_into(chunk, view[base : base + n]):
+                try:
+                    raw = _inflate(path, offset, chunk)  # the reason, or (should the stream differ) the bytes
+                except LogError as err:
+                    reasons[k] = str(err).removeprefix(f"{path}: ")
+                    continue
+        if raw is not None:
+            view[base : base + len(raw)] = raw
+        n = chunk.uncompressed_size
+        pieces.append((base, n, entries))
+        base += n
+    damaged = [(job.chunks[k][0], reasons[k]) for k in sorted(reasons)]
+    return owner, owner[:base], pieces, damaged
+
+
+def _group_records(
+    data: np.ndarray, pieces: list[Piece], cid: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, int | None] | None:
+    """:func:`_lattice_records` of one channel over all of a group's chunks at once, in
+    the group's buffer (starts counted from its beginning); None unless every chunk's
+    entries are sound (the chunk by chunk check then says which is not, and why)."""
+    found = [(base, size, entries[cid]) for base, size, entries in pieces if cid in entries]
+    if any(isinstance(f, _BadIndexError) for _, _, f in found):
+        return None
+    counts = [len(f[0]) for _, _, f in found]
+    times = np.concatenate([f[0] for _, _, f in found])
+    local = np.concatenate([f[1] for _, _, f in found])
+    if not len(local):
+        return times, local, local, None
+    ends = np.repeat(np.array([size for _, size, _ in found], np.int64), counts)  # each record's chunk size
+    if local.min() < 0 or not (local + 31 <= ends).all():
+        return None
+    at = local + np.repeat(np.array([base for base, _, _ in found], np.int64), counts)
+    step = lattice_step(at)
+    view = None if step is None else strided_fields(data, int(at[0]), step, len(at), _RECORD_FIELDS)
+    if view is not None:
+        first = data[int(at[0]) : int(at[0]) + 11]
+        size = int(first[1:9].view("<i8")[0])
+        if (
+            first[0] == 0x05
+            and int(first[9:11].view("<u2")[0]) == cid
+            and (view["f4"] == view["f4"][0]).all()
+            and (view["f5"] == view["f5"][0]).all()
+            and size >= 22
+            and (local + 31 + size - 22 <= ends).all()
+            and (view["f3"] == times).all()
+        ):
+            return times, at + 31, np.full(len(at), size - 22, np.int64), step
+    runs = offset_runs(at)
+    lengths = gather(data, at + 1, "<u8", runs, np.int64) - 22
+    if not (
+        (gather(data, at, "u1", runs) == 0x05).all()
+        and (gather(data, at + 9, "<u2", runs) == cid).all()
+        and np.array_equal(gather(data, at + 15, "<u8", runs, np.int64), times)
+        and lengths.min() >= 0
+        and (local + 31 + lengths <= ends).all()
+    ):
+        return None
+    return times, at + 31, lengths, step
+
+
+def _decode_job(
+    path: Path, job: _Job, collector: ChannelCollector, wanted: dict[int, str], buffers: _Buffers
+) -> tuple[_GroupData, Blocks, list[tuple[int, str]]]:
+    """Decompress and check a group of chunks (in a worker thread): their records one
+    after the other in one buffer, each wanted channel's messages in them, the fields of
+    those the fast path serves (written into the reserved arrays), and the damaged
+    chunks with their reasons.
+
+    Each channel's messages are checked and gathered over the whole group at once (a
+    few numpy calls a group, not a chunk: the GIL is held less); a group whose entries
+    do not all check out is checked chunk by chunk, as a serial read raises."""
+    owner, data, pieces, damaged = _inflate_group(path, job, buffers)
+    gatherers = {cid: collector.gatherer(wanted[cid], n, job.places.get(cid)) for cid, n in _counts(job).items()}
+    order = list(dict.fromkeys(cid for _, _, entries in pieces for cid in entries))
+    records = {cid: _group_records(data, pieces, cid) for cid in order}
+    if any(r is None for r in records.values()):
+        records = _chunk_records(data, pieces)
+    blocks: Blocks = {}
+    for cid, found in records.items():
+        assert found is not None
+        times, starts, lengths, step = found
+        gatherer = gatherers.get(cid)
+        if gatherer is not None:
+            gatherer.add(data, starts, lengths, step, times)
+        blocks[cid] = (times, starts, lengths, None if gatherer is None else gatherer.result())
+    return _GroupData(data, owner), blocks, damaged
+
+
+def _chunk_records(
+    data: np.ndarray, pieces: list[Piece]
+) -> dict[int, tuple[np.ndarray, np.ndarray, np.ndarray, int | None] | None]:
+    """Each channel's records in a group, checked chunk by chunk in file order (raising
+    the first chunk's error, as a serial read does), with no lattice step."""
+    found_parts: dict[int, list[tuple[np.ndarray, np.ndarray, np.ndarray]]] = {}
+    for base, size, entries in pieces:
+        chunk = data[base : base + size]
         for cid, found in entries.items():
             if isinstance(found, _BadIndexError):
                 raise found
-            times, starts, lengths, step = _lattice_records(data, cid, *found, lattice_step(found[1]))
+            times, starts, lengths, _ = _lattice_records(chunk, cid, *found, lattice_step(found[1]))
             found_parts.setdefault(cid, []).append((times, starts + base, lengths))
-            gatherer = gatherers.get(cid)
-            if gatherer is not None:
-                gatherer.add(data, starts, lengths, step, times)
-        group.parts.append(raw)
-        base += len(raw)
-    blocks: Blocks = {}
-    for cid, found_in in found_parts.items():
-        if len(found_in) == 1:
-            times, starts, lengths = found_in[0]
-        else:
-            times, starts, lengths = (np.concatenate([p[k] for p in found_in]) for k in range(3))
-        gatherer = gatherers.get(cid)
-        blocks[cid] = (times, starts, lengths, None if gatherer is None else gatherer.result())
-    return group, blocks, damaged
+    return {
+        cid: (*(np.concatenate([p[k] for p in parts]) for k in range(3)), None) for cid, parts in found_parts.items()
+    }
 
 
 def _add_group(collector: ChannelCollector, wanted: dict[int, str], data: _GroupData, blocks: Blocks) -> None:
@@ -977,7 +1124,13 @@ chunk among the file's chunks."""
 
 
 def _decoded_groups(
-    path: Path, stream: IO[bytes], summary: Any, collector: ChannelCollector, wanted: dict[int, str], workers: int
+    path: Path,
+    stream: IO[bytes],
+    summary: Any,
+    collector: ChannelCollector,
+    wanted: dict[int, str],
+    workers: int,
+    buffers: _Buffers,
 ) -> Iterator[Decoded]:
     """The wanted channels' chunks decoded in groups, in file order.
 
@@ -999,14 +1152,14 @@ def _decoded_groups(
     if workers <= 1:
         for group in groups:
             job = read_job(group)
-            yield (*_decode_job(path, job, collector, wanted), job.last)
+            yield (*_decode_job(path, job, collector, wanted, buffers), job.last)
         return
     pool = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="suspscan-mcap")
     try:
         pending: deque[tuple[Future, int]] = deque()
         for group in groups:
             job = read_job(group)
-            pending.append((pool.submit(_decode_job, path, job, collector, wanted), job.last))
+            pending.append((pool.submit(_decode_job, path, job, collector, wanted, buffers), job.last))
             if len(pending) > workers:
                 future, last = pending.popleft()
                 yield (*future.result(), last)
@@ -1031,10 +1184,12 @@ def _collect_indexed(
     """Hand the wanted channels' messages to the collector, group by group in file order."""
     total = len(summary.chunk_indexes)
     # Closed at once on an error, so that the workers are stopped before it propagates.
-    with closing(_decoded_groups(path, stream, summary, collector, wanted, workers)) as decoded:
+    buffers = _Buffers()
+    with closing(_decoded_groups(path, stream, summary, collector, wanted, workers, buffers)) as decoded:
         for data, blocks, bad, last in decoded:
             damaged.update(bad)
             _add_group(collector, wanted, data, blocks)
+            buffers.give(data)  # the collector keeps no view of the group's bytes
             if progress is not None:
                 progress((last + 1) / total)
 
