@@ -906,7 +906,11 @@ def _group_records(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int | None] | None:
     """:func:`_lattice_records` of one channel over all of a group's chunks at once, in
     the group's buffer (starts counted from its beginning); None unless every chunk's
-    entries are sound (the chunk by chunk check then says which is not, and why)."""
+    entries are sound (the chunk by chunk check then says which is not, and why).
+
+    The records of chunks that follow one another without a gap lie on one lattice
+    (nearly always): one strided view checks them all, each chunk's bounds checked at its
+    first and last record."""
     found = [(base, size, entries[cid]) for base, size, entries in pieces if cid in entries]
     if any(isinstance(f, _BadIndexError) for _, _, f in found):
         return None
@@ -915,25 +919,30 @@ def _group_records(
     local = np.concatenate([f[1] for _, _, f in found])
     if not len(local):
         return times, local, local, None
-    ends = np.repeat(np.array([size for _, size, _ in found], np.int64), counts)  # each record's chunk size
-    if local.min() < 0 or not (local + 31 <= ends).all():
-        return None
     at = local + np.repeat(np.array([base for base, _, _ in found], np.int64), counts)
     step = lattice_step(at)
-    view = None if step is None else strided_fields(data, int(at[0]), step, len(at), _RECORD_FIELDS)
-    if view is not None:
+    if step is not None:
+        # Increasing offsets: each chunk's first and last are its least and greatest.
+        spans = [(int(f[1][0]), int(f[1][-1]), size) for _, size, f in found if len(f[1])]
+        if any(lo < 0 or hi + 31 > size for lo, hi, size in spans):
+            return None
+        view = strided_fields(data, int(at[0]), step, len(at), _RECORD_FIELDS)
         first = data[int(at[0]) : int(at[0]) + 11]
-        size = int(first[1:9].view("<i8")[0])
+        length = int(first[1:9].view("<i8")[0]) - 22
         if (
-            first[0] == 0x05
+            view is not None
+            and first[0] == 0x05
             and int(first[9:11].view("<u2")[0]) == cid
             and (view["f4"] == view["f4"][0]).all()
             and (view["f5"] == view["f5"][0]).all()
-            and size >= 22
-            and (local + 31 + size - 22 <= ends).all()
+            and length >= 0
+            and all(hi + 31 + length <= size for _, hi, size in spans)
             and (view["f3"] == times).all()
         ):
-            return times, at + 31, np.full(len(at), size - 22, np.int64), step
+            return times, at + 31, np.full(len(at), length, np.int64), step
+    ends = np.repeat(np.array([size for _, size, _ in found], np.int64), counts)  # each record's chunk size
+    if local.min() < 0 or not (local + 31 <= ends).all():
+        return None
     runs = offset_runs(at)
     lengths = gather(data, at + 1, "<u8", runs, np.int64) - 22
     if not (
