@@ -914,8 +914,7 @@ class BlockGatherer:
             header = self.columns[k][part]
             if sec.dtype.kind in "iu" and nsec.dtype.kind in "iu" and max(sec.itemsize, nsec.itemsize) <= 4:
                 # Exact through float64 too, as the exact path reads them.
-                np.copyto(header, sec, casting="unsafe")
-                header *= 1_000_000_000
+                np.multiply(sec, 1_000_000_000, out=header, dtype=np.int64)
                 header += nsec
             else:
                 _header_ns(sec.astype(float), nsec.astype(float), header)

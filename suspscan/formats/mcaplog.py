@@ -522,6 +522,8 @@ class _BadIndexError(Exception):
 WINDOW_MAX = 256 << 20
 """The most bytes of a chunk record and its message indexes read at once (a larger or
 implausible span is read record by record). [B]"""
+GAP_MAX = 64 << 10
+"""The most bytes besides a group's chunks and message indexes read with them. [B]"""
 
 
 class _Window:
@@ -540,6 +542,18 @@ class _Window:
             return None
         stream.seek(start)
         return cls(start, stream.read(span))
+
+    @classmethod
+    def read_group(cls, stream: IO[bytes], indexes: list[Any], size: int) -> _Window | None:
+        """The span of a group's chunks and message indexes in one read, or None when it is
+        implausible or holds more than a little besides them (other topics' chunks)."""
+        start = min(i.chunk_start_offset for i in indexes)
+        end = max(i.chunk_start_offset + i.chunk_length + i.message_index_length for i in indexes)
+        own = sum(i.chunk_length + i.message_index_length for i in indexes)
+        if not (0 <= start < end <= size and end - start <= min(WINDOW_MAX, own + GAP_MAX)):
+            return None
+        stream.seek(start)
+        return cls(start, stream.read(end - start))
 
     def get(self, offset: int, n: int) -> memoryview | None:
         """``n`` bytes from file offset ``offset``, or None when they are not all inside."""
@@ -644,7 +658,8 @@ def _message_index(
     entries = np.frombuffer(body, dtype="<u8").reshape(-1, 2)
     if entries.size and entries.max() > MAX_NS:
         raise _BadIndexError("a message index holds a time or offset beyond 2^63")
-    return entries[:, 0].astype(np.int64), entries[:, 1].astype(np.int64)
+    signed = entries.view("<i8")  # below 2^63: the same numbers, without a copy
+    return signed[:, 0], signed[:, 1]
 
 
 _RECORD_FIELDS = ((0, "u1"), (1, "<i8"), (9, "<u2"), (15, "<i8"), (0, "<u8"), (7, "<u4"))
@@ -720,8 +735,10 @@ def _indexed_messages(
     return _records(data, channel_id, *_message_index(stream, index, channel_id))
 
 
-GROUP_BYTES = 4 << 20
-"""Decompressed chunk bytes decoded together (:func:`_collect_indexed`). [B]"""
+GROUP_BYTES = 8 << 20
+"""Decompressed chunk bytes decoded together (:func:`_collect_indexed`): 8 MiB, as fewer
+groups cost less (each block's fixed checks); a group's buffer is held once per group in
+flight. [B]"""
 
 Blocks = dict[int, tuple[np.ndarray, np.ndarray, np.ndarray, Gathered | None]]
 """Per channel id, its messages in a group's records, in log order: (log times, payload
@@ -749,11 +766,13 @@ def _read_job(path: Path, stream: IO[bytes], group: list[tuple[int, Any]], wante
     is not shared with the workers)."""
     job = _Job([], group[-1][0])
     size = os.fstat(stream.fileno()).st_size
+    # One read for the group's chunks and message indexes where they follow one another,
+    # else one per chunk where the index's lengths are plausible; whatever does not lie
+    # inside is read record by record (a window only saves reads of the same bytes).
+    shared = _Window.read_group(stream, [index for _, index in group], size)
     for _, index in group:
         entries: dict[int, tuple[np.ndarray, np.ndarray] | _BadIndexError] = {}
-        # One read for the chunk and its message indexes where the index's lengths are
-        # plausible; whatever does not lie inside is read record by record.
-        window = _Window.read(stream, index, size)
+        window = shared or _Window.read(stream, index, size)
         try:
             chunk: Chunk | LogError | None = None if window is None else _window_chunk(window, index)
             if chunk is None:
