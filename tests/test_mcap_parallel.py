@@ -225,3 +225,36 @@ def test_chunks_and_message_indexes_read_at_once_equal_the_record_by_record_read
                 at_once = mcaplog._message_index(f, index, cid, window)
                 one_by_one = mcaplog._message_index(f, index, cid)
                 assert all(np.array_equal(a, b) for a, b in zip(at_once, one_by_one, strict=True))
+
+
+def group_jobs(path: Path):
+    """Every group of an MCAP file read and decompressed, with the wanted channels (all)."""
+    with open(path, "rb") as f:
+        summary = make_reader(f).get_summary()
+        wanted = {cid: ch.topic for cid, ch in summary.channels.items()}
+        for group in mcaplog._groups(summary, wanted):
+            job = mcaplog._read_job(path, f, group, wanted)
+            yield job, mcaplog._inflate_group(path, job, mcaplog._Buffers())
+
+
+@pytest.mark.parametrize("name", [*sorted(p.name for p in FIXTURES.glob("*.mcap")), "written"])
+def test_a_group_checked_at_once_equals_its_chunks_checked_one_by_one(name, tmp_path, small_groups):
+    # The records of each channel over a group's buffer, at once, are those of its chunks
+    # one by one; and each chunk streamed into the buffer is the chunk decompressed alone.
+    path = FIXTURES / name
+    if name == "written":
+        path = tmp_path / "imus.mcap"
+        write_imus(path, CompressionType.ZSTD)
+    checked = 0
+    for job, (_, data, pieces, damaged) in group_jobs(path):
+        assert not damaged
+        for (base, size, _), (offset, chunk, _) in zip(pieces, job.chunks, strict=True):
+            assert data[base : base + size].tobytes() == mcaplog._inflate(path, offset, chunk)
+        by_chunk = mcaplog._chunk_records(data, pieces)
+        for cid, found in by_chunk.items():
+            at_once = mcaplog._group_records(data, pieces, cid)
+            assert at_once is not None and found is not None
+            for a, b in zip(at_once[:3], found[:3], strict=True):
+                np.testing.assert_array_equal(a, b)
+            checked += len(found[0])
+    assert checked
