@@ -30,8 +30,8 @@ cantools' within 1e-9), and records wall time and peak resident memory (ru_maxrs
 
 With ``--floor`` it measures instead, in turn in one run, the zstd decompression of every
 chunk of one MCAP file on one and on two threads (the compressed bytes read beforehand)
-against ``read_log`` of the file's two Imu topics, and their ratio (issue 29's target: the
-ingest within twice the two-thread floor); ``--mcap FILE`` takes an existing file, e.g.
+against ``read_log`` of the file's two Imu topics, wall and CPU time, and their ratio
+(issue 29's target: the ingest's wall time within twice the two-thread floor's); ``--mcap FILE`` takes an existing file, e.g.
 ``bench_stages``' hour, instead of writing the drive:
 
     python benchmarks/bench_ingest.py --floor [--mcap hour.mcap] [--workdir DIR]
@@ -315,20 +315,27 @@ def run_suspscan(path: str, out: str) -> dict[str, float] | None:
         np.savez(out, **{f"{c}|value": rec.channels[c].values for c in CSV_COLUMNS})
         return held
     selectors = [f"{t}.{FIELD}" for t in TOPICS]
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), _cpu_s()
     rec = read_log(path, selectors)
     read_s = time.perf_counter() - start  # without the writing of the arrays below
+    read_cpu_s = _cpu_s() - cpu
     arrays = {}
     for t, sel in zip(TOPICS, selectors, strict=True):
         arrays[f"{t}|stamp"] = rec.channels[sel].header_ns
         arrays[f"{t}|value"] = rec.channels[sel].values
     np.savez(out, **arrays)
-    return {"read_s": read_s}
+    return {"read_s": read_s, "read_cpu_s": read_cpu_s}
 
 
-def zstd_floor(path: str, workers: int) -> float:
-    """Wall time to decompress every chunk of an MCAP file on ``workers`` threads, the
-    compressed bytes read beforehand (the floor an ingest cannot beat). [s]"""
+def _cpu_s() -> float:
+    """This process's CPU time so far, user and system, all threads. [s]"""
+    return time.process_time()
+
+
+def zstd_floor(path: str, workers: int) -> tuple[float, float]:
+    """Wall and CPU time (user + system) to decompress every chunk of an MCAP file on
+    ``workers`` threads, the compressed bytes read beforehand (the floor an ingest cannot
+    beat). [s]"""
     import zstandard
     from mcap.reader import make_reader
 
@@ -344,7 +351,7 @@ def zstd_floor(path: str, workers: int) -> float:
     def inflate(blob: tuple[bytes, int]) -> int:
         return len(zstandard.ZstdDecompressor().decompress(blob[0], max_output_size=blob[1]))
 
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), _cpu_s()
     if workers == 1:
         total = sum(map(inflate, blobs))
     else:
@@ -352,8 +359,9 @@ def zstd_floor(path: str, workers: int) -> float:
 
         with ThreadPoolExecutor(workers) as pool:
             total = sum(pool.map(inflate, blobs))
+    wall, cpu = time.perf_counter() - start, _cpu_s() - cpu
     assert total == sum(n for _, n in blobs)
-    return time.perf_counter() - start
+    return wall, cpu
 
 
 def _message_count(path: Path) -> int:
@@ -367,14 +375,19 @@ def _message_count(path: Path) -> int:
 def run_floor(path: str, workdir: Path, repeats: int = 3) -> dict:
     """The 1- and 2-thread zstd floors and suspscan's ingest of one MCAP file, taken in
     turn ``repeats`` times in this run (the best of each kept: the machine may be busy),
-    with the ingest's peak resident memory (the least of the runs)."""
-    floors: dict[str, list[float]] = {"zstd_1_thread_s": [], "zstd_2_threads_s": [], "suspscan_read_log_s": []}
+    wall and CPU time (user + system, all threads: less sensitive to the load), with the
+    ingest's peak resident memory (the least of the runs)."""
+    names = ("zstd_1_thread", "zstd_2_threads", "suspscan_read_log")
+    floors: dict[str, list[float]] = {f"{n}{unit}": [] for n in names for unit in ("_s", "_cpu_s")}
     peaks = []
     for _ in range(repeats):
-        floors["zstd_1_thread_s"].append(zstd_floor(path, 1))
-        floors["zstd_2_threads_s"].append(zstd_floor(path, 2))
+        for name, workers in (("zstd_1_thread", 1), ("zstd_2_threads", 2)):
+            wall, cpu = zstd_floor(path, workers)
+            floors[f"{name}_s"].append(wall)
+            floors[f"{name}_cpu_s"].append(cpu)
         ours = measure("suspscan", Path(path), workdir / "floor_ours.npz")
         floors["suspscan_read_log_s"].append(ours["read_s"])  # the read alone, not the saving of its arrays
+        floors["suspscan_read_log_cpu_s"].append(ours["read_cpu_s"])
         peaks.append(ours["peak_rss_mb"])
     best = {k: min(v) for k, v in floors.items()}
     return {
@@ -384,6 +397,7 @@ def run_floor(path: str, workdir: Path, repeats: int = 3) -> dict:
         "runs": floors,
         "ingest_over_2_thread_floor": best["suspscan_read_log_s"] / best["zstd_2_threads_s"],
         "ingest_over_1_thread_floor": best["suspscan_read_log_s"] / best["zstd_1_thread_s"],
+        "ingest_cpu_over_2_thread_floor_cpu": best["suspscan_read_log_cpu_s"] / best["zstd_2_threads_cpu_s"],
         "target_ratio": 2.0,
     }
 
@@ -474,9 +488,11 @@ def main() -> None:
                 make_mcap(workdir, args.seconds, args.rate)
             messages = int(2 * args.seconds * args.rate)
         doc = json.loads(args.out.read_text()) if args.out.exists() else {"results": {}}
+        load = os.getloadavg()[0]
         doc["results"][key] = {"messages": messages, **run_floor(str(mcap_path), workdir)}
         doc["results"][key]["machine_note"] = (
-            f"2-core machine, 1-min load average {os.getloadavg()[0]:.2f} at the end; best of 3 in turn"
+            f"2-core machine, 1-min load average {load:.2f} at the start, {os.getloadavg()[0]:.2f} at the end;"
+            " best of 3 in turn"
         )
         print(json.dumps(doc["results"][key], indent=2))
         args.out.write_text(json.dumps(doc, indent=2) + "\n")
