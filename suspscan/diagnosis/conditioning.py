@@ -536,7 +536,10 @@ def _resample(
     clipped = np.zeros((n, 2), dtype=bool)
     over_range = np.zeros((n, 2), dtype=bool)
     for k, (name, c) in enumerate(zip(SENSORS, cleaned, strict=True)):
-        accel[:, k] = np.interp(grid, c.t, c.x)
+        # On the samples' own times (a log at its grid's rate, the usual case) np.interp
+        # gives each sample back exactly (it returns fp where x equals xp): a copy does.
+        same = len(c.t) == n and np.array_equal(c.t, grid)
+        accel[:, k] = c.x if same else np.interp(grid, c.t, c.x)
         long_gap = max(GAP_FACTOR * c.step, bridge_s)
         steps = np.diff(c.t)
         # Without a long gap or a clipped or beyond-range sample in the channel, no grid
