@@ -920,9 +920,12 @@ def _inflate_group(
     return owner, owner[:base], pieces, damaged
 
 
-def _group_records(
-    data: np.ndarray, pieces: list[Piece], cid: int
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, int | None] | None:
+Records = tuple[np.ndarray, np.ndarray, np.ndarray, int | None]
+"""One channel's records in a group: (log times [ns], payload starts [B] in the group's
+buffer, payload lengths [B], the lattice step [B] of the starts or None)."""
+
+
+def _group_records(data: np.ndarray, pieces: list[Piece], cid: int) -> Records | None:
     """:func:`_lattice_records` of one channel over all of a group's chunks at once, in
     the group's buffer (starts counted from its beginning); None unless every chunk's
     entries are sound (the chunk by chunk check then says which is not, and why).
@@ -989,13 +992,12 @@ def _decode_job(
     owner, data, pieces, damaged = _inflate_group(path, job, buffers)
     gatherers = {cid: collector.gatherer(wanted[cid], n, job.places.get(cid)) for cid, n in _counts(job).items()}
     order = list(dict.fromkeys(cid for _, _, entries in pieces for cid in entries))
-    records = {cid: _group_records(data, pieces, cid) for cid in order}
-    if any(r is None for r in records.values()):
+    at_once = {cid: _group_records(data, pieces, cid) for cid in order}
+    records = {cid: r for cid, r in at_once.items() if r is not None}
+    if len(records) < len(at_once):
         records = _chunk_records(data, pieces)
     blocks: Blocks = {}
-    for cid, found in records.items():
-        assert found is not None
-        times, starts, lengths, step = found
+    for cid, (times, starts, lengths, step) in records.items():
         gatherer = gatherers.get(cid)
         if gatherer is not None:
             gatherer.add(data, starts, lengths, step, times)
@@ -1003,9 +1005,7 @@ def _decode_job(
     return _GroupData(data, owner), blocks, damaged
 
 
-def _chunk_records(
-    data: np.ndarray, pieces: list[Piece]
-) -> dict[int, tuple[np.ndarray, np.ndarray, np.ndarray, int | None] | None]:
+def _chunk_records(data: np.ndarray, pieces: list[Piece]) -> dict[int, Records]:
     """Each channel's records in a group, checked chunk by chunk in file order (raising
     the first chunk's error, as a serial read does), with no lattice step."""
     found_parts: dict[int, list[tuple[np.ndarray, np.ndarray, np.ndarray]]] = {}
