@@ -31,8 +31,9 @@ cantools' within 1e-9), and records wall time and peak resident memory (ru_maxrs
 With ``--floor`` it measures instead, in turn in one run, the zstd decompression of every
 chunk of one MCAP file on one and on two threads (the compressed bytes read beforehand)
 against ``read_log`` of the file's two Imu topics, wall and CPU time, and their ratio
-(issue 29's target: the ingest's wall time within twice the two-thread floor's); ``--mcap FILE`` takes an existing file, e.g.
-``bench_stages``' hour, instead of writing the drive:
+(issue 29's target: the ingest's wall time within twice the two-thread floor's);
+``--mcap FILE`` takes an existing file, e.g. ``bench_stages``' hour, instead of writing
+the drive:
 
     python benchmarks/bench_ingest.py --floor [--mcap hour.mcap] [--workdir DIR]
 """
