@@ -761,11 +761,15 @@ class _Job:
     places: dict[int, int] = dataclasses.field(default_factory=dict)
 
 
-def _read_job(path: Path, stream: IO[bytes], group: list[tuple[int, Any]], wanted: dict[int, str]) -> _Job:
+def _read_job(
+    path: Path, stream: IO[bytes], group: list[tuple[int, Any]], wanted: dict[int, str], size: int | None = None
+) -> _Job:
     """Read a group's chunk records and message indexes (in the calling thread: the file
-    is not shared with the workers)."""
+    is not shared with the workers); ``size`` is the file's [B], asked of the system when
+    not given."""
     job = _Job([], group[-1][0])
-    size = os.fstat(stream.fileno()).st_size
+    if size is None:
+        size = os.fstat(stream.fileno()).st_size
     # One read for the group's chunks and message indexes where they follow one another,
     # else one per chunk where the index's lengths are plausible; whatever does not lie
     # inside is read record by record (a window only saves reads of the same bytes).
@@ -1170,9 +1174,12 @@ def _decoded_groups(
     the collector (:func:`_add_group`) or, later, to consume block by block.
     """
     cursor: dict[str, int] = {}
+    # Once, not per group: each call that lets go of the GIL waits to take it back from
+    # the workers.
+    size = os.fstat(stream.fileno()).st_size
 
     def read_job(group: list[tuple[int, Any]]) -> _Job:
-        job = _read_job(path, stream, group, wanted)
+        job = _read_job(path, stream, group, wanted, size)
         _place(job, wanted, cursor)
         return job
 
