@@ -838,7 +838,11 @@ VERDICT_DETECTORS: dict[str, VerdictDetector] = {
         VerdictDetector(
             "noise",
             "noise test",
-            lambda c: noise_reading(c.signals, c.wheel_hop_hz, c.noise_limits, c.alone, c.noise_scales),
+            # The budget's scales were calibrated on a corner's pair; a sensor checked alone
+            # keeps its own road factor (ALONE_ROAD_RATIO, calibrated with the layouts).
+            lambda c: noise_reading(
+                c.signals, c.wheel_hop_hz, c.noise_limits, c.alone, None if c.alone else c.noise_scales
+            ),
             (
                 FaultKind(
                     "noise",
