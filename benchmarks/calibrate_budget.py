@@ -15,22 +15,20 @@ the file, as ``analyze`` does.
   never below the healthy peak, so these drives raise none by construction):
   - the sequential test's, per sensor and kind (step, ramp), for half the share each
     (:func:`suspscan.diagnosis.sequential.threshold_for_rate`);
-  - the threshold on the frozen SVM's decision value per residual (the paper's
-    classifier decides at 0; the verdict's FIO + SVM at its share's threshold);
-  - the level test's limit per sensor, on its retimed 0.5 s mean;
   - the noise test's scale per sensor on its road-following limit, for the split band
     (500 Hz and 1 kHz) and for the whole band (100 Hz) each, since a drive is read in one.
-  For the SVM, the level and noise tests, an alarm episode is counted as the verdict counts an
+  For the noise test, an alarm episode is counted as the verdict counts an
   interval (:func:`~suspscan.diagnosis.evaluator.intervals_from_indicator` with the
   verdict's rule: flags held 0.3 s, merged within 1 s), on a grid of levels.
 - ``fixed``: every other detector keeps its physical or frozen limit (the model, the
   configured full scale); its alarms on these drives are counted, so the budget says
-  what its share rests on.
+  what its share rests on. For the SVM (its decision value) and the level test, the
+  threshold for the share is measured as for the noise test and recorded beside the
+  fixed one (``for_share``), but not taken (:data:`KEPT_FIXED` says why).
 
-The judged residual the SVM's and the level test's statistics are read on comes from the diagnosis at the
-committed thresholds: where those flag a sensor, the common-mode step (the latch) has
-already taken its bias off from there. Re-running the calibration with its own output
-therefore moves the level limits slightly; run it once per change of the verdict.
+The judged residual the SVM's and the level test's statistics are read on comes from the
+diagnosis at the committed thresholds: where those flag a sensor, the common-mode step
+(the latch) has already taken its bias off from there.
 
 Writes the budget file, ``benchmarks/results/budget.{json,md}`` (the README's table),
 ``budget.png`` (the sequential test's healthy tail, its fit and thresholds) and
@@ -216,6 +214,17 @@ def one(job: dict[str, Any]) -> dict[str, Any]:
     }
 
 
+KEPT_FIXED = {
+    name: "calibrated for its share (decision 1.13 / 1.17 and 0.376 / 0.473 m/s^2 on these drives at commit "
+    "42e60ad), the SVM and the level test missed the paper's Fig. 8 wheel bias (0.5 m/s^2 at 7 s) within its 12 s "
+    "rig run, and on sequential_test.py's held-out drives they found 2/20 wheel biases of 0.2 m/s^2 (8/20 fixed) "
+    "and delayed the 0.5 m/s^2 wheel bias to 3.07 s median (2.73 s fixed): they keep the paper's and the "
+    "physical limits, and their shares are not met"
+    for name in ("svm", "level")
+}
+"""The detectors whose threshold the budget measures for its share but does not take, and why."""
+
+
 def table(doc: dict[str, Any]) -> str:
     """The README's table: detector, statistic, threshold, share, and what the
     calibration drives showed."""
@@ -231,12 +240,11 @@ def table(doc: dict[str, Any]) -> str:
             threshold = "step {:.1f} / {:.1f}, ramp {:.1f} / {:.1f} (body / wheel)".format(
                 h["sprung"]["step"], h["unsprung"]["step"], h["sprung"]["ramp"], h["unsprung"]["ramp"]
             )
-        elif name == "svm" and e["how"] == "calibrated":
-            h = e["threshold"]
-            threshold = "decision {:.2f} / {:.2f} (r1 / r2; the model's own is 0)".format(h["sprung"], h["unsprung"])
-        elif name == "level" and e["how"] == "calibrated":
-            h = e["threshold"]
-            threshold = "{:.3f} / {:.3f} m/s^2 (body / wheel)".format(h["sprung"], h["unsprung"])
+        elif "for_share" in e:
+            h = e["for_share"]["threshold"]
+            threshold = "{} (for its share: {:.3g} / {:.3g}, not taken)".format(
+                e["threshold"]["words"], h["sprung"], h["unsprung"]
+            )
         elif name == "noise" and e["how"] == "calibrated":
             t = e["threshold"]
             threshold = ("x {:.2f} / {:.2f} on the split band's limit, x {:.2f} / {:.2f} on the whole band's "
@@ -247,7 +255,7 @@ def table(doc: dict[str, Any]) -> str:
         a, hours = e["alarms"], e["hours"]
         seen = f"{a['sprung']} / {a['unsprung']} in {hours:.2f} h ({false_alarm_upper_bound(a['sprung'], hours):.2f} / "
         seen += f"{false_alarm_upper_bound(a['unsprung'], hours):.2f})"
-        if name == "sequential" or (name in ("svm", "level") and e["how"] == "calibrated"):
+        if name == "sequential":
             tested = e["tested_hours"]
             seen = (f"none by construction (each threshold is at least the healthy peak), tested "
                     f"{tested['sprung']:.2f} / {tested['unsprung']:.2f} h")  # fmt: skip
@@ -266,6 +274,8 @@ def table(doc: dict[str, Any]) -> str:
 
 
 FIXED_WORDS = {
+    "svm": "the frozen model's decision 0 (models/default.json)",
+    "level": "0.3 m/s^2 (detectors.LEVEL_LIMIT)",
     "rate_of_change": "10 (detectors.RATE_OF_CHANGE_THRESHOLD, calibrate_rate.py)",
     "spikes": "8 robust sigmas and 3 m/s^2 (detectors.SPIKE_SIGMAS, SPIKE_MIN)",
     "dropout": "a repeat of probability 1e-4 (detectors.HOLD_FALSE_ALARM)",
@@ -305,32 +315,19 @@ def figure(doc: dict[str, Any], path: Path) -> None:
     plt.close(fig)
 
 
-def calibrated_svm(done: list[dict[str, Any]], per_h: float) -> dict[str, Any]:
-    """The SVM's budget entry: a threshold per residual on its decision value for its
-    share, at least the frozen model's 0 [-]."""
+def threshold_for_share(done: list[dict[str, Any]], per_h: float, name: str) -> dict[str, Any]:
+    """What the SVM's (``svm``: on its decision value [-], at least the model's own 0) or
+    the level test's (``level``: its limit [m/s^2], at least ``LEVEL_LIMIT``) threshold
+    per sensor would be for its share on these drives, with the fit; they stay fixed
+    (:data:`KEPT_FIXED`), so this is recorded beside the fixed threshold."""
+    grid, floor = {"svm": (SVM_GRID, 0.0), "level": (LEVEL_GRID, LEVEL_LIMIT)}[name]
     threshold, fits, hours = {}, {}, {}
     for s in SENSORS:
-        hours[s] = sum(r["svm_hours"][s] for r in done)
-        counts = np.sum([r["svm"][s] for r in done], axis=0)
-        fits[s] = fitted_threshold(SVM_GRID, counts, hours[s], per_h)
-        # Never below the model's own 0: the verdict is at most as eager as the paper's classifier.
-        threshold[s] = max(fits[s]["threshold"], 0.0)
-    return {"how": "calibrated", "threshold": threshold, "fit": fits, "alarms": dict.fromkeys(SENSORS, 0),
-            "hours": min(hours.values()), "tested_hours": hours}  # fmt: skip
-
-
-def calibrated_level(done: list[dict[str, Any]], per_h: float) -> dict[str, Any]:
-    """The level test's budget entry: a limit per sensor for its share, at least
-    ``LEVEL_LIMIT`` [m/s^2]."""
-    threshold, fits, hours = {}, {}, {}
-    for s in SENSORS:
-        hours[s] = sum(r["level_hours"][s] for r in done)
-        counts = np.sum([r["level"][s] for r in done], axis=0)
-        fits[s] = fitted_threshold(LEVEL_GRID, counts, hours[s], per_h)
-        # Never below the fixed limit: it clears the in-spec offsets, which are healthy by definition.
-        threshold[s] = max(fits[s]["threshold"], LEVEL_LIMIT)
-    return {"how": "calibrated", "threshold": threshold, "fit": fits, "alarms": dict.fromkeys(SENSORS, 0),
-            "hours": min(hours.values()), "tested_hours": hours}  # fmt: skip
+        hours[s] = sum(r[f"{name}_hours"][s] for r in done)
+        counts = np.sum([r[name][s] for r in done], axis=0)
+        fits[s] = fitted_threshold(grid, counts, hours[s], per_h)
+        threshold[s] = max(fits[s]["threshold"], floor)
+    return {"threshold": threshold, "fit": fits, "tested_hours": hours, "why_fixed": KEPT_FIXED[name]}
 
 
 def calibrated_noise(done: list[dict[str, Any]], per_h: float) -> dict[str, Any]:
@@ -366,9 +363,10 @@ def tails_figure(doc: dict[str, Any], path: Path) -> None:
     fig, axes = plt.subplots(1, len(panels), figsize=(16, 4))
     for ax, (name, band, label) in zip(axes, panels, strict=True):
         share = doc["shares"][name]
+        src = share.get("for_share", share)  # a fixed threshold's measured one for the share
         for sensor, colour in zip(SENSORS, ("#1565c0", "#c62828"), strict=True):
-            fit = share["fit"][sensor] if band is None else share["fit"][sensor][band]
-            h = share["threshold"][sensor] if band is None else share["threshold"][sensor][band]
+            fit = src["fit"][sensor] if band is None else src["fit"][sensor][band]
+            h = src["threshold"][sensor] if band is None else src["threshold"][sensor][band]
             u = np.asarray(fit["levels"])
             if u.size:
                 ax.semilogy(u, np.asarray(fit["episodes"]) / fit["hours"], "o", color=colour, ms=4,
@@ -376,7 +374,11 @@ def tails_figure(doc: dict[str, Any], path: Path) -> None:
                 line = np.linspace(u.min(), max(h, u.max()), 50)
                 f = fit["fit"]
                 ax.semilogy(line, np.exp(f["intercept_log_per_h"] + f["slope_per_unit"] * line), "-", color=colour)
-            ax.axvline(h, color=colour, ls="--", lw=1, label=f"{sensor} threshold {h:.3g}")
+            taken = "for the share, not taken" if "for_share" in share else "threshold"
+            ax.axvline(h, color=colour, ls="--", lw=1, label=f"{sensor} {taken} {h:.3g}")
+        if "for_share" in share:
+            fixed = {"svm": 0.0, "level": LEVEL_LIMIT}[name]
+            ax.axvline(fixed, color="0.2", lw=1.2, label=f"fixed threshold {fixed:g} (taken)")
         ax.axhline(share["per_h"], color="0.4", lw=0.8, ls=":", label=f"share {share['per_h']:g}/h")
         ax.set_ylim(bottom=share["per_h"] / 10)  # a floored threshold's line falls far below
         ax.set_xlabel(label)
@@ -434,10 +436,8 @@ def main() -> None:
             # No alarm on these drives, by construction: each threshold is at least their healthy peak.
             entry |= {"how": "calibrated", "threshold": threshold, "fit": fits, "alarms": dict.fromkeys(SENSORS, 0),
                       "hours": min(tested.values()), "tested_hours": tested}  # fmt: skip
-        if name == "svm":
-            entry |= calibrated_svm(done, per_h)
-        if name == "level":
-            entry |= calibrated_level(done, per_h)
+        if name in KEPT_FIXED:
+            entry["for_share"] = threshold_for_share(done, per_h, name)
         if name == "noise":
             entry |= calibrated_noise(done, per_h)
         shares[name] = entry

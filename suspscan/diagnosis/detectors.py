@@ -46,9 +46,9 @@ raw channel only, so a fault on one sensor cannot raise it on the other.
   the observer's eigenvalue (9): on Table I the wheel residual at lambda_2 = -0.35 /s
   takes 2 s to reach half of it. The level test retimes each judged residual to at
   least ``LEVEL_EIGENVALUE`` (:func:`suspscan.diagnosis.features.retimed`, DC gain 1, so a bias
-  still reads at its size), averages it over ``LEVEL_MEAN_S`` and flags it beyond its
-  limit: the false-alarm budget's per sensor (:mod:`suspscan.diagnosis.budget`), never
-  below ``LEVEL_LIMIT``, above the +-0.1 m/s^2 in-spec offsets and the common motion that
+  still reads at its size), averages it over ``LEVEL_MEAN_S`` and flags it beyond
+  ``LEVEL_LIMIT`` (or the false-alarm budget's limit per sensor where it calibrates one,
+  :mod:`suspscan.diagnosis.budget`), above the +-0.1 m/s^2 in-spec offsets and the common motion that
   stays after the common-motion step. Faster retiming lifts the road's share of the
   residual faster than it shortens the delay (``benchmarks/level_test.py``).
 
