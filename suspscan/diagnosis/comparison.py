@@ -50,7 +50,14 @@ from suspscan.diagnosis.evaluator import (
 )
 from suspscan.diagnosis.features import FeaturePipeline, WindowFeatures
 from suspscan.diagnosis.metrics import score
-from suspscan.diagnosis.sequential import KINDS, calibration_path, fault_templates, load_calibration, sequential_test
+from suspscan.diagnosis.sequential import (
+    KINDS,
+    SequentialResult,
+    calibration_path,
+    fault_templates,
+    load_calibration,
+    sequential_test,
+)
 from suspscan.diagnosis.types import Diagnosis
 from suspscan.errors import SuspscanError
 from suspscan.model.observer import FaultIsolationObserver, design_for_vehicle
@@ -146,6 +153,9 @@ class CornerInput:
     evaluator: Evaluator
     deflection: np.ndarray | None = None
     decisions: np.ndarray | None = None  # (n_windows, 2) the SVM's on ``features``, when the diagnosis kept them
+    sequential: tuple[SequentialResult, ...] = ()
+    """The sequential test on these inputs under the committed thresholds, when the
+    diagnosis ran it (:attr:`~suspscan.diagnosis.verdict.ResidualContext.sequential_committed`)."""
 
 
 def _decided(x: np.ndarray, c: CornerInput, k: int) -> np.ndarray:
@@ -195,8 +205,10 @@ def _svm(c: CornerInput) -> Statistic:
 
 def _sequential(c: CornerInput) -> Statistic:
     cal = load_calibration()
-    templates = fault_templates(c.fio, c.pipeline, c.sample_rate)
-    results = sequential_test(c.judged, c.time_s, c.segments, c.warmups_s, templates, cal, c.sample_rate)
+    results = c.sequential
+    if not results:  # the diagnosis did not run it: its segments were cut at a saturation
+        templates = fault_templates(c.fio, c.pipeline, c.sample_rate)
+        results = sequential_test(c.judged, c.time_s, c.segments, c.warmups_s, templates, cal, c.sample_rate)
     value = {}
     for r in results:
         # Each kind over its own committed threshold, so that one budget threshold
@@ -205,11 +217,22 @@ def _sequential(c: CornerInput) -> Statistic:
         stat = np.fmax.reduce([r.statistic[k] / cal.threshold[r.sensor][k] for k in KINDS])
         held = np.full(len(c.time_s), np.nan)
         if len(r.time_s) > 1:
-            i = np.clip(np.searchsorted(r.time_s, c.time_s, side="right") - 1, 0, len(r.time_s) - 1)
+            i = np.clip(last_at_or_before(r.time_s, c.time_s), 0, len(r.time_s) - 1)
             tested = (c.time_s >= r.time_s[0]) & (c.time_s - r.time_s[i] <= 1.5 * np.median(np.diff(r.time_s)))
             held[tested] = stat[i[tested]]
         value[r.sensor] = held
     return Statistic(c.time_s, value)
+
+
+def last_at_or_before(times: np.ndarray, at: np.ndarray) -> np.ndarray:
+    """For each of ``at`` (N,) [s], ascending, the index of the last of ``times`` (n,)
+    [s], ascending, at or before it (-1 before the first): ``np.searchsorted(times, at,
+    side="right") - 1``, from n binary searches rather than N (an hour's test at 50 Hz
+    held onto 1 kHz samples)."""
+    # at[j] >= times[m] exactly when j >= the first j at or past times[m]: the count of
+    # such m at each j is a cumulative count.
+    first = np.searchsorted(at, times, side="left")
+    return np.cumsum(np.bincount(first, minlength=len(at) + 1)[: len(at)]) - 1
 
 
 def _parity(c: CornerInput) -> Statistic:
@@ -412,6 +435,9 @@ def corner_input(d: Diagnosis, deflection: np.ndarray | None = None) -> CornerIn
         evaluator=d.evaluator,
         deflection=deflection,
         decisions=d.decisions,
+        sequential=d.verdict_input.context.residual.sequential_committed
+        if d.verdict_input is not None and d.verdict_input.context.residual is not None
+        else (),
     )
 
 

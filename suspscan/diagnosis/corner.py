@@ -36,7 +36,7 @@ from suspscan.diagnosis.evaluator import (
 )
 from suspscan.diagnosis.features import FeaturePipeline, WindowFeatures, recently
 from suspscan.diagnosis.metrics import score
-from suspscan.diagnosis.sequential import fault_templates, sequential_test, verdict_calibration
+from suspscan.diagnosis.sequential import fault_templates, load_calibration, sequential_tests, verdict_calibration
 from suspscan.diagnosis.types import Diagnosis
 from suspscan.diagnosis.verdict import (
     SENSOR_NAMES,
@@ -449,13 +449,17 @@ def _verdict(
     fault's kind, size and onset."""
     fp = res.feature_pipeline
     sequential: tuple = ()
+    committed: tuple = ()
     if j.undecided is None and sequential_holds:
         templates = fault_templates(res.fio, fp, signals.sample_rate)
         segments, warmups = unsaturated_segments(signals, res.warmups, fp.settle_s)
-        sequential = tuple(
-            sequential_test(j.judged, signals.time_s, segments, warmups, templates,
-                            verdict_calibration(), signals.sample_rate)
-        )  # fmt: skip
+        # On the log's own segments (nothing saturated), the methods compared run the same
+        # test under the committed thresholds: run here, its window sums are the verdict's.
+        own = segments == list(signals.segments) and warmups == list(res.warmups)
+        cals = (verdict_calibration(), load_calibration()) if own else (verdict_calibration(),)
+        runs = sequential_tests(j.judged, signals.time_s, segments, warmups, templates, cals, signals.sample_rate)
+        sequential = tuple(runs[0])
+        committed = tuple(runs[1]) if own else ()
     residual = ResidualContext(
         window_time_s=j.features.time_s,
         indicators=j.indicators,
@@ -466,6 +470,7 @@ def _verdict(
         step_response=_step_response(res.fio, fp, signals.sample_rate),
         judged_lowpass_hz=fp.lowpass_hz,
         sequential=sequential,
+        sequential_committed=committed,
     )
     context = verdict_context(
         signals,

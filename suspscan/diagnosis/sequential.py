@@ -43,6 +43,7 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from functools import cache
 from importlib import resources
@@ -376,32 +377,59 @@ def _runs(flags: np.ndarray, hold: int = 0) -> list[tuple[int, int]]:
 
 
 def _test_segment(
-    x: np.ndarray, t: np.ndarray, templates: Templates, k: int, cal: Calibration
-) -> tuple[dict[str, np.ndarray], np.ndarray, list[Alarm]]:
-    """Both kinds on one decimated segment of sensor k; the baseline frozen at the first
-    alarm's onset and the test run again from there (see the module)."""
+    x: np.ndarray, t: np.ndarray, templates: Templates, k: int, cals: Sequence[Calibration]
+) -> list[tuple[dict[str, np.ndarray], np.ndarray, list[Alarm]]]:
+    """Both kinds on one decimated segment of sensor k under each of ``cals``: the baseline
+    frozen at the first alarm's onset and the test run again from there (see the module).
+    The window sums (the FFTs, most of the work) are computed once for all: they depend on
+    neither the scales nor the thresholds; so is the unfrozen pass, for the same scales."""
     sensor, fs = SENSORS[k], templates.rate_hz
     windows = _windows(templates)
-    frozen: tuple[int, float] | None = None
     shapes = {"step": templates.step[:, k], "ramp": templates.ramp[:, k]}
-    raw: dict[str, np.ndarray] = {}  # the window sums do not depend on the baseline: kept for the second pass
-    for _ in range(2):
-        stats, best = {}, {}
+    raw = {kind: window_estimates(x, shapes[kind], windows)[0] for kind in KINDS}
+    unfrozen: list[tuple[dict[str, np.ndarray], dict[str, np.ndarray]]] = []  # (scales, statistics)
+
+    def statistics(cal: Calibration, frozen: tuple[int, float] | None) -> dict[str, np.ndarray]:
+        if frozen is None:  # the first pass: the same for every calibration of these scales
+            for scale, stats in unfrozen:
+                if all(np.array_equal(scale[kind], cal.scale[sensor][kind]) for kind in KINDS):
+                    return stats
         baseline = _baseline(x, templates, frozen)
-        for kind in KINDS:
-            if kind not in raw:
-                raw[kind] = window_estimates(x, shapes[kind], windows)[0]
-            scale = cal.scale[sensor][kind]
-            stats[kind], best[kind] = _statistic_of(raw[kind], baseline, shapes[kind], windows, scale)
-        over = {kind: np.nan_to_num(stats[kind]) > cal.threshold[sensor][kind] for kind in KINDS}
-        flags = over["step"] | over["ramp"]
-        if frozen is not None or not flags.any():
-            break
-        i = int(np.argmax(flags))
-        base = _moving_baseline(x, int(windows.max()), int(round(BASELINE_S * fs)))
-        frozen = (i, float(base[i]))  # the baseline the alarm was raised against, kept from then on
+        stats = {kind: _statistic_of(raw[kind], baseline, shapes[kind], windows, cal.scale[sensor][kind])[0]
+                 for kind in KINDS}  # fmt: skip
+        if frozen is None:
+            unfrozen.append((cal.scale[sensor], stats))
+        return stats
+
+    out = []
+    for cal in cals:
+        frozen: tuple[int, float] | None = None
+        for _ in range(2):
+            stats = statistics(cal, frozen)
+            over = {kind: np.nan_to_num(stats[kind]) > cal.threshold[sensor][kind] for kind in KINDS}
+            flags = over["step"] | over["ramp"]
+            if frozen is not None or not flags.any():
+                break
+            i = int(np.argmax(flags))
+            base = _moving_baseline(x, int(windows.max()), int(round(BASELINE_S * fs)))
+            frozen = (i, float(base[i]))  # the baseline the alarm was raised against, kept from then on
+        out.append((stats, flags, _alarms(x, t, templates, k, stats, flags, frozen)))
+    return out
+
+
+def _alarms(
+    x: np.ndarray,
+    t: np.ndarray,
+    templates: Templates,
+    k: int,
+    stats: dict[str, np.ndarray],
+    flags: np.ndarray,
+    frozen: tuple[int, float] | None,
+) -> list[Alarm]:
+    """The alarms of one segment's flags: each run's change fitted (kind, onset, size)."""
+    fs = templates.rate_hz
     alarms = []
-    lag = int(windows.max())
+    lag = int(_windows(templates).max())
     for a, b in _runs(flags, int(round(HOLD_S * fs))):
         end = min(len(x), a + int(round(SIZE_S * fs)) + 1)
         y = x[max(0, a - lag) : end] - (frozen[1] if frozen else 0.0)
@@ -421,7 +449,7 @@ def _test_segment(
                 spread,
             )
         )
-    return stats, flags, alarms
+    return alarms
 
 
 def sequential_test(
@@ -436,25 +464,40 @@ def sequential_test(
     """The test on each sensor's judged residual (N, 2) [m/s^2] at ``time_s`` [s], each
     segment [start, stop) from its warm-up ``warmups_s`` [s] on; at ``templates.rate_hz``."""
     cal = calibration or load_calibration()
+    return sequential_tests(judged, time_s, segments, warmups_s, templates, (cal,), sample_rate)[0]
+
+
+def sequential_tests(
+    judged: np.ndarray,
+    time_s: np.ndarray,
+    segments: list[tuple[int, int]],
+    warmups_s: list[tuple[float, float]],
+    templates: Templates,
+    calibrations: Sequence[Calibration],
+    sample_rate: float | None = None,
+) -> list[list[SequentialResult]]:
+    """:func:`sequential_test` under each of ``calibrations``, in order, each result the
+    same as its own run's: the window sums of each segment are computed once for all."""
     fs = sample_rate or 1.0 / float(np.median(np.diff(time_s)))
     q = max(1, int(round(fs / templates.rate_hz)))
-    out = []
+    out: list[list[SequentialResult]] = [[] for _ in calibrations]
     for k, sensor in enumerate(SENSORS):
-        times, stats, flags, alarms = [], {c: [] for c in KINDS}, [], []
+        parts: list[list[tuple[np.ndarray, dict[str, np.ndarray], np.ndarray, list[Alarm]]]] = [
+            [] for _ in calibrations
+        ]
         for (start, stop), warmup in zip(segments, warmups_s, strict=True):
             first = start + int(round(warmup[k] * fs))
             x, t = judged[first:stop:q, k], time_s[first:stop:q]
             if len(x) == 0:
                 continue
-            s, f, a = _test_segment(x, t, templates, k, cal)
-            times.append(t)
-            flags.append(f)
-            alarms += a
-            for c in KINDS:
-                stats[c].append(s[c])
+            for part, (s, f, a) in zip(parts, _test_segment(x, t, templates, k, calibrations), strict=True):
+                part.append((t, s, f, a))
         cat = lambda v: np.concatenate(v) if v else np.zeros(0)  # noqa: E731
-        out.append(SequentialResult(sensor, cat(times), {c: cat(v) for c, v in stats.items()},
-                                    cat(flags).astype(bool), alarms))  # fmt: skip
+        for results, part in zip(out, parts, strict=True):
+            stats = {c: cat([s[c] for _, s, _, _ in part]) for c in KINDS}
+            alarms = [a for *_, seg in part for a in seg]
+            results.append(SequentialResult(sensor, cat([t for t, *_ in part]), stats,
+                                            cat([f for _, _, f, _ in part]).astype(bool), alarms))  # fmt: skip
     return out
 
 

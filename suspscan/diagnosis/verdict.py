@@ -67,7 +67,10 @@ class ResidualContext:
     [m/s^2], each judged residual's settling time on a step, 3/|lambda_k| [s], the
     low-passed residual k after a unit bias on sensor k at 0, at the sample rate [-],
     the judged residuals' low-pass corner [Hz], and the sequential test on each judged
-    residual (:mod:`suspscan.diagnosis.sequential`; empty where it did not run)."""
+    residual (:mod:`suspscan.diagnosis.sequential`; empty where it did not run); and the
+    same test under the committed thresholds of ``models/sequential_thresholds.json``
+    (the methods compared, :mod:`suspscan.diagnosis.comparison`), run beside it on the
+    log's own segments, empty where the verdict's were cut at a saturation."""
 
     window_time_s: np.ndarray
     indicators: np.ndarray  # (n_windows, 2) F_s, F_u
@@ -78,6 +81,7 @@ class ResidualContext:
     step_response: np.ndarray  # (n, 2)
     judged_lowpass_hz: float
     sequential: tuple[SequentialResult, ...] = ()
+    sequential_committed: tuple[SequentialResult, ...] = ()
 
 
 @dataclass(frozen=True)
