@@ -178,12 +178,28 @@ def _per_segment(
     first = int(round((start_s + c.pipeline.settle_s) * c.sample_rate))
     for start, stop in c.segments:
         r = residual(y[start:stop])
-        began = min(int(np.argmax(np.isfinite(r).all(axis=1))), stop - start) if len(r) else 0
+        began = _first_finite_row(r)
+        rest = r[began:]
+        if not np.isfinite(rest).all():  # else nan_to_num would only copy it
+            rest = np.nan_to_num(rest)
         low = np.full(r.shape, np.nan)
-        low[began:] = c.pipeline.lowpassed(np.nan_to_num(r[began:]), c.sample_rate)
+        low[began:] = c.pipeline.lowpassed(rest, c.sample_rate)
         low[: max(first, began)] = np.nan
         out[start:stop] = low
     return out
+
+
+def _first_finite_row(r: np.ndarray, block: int = 4096) -> int:
+    """``int(np.argmax(np.isfinite(r).all(axis=1)))`` of a residual (n, p): the first row
+    with no NaN (after a generator's start), 0 when there is none; found in growing blocks
+    from the start rather than over the whole log."""
+    a = 0
+    while a < len(r):
+        ok = np.isfinite(r[a : a + block]).all(axis=1)
+        if ok.any():
+            return a + int(np.argmax(ok))
+        a, block = a + block, 2 * block
+    return 0
 
 
 def _svm(c: CornerInput) -> Statistic:
@@ -309,7 +325,8 @@ def intervals(
 ) -> list[tuple[float, float]]:
     """The flagged intervals [s] of one sensor's statistic beyond ``threshold``
     (``cuts``: :func:`~suspscan.diagnosis.evaluator.segment_cuts` of its times, else found)."""
-    flags = np.nan_to_num(stat.value[sensor], nan=-np.inf) > threshold
+    # NaN (not decided) is never beyond a threshold: no NaN-free copy of the statistic.
+    flags = np.greater(stat.value[sensor], threshold)
     return intervals_from_indicator(stat.time_s, flags, rule, cuts)
 
 
@@ -323,15 +340,19 @@ def compared_intervals(
     stats: dict[str, Statistic], thresholds: Thresholds
 ) -> dict[str, dict[str, list[tuple[float, float]]]]:
     """Each method's flagged intervals per sensor it covers, at the calibrated thresholds."""
-    # Most methods share the samples' times: their gaps' cuts found once a times array.
-    cuts = {id(stat.time_s): segment_cuts(stat.time_s) for stat in stats.values() if len(stat.time_s)}
-    return {
-        name: {
-            s: intervals(stat, s, thresholds.threshold[name][s], RULES.get(name, RULE), cuts.get(id(stat.time_s)))
-            for s in stat.value
-        }
-        for name, stat in stats.items()
-    }
+    # Most methods share the samples' times: their gaps' cuts found once a times array,
+    # the first time one of its statistics flags anything.
+    cuts: dict[int, np.ndarray] = {}
+
+    def flagged(name: str, stat: Statistic, sensor: str) -> list[tuple[float, float]]:
+        threshold = thresholds.threshold[name][sensor]
+        if len(stat.time_s) == 0 or not np.greater(stat.value[sensor], threshold).any():
+            return []
+        if id(stat.time_s) not in cuts:
+            cuts[id(stat.time_s)] = segment_cuts(stat.time_s)
+        return intervals(stat, sensor, threshold, RULES.get(name, RULE), cuts[id(stat.time_s)])
+
+    return {name: {s: flagged(name, stat, s) for s in stat.value} for name, stat in stats.items()}
 
 
 DESIGN_KEYS = ("eigenvalues", "post_gain", "model_sha256", "sequential_sha256", "sample_rate_hz")
