@@ -4,6 +4,7 @@ of the robustness sweep, the calibrated thresholds and every method on labelled 
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -13,12 +14,15 @@ from typer.testing import CliRunner
 
 from suspscan.cli import app
 from suspscan.config.vehicle import load_vehicle
+from suspscan.diagnosis import comparison
 from suspscan.diagnosis.adaptive import EXCITATION_S, fit_adaptive_threshold, road_excitation
 from suspscan.diagnosis.comparison import (
     METHODS,
     SCHEMA,
     check_design,
     compare,
+    corner_input,
+    last_at_or_before,
     load_thresholds,
     rate_note,
     thresholds_from_dict,
@@ -26,6 +30,7 @@ from suspscan.diagnosis.comparison import (
 )
 from suspscan.diagnosis.corner import diagnose
 from suspscan.diagnosis.evaluator import ModelError, load_model
+from suspscan.diagnosis.sequential import KINDS, fault_templates, load_calibration, sequential_test
 from suspscan.errors import SuspscanError
 from suspscan.model.observer import design_for_vehicle
 from suspscan.simulation.quarter_car import simulate
@@ -163,6 +168,57 @@ def test_every_method_on_a_body_bias(bias_log) -> None:
         assert c.intervals[name]["unsprung"] == [], name
     assert c.intervals["limit_check"] == {"sprung": [], "unsprung": []}
     assert c.metrics is not None and c.metrics["fio_svm"]["sprung"]["faults"] == 1
+
+
+def test_the_compared_sequential_test_is_the_diagnosiss_run_under_the_committed_thresholds(bias_log) -> None:
+    """The diagnosis runs the comparison's sequential test beside the verdict's (their
+    window sums once): what it keeps is, number for number, the comparison's own run of
+    the committed thresholds on the log's segments, and so is the statistic it flags on."""
+    d = diagnose(bias_log, load_vehicle("genesis_coupe"))
+    c = corner_input(d)
+    assert len(c.sequential) == 2
+    templates = fault_templates(c.fio, c.pipeline, c.sample_rate)
+    fresh = sequential_test(c.judged, c.time_s, c.segments, c.warmups_s, templates, load_calibration(), c.sample_rate)
+    for kept, own in zip(c.sequential, fresh, strict=True):
+        assert kept.sensor == own.sensor and kept.alarms == own.alarms
+        assert np.array_equal(kept.time_s, own.time_s) and np.array_equal(kept.flags, own.flags)
+        for kind in KINDS:
+            assert np.array_equal(kept.statistic[kind], own.statistic[kind], equal_nan=True)
+    ran = comparison._sequential(replace(c, sequential=()))  # the comparison's own run
+    reused = comparison._sequential(c)
+    for sensor in ran.value:
+        assert np.array_equal(ran.value[sensor], reused.value[sensor], equal_nan=True)
+    # Not the verdict's run passed off: its thresholds (the budget's) flag the body elsewhere.
+    verdict, body = d.verdict_input.context.residual.sequential[0], c.sequential[0]
+    assert body.alarms and not np.array_equal(verdict.flags, body.flags)
+
+
+def test_where_the_verdicts_segments_are_cut_the_comparison_runs_its_own(bias_log, monkeypatch) -> None:
+    """A saturation cuts the verdict's segments: the diagnosis keeps no run for the
+    comparison, which tests the log's own segments itself."""
+    import suspscan.diagnosis.corner as corner
+
+    def cut(signals, warmups, settle_s):  # a saturation at 20 s, as unsaturated_segments cuts it
+        (start, stop), w = signals.segments[0], warmups[0]
+        mid = start + int(20 * signals.sample_rate)
+        return [(start, mid), (mid + 1000, stop)], [w, (0.0, 0.0)]
+
+    monkeypatch.setattr(corner, "unsaturated_segments", cut)
+    d = diagnose(bias_log, load_vehicle("genesis_coupe"))
+    assert len(d.verdict_input.context.residual.sequential) == 2
+    assert corner_input(d).sequential == ()
+    found = compare(d).first_detection("sequential", "sprung")
+    assert found is not None and 30.0 <= found < 45.0
+
+
+@pytest.mark.parametrize("n", [0, 1, 5, 1000])
+def test_the_last_time_at_or_before_is_searchsorteds(n) -> None:
+    rng = np.random.default_rng(n)
+    at = np.sort(rng.uniform(0, 10, 4000).round(2))  # ties, and times before the first
+    times = np.sort(rng.choice(at, n, replace=False)) if n <= len(np.unique(at)) else at
+    times = np.concatenate([times, [10.5]]) if n == 5 else times  # one past the last
+    expected = np.searchsorted(times, at, side="right") - 1
+    assert np.array_equal(last_at_or_before(times, at), expected)
 
 
 def test_evaluate_json_has_a_row_per_method(bias_log) -> None:

@@ -5,6 +5,7 @@ a false-alarm rate stays within that rate; the committed thresholds load and are
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from functools import cache
 
 import numpy as np
@@ -20,6 +21,7 @@ from suspscan.diagnosis.sequential import (
     SCHEMA,
     WINDOWS_S,
     Calibration,
+    SequentialResult,
     Templates,
     calibration_from_dict,
     calibration_path,
@@ -28,6 +30,7 @@ from suspscan.diagnosis.sequential import (
     load_calibration,
     segment_estimates,
     sequential_test,
+    sequential_tests,
     threshold_for_rate,
 )
 from suspscan.model.observer import design_for_vehicle
@@ -145,6 +148,43 @@ def test_healthy_noise_stays_within_the_calibrated_rate(kind: str) -> None:
     few = segments[:4]
     loose = sum(len(r.alarms) for r in sequential_test(x, t, few, [(0.0, 0.0)] * 4, templates(), low, RATE_HZ))
     assert loose > count + 3
+
+
+def same_result(a: SequentialResult, b: SequentialResult) -> bool:
+    """Two results equal number for number: statistics, times, flags and alarms."""
+    return (
+        a.sensor == b.sensor
+        and np.array_equal(a.time_s, b.time_s)
+        and all(np.array_equal(a.statistic[c], b.statistic[c], equal_nan=True) for c in KINDS)
+        and np.array_equal(a.flags, b.flags)
+        and a.alarms == b.alarms
+    )
+
+
+def test_several_calibrations_at_once_give_each_its_own_run() -> None:
+    """sequential_tests computes the window sums once for every calibration: each
+    calibration's result is its own run's bit for bit, whether it freezes the baseline
+    at another alarm than the first calibration, never alarms, or has other scales; over
+    two segments, one with a body bias, from their warm-ups."""
+    cal = calibration("white")
+    n = int(SEGMENT_S * RATE_HZ)
+    x = np.concatenate([with_fault("white", 0, "step", 0.5, 50), noise(np.random.default_rng(7), n, "white", 0.05)])
+    t = np.arange(len(x)) / RATE_HZ
+    segments, warmups = [(0, n), (n, 2 * n)], [(0.0, 0.0), (1.0, 2.0)]
+    higher = replace(cal, threshold={s: {c: 1.5 * h for c, h in th.items()} for s, th in cal.threshold.items()})
+    never = replace(cal, threshold={s: dict.fromkeys(KINDS, np.inf) for s in cal.threshold})
+    rescaled = replace(cal, scale={s: {c: 1.1 * v for c, v in sc.items()} for s, sc in cal.scale.items()})
+    cals = (cal, higher, never, rescaled)
+    together = sequential_tests(x, t, segments, warmups, templates(), cals, RATE_HZ)
+    assert len(together) == len(cals)
+    for c, results in zip(cals, together, strict=True):
+        alone = sequential_test(x, t, segments, warmups, templates(), c, RATE_HZ)
+        assert all(same_result(a, b) for a, b in zip(alone, results, strict=True))
+    # Not one run four times: the first two freeze at different alarms, the third never.
+    first, other = together[0][0], together[1][0]
+    assert first.alarms and other.alarms and np.argmax(first.flags) != np.argmax(other.flags)
+    assert not np.array_equal(first.statistic["step"], other.statistic["step"], equal_nan=True)
+    assert together[2][0].alarms == [] and not together[2][0].flags.any()
 
 
 def test_committed_thresholds_load_and_are_sane() -> None:
