@@ -248,7 +248,11 @@ def last_at_or_before(times: np.ndarray, at: np.ndarray) -> np.ndarray:
     # at[j] >= times[m] exactly when j >= the first j at or past times[m]: the count of
     # such m at each j is a cumulative count.
     first = np.searchsorted(at, times, side="left")
-    return np.cumsum(np.bincount(first, minlength=len(at) + 1)[: len(at)]) - 1
+    index = np.bincount(first, minlength=len(at) + 1)[: len(at)]
+    # In place: one (N,) array, as searchsorted's own result is.
+    np.cumsum(index, out=index)
+    index -= 1
+    return index
 
 
 def _parity(c: CornerInput) -> Statistic:
