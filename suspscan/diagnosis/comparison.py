@@ -28,7 +28,7 @@ The statistics (one value per sample, or per window for the SVM):
 from __future__ import annotations
 
 import hashlib
-from collections.abc import Callable
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field, replace
 from importlib import resources
 from pathlib import Path
@@ -298,6 +298,14 @@ def statistics(c: CornerInput, adaptive: AdaptiveThreshold, notes: list[str] | N
     """Every method's statistic on one corner. A method that does not apply (the sliding-
     mode observer without a ride-height sensor) is left out, and so is one that cannot be
     designed for this vehicle, with the reason appended to ``notes``."""
+    return dict(each_statistic(c, adaptive, notes))
+
+
+def each_statistic(
+    c: CornerInput, adaptive: AdaptiveThreshold, notes: list[str] | None = None
+) -> Iterator[tuple[str, Statistic]]:
+    """:func:`statistics` one method at a time, as (name, statistic): a caller that keeps
+    only each one's intervals holds one hour's statistic at a time, not all of them."""
     runs: dict[str, Callable[[], Statistic | None]] = {
         "fio_svm": lambda: _svm(c),
         "sequential": lambda: _sequential(c),
@@ -307,7 +315,6 @@ def statistics(c: CornerInput, adaptive: AdaptiveThreshold, notes: list[str] | N
         "fixed_threshold": lambda: _fixed(c),
         "limit_check": lambda: _limit(c),
     }
-    out = {}
     for name, run in runs.items():
         try:
             stat = run()
@@ -316,8 +323,8 @@ def statistics(c: CornerInput, adaptive: AdaptiveThreshold, notes: list[str] | N
                 notes.append(f"{METHODS[name].label}: not run: {err}")
             continue
         if stat is not None:
-            out[name] = stat
-    return out
+            yield name, stat
+            stat = None  # not held while the next one is computed
 
 
 RULE = IntervalRule()
@@ -341,22 +348,33 @@ product's limit check does (:class:`~suspscan.diagnosis.evaluator.IntervalRule`)
 
 
 def compared_intervals(
-    stats: dict[str, Statistic], thresholds: Thresholds
+    stats: Iterable[tuple[str, Statistic]] | dict[str, Statistic], thresholds: Thresholds
 ) -> dict[str, dict[str, list[tuple[float, float]]]]:
-    """Each method's flagged intervals per sensor it covers, at the calibrated thresholds."""
+    """Each method's flagged intervals per sensor it covers, at the calibrated thresholds;
+    ``stats`` by name, or as (name, statistic) pairs (:func:`each_statistic`)."""
     # Most methods share the samples' times: their gaps' cuts found once a times array,
-    # the first time one of its statistics flags anything.
-    cuts: dict[int, np.ndarray] = {}
+    # the first time one of its statistics flags anything. Kept beside the array itself,
+    # so that its id is not one of a freed array's.
+    cuts: list[tuple[np.ndarray, np.ndarray]] = []
+
+    def cuts_of(time_s: np.ndarray) -> np.ndarray:
+        found = next((cut for times, cut in cuts if times is time_s), None)
+        if found is None:
+            found = segment_cuts(time_s)
+            cuts.append((time_s, found))
+        return found
 
     def flagged(name: str, stat: Statistic, sensor: str) -> list[tuple[float, float]]:
         threshold = thresholds.threshold[name][sensor]
         if len(stat.time_s) == 0 or not np.greater(stat.value[sensor], threshold).any():
             return []
-        if id(stat.time_s) not in cuts:
-            cuts[id(stat.time_s)] = segment_cuts(stat.time_s)
-        return intervals(stat, sensor, threshold, RULES.get(name, RULE), cuts[id(stat.time_s)])
+        return intervals(stat, sensor, threshold, RULES.get(name, RULE), cuts_of(stat.time_s))
 
-    return {name: {s: flagged(name, stat, s) for s in stat.value} for name, stat in stats.items()}
+    out = {}
+    for name, stat in stats.items() if isinstance(stats, dict) else stats:
+        out[name] = {s: flagged(name, stat, s) for s in stat.value}
+        del stat  # not held while the next one is computed
+    return out
 
 
 DESIGN_KEYS = ("eigenvalues", "post_gain", "model_sha256", "sequential_sha256", "sample_rate_hz")
@@ -498,7 +516,7 @@ def compare(d: Diagnosis, deflection: np.ndarray | None = None, thresholds: Thre
     if why:
         raise ModelError(why)
     notes = [note] if (note := rate_note(th, c.sample_rate)) else []
-    flagged = compared_intervals(statistics(c, th.adaptive, notes), th)
+    flagged = compared_intervals(each_statistic(c, th.adaptive, notes), th)
     metrics = None
     if d.truth is not None:
         metrics = {}
