@@ -45,7 +45,10 @@ def test_the_envelope_keeps_what_a_loop_over_the_columns_keeps(seed, block, monk
     x[rng.integers(0, len(t), 20)] = -np.inf
     x[100:400] = np.nan  # whole columns of no finite value
     clean = np.round(rng.normal(0, 1, len(t)), 1)  # every value finite: the direct path
-    for values in (x, clean):
+    # Long spells of exact zeros, as a judged residual has: many ties a column.
+    spells = np.where(rng.uniform(size=len(t)) < 0.7, 0.0, np.abs(clean))
+    spells[5000:9000] = 0.0
+    for values in (x, clean, spells):
         for columns in (1, 7, 100, 1600):
             expected = _loop_envelope(t, values, columns)
             np.testing.assert_array_equal(envelope_indices(t, values, columns), expected)

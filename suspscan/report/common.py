@@ -245,9 +245,18 @@ def column_extremes(x: np.ndarray, starts: np.ndarray) -> np.ndarray:
         index = starts.copy()
         for a in range(0, len(starts), step):
             b = min(a + step, len(starts))
-            hit = bounds[a] + np.flatnonzero(x[bounds[a] : bounds[b]] == np.repeat(extreme[a:b], counts[a:b]))
-            if not len(hit):  # a block of columns with no finite value (a long gap)
+            lo, hi = bounds[a], bounds[b]
+            at = x[lo:hi] == np.repeat(extreme[a:b], counts[a:b])
+            hits = np.count_nonzero(at)
+            if hits == 0:  # a block of columns with no finite value (a long gap)
                 continue
+            if hits > 4 * (b - a):
+                # Many ties (a judged residual is exactly 0 for long spells): each column's
+                # least hit index, no hit counting as hi, not a search per hit.
+                head = np.minimum.reduceat(np.where(at, np.arange(lo, hi), hi), starts[a:b] - lo)
+                index[a:b] = np.where(head < hi, head, starts[a:b])
+                continue
+            hit = lo + np.flatnonzero(at)
             column = np.searchsorted(starts, hit, side="right") - 1
             head = np.r_[True, column[1:] != column[:-1]]  # the first hit of each column
             index[column[head]] = hit[head]
