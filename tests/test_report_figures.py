@@ -127,3 +127,43 @@ def test_the_indicator_drawn_through_its_corners_has_the_pixels_of_every_point(p
         common.step_through_corners(ax, x, v)
 
     assert np.array_equal(drawn(through_corners), drawn(lambda ax, x, v: ax.step(x, v, where="post")))
+
+
+def _parity_with_axvspans(p) -> Figure:
+    """plot_parity as it was, one axvspan per interval: the reference for its pixels."""
+    from suspscan.diagnosis.parity import PARITY_LIMIT
+
+    fig = Figure(figsize=(9.0, 2.6), layout="constrained")
+    ax = fig.subplots()
+    ax.plot(p.time_s, p.level, lw=0.8, color="#1565c0", label="parity residual w^T a, 0.5 s mean")
+    ax.plot(p.time_s, p.baseline, lw=0.8, color="#616161", label="baseline: trailing median (in-spec offsets)")
+    for sign in (1, -1):
+        ax.plot(p.time_s, p.baseline + sign * PARITY_LIMIT, color="#c62828", lw=0.8, ls="--")
+        ax.axhline(sign * p.offset_limit, color="#c62828", lw=0.8, ls=":")
+    for a, b in p.intervals:
+        ax.axvspan(a, b, color="#c62828", alpha=0.15)
+    ax.set_xlabel("time from the log's first message [s]")
+    ax.set_ylabel("[m/s^2]")
+    ax.legend(loc="upper right", fontsize=8)
+    return fig
+
+
+@pytest.mark.parametrize("case", ["many", "beyond the data", "none"])
+def test_the_parity_figures_spans_have_the_pixels_of_one_axvspan_each(case):
+    from types import SimpleNamespace
+
+    from suspscan.report.write import plot_parity
+
+    rng = np.random.default_rng(3)
+    t = np.arange(0.0, 600.0, 0.05)
+    level = np.cumsum(rng.normal(0, 0.02, len(t)))
+    starts = np.sort(rng.uniform(0, 590, 300))
+    intervals = {
+        "many": [(float(a), float(a + rng.uniform(0.1, 3.0))) for a in starts],  # overlapping ones too
+        "beyond the data": [(-40.0, 10.0), (300.0, 320.0), (590.0, 700.0)],  # the x limits follow the spans
+        "none": [],
+    }[case]
+    p = SimpleNamespace(time_s=t, level=level, baseline=0.5 * level, offset_limit=0.6, intervals=intervals)
+    ours = np.asarray(Image.open(io.BytesIO(figure_bytes(plot_parity(SimpleNamespace(parity=p)), "png"))))
+    theirs = np.asarray(Image.open(io.BytesIO(figure_bytes(_parity_with_axvspans(p), "png"))))
+    assert ours.shape == theirs.shape and np.array_equal(ours, theirs)

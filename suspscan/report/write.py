@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from matplotlib.collections import PolyCollection
 from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
 from threadpoolctl import threadpool_limits
@@ -228,8 +229,20 @@ def plot_parity(cd: CarDiagnosis) -> Figure:
     for sign in (1, -1):
         ax.plot(p.time_s, baseline + sign * PARITY_LIMIT, color="#c62828", lw=0.8, ls="--")
         ax.axhline(sign * p.offset_limit, color="#c62828", lw=0.8, ls=":")
-    for a, b in p.intervals:
-        ax.axvspan(a, b, color="#c62828", alpha=0.15)
+    if len(p.intervals):
+        # One collection of the axvspans' rectangles (the same pixels): a car of independent
+        # corners flags hundreds of intervals, and a patch each took seconds to add and draw.
+        spans = PolyCollection(
+            [[(a, 0.0), (a, 1.0), (b, 1.0), (b, 0.0)] for a, b in p.intervals],
+            facecolors="#c62828",
+            edgecolors="#c62828",
+            alpha=0.15,
+            transform=ax.get_xaxis_transform(),
+        )
+        ax.add_collection(spans, autolim=False)
+        # The x limits take the spans in, as axvspan's do.
+        ax.update_datalim([(x, 0.0) for span in p.intervals for x in span], updatey=False)
+        ax.autoscale_view(scaley=False)
     ax.set_xlabel("time from the log's first message [s]")
     ax.set_ylabel("[m/s^2]")
     ax.legend(loc="upper right", fontsize=8)
