@@ -28,7 +28,7 @@ The statistics (one value per sample, or per window for the SVM):
 from __future__ import annotations
 
 import hashlib
-from collections.abc import Callable
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field, replace
 from importlib import resources
 from pathlib import Path
@@ -50,7 +50,14 @@ from suspscan.diagnosis.evaluator import (
 )
 from suspscan.diagnosis.features import FeaturePipeline, WindowFeatures
 from suspscan.diagnosis.metrics import score
-from suspscan.diagnosis.sequential import KINDS, calibration_path, fault_templates, load_calibration, sequential_test
+from suspscan.diagnosis.sequential import (
+    KINDS,
+    SequentialResult,
+    calibration_path,
+    fault_templates,
+    load_calibration,
+    sequential_test,
+)
 from suspscan.diagnosis.types import Diagnosis
 from suspscan.errors import SuspscanError
 from suspscan.model.observer import FaultIsolationObserver, design_for_vehicle
@@ -146,6 +153,9 @@ class CornerInput:
     evaluator: Evaluator
     deflection: np.ndarray | None = None
     decisions: np.ndarray | None = None  # (n_windows, 2) the SVM's on ``features``, when the diagnosis kept them
+    sequential: tuple[SequentialResult, ...] = ()
+    """The sequential test on these inputs under the committed thresholds, when the
+    diagnosis ran it (:attr:`~suspscan.diagnosis.verdict.ResidualContext.sequential_committed`)."""
 
 
 def _decided(x: np.ndarray, c: CornerInput, k: int) -> np.ndarray:
@@ -168,12 +178,28 @@ def _per_segment(
     first = int(round((start_s + c.pipeline.settle_s) * c.sample_rate))
     for start, stop in c.segments:
         r = residual(y[start:stop])
-        began = min(int(np.argmax(np.isfinite(r).all(axis=1))), stop - start) if len(r) else 0
+        began = _first_finite_row(r)
+        rest = r[began:]
+        if not np.isfinite(rest).all():  # else nan_to_num would only copy it
+            rest = np.nan_to_num(rest)
         low = np.full(r.shape, np.nan)
-        low[began:] = c.pipeline.lowpassed(np.nan_to_num(r[began:]), c.sample_rate)
+        low[began:] = c.pipeline.lowpassed(rest, c.sample_rate)
         low[: max(first, began)] = np.nan
         out[start:stop] = low
     return out
+
+
+def _first_finite_row(r: np.ndarray, block: int = 4096) -> int:
+    """``int(np.argmax(np.isfinite(r).all(axis=1)))`` of a residual (n, p): the first row
+    with no NaN (after a generator's start), 0 when there is none; found in growing blocks
+    from the start rather than over the whole log."""
+    a = 0
+    while a < len(r):
+        ok = np.isfinite(r[a : a + block]).all(axis=1)
+        if ok.any():
+            return a + int(np.argmax(ok))
+        a, block = a + block, 2 * block
+    return 0
 
 
 def _svm(c: CornerInput) -> Statistic:
@@ -195,8 +221,10 @@ def _svm(c: CornerInput) -> Statistic:
 
 def _sequential(c: CornerInput) -> Statistic:
     cal = load_calibration()
-    templates = fault_templates(c.fio, c.pipeline, c.sample_rate)
-    results = sequential_test(c.judged, c.time_s, c.segments, c.warmups_s, templates, cal, c.sample_rate)
+    results = c.sequential
+    if not results:  # the diagnosis did not run it: its segments were cut at a saturation
+        templates = fault_templates(c.fio, c.pipeline, c.sample_rate)
+        results = sequential_test(c.judged, c.time_s, c.segments, c.warmups_s, templates, cal, c.sample_rate)
     value = {}
     for r in results:
         # Each kind over its own committed threshold, so that one budget threshold
@@ -205,11 +233,26 @@ def _sequential(c: CornerInput) -> Statistic:
         stat = np.fmax.reduce([r.statistic[k] / cal.threshold[r.sensor][k] for k in KINDS])
         held = np.full(len(c.time_s), np.nan)
         if len(r.time_s) > 1:
-            i = np.clip(np.searchsorted(r.time_s, c.time_s, side="right") - 1, 0, len(r.time_s) - 1)
+            i = np.clip(last_at_or_before(r.time_s, c.time_s), 0, len(r.time_s) - 1)
             tested = (c.time_s >= r.time_s[0]) & (c.time_s - r.time_s[i] <= 1.5 * np.median(np.diff(r.time_s)))
             held[tested] = stat[i[tested]]
         value[r.sensor] = held
     return Statistic(c.time_s, value)
+
+
+def last_at_or_before(times: np.ndarray, at: np.ndarray) -> np.ndarray:
+    """For each of ``at`` (N,) [s], ascending, the index of the last of ``times`` (n,)
+    [s], ascending, at or before it (-1 before the first): ``np.searchsorted(times, at,
+    side="right") - 1``, from n binary searches rather than N (an hour's test at 50 Hz
+    held onto 1 kHz samples)."""
+    # at[j] >= times[m] exactly when j >= the first j at or past times[m]: the count of
+    # such m at each j is a cumulative count.
+    first = np.searchsorted(at, times, side="left")
+    index = np.bincount(first, minlength=len(at) + 1)[: len(at)]
+    # In place: one (N,) array, as searchsorted's own result is.
+    np.cumsum(index, out=index)
+    index -= 1
+    return index
 
 
 def _parity(c: CornerInput) -> Statistic:
@@ -255,6 +298,14 @@ def statistics(c: CornerInput, adaptive: AdaptiveThreshold, notes: list[str] | N
     """Every method's statistic on one corner. A method that does not apply (the sliding-
     mode observer without a ride-height sensor) is left out, and so is one that cannot be
     designed for this vehicle, with the reason appended to ``notes``."""
+    return dict(each_statistic(c, adaptive, notes))
+
+
+def each_statistic(
+    c: CornerInput, adaptive: AdaptiveThreshold, notes: list[str] | None = None
+) -> Iterator[tuple[str, Statistic]]:
+    """:func:`statistics` one method at a time, as (name, statistic): a caller that keeps
+    only each one's intervals holds one hour's statistic at a time, not all of them."""
     runs: dict[str, Callable[[], Statistic | None]] = {
         "fio_svm": lambda: _svm(c),
         "sequential": lambda: _sequential(c),
@@ -264,7 +315,6 @@ def statistics(c: CornerInput, adaptive: AdaptiveThreshold, notes: list[str] | N
         "fixed_threshold": lambda: _fixed(c),
         "limit_check": lambda: _limit(c),
     }
-    out = {}
     for name, run in runs.items():
         try:
             stat = run()
@@ -273,8 +323,8 @@ def statistics(c: CornerInput, adaptive: AdaptiveThreshold, notes: list[str] | N
                 notes.append(f"{METHODS[name].label}: not run: {err}")
             continue
         if stat is not None:
-            out[name] = stat
-    return out
+            yield name, stat
+            stat = None  # not held while the next one is computed
 
 
 RULE = IntervalRule()
@@ -286,7 +336,8 @@ def intervals(
 ) -> list[tuple[float, float]]:
     """The flagged intervals [s] of one sensor's statistic beyond ``threshold``
     (``cuts``: :func:`~suspscan.diagnosis.evaluator.segment_cuts` of its times, else found)."""
-    flags = np.nan_to_num(stat.value[sensor], nan=-np.inf) > threshold
+    # NaN (not decided) is never beyond a threshold: no NaN-free copy of the statistic.
+    flags = np.greater(stat.value[sensor], threshold)
     return intervals_from_indicator(stat.time_s, flags, rule, cuts)
 
 
@@ -297,18 +348,33 @@ product's limit check does (:class:`~suspscan.diagnosis.evaluator.IntervalRule`)
 
 
 def compared_intervals(
-    stats: dict[str, Statistic], thresholds: Thresholds
+    stats: Iterable[tuple[str, Statistic]] | dict[str, Statistic], thresholds: Thresholds
 ) -> dict[str, dict[str, list[tuple[float, float]]]]:
-    """Each method's flagged intervals per sensor it covers, at the calibrated thresholds."""
-    # Most methods share the samples' times: their gaps' cuts found once a times array.
-    cuts = {id(stat.time_s): segment_cuts(stat.time_s) for stat in stats.values() if len(stat.time_s)}
-    return {
-        name: {
-            s: intervals(stat, s, thresholds.threshold[name][s], RULES.get(name, RULE), cuts.get(id(stat.time_s)))
-            for s in stat.value
-        }
-        for name, stat in stats.items()
-    }
+    """Each method's flagged intervals per sensor it covers, at the calibrated thresholds;
+    ``stats`` by name, or as (name, statistic) pairs (:func:`each_statistic`)."""
+    # Most methods share the samples' times: their gaps' cuts found once a times array,
+    # the first time one of its statistics flags anything. Kept beside the array itself,
+    # so that its id is not one of a freed array's.
+    cuts: list[tuple[np.ndarray, np.ndarray]] = []
+
+    def cuts_of(time_s: np.ndarray) -> np.ndarray:
+        found = next((cut for times, cut in cuts if times is time_s), None)
+        if found is None:
+            found = segment_cuts(time_s)
+            cuts.append((time_s, found))
+        return found
+
+    def flagged(name: str, stat: Statistic, sensor: str) -> list[tuple[float, float]]:
+        threshold = thresholds.threshold[name][sensor]
+        if len(stat.time_s) == 0 or not np.greater(stat.value[sensor], threshold).any():
+            return []
+        return intervals(stat, sensor, threshold, RULES.get(name, RULE), cuts_of(stat.time_s))
+
+    out = {}
+    for name, stat in stats.items() if isinstance(stats, dict) else stats:
+        out[name] = {s: flagged(name, stat, s) for s in stat.value}
+        del stat  # not held while the next one is computed
+    return out
 
 
 DESIGN_KEYS = ("eigenvalues", "post_gain", "model_sha256", "sequential_sha256", "sample_rate_hz")
@@ -412,6 +478,9 @@ def corner_input(d: Diagnosis, deflection: np.ndarray | None = None) -> CornerIn
         evaluator=d.evaluator,
         deflection=deflection,
         decisions=d.decisions,
+        sequential=d.verdict_input.context.residual.sequential_committed
+        if d.verdict_input is not None and d.verdict_input.context.residual is not None
+        else (),
     )
 
 
@@ -447,7 +516,7 @@ def compare(d: Diagnosis, deflection: np.ndarray | None = None, thresholds: Thre
     if why:
         raise ModelError(why)
     notes = [note] if (note := rate_note(th, c.sample_rate)) else []
-    flagged = compared_intervals(statistics(c, th.adaptive, notes), th)
+    flagged = compared_intervals(each_statistic(c, th.adaptive, notes), th)
     metrics = None
     if d.truth is not None:
         metrics = {}
