@@ -146,7 +146,7 @@ def _run(job: dict[str, Any], faulty: bool, log: Path) -> dict[str, Any]:
             "status": d.verdicts[s].status,
             "detected_by": list(d.verdicts[s].detected_by),
             "kind": d.verdicts[s].kind,
-            "verdict_starts": sorted(a for name in VERDICT_DETECTORS for a, _ in d.intervals[name][s]),
+            "verdict_starts": sorted(a for name in d.verdict_input.prepared for a, _ in d.intervals[name][s]),
             "rate_intervals": d.intervals[DETECTOR][s],
             "fixed_intervals": fixed,
             "max": float(np.max(stat[:, k])),

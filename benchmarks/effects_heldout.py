@@ -47,7 +47,6 @@ from suspscan.datatypes import SENSORS
 from suspscan.diagnosis.corner import diagnose
 from suspscan.diagnosis.metrics import false_alarm_upper_bound
 from suspscan.diagnosis.parity import PARITY_LIMIT
-from suspscan.diagnosis.verdict import VERDICT_DETECTORS
 from suspscan.simulation.faults import parse_fault
 from suspscan.simulation.logs import simulate_log
 from suspscan.simulation.roads import parse_road
@@ -99,7 +98,9 @@ def _one(job: dict[str, Any]) -> dict[str, Any]:
                     "kind": d.verdicts[s].kind,
                     "size": d.verdicts[s].size,
                     "onset_s": d.verdicts[s].onset_s,
-                    "first_by": min((d.intervals[n][s][0][0], n) for n in VERDICT_DETECTORS if d.intervals[n][s])[1]
+                    "first_by": min(
+                        (d.intervals[n][s][0][0], n) for n in d.verdict_input.prepared if d.intervals[n][s]
+                    )[1]
                     if d.verdicts[s].status == "fault"
                     else None,
                 }

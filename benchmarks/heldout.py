@@ -51,7 +51,9 @@ def one(args: tuple[int, Scenario, str, str | None]) -> dict[str, Any]:
         "metrics": d.metrics,
         "status": {k: v.status for k, v in d.verdicts.items()},
         # Intervals per verdict detector: on a healthy run, each is a false alarm.
-        "intervals": {k: {name: len(d.intervals[name][k]) for name in VERDICT_DETECTORS} for k in SENSORS},
+        "intervals": {
+            k: {name: len(d.intervals.get(name, {}).get(k, [])) for name in VERDICT_DETECTORS} for k in SENSORS
+        },
         "first_decided_s": {k: (v.decided[0][0] if v.decided else None) for k, v in d.verdicts.items()},
     }
 
