@@ -7,6 +7,7 @@ import hashlib
 import json
 import math
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -123,15 +124,20 @@ def test_cli_refuses_an_unknown_effect_with_exit_2(tmp_path):
 
 # --- without effects -----------------------------------------------------------------
 
-# Digests of seeded runs made at main 2adbd92, before effects existed.
-RIG_DIGEST = "91e34af86f47fabf"
+# Digests of seeded runs made at main 2adbd92, before effects existed. The braking rig
+# run's own arrays are kept instead (tests/data/pre_effects_rig.npz, written by 2adbd92's
+# ``simulate(genesis_coupe, "iso:C@60+brake:2@0.5-1", 1.0, 500.0, seed=7)``): its last bits
+# differ between CPUs (numpy's vectorised maths), so a digest holds on one machine only.
+PRE_EFFECTS_RIG = Path(__file__).parent / "data" / "pre_effects_rig.npz"
 CAR_DIGEST = "ac138284fc07decf"
 MCAP_DIGEST = "143415fc1b3e6fa5"
 
 
 def test_without_effects_runs_are_unchanged(rig, car, tmp_path):
     s = simulate(rig, parse_road("iso:C@60+brake:2@0.5-1"), 1.0, RATE, seed=7, effects=())
-    assert digest(s.measured, s.road, s.state) == RIG_DIGEST
+    with np.load(PRE_EFFECTS_RIG, allow_pickle=False) as before:
+        for name in ("measured", "road", "state"):
+            np.testing.assert_allclose(getattr(s, name), before[name], rtol=1e-9, atol=1e-12, err_msg=name)
     assert "effects" not in s.meta
     c = simulate_car(car, parse_road("iso:B@80"), 1.0, RATE, seed=7)
     assert digest(*[c.measured[k] for k in sorted(c.measured)], *[c.road[k] for k in sorted(c.road)]) == CAR_DIGEST
