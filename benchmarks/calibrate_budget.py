@@ -215,10 +215,9 @@ def one(job: dict[str, Any]) -> dict[str, Any]:
 
 
 KEPT_FIXED = {
-    name: "calibrated for its share (decision 1.13 / 1.17 and 0.376 / 0.473 m/s^2 on these drives at commit "
-    "42e60ad), the SVM and the level test missed the paper's Fig. 8 wheel bias (0.5 m/s^2 at 7 s) within its 12 s "
-    "rig run, and on sequential_test.py's held-out drives they found 2/20 wheel biases of 0.2 m/s^2 (8/20 fixed) "
-    "and delayed the 0.5 m/s^2 wheel bias to 3.07 s median (2.73 s fixed): they keep the paper's and the "
+    name: "at the thresholds for their shares (for_share), the SVM and the level test missed the paper's Fig. 8 "
+    "wheel bias (0.5 m/s^2 at 7 s) within its 12 s rig run and slowed the wheel's biases on the held-out drives "
+    "of sequential_test.py (docs/site/benchmarks.md, the false-alarm budget): they keep the paper's and the "
     "physical limits, and their shares are not met"
     for name in ("svm", "level")
 }
