@@ -34,7 +34,7 @@ Writes the budget file, ``benchmarks/results/budget.{json,md}`` (the README's ta
 ``budget.png`` (the sequential test's healthy tail, its fit and thresholds) and
 ``budget_tails.png`` (the same for the SVM, the level and the noise tests).
 
-    python benchmarks/calibrate_budget.py [--workers 2] [--drives 180] [--figure]
+    python benchmarks/calibrate_budget.py [--workers 2] [--drives 180] [--figure] [--take-fixed]
 """
 
 from __future__ import annotations
@@ -239,6 +239,9 @@ def table(doc: dict[str, Any]) -> str:
             threshold = "step {:.1f} / {:.1f}, ramp {:.1f} / {:.1f} (body / wheel)".format(
                 h["sprung"]["step"], h["unsprung"]["step"], h["sprung"]["ramp"], h["unsprung"]["ramp"]
             )
+        elif name in KEPT_FIXED and e["how"] == "calibrated":
+            h = e["threshold"]
+            threshold = "{:.3g} / {:.3g} (body / wheel)".format(h["sprung"], h["unsprung"])
         elif "for_share" in e:
             h = e["for_share"]["threshold"]
             threshold = "{} (for its share: {:.3g} / {:.3g}, not taken)".format(
@@ -254,7 +257,7 @@ def table(doc: dict[str, Any]) -> str:
         a, hours = e["alarms"], e["hours"]
         seen = f"{a['sprung']} / {a['unsprung']} in {hours:.2f} h ({false_alarm_upper_bound(a['sprung'], hours):.2f} / "
         seen += f"{false_alarm_upper_bound(a['unsprung'], hours):.2f})"
-        if name == "sequential":
+        if name == "sequential" or (name in KEPT_FIXED and e["how"] == "calibrated"):
             tested = e["tested_hours"]
             seen = (f"none by construction (each threshold is at least the healthy peak), tested "
                     f"{tested['sprung']:.2f} / {tested['unsprung']:.2f} h")  # fmt: skip
@@ -393,6 +396,9 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--drives", type=int, default=180)
     parser.add_argument("--figure", action="store_true", help="only redraw the figure from the committed budget")
+    parser.add_argument(
+        "--take-fixed", action="store_true", help="take the SVM's and level test's thresholds for their shares"
+    )
     args = parser.parse_args()
     if args.figure:
         doc = json.loads(budget_path().read_text(encoding="utf-8"))
@@ -436,7 +442,13 @@ def main() -> None:
             entry |= {"how": "calibrated", "threshold": threshold, "fit": fits, "alarms": dict.fromkeys(SENSORS, 0),
                       "hours": min(tested.values()), "tested_hours": tested}  # fmt: skip
         if name in KEPT_FIXED:
-            entry["for_share"] = threshold_for_share(done, per_h, name)
+            for_share = threshold_for_share(done, per_h, name)
+            if args.take_fixed:  # the budget then decides at them (Budget.svm_thresholds, level_limits)
+                del for_share["why_fixed"]
+                entry |= {"how": "calibrated", **for_share, "alarms": dict.fromkeys(SENSORS, 0),
+                          "hours": min(for_share["tested_hours"].values())}  # fmt: skip
+            else:
+                entry["for_share"] = for_share
         if name == "noise":
             entry |= calibrated_noise(done, per_h)
         shares[name] = entry

@@ -15,6 +15,7 @@ from suspscan.config.vehicle import load_vehicle, parse_vehicle
 from suspscan.datatypes import SENSORS
 from suspscan.diagnosis.budget import (
     HOW,
+    NOISE_BANDS,
     PER_SENSOR_PER_H,
     budget_from_dict,
     budget_path,
@@ -94,6 +95,14 @@ def test_another_design_diagnoses_without_the_sequential_test_and_says_why(tmp_p
     log = _log(tmp_path, genesis, ["sprung:bias:0.6@40"])
     d = diagnose(log, fast)
     assert d.verdict_input.context.residual.sequential == ()
+    # Nor do the budget's residual thresholds, were they calibrated: the fixed ones judge.
+    from suspscan.diagnosis import corner
+
+    strict = budget_from_dict(_strict_budget())
+    with pytest.MonkeyPatch.context() as m:
+        m.setattr(corner, "committed_budget", lambda: strict)
+        fixed = diagnose(log, fast)
+    assert not fixed.intervals["level"]["unsprung"] and fixed.intervals["svm"] == d.intervals["svm"]
     assert d.intervals["sequential"] == {s: [] for s in SENSORS}
     refused = "the sequential test did not run: the false-alarm budget was calibrated"
     assert any(w.startswith(refused) for w in d.warnings)
@@ -109,55 +118,66 @@ def test_another_design_diagnoses_without_the_sequential_test_and_says_why(tmp_p
     assert np.isfinite(v.onset_uncertainty_s)
 
 
-def test_the_level_and_noise_tests_use_the_budgets_thresholds_and_a_budget_can_set_them(tmp_path, monkeypatch):
+def _strict_budget() -> dict:
+    """The committed budget with every SVM, level and noise threshold calibrated, and
+    each sensor and band its own: the level and split-band noise thresholds far below any
+    healthy reading, the SVM's far above any decision."""
+    doc = json.loads(budget_path().read_text())
+    doc["shares"]["svm"] |= {"how": "calibrated", "threshold": {"sprung": 1e3, "unsprung": 2e3}}
+    doc["shares"]["level"] |= {"how": "calibrated", "threshold": {"sprung": 1e-3, "unsprung": 2e-3}}
+    doc["shares"]["noise"] |= {
+        "how": "calibrated",
+        "threshold": {"sprung": {"band": 1e-3, "whole_band": 7.0}, "unsprung": {"band": 2e-3, "whole_band": 9.0}},
+    }
+    return doc
+
+
+def test_the_svm_level_and_noise_tests_use_the_budgets_thresholds(tmp_path, monkeypatch):
     from suspscan.diagnosis import corner, verdict
     from suspscan.diagnosis.detectors import LEVEL_LIMIT
 
     b = committed_budget()
-    limits = b.level_limits()
     scales = b.noise_scales()
-    for calibrated in (limits, *(scales or {}).values()):
-        assert calibrated is None or min(calibrated) > 0
-    # The level limits are at least the fixed one (in-spec offsets are healthy), the
-    # noise scales at least 1 (noise within the configured limit is healthy).
-    assert limits is None or min(limits) >= LEVEL_LIMIT
-    assert scales is None or min(x for v in scales.values() for x in v) >= 1.0
+    # The committed budget: the SVM and the level test fixed (the paper's 0, LEVEL_LIMIT),
+    # the noise scales at least 1 (noise within the configured limit is healthy).
+    assert b.svm_thresholds() is None and b.level_limits() is None
+    assert scales is not None and min(x for v in scales.values() for x in v) >= 1.0
 
     genesis = load_vehicle("genesis_coupe")
-    # At 500 Hz, where the noise test reads its split band; noise at half the body's
-    # configured limit (healthy), so that a scale well below 1 finds it.
-    noise = [f"sprung:noise:{genesis.sprung_noise_limit / 2}/rtHz@0"]
-    log = tmp_path / "within_spec.csv"
-    simulate_log(genesis, parse_road("iso:B@60"), log, 40.0, 500.0, faults=[parse_fault(f) for f in noise], seed=5)
-    d = diagnose(log, genesis)
-    reading = d.verdict_input.prepared["noise"]
-    assert reading.estimate.judged and not reading.estimate.whole_band
-    band = "whole_band" if reading.estimate.whole_band else "band"
-    assert reading.scale == (scales[band] if scales else (1.0, 1.0))
-    # The verdict's FIO + SVM decides at the budget's thresholds on the decision value.
-    svm = b.svm_thresholds() or (0.0, 0.0)
-    assert min(svm) >= 0.0
-    np.testing.assert_array_equal(d.indicators, (d.decisions > np.asarray(svm)) & d.features.valid)
+    # Noise at half the body's configured limit (healthy), at 500 Hz (the split band) and
+    # 100 Hz (the whole band); a wheel bias for the SVM.
+    noise = [parse_fault(f"sprung:noise:{genesis.sprung_noise_limit / 2}/rtHz@0")]
+    logs = {}
+    for name, rate, faults in (("band", 500.0, noise), ("whole_band", 100.0, noise),
+                               ("bias", 500.0, [parse_fault("unsprung:bias:0.8@20")])):  # fmt: skip
+        logs[name] = tmp_path / f"{name}.csv"
+        simulate_log(genesis, parse_road("iso:B@60"), logs[name], 40.0, rate, faults=faults, seed=5)
+    d = {name: diagnose(log, genesis) for name, log in logs.items()}
+    for band in NOISE_BANDS:
+        reading = d[band].verdict_input.prepared["noise"]
+        assert reading.estimate.judged and reading.estimate.whole_band == (band == "whole_band")
+        assert reading.scale == scales[band]
+    # At the committed thresholds: the healthy noise raises nothing; the wheel bias the SVM finds.
+    assert not any(d["band"].intervals[n][s] for n in ("level", "noise") for s in SENSORS)
+    assert d["bias"].intervals["svm"]["unsprung"]
+    np.testing.assert_array_equal(d["bias"].indicators, (d["bias"].decisions > 0) & d["bias"].features.valid)
 
-    # A budget with other thresholds moves both tests: a level limit below the healthy
-    # residual flags it, a noise scale below the healthy reading flags it.
-    doc = json.loads(budget_path().read_text())
-    doc["shares"]["level"] |= {"how": "calibrated", "threshold": {"sprung": 1e-3, "unsprung": 1e-3}}
-    doc["shares"]["noise"] |= {"how": "calibrated",
-                               "threshold": {s: {"band": 1e-3, "whole_band": 1e-3} for s in SENSORS}}  # fmt: skip
-    strict = budget_from_dict(doc)
+    strict = budget_from_dict(_strict_budget())
     monkeypatch.setattr(corner, "committed_budget", lambda: strict)
     monkeypatch.setattr(verdict, "committed_budget", lambda: strict)
-    tight = diagnose(log, genesis)
-    scaled = tight.verdict_input.prepared["noise"]
-    assert scaled.scale == (1e-3, 1e-3)
-    for k in range(2):
-        np.testing.assert_allclose(scaled.limit(k), 1e-3 * reading.limit(k) / reading.scale[k])
-    assert tight.intervals["noise"]["sprung"] and not d.intervals["noise"]["sprung"]
-    assert all(tight.intervals["level"][s] for s in SENSORS) and not any(d.intervals["level"][s] for s in SENSORS)
-    # Another design keeps the fixed level limit: the budget's is on its judged residual.
+    tight = {name: diagnose(log, genesis) for name, log in logs.items()}
+    for band, expected in (("band", (1e-3, 2e-3)), ("whole_band", (7.0, 9.0))):
+        scaled, reading = tight[band].verdict_input.prepared["noise"], d[band].verdict_input.prepared["noise"]
+        assert scaled.scale == expected
+        for k in range(2):
+            np.testing.assert_allclose(scaled.limit(k), expected[k] * reading.limit(k) / reading.scale[k])
+    assert tight["band"].intervals["noise"]["sprung"]
+    assert all(tight["band"].intervals["level"][s] for s in SENSORS)
+    # The SVM decides at the budget's threshold: nothing beyond 1e3.
+    t = tight["bias"]
+    assert not t.indicators.any() and not any(t.intervals["svm"][s] for s in SENSORS)
+    assert corner.residual_thresholds(True) == corner.ResidualThresholds((1e3, 2e3), (1e-3, 2e-3))
     assert corner.residual_thresholds(False) == corner.ResidualThresholds((0.0, 0.0), (LEVEL_LIMIT, LEVEL_LIMIT))
-    assert corner.residual_thresholds(True).level == (1e-3, 1e-3)
 
 
 def test_the_fitted_threshold_extrapolates_an_exponential_tail_and_never_sits_below_the_healthy_peak():

@@ -83,16 +83,18 @@ def test_the_noise_verdict_does_not_depend_on_the_sample_rate(tmp_path, genesis)
     assert max(levels) / min(levels) < 1.2, levels
 
 
-def test_heavy_body_noise_gets_the_same_verdict_at_100_500_and_1000_hz(tmp_path, genesis):
+def test_heavy_body_noise_is_named_at_100_500_and_1000_hz(tmp_path, genesis):
     # At 100 Hz the band above the wheel hop (34-45 Hz) is too narrow to split road from
     # noise: the whole band is read against higher limits, and the report says so. The
     # false-alarm budget raises the body's whole-band limit further (its healthy readings
-    # on ISO D and E at speed), so there heavy noise is found from about 0.46 m/s^2/sqrt(Hz)
-    # on ISO C at 60 km/h: twice the 0.32 the split band finds at 500 Hz and 1 kHz.
+    # on ISO D and E at speed): on ISO C at 60 km/h it reads about 0.46 m/s^2/sqrt(Hz), so
+    # 0.32, found on the split band at 500 Hz and 1 kHz, is not found there, and 0.64 is.
     hop = genesis.natural_frequencies_hz()[1]
     assert noise_band(100.0, hop) is None and noise_band(200.0, hop) is not None
     assert 150.0 < min_noise_rate_hz(hop) < 200.0
     read = []
+    low = analysed(tmp_path, genesis, ["sprung:noise:0.32/rtHz@10"], road="iso:C@60", rate=100.0)
+    assert "noise" not in low.intervals or not low.intervals["noise"]["sprung"]
     for rate, level in ((100.0, 0.64), (500.0, 0.32), (1000.0, 0.32)):
         d = analysed(tmp_path, genesis, [f"sprung:noise:{level}/rtHz@10"], road="iso:C@60", rate=rate)
         v = d.verdicts["sprung"]

@@ -10,13 +10,14 @@ names its detector's statistic, its share [1/h], how its threshold was set
 (:func:`fitted_threshold`); ``fixed``: a physical or frozen limit whose healthy rate the
 calibration measures), and the alarms it raised on the calibration drives with their hours.
 
-Calibrated: the sequential test's thresholds (per sensor and kind), the threshold on
-the frozen SVM's decision per residual [-], the level test's limit per sensor [m/s^2],
-and the noise test's scale on its road-following limit per sensor, for the split band
-and for the whole band (below ``min_noise_rate_hz``) [-]. The thresholds on the
-residuals (the sequential, SVM and level tests') hold for one observer design and one
-frozen model: the file records them (``design``) and
-:func:`design_problem` refuses it for another.
+The committed file calibrates the sequential test's thresholds (per sensor and kind) and
+the noise test's scale on its road-following limit per sensor, for the split band and for
+the whole band (below ``min_noise_rate_hz``) [-]. It measures what the SVM's threshold on
+its decision [-] and the level test's limit [m/s^2] would be for their shares
+(``for_share``) and keeps them fixed; a budget that calibrates them
+(``calibrate_budget.py --take-fixed``) is read too. The thresholds on the residuals (the
+sequential, SVM and level tests') hold for one observer design and one frozen model: the
+file records them (``design``) and :func:`design_problem` refuses it for another.
 """
 
 from __future__ import annotations
@@ -163,8 +164,12 @@ def fitted_threshold(levels: np.ndarray, episodes: np.ndarray, hours: float, tar
     most 30 times; a Gaussian statistic's tail falls faster, so the line errs high) and
     extrapolated when the target lies below the rates these hours can show. Never below
     the first level no episode crossed, so these drives raise none at the threshold.
-    Returns the threshold, the extrapolation, the peak, the fit and the tail's counts."""
+    Returns the threshold, the extrapolation, the peak, the fit and the tail's counts;
+    raises ValueError without hours, without a tail of two levels, or where it does not
+    fall, and where the last level is still crossed."""
     levels, episodes = np.asarray(levels, dtype=float), np.asarray(episodes)
+    if not hours > 0:
+        raise ValueError(f"no healthy hours to fit ({hours})")
     crossed = np.flatnonzero(episodes > 0)
     if crossed.size and crossed[-1] + 1 >= len(levels):
         raise ValueError(f"healthy episodes beyond the last level {levels[-1]:g}: widen the levels")
@@ -172,9 +177,12 @@ def fitted_threshold(levels: np.ndarray, episodes: np.ndarray, hours: float, tar
     tail = (episodes >= 3) & (episodes <= 30)
     if tail.sum() < 3:
         tail = episodes >= 1
-    slope, intercept = (np.polyfit(levels[tail], np.log(episodes[tail] / hours), 1) if tail.sum() >= 2
-                        else (0.0, 0.0))  # fmt: skip
-    h = (np.log(target_per_h) - intercept) / slope if slope < 0 else 2 * clear
+    if tail.sum() < 2:
+        raise ValueError("fewer than two levels with healthy episodes: no tail to fit; add calibration drives")
+    slope, intercept = np.polyfit(levels[tail], np.log(episodes[tail] / hours), 1)
+    if not slope < 0:
+        raise ValueError(f"the healthy tail does not fall (slope {slope:g}): no threshold for a share")
+    h = (np.log(target_per_h) - intercept) / slope
     return {
         "threshold": float(max(h, clear)),
         "extrapolated": float(h),

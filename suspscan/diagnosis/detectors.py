@@ -138,7 +138,7 @@ LEVEL_MEAN_S = 0.5
 """The level test averages the retimed residual over this long. [s]"""
 LEVEL_LIMIT = 0.3
 """The level test's least limit, the fault bound of 0.25 m/s^2 with room for the healthy
-residual's own excursions; the budget's calibrated limits are at least this. [m/s^2]"""
+residual's own excursions. [m/s^2]"""
 RATE_BLOCK_S = 1.0
 """The rate-of-change test reads the channel's excitation as the median step over blocks
 of this long (at least ``RATE_BLOCK_MIN`` samples). [s]"""
@@ -415,8 +415,8 @@ def noise_warnings(reading: NoiseReading, sample_rate: float, wheel_hop_hz: floa
         return [
             f"the noise test ran at reduced sensitivity: at {sample_rate:g} Hz the band above the wheel hop "
             f"({noise.band_hz[0]:.0f}-{noise.band_hz[1]:.0f} Hz) is too narrow to tell road from noise, so only noise "
-            f"above {limits[0]:g} (body) and {limits[1]:g} (wheel) "
-            f"m/s^2/sqrt(Hz) is found; log at {needed} or more for the full test"
+            f"above {reading.scale[0] * limits[0]:.3g} (body) and {reading.scale[1] * limits[1]:.3g} (wheel) "
+            f"m/s^2/sqrt(Hz), more on rough roads, is found; log at {needed} or more for the full test"
         ]
     return []
 
