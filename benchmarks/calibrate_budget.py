@@ -109,6 +109,10 @@ NOISE_GRID = np.round(np.arange(0.2, 8.0001, 0.01), 3)
 """The noise test's candidate scales on its limit [-]."""
 SVM_GRID = np.round(np.arange(-1.0, 6.0001, 0.01), 3)
 """The candidate thresholds on the SVM's decision value [-]."""
+GRIDS = {"svm": (SVM_GRID, 0.0), "level": (LEVEL_GRID, LEVEL_LIMIT), "noise": (NOISE_GRID, 1.0)}
+"""Each fitted detector's grid and the floor its threshold never goes below: the model's
+own decision 0, the level limit that clears in-spec offsets, and a scale of 1 (noise
+within the configured limit is healthy by definition)."""
 
 STATISTICS = {
     "sequential": "GLR max_L z_L^2/2 of a step or a ramp in the judged residual",
@@ -317,19 +321,23 @@ def figure(doc: dict[str, Any], path: Path) -> None:
     plt.close(fig)
 
 
+def floored_fit(name: str, episodes: list[list[int]], hours: float, per_h: float) -> tuple[float, dict[str, Any]]:
+    """Detector ``name``'s threshold for ``per_h`` [1/h] from the drives' episode counts on
+    its grid over ``hours`` [h], never below its floor (:data:`GRIDS`), with the fit."""
+    grid, floor = GRIDS[name]
+    fit = fitted_threshold(grid, np.sum(episodes, axis=0), hours, per_h)
+    return max(fit["threshold"], floor), fit
+
+
 def threshold_for_share(done: list[dict[str, Any]], per_h: float, name: str) -> dict[str, Any]:
-    """What the SVM's (``svm``: on its decision value [-], at least the model's own 0) or
-    the level test's (``level``: its limit [m/s^2], at least ``LEVEL_LIMIT``) threshold
-    per sensor would be for its share on these drives, with the fit; they stay fixed
-    (:data:`KEPT_FIXED`), so this is recorded beside the fixed threshold."""
-    grid, floor = {"svm": (SVM_GRID, 0.0), "level": (LEVEL_GRID, LEVEL_LIMIT)}[name]
+    """What the SVM's (``svm``: on its decision value [-]) or the level test's (``level``:
+    its limit [m/s^2]) threshold per sensor would be for its share on these drives, with
+    the fit and the hours tested."""
     threshold, fits, hours = {}, {}, {}
     for s in SENSORS:
         hours[s] = sum(r[f"{name}_hours"][s] for r in done)
-        counts = np.sum([r[name][s] for r in done], axis=0)
-        fits[s] = fitted_threshold(grid, counts, hours[s], per_h)
-        threshold[s] = max(fits[s]["threshold"], floor)
-    return {"threshold": threshold, "fit": fits, "tested_hours": hours, "why_fixed": KEPT_FIXED[name]}
+        threshold[s], fits[s] = floored_fit(name, [r[name][s] for r in done], hours[s], per_h)
+    return {"threshold": threshold, "fit": fits, "tested_hours": hours}
 
 
 def calibrated_noise(done: list[dict[str, Any]], per_h: float) -> dict[str, Any]:
@@ -342,10 +350,8 @@ def calibrated_noise(done: list[dict[str, Any]], per_h: float) -> dict[str, Any]
         runs = [r["noise"] for r in done if r["noise"] and r["noise"]["band"] == band]
         hours[band] = sum(n["hours"] for n in runs)
         for s in SENSORS:
-            counts = np.sum([n["episodes"][s] for n in runs], axis=0)
-            fits[s][band] = fitted_threshold(NOISE_GRID, counts, hours[band], per_h)
-            # Never below 1: noise within the sensor's configured limit is healthy by definition.
-            threshold[s][band] = max(fits[s][band]["threshold"], 1.0)
+            episodes = [n["episodes"][s] for n in runs]
+            threshold[s][band], fits[s][band] = floored_fit("noise", episodes, hours[band], per_h)
     return {"how": "calibrated", "threshold": threshold, "fit": fits, "alarms": dict.fromkeys(SENSORS, 0),
             "hours": min(hours.values()), "tested_hours": hours}  # fmt: skip
 
@@ -379,7 +385,7 @@ def tails_figure(doc: dict[str, Any], path: Path) -> None:
             taken = "for the share, not taken" if "for_share" in share else "threshold"
             ax.axvline(h, color=colour, ls="--", lw=1, label=f"{sensor} {taken} {h:.3g}")
         if "for_share" in share:
-            fixed = {"svm": 0.0, "level": LEVEL_LIMIT}[name]
+            fixed = GRIDS[name][1]
             ax.axvline(fixed, color="0.2", lw=1.2, label=f"fixed threshold {fixed:g} (taken)")
         ax.axhline(share["per_h"], color="0.4", lw=0.8, ls=":", label=f"share {share['per_h']:g}/h")
         ax.set_ylim(bottom=share["per_h"] / 10)  # a floored threshold's line falls far below
@@ -444,11 +450,10 @@ def main() -> None:
         if name in KEPT_FIXED:
             for_share = threshold_for_share(done, per_h, name)
             if args.take_fixed:  # the budget then decides at them (Budget.svm_thresholds, level_limits)
-                del for_share["why_fixed"]
                 entry |= {"how": "calibrated", **for_share, "alarms": dict.fromkeys(SENSORS, 0),
                           "hours": min(for_share["tested_hours"].values())}  # fmt: skip
             else:
-                entry["for_share"] = for_share
+                entry["for_share"] = for_share | {"why_fixed": KEPT_FIXED[name]}
         if name == "noise":
             entry |= calibrated_noise(done, per_h)
         shares[name] = entry
