@@ -92,7 +92,9 @@ class VerdictContext:
     columns [m/s^2/sqrt(Hz)], the wheel-hop frequency [Hz], and the residuals' part,
     None for a sensor checked alone (no observer). ``alone``: both columns hold one
     sensor's channel (:func:`suspscan.diagnosis.car.check_alone`). ``noise_scales``: the
-    false-alarm budget's scales on the noise limits per band (None: 1)."""
+    false-alarm budget's scales on the noise limits per band (None: 1; a sensor checked
+    alone keeps its own road factor, ``ALONE_ROAD_RATIO``, since the scales were
+    calibrated on a corner's pair)."""
 
     signals: Signals
     rule: IntervalRule
@@ -142,10 +144,10 @@ def verdict_context(
     for a sensor checked alone (without, and ``alone``: its channel in both columns):
     full scales ``ranges`` [m/s^2], configured noise limits [m/s^2/sqrt(Hz)] and the
     wheel-hop frequency [Hz]; ``damper`` the logged damper command, where there is one.
-    The noise limits are scaled as the committed false-alarm budget says."""
+    The noise limits of a pair are scaled as the committed false-alarm budget says."""
     return VerdictContext(
         signals, rule, limit_check(signals, ranges), noise_limits, wheel_hop_hz, residual, alone, damper,
-        committed_budget().noise_scales(),
+        None if alone else committed_budget().noise_scales(),
     )  # fmt: skip
 
 
@@ -842,11 +844,7 @@ VERDICT_DETECTORS: dict[str, VerdictDetector] = {
         VerdictDetector(
             "noise",
             "noise test",
-            # The budget's scales were calibrated on a corner's pair; a sensor checked alone
-            # keeps its own road factor (ALONE_ROAD_RATIO, calibrated with the layouts).
-            lambda c: noise_reading(
-                c.signals, c.wheel_hop_hz, c.noise_limits, c.alone, None if c.alone else c.noise_scales
-            ),
+            lambda c: noise_reading(c.signals, c.wheel_hop_hz, c.noise_limits, c.alone, c.noise_scales),
             (
                 FaultKind(
                     "noise",
