@@ -172,29 +172,38 @@ def vertical_along_gravity(
     channel must carry gravity; on a gravity-free channel the tilt is not known, and a
     leak up to 0.1 m/s^2 stays healthy.
     """
+    u = mount_tilt(t, z, x, y, name, warnings)
+    return z if u is None else x * u[0] + y * u[1] + z * u[2]
+
+
+def mount_tilt(
+    t: np.ndarray, z: np.ndarray, x: np.ndarray, y: np.ndarray, name: str, warnings: list[str]
+) -> np.ndarray | None:
+    """The unit vector along gravity in an Imu's frame from its first
+    ``GRAVITY_HEAD_S`` (:func:`vertical_along_gravity`), with z's sign; None where the
+    vertical is z as it is (no gravity to go by, or a tilt too small or too large)."""
     if len(t) == 0:
-        return z
+        return None
     head = t <= t[0] + GRAVITY_HEAD_S
     m = np.array([np.mean(x[head]), np.mean(y[head]), np.mean(z[head])])
     norm = float(np.linalg.norm(m))
     if not np.all(np.isfinite(m)) or abs(norm - STANDARD_GRAVITY) > GRAVITY_WINDOW:
-        return z  # no gravity to go by: the channel is gravity-free or not at rest
+        return None  # no gravity to go by: the channel is gravity-free or not at rest
     tilt = float(np.degrees(np.arccos(min(1.0, abs(m[2]) / norm))))
     if tilt < MIN_TILT_DEG:
-        return z
+        return None
     if tilt > MAX_TILT_DEG:
         warnings.append(
             f"{name}: the IMU's axes read gravity {tilt:.1f} deg off the selected axis "
             f"in the first {GRAVITY_HEAD_S:g} s; "
             "not compensated (check the selected axis)"
         )
-        return z
+        return None
     warnings.append(
         f"{name}: the IMU's other two axes show a mount tilt of {tilt:.2f} deg in the first {GRAVITY_HEAD_S:g} s; "
         "the vertical is read along gravity"
     )
-    u = m / norm * np.sign(m[2])  # keep the z axis's sign: +g stays +g, a down axis stays down
-    return x * u[0] + y * u[1] + z * u[2]
+    return m / norm * np.sign(m[2])  # keep the z axis's sign: +g stays +g, a down axis stays down
 
 
 def _log_unit(ch: Channel, name: str, warnings: list[str]) -> str:
@@ -500,24 +509,34 @@ no filter of the chain has a band to work in. [Hz]"""
 def _grid(s: _Clean, u: _Clean, start: float, stop: float, warnings: list[str]) -> tuple[float, np.ndarray]:
     """The common grid's rate [Hz] and times [s] over the channels' overlap, at the
     faster channel's rate."""
-    step = min(s.step, u.step)
+    rate, n = grid_size((s.step, u.step), (len(s.t), len(u.t)), start, stop, warnings)
+    return rate, start + np.arange(n) / rate
+
+
+def grid_size(
+    steps: tuple[float, float], counts: tuple[int, int], start: float, stop: float, warnings: list[str]
+) -> tuple[float, int]:
+    """The common grid's rate [Hz] and length over ``start``-``stop`` [s], from each
+    channel's median step [s] and sample count; its times are ``start + i / rate``."""
+    s_step, u_step = steps
+    step = min(s_step, u_step)
     rate = _nice_rate(step)
     if rate < MIN_RATE_HZ:
         raise SuspscanError(
             f"the samples come at {rate:.3g} Hz; suspscan needs at least {MIN_RATE_HZ:g} Hz (the observer follows the "
             "wheel hop, about 10 Hz): check the time stamps, --time and --time-unit"
         )
-    if abs(s.step - u.step) / step > 0.01:
+    if abs(s_step - u_step) / step > 0.01:
         warnings.append(
-            f"the channels run at {1 / s.step:.4g} Hz and {1 / u.step:.4g} Hz; both are resampled to {rate:.4g} Hz"
+            f"the channels run at {1 / s_step:.4g} Hz and {1 / u_step:.4g} Hz; both are resampled to {rate:.4g} Hz"
         )
     n = int(np.floor((stop - start) * rate + 1e-9)) + 1
-    if n > max(MAX_GRID_FACTOR * max(len(s.t), len(u.t)), 10_000_000):
+    if n > max(MAX_GRID_FACTOR * max(counts), 10_000_000):
         raise SuspscanError(
-            f"the time stamps span {stop - start:.6g} s at {rate:.4g} Hz but hold only {max(len(s.t), len(u.t))} "
+            f"the time stamps span {stop - start:.6g} s at {rate:.4g} Hz but hold only {max(counts)} "
             "samples: the grid would be almost all gaps; check the time column or --time, and --time-unit"
         )
-    return rate, start + np.arange(n) / rate
+    return rate, n
 
 
 RESAMPLE_BLOCK = 1 << 18

@@ -1,0 +1,223 @@
+"""The streamed conditioning (suspscan.diagnosis.streaming) equals the whole-log one,
+array for array and warning for warning, on every fixture and on logs made to hit
+each of its whole-log statistics."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from suspscan.api import as_car, corner_vehicle
+from suspscan.datatypes import Channel, Recording
+from suspscan.diagnosis import streaming
+from suspscan.diagnosis.conditioning import Signals, condition, sibling_axes
+from suspscan.diagnosis.corner import _condition, _read, bridge_s, read_options
+from suspscan.diagnosis.streaming import NotStreamableError, condition_streamed
+from suspscan.formats.ingest import logged_sensors
+
+FIXTURES = Path(__file__).resolve().parent.parent / "fixtures"
+T0 = 1_700_000_000_000_000_000
+G = 9.80665
+
+
+@dataclass
+class Sliced:
+    """A recording handed out in slices of ``size`` samples of every channel."""
+
+    rec: Recording
+    size: int
+    reads: int = 0
+
+    @property
+    def channels(self) -> dict[str, Channel]:
+        return {s: _cut(ch, slice(0, 0)) for s, ch in self.rec.channels.items()}
+
+    def pieces(self):
+        self.reads += 1
+        longest = max(len(ch.log_ns) for ch in self.rec.channels.values())
+        for a in range(0, longest, self.size):
+            yield {s: _cut(ch, slice(a, a + self.size)) for s, ch in self.rec.channels.items()}
+
+
+def _cut(ch: Channel, part: slice) -> Channel:
+    header = None if ch.header_ns is None else ch.header_ns[part]
+    return replace(ch, log_ns=ch.log_ns[part], values=ch.values[part], header_ns=header)
+
+
+def assert_same(streamed: Signals, whole: Signals) -> None:
+    for name in ("time_s", "accel", "valid", "clipped", "over_range"):
+        a, b = getattr(streamed, name), getattr(whole, name)
+        assert a.dtype == b.dtype and a.shape == b.shape, name
+        assert np.array_equal(a, b, equal_nan=a.dtype.kind == "f"), name
+    for name in ("sample_rate", "segments", "channels", "warnings", "time_source", "gravity_removed", "quanta"):
+        assert getattr(streamed, name) == getattr(whole, name), name
+
+
+def fixture_logs() -> list[Path]:
+    return sorted(p.with_name(p.name.removesuffix(".labels.json")) for p in FIXTURES.glob("*.labels.json"))
+
+
+def _config(log: Path) -> str:
+    for config in sorted(FIXTURES.glob("*.toml")):
+        if log.name.startswith(config.stem + "_"):
+            return str(config)
+    return "genesis_coupe_car" if log.name.startswith("car_") else "genesis_coupe"
+
+
+def fixture_corners() -> list[tuple[Path, str]]:
+    """Every fixture with every corner of its config that logs both accelerometers."""
+    cases = []
+    for log in fixture_logs():
+        for name, corner in as_car(_config(log)).corners.items():
+            if set(logged_sensors(corner.vehicle)) >= {"sprung", "unsprung"}:
+                cases.append((log, name))
+    return cases
+
+
+@pytest.mark.parametrize(("log", "corner"), fixture_corners(), ids=lambda c: getattr(c, "name", c))
+def test_every_fixture_streams_to_the_whole_logs_signals(log, corner):
+    vehicle = corner_vehicle(_config(log), corner)
+    options = read_options(log, vehicle, "auto", None, None)
+    rec, chosen, _ = _read(log, vehicle, None, None, None, options, None)
+    whole = _condition(rec, chosen, vehicle, "auto", "auto", ("auto", "auto"))
+    axes = {}
+    for sensor, sel in chosen.items():
+        xy = sibling_axes(rec.channels[sel])
+        if xy and all(a in rec.channels for a in xy):
+            axes[sensor] = (xy[0], xy[1])
+    for size in (997, 1 << 18):
+        streamed = condition_streamed(
+            Sliced(rec, size), chosen["sprung"], chosen["unsprung"], rec.first_ns,
+            gravity=(vehicle.sprung_gravity, vehicle.unsprung_gravity),
+            ranges=(vehicle.sprung_range, vehicle.unsprung_range), axes=axes, bridge_s=bridge_s(vehicle),
+        )  # fmt: skip
+        assert_same(streamed, whole)
+
+
+def _imu(sel: str, t_s: np.ndarray, x: np.ndarray, header_s: np.ndarray | None = None, frame: str = "base") -> Channel:
+    ns = T0 + np.round(t_s * 1e9).astype(np.int64)
+    header = None if header_s is None else T0 + np.round(header_s * 1e9).astype(np.int64)
+    return Channel(sel, "sensor_msgs/msg/Imu", ns, np.asarray(x, dtype=float), header, frame)
+
+
+def _recording(*channels: Channel) -> Recording:
+    first = min(int(ch.log_ns.min()) for ch in channels)
+    return Recording("made.mcap", "mcap", (), {ch.selector: ch for ch in channels}, first)
+
+
+RNG = np.random.default_rng(7)
+T = np.arange(0, 20, 0.001)
+MOTION = 0.3 * np.sin(2 * np.pi * 1.3 * T) + 0.05 * RNG.standard_normal(len(T))
+
+
+def _case(name: str) -> tuple[Recording, dict]:
+    """A log made to hit one of the whole-log statistics, and condition()'s options."""
+    s, u = "/body/imu.linear_acceleration.z", "/wheel/imu.linear_acceleration.z"
+    body, wheel = G + MOTION, G + 3 * MOTION
+    options: dict = {}
+    t = T
+    if name == "header clock":  # header stamps with receive jitter
+        jitter = 1e-4 * RNG.random(len(T))
+        return _recording(_imu(s, T + jitter, body, T), _imu(u, T + jitter, wheel, T)), options
+    if name == "header mostly zero":
+        stamped = _imu(s, T, body, T)
+        zeros = replace(stamped, header_ns=np.where(T < 15, 0, stamped.header_ns))
+        return _recording(zeros, _imu(u, T, wheel, T)), options
+    if name == "header clock since boot":
+        return _recording(_imu(s, T, body, T + 1234.5), _imu(u, T, wheel, T - 300.25)), options
+    if name == "nan, duplicates, gaps, bridged":
+        body = body.copy()
+        body[[100, 5000, 5001]] = np.nan
+        t = T.copy()
+        t[2000:2003] = t[1999]  # repeated stamps
+        keep = (T < 7.0) | (T > 7.5)  # a long gap
+        keep &= ~((T > 11.0) & (T < 11.006))  # a short one, bridged at 10 ms
+        options["bridge_s"] = 0.010
+        return _recording(_imu(s, t[keep], body[keep]), _imu(u, T, wheel)), options
+    if name == "clipped, quantised":
+        q = 0.125
+        body = np.round(np.clip(G + 8 * MOTION, -19.6, 19.6) / q) * q
+        wheel = np.round((G + 40 * MOTION) / q) * q
+        options["ranges"] = (19.6, 19.6)
+        return _recording(_imu(s, T, body), _imu(u, T, np.clip(wheel, -19.6, 19.6))), options
+    if name == "fine quantum, many distinct steps":  # the third read decides the quantum (with a small table)
+        q = 1e-3
+        options["ranges"] = (19.6, 19.6)
+        return _recording(_imu(s, T, np.round(body / q) * q), _imu(u, T, np.round(wheel / q) * q)), options
+    if name == "down axis, tail off":
+        body = np.where(T < 15, -G + MOTION, MOTION)
+        return _recording(_imu(s, T, body, frame="body_ned"), _imu(u, T, -wheel)), options
+    if name == "tilted imu":
+        tilt = np.radians(3.0)
+        z, x = body * np.cos(tilt), body * np.sin(tilt)
+        chans = [_imu(s, T, z), _imu(s.replace(".z", ".x"), T, x), _imu(s.replace(".z", ".y"), T, 0 * x),
+                 _imu(u, T, wheel)]  # fmt: skip
+        options["axes"] = {"sprung": (s.replace(".z", ".x"), s.replace(".z", ".y"))}
+        return _recording(*chans), options
+    if name == "two rates":
+        slow = T[::10]
+        return _recording(_imu(s, slow, body[::10]), _imu(u, T + 3e-4, wheel)), options
+    if name == "short":
+        return _recording(_imu(s, T[:1500], body[:1500]), _imu(u, T[:1500], wheel[:1500])), options
+    raise KeyError(name)
+
+
+CASES = ["header clock", "header mostly zero", "header clock since boot", "nan, duplicates, gaps, bridged",
+         "clipped, quantised", "fine quantum, many distinct steps", "down axis, tail off", "tilted imu", "two rates",
+         "short"]  # fmt: skip
+
+
+@pytest.mark.parametrize("name", CASES)
+@pytest.mark.parametrize("size", [61, 997, 1 << 18])
+def test_made_logs_stream_to_the_whole_logs_signals(name, size, monkeypatch):
+    if name == "fine quantum, many distinct steps":
+        monkeypatch.setattr(streaming, "SMALLEST_KEPT", 64)  # the table of steps overflows
+    rec, options = _case(name)
+    s = next(sel for sel in rec.channels if sel.startswith("/body") and sel.endswith(".z"))
+    u = next(sel for sel in rec.channels if sel.startswith("/wheel"))
+    axes = options.pop("axes", None)
+    whole_axes = None if axes is None else {k: tuple(rec.channels[a] for a in v) for k, v in axes.items()}
+    whole = condition(rec.channels[s], rec.channels[u], rec.first_ns, axes=whole_axes, **options)
+    source = Sliced(rec, size)
+    streamed = condition_streamed(source, s, u, rec.first_ns, axes=axes, **options)
+    assert_same(streamed, whole)
+    # The survey, the pass, and a second survey for a clock since boot or a third read for a quantum.
+    assert source.reads == (3 if name in ("header clock since boot", "fine quantum, many distinct steps") else 2)
+
+
+def test_the_cases_reach_what_they_are_made_for():
+    """Each made log takes the path it names (else the test above proves little)."""
+
+    def warnings(name):
+        rec, options = _case(name)
+        s = next(sel for sel in rec.channels if sel.startswith("/body") and sel.endswith(".z"))
+        u = next(sel for sel in rec.channels if sel.startswith("/wheel"))
+        axes = options.pop("axes", None)
+        axes = None if axes is None else {k: tuple(rec.channels[a] for a in v) for k, v in axes.items()}
+        return condition(rec.channels[s], rec.channels[u], rec.first_ns, axes=axes, **options)
+
+    assert warnings("header clock").time_source == "header"
+    assert any("mostly zero" in w for w in warnings("header mostly zero").warnings)
+    assert sum("off the log clock" in w for w in warnings("header clock since boot").warnings) == 2
+    text = " ".join(warnings("nan, duplicates, gaps, bridged").warnings)
+    for part in ("NaN", "duplicate", "bridged", "gaps in the data"):
+        assert part in text
+    sig = warnings("clipped, quantised")
+    assert sig.quanta[0] == 0.125 and sig.clipped.any()
+    assert warnings("fine quantum, many distinct steps").quanta[0] == pytest.approx(1e-3)
+    text = " ".join(warnings("down axis, tail off").warnings)
+    assert "points down" in text and "last 2 s" in text
+    assert any("mount tilt" in w for w in warnings("tilted imu").warnings)
+    assert any("resampled" in w for w in warnings("two rates").warnings)
+
+
+def test_stamps_that_go_backwards_are_not_streamed():
+    t = T.copy()
+    t[[3000, 3001]] = t[[3001, 3000]]
+    rec = _recording(_imu("/body/imu.linear_acceleration.z", t, G + MOTION),
+                     _imu("/wheel/imu.linear_acceleration.z", T, G + MOTION))  # fmt: skip
+    with pytest.raises(NotStreamableError, match="backwards"):
+        condition_streamed(Sliced(rec, 997), *rec.channels, rec.first_ns)
