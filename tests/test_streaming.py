@@ -5,6 +5,7 @@ each of its whole-log statistics."""
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from itertools import chain
 from pathlib import Path
 
 import numpy as np
@@ -14,9 +15,11 @@ from suspscan.api import as_car, corner_vehicle
 from suspscan.datatypes import Channel, Recording
 from suspscan.diagnosis import streaming
 from suspscan.diagnosis.conditioning import Signals, condition, sibling_axes
-from suspscan.diagnosis.corner import _condition, _read, bridge_s, read_options
-from suspscan.diagnosis.streaming import NotStreamableError, condition_streamed
+from suspscan.diagnosis.corner import _condition, _read, _residuals, bridge_s, read_options
+from suspscan.diagnosis.evaluator import load_model
+from suspscan.diagnosis.streaming import NotStreamableError, ResidualStream, StreamedConditioning, condition_streamed
 from suspscan.formats.ingest import logged_sensors
+from suspscan.model.observer import design_for_vehicle
 
 FIXTURES = Path(__file__).resolve().parent.parent / "fixtures"
 T0 = 1_700_000_000_000_000_000
@@ -221,3 +224,58 @@ def test_stamps_that_go_backwards_are_not_streamed():
                      _imu("/wheel/imu.linear_acceleration.z", T, G + MOTION))  # fmt: skip
     with pytest.raises(NotStreamableError, match="backwards"):
         condition_streamed(Sliced(rec, 997), *rec.channels, rec.first_ns)
+
+
+def _residuals_streamed(source, s, u, first_ns, vehicle, **options):
+    """The streamed conditioning through the streamed residual stage, gathered."""
+    fio, _, _ = design_for_vehicle(vehicle)
+    dc = np.diag(fio.sensor_bias_dc_gain())
+    pipeline = load_model().pipeline.for_design((dc[0], dc[1]), fio.eigenvalues)
+    stream = StreamedConditioning(source, s, u, first_ns, **options)
+    residual = ResidualStream(fio, pipeline, stream.sample_rate)
+    blocks = [b for piece in chain(stream.pieces(), [None]) for b in residual.add(piece)]
+    starts = [b.start for b in blocks]
+    assert starts == sorted(starts) and starts[0] == 0
+    r = np.concatenate([b.residuals for b in blocks])
+    low = np.concatenate([b.lowpassed for b in blocks])
+    return r, low, residual.warmups
+
+
+def _same_residuals(streamed, whole) -> None:
+    r, low, warmups = streamed
+    assert np.array_equal(r, whole.residuals, equal_nan=True)
+    assert np.array_equal(low, whole.lowpassed, equal_nan=True)
+    assert warmups == whole.warmups
+
+
+@pytest.mark.parametrize(("log", "corner"), fixture_corners()[:6], ids=lambda c: getattr(c, "name", c))
+def test_fixtures_stream_to_the_whole_logs_residuals(log, corner):
+    vehicle = corner_vehicle(_config(log), corner)
+    options = read_options(log, vehicle, "auto", None, None)
+    rec, chosen, _ = _read(log, vehicle, None, None, None, options, None)
+    whole = _residuals(_condition(rec, chosen, vehicle, "auto", "auto", ("auto", "auto")), vehicle, load_model())
+    streamed = _residuals_streamed(
+        Sliced(rec, 997), chosen["sprung"], chosen["unsprung"], rec.first_ns, vehicle,
+        gravity=(vehicle.sprung_gravity, vehicle.unsprung_gravity),
+        ranges=(vehicle.sprung_range, vehicle.unsprung_range), bridge_s=bridge_s(vehicle),
+    )  # fmt: skip
+    _same_residuals(streamed, whole)
+
+
+def test_a_long_log_with_gaps_streams_to_the_whole_logs_residuals():
+    """Ten minutes at 1 kHz: segments longer than the observer's run block (2^18
+    samples), a gap inside a block, a segment shorter than the start fit's head."""
+    t = np.arange(0, 600, 0.001)
+    rng = np.random.default_rng(3)
+    body = G + 0.4 * np.sin(2 * np.pi * 1.1 * t) + 0.05 * rng.standard_normal(len(t))
+    wheel = G + 2.0 * np.sin(2 * np.pi * 11 * t) + 0.3 * rng.standard_normal(len(t))
+    keep = ~((t > 300) & (t < 301)) & ~((t > 590) & (t < 590.5)) & ~((t > 595) & (t < 595.5))
+    rec = _recording(_imu("/body/imu.linear_acceleration.z", t[keep], body[keep]),
+                     _imu("/wheel/imu.linear_acceleration.z", t, wheel))  # fmt: skip
+    vehicle = corner_vehicle("genesis_coupe")
+    s, u = rec.channels
+    whole_signals = condition(rec.channels[s], rec.channels[u], rec.first_ns)
+    assert len(whole_signals.segments) == 4 and whole_signals.segments[0][1] > (1 << 18)
+    whole = _residuals(whole_signals, vehicle, load_model())
+    for size in (4099, 1 << 17):
+        _same_residuals(_residuals_streamed(Sliced(rec, size), s, u, rec.first_ns, vehicle), whole)

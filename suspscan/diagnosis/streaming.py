@@ -36,6 +36,7 @@ from itertools import chain
 from typing import Protocol
 
 import numpy as np
+import scipy.signal
 
 from suspscan.config.vehicle import STANDARD_GRAVITY
 from suspscan.datatypes import SENSORS, Channel
@@ -58,7 +59,9 @@ from suspscan.diagnosis.conditioning import (
     grid_size,
     mount_tilt,
 )
+from suspscan.diagnosis.features import FeaturePipeline
 from suspscan.errors import SuspscanError
+from suspscan.model.observer import RUN_BLOCK, DiscreteRun, FaultIsolationObserver, discretize, start_from_data
 
 TABLE_CAP = 1 << 20
 """Distinct values a survey table may hold (16 MB): the steps between stamps, the header
@@ -801,3 +804,116 @@ def condition_streamed(source: PieceSource, sprung: str, unsprung: str, first_ns
         raise SuspscanError("no grid samples")
     return Signals(cat("time_s"), cat("accel"), cat("valid"), cat("clipped"), h.sample_rate, h.segments, h.channels,
                    h.warnings, h.time_source, h.gravity_removed, cat("over_range"), h.quanta)  # fmt: skip
+
+
+@dataclass(frozen=True)
+class ResidualPiece:
+    """A block of the residual stage's output from grid index ``start``: the raw
+    residuals r1, r2 and the scaled low-passed ones (N, 2) [m/s^2], NaN off the segments."""
+
+    start: int
+    residuals: np.ndarray
+    lowpassed: np.ndarray
+
+
+class _SegmentRun:
+    """One segment through the observer and the low-pass, as ``corner._residuals``
+    runs it: its head held until the start fit has what it reads, then blocks of
+    ``RUN_BLOCK`` from the segment's first sample (the partition of :func:`run_discrete`)."""
+
+    def __init__(self, start: int, stream: ResidualStream) -> None:
+        self.start, self.stream = start, stream
+        self.held: list[np.ndarray] = []  # samples not yet run
+        self.held_n = 0
+        self.emitted = 0  # samples of the segment run so far
+        self.run: DiscreteRun | None = None
+        self.zi: np.ndarray | None = None
+
+    def add(self, y: np.ndarray, ended: bool) -> list[ResidualPiece]:
+        if len(y):
+            self.held.append(y)
+            self.held_n += len(y)
+        out = []
+        while True:
+            need = RUN_BLOCK if self.run is not None else max(RUN_BLOCK, self.stream.head_n)
+            if self.held_n < need and not (ended and self.held_n):
+                break
+            held = np.concatenate(self.held)
+            if self.run is None:
+                self._begin(held)
+            block, rest = held[:RUN_BLOCK], held[RUN_BLOCK:]
+            self.held, self.held_n = ([rest] if len(rest) else []), len(rest)
+            out.append(self._block(block))
+        return out
+
+    def _begin(self, head: np.ndarray) -> None:
+        s = self.stream
+        x0, settled = start_from_data(s.fio, head[: s.head_n], s.sample_rate, s.max_s)
+        s.warmups.append(s.pipeline.warmup_s if settled is None else (settled, settled))
+        self.run = DiscreteRun(s.sys, head[0], x0)
+
+    def _block(self, y: np.ndarray) -> ResidualPiece:
+        s = self.stream
+        assert self.run is not None
+        r = self.run.block(y) + y @ s.sys.D.T
+        scaled = s.pipeline.scaled(r)
+        if self.zi is None:
+            head = scaled[: max(1, int(round(0.5 * s.sample_rate)))].mean(axis=0)
+            self.zi = scipy.signal.sosfilt_zi(s.sos)[:, :, None] * head[None, None, :]
+        low, self.zi = scipy.signal.sosfilt(s.sos, scaled, axis=0, zi=self.zi)
+        piece = ResidualPiece(self.start + self.emitted, r, low)
+        self.emitted += len(y)
+        return piece
+
+
+class ResidualStream:
+    """``corner._residuals`` over :class:`SignalsPiece` blocks: each valid segment
+    runs the observer from its own start fit, with the Schur states and the low-pass
+    state carried across blocks. ``warmups`` holds each segment's warm-ups [s] once
+    its start fit is done. The output blocks come in grid order, NaN off the segments."""
+
+    def __init__(self, fio: FaultIsolationObserver, pipeline: FeaturePipeline, sample_rate: float) -> None:
+        self.fio, self.pipeline, self.sample_rate = fio, pipeline, sample_rate
+        Ao, Bo, Co, Do = fio.state_space()
+        self.sys = discretize(Ao, Bo, Co, Do, sample_rate)
+        self.max_s = max(pipeline.warmup_s)
+        self.head_n = int(round(self.max_s * sample_rate)) + 1  # what the start fit reads
+        self.sos = scipy.signal.butter(2, pipeline.lowpass_hz, fs=sample_rate, output="sos")
+        self.segment: _SegmentRun | None = None
+        self.warmups: list[tuple[float, float]] = []
+        self.n = 0  # grid samples seen
+
+    def add(self, piece: SignalsPiece | None) -> list[ResidualPiece]:
+        """The blocks now final; ``None`` ends the log."""
+        if piece is None:
+            return self._close(self.n)
+        out: list[ResidualPiece] = []
+        edges = np.diff(np.concatenate([[0], piece.valid.astype(np.int8), [0]]))
+        starts, stops = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+        cursor = 0
+        for a, b in zip(starts.tolist(), stops.tolist(), strict=True):
+            if a > cursor:  # invalid samples end the open segment
+                out += self._close(piece.start + cursor)
+                out += self._invalid(piece.start + cursor, piece.start + a)
+            if self.segment is None:
+                self.segment = _SegmentRun(piece.start + a, self)
+            ended = b < len(piece.valid)
+            out += self.segment.add(piece.accel[a:b], ended)
+            if ended:
+                self.segment = None
+            cursor = b
+        if cursor < len(piece.valid):
+            out += self._close(piece.start + cursor)
+            out += self._invalid(piece.start + cursor, piece.start + len(piece.valid))
+        self.n = piece.start + len(piece.valid)
+        return out
+
+    def _close(self, at: int) -> list[ResidualPiece]:
+        """The open segment run to its end at grid index ``at``."""
+        out = [] if self.segment is None else self.segment.add(np.empty((0, 2)), True)
+        self.segment = None
+        return out
+
+    def _invalid(self, a: int, b: int) -> list[ResidualPiece]:
+        nan = np.full((b - a, 2), np.nan)
+        return [ResidualPiece(a, nan, nan.copy())] if b > a else []

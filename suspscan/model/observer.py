@@ -565,21 +565,38 @@ def run_discrete(sys: DiscreteObserver, u: np.ndarray, x0: np.ndarray | None = N
 
     Returns the outputs (N, p). Each Schur state is a first-order recursion driven by
     the input and the states below it, so each block of the run is n lfilter calls,
-    each started from where the last block left its state.
+    each started from where the last block left its state (:class:`DiscreteRun`).
     """
     u = np.asarray(u, dtype=float)
-    n, p = sys.T.shape[0], sys.C.shape[0]
-    x0 = np.zeros(n) if x0 is None else np.asarray(x0, dtype=float)
-    Zh = sys.Z.conj().T
-    drive = (Zh @ sys.B).T
-    readout = (sys.C @ sys.Z).T
-    state = Zh @ (x0 - sys.Gamma_2 @ u[0])  # the Schur states at the block's first sample
-    out = np.empty((len(u), p))
+    run = DiscreteRun(sys, u[0] if len(u) else np.zeros(sys.B.shape[1]), x0)
+    out = np.empty((len(u), sys.C.shape[0]))
     for a in range(0, len(u), RUN_BLOCK):
-        ub = u[a : a + RUN_BLOCK]
+        out[a : a + RUN_BLOCK] = run.block(u[a : a + RUN_BLOCK])
+    out += u @ sys.D.T
+    return out
+
+
+class DiscreteRun:
+    """:func:`run_discrete` a block at a time, with the Schur states carried between
+    blocks: the same outputs bit for bit when the blocks are those of ``run_discrete``
+    (``RUN_BLOCK`` samples from the first; the block partition changes the rounding).
+    ``block`` returns the outputs without the feedthrough ``u @ D.T``."""
+
+    def __init__(self, sys: DiscreteObserver, u0: np.ndarray, x0: np.ndarray | None = None) -> None:
+        self.sys = sys
+        n = sys.T.shape[0]
+        x0 = np.zeros(n) if x0 is None else np.asarray(x0, dtype=float)
+        self.Zh = sys.Z.conj().T
+        self.drive = (self.Zh @ sys.B).T
+        self.readout = (sys.C @ sys.Z).T
+        self.state = self.Zh @ (x0 - sys.Gamma_2 @ u0)  # the Schur states at the block's first sample
+
+    def block(self, ub: np.ndarray) -> np.ndarray:
+        sys, state = self.sys, self.state
+        n = sys.T.shape[0]
         # (n, L): the input drive of each Schur state. (L, m) @ (m, n) and one transposed
         # copy: a product with ub.T reads it across its rows, several times slower.
-        w = np.ascontiguousarray((ub @ drive).T)
+        w = np.ascontiguousarray((ub @ self.drive).T)
         following = state.copy()
         for k in range(n - 1, -1, -1):
             forcing = w[k] + sys.T[k, k + 1 :] @ w[k + 1 :] if k < n - 1 else w[k]
@@ -589,11 +606,9 @@ def run_discrete(sys: DiscreteObserver, u: np.ndarray, x0: np.ndarray | None = N
             w[k, 0] = state[k]
             w[k, 1:] = shifted[:-1]
             following[k] = shifted[-1]
-        state = following
-        y = w.T @ readout  # (L, p), in row order for what follows
-        out[a : a + len(ub)] = y.real if np.iscomplexobj(y) else y
-    out += u @ sys.D.T
-    return out
+        self.state = following
+        y = w.T @ self.readout  # (L, p), in row order for what follows
+        return y.real if np.iscomplexobj(y) else y
 
 
 START_FIT_STEP_S = 0.25  # the start fit is tried every this long [s]
