@@ -790,25 +790,52 @@ class ChannelCollector:
         """The :class:`~suspscan.datatypes.Channel` of every bound selector (empty where
         its topic had no messages)."""
         out = {}
-        for topic, sels in self.by_topic.items():
+        for topic in self.by_topic:
             self._flush(topic)
             parts = self._parts.pop(topic)
             if topic in self._store:
                 n = self._filled[topic]
                 # A file that promised more than it held (damaged chunks): not kept at its promise.
                 parts.insert(0, [a[:n] if n > 0.9 * len(a) else a[:n].copy() for a in self._store.pop(topic)])
-            codec = self.codecs.get(topic)
-            msgtype = codec.msgtype if isinstance(codec, Codec) else ""
-            if not parts:
-                for sel, _ in sels:
-                    out[sel] = Channel(sel, msgtype, np.zeros(0, dtype=np.int64), np.zeros(0))
-                continue
-            cols = parts[0] if len(parts) == 1 else _columns(parts)
-            log_ns = cols[-1]
-            header_ns = cols[len(sels)] if self._stamped[topic] else None
-            for k, (sel, _) in enumerate(sels):
-                out[sel] = Channel(sel, msgtype, log_ns, cols[k], header_ns, self._frames.get(topic))
+            out.update(self._channels(topic, parts))
         return out
+
+    def take(self) -> dict[str, Channel]:
+        """The channels of the messages added since the last take, every bound selector's
+        (empty where none came), and forget those messages: the extraction state (the
+        probed layouts, the damaged count, each topic's stamps and frame) is kept, so that
+        the takes of a log read piece by piece join into what :meth:`finish` gives. For a
+        collector without :meth:`reserve`."""
+        if self._reserved:
+            raise ValueError("take() is for a collector without reserved arrays")
+        out = {}
+        for topic in self.by_topic:
+            self._flush(topic)
+            parts, self._parts[topic] = self._parts[topic], []
+            out.update(self._channels(topic, parts))
+        return out
+
+    def extracted(self, topic: str) -> bool:
+        """True once a block of ``topic`` was extracted: its stamps and frame are known."""
+        return topic in self._extractors
+
+    def _channels(self, topic: str, parts: list[list[np.ndarray]]) -> dict[str, Channel]:
+        """The channels of a topic's selectors from its blocks' columns (empty arrays for
+        none: header stamps then only where the topic's first block had them)."""
+        sels = self.by_topic[topic]
+        codec = self.codecs.get(topic)
+        msgtype = codec.msgtype if isinstance(codec, Codec) else ""
+        if not parts:
+            empty = np.zeros(0, dtype=np.int64) if self._stamped.get(topic) else None
+            frame = self._frames.get(topic)
+            return {sel: Channel(sel, msgtype, np.zeros(0, np.int64), np.zeros(0), empty, frame) for sel, _ in sels}
+        cols = parts[0] if len(parts) == 1 else _columns(parts)
+        log_ns = cols[-1]
+        header_ns = cols[len(sels)] if self._stamped[topic] else None
+        return {
+            sel: Channel(sel, msgtype, log_ns, cols[k], header_ns, self._frames.get(topic))
+            for k, (sel, _) in enumerate(sels)
+        }
 
     def warnings(self) -> list[str]:
         """What the extraction had to skip: messages that do not decode."""

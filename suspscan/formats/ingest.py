@@ -12,7 +12,8 @@ from __future__ import annotations
 
 import difflib
 import re
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import replace
 from pathlib import Path
 
@@ -46,13 +47,31 @@ def read_log(
     unsupported log, and for selectors that name nothing in it (with a did-you-mean).
     """
     path = Path(path)
+    fmt, options = reader_of(path, time_column, time_unit, dbc)
+    with read_errors(path, fmt, selectors, fast, options):
+        rec = fmt.read(path, selectors, fast, progress, **options)
+    check_selected(path, selectors, rec)
+    return rec
+
+
+def reader_of(
+    path: Path, time_column: str | None, time_unit: str | None, dbc: list[Path] | None
+) -> tuple[LogFormat, dict]:
+    """The format of a log (its optional library checked) and its reader's options."""
     fmt = input_format(path)
     fmt.require()
     options: dict = {"time_column": time_column, "time_unit": time_unit} if fmt.columns else {}
     if fmt.dbc:
         options["dbc"] = dbc
+    return fmt, options
+
+
+@contextmanager
+def read_errors(path: Path, fmt: LogFormat, selectors: list[str] | None, fast: bool, options: dict) -> Iterator[None]:
+    """Raise a reader's errors as :func:`read_log` does: each a :class:`SuspscanError`
+    naming the log, a field its topic lacks with the near names."""
     try:
-        rec = fmt.read(path, selectors, fast, progress, **options)
+        yield
     except FieldError as err:
         # A selector names a field its topic lacks: list the near names.
         listing = fmt.read(path, None, fast, None, **options)
@@ -63,10 +82,13 @@ def read_log(
         raise SuspscanError(message if message.startswith(str(path)) else f"{path}: {message}") from err
     except (OSError, MemoryError) as err:
         raise SuspscanError(f"{path}: cannot read the log: {err}") from err
+
+
+def check_selected(path: Path, selectors: list[str] | None, rec: Recording) -> None:
+    """Raise for the first selector that names no channel of ``rec`` (with a did-you-mean)."""
     missing = [s for s in selectors or [] if s not in rec.channels]
     if missing:
         raise SuspscanError(f"{path}: {_unknown(missing[0], rec)}")
-    return rec
 
 
 def flat(rec: Recording) -> bool:

@@ -414,14 +414,8 @@ def read(
     if size == 0:
         raise SuspscanError(f"{path}: the file is empty")
     with open(path, "rb") as stream:
-        if stream.read(8) != b"\x89MCAP0\r\n":
-            raise SuspscanError(f"{path}: not an MCAP file (bad magic); expected an MCAP recording")
-        stream.seek(0)
-        try:
-            summary = make_reader(stream).get_summary()
-        except Exception:  # noqa: BLE001 - any failure of the mcap library here: read as a stream
-            summary = None
-        if summary is not None and summary.chunk_indexes and summary.statistics is not None:
+        summary = _summary(path, stream)
+        if _indexed(summary):
             try:
                 return _read_indexed(
                     path, stream, summary, store, selectors, fast, progress, workers or default_workers()
@@ -433,6 +427,23 @@ def read(
     if summary is None and not any(w.startswith("damaged MCAP file") for w in rec.warnings):
         warnings.append("the MCAP file has no summary section (an interrupted recording?); it was read as a stream")
     return Recording(rec.path, rec.format, rec.topics, rec.channels, rec.first_ns, (*warnings, *rec.warnings))
+
+
+def _summary(path: Path, stream: IO[bytes]) -> Any:
+    """The summary section of an MCAP file, or None where the mcap library cannot read
+    one (the file is then read as a stream); raises for a file that is not MCAP."""
+    if stream.read(8) != b"\x89MCAP0\r\n":
+        raise SuspscanError(f"{path}: not an MCAP file (bad magic); expected an MCAP recording")
+    stream.seek(0)
+    try:
+        return make_reader(stream).get_summary()
+    except Exception:  # noqa: BLE001 - any failure of the mcap library here: read as a stream
+        return None
+
+
+def _indexed(summary: Any) -> bool:
+    """True when a summary has what the read through the indexes needs."""
+    return summary is not None and bool(summary.chunk_indexes) and summary.statistics is not None
 
 
 def _read_stream(
@@ -1127,16 +1138,18 @@ def _indexed_topics(
     return topics, codecs
 
 
-def _groups(summary: Any, wanted: dict[int, str]) -> list[list[tuple[int, Any]]]:
+def _groups(summary: Any, wanted: dict[int, str], group_bytes: int | None = None) -> list[list[tuple[int, Any]]]:
     """The chunks that hold wanted channels, in file order, in groups of about
-    GROUP_BYTES decompressed, each chunk with its position among all chunks."""
+    ``group_bytes`` decompressed (default GROUP_BYTES; a group ends with the chunk that
+    reaches it), each chunk with its position among all chunks."""
+    limit = GROUP_BYTES if group_bytes is None else group_bytes
     chunks = sorted(summary.chunk_indexes, key=lambda i: i.chunk_start_offset)
     groups: list[list[tuple[int, Any]]] = [[]]
     size = 0
     for k, index in enumerate(chunks):
         if not any(cid in wanted for cid in index.message_index_offsets):
             continue
-        if size >= GROUP_BYTES:
+        if size >= limit:
             groups.append([])
             size = 0
         groups[-1].append((k, index))
@@ -1163,8 +1176,10 @@ def _decoded_groups(
     wanted: dict[int, str],
     workers: int,
     buffers: _Buffers,
+    group_bytes: int | None = None,
 ) -> Iterator[Decoded]:
-    """The wanted channels' chunks decoded in groups, in file order.
+    """The wanted channels' chunks decoded in groups (of ``group_bytes``, default
+    GROUP_BYTES), in file order.
 
     Chunks are decoded in groups of GROUP_BYTES: with many topics a chunk holds few
     messages of each, and every block handed to the collector costs a fixed amount.
@@ -1183,7 +1198,7 @@ def _decoded_groups(
         _place(job, wanted, cursor)
         return job
 
-    groups = _groups(summary, wanted)
+    groups = _groups(summary, wanted, group_bytes)
     if workers <= 1:
         for group in groups:
             job = read_job(group)
@@ -1242,23 +1257,16 @@ def _read_indexed(
     """Read an MCAP file through its summary: chunk indexes and message indexes."""
     warnings: list[str] = []
     damaged: dict[int, str] = {}
-    by_topic: dict[str, list[int]] = {}
-    for cid, channel in summary.channels.items():
-        by_topic.setdefault(channel.topic, []).append(cid)
-    topics, codecs = _indexed_topics(path, stream, summary, store, by_topic, warnings, damaged)
-    if not topics:
-        raise SuspscanError(f"{path}: the MCAP file holds no messages")
+    listing = _Listing.read(path, stream, summary, store, warnings, damaged)
+    topics = listing.topics
     channels: dict[str, Channel] = {}
     if selectors:
-        collector = ChannelCollector(selectors, codecs, fast)
-        collector.bind_all([t.name for t in topics])
-        collector.check_decodable(path)
-        wanted = {cid: topic for topic in collector.topics for cid in by_topic[topic]}
+        collector, wanted = listing.collector(path, selectors, fast)
         collector.reserve(_expected_counts(summary, wanted))
         _collect_indexed(path, stream, summary, collector, wanted, damaged, progress, workers)
         channels = collector.finish()
         warnings += collector.warnings()
-    warnings += [f"{why}: its messages are skipped" for why in damaged.values()]
+    warnings += _skipped(damaged)
     return Recording(
         str(path),
         "mcap",
@@ -1267,3 +1275,181 @@ def _read_indexed(
         min(t.start_ns for t in topics),
         tuple(warnings),
     )
+
+
+def _skipped(damaged: dict[int, str]) -> list[str]:
+    """The warnings of the damaged chunks, in the order met."""
+    return [f"{why}: its messages are skipped" for why in damaged.values()]
+
+
+@dataclass(frozen=True)
+class _Listing:
+    """An indexed MCAP file's channel ids per topic, its topics (with messages, in name
+    order) and each topic's codec, from the summary and each topic's first message."""
+
+    by_topic: dict[str, list[int]]
+    topics: list[Topic]
+    codecs: dict[str, Codec | str]
+
+    @classmethod
+    def read(
+        cls, path: Path, stream: IO[bytes], summary: Any, store: Any, warnings: list[str], damaged: dict[int, str]
+    ) -> _Listing:
+        by_topic: dict[str, list[int]] = {}
+        for cid, channel in summary.channels.items():
+            by_topic.setdefault(channel.topic, []).append(cid)
+        topics, codecs = _indexed_topics(path, stream, summary, store, by_topic, warnings, damaged)
+        if not topics:
+            raise SuspscanError(f"{path}: the MCAP file holds no messages")
+        return cls(by_topic, topics, codecs)
+
+    def collector(self, path: Path, selectors: list[str], fast: bool) -> tuple[ChannelCollector, dict[int, str]]:
+        """A collector with the selectors bound (raising for a topic that cannot be
+        decoded), and the channel ids it wants with their topics."""
+        collector = ChannelCollector(selectors, self.codecs, fast)
+        collector.bind_all([t.name for t in self.topics])
+        collector.check_decodable(path)
+        return collector, {cid: topic for topic in collector.topics for cid in self.by_topic[topic]}
+
+
+class IndexedChunks:
+    """An indexed MCAP file read piece by piece, one group of chunks at a time
+    (:func:`_groups`: about ``group_bytes`` decompressed), through the decoder of
+    :func:`read`; see :func:`open_chunks`.
+
+    ``head`` is the Recording :func:`read` gives, but with every channel's arrays empty
+    (their types, header stamps or None, frame and message type as the whole read's)
+    and the warnings known before the messages are read (those of the listing and of a
+    damaged first chunk of a topic). :meth:`pieces` yields, per group, every selector's
+    channel with the group's samples; their concatenation is :func:`read`'s arrays.
+    After a complete pass, ``warnings`` holds all of :func:`read`'s warnings (messages
+    that do not decode and damaged chunks are known only as they are met).
+    """
+
+    def __init__(
+        self,
+        path: Path,
+        summary: Any,
+        listing: _Listing,
+        head: Recording,
+        listed: list[str],
+        damaged: dict[int, str],
+        selectors: list[str],
+        fast: bool,
+        workers: int,
+        group_bytes: int | None,
+    ) -> None:
+        self.path = path
+        self.head = head
+        self.warnings: tuple[str, ...] | None = None
+        self._summary = summary
+        self._listing = listing
+        self._listed = listed
+        self._damaged = damaged
+        self._selectors = selectors
+        self._fast = fast
+        self._workers = workers
+        self._group_bytes = group_bytes
+
+    def pieces(self) -> Iterator[dict[str, Channel]]:
+        """Every selector's channel per group of chunks, in file order: each holds the
+        group's samples (empty arrays where it has none). At most ``workers + 1``
+        groups are in flight (``workers`` threads decompress them), so memory stays
+        bounded by a few groups, whatever the file's length; each call reads the file
+        again.
+
+        Raises :class:`SuspscanError` where a message index turns out unusable (the
+        whole read then reads the file as a stream instead)."""
+        damaged = dict(self._damaged)
+        collector, wanted = self._listing.collector(self.path, self._selectors, self._fast)
+        buffers = _Buffers()
+        if self._selectors:
+            with open(self.path, "rb") as stream:
+                groups = _decoded_groups(
+                    self.path,
+                    stream,
+                    self._summary,
+                    collector,
+                    wanted,
+                    self._workers,
+                    buffers,
+                    self._group_bytes,
+                )
+                with closing(groups) as decoded:
+                    try:
+                        for data, blocks, bad, _ in decoded:
+                            damaged.update(bad)
+                            _add_group(collector, wanted, data, blocks)
+                            buffers.give(data)  # the collector keeps no view of the group's bytes
+                            yield collector.take()
+                    except _BadIndexError as err:
+                        raise SuspscanError(
+                            f"{self.path}: the MCAP index is unusable ({err}); read the file whole (read_log), "
+                            "which reads it as a stream"
+                        ) from err
+        self.warnings = (*self._listed, *collector.warnings(), *_skipped(damaged))
+
+
+def open_chunks(
+    path: Path,
+    selectors: list[str] | None,
+    fast: bool = True,
+    workers: int | None = None,
+    group_bytes: int | None = None,
+) -> IndexedChunks | None:
+    """An MCAP file opened for a read piece by piece through its indexes, or None where
+    :func:`read` would read it as a stream (no summary, no chunk indexes or statistics,
+    an unusable index met while listing or in the first groups).
+
+    Raises what :func:`read` raises up front (not an MCAP file, empty, no messages, a
+    selected topic that cannot be decoded, a selector naming a field its topic lacks:
+    :class:`~suspscan.formats.decode.FieldError`). The channels' metadata come from
+    their topics' first blocks: the groups are decoded from the start (in this thread)
+    until every selected topic's first block has been met, usually in the first group.
+    """
+    size = path.stat().st_size
+    if size == 0:
+        raise SuspscanError(f"{path}: the file is empty")
+    selectors = list(selectors or [])
+    store = _log_stores()
+    warnings: list[str] = []
+    damaged: dict[int, str] = {}
+    with open(path, "rb") as stream:
+        summary = _summary(path, stream)
+        if not _indexed(summary):
+            return None
+        try:
+            listing = _Listing.read(path, stream, summary, store, warnings, damaged)
+            channels = _head_channels(path, stream, summary, listing, selectors, fast) if selectors else {}
+        except _BadIndexError:
+            return None
+    head = Recording(
+        str(path),
+        "mcap",
+        tuple(listing.topics),
+        channels,
+        min(t.start_ns for t in listing.topics),
+        (*warnings, *_skipped(damaged)),
+    )
+    workers = workers or default_workers()
+    return IndexedChunks(path, summary, listing, head, warnings, damaged, selectors, fast, workers, group_bytes)
+
+
+def _head_channels(
+    path: Path, stream: IO[bytes], summary: Any, listing: _Listing, selectors: list[str], fast: bool
+) -> dict[str, Channel]:
+    """Every selector's channel with empty arrays, as the whole read gives it: the
+    groups decoded from the start until each selected topic's first block is extracted
+    (which fixes its header stamps and frame), their samples dropped."""
+    collector, wanted = listing.collector(path, selectors, fast)
+    unknown = set(collector.topics)
+    buffers = _Buffers()
+    with closing(_decoded_groups(path, stream, summary, collector, wanted, 1, buffers)) as decoded:
+        for data, blocks, _, _ in decoded:
+            if not unknown:
+                break
+            _add_group(collector, wanted, data, blocks)
+            buffers.give(data)
+            collector.take()
+            unknown = {t for t in unknown if not collector.extracted(t)}
+    return collector.take()  # nothing added since the last: every channel empty
