@@ -1420,7 +1420,7 @@ def open_chunks(
             return None
         try:
             listing = _Listing.read(path, stream, summary, store, warnings, damaged)
-            channels = _head_channels(path, stream, summary, listing, selectors, fast) if selectors else {}
+            channels = _head_channels(path, stream, summary, listing, selectors, fast, group_bytes) if selectors else {}
         except _BadIndexError:
             return None
     head = Recording(
@@ -1436,20 +1436,27 @@ def open_chunks(
 
 
 def _head_channels(
-    path: Path, stream: IO[bytes], summary: Any, listing: _Listing, selectors: list[str], fast: bool
+    path: Path,
+    stream: IO[bytes],
+    summary: Any,
+    listing: _Listing,
+    selectors: list[str],
+    fast: bool,
+    group_bytes: int | None,
 ) -> dict[str, Channel]:
     """Every selector's channel with empty arrays, as the whole read gives it: the
-    groups decoded from the start until each selected topic's first block is extracted
-    (which fixes its header stamps and frame), their samples dropped."""
+    groups (those the pass will read) decoded from the start until each selected
+    topic's first block is extracted (which fixes its header stamps and frame), their
+    samples dropped."""
     collector, wanted = listing.collector(path, selectors, fast)
     unknown = set(collector.topics)
     buffers = _Buffers()
-    with closing(_decoded_groups(path, stream, summary, collector, wanted, 1, buffers)) as decoded:
+    with closing(_decoded_groups(path, stream, summary, collector, wanted, 1, buffers, group_bytes)) as decoded:
         for data, blocks, _, _ in decoded:
-            if not unknown:
-                break
             _add_group(collector, wanted, data, blocks)
             buffers.give(data)
             collector.take()
             unknown = {t for t in unknown if not collector.extracted(t)}
+            if not unknown:
+                break
     return collector.take()  # nothing added since the last: every channel empty
