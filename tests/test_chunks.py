@@ -230,3 +230,51 @@ def test_open_chunks_raises_what_read_log_raises(log, sels):
     with pytest.raises(SuspscanError) as chunked:
         open_chunks(log, sels)
     assert str(chunked.value) == str(whole.value)
+
+
+def test_a_topic_that_starts_late_has_the_metadata_of_the_whole_read(tmp_path):
+    # /late's first message lies groups after the file's start: opening decodes up to
+    # it for its header stamps and frame; the pieces before it hold none of its samples.
+    from mcap.writer import CompressionType, Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    ts = get_typestore(Stores.ROS2_HUMBLE)
+    imu, f64 = "sensor_msgs/msg/Imu", "std_msgs/msg/Float64"
+    Imu, Header, Time = ts.types[imu], ts.types["std_msgs/msg/Header"], ts.types["builtin_interfaces/msg/Time"]
+    Vec, Quat = ts.types["geometry_msgs/msg/Vector3"], ts.types["geometry_msgs/msg/Quaternion"]
+    path = tmp_path / "late.mcap"
+    with open(path, "wb") as f:
+        w = Writer(f, compression=CompressionType.ZSTD, chunk_size=20_000)
+        w.start(profile="ros2", library="test")
+        schemas = {
+            t: w.register_schema(t, "ros2msg", ts.generate_msgdef(t, ros_version=2)[0].encode()) for t in (imu, f64)
+        }
+        early, late = (
+            w.register_channel("/early", "cdr", schemas[f64]),
+            w.register_channel("/late", "cdr", schemas[imu]),
+        )
+        for i in range(6000):
+            ns = 1_700_000_000_000_000_000 + i * 1_000_000
+            w.add_message(early, ns, bytes(ts.serialize_cdr(ts.types[f64](float(i)), f64)), ns)
+            if i >= 4000:
+                z = Vec(0.0, 0.0, float(i))
+                msg = Imu(
+                    Header(Time(ns // 10**9, ns % 10**9), "late_link"),
+                    Quat(0.0, 0.0, 0.0, 1.0),
+                    np.zeros(9),
+                    z,
+                    np.zeros(9),
+                    z,
+                    np.zeros(9),
+                )
+                w.add_message(late, ns, bytes(ts.serialize_cdr(msg, imu)), ns)
+        w.finish()
+    sels = ["/early.data", "/late.linear_acceleration.z"]
+    chunks = open_chunks(path, sels, max_bytes=40_000)
+    assert chunks.streamed
+    assert chunks.channels["/late.linear_acceleration.z"].frame_id == "late_link"
+    assert chunks.channels["/late.linear_acceleration.z"].header_ns is not None
+    assert chunks.channels["/early.data"].header_ns is None
+    pieces = list(chunks.pieces())
+    assert len(pieces[0]["/late.linear_acceleration.z"].log_ns) == 0 and len(pieces[0]["/early.data"].log_ns) > 0
+    assert_whole(chunks, pieces, path, sels)
