@@ -6,9 +6,9 @@ The file is two ``sensor_msgs/msg/Imu`` topics at 1 kHz: ``--mcap PATH``, or, wh
 that is not given or does not exist, one written into ``--workdir`` (``--seconds``,
 default 8 h) by :func:`bench_ingest.make_mcap`, the one-hour drive of
 ``bench_ingest.py --floor`` (Imu messages serialised by suspscan's template and patched
-per sample, 4 MB zstd chunks through the mcap library; suspscan's own
-``mcaplog.write`` serialises each message with rosbags, some 40 us a message: over 40
-minutes an hour).
+per sample, 4 MB zstd chunks through the mcap library): suspscan's own
+``mcaplog.write`` serialises each message with rosbags, some 40 us a message (9.7 s for
+two minutes of two Imus, on a loaded machine), about 40 minutes for 8 h.
 
 Each run is a fresh process (``--child``), so that its peak RSS (VmHWM) is its own; the
 two readers take turns, ``--repeats`` times each, and each run records the 1-minute load
