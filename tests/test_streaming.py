@@ -15,9 +15,23 @@ from suspscan.api import as_car, corner_vehicle
 from suspscan.datatypes import Channel, Recording
 from suspscan.diagnosis import streaming
 from suspscan.diagnosis.conditioning import Signals, condition, sibling_axes
-from suspscan.diagnosis.corner import _condition, _read, _residuals, bridge_s, read_options
+from suspscan.diagnosis.corner import (
+    DEFAULT_RULE,
+    _condition,
+    _judge_residuals,
+    _read,
+    _residuals,
+    bridge_s,
+    read_options,
+)
 from suspscan.diagnosis.evaluator import load_model
-from suspscan.diagnosis.streaming import NotStreamableError, ResidualStream, StreamedConditioning, condition_streamed
+from suspscan.diagnosis.streaming import (
+    NotStreamableError,
+    ResidualStream,
+    StreamedConditioning,
+    condition_streamed,
+    judge_streamed,
+)
 from suspscan.formats.ingest import logged_sensors
 from suspscan.model.observer import design_for_vehicle
 
@@ -279,3 +293,77 @@ def test_a_long_log_with_gaps_streams_to_the_whole_logs_residuals():
     whole = _residuals(whole_signals, vehicle, load_model())
     for size in (4099, 1 << 17):
         _same_residuals(_residuals_streamed(Sliced(rec, size), s, u, rec.first_ns, vehicle), whole)
+
+
+def _judged_streamed(source, s, u, first_ns, vehicle, **options):
+    """The streamed judge stage, with its last pass's blocks gathered into whole arrays."""
+    fio, _, _ = design_for_vehicle(vehicle)
+    dc = np.diag(fio.sensor_bias_dc_gain())
+    evaluator = load_model()
+    pipeline = evaluator.pipeline.for_design((dc[0], dc[1]), fio.eigenvalues)
+    stream = StreamedConditioning(source, s, u, first_ns, **options)
+    passes: dict[int, list] = {}
+    result = judge_streamed(stream, fio, pipeline, evaluator, DEFAULT_RULE,
+                            blocks=lambda number, out: passes.setdefault(number, []).extend(out))  # fmt: skip
+    judged = np.full((stream.n, 2), np.nan)
+    levels = np.zeros((stream.n, 2), dtype=bool)
+    for b in passes[max(passes)]:
+        judged[b.judged.start : b.judged.start + len(b.levels)] = b.judged.judged
+        levels[b.judged.start : b.judged.start + len(b.levels)] = b.levels
+    return result, judged, levels, len(passes)
+
+
+def _same_judged(streamed, whole) -> None:
+    result, judged, levels, _ = streamed
+    features, decisions, indicators, series, whole_levels = whole
+    for name in ("time_s", "mean", "std", "valid"):
+        assert np.array_equal(getattr(result.features, name), getattr(features, name)), name
+    assert np.array_equal(result.decisions, decisions)
+    assert np.array_equal(result.indicators, indicators)
+    assert np.array_equal(judged, series, equal_nan=True)
+    assert np.array_equal(levels, whole_levels)
+
+
+def _whole_judged(signals, vehicle):
+    res = _residuals(signals, vehicle, load_model())
+    return _judge_residuals(load_model(), res.feature_pipeline, res.residuals, signals, res.warmups, DEFAULT_RULE,
+                            res.lowpassed)  # fmt: skip
+
+
+@pytest.mark.parametrize(("log", "corner"), fixture_corners(), ids=lambda c: getattr(c, "name", c))
+def test_fixtures_stream_to_the_whole_logs_judge_stage(log, corner):
+    vehicle = corner_vehicle(_config(log), corner)
+    options = read_options(log, vehicle, "auto", None, None)
+    rec, chosen, _ = _read(log, vehicle, None, None, None, options, None)
+    whole = _whole_judged(_condition(rec, chosen, vehicle, "auto", "auto", ("auto", "auto")), vehicle)
+    streamed = _judged_streamed(
+        Sliced(rec, 997), chosen["sprung"], chosen["unsprung"], rec.first_ns, vehicle,
+        gravity=(vehicle.sprung_gravity, vehicle.unsprung_gravity),
+        ranges=(vehicle.sprung_range, vehicle.unsprung_range), bridge_s=bridge_s(vehicle),
+    )  # fmt: skip
+    _same_judged(streamed, whole)
+
+
+def test_a_long_log_with_a_bias_clipping_and_gaps_streams_to_the_whole_logs_judge_stage():
+    """Ten minutes at 1 kHz, a body bias from 200 s (the latch), wheel readings
+    clipped at the sensor's range for 3-40 ms at a time (saturation, the windows it
+    touches), and gaps; judged in blocks of several sizes."""
+    t = np.arange(0, 600, 0.001)
+    rng = np.random.default_rng(5)
+    body = G + 0.4 * np.sin(2 * np.pi * 1.1 * t) + 0.05 * rng.standard_normal(len(t)) + np.where(t > 200, 0.5, 0)
+    wheel = G + 2.0 * np.sin(2 * np.pi * 11 * t) + 0.3 * rng.standard_normal(len(t))
+    for at, samples in ((100_000, 40), (262_140, 10), (262_300, 3), (400_050, 5), (400_500, 4), (450_000, 25)):
+        wheel[at : at + samples] = 30.0  # 5 samples (5 ms) and more saturate
+    keep = ~((t > 300) & (t < 301)) & ~((t > 590) & (t < 590.5))
+    rec = _recording(_imu("/body/imu.linear_acceleration.z", t[keep], body[keep]),
+                     _imu("/wheel/imu.linear_acceleration.z", t, wheel))  # fmt: skip
+    vehicle = corner_vehicle("genesis_coupe")
+    s, u = rec.channels
+    ranges = (19.6, 19.6)
+    signals = condition(rec.channels[s], rec.channels[u], rec.first_ns, ranges=ranges)
+    assert signals.clipped.any() and len(signals.segments) == 3
+    whole = _whole_judged(signals, vehicle)
+    for size in (4099, 1 << 17):
+        streamed = _judged_streamed(Sliced(rec, size), s, u, rec.first_ns, vehicle, ranges=ranges)
+        assert streamed[0].since_s[0] is not None and streamed[3] >= 2  # the bias latched
+        _same_judged(streamed, whole)

@@ -34,7 +34,7 @@ from suspscan.diagnosis.evaluator import (
     load_model,
     segment_cuts,
 )
-from suspscan.diagnosis.features import FeaturePipeline, WindowFeatures, recently
+from suspscan.diagnosis.features import LATCH_PASSES, FeaturePipeline, WindowFeatures, recently
 from suspscan.diagnosis.metrics import score
 from suspscan.diagnosis.sequential import fault_templates, load_calibration, sequential_tests, verdict_calibration
 from suspscan.diagnosis.types import Diagnosis
@@ -593,11 +593,6 @@ def _step_response(fio: FaultIsolationObserver, feature_pipeline: FeaturePipelin
         r = residuals(fio, y, sample_rate, "zero")
         out[:, k] = feature_pipeline.lowpassed(feature_pipeline.scaled(r), sample_rate)[:, k]
     return out
-
-
-LATCH_PASSES = 4
-"""At most this many passes to settle which sensors are found faulty, and from when
-(the roles of :meth:`FeaturePipeline.common_mode_free`)."""
 
 
 def _judge_residuals(

@@ -368,6 +368,12 @@ def intervals_from_indicator(
         edges = np.diff(np.concatenate([[0], f[a:b], [0]]))
         for i, j in zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1) - 1, strict=True):
             runs.append((float(time_s[a + i]), float(time_s[a + j])))
+    return intervals_from_runs(runs, rule)
+
+
+def intervals_from_runs(runs: list[tuple[float, float]], rule: IntervalRule) -> list[tuple[float, float]]:
+    """:func:`intervals_from_indicator` of the runs of flags (first, last flagged time
+    [s]) in time order: minimum duration per run, then merging."""
     merged: list[list[float]] = []
     for start, end in runs:
         if not rule.recurring and end - start < rule.min_duration_s - 1e-9:

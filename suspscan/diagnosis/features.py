@@ -270,6 +270,10 @@ class FeaturePipeline:
         return WindowFeatures(np.concatenate(times), np.concatenate(means), np.concatenate(stds), np.concatenate(valid))
 
 
+LATCH_PASSES = 4
+"""At most this many passes to settle which sensors are found faulty, and from when
+(the roles of :meth:`FeaturePipeline.common_mode_free`)."""
+
 COMMON_BLOCK = 1 << 15
 """Samples of :meth:`FeaturePipeline.common_mode_free` taken together. [-]"""
 

@@ -30,7 +30,7 @@ Design and the state each later stage will carry: ``docs/site/streaming.md``.
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from itertools import chain
 from typing import Protocol
@@ -48,6 +48,7 @@ from suspscan.diagnosis.conditioning import (
     QUANTUM_MIN_STEPS,
     QUANTUM_ROUNDING,
     QUANTUM_SHARE,
+    SATURATION_MIN_S,
     UNITS,
     Signals,
     _check_options,
@@ -59,7 +60,9 @@ from suspscan.diagnosis.conditioning import (
     grid_size,
     mount_tilt,
 )
-from suspscan.diagnosis.features import FeaturePipeline
+from suspscan.diagnosis.detectors import LEVEL_EIGENVALUE, LEVEL_LIMIT, LEVEL_MEAN_S
+from suspscan.diagnosis.evaluator import Evaluator, IntervalRule, intervals_from_indicator, intervals_from_runs
+from suspscan.diagnosis.features import LATCH_PASSES, WARMUP_TIME_CONSTANTS, FeaturePipeline, WindowFeatures
 from suspscan.errors import SuspscanError
 from suspscan.model.observer import RUN_BLOCK, DiscreteRun, FaultIsolationObserver, discretize, start_from_data
 
@@ -814,6 +817,9 @@ class ResidualPiece:
     start: int
     residuals: np.ndarray
     lowpassed: np.ndarray
+    segment_start: int | None = None  # None: off the segments (NaN)
+    warmups_s: tuple[float, float] = (0.0, 0.0)
+    ends_segment: bool = False
 
 
 class _SegmentRun:
@@ -828,6 +834,7 @@ class _SegmentRun:
         self.emitted = 0  # samples of the segment run so far
         self.run: DiscreteRun | None = None
         self.zi: np.ndarray | None = None
+        self.warmups = (0.0, 0.0)
 
     def add(self, y: np.ndarray, ended: bool) -> list[ResidualPiece]:
         if len(y):
@@ -843,16 +850,21 @@ class _SegmentRun:
                 self._begin(held)
             block, rest = held[:RUN_BLOCK], held[RUN_BLOCK:]
             self.held, self.held_n = ([rest] if len(rest) else []), len(rest)
-            out.append(self._block(block))
+            out.append(self._block(block, ended and not len(rest)))
+        if ended and not self.held_n and (not out or not out[-1].ends_segment):
+            # The last block went out before the end was known: an empty one says it.
+            empty = np.empty((0, 2))
+            out.append(ResidualPiece(self.start + self.emitted, empty, empty, self.start, self.warmups, True))
         return out
 
     def _begin(self, head: np.ndarray) -> None:
         s = self.stream
         x0, settled = start_from_data(s.fio, head[: s.head_n], s.sample_rate, s.max_s)
-        s.warmups.append(s.pipeline.warmup_s if settled is None else (settled, settled))
+        self.warmups = s.pipeline.warmup_s if settled is None else (settled, settled)
+        s.warmups.append(self.warmups)
         self.run = DiscreteRun(s.sys, head[0], x0)
 
-    def _block(self, y: np.ndarray) -> ResidualPiece:
+    def _block(self, y: np.ndarray, last: bool) -> ResidualPiece:
         s = self.stream
         assert self.run is not None
         r = self.run.block(y) + y @ s.sys.D.T
@@ -861,7 +873,7 @@ class _SegmentRun:
             head = scaled[: max(1, int(round(0.5 * s.sample_rate)))].mean(axis=0)
             self.zi = scipy.signal.sosfilt_zi(s.sos)[:, :, None] * head[None, None, :]
         low, self.zi = scipy.signal.sosfilt(s.sos, scaled, axis=0, zi=self.zi)
-        piece = ResidualPiece(self.start + self.emitted, r, low)
+        piece = ResidualPiece(self.start + self.emitted, r, low, self.start, self.warmups, last)
         self.emitted += len(y)
         return piece
 
@@ -917,3 +929,415 @@ class ResidualStream:
     def _invalid(self, a: int, b: int) -> list[ResidualPiece]:
         nan = np.full((b - a, 2), np.nan)
         return [ResidualPiece(a, nan, nan.copy())] if b > a else []
+
+
+@dataclass(frozen=True)
+class JudgedPiece:
+    """A block of the judged residuals (:meth:`FeaturePipeline.judged`) within one
+    segment: ``start`` its first grid index, ``time_s`` (L,) [s], ``judged`` (L, 2)
+    [m/s^2 of equivalent bias]; the segment's first grid index and warm-ups [s], and
+    whether this is the segment's last block."""
+
+    start: int
+    time_s: np.ndarray
+    judged: np.ndarray
+    segment_start: int
+    warmups_s: tuple[float, float]
+    ends_segment: bool
+
+
+@dataclass(frozen=True)
+class JudgeBlock:
+    """What one judge pass hands on for a block: the judged residuals, and the level
+    test's flags (L, 2) over the same samples (saturation taken off)."""
+
+    judged: JudgedPiece
+    levels: np.ndarray
+
+
+class _Filter:
+    """``features.retimed`` carried across blocks: the bilinear first-order filter from
+    lam_from to lam_to, started in steady state at the first sample."""
+
+    def __init__(self, sample_rate: float, lam_from: float, lam_to: float) -> None:
+        self.same = lam_from == lam_to
+        if not self.same:
+            b, a = scipy.signal.bilinear([1.0, -lam_from], [1.0, -lam_to], fs=sample_rate)
+            self.b, self.a = b * lam_to / lam_from, a
+        self.zi: np.ndarray | None = None
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        if self.same:
+            return x.copy()
+        if self.zi is None:
+            self.zi = scipy.signal.lfilter_zi(self.b, self.a) * x[0]
+        y, self.zi = scipy.signal.lfilter(self.b, self.a, x, zi=self.zi)
+        return y
+
+
+class _CumSum:
+    """A cumulative sum from a segment's first sample, as ``np.cumsum`` gives it, with
+    the last ``keep`` sums held for the windows that reach back over them."""
+
+    def __init__(self, keep: int, columns: int, prefix: bool) -> None:
+        self.keep, self.prefix = keep, prefix  # prefix: the first sum is 0.0 + x[0] (the squares' form)
+        self.sums = np.zeros((1, columns))  # c[base:], c[0] = 0
+        self.base = 0
+
+    def add(self, x: np.ndarray) -> None:
+        if self.base == 0 and len(self.sums) == 1 and not self.prefix:
+            new = np.cumsum(x, axis=0)
+        else:
+            new = np.cumsum(np.concatenate([self.sums[-1:], x]), axis=0)[1:]
+        self.sums = np.concatenate([self.sums, new])
+
+    @property
+    def end(self) -> int:
+        """The index one past the last sum held: the samples added so far."""
+        return self.base + len(self.sums) - 1
+
+    def at(self, i: np.ndarray) -> np.ndarray:
+        return self.sums[i - self.base]
+
+    def trim(self) -> None:
+        drop = max(0, len(self.sums) - self.keep - 1)
+        self.sums, self.base = self.sums[drop:], self.base + drop
+
+
+class _SegmentJudge:
+    """One segment through :meth:`FeaturePipeline.common_mode_free` (with the sensors
+    found faulty from ``since`` on), the windows and the level test."""
+
+    def __init__(self, judge: JudgeStream, start: int, warmups_s: tuple[float, float]) -> None:
+        self.j, self.start, self.warmups_s = judge, start, warmups_s
+        p, fs = judge.pipeline, judge.sample_rate
+        lam = p.eigenvalues
+        self.n = 0  # samples of the segment seen
+        self.other_retimed = {k: _Filter(fs, lam[k], lam[1 - k]) for k in (0, 1)}  # low_k to j's time
+        self.reference_retimed = {k: _Filter(fs, lam[1 - k], lam[k]) for k in (0, 1)}  # reference_j to k's time
+        self.follow = {j: max(1, int(round(WARMUP_TIME_CONSTANTS / abs(lam[j]) * fs))) for j in (0, 1)}
+        self.held: dict[int, float] = {}
+        self.w = max(2, int(round(p.window_s * fs)))
+        self.hop = max(1, int(round(p.hop_s * fs)))
+        self.warmup = np.round(np.asarray(warmups_s) * fs)
+        self.first_end = max(self.w, int(self.warmup.min()))
+        self.next_end = self.first_end
+        self.sums = _CumSum(self.w, 2, prefix=False)
+        self.squares = _CumSum(self.w, 2, prefix=True)
+        self.level_n = max(1, int(round(LEVEL_MEAN_S * fs)))
+        self.level_first = [max(self.level_n, int(round(w * fs))) for w in warmups_s]
+        self.level_retimed = [_Filter(fs, lam[k], min(lam[k], LEVEL_EIGENVALUE)) for k in (0, 1)]
+        self.level_sums = [_CumSum(self.level_n, 1, prefix=False) for _ in (0, 1)]
+        self.pending_level: list[np.ndarray] = [np.zeros(0, dtype=bool), np.zeros(0, dtype=bool)]
+
+    def add(self, time_s: np.ndarray, low: np.ndarray, touched_end: np.ndarray) -> tuple[np.ndarray, ...]:
+        """The judged block, its level flags and the previous block's last one
+        (:meth:`_levels`); the windows ending in it go to the judge."""
+        a = self.start + self.n  # the block's first grid index
+        judged = self._common_mode_free(low, a)
+        self._windows(judged, time_s, touched_end)
+        levels, before = self._levels(judged)
+        self.n += len(low)
+        return judged, levels, before
+
+    def _since(self, k: int, a: int, length: int) -> int | None:
+        """Sensor k's faulty-from sample within this block (0..length), or None."""
+        i0 = self.j.since_index[k]
+        if i0 is None:
+            return None
+        return int(min(max(i0 - a, 0), length))
+
+    def _common_mode_free(self, low: np.ndarray, a: int) -> np.ndarray:
+        """:meth:`FeaturePipeline.common_mode_free` of this block, its filters carried."""
+        bound = self.j.pipeline.common_mode_bound
+        out = np.empty_like(low)
+        for k, j in ((0, 1), (1, 0)):
+            reference = low[:, j].copy()
+            if self.j.since_index[j] is not None:
+                moved = self.other_retimed[k](low[:, k])  # from the segment's first sample on
+                r0 = max(self.j.since_index[j] - self.start, 0)  # j's faulty-from, in the segment
+                lo = max(r0 - self.n, 0)
+                if lo < len(low):
+                    # j's bias: followed for ``follow`` samples from r0, then held at the last one.
+                    since_r0 = self.n + np.arange(lo, len(low)) - r0
+                    level = reference[lo:] - moved[lo:]
+                    n = self.follow[j]
+                    at = np.flatnonzero(since_r0 == n - 1)
+                    if at.size:
+                        self.held[j] = float(level[at[0]])
+                    if j in self.held:
+                        level[since_r0 >= n] = self.held[j]
+                    reference[lo:] -= level
+            other = self.reference_retimed[k](reference)
+            own = low[:, k]
+            common = np.where(np.abs(own) <= np.abs(other), own, other)
+            np.clip(common, -bound, bound, out=common)
+            since_k = self._since(k, a, len(low))
+            if since_k is not None:
+                common[since_k:] = 0.0  # k is faulty: judged as it is from then on
+            np.subtract(own, common, out=out[:, k])
+        return out
+
+    def _windows(self, judged: np.ndarray, time_s: np.ndarray, touched_end: np.ndarray) -> None:
+        self.sums.add(judged)
+        self.squares.add(judged**2)
+        end = self.sums.end
+        if self.next_end <= end:
+            ends = np.arange(self.next_end, end + 1, self.hop)
+            self.next_end = int(ends[-1]) + self.hop
+            mean = (self.sums.at(ends) - self.sums.at(ends - self.w)) / self.w
+            mean_square = (self.squares.at(ends) - self.squares.at(ends - self.w)) / self.w
+            local = ends - 1 - self.n  # within this block
+            ok = ends[:, None] >= self.warmup[None, :]
+            ok &= ~touched_end[local, None]
+            self.j.window_parts.append((time_s[local], mean, np.sqrt(np.maximum(mean_square - mean**2, 0)), ok))
+        self.sums.trim()
+        self.squares.trim()
+
+    def _levels(self, judged: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The level flags of this block's samples, and of the previous block's last
+        sample where only this block tells (the batch skips a segment no longer than
+        the test's start, so its first judged sample waits for one more)."""
+        flags = np.zeros(judged.shape, dtype=bool)
+        before = np.zeros(2, dtype=bool)
+        for k in (0, 1):
+            c = self.level_sums[k]
+            c.add(self.level_retimed[k](judged[:, k])[:, None])
+            first, n = self.level_first[k], self.level_n
+            # Sample i (segment index) is judged on (c[i + 1] - c[i + 1 - n]) / n from
+            # i = first - 1 on, once the segment holds more than ``first`` samples.
+            hi = self.n + len(judged)
+            if hi > first:
+                lo = max(first - 1, self.n - 1 if self.n == first else self.n)
+                i = np.arange(lo, hi)
+                over = np.abs((c.at(i + 1)[:, 0] - c.at(i + 1 - n)[:, 0]) / n) > self.j.level_limits[k]
+                if lo < self.n:
+                    before[k], over = over[0], over[1:]
+                flags[len(judged) - len(over) :, k] = over
+            c.trim()
+        return flags, before
+
+
+class _SignalBuffer:
+    """The conditioned blocks not yet behind the residual stage: their times and
+    whether either channel was clipped, by grid index."""
+
+    def __init__(self) -> None:
+        self.start = 0
+        self.time_s = np.empty(0)
+        self.clipped = np.empty(0, dtype=bool)
+
+    def add(self, piece: SignalsPiece) -> None:
+        self.time_s = np.concatenate([self.time_s, piece.time_s])
+        self.clipped = np.concatenate([self.clipped, piece.clipped.any(axis=1)])
+
+    @property
+    def end(self) -> int:
+        return self.start + len(self.time_s)
+
+    def window(self, a: int, b: int) -> tuple[np.ndarray, np.ndarray, int]:
+        """Times and clipped flags of [a, b) clipped to what is held, and the first index."""
+        a, b = max(a, self.start), min(b, self.end)
+        return self.time_s[a - self.start : b - self.start], self.clipped[a - self.start : b - self.start], a
+
+    def trim(self, before: int) -> None:
+        drop = max(0, min(before, self.end) - self.start)
+        self.time_s, self.clipped, self.start = self.time_s[drop:], self.clipped[drop:], self.start + drop
+
+
+class JudgeStream:
+    """One pass of ``corner._judge_residuals``' loop in pieces: the judged residuals,
+    the windows (kept whole: 10 a second) and the level test's flags, with the sensors
+    found faulty from the grid indices ``since_index`` (None: not found). Fed the
+    conditioned blocks and the residual blocks of the same log, in grid order."""
+
+    def __init__(self, pipeline: FeaturePipeline, sample_rate: float, since_index: tuple[int | None, int | None],
+                 level_limits: tuple[float, float], n: int) -> None:  # fmt: skip
+        self.pipeline, self.sample_rate, self.since_index, self.level_limits, self.n = (
+            pipeline, sample_rate, since_index, level_limits, n)  # fmt: skip
+        self.shortest = max(2, int(np.ceil(SATURATION_MIN_S * sample_rate - 1e-9)))
+        self.settle = int(round(pipeline.settle_s * sample_rate))
+        self.window_n = max(2, int(round(pipeline.window_s * sample_rate)))
+        self.last_excluded = -(1 << 62)  # grid index of the last saturated sample
+        self.signals = _SignalBuffer()
+        self.waiting: list[ResidualPiece] = []
+        self.segment: _SegmentJudge | None = None
+        self.window_parts: list[tuple[np.ndarray, ...]] = []
+        self.pending: JudgeBlock | None = None  # one block late: its last level flag may come with the next
+        self.pending_near = False  # whether the pending block's last sample is near a saturation
+
+    def add(self, signals: SignalsPiece | None, residual: list[ResidualPiece]) -> list[JudgeBlock]:
+        """Blocks now final. ``signals`` None: the log has ended (and ``residual`` holds its last blocks)."""
+        if signals is not None:
+            self.signals.add(signals)
+        self.waiting += residual
+        out: list[JudgeBlock] = []
+        ended = signals is None
+        while self.waiting:
+            r = self.waiting[0]
+            b = r.start + len(r.residuals)
+            if not ended and self.signals.end < min(self.n, b + self.shortest - 1):
+                break  # saturation looks ahead a clipped run's shortest length
+            self.waiting.pop(0)
+            out += self._residual(r)
+            self.signals.trim(b - self.shortest + 1)
+        if ended and self.pending is not None:
+            out.append(self.pending)
+            self.pending = None
+        return out
+
+    def _residual(self, r: ResidualPiece) -> list[JudgeBlock]:
+        if r.segment_start is None:
+            return []
+        if not len(r.residuals):  # the segment ended with the last block
+            out = [] if self.pending is None else [self.pending]
+            self.pending, self.segment = None, None
+            return out
+        a, b = r.start, r.start + len(r.residuals)
+        if self.segment is None or self.segment.start != r.segment_start:
+            self.segment = _SegmentJudge(self, r.segment_start, r.warmups_s)
+        time_s, excluded = self._excluded(a, b)
+        near = self._recently(excluded, a, self.settle)
+        touched = self._recently(excluded, a, self.window_n + self.settle)
+        if len(excluded):
+            hits = np.flatnonzero(excluded)
+            if hits.size:
+                self.last_excluded = a + int(hits[-1])
+        judged, levels, before = self.segment.add(time_s, r.lowpassed, touched)
+        levels &= ~near[:, None]
+        out = []
+        if self.pending is not None:
+            if before.any() and self.pending.judged.segment_start == r.segment_start:
+                self.pending.levels[-1] |= before & ~self.pending_near
+            out.append(self.pending)
+        block = JudgeBlock(JudgedPiece(a, time_s, judged, r.segment_start, r.warmups_s, r.ends_segment), levels)
+        self.pending, self.pending_near = block, (near[-1] if len(near) else False)
+        if r.ends_segment:
+            out.append(block)
+            self.pending, self.segment = None, None
+        return out
+
+    def _excluded(self, a: int, b: int) -> tuple[np.ndarray, np.ndarray]:
+        """The grid times of [a, b) and ``conditioning.saturated`` there: clipped runs of
+        at least ``shortest`` samples, judged on the samples up to ``shortest - 1`` either side."""
+        s = self.shortest
+        t, clipped, first = self.signals.window(a - s + 1, b + s - 1)
+        edges = np.diff(np.concatenate([[0], clipped.astype(np.int8), [0]]))
+        starts, stops = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+        keep = stops - starts >= s
+        mask = np.zeros(len(clipped), dtype=bool)
+        for i, j in zip(starts[keep], stops[keep], strict=True):
+            mask[i:j] = True
+        return t[a - first : b - first], mask[a - first : b - first]
+
+    def _recently(self, excluded: np.ndarray, a: int, n: int) -> np.ndarray:
+        """``features.recently(excluded, n)`` on [a, a + len): an excluded sample within n - 1 before."""
+        if n < 1:
+            return np.zeros(len(excluded), dtype=bool)
+        idx = np.where(excluded, np.arange(a, a + len(excluded)), -(1 << 62))
+        last = np.maximum.accumulate(np.concatenate([[self.last_excluded], idx]))[1:]
+        return np.arange(a, a + len(excluded)) - last < n
+
+    def features(self) -> WindowFeatures:
+        """Every window of the pass, once the log has ended."""
+        if not self.window_parts:
+            return WindowFeatures(np.zeros(0), np.zeros((0, 2)), np.zeros((0, 2)), np.zeros((0, 2), dtype=bool))
+        return WindowFeatures(*(np.concatenate(column) for column in zip(*self.window_parts, strict=True)))
+
+
+class _Runs:
+    """Runs of True per sensor, (first, last) grid times [s], from blocks in grid order."""
+
+    def __init__(self) -> None:
+        self.runs: list[list[tuple[float, float]]] = [[], []]
+        self.open: list[tuple[float, float] | None] = [None, None]  # (first, last so far)
+        self.end = -1  # the last grid index seen
+
+    def add(self, start: int, time_s: np.ndarray, flags: np.ndarray) -> None:
+        for k in (0, 1):
+            f = flags[:, k]
+            if self.open[k] is not None and (start != self.end + 1 or not len(f) or not f[0]):
+                self.runs[k].append(self.open[k])  # type: ignore[arg-type]
+                self.open[k] = None
+            edges = np.diff(np.concatenate([[0], f.astype(np.int8), [0]]))
+            for i, j in zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1) - 1, strict=True):
+                first = self.open[k][0] if (i == 0 and self.open[k] is not None) else float(time_s[i])
+                self.open[k] = None
+                if j == len(f) - 1:
+                    self.open[k] = (first, float(time_s[j]))
+                else:
+                    self.runs[k].append((first, float(time_s[j])))
+        if len(time_s):
+            self.end = start + len(time_s) - 1
+
+    def finish(self) -> list[list[tuple[float, float]]]:
+        for k in (0, 1):
+            if self.open[k] is not None:
+                self.runs[k].append(self.open[k])  # type: ignore[arg-type]
+                self.open[k] = None
+        return self.runs
+
+
+@dataclass(frozen=True)
+class JudgedStream:
+    """What the streamed judge stage gives: the last pass's windows, SVM decisions and
+    indicators, the level test's runs per sensor ((first, last) flagged times [s]), each
+    segment's warm-ups [s], and the faulty-from times of that pass [s]."""
+
+    features: WindowFeatures
+    decisions: np.ndarray
+    indicators: np.ndarray
+    level_runs: list[list[tuple[float, float]]]
+    warmups: list[tuple[float, float]]
+    since_s: tuple[float | None, float | None]
+
+
+def grid_index(stream: StreamedConditioning, t: float) -> int:
+    """The first grid index whose time is at or after ``t`` [s] (``n`` if none), as
+    ``np.searchsorted`` finds it on the grid's times."""
+    guess = int(np.clip(np.ceil((t - stream.start_s) * stream.sample_rate), 0, stream.n))
+    near = np.arange(max(0, guess - 2), min(stream.n, guess + 3))
+    times = stream.start_s + near / stream.sample_rate
+    return int(near[0] + np.searchsorted(times, t)) if len(near) else stream.n
+
+
+def judge_streamed(
+    stream: StreamedConditioning,
+    fio: FaultIsolationObserver,
+    pipeline: FeaturePipeline,
+    evaluator: Evaluator,
+    rule: IntervalRule,
+    svm_thresholds: tuple[float, float] = (0.0, 0.0),
+    level_limits: tuple[float, float] = (LEVEL_LIMIT, LEVEL_LIMIT),
+    blocks: Callable[[int, list[JudgeBlock]], None] | None = None,
+) -> JudgedStream:
+    """``corner._judge_residuals`` on a streamed log: each pass of its loop reads the
+    log again (conditioning, residuals, the judge stage) with the faulty-from times the
+    last pass found, until they settle (at most ``LATCH_PASSES``); ``blocks(pass, list)``
+    receives each pass's judged blocks as they come."""
+    since: tuple[float | None, float | None] = (None, None)
+    for number in range(LATCH_PASSES):
+        index = tuple(None if t is None else grid_index(stream, t) for t in since)
+        residual = ResidualStream(fio, pipeline, stream.sample_rate)
+        judge = JudgeStream(pipeline, stream.sample_rate, index, level_limits, stream.n)  # type: ignore[arg-type]
+        runs = _Runs()
+        for piece in chain(stream.pieces(), [None]):
+            out = judge.add(piece, residual.add(piece))
+            for b in out:
+                runs.add(b.judged.start, b.judged.time_s, b.levels)
+            if blocks is not None:
+                blocks(number, out)
+        features = judge.features()
+        decisions = evaluator.decisions(features)
+        indicators = evaluator.indicators(features, decisions, svm_thresholds)
+        level_runs = runs.finish()
+        first = tuple(
+            min([spans[0][0] for spans in (intervals_from_indicator(features.time_s, indicators[:, k], rule),
+                                           intervals_from_runs(level_runs[k], rule)) if spans], default=None)
+            for k in (0, 1)
+        )  # fmt: skip
+        result = JudgedStream(features, decisions, indicators, level_runs, residual.warmups, since)
+        if first == since:
+            break
+        since = first  # type: ignore[assignment]
+    return result
