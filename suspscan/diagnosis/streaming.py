@@ -69,9 +69,10 @@ from suspscan.model.observer import RUN_BLOCK, DiscreteRun, FaultIsolationObserv
 TABLE_CAP = 1 << 20
 """Distinct values a survey table may hold (16 MB): the steps between stamps, the header
 clock's offsets. Beyond it the log is not streamed. [-]"""
-SMALLEST_KEPT = 1 << 16
-"""Distinct step magnitudes kept, the smallest, once a channel's table of steps is full:
-enough to find its smallest step above the float rounding at the end. [-]"""
+SMALLEST_KEPT = 1 << 12
+"""Distinct step magnitudes a channel's table holds; beyond, only the smallest are
+kept, enough to find its smallest step above the float rounding at the end (a float
+channel's case; a quantised one has a few hundred). [-]"""
 GRID_BLOCK = 1 << 16
 """Grid samples conditioned together. [-]"""
 
@@ -166,6 +167,10 @@ class _Steps:
         tol = self.tolerance()
         steps = steps[steps > tol]
         self.above += len(steps)
+        if self.full:  # only a step below the largest kept one can enter the table
+            steps = steps[steps < self.values[-1]] if len(self.values) else steps[:0]
+            if not len(steps) and not (self.values <= tol).any():
+                return
         values, counts = np.unique(steps, return_counts=True)
         merged, inverse = np.unique(np.concatenate([self.values, values]), return_inverse=True)
         counts = np.bincount(inverse, np.concatenate([self.counts, counts])).astype(np.int64)
