@@ -153,6 +153,7 @@ class _Steps:
         self.lost = False  # values ran empty while full: the smallest step is unknown
         self.n = 0
         self.misses: np.ndarray | None = None  # per divisor, from a third read
+        self.sample: tuple[np.ndarray, np.ndarray] | None = None
 
     def tolerance(self) -> float:
         return QUANTUM_ROUNDING * self.high
@@ -177,8 +178,9 @@ class _Steps:
         out = merged <= tol  # a rounding that grew since: those steps no longer count
         self.above -= int(counts[out].sum())
         merged, counts = merged[~out], counts[~out]
-        if len(merged) > SMALLEST_KEPT:
+        if len(merged) > SMALLEST_KEPT and not self.full:
             self.full = True
+            self.sample = (merged, counts)  # what the table held when it filled: a lower bound of the counts
         if self.full:
             merged, counts = merged[:SMALLEST_KEPT], counts[:SMALLEST_KEPT]
             if not len(merged) and self.above:
@@ -197,7 +199,25 @@ class _Steps:
             return True, _quantum_of(self.values, self.counts, smallest, tol), smallest
         if smallest <= 1e3 * tol:  # quantum() gives up at its first divisor
             return True, None, smallest
+        if self._misses_enough(smallest, tol):
+            return True, None, smallest
         return False, None, smallest
+
+    def _misses_enough(self, smallest: float, tol: float) -> bool:
+        """Whether the steps the table held when it filled already miss every
+        candidate quantum by more than its share (a float channel's case): they are a
+        part of all the steps, so the whole misses at least as many."""
+        assert self.sample is not None
+        values, counts = self.sample
+        counts = counts[values > tol]
+        values = values[values > tol]
+        for divisor in range(1, QUANTUM_DIVISORS + 1):
+            q = smallest / divisor
+            if q <= 1e3 * tol:
+                return True
+            if (self.above - _misses(values, counts, q, tol)) / self.above >= QUANTUM_SHARE:
+                return False
+        return True
 
 
 def _misses(steps: np.ndarray, counts: np.ndarray, q: float, tol: float) -> int:
