@@ -78,8 +78,18 @@ def _child(kind: str, path: str) -> None:
             ranges=(vehicle.sprung_range, vehicle.unsprung_range), bridge_s=bridge_s(vehicle),
         )  # fmt: skip
         passes: list[int] = []
-        r = judge_streamed(stream, fio, pipeline, evaluator, DEFAULT_RULE, thresholds.svm, thresholds.level,
-                           blocks=lambda number, out: passes.append(number))  # fmt: skip
+
+        class Count:
+            def __init__(self, number: int) -> None:
+                passes.append(number)
+
+            def signals(self, piece: object) -> None: ...
+
+            def residuals(self, pieces: object) -> None: ...
+
+            def judged(self, blocks: object) -> None: ...
+
+        r = judge_streamed(stream, fio, pipeline, evaluator, DEFAULT_RULE, thresholds.svm, thresholds.level, Count)
         levels = [intervals_from_runs(r.level_runs[k], DEFAULT_RULE) for k in (0, 1)]
         digest = _digest(r.features, r.decisions, r.indicators, levels, r.warmups)
         extra = {"latch_passes": max(passes) + 1, "streamed_read": chunks.streamed}

@@ -64,5 +64,5 @@ nav:
       - JSON documents: json.md
   - Benchmarks: benchmarks.md
   - Layout and architecture: layout.md
-  - Streaming (design, not built): streaming.md
+  - Streaming (design, partly built): streaming.md
   - API reference: api.md

@@ -303,8 +303,21 @@ def _judged_streamed(source, s, u, first_ns, vehicle, **options):
     pipeline = evaluator.pipeline.for_design((dc[0], dc[1]), fio.eigenvalues)
     stream = StreamedConditioning(source, s, u, first_ns, **options)
     passes: dict[int, list] = {}
-    result = judge_streamed(stream, fio, pipeline, evaluator, DEFAULT_RULE,
-                            blocks=lambda number, out: passes.setdefault(number, []).extend(out))  # fmt: skip
+
+    class Gather:
+        def __init__(self, number):
+            self.blocks = passes.setdefault(number, [])
+
+        def signals(self, piece):
+            pass
+
+        def residuals(self, pieces):
+            pass
+
+        def judged(self, blocks):
+            self.blocks.extend(blocks)
+
+    result = judge_streamed(stream, fio, pipeline, evaluator, DEFAULT_RULE, observe=Gather)
     judged = np.full((stream.n, 2), np.nan)
     levels = np.zeros((stream.n, 2), dtype=bool)
     for b in passes[max(passes)]:

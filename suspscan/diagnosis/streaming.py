@@ -31,7 +31,7 @@ Design and the state each later stage will carry: ``docs/site/streaming.md``.
 from __future__ import annotations
 
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from itertools import chain
 from typing import Protocol
 
@@ -973,11 +973,14 @@ class JudgedPiece:
 
 @dataclass(frozen=True)
 class JudgeBlock:
-    """What one judge pass hands on for a block: the judged residuals, and the level
-    test's flags (L, 2) over the same samples (saturation taken off)."""
+    """What one judge pass hands on for a block: the judged residuals, the level test's
+    flags (L, 2) over the same samples (saturation taken off), and whether each sample
+    lies outside a saturation's reach within its segment (L,) (where the sequential test
+    runs: ``corner.unsaturated_segments``)."""
 
     judged: JudgedPiece
     levels: np.ndarray
+    unsaturated: np.ndarray
 
 
 class _Filter:
@@ -1184,6 +1187,7 @@ class JudgeStream:
         self.settle = int(round(pipeline.settle_s * sample_rate))
         self.window_n = max(2, int(round(pipeline.window_s * sample_rate)))
         self.last_excluded = -(1 << 62)  # grid index of the last saturated sample
+        self.segment_last_excluded = self.last_excluded  # ... in the open segment
         self.signals = _SignalBuffer()
         self.waiting: list[ResidualPiece] = []
         self.segment: _SegmentJudge | None = None
@@ -1215,19 +1219,22 @@ class JudgeStream:
         if r.segment_start is None:
             return []
         if not len(r.residuals):  # the segment ended with the last block
-            out = [] if self.pending is None else [self.pending]
+            out = []
+            if self.pending is not None:
+                out = [replace(self.pending, judged=replace(self.pending.judged, ends_segment=True))]
             self.pending, self.segment = None, None
             return out
         a, b = r.start, r.start + len(r.residuals)
         if self.segment is None or self.segment.start != r.segment_start:
             self.segment = _SegmentJudge(self, r.segment_start, r.warmups_s)
+            self.segment_last_excluded = -(1 << 62)  # a saturation's reach ends at a gap
         time_s, excluded = self._excluded(a, b)
-        near = self._recently(excluded, a, self.settle)
-        touched = self._recently(excluded, a, self.window_n + self.settle)
-        if len(excluded):
-            hits = np.flatnonzero(excluded)
-            if hits.size:
-                self.last_excluded = a + int(hits[-1])
+        near = self._recently(excluded, a, self.settle, self.last_excluded)
+        touched = self._recently(excluded, a, self.window_n + self.settle, self.last_excluded)
+        unsaturated = ~self._recently(excluded, a, self.settle, self.segment_last_excluded)
+        hits = np.flatnonzero(excluded)
+        if hits.size:
+            self.last_excluded = self.segment_last_excluded = a + int(hits[-1])
         judged, levels, before = self.segment.add(time_s, r.lowpassed, touched)
         levels &= ~near[:, None]
         out = []
@@ -1235,7 +1242,8 @@ class JudgeStream:
             if before.any() and self.pending.judged.segment_start == r.segment_start:
                 self.pending.levels[-1] |= before & ~self.pending_near
             out.append(self.pending)
-        block = JudgeBlock(JudgedPiece(a, time_s, judged, r.segment_start, r.warmups_s, r.ends_segment), levels)
+        piece = JudgedPiece(a, time_s, judged, r.segment_start, r.warmups_s, r.ends_segment)
+        block = JudgeBlock(piece, levels, unsaturated)
         self.pending, self.pending_near = block, (near[-1] if len(near) else False)
         if r.ends_segment:
             out.append(block)
@@ -1255,12 +1263,14 @@ class JudgeStream:
             mask[i:j] = True
         return t[a - first : b - first], mask[a - first : b - first]
 
-    def _recently(self, excluded: np.ndarray, a: int, n: int) -> np.ndarray:
-        """``features.recently(excluded, n)`` on [a, a + len): an excluded sample within n - 1 before."""
+    @staticmethod
+    def _recently(excluded: np.ndarray, a: int, n: int, last_before: int) -> np.ndarray:
+        """``features.recently(excluded, n)`` on [a, a + len): an excluded sample within
+        n - 1 before, the last one before ``a`` at ``last_before``."""
         if n < 1:
             return np.zeros(len(excluded), dtype=bool)
         idx = np.where(excluded, np.arange(a, a + len(excluded)), -(1 << 62))
-        last = np.maximum.accumulate(np.concatenate([[self.last_excluded], idx]))[1:]
+        last = np.maximum.accumulate(np.concatenate([[last_before], idx]))[1:]
         return np.arange(a, a + len(excluded)) - last < n
 
     def features(self) -> WindowFeatures:
@@ -1326,6 +1336,17 @@ def grid_index(stream: StreamedConditioning, t: float) -> int:
     return int(near[0] + np.searchsorted(times, t)) if len(near) else stream.n
 
 
+class PassObserver(Protocol):
+    """What a later stage sees of one pass of :func:`judge_streamed`: every conditioned
+    block (None at the end), the residual blocks and the judged blocks, as they come."""
+
+    def signals(self, piece: SignalsPiece | None) -> None: ...
+
+    def residuals(self, pieces: list[ResidualPiece]) -> None: ...
+
+    def judged(self, blocks: list[JudgeBlock]) -> None: ...
+
+
 def judge_streamed(
     stream: StreamedConditioning,
     fio: FaultIsolationObserver,
@@ -1334,24 +1355,28 @@ def judge_streamed(
     rule: IntervalRule,
     svm_thresholds: tuple[float, float] = (0.0, 0.0),
     level_limits: tuple[float, float] = (LEVEL_LIMIT, LEVEL_LIMIT),
-    blocks: Callable[[int, list[JudgeBlock]], None] | None = None,
+    observe: Callable[[int], PassObserver] | None = None,
 ) -> JudgedStream:
     """``corner._judge_residuals`` on a streamed log: each pass of its loop reads the
     log again (conditioning, residuals, the judge stage) with the faulty-from times the
-    last pass found, until they settle (at most ``LATCH_PASSES``); ``blocks(pass, list)``
-    receives each pass's judged blocks as they come."""
+    last pass found, until they settle (at most ``LATCH_PASSES``); ``observe(pass)``
+    gives what watches that pass (the last pass is the one whose result is returned)."""
     since: tuple[float | None, float | None] = (None, None)
     for number in range(LATCH_PASSES):
         index = tuple(None if t is None else grid_index(stream, t) for t in since)
         residual = ResidualStream(fio, pipeline, stream.sample_rate)
         judge = JudgeStream(pipeline, stream.sample_rate, index, level_limits, stream.n)  # type: ignore[arg-type]
+        watch = observe(number) if observe is not None else None
         runs = _Runs()
         for piece in chain(stream.pieces(), [None]):
-            out = judge.add(piece, residual.add(piece))
+            residuals = residual.add(piece)
+            out = judge.add(piece, residuals)
             for b in out:
                 runs.add(b.judged.start, b.judged.time_s, b.levels)
-            if blocks is not None:
-                blocks(number, out)
+            if watch is not None:
+                watch.signals(piece)
+                watch.residuals(residuals)
+                watch.judged(out)
         features = judge.features()
         decisions = evaluator.decisions(features)
         indicators = evaluator.indicators(features, decisions, svm_thresholds)
