@@ -1,0 +1,276 @@
+"""The streamed detectors (suspscan.diagnosis.streamed_checks) equal the whole-log ones
+exactly, on every fixture and on logs made to hit each one's special cases, fed in
+pieces of several sizes."""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Callable, Iterator
+from dataclasses import replace
+from itertools import chain, cycle
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from suspscan.api import as_car, corner_vehicle
+from suspscan.datatypes import Channel
+from suspscan.diagnosis import streamed_checks as sc
+from suspscan.diagnosis.baselines import limit_check
+from suspscan.diagnosis.conditioning import Signals, _segments
+from suspscan.diagnosis.corner import _condition, _read, bridge_s, read_options
+from suspscan.diagnosis.detectors import rate_of_change, rate_of_change_flags, spike_flags
+from suspscan.diagnosis.streaming import SignalsPiece, StreamedConditioning
+from suspscan.formats.ingest import logged_sensors
+
+FIXTURES = Path(__file__).resolve().parent.parent / "fixtures"
+G = 9.80665
+RANGES = (19.6133, 490.3325)
+
+
+# -- the fixtures ---------------------------------------------------------------------
+
+
+def _config(log: Path) -> str:
+    for config in sorted(FIXTURES.glob("*.toml")):
+        if log.name.startswith(config.stem + "_"):
+            return str(config)
+    return "genesis_coupe_car" if log.name.startswith("car_") else "genesis_coupe"
+
+
+def fixture_corners() -> list[tuple[Path, str]]:
+    """Every fixture with every corner of its config that logs both accelerometers (as
+    ``tests/test_streaming.py`` finds them)."""
+    logs = sorted(p.with_name(p.name.removesuffix(".labels.json")) for p in FIXTURES.glob("*.labels.json"))
+    return [(log, name) for log in logs for name, corner in as_car(_config(log)).corners.items()
+            if set(logged_sensors(corner.vehicle)) >= {"sprung", "unsprung"}]  # fmt: skip
+
+
+@functools.cache
+def fixture_case(log: Path, corner: str):
+    vehicle = corner_vehicle(_config(log), corner)
+    options = read_options(log, vehicle, "auto", None, None)
+    rec, chosen, _ = _read(log, vehicle, None, None, None, options, None)
+    signals = _condition(rec, chosen, vehicle, "auto", "auto", ("auto", "auto"))
+    return rec, chosen, vehicle, signals
+
+
+# -- feeding a stream -------------------------------------------------------------------
+
+
+def pieces(signals: Signals, sizes: list[int]) -> Iterator[SignalsPiece]:
+    """The whole-log signals cut into pieces of the sizes given, in turn."""
+    a, n = 0, len(signals.time_s)
+    for size in cycle(sizes):
+        if a >= n:
+            return
+        b = min(n, a + size)
+        yield SignalsPiece(a, signals.time_s[a:b], signals.accel[a:b], signals.valid[a:b], signals.clipped[a:b],
+                           signals.over_range[a:b])  # fmt: skip
+        a = b
+
+
+def gathered(stream, blocks: Iterator[SignalsPiece], n: int) -> np.ndarray:
+    """Every block a stream gives over a log, checked to follow on from each other and
+    to cover the grid, concatenated."""
+    out = [b for piece in chain(blocks, [None]) for b in stream.add(piece)]
+    at = 0
+    for b in out:
+        assert b.start == at, (b.start, at)
+        at += len(b.flags)
+    assert at == n
+    return np.concatenate([b.flags for b in out])
+
+
+SIZES = {"61": [61], "997": [997], "whole": [1 << 40], "odd": [1, 2, 3, 250, 7, 1000, 13]}
+
+
+def batch_limits(signals: Signals) -> np.ndarray:
+    checks = limit_check(signals, RANGES)
+    return np.stack([np.column_stack([getattr(c, f) for c in checks]) for f in sc.LIMIT_FIELDS], axis=1)
+
+
+DETECTORS: dict[str, tuple[Callable[[Signals], object], Callable[[Signals], np.ndarray]]] = {
+    "limit_check": (lambda s: sc.LimitCheckStream(s.sample_rate, s.quanta, RANGES), batch_limits),
+    "spikes": (lambda s: sc.SpikeStream(s.sample_rate, s.quanta), spike_flags),
+    "rate_statistic": (lambda s: sc.RateOfChangeStatisticStream(s.sample_rate, s.quanta), rate_of_change),
+    "rate_of_change": (
+        lambda s: sc.RateOfChangeStream(s.sample_rate, s.quanta),
+        lambda s: rate_of_change_flags(rate_of_change(s)),
+    ),
+}
+
+
+def assert_streams_equal(signals: Signals, detector: str, sizes: list[int]) -> np.ndarray:
+    make, batch = DETECTORS[detector]
+    whole = batch(signals)
+    streamed = gathered(make(signals), pieces(signals, sizes), len(signals.time_s))
+    assert streamed.dtype == whole.dtype and streamed.shape == whole.shape
+    assert np.array_equal(streamed, whole), np.argwhere(streamed != whole)[:10]
+    return whole
+
+
+@pytest.mark.parametrize("detector", list(DETECTORS))
+@pytest.mark.parametrize(("log", "corner"), fixture_corners(), ids=lambda c: getattr(c, "name", c))
+def test_every_fixture_streams_to_the_whole_logs_flags(log, corner, detector):
+    signals = fixture_case(log, corner)[3]
+    for sizes in SIZES.values():
+        assert_streams_equal(signals, detector, sizes)
+
+
+@pytest.mark.parametrize("detector", list(DETECTORS))
+def test_the_streamed_conditioning_feeds_the_streamed_detectors(detector):
+    """From the log's slices through StreamedConditioning's blocks, as the streamed
+    analysis will run it."""
+    log, corner = next((log, c) for log, c in fixture_corners() if log.name == "fig07_sine_bias.mcap")
+    rec, chosen, vehicle, signals = fixture_case(log, corner)
+    stream = StreamedConditioning(
+        _Sliced(rec, 997), chosen["sprung"], chosen["unsprung"], rec.first_ns,
+        gravity=(vehicle.sprung_gravity, vehicle.unsprung_gravity),
+        ranges=(vehicle.sprung_range, vehicle.unsprung_range), bridge_s=bridge_s(vehicle),
+    )  # fmt: skip
+    assert stream.quanta == signals.quanta and stream.n == len(signals.time_s)
+    make, batch = DETECTORS[detector]
+    assert np.array_equal(gathered(make(signals), stream.pieces(), stream.n), batch(signals))
+
+
+class _Sliced:
+    """A recording handed out in slices of ``size`` samples of every channel."""
+
+    def __init__(self, rec, size: int) -> None:
+        self.rec, self.size = rec, size
+
+    @property
+    def channels(self) -> dict[str, Channel]:
+        return {s: _cut(ch, slice(0, 0)) for s, ch in self.rec.channels.items()}
+
+    def pieces(self):
+        longest = max(len(ch.log_ns) for ch in self.rec.channels.values())
+        for a in range(0, longest, self.size):
+            yield {s: _cut(ch, slice(a, a + self.size)) for s, ch in self.rec.channels.items()}
+
+
+def _cut(ch: Channel, part: slice) -> Channel:
+    header = None if ch.header_ns is None else ch.header_ns[part]
+    return replace(ch, log_ns=ch.log_ns[part], values=ch.values[part], header_ns=header)
+
+
+# -- made logs --------------------------------------------------------------------------
+
+
+def _signals(accel: np.ndarray, fs: float, invalid: np.ndarray | None = None, quanta=(None, None),
+             clipped: np.ndarray | None = None, over: np.ndarray | None = None) -> Signals:  # fmt: skip
+    """Signals as conditioning gives them: NaN, unclipped and in no segment where invalid."""
+    n = len(accel)
+    valid = np.ones(n, dtype=bool) if invalid is None else ~invalid
+    accel = accel.copy()
+    accel[~valid] = np.nan
+    clipped = np.zeros((n, 2), dtype=bool) if clipped is None else clipped & valid[:, None]
+    over = np.zeros((n, 2), dtype=bool) if over is None else over & valid[:, None]
+    return Signals(np.arange(n) / fs, accel, valid, clipped, fs, _segments(valid), {}, [], "log", {}, over, quanta)
+
+
+def _motion(n: int, fs: float, seed: int) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    t = np.arange(n) / fs
+    body = 0.6 * np.sin(2 * np.pi * 1.2 * t) + 0.02 * rng.standard_normal(n)
+    wheel = 3.0 * np.sin(2 * np.pi * 11.0 * t) + 0.3 * rng.standard_normal(n)
+    return np.column_stack([body, wheel])
+
+
+def _gaps_and_short_segments() -> Signals:
+    """1 kHz, 40 s: gaps of several lengths, segments of 1, 2, 3, 5, 40 and 700
+    samples, spikes on and beside the 1 s block edges, jumps, a stuck stretch over many
+    blocks, clipping at the body's range and readings beyond the wheel's."""
+    fs, n = 1000.0, 40_000
+    x = _motion(n, fs, 1)
+    invalid = np.zeros(n, dtype=bool)
+    invalid[5000:5300] = True  # a gap
+    for a, length in ((6000, 1), (6010, 2), (6020, 3), (6030, 5), (6040, 40), (6100, 700)):
+        invalid[a - 3 : a] = True  # short segments between short gaps
+        invalid[a + length : a + length + 3] = True
+    invalid[-500:-499] = True  # a one-sample gap near the end
+    seg = 7000  # the segment from here: spikes at its block edges, both channels
+    for edge, off in zip(range(seg + 1000, seg + 6000, 1000), (-2, -1, 0, 1, 2), strict=True):
+        x[edge + off] += (25.0, 80.0)
+    x[[7000, 7001], 0] += 30.0  # at the segment's first two samples (never flagged)
+    x[4997, 1] -= 90.0  # the third last sample before the gap
+    x[4998, 0] += 30.0  # the second last (never flagged)
+    x[12_400:12_410, 0] += 4.0  # a jump up and down
+    x[13_500, 1] += 60.0
+    x[15_000:23_000, 0] = x[15_000, 0]  # stuck for 8 s
+    x[24_000:24_300, 1] = x[24_000, 1]  # a short flat line on the wheel
+    clipped = np.zeros((n, 2), dtype=bool)
+    x[30_000:30_050, 0] = RANGES[0] - G
+    clipped[30_000:30_050, 0] = True
+    over = np.zeros((n, 2), dtype=bool)
+    over[31_000:31_020, 1] = True
+    clipped[5100:5110] = True  # in the gap: dropped by conditioning's & valid
+    return _signals(x, fs, invalid, clipped=clipped, over=over)
+
+
+def _can_like() -> Signals:
+    """100 Hz, 0.125 m/s^2 quantum (a 10-bit IMU on CAN): natural repeats while the car
+    is still, dropouts (a value held while the signal moves), a long stuck run and a
+    spike at a block edge; a gap."""
+    fs, n, q = 100.0, 12_000, 0.125
+    x = _motion(n, fs, 2)
+    x[2000:3500] *= 0.02  # still: the body sits on one level, the wheel flickers
+    for a in (4000, 4321, 5555, 7010):  # dropouts of 5-15 samples
+        x[a : a + 5 + a % 11] = x[a]
+    x[8000:9800, 1] = x[8000, 1]  # stuck for 18 s
+    x[6100, 0] += 12.0
+    x[6199:6201, 1] += 70.0
+    x = np.round(x / q) * q
+    invalid = np.zeros(n, dtype=bool)
+    invalid[10_000:10_040] = True
+    return _signals(x, fs, invalid, quanta=(q, q))
+
+
+def _stuck_throughout() -> Signals:
+    """A sensor stuck from its first sample to the last (one value over the whole
+    segment, every block) beside a moving one, 200 Hz."""
+    fs, n = 200.0, 9000
+    x = _motion(n, fs, 3)
+    x[:, 0] = 0.25
+    return _signals(x, fs)
+
+
+MADE: dict[str, Callable[[], Signals]] = {
+    "gaps and short segments": _gaps_and_short_segments,
+    "can-like": _can_like,
+    "stuck throughout": _stuck_throughout,
+}
+
+
+@functools.cache
+def made(name: str) -> Signals:
+    return MADE[name]()
+
+
+@pytest.mark.parametrize("sizes", list(SIZES), ids=str)
+@pytest.mark.parametrize("detector", list(DETECTORS))
+@pytest.mark.parametrize("name", list(MADE))
+def test_made_logs_stream_to_the_whole_logs_flags(name, detector, sizes):
+    assert_streams_equal(made(name), detector, SIZES[sizes])
+
+
+def test_the_made_logs_trigger_each_detector():
+    """Else the equality above proves little: each detector flags something, and at the
+    special cases it was made for."""
+    gaps, can = made("gaps and short segments"), made("can-like")
+    assert len(gaps.segments) >= 9 and min(b - a for a, b in gaps.segments) == 1
+    limits = batch_limits(gaps)
+    for j, name in enumerate(sc.LIMIT_FIELDS):
+        assert limits[:, j].any(), name
+    assert limits[15_000:23_000, 1, 0].all() and limits[24_000:24_300, 1, 1].all()
+    spikes = spike_flags(gaps)
+    edges = [e + off for e, off in zip(range(8000, 13_000, 1000), (-2, -1, 0, 1, 2), strict=True)]
+    assert spikes[edges].all() and not spikes[7000:7002].any()
+    assert spikes[4997, 1] and not spikes[4998, 0]
+    assert spike_flags(can)[6100, 0]
+    jumps = rate_of_change_flags(rate_of_change(gaps))
+    assert jumps[12_400, 0] and jumps[12_410, 0] and jumps[13_500:13_502, 1].all()
+    assert rate_of_change_flags(rate_of_change(can)).any()
+    stuck = batch_limits(made("stuck throughout"))
+    assert stuck[:, 1, 0].all() and not stuck[:, 1, 1].any()
