@@ -19,7 +19,14 @@ from suspscan.diagnosis import streamed_checks as sc
 from suspscan.diagnosis.baselines import limit_check
 from suspscan.diagnosis.conditioning import Signals, _segments
 from suspscan.diagnosis.corner import _condition, _read, bridge_s, read_options
-from suspscan.diagnosis.detectors import rate_of_change, rate_of_change_flags, spike_flags
+from suspscan.diagnosis.detectors import (
+    flat_line_flags,
+    hold_flags,
+    judged_runs,
+    rate_of_change,
+    rate_of_change_flags,
+    spike_flags,
+)
 from suspscan.diagnosis.streaming import SignalsPiece, StreamedConditioning
 from suspscan.formats.ingest import logged_sensors
 
@@ -97,6 +104,11 @@ DETECTORS: dict[str, tuple[Callable[[Signals], object], Callable[[Signals], np.n
     "rate_of_change": (
         lambda s: sc.RateOfChangeStream(s.sample_rate, s.quanta),
         lambda s: rate_of_change_flags(rate_of_change(s)),
+    ),
+    "dropout": (lambda s: sc.HoldStream(s.sample_rate, s.quanta), lambda s: hold_flags(s, judged_runs(s))),
+    "flat_line": (
+        lambda s: sc.FlatLineStream(s.sample_rate, s.quanta),
+        lambda s: flat_line_flags(s, limit_check(s, RANGES), judged_runs(s)),
     ),
 }
 
@@ -200,6 +212,8 @@ def _gaps_and_short_segments() -> Signals:
     x[13_500, 1] += 60.0
     x[15_000:23_000, 0] = x[15_000, 0]  # stuck for 8 s
     x[24_000:24_300, 1] = x[24_000, 1]  # a short flat line on the wheel
+    x[33_000:33_050, 1] = x[33_000, 1]  # dropouts: one in the segment, one at its end
+    x[39_460:39_500, 0] = x[39_460, 0]
     clipped = np.zeros((n, 2), dtype=bool)
     x[30_000:30_050, 0] = RANGES[0] - G
     clipped[30_000:30_050, 0] = True
@@ -272,5 +286,13 @@ def test_the_made_logs_trigger_each_detector():
     jumps = rate_of_change_flags(rate_of_change(gaps))
     assert jumps[12_400, 0] and jumps[12_410, 0] and jumps[13_500:13_502, 1].all()
     assert rate_of_change_flags(rate_of_change(can)).any()
+    dropouts = hold_flags(gaps, judged_runs(gaps))
+    assert dropouts[33_000:33_050, 1].all() and dropouts[39_460:39_500, 0].all()
+    assert not dropouts[30_000:30_050].any()  # clipped: the sensor holds its limit
+    dropouts = hold_flags(can, judged_runs(can))
+    assert dropouts[4000:4005].any(axis=0).all() and not dropouts[8000:9800].any()
+    flat = flat_line_flags(can, limit_check(can, RANGES), judged_runs(can))
+    assert flat[8000:9800, 1].all()  # stuck while the wheel moves
+    assert batch_limits(can)[2000:3500, 1, 0].any() and not flat[2000:3500, 0].any()  # still, at the quantum
     stuck = batch_limits(made("stuck throughout"))
     assert stuck[:, 1, 0].all() and not stuck[:, 1, 1].any()

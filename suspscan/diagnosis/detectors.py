@@ -563,22 +563,11 @@ def unlikely_runs(x: np.ndarray, starts: np.ndarray, ends: np.ndarray, q: float 
     out = np.ones(len(starts), dtype=bool)
     if q is None:
         return out
-    in_run = runs_mask(len(x), starts, ends + 1)
-    ordinary = ~in_run[:-1] & ~in_run[1:]  # step x[i] -> x[i + 1] touches no run
-    curve = x[2:] - 2 * x[1:-1] + x[:-2]  # centred at 1 .. n - 2
-    m = max(HOLD_MIN_SAMPLES, int(round(HOLD_NEIGHBOURS_S * fs)))
+    ordinary, curve = run_context(x, runs_mask(len(x), starts, ends + 1))
+    m = hold_neighbours(fs)
     big = np.zeros((len(starts), 2), dtype=bool)  # the step into the run, the step out of it
     for i, (a, b) in enumerate(zip(starts.tolist(), ends.tolist(), strict=True)):
-        sides = (np.arange(max(0, a - m - 1), a - 1), np.arange(b + 1, min(len(x), b + 1 + m)))
-        # Each rule takes the bound that makes it err towards "healthy": the noise rule the
-        # smaller sigma, the movement rule's margin the larger.
-        largest, sigma, margin_sigma = _neighbour_scale(x, ordinary, curve, sides, q, m)
-        limit = largest + 2 * q + HOLD_SIGMAS * 2 * margin_sigma
-        big[i] = (a > 0 and abs(x[a] - x[a - 1]) > limit, b + 1 < len(x) and abs(x[b + 1] - x[b]) > limit)
-        # The noise seen within m samples of the run speaks for as many of its samples:
-        # beyond, the signal may have calmed (a car that comes to rest).
-        repeats = min(b - a, m)
-        out[i] = sigma > 0 and repeats * math.log(q / (sigma * math.sqrt(2 * math.pi))) < math.log(HOLD_FALSE_ALARM)
+        big[i, 0], big[i, 1], out[i] = run_evidence(x, ordinary, curve, a, b, q, m)
     # A step shared with the next run (no sample between) is the next run's alone when
     # its other step is big too (a loss: off the signal on both sides); else both runs'.
     # The same backwards.
@@ -589,6 +578,42 @@ def unlikely_runs(x: np.ndarray, starts: np.ndarray, ends: np.ndarray, q: float 
     before = big[:, 0].copy()
     before[1:] &= ~touch[:-1] | ~big[:-1, 0]
     return out | before | after
+
+
+def hold_neighbours(fs: float) -> int:
+    """The samples either side of a run that :func:`unlikely_runs` reads (``HOLD_NEIGHBOURS_S``
+    at ``fs`` [Hz], at least ``HOLD_MIN_SAMPLES``). [-]"""
+    return max(HOLD_MIN_SAMPLES, int(round(HOLD_NEIGHBOURS_S * fs)))
+
+
+def run_context(x: np.ndarray, in_run: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """What :func:`run_evidence` reads beside the samples x (n,) [m/s^2], given which lie in
+    a run (``in_run`` (n,)): the steps that touch no run (n - 1,) and the second
+    differences (n - 2,) [m/s^2]."""
+    ordinary = ~in_run[:-1] & ~in_run[1:]  # step x[i] -> x[i + 1] touches no run
+    curve = x[2:] - 2 * x[1:-1] + x[:-2]  # centred at 1 .. n - 2
+    return ordinary, curve
+
+
+def run_evidence(
+    x: np.ndarray, ordinary: np.ndarray, curve: np.ndarray, a: int, b: int, q: float, m: int
+) -> tuple[bool, bool, bool]:
+    """The rules of :func:`unlikely_runs` for the one run x[a..b], from ``m`` samples either
+    side (:func:`hold_neighbours`): whether the step into it and the step out of it are
+    big, and whether the noise around makes it unlikely. Reads x[a - m - 2 .. b + m + 1]
+    only (and ``ordinary`` and ``curve`` there), and of the run itself only min(b - a, m)."""
+    sides = (np.arange(max(0, a - m - 1), a - 1), np.arange(b + 1, min(len(x), b + 1 + m)))
+    # Each rule takes the bound that makes it err towards "healthy": the noise rule the
+    # smaller sigma, the movement rule's margin the larger.
+    largest, sigma, margin_sigma = _neighbour_scale(x, ordinary, curve, sides, q, m)
+    limit = largest + 2 * q + HOLD_SIGMAS * 2 * margin_sigma
+    big_in = bool(a > 0 and abs(x[a] - x[a - 1]) > limit)
+    big_out = bool(b + 1 < len(x) and abs(x[b + 1] - x[b]) > limit)
+    # The noise seen within m samples of the run speaks for as many of its samples:
+    # beyond, the signal may have calmed (a car that comes to rest).
+    repeats = min(b - a, m)
+    noisy = bool(sigma > 0 and repeats * math.log(q / (sigma * math.sqrt(2 * math.pi))) < math.log(HOLD_FALSE_ALARM))
+    return big_in, big_out, noisy
 
 
 def _judged_runs(signals: Signals, k: int, start: int, stop: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -20,6 +20,7 @@ on the same operands, so they are bit-identical rather than close.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -32,6 +33,8 @@ from suspscan.diagnosis.baselines import (
     LimitCheck,
 )
 from suspscan.diagnosis.detectors import (
+    HOLD_MIN_S,
+    HOLD_MIN_SAMPLES,
     RATE_BLOCK_MIN,
     RATE_BLOCK_S,
     RATE_FLOOR_JERK,
@@ -44,6 +47,9 @@ from suspscan.diagnosis.detectors import (
     SPIKE_STEPS,
     SPIKE_SYMMETRY,
     _largest_around,
+    hold_neighbours,
+    run_context,
+    run_evidence,
 )
 from suspscan.diagnosis.streaming import SignalsPiece
 
@@ -384,3 +390,378 @@ class RateOfChangeStream:
     def add(self, piece: SignalsPiece | None) -> list[FlagBlock]:
         """Flags now final, in grid order; ``None`` ends the log."""
         return [FlagBlock(b.start, b.flags > self.threshold) for b in self.statistic.add(piece)]
+
+
+# -- runs of one value: the dropout and flat-line tests ----------------------------------
+
+BROADCAST_MIN = 4096
+"""A span of this many samples or more on which both columns hold one value is given out
+as a broadcast (zero-stride) array, so that a run of one value hours long costs no
+memory in the output either. [-]"""
+
+
+class _Lane:
+    """One column's output, pushed in order as runs of one value (start, value) and
+    taken out up to a position: the state of a column whose other column still waits."""
+
+    def __init__(self) -> None:
+        self.starts = np.empty(0, dtype=np.int64)
+        self.values = np.empty(0, dtype=bool)
+        self.end = 0  # the next grid index to push
+
+    def push(self, a: int, b: int, value: bool | np.ndarray) -> None:
+        """Samples [a, b) hold ``value`` (one, or an array of b - a)."""
+        assert a == self.end, (a, self.end)
+        if b <= a:
+            return
+        if isinstance(value, np.ndarray):
+            cut = np.flatnonzero(value[1:] != value[:-1]) + 1
+            starts, values = np.concatenate([[0], cut]) + a, value[np.concatenate([[0], cut])]
+        else:
+            starts, values = np.array([a]), np.array([bool(value)])
+        if len(self.values) and self.values[-1] == values[0]:
+            starts, values = starts[1:], values[1:]  # the last run goes on
+        self.starts = np.concatenate([self.starts, starts])
+        self.values = np.concatenate([self.values, values])
+        self.end = b
+
+    def at(self, points: np.ndarray) -> np.ndarray:
+        """The values at grid indices ``points`` (all before ``end``)."""
+        return self.values[np.searchsorted(self.starts, points, side="right") - 1]
+
+    def drop(self, upto: int) -> None:
+        """Forget the runs wholly before ``upto``."""
+        keep = max(0, int(np.searchsorted(self.starts, upto, side="right")) - 1)
+        self.starts, self.values = self.starts[keep:], self.values[keep:]
+
+
+def _emit(lanes: list[_Lane], start: int, stop: int, combine) -> list[FlagBlock]:
+    """The two columns' output over [start, stop) from their lanes (``combine`` of the
+    lanes' values (spans, lanes) to (spans, 2)), as blocks: long spans of one value in
+    both columns as broadcast arrays, the rest dense."""
+    if stop <= start:
+        return []
+    inner = [lane.starts[(lane.starts > start) & (lane.starts < stop)] for lane in lanes]
+    edges = np.unique(np.concatenate([[start], *inner]))
+    values = combine(np.column_stack([lane.at(edges) for lane in lanes]))
+    lengths = np.diff(np.concatenate([edges, [stop]]))
+    out: list[FlagBlock] = []
+    long = np.flatnonzero(lengths >= BROADCAST_MIN)
+    done = 0  # spans given out
+    for j in [*long.tolist(), len(edges)]:
+        if j > done:  # the short spans before: dense
+            dense = np.repeat(values[done:j], lengths[done:j], axis=0)
+            out.append(FlagBlock(int(edges[done]), dense))
+        if j < len(edges):
+            out.append(FlagBlock(int(edges[j]), np.broadcast_to(values[j], (int(lengths[j]), 2))))
+        done = j + 1
+    for lane in lanes:
+        lane.drop(stop)
+    return out
+
+
+@dataclass
+class _Run:
+    """A run of one value of at least ``HOLD_MIN_S`` in a segment (segment indices)."""
+
+    a: int
+    value: float
+    before: tuple[np.ndarray, np.ndarray]  # x and in-run over [max(0, a - m - 2), a)
+    touch_prev: bool  # the run before ends at a - 1
+    n: int = 0  # its samples so far
+    b: int | None = None  # the last sample, once the run has ended
+    given: bool = False  # passed in the output (decided, or of no matter to it)
+    evidence: tuple[bool, bool, bool] | None = None  # run_evidence: big in, big out, noisy
+    unlikely: bool | None = None
+    clipped: np.ndarray | None = None  # of its samples, for a short run
+
+
+class _ChannelRuns:
+    """One channel's runs of equal samples in the open segment, judged by
+    :func:`~suspscan.diagnosis.detectors.unlikely_runs`'s rules as their neighbours come in.
+
+    The samples are held as runs of one value (start, length, value): a float channel's
+    last m + 2 samples one a run, a run of one value hours long a single entry. A run's
+    evidence (:func:`~suspscan.diagnosis.detectors.run_evidence`) reads m + 2 samples
+    before it, m + 2 after it (and whether those lie in runs), and min(b - a, m) of its
+    own: it is computed on exactly those, with the run cut to m + 1 samples, so with the
+    same operands as the whole-log loop. A run sharing a step with the next or previous
+    run waits for that run's evidence too."""
+
+    def __init__(self, sample_rate: float, quantum: float | None, clipped_tail: int) -> None:
+        self.q = quantum
+        self.shortest = max(HOLD_MIN_SAMPLES, int(math.ceil(HOLD_MIN_S * sample_rate)))
+        self.m = hold_neighbours(sample_rate)
+        self.clipped_tail = clipped_tail  # clipped flags kept for a run's samples
+
+    def begin(self) -> None:
+        self.seen = 0
+        self.e_start = np.empty(0, dtype=np.int64)  # entries: runs of one value, the last one open
+        self.e_len = np.empty(0, dtype=np.int64)
+        self.e_val = np.empty(0)
+        self.registered = -1  # start of the last entry registered as a run
+        self.runs: list[_Run] = []  # not yet given out or decided, and the one before them
+        self.ended = False
+        self.clip = np.empty(0, dtype=bool)  # the last clipped flags
+        self.clip_at = 0
+
+    def feed(self, x: np.ndarray, clipped: np.ndarray) -> None:
+        cut = np.flatnonzero(x[1:] != x[:-1]) + 1
+        starts = np.concatenate([[0], cut])
+        lengths = np.diff(np.concatenate([starts, [len(x)]]))
+        values = x[starts]
+        starts = starts + self.seen
+        if len(self.e_len) and self.e_val[-1] == values[0]:  # the open entry goes on
+            self.e_len[-1] += lengths[0]
+            starts, lengths, values = starts[1:], lengths[1:], values[1:]
+        self.e_start = np.concatenate([self.e_start, starts])
+        self.e_len = np.concatenate([self.e_len, lengths])
+        self.e_val = np.concatenate([self.e_val, values])
+        self.clip = np.concatenate([self.clip, clipped])[-(self.clipped_tail + len(x)) :]
+        self.seen += len(x)
+        self.clip_at = self.seen - len(self.clip)
+        self._advance()
+
+    def end(self) -> None:
+        self.ended = True
+        self._advance()
+
+    def _resolved_len(self, j: int) -> bool:
+        """Whether entry j is known to be a run or not."""
+        return self.ended or j < len(self.e_len) - 1 or self.e_len[j] >= self.shortest
+
+    def _expand(self, p0: int, p1: int) -> tuple[np.ndarray, np.ndarray]:
+        """The samples [p0, p1) and whether each lies in a run, from the entries."""
+        if p1 <= p0:
+            return np.empty(0), np.empty(0, dtype=bool)
+        j0 = int(np.searchsorted(self.e_start, p0, side="right")) - 1
+        j1 = int(np.searchsorted(self.e_start, p1 - 1, side="right"))
+        s, n = self.e_start[j0:j1], self.e_len[j0:j1]
+        lo, hi = np.maximum(s, p0), np.minimum(s + n, p1)
+        x = np.repeat(self.e_val[j0:j1], hi - lo)
+        in_run = np.repeat(n >= self.shortest, hi - lo)
+        return x, in_run
+
+    def _advance(self) -> None:
+        m = self.m
+        # New runs: entries that reached the shortest length, in order.
+        new = np.flatnonzero((self.e_len >= self.shortest) & (self.e_start > self.registered))
+        for j in new.tolist():
+            a = int(self.e_start[j])
+            before = self._expand(max(0, a - m - 2), a)
+            prev = self.runs[-1] if self.runs else None
+            touch = prev is not None and prev.b is not None and prev.b + 1 == a
+            self.runs.append(_Run(a, float(self.e_val[j]), before, touch))
+            self.registered = a
+        # Lengths, and ends: a run's entry closed (or the segment ended).
+        for r in self.runs:
+            if r.b is None:
+                j = int(np.searchsorted(self.e_start, r.a))
+                r.n = int(self.e_len[j])
+                if j < len(self.e_len) - 1 or self.ended:
+                    r.b = r.a + r.n - 1
+                    if r.n < self.clipped_tail and r.a >= self.clip_at:
+                        r.clipped = self.clip[r.a - self.clip_at : r.b + 1 - self.clip_at]
+        # Evidence, once the samples after a run (and whether they lie in runs) are in.
+        for r in self.runs:
+            if r.evidence is not None or r.b is None:
+                continue
+            if self.q is None:  # a float channel: every run is a dropout
+                r.evidence = (False, False, True)
+                continue
+            last = r.b + m + 1  # the last sample read
+            if not self.ended:
+                if self.seen <= last:
+                    continue
+                if not self._resolved_len(int(np.searchsorted(self.e_start, last, side="right")) - 1):
+                    continue
+            after = self._expand(r.b + 1, min(last + 1, self.seen))
+            own = min(r.n, m + 1)  # of the run itself only min(b - a, m) is read
+            x = np.concatenate([r.before[0], np.full(own, r.value), after[0]])
+            in_run = np.concatenate([r.before[1], np.ones(own, dtype=bool), after[1]])
+            ordinary, curve = run_context(x, in_run)
+            a = len(r.before[0])
+            r.evidence = run_evidence(x, ordinary, curve, a, a + own - 1, self.q, m)
+        # Decisions: the rules of unlikely_runs, with the neighbours' steps.
+        for i, r in enumerate(self.runs):
+            if r.unlikely is not None or r.evidence is None:
+                continue
+            big_in, big_out, noisy = r.evidence
+            before = big_in
+            if big_in and r.touch_prev and i > 0:
+                prev = self.runs[i - 1].evidence
+                if prev is None:
+                    continue
+                before = not prev[0]
+            after = big_out
+            if big_out and i + 1 < len(self.runs) and self.runs[i + 1].touch_prev:
+                nxt = self.runs[i + 1].evidence
+                if nxt is None:
+                    continue
+                after = not nxt[1]
+            # (Without a run registered after it, none touches it: the samples after it
+            # that its evidence read are resolved, so such a run would be registered.)
+            r.unlikely = noisy or before or after
+        # Forget the entries no longer read: before the last m + 2 samples and the
+        # samples after the runs still waiting for them.
+        need = min(self.seen, int(self.e_start[-1])) - (m + 2)  # the open entry may become a run
+        for r in self.runs:
+            if r.evidence is None:
+                need = min(need, r.a if r.b is None else r.b + 1)
+        keep = max(0, int(np.searchsorted(self.e_start, need, side="right")) - 1)
+        keep = min(keep, len(self.e_start) - 1)
+        self.e_start, self.e_len, self.e_val = self.e_start[keep:], self.e_len[keep:], self.e_val[keep:]
+
+    def decided(self, matters) -> tuple[list[_Run], int]:
+        """The runs given out now (decided, those for which ``matters(run)`` in order)
+        and the segment index up to which the output is final: the start of the first
+        run that matters and is not decided, or of the open entry that may yet become one."""
+        out: list[_Run] = []
+        final = self.seen
+        for r in self.runs:
+            if r.given:
+                continue
+            if matters(r):
+                if r.unlikely is None:
+                    final = r.a
+                    break
+                out.append(r)
+            r.given = True
+        if not self.ended and len(self.e_len) and int(self.e_start[-1]) > self.registered:
+            final = min(final, int(self.e_start[-1]))
+        # Forget the runs given out and decided, once the next one (which may read its
+        # evidence) is decided too.
+        while (
+            len(self.runs) >= 2
+            and self.runs[0].given
+            and self.runs[0].unlikely is not None
+            and (self.runs[1].unlikely is not None)
+        ):
+            self.runs.pop(0)
+        return out, final
+
+
+class HoldStream(_Segmented):
+    """:func:`~suspscan.diagnosis.detectors.hold_flags` in pieces, flags (L, 2): a run of
+    one value from ``HOLD_MIN_S`` up to the flat-line window, judged once m + 2 samples
+    after it are in (m those of ``HOLD_NEIGHBOURS_S``), later where it shares a step with
+    a run still open. A run that has reached the flat-line window is no dropout, so its
+    samples are final at once however long it lasts."""
+
+    def __init__(self, sample_rate: float, quanta: tuple[float | None, float | None]):
+        super().__init__()
+        self.longest = int(round(FLATLINE_S * sample_rate))
+        self.columns = [_ChannelRuns(sample_rate, q, self.longest) for q in quanta]
+        self.lanes = [_Lane(), _Lane()]
+        self.emitted = 0
+
+    def add(self, piece: SignalsPiece | None) -> list[FlagBlock]:
+        """Flags now final, in grid order; ``None`` ends the log."""
+        super().add(piece)
+        stop = min(lane.end for lane in self.lanes)
+        out = _emit(self.lanes, self.emitted, stop, lambda v: v)
+        self.emitted = stop
+        return out
+
+    def _begin(self, start: int) -> None:
+        self.start = start
+        for c in self.columns:
+            c.begin()
+
+    def _feed(self, piece: SignalsPiece) -> list[FlagBlock]:
+        for k, c in enumerate(self.columns):
+            c.feed(piece.accel[:, k], piece.clipped[:, k])
+        self._push()
+        return []
+
+    def _end(self) -> list[FlagBlock]:
+        for c in self.columns:
+            c.end()
+        self._push()
+        return []
+
+    def _push(self) -> None:
+        for c, lane in zip(self.columns, self.lanes, strict=True):
+            runs, final = c.decided(lambda r: r.n < self.longest)
+            for r in runs:
+                assert r.b is not None
+                a, b = self.start + r.a, self.start + r.b + 1
+                lane.push(lane.end, a, False)
+                held = r.clipped if r.clipped is not None else np.zeros(b - a, dtype=bool)
+                lane.push(a, b, ~held if r.unlikely else False)
+            lane.push(lane.end, self.start + final, False)
+
+    def _invalid(self, piece: SignalsPiece) -> FlagBlock:
+        for lane in self.lanes:
+            lane.push(piece.start, piece.start + len(piece.valid), False)
+        return FlagBlock(piece.start, np.empty((0, 2), dtype=bool))
+
+
+class FlatLineStream(_Segmented):
+    """:func:`~suspscan.diagnosis.detectors.flat_line_flags` in pieces, flags (L, 2): the
+    limit check's flat line (:class:`LimitCheckStream`) less the runs of one value of at
+    least ``FLATLINE_S`` that a coarse quantum explains. Such a run is judged at its end
+    (m + 2 samples after it): until then it is pending state, its start and value, and
+    so are the other column's flags (as runs of one value)."""
+
+    def __init__(self, sample_rate: float, quanta: tuple[float | None, float | None]):
+        super().__init__()
+        self.longest = int(round(FLATLINE_S * sample_rate))
+        self.limits = LimitCheckStream(sample_rate, quanta, (math.inf, math.inf))
+        self.columns = [
+            _ChannelRuns(sample_rate, q, 0) if q is not None and q >= FLATLINE_TOLERANCE else None for q in quanta
+        ]
+        self.flat = [_Lane(), _Lane()]  # the limit check's flat line
+        self.natural = [_Lane(), _Lane()]  # the runs the quantum explains
+        self.emitted = 0
+
+    def add(self, piece: SignalsPiece | None) -> list[FlagBlock]:
+        """Flags now final, in grid order; ``None`` ends the log."""
+        for block in self.limits.add(piece):
+            for k, lane in enumerate(self.flat):
+                lane.push(block.start, block.start + len(block.flags), block.flags[:, 1, k])
+        super().add(piece)
+        lanes = self.flat + self.natural
+        stop = min(lane.end for lane in lanes)
+        out = _emit(lanes, self.emitted, stop, lambda v: v[:, :2] & ~v[:, 2:])
+        self.emitted = stop
+        return out
+
+    def _begin(self, start: int) -> None:
+        self.start, self.seen = start, 0
+        for c in self.columns:
+            if c is not None:
+                c.begin()
+
+    def _feed(self, piece: SignalsPiece) -> list[FlagBlock]:
+        self.seen += len(piece.valid)
+        for k, c in enumerate(self.columns):
+            if c is not None:
+                c.feed(piece.accel[:, k], piece.clipped[:, k])
+        self._push()
+        return []
+
+    def _end(self) -> list[FlagBlock]:
+        for c in self.columns:
+            if c is not None:
+                c.end()
+        self._push()
+        return []
+
+    def _push(self) -> None:
+        for c, lane in zip(self.columns, self.natural, strict=True):
+            if c is None:  # no quantum, or one finer than the tolerance: nothing natural
+                lane.push(lane.end, self.start + self.seen, False)
+                continue
+            runs, final = c.decided(lambda r: r.b is None or r.n >= self.longest)
+            for r in runs:
+                assert r.b is not None
+                a, b = self.start + r.a, self.start + r.b + 1
+                lane.push(lane.end, a, False)
+                lane.push(a, b, not r.unlikely)
+            lane.push(lane.end, self.start + final, False)
+
+    def _invalid(self, piece: SignalsPiece) -> FlagBlock:
+        for lane in self.natural:
+            lane.push(piece.start, piece.start + len(piece.valid), False)
+        return FlagBlock(piece.start, np.empty((0, 2), dtype=bool))
