@@ -296,3 +296,40 @@ def test_the_made_logs_trigger_each_detector():
     assert batch_limits(can)[2000:3500, 1, 0].any() and not flat[2000:3500, 0].any()  # still, at the quantum
     stuck = batch_limits(made("stuck throughout"))
     assert stuck[:, 1, 0].all() and not stuck[:, 1, 1].any()
+
+
+def test_a_sensor_stuck_for_an_hour_is_pending_state_not_samples():
+    """An hour at 1 kHz with a coarse channel stuck on one value from 10 s to 10 s before the end:
+    the streams' own memory (traced, the pieces being views of the whole log) stays
+    that of a few pieces, not of the run, which comes out as one broadcast block; and
+    every block equals the whole log's flags."""
+    import tracemalloc
+
+    fs, n, q = 1000.0, 3_600_000, 0.125
+    x = np.round(_motion(n, fs, 4) * 8 / q) * q
+    x[10_000 : n - 10_000, 0] = 3.0  # well off the signal at both ends
+    signals = _signals(x, fs, quanta=(q, q))
+    whole = {"dropout": hold_flags(signals, judged_runs(signals)),
+             "flat_line": flat_line_flags(signals, limit_check(signals, RANGES), judged_runs(signals))}  # fmt: skip
+    assert whole["flat_line"][10_000 : n - 10_000, 0].all()
+    piece_size = 16_384
+    for name, expected in whole.items():
+        stream = DETECTORS[name][0](signals)
+        tracemalloc.start()
+        longest = at = 0
+        for piece in chain(pieces(signals, [piece_size]), [None]):
+            for block in stream.add(piece):
+                assert block.start == at
+                for a in range(0, len(block.flags), piece_size):  # compared in parts: no copy of the run
+                    part = block.flags[a : a + piece_size]
+                    assert np.array_equal(part, expected[at + a : at + a + len(part)]), name
+                at += len(block.flags)
+                longest = max(longest, len(block.flags))
+        peak = tracemalloc.get_traced_memory()[1]
+        tracemalloc.stop()
+        assert at == n
+        # 16 pieces' accel (4.2 MB; 2.9 MB measured for the flat line): the temporaries of a
+        # piece, where holding the run's samples would take 29 MB.
+        assert peak < 16 * piece_size * 2 * 8, (name, peak)
+        if name == "flat_line":
+            assert longest > n - 20_000 - 2 * piece_size  # the run given out in one block
