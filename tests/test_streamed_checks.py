@@ -20,9 +20,11 @@ from suspscan.diagnosis.baselines import limit_check
 from suspscan.diagnosis.conditioning import Signals, _segments
 from suspscan.diagnosis.corner import _condition, _read, bridge_s, read_options
 from suspscan.diagnosis.detectors import (
+    NoiseReading,
     flat_line_flags,
     hold_flags,
     judged_runs,
+    noise_reading,
     rate_of_change,
     rate_of_change_flags,
     spike_flags,
@@ -333,3 +335,76 @@ def test_a_sensor_stuck_for_an_hour_is_pending_state_not_samples():
         assert peak < 16 * piece_size * 2 * 8, (name, peak)
         if name == "flat_line":
             assert longest > n - 20_000 - 2 * piece_size  # the run given out in one block
+
+
+# -- the noise test ---------------------------------------------------------------------
+
+
+def streamed_noise(signals: Signals, wheel_hop_hz: float, sizes: list[int]) -> NoiseReading:
+    stream = sc.NoiseStream(signals.sample_rate, signals.quanta, wheel_hop_hz)
+    times = []
+    for piece in chain(pieces(signals, sizes), [None]):
+        times += [w.time_s for w in stream.add(piece)]
+    if times:  # in order, each once
+        t = np.concatenate(times)
+        assert np.all(np.diff(t) > 0)
+    return stream.reading((0.05, 0.5))
+
+
+def assert_same_noise(streamed: NoiseReading, whole: NoiseReading) -> None:
+    a, b = streamed.estimate, whole.estimate
+    for name in ("time_s", "density", "road"):
+        x, y = getattr(a, name), getattr(b, name)
+        assert (x is None and y is None) or np.array_equal(x, y, equal_nan=True), name
+    assert np.array_equal(a.band_hz, b.band_hz, equal_nan=True) and a.whole_band == b.whole_band
+    assert streamed.limits == whole.limits and streamed.scale == whole.scale
+
+
+@pytest.mark.parametrize(("log", "corner"), fixture_corners(), ids=lambda c: getattr(c, "name", c))
+def test_every_fixture_streams_to_the_whole_logs_noise_windows(log, corner):
+    _, _, vehicle, signals = fixture_case(log, corner)
+    hop = vehicle.natural_frequencies_hz()[1]
+    whole = noise_reading(signals, hop, (0.05, 0.5))
+    assert len(whole.estimate.time_s)
+    for sizes in SIZES.values():
+        assert_same_noise(streamed_noise(signals, hop, sizes), whole)
+
+
+def _long_noisy() -> Signals:
+    """200 Hz, 12 min: segments longer than a block of 4096 frames (5.5 min), a gap
+    inside one, a segment just over 1 s and one just under, white noise on the body
+    sensor from 4 min."""
+    fs, n = 200.0, 144_000
+    x = _motion(n, fs, 5)
+    x[48_000:, 0] += 1.5 * np.random.default_rng(6).standard_normal(n - 48_000)  # 0.15 m/s^2/sqrt(Hz)
+    invalid = np.zeros(n, dtype=bool)
+    invalid[70_000:70_010] = True
+    invalid[70_210:70_215] = True  # 200 samples between: just 1 s
+    invalid[70_414:70_420] = True  # 199: under 1 s
+    return _signals(x, fs, invalid)
+
+
+@pytest.mark.parametrize("blocks", [(4096, 512), (50, 3)], ids=["as set", "small blocks"])
+@pytest.mark.parametrize("name", ["long noisy", *MADE])
+def test_made_logs_stream_to_the_whole_logs_noise_windows(name, blocks, monkeypatch):
+    """On made logs at 100 Hz (the whole band), 200 and 1000 Hz, with the frame and
+    window blocks as set and small (more of the partitions the streamed test must keep)."""
+    from suspscan.diagnosis import detectors
+
+    monkeypatch.setattr(detectors, "NOISE_FRAME_BLOCK", blocks[0])
+    monkeypatch.setattr(detectors, "NOISE_WINDOW_BLOCK", blocks[1])
+    signals = _long_noisy() if name == "long noisy" else made(name)
+    whole = noise_reading(signals, 12.0, (0.05, 0.5))
+    for sizes in ([997], [1 << 40], [61, 4099, 30_011]):
+        assert_same_noise(streamed_noise(signals, 12.0, sizes), whole)
+
+
+def test_the_noise_cases_reach_what_they_are_made_for():
+    signals = _long_noisy()
+    reading = noise_reading(signals, 12.0, (0.05, 0.5))
+    t = reading.estimate.time_s
+    assert not reading.estimate.whole_band and len(signals.segments) == 4
+    assert signals.segments[0][1] > 4096 * 16 + 32 and signals.segments[3][1] - signals.segments[3][0] > 4096 * 16
+    assert (reading.estimate.density[:, 0] > reading.limit(0))[t > 250].mean() > 0.8  # 0.90 measured
+    assert not (reading.estimate.density[:, 0] > reading.limit(0))[t < 230].any()
+    assert noise_reading(made("can-like"), 12.0, (0.05, 0.5)).estimate.whole_band

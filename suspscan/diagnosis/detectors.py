@@ -274,17 +274,75 @@ def _median_last(a: np.ndarray) -> np.ndarray:
     return s[..., h] if a.shape[-1] % 2 else (s[..., h - 1] + s[..., h]) / 2
 
 
+def noise_setup(sample_rate: float, wheel_hop_hz: float) -> tuple[tuple[float, float], bool, int] | None:
+    """The noise test's band [Hz], whether its whole density is read, and the frame
+    length [samples] at this sample rate [Hz]; None where the rate leaves no band."""
+    band = noise_band(sample_rate, wheel_hop_hz)
+    whole = band is None
+    if band is None:
+        band = (NOISE_BAND_FACTOR * wheel_hop_hz, min(NYQUIST_SHARE * sample_rate, NOISE_TOP_HZ))
+        if band[1] <= band[0]:
+            return None
+    return band, whole, max(32, 2 ** round(math.log2(NOISE_FRAME_S * sample_rate)))
+
+
+def noise_bins(
+    f: np.ndarray, band: tuple[float, float], whole: bool, wheel_hop_hz: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    """The spectrogram's bins (frequencies ``f`` [Hz]) of the band's lower and upper
+    halves, of the wheel-hop band below it, and the 1/f fall from the lower half's power
+    to the upper's [-]."""
+    split = math.sqrt(band[0] * band[1])
+    lower, upper = (f >= band[0]) & (f < split), (f >= split) & (f <= band[1])
+    if whole or not lower.any() or not upper.any():
+        lower = upper = (f >= band[0]) & (f <= band[1])
+    hop_band = (f >= wheel_hop_hz) & (f < band[0])  # the road's own band on the wheel
+    # A 1/f density fall (power as f^-2) from the lower half's bins to the upper
+    # half's; none for the whole band (up - fall * low below then reads its power).
+    fall = 0.0 if whole else float(np.mean(f[upper] ** -2.0) / np.mean(f[lower] ** -2.0))
+    return lower, upper, hop_band, fall
+
+
+def noise_windows(
+    p: np.ndarray, lower: np.ndarray, upper: np.ndarray, hop_band: np.ndarray, fall: float, whole: bool
+) -> tuple[np.ndarray, np.ndarray]:
+    """The white power and the road's power [(m/s^2)^2/Hz] of windows that hold as many
+    frames each, from their frames' power densities ``p`` (2, bins, windows, frames):
+    (windows, 2) each."""
+    # The median over frames of each bin, then the mean over a half's bins: every
+    # bin's frame power is exponential (a chi-square of 2 degrees), whose median is
+    # ln 2 times its mean, so both halves read their power alike. A median of the
+    # halves' means would not: 3 bins are spread more than 9, and the lower half
+    # then reads low by ~10 %, which a 1/f road's upper half turns into white noise.
+    bins = _median_last(p) / math.log(2.0)  # (2, bins, windows)
+    # A tone (an engine order, a wheel's once-per-revolution line, a mount mode)
+    # stands out of its neighbours in frequency, where the road's f^-2 and white
+    # noise barely change: each bin is capped at TONE_CAP times the median of
+    # the TONE_BINS around it.
+    local = scipy.ndimage.median_filter(bins, size=(1, TONE_BINS, 1), mode="nearest")
+    bins = np.minimum(bins, TONE_CAP * local)
+    up, low = bins[:, upper].mean(axis=1), bins[:, lower].mean(axis=1)  # (2, windows)
+    floor = (up - fall * low) / (1 - fall)
+    if whole:
+        # No band to split: the road's excitation is read on the wheel, in the
+        # wheel-hop band below, less the band's own power (at least the white
+        # noise there, which is flat: a noisy wheel lifts both alike). The
+        # body's motion in the band comes from it through the suspension.
+        hop = bins[1, hop_band].mean(axis=0) if hop_band.any() else np.zeros(p.shape[2])
+        road = np.clip(hop - up[1], 0.0, None)[:, None]
+    else:
+        # The road's share of the upper half: the lower half less the floor.
+        road = (fall * np.clip(low - np.clip(floor, 0.0, None), 0.0, None) / (1 - fall)).T
+    return floor.T, road
+
+
 def noise_density(signals: Signals, wheel_hop_hz: float) -> NoiseEstimate:
     """The white-noise density of each channel, window by window (see the module)."""
     fs = signals.sample_rate
-    band = noise_band(fs, wheel_hop_hz)
-    whole = band is None
-    if whole:
-        band = (NOISE_BAND_FACTOR * wheel_hop_hz, min(NYQUIST_SHARE * fs, NOISE_TOP_HZ))
-        if band[1] <= band[0]:
-            return NoiseEstimate(np.empty(0), np.empty((0, 2)), (math.nan, math.nan))
-    frame = max(32, 2 ** round(math.log2(NOISE_FRAME_S * fs)))
-    split = math.sqrt(band[0] * band[1])
+    setup = noise_setup(fs, wheel_hop_hz)
+    if setup is None:
+        return NoiseEstimate(np.empty(0), np.empty((0, 2)), (math.nan, math.nan))
+    band, whole, frame = setup
     times: list[np.ndarray] = []
     rows: list[np.ndarray] = []
     roads: list[np.ndarray] = []
@@ -292,13 +350,7 @@ def noise_density(signals: Signals, wheel_hop_hz: float) -> NoiseEstimate:
         if stop - start < fs * NOISE_WINDOW_S:
             continue
         f, tau, p = _spectrogram(signals.accel[start:stop].T, fs, frame)
-        lower, upper = (f >= band[0]) & (f < split), (f >= split) & (f <= band[1])
-        if whole or not lower.any() or not upper.any():
-            lower = upper = (f >= band[0]) & (f <= band[1])
-        hop_band = (f >= wheel_hop_hz) & (f < band[0])  # the road's own band on the wheel
-        # A 1/f density fall (power as f^-2) from the lower half's bins to the upper
-        # half's; none for the whole band (up - fall * low below then reads its power).
-        fall = 0.0 if whole else float(np.mean(f[upper] ** -2.0) / np.mean(f[lower] ** -2.0))
+        lower, upper, hop_band, fall = noise_bins(f, band, whole, wheel_hop_hz)
         frame_end = tau + frame / (2 * fs)
         ends = np.arange(NOISE_WINDOW_S, (stop - start) / fs + 1e-9, NOISE_HOP_S)
         # Window w holds frames lo[w]..hi[w]-1; windows with as many frames take their
@@ -315,31 +367,7 @@ def noise_density(signals: Signals, wheel_hop_hz: float) -> NoiseEstimate:
             for at in range(0, len(same), NOISE_WINDOW_BLOCK):
                 w = same[at : at + NOISE_WINDOW_BLOCK]
                 frames = lo[w, None] + np.arange(count)
-                # The median over frames of each bin, then the mean over a half's bins: every
-                # bin's frame power is exponential (a chi-square of 2 degrees), whose median is
-                # ln 2 times its mean, so both halves read their power alike. A median of the
-                # halves' means would not: 3 bins are spread more than 9, and the lower half
-                # then reads low by ~10 %, which a 1/f road's upper half turns into white noise.
-                bins = _median_last(p[:, :, frames]) / math.log(2.0)  # (2, bins, windows)
-                # A tone (an engine order, a wheel's once-per-revolution line, a mount mode)
-                # stands out of its neighbours in frequency, where the road's f^-2 and white
-                # noise barely change: each bin is capped at TONE_CAP times the median of
-                # the TONE_BINS around it.
-                local = scipy.ndimage.median_filter(bins, size=(1, TONE_BINS, 1), mode="nearest")
-                bins = np.minimum(bins, TONE_CAP * local)
-                up, low = bins[:, upper].mean(axis=1), bins[:, lower].mean(axis=1)  # (2, windows)
-                floor = (up - fall * low) / (1 - fall)
-                white[w] = floor.T
-                if whole:
-                    # No band to split: the road's excitation is read on the wheel, in the
-                    # wheel-hop band below, less the band's own power (at least the white
-                    # noise there, which is flat: a noisy wheel lifts both alike). The
-                    # body's motion in the band comes from it through the suspension.
-                    hop = bins[1, hop_band].mean(axis=0) if hop_band.any() else np.zeros(len(w))
-                    road[w] = np.clip(hop - up[1], 0.0, None)[:, None]
-                else:
-                    # The road's share of the upper half: the lower half less the floor.
-                    road[w] = (fall * np.clip(low - np.clip(floor, 0.0, None), 0.0, None) / (1 - fall)).T
+                white[w], road[w] = noise_windows(p[:, :, frames], lower, upper, hop_band, fall, whole)
         keep = hi > lo
         times.append(float(signals.time_s[start]) + ends[keep] - 1.0 / fs)
         rows.append(np.sqrt(np.clip(white[keep], 0.0, None)))
@@ -394,7 +422,16 @@ def noise_reading(
     passes it, so the road's excitation is read on that sensor itself. ``scales``: the
     false-alarm budget's scales (body, wheel) on the limits per band, ``band`` and
     ``whole_band`` (:meth:`~suspscan.diagnosis.budget.Budget.noise_scales`); 1 without."""
-    estimate = noise_density(signals, wheel_hop_hz)
+    return noise_reading_of(noise_density(signals, wheel_hop_hz), limits, alone, scales)
+
+
+def noise_reading_of(
+    estimate: NoiseEstimate,
+    limits: tuple[float, float],
+    alone: bool = False,
+    scales: dict[str, tuple[float, float]] | None = None,
+) -> NoiseReading:
+    """:func:`noise_reading` of the readings ``estimate`` (:func:`noise_density`)."""
     if estimate.whole_band:  # the band's whole density, road included: the higher limits
         limits = (max(limits[0], WHOLE_BAND_LIMITS[0]), max(limits[1], WHOLE_BAND_LIMITS[1]))
     scale = (scales or {}).get("whole_band" if estimate.whole_band else "band", (1.0, 1.0))

@@ -26,6 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.ndimage
 
+from suspscan.diagnosis import detectors
 from suspscan.diagnosis.baselines import (
     FLATLINE_S,
     FLATLINE_TOLERANCE,
@@ -46,6 +47,8 @@ from suspscan.diagnosis.detectors import (
     SPIKE_SIGMAS,
     SPIKE_STEPS,
     SPIKE_SYMMETRY,
+    NoiseEstimate,
+    NoiseReading,
     _largest_around,
     hold_neighbours,
     run_context,
@@ -764,4 +767,169 @@ class FlatLineStream(_Segmented):
     def _invalid(self, piece: SignalsPiece) -> FlagBlock:
         for lane in self.natural:
             lane.push(piece.start, piece.start + len(piece.valid), False)
+        return FlagBlock(piece.start, np.empty((0, 2), dtype=bool))
+
+
+# -- the noise test: window estimates ----------------------------------------------------
+
+
+@dataclass(frozen=True)
+class NoiseWindows:
+    """The noise test's windows now final, in order: decision times [s], the white
+    density (n, 2) and the road's (n, 2) [m/s^2/sqrt(Hz)], as
+    :class:`~suspscan.diagnosis.detectors.NoiseEstimate` holds them."""
+
+    time_s: np.ndarray
+    density: np.ndarray
+    road: np.ndarray
+
+
+class NoiseStream(_Segmented):
+    """:func:`~suspscan.diagnosis.detectors.noise_density` (and, with :meth:`reading`,
+    :func:`~suspscan.diagnosis.detectors.noise_reading`) in pieces; :meth:`add` returns
+    :class:`NoiseWindows`.
+
+    Bit-identity needs the whole-log code's partitions, which are not per window: the
+    spectrogram's frames are computed ``NOISE_FRAME_BLOCK`` at a time from each
+    segment's first sample (a block of one frame takes another BLAS path and other
+    bits), and the windows of one frame count are taken ``NOISE_WINDOW_BLOCK`` at a time
+    in order (a group of one window sums its bins in another order). So a segment's
+    samples are held until their block of frames is complete (4096 frames: 262 144
+    samples at 1 kHz, 4.2 MB), the frames' powers until the windows that read them
+    are in, and a window's own frames (16 KB at 1 kHz) until its group is complete:
+    up to ``NOISE_WINDOW_BLOCK - 1`` windows per frame count, at most 8 MB a count at
+    1 kHz. The window estimates come out later than their time by up to a block of
+    frames and a group (4.4 min and 8.5 min at 1 kHz), but in order."""
+
+    def __init__(self, sample_rate: float, quanta: tuple[float | None, float | None], wheel_hop_hz: float):
+        super().__init__()
+        self.fs, self.wheel_hop_hz = sample_rate, wheel_hop_hz
+        self.setup = detectors.noise_setup(sample_rate, wheel_hop_hz)
+        if self.setup is not None:
+            band, self.whole, self.frame = self.setup
+            self.hop = self.frame // 2
+            f = np.fft.rfftfreq(self.frame, 1.0 / sample_rate)
+            self.bins = detectors.noise_bins(f, band, self.whole, wheel_hop_hz)
+        self.ready: list[NoiseWindows] = []
+        self.gathered: list[NoiseWindows] = []
+
+    def add(self, piece: SignalsPiece | None) -> list[NoiseWindows]:  # type: ignore[override]
+        """Windows now final, in order; ``None`` ends the log."""
+        if self.setup is not None:
+            super().add(piece)
+        out, self.ready = self.ready, []
+        self.gathered += out
+        return out
+
+    def estimate(self) -> NoiseEstimate:
+        """:func:`~suspscan.diagnosis.detectors.noise_density` of the log, once it has
+        ended (the windows are kept: 2 a second)."""
+        if self.setup is None:
+            return NoiseEstimate(np.empty(0), np.empty((0, 2)), (math.nan, math.nan))
+        band, whole, _ = self.setup
+        if not self.gathered:
+            return NoiseEstimate(np.empty(0), np.empty((0, 2)), band, whole_band=whole, road=np.empty((0, 2)))
+        cat = [np.concatenate([getattr(w, name) for w in self.gathered]) for name in ("time_s", "density", "road")]
+        return NoiseEstimate(cat[0], cat[1], band, whole_band=whole, road=cat[2])
+
+    def reading(
+        self, limits: tuple[float, float], alone: bool = False, scales: dict[str, tuple[float, float]] | None = None
+    ) -> NoiseReading:
+        """:func:`~suspscan.diagnosis.detectors.noise_reading` of the log, once it has ended."""
+        return detectors.noise_reading_of(self.estimate(), limits, alone, scales)
+
+    def _begin(self, start: int) -> None:
+        self.t0: float | None = None  # the segment's first grid time [s]
+        self.seen = 0
+        self.x = np.empty((0, 2))  # samples from segment index x_base on
+        self.x_base = 0
+        self.power = np.empty((2, len(self.bins[0]), 0))  # frames' power from frame p_base on
+        self.p_base = 0
+        self.frames = 0  # frames computed
+        self.placed = 0  # windows whose frames are taken (or that have none)
+        self.pending: dict[int, list[tuple[int, np.ndarray]]] = {}  # per frame count: (window, its frames)
+        self.results: dict[int, tuple[np.ndarray, np.ndarray] | None] = {}  # window: (white, road) or None
+        self.given = 0  # windows given out
+
+    def _feed(self, piece: SignalsPiece) -> list[FlagBlock]:
+        if self.t0 is None:
+            self.t0 = float(piece.time_s[0])
+        self.x = np.concatenate([self.x, piece.accel])
+        self.seen += len(piece.accel)
+        block = detectors.NOISE_FRAME_BLOCK
+        while self.seen >= (self.frames + block - 1) * self.hop + self.frame:
+            self._frames(block)
+        self._windows(ended=False)
+        return []
+
+    def _end(self) -> list[FlagBlock]:
+        if self.seen < self.fs * detectors.NOISE_WINDOW_S:  # the whole-log test skips such a segment
+            return []
+        total = (self.seen - self.frame) // self.hop + 1 if self.seen >= self.frame else 0
+        if total > self.frames:
+            self._frames(total - self.frames)
+        self._windows(ended=True)
+        return []
+
+    def _frames(self, count: int) -> None:
+        """The next ``count`` frames' power, as one of the whole-log spectrogram's blocks."""
+        a = self.frames * self.hop - self.x_base
+        b = (self.frames + count - 1) * self.hop + self.frame - self.x_base
+        _, _, p = detectors._spectrogram(self.x[a:b].T, self.fs, self.frame)
+        self.power = np.concatenate([self.power, p], axis=2)
+        self.frames += count
+        keep = self.frames * self.hop  # the next block's first sample
+        self.x, self.x_base = self.x[keep - self.x_base :], keep
+
+    def _windows(self, ended: bool) -> None:
+        fs, frame = self.fs, self.frame
+        # The windows and frame ends that exist so far: prefixes of the whole segment's.
+        ends = np.arange(detectors.NOISE_WINDOW_S, self.seen / fs + 1e-9, detectors.NOISE_HOP_S)
+        avail = (self.seen - frame) // self.hop + 1 if self.seen >= frame else 0
+        tau = np.arange(frame / 2, self.seen - frame / 2 + 1, frame - self.hop)[:avail] / float(fs)
+        frame_end = tau + frame / (2 * fs)
+        lo = np.searchsorted(frame_end, ends - detectors.NOISE_WINDOW_S, side="right")
+        hi = np.searchsorted(frame_end, ends + 1e-9, side="right")
+        lower, upper, hop_band, fall = self.bins
+        w = self.placed
+        while w < len(ends) and hi[w] <= self.frames:
+            count = int(hi[w] - lo[w])
+            if count > 0:
+                part = self.power[:, :, lo[w] - self.p_base : hi[w] - self.p_base].copy()
+                self.pending.setdefault(count, []).append((w, part))
+            else:
+                self.results[w] = None
+            w += 1
+        self.placed = w
+        for count, group in list(self.pending.items()):
+            if len(group) >= detectors.NOISE_WINDOW_BLOCK or (ended and group):
+                p = np.stack([part for _, part in group], axis=2)  # (2, bins, windows, frames)
+                white, road = detectors.noise_windows(p, lower, upper, hop_band, fall, self.whole)
+                road = np.broadcast_to(road, white.shape)  # one column for both where the whole band is read
+                for j, (v, _) in enumerate(group):
+                    self.results[v] = (white[j], road[j])
+                del self.pending[count]
+        # Forget the frames no window still to come reads.
+        if w < len(ends):
+            first = int(lo[w])
+        else:
+            first = int(np.searchsorted(frame_end, detectors.NOISE_WINDOW_S + w * detectors.NOISE_HOP_S - 1.0))
+        first = max(self.p_base, min(first - 1, self.frames))
+        self.power = self.power[:, :, first - self.p_base :]
+        self.p_base = first
+        # The windows decided, in order.
+        times, white_rows, road_rows = [], [], []
+        while self.given in self.results:
+            r = self.results.pop(self.given)
+            if r is not None:
+                times.append(ends[self.given])
+                white_rows.append(r[0])
+                road_rows.append(r[1])
+            self.given += 1
+        if times:
+            assert self.t0 is not None
+            density = np.sqrt(np.clip(np.array(white_rows), 0.0, None))
+            self.ready.append(NoiseWindows(self.t0 + np.array(times) - 1.0 / fs, density, np.sqrt(np.array(road_rows))))
+
+    def _invalid(self, piece: SignalsPiece) -> FlagBlock:
         return FlagBlock(piece.start, np.empty((0, 2), dtype=bool))
