@@ -917,3 +917,19 @@ class ResidualStream:
     def _invalid(self, a: int, b: int) -> list[ResidualPiece]:
         nan = np.full((b - a, 2), np.nan)
         return [ResidualPiece(a, nan, nan.copy())] if b > a else []
+
+
+@dataclass(frozen=True)
+class JudgedPiece:
+    """A block of the judge stage's output within one segment, in grid order: the judged
+    residuals (L, 2) [m/s^2 of equivalent bias] (:meth:`FeaturePipeline.judged`) at the
+    grid times ``time_s`` (L,) [s] from grid index ``start``, with the segment it lies in
+    (its first grid index and its warm-ups [s], ``corner._residuals``' ``warmups`` entry)
+    and whether it is the segment's last piece."""
+
+    start: int
+    time_s: np.ndarray
+    judged: np.ndarray
+    segment_start: int
+    warmups_s: tuple[float, float]
+    ends_segment: bool
