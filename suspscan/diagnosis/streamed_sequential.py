@@ -352,7 +352,9 @@ class SequentialStream:
             raise ValueError(f"a window of one sample at {fs:g} Hz has no overlap-add form to stream")
         self.lengths: list[tuple[int, int]] = [x for x in lengths if x is not None]
         self.long_n = max(max(block, 2 * int(m)) + 1 for (block, _), m in zip(self.lengths, self.windows, strict=True))
-        assert all(_overlap_add_lengths(self.long_n, int(m)) == x for m, x in zip(self.windows, self.lengths, strict=True))
+        assert all(
+            _overlap_add_lengths(self.long_n, int(m)) == x for m, x in zip(self.windows, self.lengths, strict=True)
+        )
         self.parts: list[list[list[tuple]]] = [[[] for _ in SENSORS] for _ in self.calibrations]
         self.segment: list[_SensorSegment] | None = None
         self.segment_start = -1
