@@ -65,8 +65,8 @@ from suspscan.diagnosis.sequential import (
 from suspscan.diagnosis.streaming import JudgedPiece
 
 PROCESS_BLOCK = 1 << 10
-"""Decimated samples gathered before the window sums are brought up to date: fewer,
-larger FFT calls; it does not change the result. [-]"""
+"""Decimated samples gathered before the window sums are brought up to date, and tested
+together: fewer, larger FFT calls, small temporaries; it does not change the result. [-]"""
 
 
 class _Sums:
@@ -75,18 +75,17 @@ class _Sums:
     ``step`` inputs from the segment's first decided sample, FFTs of ``block`` points,
     each row's tail (m - 1 values) added onto the next row's head."""
 
-    def __init__(self, g: np.ndarray, block: int, step: int) -> None:
-        self.m, self.block, self.step = len(g), block, step
-        self.spectrum = scipy.fft.rfftn(g[None, ::-1], [block], axes=[1])
+    def __init__(self, g: np.ndarray, block: int, step: int, spectrum: np.ndarray) -> None:
+        self.m, self.block, self.step, self.spectrum = len(g), block, step, spectrum
         self.gg = float(g @ g)  # as window_estimates divides, on the same (strided) template view
         self.tail: np.ndarray | None = None
         self.rows = 0  # rows done: the sums of samples [0, rows * step) are out
         self.values = np.zeros(0)  # sums of samples [done, rows * step), not yet combined
 
-    def advance(self, x: np.ndarray, xb: int, n: int, final: bool) -> None:
-        """The rows now complete in x (samples [xb, n) of the segment), and at the
-        segment's ``final`` end its last row, zero-padded as the batch's buffer is."""
-        rows = -(-n // self.step) if final else n // self.step
+    def advance(self, x: np.ndarray, xb: int, n: int, until: int) -> None:
+        """The rows that cover the samples up to ``until`` (<= n), from x (samples [xb, n)
+        of the segment); a last row past n zero-padded, as the batch's buffer is."""
+        rows = -(-until // self.step)
         if rows <= self.rows:
             return
         a, b = self.rows * self.step, rows * self.step
@@ -136,6 +135,17 @@ class _CalState:
     flags: list[np.ndarray] = field(default_factory=list)
 
 
+@dataclass(frozen=True)
+class _Part:
+    """One calibration's results on one sensor's segment, in blocks: the decimated times
+    [s] (one list for every calibration), the statistics per kind, the flags, the alarms."""
+
+    times: list[np.ndarray]
+    stats: dict[str, list[np.ndarray]]
+    flags: list[np.ndarray]
+    alarms: list[Alarm]
+
+
 class _LongSegment:
     """One sensor's segment once it is long enough that every window sum is the batch's
     length-independent overlap-add (:attr:`SequentialStream.long_n`): the test in blocks."""
@@ -144,7 +154,8 @@ class _LongSegment:
         self.s, self.k = stream, k
         shapes = {"step": stream.templates.step[:, k], "ramp": stream.templates.ramp[:, k]}
         self.shapes = shapes
-        self.sums = {c: [_Sums(shapes[c][:m], *stream.lengths[i]) for i, m in enumerate(stream.windows)] for c in KINDS}
+        self.sums = {c: [_Sums(shapes[c][:m], *stream.lengths[i], stream.spectra[k][c][i])
+                         for i, m in enumerate(stream.windows)] for c in KINDS}  # fmt: skip
         self.xb, self.n, self.done = 0, len(x), 0  # buffers from xb; samples seen; samples tested
         self.x, self.t = x, t
         self.c = np.concatenate([[0.0], np.cumsum(x)])  # c[j - xb] = sum of x[0:j], as _moving_baseline's
@@ -175,13 +186,16 @@ class _LongSegment:
 
     def process(self, final: bool) -> None:
         s = self.s
-        for c in KINDS:
-            for w in self.sums[c]:
-                w.advance(self.x, self.xb, self.n, final)
-        avail = self.n if final else min(self.n, min(w.rows * w.step for c in KINDS for w in self.sums[c]))
-        if avail > self.done:
-            self._test(self.done, avail)
-            self.done = avail
+        # Up to the last sample every window's complete rows cover, and only the rows
+        # that takes: a window's sums wait less for the slowest window's.
+        avail = self.n if final else min(self.n // w.step * w.step for w in self.sums["step"])
+        while self.done < avail:  # in blocks: the FFT rows and the statistics' temporaries stay small
+            until = min(avail, self.done + PROCESS_BLOCK)
+            for c in KINDS:
+                for w in self.sums[c]:
+                    w.advance(self.x, self.xb, self.n, until)
+            self._test(self.done, until)
+            self.done = until
         for cal in self.cals:
             for run in cal.runs:
                 if run.fit is None and (final or self.n >= run.a + s.size_n + 1):
@@ -263,8 +277,7 @@ class _LongSegment:
         rate = value if kind == "ramp" else None
         run.fit = (kind, float(self.t[onset + lo - self.xb]), size, rate, float(self.t[end - 1 - self.xb]), spread)
 
-    def results(self) -> list[tuple[np.ndarray, dict[str, np.ndarray], np.ndarray, list[Alarm]]]:
-        t = np.concatenate(self.times)
+    def results(self) -> list[_Part]:
         out = []
         for state in self.cals:
             alarms = []
@@ -272,8 +285,7 @@ class _LongSegment:
                 assert run.fit is not None and run.b is not None
                 kind, onset, size, rate, sized, spread = run.fit
                 alarms.append(Alarm(kind, run.t_a, run.t_end, onset, size, rate, run.stat_a[kind], sized, spread))
-            stats = {c: np.concatenate(state.stats[c]) for c in KINDS}
-            out.append((t, stats, np.concatenate(state.flags), alarms))
+            out.append(_Part(self.times, state.stats, state.flags, alarms))
         return out
 
 
@@ -312,15 +324,14 @@ class _SensorSegment:
         else:
             self.long.extend(x, t, final)
 
-    def end(self) -> list[tuple[np.ndarray, dict[str, np.ndarray], np.ndarray, list[Alarm]]]:
-        """Each calibration's (time_s, statistics, flags, alarms) of the segment; none
-        when no sample of it was decided."""
+    def end(self) -> list[_Part]:
+        """Each calibration's results on the segment; none when no sample of it was decided."""
         if self.long is None and self.held < self.s.long_n:
             if self.held == 0:
                 return []
             x, t = np.concatenate(self.held_x), np.concatenate(self.held_t)
             tested = _test_segment(x, t, self.s.templates, self.k, self.s.calibrations)
-            return [(t, stats, flags, alarms) for stats, flags, alarms in tested]
+            return [_Part([t], {c: [stats[c]] for c in KINDS}, [flags], alarms) for stats, flags, alarms in tested]
         self._flush(True)
         assert self.long is not None
         return self.long.results()
@@ -351,11 +362,18 @@ class SequentialStream:
         if any(x is None for x in lengths):
             raise ValueError(f"a window of one sample at {fs:g} Hz has no overlap-add form to stream")
         self.lengths: list[tuple[int, int]] = [x for x in lengths if x is not None]
+        # The templates' spectra, once for every segment (sequential._Padded.correlate's).
+        self.spectra = [
+            {c: [scipy.fft.rfftn(tpl[:m][None, ::-1], [block], axes=[1])
+                 for m, (block, _) in zip(self.windows, self.lengths, strict=True)]
+             for c, tpl in (("step", templates.step[:, k]), ("ramp", templates.ramp[:, k]))}
+            for k in range(len(SENSORS))
+        ]  # fmt: skip
         self.long_n = max(max(block, 2 * int(m)) + 1 for (block, _), m in zip(self.lengths, self.windows, strict=True))
         assert all(
             _overlap_add_lengths(self.long_n, int(m)) == x for m, x in zip(self.windows, self.lengths, strict=True)
         )
-        self.parts: list[list[list[tuple]]] = [[[] for _ in SENSORS] for _ in self.calibrations]
+        self.parts: list[list[list[_Part]]] = [[[] for _ in SENSORS] for _ in self.calibrations]
         self.segment: list[_SensorSegment] | None = None
         self.segment_start = -1
         self.next = 0  # the grid index the open segment's next piece starts at
@@ -404,9 +422,9 @@ class SequentialStream:
         for parts in self.parts:
             results = []
             for sensor, part in zip(SENSORS, parts, strict=True):
-                stats = {c: cat([s[c] for _, s, _, _ in part]) for c in KINDS}
-                alarms = [a for *_, seg in part for a in seg]
-                results.append(SequentialResult(sensor, cat([t for t, *_ in part]), stats,
-                                                cat([f for _, _, f, _ in part]).astype(bool), alarms))  # fmt: skip
+                stats = {c: cat([s for p in part for s in p.stats[c]]) for c in KINDS}
+                flags = cat([f for p in part for f in p.flags]).astype(bool)
+                alarms = [a for p in part for a in p.alarms]
+                results.append(SequentialResult(sensor, cat([t for p in part for t in p.times]), stats, flags, alarms))
             out.append(results)
         return out
