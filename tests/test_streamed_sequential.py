@@ -130,7 +130,7 @@ MADE = {
     "step": (["unsprung:bias:0.5@150"], 200.0, ()),
     "ramp": (["sprung:drift:0.02@100"], 200.0, ()),
     "two alarms": (["sprung:bias:0.5@130-150", "sprung:bias:0.5@175"], 200.0, ()),
-    "near a segment end": (["unsprung:bias:0.5@150"], 200.0, ((152.5, 153.0),)),
+    "near a segment end": (["unsprung:bias:0.5@150"], 200.0, ((154.5, 155.5),)),
     "several segments": (["sprung:bias:0.5@30", "sprung:bias:-0.5@75", "unsprung:bias:0.5@200"], 260.0,
                          ((40.0, 41.0), (170.0, 171.0))),  # fmt: skip
 }
