@@ -30,9 +30,13 @@ from suspscan.diagnosis.corner import (
 )
 from suspscan.diagnosis.evaluator import load_model
 from suspscan.diagnosis.sequential import (
+    HOLD_S,
+    KINDS,
     SIZE_S,
+    Calibration,
     SequentialResult,
     Templates,
+    _runs,
     fault_templates,
     load_calibration,
     sequential_tests,
@@ -60,10 +64,14 @@ class Inputs:
     warmups: list[tuple[float, float]]
     templates: Templates
     sample_rate: float
+    cals: tuple[Calibration, ...] = ()  # () for calibrations()
+
+    def calibrations(self) -> tuple[Calibration, ...]:
+        return self.cals or calibrations()
 
     def whole(self) -> list[list[SequentialResult]]:
         return sequential_tests(self.judged, self.time_s, self.segments, self.warmups, self.templates,
-                                calibrations(), self.sample_rate)  # fmt: skip
+                                self.calibrations(), self.sample_rate)  # fmt: skip
 
     def pieces(self, size: int | None):
         for (start, stop), warmup in zip(self.segments, self.warmups, strict=True):
@@ -73,7 +81,7 @@ class Inputs:
                 yield JudgedPiece(a, self.time_s[a:b], self.judged[a:b], start, warmup, b == stop)
 
     def streamed(self, size: int | None) -> list[list[SequentialResult]]:
-        stream = SequentialStream(self.templates, calibrations(), self.sample_rate)
+        stream = SequentialStream(self.templates, self.calibrations(), self.sample_rate)
         for piece in self.pieces(size):
             stream.add(piece)
         stream.add(None)
@@ -252,3 +260,23 @@ residuals;
         beyond[minutes] = (peak - kept, inputs.judged.nbytes)
     assert beyond[10.0][0] < beyond[10.0][1] / 2, beyond  # the 10 min judged residuals: 9.6 MB
     assert beyond[10.0][0] - beyond[5.0][0] < beyond[10.0][1] / 16, beyond
+
+
+@pytest.mark.slow
+def test_flickering_flags_stream_to_the_whole_logs_alarms():
+    """Thresholds low enough that the flags come and go: runs merged within the hold and
+    not, one gap of exactly the hold, many alarms, each fitted."""
+    inputs = long_log(5.0)
+    cal = load_calibration()
+    low = replace(cal, threshold={s: {c: 0.05 for c in KINDS} for s in cal.threshold})
+    inputs = replace(inputs, cals=(low, cal))
+    whole = inputs.whole()
+    hold = int(round(HOLD_S * inputs.templates.rate_hz))
+    gaps = []
+    for r in whole[0]:
+        runs = _runs(r.flags)
+        gaps += [b[0] - a[1] for a, b in zip(runs[:-1], runs[1:], strict=True)]
+    assert hold in gaps and min(gaps) < hold < max(gaps), sorted(gaps)
+    assert sum(len(r.alarms) for r in whole[0]) >= 10
+    for size in (61, 997, None):
+        assert_same(inputs.streamed(size), whole)
