@@ -245,7 +245,10 @@ class VerdictDetector:
     needs_damper: bool = False
 
     def rule(self, v: VerdictInput) -> IntervalRule:
-        rule = v.context.rule
+        return self.rule_for(v.context.rule)
+
+    def rule_for(self, rule: IntervalRule) -> IntervalRule:
+        """The interval rule this detector's flags are read with, from the verdict's ``rule``."""
         if not self.recurring:
             return rule
         return replace(rule, recurring=True, hold_s=max(rule.hold_s, self.hold_s))
