@@ -1,8 +1,9 @@
 """The sequential test in pieces (suspscan.diagnosis.streamed_sequential) equals the
 whole-log one (sequential.sequential_tests) bit for bit: every array equal and every
 alarm equal, field for field, for pieces of 1, 61 and 997 samples and whole segments, on
-every fixture, on made logs that raise alarms, and on a 10 min log at 1 kHz, whose
-stream holds far less than its judged residuals."""
+every fixture, on made logs that raise alarms (a step, a ramp, two alarms, an alarm near
+a segment end, several segments), on flags that come and go, and on a 10 min log at
+1 kHz, whose stream holds much less than its judged residuals."""
 
 from __future__ import annotations
 
@@ -139,8 +140,11 @@ MADE = {
     "ramp": (["sprung:drift:0.02@100"], 200.0, ()),
     "two alarms": (["sprung:bias:0.5@130-150", "sprung:bias:0.5@175"], 200.0, ()),
     "near a segment end": (["unsprung:bias:0.5@150"], 200.0, ((154.5, 155.5),)),
-    "several segments": (["sprung:bias:0.5@30", "sprung:bias:-0.5@75", "unsprung:bias:0.5@200"], 260.0,
-                         ((40.0, 41.0), (170.0, 171.0))),  # fmt: skip
+    "several segments": (
+        ["sprung:bias:0.5@30", "sprung:bias:-0.5@75", "unsprung:bias:0.5@200"],
+        260.0,
+        ((40.0, 41.0), (170.0, 171.0)),
+    ),
 }
 
 
@@ -234,19 +238,20 @@ def long_log(minutes: float) -> Inputs:
 @pytest.mark.slow
 def test_a_long_log_streams_to_the_whole_logs_test_in_bounded_memory():
     """Ten minutes at 1 kHz, and five: the stream's equality, and what it allocates
-    (traced by tracemalloc, which sees numpy's arrays): at the end it holds no more than
-    its results; at its peak, beyond its results, less than half the 10 min log's judged
-residuals;
-    and that excess does not grow from the 5 min log to the 10 min one."""
+    (traced by tracemalloc, which sees numpy's arrays), the templates' spectra it makes
+    at its start included: once its start is done, it holds no more at the end than its
+    results; at its peak, beyond its results, less than 3/4 of the 10 min log's judged
+    residuals (9.6 MB); and that excess does not grow from the 5 min log to the 10 min one."""
     beyond = {}
     for minutes in (5.0, 10.0):
         inputs = long_log(minutes)
         whole = inputs.whole()
         assert any(r.alarms for r in whole[0]) and len(inputs.segments) == 3
         assert max(decided_lengths(inputs)) > SequentialStream(inputs.templates, calibrations(), 1000.0).long_n
-        stream = SequentialStream(inputs.templates, calibrations(), inputs.sample_rate)
         tracemalloc.start()
         try:
+            stream = SequentialStream(inputs.templates, calibrations(), inputs.sample_rate)
+            started, _ = tracemalloc.get_traced_memory()
             for piece in inputs.pieces(997):
                 stream.add(piece)
             stream.add(None)
@@ -256,9 +261,9 @@ residuals;
         streamed = stream.results()
         assert_same(streamed, whole)
         kept = sum(a.nbytes for rs in streamed for r in rs for a in (r.time_s, r.flags, *r.statistic.values()))
-        assert held <= kept, (held, kept)
+        assert held - started <= kept, (held, started, kept)
         beyond[minutes] = (peak - kept, inputs.judged.nbytes)
-    assert beyond[10.0][0] < beyond[10.0][1] / 2, beyond  # the 10 min judged residuals: 9.6 MB
+    assert beyond[10.0][0] < beyond[10.0][1] * 3 / 4, beyond
     assert beyond[10.0][0] - beyond[5.0][0] < beyond[10.0][1] / 16, beyond
 
 

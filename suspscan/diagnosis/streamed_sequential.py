@@ -28,13 +28,18 @@ baseline frozen at the first alarm of each calibration (the batch's second pass 
 from its first only from that sample on), the alarm runs with their 1 s hold, and each
 alarm's fit on the samples from 12 s before it to 3 s after it.
 
-Memory: per sensor, the decimated samples back to the oldest of the next FFT row's start,
-the baseline's look-back (32 s) and a pending alarm fit's 12 s, and each window's sums not
-yet combined (at most the longest window's step, 5651 samples, for each of the 64 window
-sums: about 3 MB a sensor at 50 Hz); plus the results, whose 50 Hz ``time_s``,
-statistics and flags are kept whole in float64 as the batch returns them (about
-42 B per decimated sample for two calibrations: the two calibrations' results share
-their ``time_s`` arrays).
+Memory, bounded by constants and the results, not by the log: the templates' spectra
+(64 window sums a sensor, 2.6 MB for both at 50 Hz); per sensor, the decimated samples back
+to the oldest of the next FFT row's start, the baseline's look-back (32 s) and a pending
+alarm fit's 12 s; each window's sums not yet combined with the others' (less than its
+own step: at most 1.2 MB a sensor); a short segment's head (at most 6250 samples a
+sensor); and blocks of ``PROCESS_BLOCK`` samples' temporaries. The results' 50 Hz
+``time_s``, statistics and flags are kept whole, in float64 as the batch returns them
+(blocks shared by calibrations while unfrozen; concatenated per calibration by
+:meth:`SequentialStream.results`). Traced by tracemalloc on made logs at 1 kHz in pieces
+of 997 samples, the stream's peak was 8.6 MB on 10 min and 19.1 MB on 60 min, of which
+2.7 MB its start and 1.7 MB and 12.2 MB the results it held at the end; the judged
+residuals are 9.6 MB and 57.6 MB.
 """
 
 from __future__ import annotations
