@@ -208,11 +208,10 @@ def test_the_made_logs_raise_what_they_are_made_for(made):
     assert min(lengths) < long_n <= max(lengths)
 
 
-def long_log(minutes: float) -> Inputs:
-    """A judged residual at 1 kHz made of the residual's own responses: coloured noise,
-    a bias on the body from 200 s and a drift on the wheel from 400 s, with gaps
-    (NaN) that cut it into three segments."""
-    fs = 1000.0
+def long_log(minutes: float, fs: float = 1000.0) -> Inputs:
+    """A judged residual at ``fs`` [Hz]: noise low-passed at 0.5 Hz as the judged
+    residual is, a bias of 0.4 m/s^2 on the body from 200 s and a drift of 0.01 m/s^2/s
+    on the wheel from 400 s, with gaps (NaN) that cut it into three segments."""
     fio, _, _ = design_for_vehicle(corner_vehicle("ctms_bus"))
     dc = np.diag(fio.sensor_bias_dc_gain())
     pipeline = load_model().pipeline.for_design((dc[0], dc[1]), fio.eigenvalues)
@@ -284,4 +283,17 @@ def test_flickering_flags_stream_to_the_whole_logs_alarms():
     assert hold in gaps and min(gaps) < hold < max(gaps), sorted(gaps)
     assert sum(len(r.alarms) for r in whole[0]) >= 10
     for size in (61, 997, None):
+        assert_same(inputs.streamed(size), whole)
+
+
+@pytest.mark.parametrize("fs", [120.0, 200.0])
+def test_other_rates_stream_to_the_whole_logs_test(fs):
+    """At 200 Hz (every 4th sample) and at 120 Hz (every 2nd: the test at 60 Hz, with
+    its own window lengths and FFT blocks), on segments long and short."""
+    inputs = long_log(5.0, fs)
+    whole = inputs.whole()
+    assert any(r.alarms for r in whole[0])
+    long_n = SequentialStream(inputs.templates, calibrations(), fs).long_n
+    assert min(decided_lengths(inputs)) < long_n < max(decided_lengths(inputs))
+    for size in (1, 61, None):
         assert_same(inputs.streamed(size), whole)
