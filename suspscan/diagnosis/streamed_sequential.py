@@ -15,8 +15,9 @@ already length-independent wherever a stream could differ:
   window alone, with rows of ``step`` inputs counted from the segment's first decided
   sample. The stream computes the same rows as they fill (the last one zero-padded at
   the segment's end) and adds each row's tail onto the next row's head, as the batch
-  does. That a row transformed alone or among others gives the same bits (pocketfft's
-  vectorised and scalar paths agree) is what the tests check on this platform.
+  does. That a row transformed alone or among other rows gives the same bits is not
+  promised by scipy.fft (pocketfft may take several rows together): the tests check it,
+  on the platform they run on.
 - A shorter segment, where ``oaconvolve`` takes one FFT of a length set by the segment's
   length, is held whole (at most 6250 samples a sensor) and tested by the batch's own
   ``_test_segment`` at its end.
