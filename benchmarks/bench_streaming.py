@@ -1,12 +1,12 @@
-"""The streamed stages against the whole-log ones: peak resident memory and time of
-the read, the conditioning, the residuals and the judge stage (the FIO, the windows,
-the SVM and the level test, with the latch's passes) of one long MCAP file, streamed
-(``open_chunks`` -> ``StreamedConditioning`` -> ``judge_streamed``) and whole
-(``read_log`` -> ``condition`` -> ``_residuals`` -> ``_judge_residuals``), and whether
-they give the same windows, decisions, indicators and level intervals (issue 29).
+"""The streamed corner analysis against the whole-log one: peak resident memory and
+time of ``diagnose_streamed`` (the log read in pieces by ``open_chunks``, conditioned by
+``StreamedConditioning``, the latch's passes each reading it again; every verdict
+detector's intervals, the baselines' and each sensor's verdict) and of
+``corner.diagnose`` (the log read whole) on one long MCAP file, and whether they give
+the same intervals and verdicts (issue 29).
 
-What is not streamed yet (the verdict's other detectors, the verdict, the reports) is
-not run on either side; see ``docs/site/streaming.md``.
+Neither side writes reports; a fault's kind, size and onset, which the streamed path
+does not give yet, are left out of the comparison. See ``docs/site/streaming.md``.
 
 The file is :mod:`bench_chunks`'s (``--mcap PATH``, or one written into ``--workdir``
 of ``--seconds``, two Imu topics at 1 kHz). Each run is a fresh process; the two take
@@ -36,75 +36,30 @@ from bench_chunks import SELECTORS, _load, _status_mb, the_file  # noqa: E402
 VEHICLE = "genesis_coupe"
 
 
-def _digest(features, decisions, indicators, level_intervals, warmups) -> str:
-    h = hashlib.sha256()
-    for a in (features.time_s, features.mean, features.std, features.valid, decisions, indicators):
-        h.update(a.tobytes())
-    h.update(json.dumps([level_intervals, warmups]).encode())
-    return h.hexdigest()
+def _digest(intervals: dict, verdicts: dict) -> str:
+    """SHA-256 of every detector's intervals and each sensor's verdict (no kind, size or onset)."""
+    fields = ("status", "decided", "decided_fraction", "detected_by", "first_detection_s", "undecided_reason")
+    doc = {"intervals": {name: intervals[name] for name in sorted(intervals) if name != "damper_gain"},
+           "verdicts": {s: [getattr(v, f) for f in fields] for s, v in sorted(verdicts.items())}}  # fmt: skip
+    return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()
 
 
 def _child(kind: str, path: str) -> None:
-    import numpy as np
-
     from suspscan.api import corner_vehicle
-    from suspscan.diagnosis.corner import (
-        DEFAULT_RULE,
-        _condition,
-        _judge_residuals,
-        _residuals,
-        bridge_s,
-        residual_thresholds,
-    )
-    from suspscan.diagnosis.evaluator import intervals_from_indicator, intervals_from_runs, load_model
-    from suspscan.diagnosis.streaming import StreamedConditioning, judge_streamed
-    from suspscan.formats.chunks import open_chunks
-    from suspscan.formats.ingest import read_log
-    from suspscan.model.observer import design_for_vehicle
+    from suspscan.diagnosis.corner import diagnose
+    from suspscan.diagnosis.streamed_corner import diagnose_streamed
 
     vehicle = corner_vehicle(VEHICLE)
-    evaluator = load_model()
-    thresholds = residual_thresholds(True)
-    chosen = {"sprung": SELECTORS[0], "unsprung": SELECTORS[1]}
     baseline, load = _status_mb("VmRSS"), _load()
     start, cpu = time.perf_counter(), time.process_time()
+    extra: dict = {}
     if kind == "streamed":
-        fio, _, _ = design_for_vehicle(vehicle)
-        dc = np.diag(fio.sensor_bias_dc_gain())
-        pipeline = evaluator.pipeline.for_design((dc[0], dc[1]), fio.eigenvalues)
-        chunks = open_chunks(path, SELECTORS)
-        stream = StreamedConditioning(
-            chunks, *SELECTORS, chunks.first_ns, gravity=(vehicle.sprung_gravity, vehicle.unsprung_gravity),
-            ranges=(vehicle.sprung_range, vehicle.unsprung_range), bridge_s=bridge_s(vehicle),
-        )  # fmt: skip
-        passes: list[int] = []
-
-        class Count:
-            def __init__(self, number: int) -> None:
-                passes.append(number)
-
-            def signals(self, piece: object) -> None: ...
-
-            def residuals(self, pieces: object) -> None: ...
-
-            def judged(self, blocks: object) -> None: ...
-
-        r = judge_streamed(stream, fio, pipeline, evaluator, DEFAULT_RULE, thresholds.svm, thresholds.level, Count)
-        levels = [intervals_from_runs(r.level_runs[k], DEFAULT_RULE) for k in (0, 1)]
-        digest = _digest(r.features, r.decisions, r.indicators, levels, r.warmups)
-        extra = {"latch_passes": max(passes) + 1, "streamed_read": chunks.streamed}
+        v = diagnose_streamed(path, vehicle, sprung=SELECTORS[0], unsprung=SELECTORS[1])
+        digest = _digest(v.intervals, v.verdicts)
+        extra["latch_passes"] = v.passes
     else:
-        rec = read_log(path, SELECTORS)
-        signals = _condition(rec, chosen, vehicle, "auto", "auto", ("auto", "auto"))
-        del rec
-        res = _residuals(signals, vehicle, evaluator)
-        features, decisions, indicators, _, flags = _judge_residuals(
-            evaluator, res.feature_pipeline, res.residuals, signals, res.warmups, DEFAULT_RULE, res.lowpassed,
-            thresholds,
-        )  # fmt: skip
-        levels = [intervals_from_indicator(signals.time_s, flags[:, k], DEFAULT_RULE) for k in (0, 1)]
-        digest = _digest(features, decisions, indicators, levels, res.warmups)
-        extra = {}
+        d = diagnose(path, vehicle, sprung=SELECTORS[0], unsprung=SELECTORS[1])
+        digest = _digest(d.intervals, d.verdicts)
     wall, cpu = time.perf_counter() - start, time.process_time() - cpu
     print(json.dumps({"wall_s": wall, "cpu_s": cpu, "peak_rss_mb": _status_mb("VmHWM"), "rss_before_mb": baseline,
                       "load_1min_before": load, "load_1min_after": _load(), "digest": digest, **extra}))  # fmt: skip
@@ -150,8 +105,8 @@ def main() -> None:
     label = args.label or path.stem
     doc = json.loads(args.out.read_text()) if args.out.exists() else {}
     doc["benchmark"] = (
-        "read, condition, residuals and judge stage (FIO, windows, SVM, level test, latch) of one MCAP file of two "
-        "Imu topics at 1 kHz: streamed against whole-log, each a fresh process"
+        "a corner's verdict (every verdict detector's and baseline's intervals, each sensor's status) of one MCAP "
+        "file of two Imu topics at 1 kHz: diagnose_streamed against diagnose, each a fresh process, no reports"
     )
     doc.setdefault("results", {})[label] = result
     args.out.write_text(json.dumps(doc, indent=2) + "\n")
