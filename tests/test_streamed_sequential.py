@@ -48,6 +48,7 @@ from suspscan.diagnosis.streaming import JudgedPiece
 from suspscan.model.observer import design_for_vehicle
 
 SIZES = (1, 61, 997, None)  # None: each segment in one piece
+MADE_SIZES = (997, None)  # on the longer made logs (small pieces of minutes at 200 Hz take long)
 
 
 def calibrations() -> tuple:
@@ -169,7 +170,7 @@ def made(tmp_path_factory):
         if name not in cache:
             faults, duration, gaps = MADE[name]
             out = tmp_path_factory.mktemp("made") / "run.csv"
-            simulate("ctms_bus", "iso:B@60", out, duration=duration, faults=faults, seed=11)
+            simulate("ctms_bus", "iso:B@60", out, duration=duration, rate=200.0, faults=faults, seed=11)
             vehicle = corner_vehicle("ctms_bus")
             rec, chosen, _ = _read(out, vehicle, None, None, None, read_options(out, vehicle, "auto", None, None), None)
             cache[name] = package_inputs(_cut(rec, gaps), chosen, vehicle)
@@ -183,7 +184,7 @@ def made(tmp_path_factory):
 def test_made_logs_stream_to_the_whole_logs_test(name, made):
     inputs = made(name)
     whole = inputs.whole()
-    for size in SIZES:
+    for size in MADE_SIZES:
         assert_same(inputs.streamed(size), whole)
 
 
