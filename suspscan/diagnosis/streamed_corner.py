@@ -274,6 +274,8 @@ def diagnose_streamed(
     watches: list[_Watch] = []
 
     def watch(number: int) -> _Watch:
+        if watches:  # a later pass: the last one's sequential test is not the verdict's
+            watches[-1].sequential = watches[-1].parts = None
         sequential = None if templates is None else SequentialStream(templates, (verdict_calibration(),),
                                                                      stream.sample_rate)  # fmt: skip
         w = _Watch(number == 0, sequential, stream)
