@@ -408,3 +408,13 @@ def test_the_noise_cases_reach_what_they_are_made_for():
     assert (reading.estimate.density[:, 0] > reading.limit(0))[t > 250].mean() > 0.8  # 0.90 measured
     assert not (reading.estimate.density[:, 0] > reading.limit(0))[t < 230].any()
     assert noise_reading(made("can-like"), 12.0, (0.05, 0.5)).estimate.whole_band
+
+
+def test_arange_values_are_numpys():
+    """The streamed noise test computes the whole segment's window ends and frame
+    centres from any index on; they must be np.arange's own values, bit for bit."""
+    rng = np.random.default_rng(1)
+    for _ in range(500):
+        start, step = rng.uniform(-3, 3), rng.uniform(1e-3, 1)
+        values = np.arange(start, start + step * rng.integers(1, 5000) + rng.uniform(0, step), step)
+        assert np.array_equal(sc.arange_values(start, step, np.arange(len(values))), values)

@@ -773,6 +773,16 @@ class FlatLineStream(_Segmented):
 # -- the noise test: window estimates ----------------------------------------------------
 
 
+def arange_values(start: float, step: float, i: np.ndarray) -> np.ndarray:
+    """Elements ``i`` of ``np.arange(start, stop, step)`` (any stop beyond them), as
+    numpy fills a float range: start, start + step, then start + i * (its second value
+    less the first). So a stream computes a range's elements from any index on."""
+    delta = (start + step) - start
+    out = start + i * delta
+    out[i == 1] = start + step
+    return out
+
+
 @dataclass(frozen=True)
 class NoiseWindows:
     """The noise test's windows now final, in order: decision times [s], the white
@@ -847,8 +857,9 @@ class NoiseStream(_Segmented):
         self.p_base = 0
         self.frames = 0  # frames computed
         self.placed = 0  # windows whose frames are taken (or that have none)
-        self.pending: dict[int, list[tuple[int, np.ndarray]]] = {}  # per frame count: (window, its frames)
-        self.results: dict[int, tuple[np.ndarray, np.ndarray] | None] = {}  # window: (white, road) or None
+        # Per frame count, the windows waiting for their group: (index, end [s], its frames).
+        self.pending: dict[int, list[tuple[int, float, np.ndarray]]] = {}
+        self.results: dict[int, tuple[float, np.ndarray, np.ndarray] | None] = {}  # (end, white, road), or None
         self.given = 0  # windows given out
 
     def _feed(self, piece: SignalsPiece) -> list[FlagBlock]:
@@ -882,54 +893,60 @@ class NoiseStream(_Segmented):
         self.x, self.x_base = self.x[keep - self.x_base :], keep
 
     def _windows(self, ended: bool) -> None:
-        fs, frame = self.fs, self.frame
-        # The windows and frame ends that exist so far: prefixes of the whole segment's.
-        ends = np.arange(detectors.NOISE_WINDOW_S, self.seen / fs + 1e-9, detectors.NOISE_HOP_S)
-        avail = (self.seen - frame) // self.hop + 1 if self.seen >= frame else 0
-        tau = np.arange(frame / 2, self.seen - frame / 2 + 1, frame - self.hop)[:avail] / float(fs)
+        fs, frame, hop = self.fs, self.frame, self.hop
+        window_s, hop_s = detectors.NOISE_WINDOW_S, detectors.NOISE_HOP_S
+        # The windows not yet placed that exist so far, and the ends of the frames from
+        # p_base that exist: the whole segment's np.arange values from there.
+        stop = self.seen / fs + 1e-9  # the whole-log arange's stop, for this many samples
+        more = max(0, int((stop - window_s) / hop_s) + 2 - self.placed)
+        ends = arange_values(window_s, hop_s, np.arange(self.placed, self.placed + more))
+        ends = ends[ends < stop]
+        avail = (self.seen - frame) // hop + 1 if self.seen >= frame else 0
+        tau = arange_values(frame / 2, float(frame - hop), np.arange(self.p_base, avail)) / float(fs)
         frame_end = tau + frame / (2 * fs)
-        lo = np.searchsorted(frame_end, ends - detectors.NOISE_WINDOW_S, side="right")
-        hi = np.searchsorted(frame_end, ends + 1e-9, side="right")
+        # Frames before p_base end before every window here begins: the counts add on.
+        lo = self.p_base + np.searchsorted(frame_end, ends - window_s, side="right")
+        hi = self.p_base + np.searchsorted(frame_end, ends + 1e-9, side="right")
         lower, upper, hop_band, fall = self.bins
-        w = self.placed
-        while w < len(ends) and hi[w] <= self.frames:
-            count = int(hi[w] - lo[w])
+        j = 0
+        while j < len(ends) and hi[j] <= self.frames:
+            w, count = self.placed + j, int(hi[j] - lo[j])
             if count > 0:
-                part = self.power[:, :, lo[w] - self.p_base : hi[w] - self.p_base].copy()
-                self.pending.setdefault(count, []).append((w, part))
+                part = self.power[:, :, lo[j] - self.p_base : hi[j] - self.p_base].copy()
+                self.pending.setdefault(count, []).append((w, float(ends[j]), part))
             else:
                 self.results[w] = None
-            w += 1
-        self.placed = w
+            j += 1
+        self.placed += j
         for count, group in list(self.pending.items()):
             if len(group) >= detectors.NOISE_WINDOW_BLOCK or (ended and group):
-                p = np.stack([part for _, part in group], axis=2)  # (2, bins, windows, frames)
+                p = np.stack([part for _, _, part in group], axis=2)  # (2, bins, windows, frames)
                 white, road = detectors.noise_windows(p, lower, upper, hop_band, fall, self.whole)
                 road = np.broadcast_to(road, white.shape)  # one column for both where the whole band is read
-                for j, (v, _) in enumerate(group):
-                    self.results[v] = (white[j], road[j])
+                for i, (w, end, _) in enumerate(group):
+                    self.results[w] = (end, white[i], road[i])
                 del self.pending[count]
         # Forget the frames no window still to come reads.
-        if w < len(ends):
-            first = int(lo[w])
+        if j < len(ends):
+            first = int(lo[j])
         else:
-            first = int(np.searchsorted(frame_end, detectors.NOISE_WINDOW_S + w * detectors.NOISE_HOP_S - 1.0))
+            next_end = window_s + self.placed * hop_s
+            first = self.p_base + int(np.searchsorted(frame_end, next_end - window_s, side="right"))
         first = max(self.p_base, min(first - 1, self.frames))
         self.power = self.power[:, :, first - self.p_base :]
         self.p_base = first
         # The windows decided, in order.
-        times, white_rows, road_rows = [], [], []
+        given = []
         while self.given in self.results:
             r = self.results.pop(self.given)
             if r is not None:
-                times.append(ends[self.given])
-                white_rows.append(r[0])
-                road_rows.append(r[1])
+                given.append(r)
             self.given += 1
-        if times:
+        if given:
             assert self.t0 is not None
-            density = np.sqrt(np.clip(np.array(white_rows), 0.0, None))
-            self.ready.append(NoiseWindows(self.t0 + np.array(times) - 1.0 / fs, density, np.sqrt(np.array(road_rows))))
+            t = self.t0 + np.array([r[0] for r in given]) - 1.0 / fs
+            density = np.sqrt(np.clip(np.array([r[1] for r in given]), 0.0, None))
+            self.ready.append(NoiseWindows(t, density, np.sqrt(np.array([r[2] for r in given]))))
 
     def _invalid(self, piece: SignalsPiece) -> FlagBlock:
         return FlagBlock(piece.start, np.empty((0, 2), dtype=bool))
