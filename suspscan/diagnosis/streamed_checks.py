@@ -773,6 +773,44 @@ class FlatLineStream(_Segmented):
 # -- the noise test: window estimates ----------------------------------------------------
 
 
+class _WindowResults:
+    """The noise windows of a segment computed and not yet given out, by window index:
+    window-rate arrays (40 B a window), since a window of a rare frame count waits for
+    its group to the segment's end and holds back those after it."""
+
+    def __init__(self) -> None:
+        self.base = 0  # the window index of row 0: the first not given out
+        self.state = np.zeros(0, dtype=np.int8)  # 0 waiting, 1 computed, 2 without frames
+        self.end = np.empty(0)
+        self.white = np.empty((0, 2))
+        self.road = np.empty((0, 2))
+
+    def put(self, index: np.ndarray, end: np.ndarray, white: np.ndarray, road: np.ndarray, framed: bool) -> None:
+        rows = index - self.base
+        need = int(rows.max()) + 1
+        if need > len(self.state):  # grow by doubling
+            size = max(need, 2 * len(self.state), 64)
+            grow = size - len(self.state)
+            self.state = np.concatenate([self.state, np.zeros(grow, dtype=np.int8)])
+            self.end = np.concatenate([self.end, np.empty(grow)])
+            self.white = np.concatenate([self.white, np.empty((grow, 2))])
+            self.road = np.concatenate([self.road, np.empty((grow, 2))])
+        self.state[rows] = 1 if framed else 2
+        self.end[rows], self.white[rows], self.road[rows] = end, white, road
+
+    def take(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The windows with frames from the first not given out up to the first still
+        waiting: their ends [s], white and road powers; they are given out."""
+        waiting = np.flatnonzero(self.state == 0)
+        count = int(waiting[0]) if len(waiting) else len(self.state)
+        framed = self.state[:count] == 1
+        out = (self.end[:count][framed], self.white[:count][framed], self.road[:count][framed])
+        self.base += count
+        self.state, self.end = self.state[count:], self.end[count:]
+        self.white, self.road = self.white[count:], self.road[count:]
+        return out
+
+
 def arange_values(start: float, step: float, i: np.ndarray) -> np.ndarray:
     """Elements ``i`` of ``np.arange(start, stop, step)`` (any stop beyond them), as
     numpy fills a float range: start, start + step, then start + i * (its second value
@@ -859,8 +897,7 @@ class NoiseStream(_Segmented):
         self.placed = 0  # windows whose frames are taken (or that have none)
         # Per frame count, the windows waiting for their group: (index, end [s], its frames).
         self.pending: dict[int, list[tuple[int, float, np.ndarray]]] = {}
-        self.results: dict[int, tuple[float, np.ndarray, np.ndarray] | None] = {}  # (end, white, road), or None
-        self.given = 0  # windows given out
+        self.results = _WindowResults()
 
     def _feed(self, piece: SignalsPiece) -> list[FlagBlock]:
         if self.t0 is None:
@@ -915,7 +952,7 @@ class NoiseStream(_Segmented):
                 part = self.power[:, :, lo[j] - self.p_base : hi[j] - self.p_base].copy()
                 self.pending.setdefault(count, []).append((w, float(ends[j]), part))
             else:
-                self.results[w] = None
+                self.results.put(np.array([w]), np.array([np.nan]), np.full((1, 2), np.nan), np.zeros((1, 2)), False)
             j += 1
         self.placed += j
         for count, group in list(self.pending.items()):
@@ -923,8 +960,8 @@ class NoiseStream(_Segmented):
                 p = np.stack([part for _, _, part in group], axis=2)  # (2, bins, windows, frames)
                 white, road = detectors.noise_windows(p, lower, upper, hop_band, fall, self.whole)
                 road = np.broadcast_to(road, white.shape)  # one column for both where the whole band is read
-                for i, (w, end, _) in enumerate(group):
-                    self.results[w] = (end, white[i], road[i])
+                index = np.array([w for w, _, _ in group])
+                self.results.put(index, np.array([end for _, end, _ in group]), white, road, True)
                 del self.pending[count]
         # Forget the frames no window still to come reads.
         if j < len(ends):
@@ -936,17 +973,11 @@ class NoiseStream(_Segmented):
         self.power = self.power[:, :, first - self.p_base :]
         self.p_base = first
         # The windows decided, in order.
-        given = []
-        while self.given in self.results:
-            r = self.results.pop(self.given)
-            if r is not None:
-                given.append(r)
-            self.given += 1
-        if given:
+        ends_s, white, road = self.results.take()
+        if len(ends_s):
             assert self.t0 is not None
-            t = self.t0 + np.array([r[0] for r in given]) - 1.0 / fs
-            density = np.sqrt(np.clip(np.array([r[1] for r in given]), 0.0, None))
-            self.ready.append(NoiseWindows(t, density, np.sqrt(np.array([r[2] for r in given]))))
+            density = np.sqrt(np.clip(white, 0.0, None))
+            self.ready.append(NoiseWindows(self.t0 + ends_s - 1.0 / fs, density, np.sqrt(road)))
 
     def _invalid(self, piece: SignalsPiece) -> FlagBlock:
         return FlagBlock(piece.start, np.empty((0, 2), dtype=bool))
