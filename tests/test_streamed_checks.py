@@ -148,6 +148,23 @@ def test_the_streamed_conditioning_feeds_the_streamed_detectors(detector):
     assert np.array_equal(gathered(make(signals), stream.pieces(), stream.n), batch(signals))
 
 
+def test_the_streamed_conditioning_feeds_the_streamed_noise_test():
+    log, corner = next((log, c) for log, c in fixture_corners() if log.name == "fig17_sine_unsprung_noise.mcap")
+    rec, chosen, vehicle, signals = fixture_case(log, corner)
+    stream = StreamedConditioning(
+        _Sliced(rec, 997), chosen["sprung"], chosen["unsprung"], rec.first_ns,
+        gravity=(vehicle.sprung_gravity, vehicle.unsprung_gravity),
+        ranges=(vehicle.sprung_range, vehicle.unsprung_range), bridge_s=bridge_s(vehicle),
+    )  # fmt: skip
+    hop = vehicle.natural_frequencies_hz()[1]
+    noise = sc.NoiseStream(stream.sample_rate, stream.quanta, hop)
+    for piece in chain(stream.pieces(), [None]):
+        noise.add(piece)
+    whole = noise_reading(signals, hop, (0.05, 0.5))
+    assert_same_noise(noise.reading((0.05, 0.5)), whole)
+    assert len(whole.estimate.time_s) > 10
+
+
 class _Sliced:
     """A recording handed out in slices of ``size`` samples of every channel."""
 
@@ -235,6 +252,7 @@ def _can_like() -> Signals:
     for a in (4000, 4321, 5555, 7010):  # dropouts of 5-15 samples
         x[a : a + 5 + a % 11] = x[a]
     x[8000:9800, 1] = x[8000, 1]  # stuck for 18 s
+    x[7500:7510, 0], x[7510:7800, 0] = 5.0, -3.0  # a dropout sharing its step out with a flat line
     x[6100, 0] += 12.0
     x[6199:6201, 1] += 70.0
     x = np.round(x / q) * q
@@ -293,8 +311,11 @@ def test_the_made_logs_trigger_each_detector():
     assert not dropouts[30_000:30_050].any()  # clipped: the sensor holds its limit
     dropouts = hold_flags(can, judged_runs(can))
     assert dropouts[4000:4005].any(axis=0).all() and not dropouts[8000:9800].any()
+    a, b, _ = judged_runs(can)[(0, 0, 10_000)]
+    assert [7500, 7510] in np.column_stack([a, b + 1]).tolist() and [7510, 7800] in np.column_stack([a, b + 1]).tolist()
     flat = flat_line_flags(can, limit_check(can, RANGES), judged_runs(can))
     assert flat[8000:9800, 1].all()  # stuck while the wheel moves
+    assert dropouts[7500:7510, 0].all() and flat[7510:7800, 0].all()  # the touching pair
     assert batch_limits(can)[2000:3500, 1, 0].any() and not flat[2000:3500, 0].any()  # still, at the quantum
     stuck = batch_limits(made("stuck throughout"))
     assert stuck[:, 1, 0].all() and not stuck[:, 1, 1].any()
@@ -418,3 +439,23 @@ def test_arange_values_are_numpys():
         start, step = rng.uniform(-3, 3), rng.uniform(1e-3, 1)
         values = np.arange(start, start + step * rng.integers(1, 5000) + rng.uniform(0, step), step)
         assert np.array_equal(sc.arange_values(start, step, np.arange(len(values))), values)
+
+
+def test_the_streamed_noise_tests_memory_does_not_grow_with_the_log():
+    """Traced peak over 80 min at 200 Hz within 1.2 times that over 20 min (13.6 and
+    13.9 MB measured): what grows is the window-rate results held behind a window of a
+    rare frame count, not the samples or frames."""
+    import tracemalloc
+
+    peaks = []
+    for minutes in (20, 80):
+        n = int(200 * 60 * minutes)
+        signals = _signals(_motion(n, 200.0, 7), 200.0)
+        stream = sc.NoiseStream(200.0, signals.quanta, 12.0)
+        tracemalloc.start()
+        for piece in chain(pieces(signals, [65_536]), [None]):
+            stream.add(piece)
+        peaks.append(tracemalloc.get_traced_memory()[1])
+        tracemalloc.stop()
+        assert_same_noise(stream.reading((0.05, 0.5)), noise_reading(signals, 12.0, (0.05, 0.5)))
+    assert peaks[1] < 1.2 * peaks[0], peaks
