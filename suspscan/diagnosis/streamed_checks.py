@@ -8,14 +8,28 @@ exactly (``np.array_equal``), whatever the pieces' sizes:
 - :class:`LimitCheckStream`: :func:`~suspscan.diagnosis.baselines.limit_check`;
 - :class:`SpikeStream`: :func:`~suspscan.diagnosis.detectors.spike_flags`;
 - :class:`RateOfChangeStatisticStream` and :class:`RateOfChangeStream`:
-  :func:`~suspscan.diagnosis.detectors.rate_of_change` and its flags.
+  :func:`~suspscan.diagnosis.detectors.rate_of_change` and its flags;
+- :class:`HoldStream`: :func:`~suspscan.diagnosis.detectors.hold_flags` (dropouts);
+- :class:`FlatLineStream`: :func:`~suspscan.diagnosis.detectors.flat_line_flags`;
+- :class:`NoiseStream`: :func:`~suspscan.diagnosis.detectors.noise_density` and
+  :func:`~suspscan.diagnosis.detectors.noise_reading` (window estimates, not flags).
 
 Every one works segment by segment (the runs of valid samples), anchored at each
 segment's first sample as the whole-log functions are, and holds only its look-back and
 look-ahead (``docs/site/streaming.md`` §2.5, §2.7, §4): the flat-line window (0.2 s)
-either side, one spike block (1 s) and 2 samples, two rate blocks (2 s). The values are
-selections (medians, maxima) and the same elementwise arithmetic as the whole-log code,
-on the same operands, so they are bit-identical rather than close.
+either side, one spike block (1 s) and 2 samples, two rate blocks (2 s), 0.5 s and a
+few samples either side of a run of one value, and for the noise test a block of
+spectrogram frames and the windows of a frame count's group. A run of one value is held
+as its start and value however long it lasts. The values are selections (medians,
+maxima) and the same elementwise arithmetic as the whole-log code on the same operands,
+in the same partitions where the result depends on them (the noise test's), so they are
+bit-identical rather than close.
+
+One difference of principle: :func:`~suspscan.diagnosis.detectors.spike_flags` takes
+``np.nanmedian`` for a whole segment when any prediction error in it is not finite, which
+a stream cannot know ahead; the stream takes ``np.median``, the same on finite samples,
+which a valid segment holds (conditioning drops NaN and infinities, and interpolates
+between finite samples).
 """
 
 from __future__ import annotations
@@ -64,7 +78,8 @@ LIMIT_FIELDS = ("range", "flatline", "rate", "beyond")
 class FlagBlock:
     """A detector's per-sample output from grid index ``start``: flags (L, 2) bool (one
     column per sensor), or what the whole-log function gives per sample (the
-    rate-of-change statistic (L, 2) float, the limit checks (L, 4, 2) bool)."""
+    rate-of-change statistic (L, 2) float, the limit checks (L, 4, 2) bool). A long span
+    of one value in both columns may come as a read-only broadcast array (no memory)."""
 
     start: int
     flags: np.ndarray
@@ -638,7 +653,7 @@ class _ChannelRuns:
             len(self.runs) >= 2
             and self.runs[0].given
             and self.runs[0].unlikely is not None
-            and (self.runs[1].unlikely is not None)
+            and self.runs[1].unlikely is not None
         ):
             self.runs.pop(0)
         return out, final
@@ -839,15 +854,19 @@ class NoiseStream(_Segmented):
 
     Bit-identity needs the whole-log code's partitions, which are not per window: the
     spectrogram's frames are computed ``NOISE_FRAME_BLOCK`` at a time from each
-    segment's first sample (a block of one frame takes another BLAS path and other
-    bits), and the windows of one frame count are taken ``NOISE_WINDOW_BLOCK`` at a time
-    in order (a group of one window sums its bins in another order). So a segment's
-    samples are held until their block of frames is complete (4096 frames: 262 144
-    samples at 1 kHz, 4.2 MB), the frames' powers until the windows that read them
-    are in, and a window's own frames (16 KB at 1 kHz) until its group is complete:
-    up to ``NOISE_WINDOW_BLOCK - 1`` windows per frame count, at most 8 MB a count at
-    1 kHz. The window estimates come out later than their time by up to a block of
-    frames and a group (4.4 min and 8.5 min at 1 kHz), but in order."""
+    segment's first sample, and the windows of one frame count are taken
+    ``NOISE_WINDOW_BLOCK`` at a time in order. Both change bits when changed (measured:
+    frame blocks of 1 at 1 kHz change the densities, window groups of 1 at 100 Hz the
+    road's; blocks of 3 and 333 frames and groups of 2, 7 and 100 windows did not on
+    the fixtures, but that is no proof). So a segment's samples are held until their
+    block of frames is complete (4096 frames: 262 144 samples at 1 kHz, 4.2 MB), the
+    frames' powers until the windows that read them are in, and a window's own frames
+    (17 KB at 1 kHz) until its group is complete: up to ``NOISE_WINDOW_BLOCK - 1``
+    windows per frame count (8.5 MB a count at 1 kHz). The window estimates come out in
+    order, later than their time by up to a block of frames and a group; a window of a
+    rare frame count (the segment's first, say) waits for the segment's end, and the
+    results after it wait as window-rate arrays. Traced peak: 50-53 MB at 1 kHz over 10
+    and 60 min, 13.6-15.2 MB at 200 Hz over 20 min to 4 h (pieces of 65 536 samples)."""
 
     def __init__(self, sample_rate: float, quanta: tuple[float | None, float | None], wheel_hop_hz: float):
         super().__init__()
