@@ -22,6 +22,7 @@ from suspscan.diagnosis.corner import _condition, _read, bridge_s, read_options
 from suspscan.diagnosis.detectors import (
     NoiseReading,
     flat_line_flags,
+    flat_line_notes,
     hold_flags,
     judged_runs,
     noise_reading,
@@ -118,9 +119,12 @@ DETECTORS: dict[str, tuple[Callable[[Signals], object], Callable[[Signals], np.n
 def assert_streams_equal(signals: Signals, detector: str, sizes: list[int]) -> np.ndarray:
     make, batch = DETECTORS[detector]
     whole = batch(signals)
-    streamed = gathered(make(signals), pieces(signals, sizes), len(signals.time_s))
+    stream = make(signals)
+    streamed = gathered(stream, pieces(signals, sizes), len(signals.time_s))
     assert streamed.dtype == whole.dtype and streamed.shape == whole.shape
     assert np.array_equal(streamed, whole), np.argwhere(streamed != whole)[:10]
+    if detector == "flat_line":
+        assert stream.notes() == flat_line_notes(signals, judged_runs(signals))
     return whole
 
 
@@ -316,6 +320,7 @@ def test_the_made_logs_trigger_each_detector():
     flat = flat_line_flags(can, limit_check(can, RANGES), judged_runs(can))
     assert flat[8000:9800, 1].all()  # stuck while the wheel moves
     assert dropouts[7500:7510, 0].all() and flat[7510:7800, 0].all()  # the touching pair
+    assert len(flat_line_notes(can, judged_runs(can))) == 2
     assert batch_limits(can)[2000:3500, 1, 0].any() and not flat[2000:3500, 0].any()  # still, at the quantum
     stuck = batch_limits(made("stuck throughout"))
     assert stuck[:, 1, 0].all() and not stuck[:, 1, 1].any()

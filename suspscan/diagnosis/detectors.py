@@ -727,14 +727,24 @@ def flat_line_flags(
 def flat_line_notes(signals: Signals, runs: JudgedRuns | None = None) -> list[str]:
     """What the flat-line test says of the runs it left to the quantum: per channel, how
     many, the longest [s] and the quantum [m/s^2]. ``runs``: :func:`judged_runs`, else found."""
+    lengths = [[stop - start for start, stop in _natural_flat_runs(signals, k, runs)] for k in range(2)]
+    return natural_run_notes(
+        [len(n) for n in lengths], [max(n, default=0) for n in lengths], signals.sample_rate, signals.quanta
+    )
+
+
+def natural_run_notes(
+    counts: list[int], longest: list[int], sample_rate: float, quanta: tuple[float | None, float | None]
+) -> list[str]:
+    """:func:`flat_line_notes` of each channel's number of runs left to the quantum and
+    the longest of them [samples]."""
     notes = []
     for k, name in enumerate(SENSORS):
-        natural = _natural_flat_runs(signals, k, runs)
-        if natural:
-            longest = max(stop - start for start, stop in natural) / signals.sample_rate
+        if counts[k]:
             notes.append(
-                f"{name}: held one value {len(natural)} times for {FLATLINE_S:g} s or more (up to {longest:.1f} s) "
-                f"while the signal around moved less than its quantum of {signals.quanta[k]:.4g} m/s^2; "
+                f"{name}: held one value {counts[k]} times for {FLATLINE_S:g} s or more "
+                f"(up to {longest[k] / sample_rate:.1f} s) "
+                f"while the signal around moved less than its quantum of {quanta[k]:.4g} m/s^2; "
                 "a still vehicle and a stuck sensor look alike at this resolution, so the flat-line test "
                 "did not judge these"
             )

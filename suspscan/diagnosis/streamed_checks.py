@@ -732,6 +732,12 @@ class FlatLineStream(_Segmented):
         self.flat = [_Lane(), _Lane()]  # the limit check's flat line
         self.natural = [_Lane(), _Lane()]  # the runs the quantum explains
         self.emitted = 0
+        self.sample_rate, self.quanta = sample_rate, quanta
+        self.counts, self.longest_run = [0, 0], [0, 0]  # of the runs left to the quantum [-], [samples]
+
+    def notes(self) -> list[str]:
+        """:func:`~suspscan.diagnosis.detectors.flat_line_notes`, once the log has ended."""
+        return detectors.natural_run_notes(self.counts, self.longest_run, self.sample_rate, self.quanta)
 
     def add(self, piece: SignalsPiece | None) -> list[FlagBlock]:
         """Flags now final, in grid order; ``None`` ends the log."""
@@ -767,7 +773,7 @@ class FlatLineStream(_Segmented):
         return []
 
     def _push(self) -> None:
-        for c, lane in zip(self.columns, self.natural, strict=True):
+        for k, (c, lane) in enumerate(zip(self.columns, self.natural, strict=True)):
             if c is None:  # no quantum, or one finer than the tolerance: nothing natural
                 lane.push(lane.end, self.start + self.seen, False)
                 continue
@@ -777,6 +783,9 @@ class FlatLineStream(_Segmented):
                 a, b = self.start + r.a, self.start + r.b + 1
                 lane.push(lane.end, a, False)
                 lane.push(a, b, not r.unlikely)
+                if not r.unlikely:
+                    self.counts[k] += 1
+                    self.longest_run[k] = max(self.longest_run[k], r.n)
             lane.push(lane.end, self.start + final, False)
 
     def _invalid(self, piece: SignalsPiece) -> FlagBlock:
