@@ -274,10 +274,29 @@ def _stuck_throughout() -> Signals:
     return _signals(x, fs)
 
 
+def _fine_dropouts() -> Signals:
+    """1 kHz with a 1 mm/s^2 quantum under 20 mm/s^2 of noise: every second difference
+    its own value, so a sample more or less beside a run moves its neighbour scales;
+    dropouts of 20-60 samples, some sharing a step, and one held to the segment's end."""
+    fs, n, q = 1000.0, 20_000, 0.001
+    x = _motion(n, fs, 8)
+    rng = np.random.default_rng(9)
+    for a in np.sort(rng.choice(np.arange(100, n - 200, 137), 60, replace=False)):
+        length = int(rng.integers(20, 60))
+        x[a : a + length] = x[a] + (0.0 if a % 3 else 0.5)
+    x[12_000:12_030, 0], x[12_030:12_070, 0] = 1.0, -1.0  # touching
+    x[-40:, 1] = x[-40, 1]
+    x = np.round(x / q) * q
+    invalid = np.zeros(n, dtype=bool)
+    invalid[9000:9100] = True
+    return _signals(x, fs, invalid, quanta=(q, q))
+
+
 MADE: dict[str, Callable[[], Signals]] = {
     "gaps and short segments": _gaps_and_short_segments,
     "can-like": _can_like,
     "stuck throughout": _stuck_throughout,
+    "fine quantum, dropouts": _fine_dropouts,
 }
 
 
@@ -321,6 +340,9 @@ def test_the_made_logs_trigger_each_detector():
     assert flat[8000:9800, 1].all()  # stuck while the wheel moves
     assert dropouts[7500:7510, 0].all() and flat[7510:7800, 0].all()  # the touching pair
     assert len(flat_line_notes(can, judged_runs(can))) == 2
+    fine = made("fine quantum, dropouts")
+    dropouts = hold_flags(fine, judged_runs(fine))
+    assert dropouts.any(axis=0).all() and dropouts[12_000:12_070, 0].all() and dropouts[-40:, 1].all()
     assert batch_limits(can)[2000:3500, 1, 0].any() and not flat[2000:3500, 0].any()  # still, at the quantum
     stuck = batch_limits(made("stuck throughout"))
     assert stuck[:, 1, 0].all() and not stuck[:, 1, 1].any()
@@ -464,3 +486,45 @@ def test_the_streamed_noise_tests_memory_does_not_grow_with_the_log():
         tracemalloc.stop()
         assert_same_noise(stream.reading((0.05, 0.5)), noise_reading(signals, 12.0, (0.05, 0.5)))
     assert peaks[1] < 1.2 * peaks[0], peaks
+
+
+@pytest.mark.parametrize("sizes", [[61], [1, 2, 3, 250, 7, 1000, 13], [1 << 40]], ids=str)
+@pytest.mark.parametrize("name", ["can-like", "fine quantum, dropouts"])
+def test_each_run_reads_the_whole_logs_neighbours(name, sizes, monkeypatch):
+    """Finer than the flags (which a sample more or less around a run seldom moves):
+    each run's neighbour scales, repeats and edge steps, as the streamed judge reads
+    them from its held context, equal the whole-log loop's on the whole segment."""
+    from suspscan.diagnosis import detectors
+
+    def reading(x, ordinary, curve, a, b, q, m):
+        sides = (np.arange(max(0, a - m - 1), a - 1), np.arange(b + 1, min(len(x), b + 1 + m)))
+        scale = detectors._neighbour_scale(x, ordinary, curve, sides, q, m)
+        edges = (x[a] - x[a - 1] if a > 0 else None, x[b + 1] - x[b] if b + 1 < len(x) else None)
+        return (*scale, min(b - a, m), *edges)
+
+    signals = made(name)
+    fs = signals.sample_rate
+    m = detectors.hold_neighbours(fs)
+    total = 0
+    for k in range(2):
+        for start, stop in signals.segments:
+            x = signals.accel[start:stop, k]
+            a, b = detectors.repeat_runs(x, max(detectors.HOLD_MIN_SAMPLES, int(np.ceil(detectors.HOLD_MIN_S * fs))))
+            ordinary, curve = detectors.run_context(x, detectors.runs_mask(len(x), a, b + 1))
+            whole = [reading(x, ordinary, curve, i, j, signals.quanta[k], m) for i, j in zip(a, b, strict=True)]
+            streamed: list[tuple] = []
+
+            def recorded(*args, out=streamed):
+                out.append(reading(*args))
+                return False, False, True
+
+            monkeypatch.setattr(sc, "run_evidence", recorded)
+            judge = sc._ChannelRuns(fs, signals.quanta[k], 0)
+            judge.begin()
+            sub = _signals(signals.accel[start:stop], fs, quanta=signals.quanta)
+            for piece in pieces(sub, sizes):
+                judge.feed(piece.accel[:, k], piece.clipped[:, k])
+            judge.end()
+            assert streamed == whole, (k, start)
+            total += len(whole)
+    assert total > 100
