@@ -22,6 +22,7 @@ from suspscan.diagnosis.corner import _condition, _read, bridge_s, read_options
 from suspscan.diagnosis.detectors import (
     NoiseReading,
     flat_line_flags,
+    flat_line_notes,
     hold_flags,
     judged_runs,
     noise_reading,
@@ -118,9 +119,12 @@ DETECTORS: dict[str, tuple[Callable[[Signals], object], Callable[[Signals], np.n
 def assert_streams_equal(signals: Signals, detector: str, sizes: list[int]) -> np.ndarray:
     make, batch = DETECTORS[detector]
     whole = batch(signals)
-    streamed = gathered(make(signals), pieces(signals, sizes), len(signals.time_s))
+    stream = make(signals)
+    streamed = gathered(stream, pieces(signals, sizes), len(signals.time_s))
     assert streamed.dtype == whole.dtype and streamed.shape == whole.shape
     assert np.array_equal(streamed, whole), np.argwhere(streamed != whole)[:10]
+    if detector == "flat_line":
+        assert stream.notes() == flat_line_notes(signals, judged_runs(signals))
     return whole
 
 
@@ -146,6 +150,23 @@ def test_the_streamed_conditioning_feeds_the_streamed_detectors(detector):
     assert stream.quanta == signals.quanta and stream.n == len(signals.time_s)
     make, batch = DETECTORS[detector]
     assert np.array_equal(gathered(make(signals), stream.pieces(), stream.n), batch(signals))
+
+
+def test_the_streamed_conditioning_feeds_the_streamed_noise_test():
+    log, corner = next((log, c) for log, c in fixture_corners() if log.name == "fig17_sine_unsprung_noise.mcap")
+    rec, chosen, vehicle, signals = fixture_case(log, corner)
+    stream = StreamedConditioning(
+        _Sliced(rec, 997), chosen["sprung"], chosen["unsprung"], rec.first_ns,
+        gravity=(vehicle.sprung_gravity, vehicle.unsprung_gravity),
+        ranges=(vehicle.sprung_range, vehicle.unsprung_range), bridge_s=bridge_s(vehicle),
+    )  # fmt: skip
+    hop = vehicle.natural_frequencies_hz()[1]
+    noise = sc.NoiseStream(stream.sample_rate, stream.quanta, hop)
+    for piece in chain(stream.pieces(), [None]):
+        noise.add(piece)
+    whole = noise_reading(signals, hop, (0.05, 0.5))
+    assert_same_noise(noise.reading((0.05, 0.5)), whole)
+    assert len(whole.estimate.time_s) > 10
 
 
 class _Sliced:
@@ -235,6 +256,7 @@ def _can_like() -> Signals:
     for a in (4000, 4321, 5555, 7010):  # dropouts of 5-15 samples
         x[a : a + 5 + a % 11] = x[a]
     x[8000:9800, 1] = x[8000, 1]  # stuck for 18 s
+    x[7500:7510, 0], x[7510:7800, 0] = 5.0, -3.0  # a dropout sharing its step out with a flat line
     x[6100, 0] += 12.0
     x[6199:6201, 1] += 70.0
     x = np.round(x / q) * q
@@ -252,10 +274,29 @@ def _stuck_throughout() -> Signals:
     return _signals(x, fs)
 
 
+def _fine_dropouts() -> Signals:
+    """1 kHz with a 1 mm/s^2 quantum under 20 mm/s^2 of noise: every second difference
+    its own value, so a sample more or less beside a run moves its neighbour scales;
+    dropouts of 20-60 samples, some sharing a step, and one held to the segment's end."""
+    fs, n, q = 1000.0, 20_000, 0.001
+    x = _motion(n, fs, 8)
+    rng = np.random.default_rng(9)
+    for a in np.sort(rng.choice(np.arange(100, n - 200, 137), 60, replace=False)):
+        length = int(rng.integers(20, 60))
+        x[a : a + length] = x[a] + (0.0 if a % 3 else 0.5)
+    x[12_000:12_030, 0], x[12_030:12_070, 0] = 1.0, -1.0  # touching
+    x[-40:, 1] = x[-40, 1]
+    x = np.round(x / q) * q
+    invalid = np.zeros(n, dtype=bool)
+    invalid[9000:9100] = True
+    return _signals(x, fs, invalid, quanta=(q, q))
+
+
 MADE: dict[str, Callable[[], Signals]] = {
     "gaps and short segments": _gaps_and_short_segments,
     "can-like": _can_like,
     "stuck throughout": _stuck_throughout,
+    "fine quantum, dropouts": _fine_dropouts,
 }
 
 
@@ -293,8 +334,15 @@ def test_the_made_logs_trigger_each_detector():
     assert not dropouts[30_000:30_050].any()  # clipped: the sensor holds its limit
     dropouts = hold_flags(can, judged_runs(can))
     assert dropouts[4000:4005].any(axis=0).all() and not dropouts[8000:9800].any()
+    a, b, _ = judged_runs(can)[(0, 0, 10_000)]
+    assert [7500, 7510] in np.column_stack([a, b + 1]).tolist() and [7510, 7800] in np.column_stack([a, b + 1]).tolist()
     flat = flat_line_flags(can, limit_check(can, RANGES), judged_runs(can))
     assert flat[8000:9800, 1].all()  # stuck while the wheel moves
+    assert dropouts[7500:7510, 0].all() and flat[7510:7800, 0].all()  # the touching pair
+    assert len(flat_line_notes(can, judged_runs(can))) == 2
+    fine = made("fine quantum, dropouts")
+    dropouts = hold_flags(fine, judged_runs(fine))
+    assert dropouts.any(axis=0).all() and dropouts[12_000:12_070, 0].all() and dropouts[-40:, 1].all()
     assert batch_limits(can)[2000:3500, 1, 0].any() and not flat[2000:3500, 0].any()  # still, at the quantum
     stuck = batch_limits(made("stuck throughout"))
     assert stuck[:, 1, 0].all() and not stuck[:, 1, 1].any()
@@ -408,3 +456,75 @@ def test_the_noise_cases_reach_what_they_are_made_for():
     assert (reading.estimate.density[:, 0] > reading.limit(0))[t > 250].mean() > 0.8  # 0.90 measured
     assert not (reading.estimate.density[:, 0] > reading.limit(0))[t < 230].any()
     assert noise_reading(made("can-like"), 12.0, (0.05, 0.5)).estimate.whole_band
+
+
+def test_arange_values_are_numpys():
+    """The streamed noise test computes the whole segment's window ends and frame
+    centres from any index on; they must be np.arange's own values, bit for bit."""
+    rng = np.random.default_rng(1)
+    for _ in range(500):
+        start, step = rng.uniform(-3, 3), rng.uniform(1e-3, 1)
+        values = np.arange(start, start + step * rng.integers(1, 5000) + rng.uniform(0, step), step)
+        assert np.array_equal(sc.arange_values(start, step, np.arange(len(values))), values)
+
+
+def test_the_streamed_noise_tests_memory_does_not_grow_with_the_log():
+    """Traced peak over 80 min at 200 Hz within 1.2 times that over 20 min (13.6 and
+    13.9 MB measured): what grows is the window-rate results held behind a window of a
+    rare frame count, not the samples or frames."""
+    import tracemalloc
+
+    peaks = []
+    for minutes in (20, 80):
+        n = int(200 * 60 * minutes)
+        signals = _signals(_motion(n, 200.0, 7), 200.0)
+        stream = sc.NoiseStream(200.0, signals.quanta, 12.0)
+        tracemalloc.start()
+        for piece in chain(pieces(signals, [65_536]), [None]):
+            stream.add(piece)
+        peaks.append(tracemalloc.get_traced_memory()[1])
+        tracemalloc.stop()
+        assert_same_noise(stream.reading((0.05, 0.5)), noise_reading(signals, 12.0, (0.05, 0.5)))
+    assert peaks[1] < 1.2 * peaks[0], peaks
+
+
+@pytest.mark.parametrize("sizes", [[61], [1, 2, 3, 250, 7, 1000, 13], [1 << 40]], ids=str)
+@pytest.mark.parametrize("name", ["can-like", "fine quantum, dropouts"])
+def test_each_run_reads_the_whole_logs_neighbours(name, sizes, monkeypatch):
+    """Finer than the flags (which a sample more or less around a run seldom moves):
+    each run's neighbour scales, repeats and edge steps, as the streamed judge reads
+    them from its held context, equal the whole-log loop's on the whole segment."""
+    from suspscan.diagnosis import detectors
+
+    def reading(x, ordinary, curve, a, b, q, m):
+        sides = (np.arange(max(0, a - m - 1), a - 1), np.arange(b + 1, min(len(x), b + 1 + m)))
+        scale = detectors._neighbour_scale(x, ordinary, curve, sides, q, m)
+        edges = (x[a] - x[a - 1] if a > 0 else None, x[b + 1] - x[b] if b + 1 < len(x) else None)
+        return (*scale, min(b - a, m), *edges)
+
+    signals = made(name)
+    fs = signals.sample_rate
+    m = detectors.hold_neighbours(fs)
+    total = 0
+    for k in range(2):
+        for start, stop in signals.segments:
+            x = signals.accel[start:stop, k]
+            a, b = detectors.repeat_runs(x, max(detectors.HOLD_MIN_SAMPLES, int(np.ceil(detectors.HOLD_MIN_S * fs))))
+            ordinary, curve = detectors.run_context(x, detectors.runs_mask(len(x), a, b + 1))
+            whole = [reading(x, ordinary, curve, i, j, signals.quanta[k], m) for i, j in zip(a, b, strict=True)]
+            streamed: list[tuple] = []
+
+            def recorded(*args, out=streamed):
+                out.append(reading(*args))
+                return False, False, True
+
+            monkeypatch.setattr(sc, "run_evidence", recorded)
+            judge = sc._ChannelRuns(fs, signals.quanta[k], 0)
+            judge.begin()
+            sub = _signals(signals.accel[start:stop], fs, quanta=signals.quanta)
+            for piece in pieces(sub, sizes):
+                judge.feed(piece.accel[:, k], piece.clipped[:, k])
+            judge.end()
+            assert streamed == whole, (k, start)
+            total += len(whole)
+    assert total > 100

@@ -8,14 +8,28 @@ exactly (``np.array_equal``), whatever the pieces' sizes:
 - :class:`LimitCheckStream`: :func:`~suspscan.diagnosis.baselines.limit_check`;
 - :class:`SpikeStream`: :func:`~suspscan.diagnosis.detectors.spike_flags`;
 - :class:`RateOfChangeStatisticStream` and :class:`RateOfChangeStream`:
-  :func:`~suspscan.diagnosis.detectors.rate_of_change` and its flags.
+  :func:`~suspscan.diagnosis.detectors.rate_of_change` and its flags;
+- :class:`HoldStream`: :func:`~suspscan.diagnosis.detectors.hold_flags` (dropouts);
+- :class:`FlatLineStream`: :func:`~suspscan.diagnosis.detectors.flat_line_flags`;
+- :class:`NoiseStream`: :func:`~suspscan.diagnosis.detectors.noise_density` and
+  :func:`~suspscan.diagnosis.detectors.noise_reading` (window estimates, not flags).
 
 Every one works segment by segment (the runs of valid samples), anchored at each
 segment's first sample as the whole-log functions are, and holds only its look-back and
 look-ahead (``docs/site/streaming.md`` §2.5, §2.7, §4): the flat-line window (0.2 s)
-either side, one spike block (1 s) and 2 samples, two rate blocks (2 s). The values are
-selections (medians, maxima) and the same elementwise arithmetic as the whole-log code,
-on the same operands, so they are bit-identical rather than close.
+either side, one spike block (1 s) and 2 samples, two rate blocks (2 s), 0.5 s and a
+few samples either side of a run of one value, and for the noise test a block of
+spectrogram frames and the windows of a frame count's group. A run of one value is held
+as its start and value however long it lasts. The values are selections (medians,
+maxima) and the same elementwise arithmetic as the whole-log code on the same operands,
+in the same partitions where the result depends on them (the noise test's), so they are
+bit-identical rather than close.
+
+One difference of principle: :func:`~suspscan.diagnosis.detectors.spike_flags` takes
+``np.nanmedian`` for a whole segment when any prediction error in it is not finite, which
+a stream cannot know ahead; the stream takes ``np.median``, the same on finite samples,
+which a valid segment holds (conditioning drops NaN and infinities, and interpolates
+between finite samples).
 """
 
 from __future__ import annotations
@@ -64,7 +78,8 @@ LIMIT_FIELDS = ("range", "flatline", "rate", "beyond")
 class FlagBlock:
     """A detector's per-sample output from grid index ``start``: flags (L, 2) bool (one
     column per sensor), or what the whole-log function gives per sample (the
-    rate-of-change statistic (L, 2) float, the limit checks (L, 4, 2) bool)."""
+    rate-of-change statistic (L, 2) float, the limit checks (L, 4, 2) bool). A long span
+    of one value in both columns may come as a read-only broadcast array (no memory)."""
 
     start: int
     flags: np.ndarray
@@ -638,7 +653,7 @@ class _ChannelRuns:
             len(self.runs) >= 2
             and self.runs[0].given
             and self.runs[0].unlikely is not None
-            and (self.runs[1].unlikely is not None)
+            and self.runs[1].unlikely is not None
         ):
             self.runs.pop(0)
         return out, final
@@ -717,6 +732,12 @@ class FlatLineStream(_Segmented):
         self.flat = [_Lane(), _Lane()]  # the limit check's flat line
         self.natural = [_Lane(), _Lane()]  # the runs the quantum explains
         self.emitted = 0
+        self.sample_rate, self.quanta = sample_rate, quanta
+        self.counts, self.longest_run = [0, 0], [0, 0]  # of the runs left to the quantum [-], [samples]
+
+    def notes(self) -> list[str]:
+        """:func:`~suspscan.diagnosis.detectors.flat_line_notes`, once the log has ended."""
+        return detectors.natural_run_notes(self.counts, self.longest_run, self.sample_rate, self.quanta)
 
     def add(self, piece: SignalsPiece | None) -> list[FlagBlock]:
         """Flags now final, in grid order; ``None`` ends the log."""
@@ -752,7 +773,7 @@ class FlatLineStream(_Segmented):
         return []
 
     def _push(self) -> None:
-        for c, lane in zip(self.columns, self.natural, strict=True):
+        for k, (c, lane) in enumerate(zip(self.columns, self.natural, strict=True)):
             if c is None:  # no quantum, or one finer than the tolerance: nothing natural
                 lane.push(lane.end, self.start + self.seen, False)
                 continue
@@ -762,6 +783,9 @@ class FlatLineStream(_Segmented):
                 a, b = self.start + r.a, self.start + r.b + 1
                 lane.push(lane.end, a, False)
                 lane.push(a, b, not r.unlikely)
+                if not r.unlikely:
+                    self.counts[k] += 1
+                    self.longest_run[k] = max(self.longest_run[k], r.n)
             lane.push(lane.end, self.start + final, False)
 
     def _invalid(self, piece: SignalsPiece) -> FlagBlock:
@@ -771,6 +795,54 @@ class FlatLineStream(_Segmented):
 
 
 # -- the noise test: window estimates ----------------------------------------------------
+
+
+class _WindowResults:
+    """The noise windows of a segment computed and not yet given out, by window index:
+    window-rate arrays (40 B a window), since a window of a rare frame count waits for
+    its group to the segment's end and holds back those after it."""
+
+    def __init__(self) -> None:
+        self.base = 0  # the window index of row 0: the first not given out
+        self.state = np.zeros(0, dtype=np.int8)  # 0 waiting, 1 computed, 2 without frames
+        self.end = np.empty(0)
+        self.white = np.empty((0, 2))
+        self.road = np.empty((0, 2))
+
+    def put(self, index: np.ndarray, end: np.ndarray, white: np.ndarray, road: np.ndarray, framed: bool) -> None:
+        rows = index - self.base
+        need = int(rows.max()) + 1
+        if need > len(self.state):  # grow by doubling
+            size = max(need, 2 * len(self.state), 64)
+            grow = size - len(self.state)
+            self.state = np.concatenate([self.state, np.zeros(grow, dtype=np.int8)])
+            self.end = np.concatenate([self.end, np.empty(grow)])
+            self.white = np.concatenate([self.white, np.empty((grow, 2))])
+            self.road = np.concatenate([self.road, np.empty((grow, 2))])
+        self.state[rows] = 1 if framed else 2
+        self.end[rows], self.white[rows], self.road[rows] = end, white, road
+
+    def take(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The windows with frames from the first not given out up to the first still
+        waiting: their ends [s], white and road powers; they are given out."""
+        waiting = np.flatnonzero(self.state == 0)
+        count = int(waiting[0]) if len(waiting) else len(self.state)
+        framed = self.state[:count] == 1
+        out = (self.end[:count][framed], self.white[:count][framed], self.road[:count][framed])
+        self.base += count
+        self.state, self.end = self.state[count:], self.end[count:]
+        self.white, self.road = self.white[count:], self.road[count:]
+        return out
+
+
+def arange_values(start: float, step: float, i: np.ndarray) -> np.ndarray:
+    """Elements ``i`` of ``np.arange(start, stop, step)`` (any stop beyond them), as
+    numpy fills a float range: start, start + step, then start + i * (its second value
+    less the first). So a stream computes a range's elements from any index on."""
+    delta = (start + step) - start
+    out = start + i * delta
+    out[i == 1] = start + step
+    return out
 
 
 @dataclass(frozen=True)
@@ -791,15 +863,19 @@ class NoiseStream(_Segmented):
 
     Bit-identity needs the whole-log code's partitions, which are not per window: the
     spectrogram's frames are computed ``NOISE_FRAME_BLOCK`` at a time from each
-    segment's first sample (a block of one frame takes another BLAS path and other
-    bits), and the windows of one frame count are taken ``NOISE_WINDOW_BLOCK`` at a time
-    in order (a group of one window sums its bins in another order). So a segment's
-    samples are held until their block of frames is complete (4096 frames: 262 144
-    samples at 1 kHz, 4.2 MB), the frames' powers until the windows that read them
-    are in, and a window's own frames (16 KB at 1 kHz) until its group is complete:
-    up to ``NOISE_WINDOW_BLOCK - 1`` windows per frame count, at most 8 MB a count at
-    1 kHz. The window estimates come out later than their time by up to a block of
-    frames and a group (4.4 min and 8.5 min at 1 kHz), but in order."""
+    segment's first sample, and the windows of one frame count are taken
+    ``NOISE_WINDOW_BLOCK`` at a time in order. Both change bits when changed (measured:
+    frame blocks of 1 at 1 kHz change the densities, window groups of 1 at 100 Hz the
+    road's; blocks of 3 and 333 frames and groups of 2, 7 and 100 windows did not on
+    the fixtures, but that is no proof). So a segment's samples are held until their
+    block of frames is complete (4096 frames: 262 144 samples at 1 kHz, 4.2 MB), the
+    frames' powers until the windows that read them are in, and a window's own frames
+    (17 KB at 1 kHz) until its group is complete: up to ``NOISE_WINDOW_BLOCK - 1``
+    windows per frame count (8.5 MB a count at 1 kHz). The window estimates come out in
+    order, later than their time by up to a block of frames and a group; a window of a
+    rare frame count (the segment's first, say) waits for the segment's end, and the
+    results after it wait as window-rate arrays. Traced peak: 50-53 MB at 1 kHz over 10
+    and 60 min, 13.6-15.2 MB at 200 Hz over 20 min to 4 h (pieces of 65 536 samples)."""
 
     def __init__(self, sample_rate: float, quanta: tuple[float | None, float | None], wheel_hop_hz: float):
         super().__init__()
@@ -847,9 +923,9 @@ class NoiseStream(_Segmented):
         self.p_base = 0
         self.frames = 0  # frames computed
         self.placed = 0  # windows whose frames are taken (or that have none)
-        self.pending: dict[int, list[tuple[int, np.ndarray]]] = {}  # per frame count: (window, its frames)
-        self.results: dict[int, tuple[np.ndarray, np.ndarray] | None] = {}  # window: (white, road) or None
-        self.given = 0  # windows given out
+        # Per frame count, the windows waiting for their group: (index, end [s], its frames).
+        self.pending: dict[int, list[tuple[int, float, np.ndarray]]] = {}
+        self.results = _WindowResults()
 
     def _feed(self, piece: SignalsPiece) -> list[FlagBlock]:
         if self.t0 is None:
@@ -882,54 +958,54 @@ class NoiseStream(_Segmented):
         self.x, self.x_base = self.x[keep - self.x_base :], keep
 
     def _windows(self, ended: bool) -> None:
-        fs, frame = self.fs, self.frame
-        # The windows and frame ends that exist so far: prefixes of the whole segment's.
-        ends = np.arange(detectors.NOISE_WINDOW_S, self.seen / fs + 1e-9, detectors.NOISE_HOP_S)
-        avail = (self.seen - frame) // self.hop + 1 if self.seen >= frame else 0
-        tau = np.arange(frame / 2, self.seen - frame / 2 + 1, frame - self.hop)[:avail] / float(fs)
+        fs, frame, hop = self.fs, self.frame, self.hop
+        window_s, hop_s = detectors.NOISE_WINDOW_S, detectors.NOISE_HOP_S
+        # The windows not yet placed that exist so far, and the ends of the frames from
+        # p_base that exist: the whole segment's np.arange values from there.
+        stop = self.seen / fs + 1e-9  # the whole-log arange's stop, for this many samples
+        more = max(0, int((stop - window_s) / hop_s) + 2 - self.placed)
+        ends = arange_values(window_s, hop_s, np.arange(self.placed, self.placed + more))
+        ends = ends[ends < stop]
+        avail = (self.seen - frame) // hop + 1 if self.seen >= frame else 0
+        tau = arange_values(frame / 2, float(frame - hop), np.arange(self.p_base, avail)) / float(fs)
         frame_end = tau + frame / (2 * fs)
-        lo = np.searchsorted(frame_end, ends - detectors.NOISE_WINDOW_S, side="right")
-        hi = np.searchsorted(frame_end, ends + 1e-9, side="right")
+        # Frames before p_base end before every window here begins: the counts add on.
+        lo = self.p_base + np.searchsorted(frame_end, ends - window_s, side="right")
+        hi = self.p_base + np.searchsorted(frame_end, ends + 1e-9, side="right")
         lower, upper, hop_band, fall = self.bins
-        w = self.placed
-        while w < len(ends) and hi[w] <= self.frames:
-            count = int(hi[w] - lo[w])
+        j = 0
+        while j < len(ends) and hi[j] <= self.frames:
+            w, count = self.placed + j, int(hi[j] - lo[j])
             if count > 0:
-                part = self.power[:, :, lo[w] - self.p_base : hi[w] - self.p_base].copy()
-                self.pending.setdefault(count, []).append((w, part))
+                part = self.power[:, :, lo[j] - self.p_base : hi[j] - self.p_base].copy()
+                self.pending.setdefault(count, []).append((w, float(ends[j]), part))
             else:
-                self.results[w] = None
-            w += 1
-        self.placed = w
+                self.results.put(np.array([w]), np.array([np.nan]), np.full((1, 2), np.nan), np.zeros((1, 2)), False)
+            j += 1
+        self.placed += j
         for count, group in list(self.pending.items()):
             if len(group) >= detectors.NOISE_WINDOW_BLOCK or (ended and group):
-                p = np.stack([part for _, part in group], axis=2)  # (2, bins, windows, frames)
+                p = np.stack([part for _, _, part in group], axis=2)  # (2, bins, windows, frames)
                 white, road = detectors.noise_windows(p, lower, upper, hop_band, fall, self.whole)
                 road = np.broadcast_to(road, white.shape)  # one column for both where the whole band is read
-                for j, (v, _) in enumerate(group):
-                    self.results[v] = (white[j], road[j])
+                index = np.array([w for w, _, _ in group])
+                self.results.put(index, np.array([end for _, end, _ in group]), white, road, True)
                 del self.pending[count]
         # Forget the frames no window still to come reads.
-        if w < len(ends):
-            first = int(lo[w])
+        if j < len(ends):
+            first = int(lo[j])
         else:
-            first = int(np.searchsorted(frame_end, detectors.NOISE_WINDOW_S + w * detectors.NOISE_HOP_S - 1.0))
+            next_end = window_s + self.placed * hop_s
+            first = self.p_base + int(np.searchsorted(frame_end, next_end - window_s, side="right"))
         first = max(self.p_base, min(first - 1, self.frames))
         self.power = self.power[:, :, first - self.p_base :]
         self.p_base = first
         # The windows decided, in order.
-        times, white_rows, road_rows = [], [], []
-        while self.given in self.results:
-            r = self.results.pop(self.given)
-            if r is not None:
-                times.append(ends[self.given])
-                white_rows.append(r[0])
-                road_rows.append(r[1])
-            self.given += 1
-        if times:
+        ends_s, white, road = self.results.take()
+        if len(ends_s):
             assert self.t0 is not None
-            density = np.sqrt(np.clip(np.array(white_rows), 0.0, None))
-            self.ready.append(NoiseWindows(self.t0 + np.array(times) - 1.0 / fs, density, np.sqrt(np.array(road_rows))))
+            density = np.sqrt(np.clip(white, 0.0, None))
+            self.ready.append(NoiseWindows(self.t0 + ends_s - 1.0 / fs, density, np.sqrt(road)))
 
     def _invalid(self, piece: SignalsPiece) -> FlagBlock:
         return FlagBlock(piece.start, np.empty((0, 2), dtype=bool))
