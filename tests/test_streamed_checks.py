@@ -432,8 +432,25 @@ def _long_noisy() -> Signals:
     return _signals(x, fs, invalid)
 
 
+def _frame_counts() -> Signals:
+    """1 kHz (128-sample frames every 64 samples), white noise on both sensors, segments
+    of 126 and 151 frames (8128 and 9728 samples): with blocks of 50 frames the
+    whole-log spectrogram ends them with blocks of 26 and of 1 frame, and a block of one
+    frame gives other bits, so another partition shows."""
+    fs = 1000.0
+    lengths = (8128, 9728, 30_000)
+    n = sum(lengths) + 10 * len(lengths)
+    x = _motion(n, fs, 10) + 0.05 * np.random.default_rng(11).standard_normal((n, 2))
+    invalid = np.zeros(n, dtype=bool)
+    at = 0
+    for length in lengths:
+        invalid[at + length : at + length + 10] = True
+        at += length + 10
+    return _signals(x, fs, invalid)
+
+
 @pytest.mark.parametrize("blocks", [(4096, 512), (50, 3)], ids=["as set", "small blocks"])
-@pytest.mark.parametrize("name", ["long noisy", *MADE])
+@pytest.mark.parametrize("name", ["long noisy", "frame counts", *MADE])
 def test_made_logs_stream_to_the_whole_logs_noise_windows(name, blocks, monkeypatch):
     """On made logs at 100 Hz (the whole band), 200 and 1000 Hz, with the frame and
     window blocks as set and small (more of the partitions the streamed test must keep)."""
@@ -441,7 +458,7 @@ def test_made_logs_stream_to_the_whole_logs_noise_windows(name, blocks, monkeypa
 
     monkeypatch.setattr(detectors, "NOISE_FRAME_BLOCK", blocks[0])
     monkeypatch.setattr(detectors, "NOISE_WINDOW_BLOCK", blocks[1])
-    signals = _long_noisy() if name == "long noisy" else made(name)
+    signals = {"long noisy": _long_noisy, "frame counts": _frame_counts}.get(name, lambda: made(name))()
     whole = noise_reading(signals, 12.0, (0.05, 0.5))
     for sizes in ([997], [1 << 40], [61, 4099, 30_011]):
         assert_same_noise(streamed_noise(signals, 12.0, sizes), whole)
@@ -456,6 +473,9 @@ def test_the_noise_cases_reach_what_they_are_made_for():
     assert (reading.estimate.density[:, 0] > reading.limit(0))[t > 250].mean() > 0.8  # 0.90 measured
     assert not (reading.estimate.density[:, 0] > reading.limit(0))[t < 230].any()
     assert noise_reading(made("can-like"), 12.0, (0.05, 0.5)).estimate.whole_band
+    counts = _frame_counts()
+    assert [b - a for a, b in counts.segments] == [8128, 9728, 30_000]
+    assert [(b - a - 128) // 64 + 1 for a, b in counts.segments[:2]] == [126, 151]
 
 
 def test_arange_values_are_numpys():
@@ -528,3 +548,39 @@ def test_each_run_reads_the_whole_logs_neighbours(name, sizes, monkeypatch):
             assert streamed == whole, (k, start)
             total += len(whole)
     assert total > 100
+
+
+@pytest.mark.parametrize("blocks", [(4096, 512), (50, 3)], ids=["as set", "small blocks"])
+@pytest.mark.parametrize("name", ["frame counts", "can-like", "gaps and short segments"])
+def test_the_noise_stream_computes_the_whole_logs_frames_and_groups(name, blocks, monkeypatch):
+    """Finer than the readings (a median seldom selects the one frame a partition
+    changes): the stream's spectrogram blocks and its groups of windows are the
+    whole-log test's, frame power for frame power and window for window."""
+    from suspscan.diagnosis import detectors
+
+    monkeypatch.setattr(detectors, "NOISE_FRAME_BLOCK", blocks[0])
+    monkeypatch.setattr(detectors, "NOISE_WINDOW_BLOCK", blocks[1])
+    spectrogram, windows = detectors._spectrogram, detectors.noise_windows
+    calls: dict[str, list] = {"frames": [], "groups": []}
+
+    def recorded_spectrogram(x, fs, frame):
+        out = spectrogram(x, fs, frame)
+        calls["frames"].append(out[2])
+        return out
+
+    def recorded_windows(p, *args):
+        calls["groups"].append(p.tobytes())
+        return windows(p, *args)
+
+    monkeypatch.setattr(detectors, "_spectrogram", recorded_spectrogram)
+    monkeypatch.setattr(detectors, "noise_windows", recorded_windows)
+    signals = _frame_counts() if name == "frame counts" else made(name)
+    detectors.noise_density(signals, 12.0)
+    whole = {key: list(value) for key, value in calls.items()}
+    for sizes in ([997], [61, 4099, 30_011]):
+        calls["frames"].clear()
+        calls["groups"].clear()
+        streamed_noise(signals, 12.0, sizes)
+        # The whole log's spectrogram is one call a segment: its frames, in order.
+        assert np.array_equal(np.concatenate(calls["frames"], axis=2), np.concatenate(whole["frames"], axis=2))
+        assert sorted(calls["groups"]) == sorted(whole["groups"]) and len(whole["groups"]) > 3

@@ -983,14 +983,18 @@ class NoiseStream(_Segmented):
                 self.results.put(np.array([w]), np.array([np.nan]), np.full((1, 2), np.nan), np.zeros((1, 2)), False)
             j += 1
         self.placed += j
-        for count, group in list(self.pending.items()):
-            if len(group) >= detectors.NOISE_WINDOW_BLOCK or (ended and group):
+        # Each frame count's windows in groups of NOISE_WINDOW_BLOCK in order, the last
+        # one shorter at the segment's end: the whole-log test's groups.
+        size = detectors.NOISE_WINDOW_BLOCK
+        for count, waiting in list(self.pending.items()):
+            while len(waiting) >= size or (ended and waiting):
+                group, waiting = waiting[:size], waiting[size:]
                 p = np.stack([part for _, _, part in group], axis=2)  # (2, bins, windows, frames)
                 white, road = detectors.noise_windows(p, lower, upper, hop_band, fall, self.whole)
                 road = np.broadcast_to(road, white.shape)  # one column for both where the whole band is read
                 index = np.array([w for w, _, _ in group])
                 self.results.put(index, np.array([end for _, end, _ in group]), white, road, True)
-                del self.pending[count]
+            self.pending[count] = waiting
         # Forget the frames no window still to come reads.
         if j < len(ends):
             first = int(lo[j])
