@@ -489,8 +489,8 @@ def test_arange_values_are_numpys():
 
 
 def test_the_streamed_noise_tests_memory_does_not_grow_with_the_log():
-    """Traced peak over 80 min at 200 Hz within 1.2 times that over 20 min (13.6 and
-    13.9 MB measured): what grows is the window-rate results held behind a window of a
+    """Traced peak over 80 min at 200 Hz within 1.2 times that over 20 min (12.5 and
+    13.6 MB measured): what grows is the window-rate results held behind a window of a
     rare frame count, not the samples or frames."""
     import tracemalloc
 

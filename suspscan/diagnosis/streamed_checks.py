@@ -874,8 +874,9 @@ class NoiseStream(_Segmented):
     windows per frame count (8.5 MB a count at 1 kHz). The window estimates come out in
     order, later than their time by up to a block of frames and a group; a window of a
     rare frame count (the segment's first, say) waits for the segment's end, and the
-    results after it wait as window-rate arrays. Traced peak: 50-53 MB at 1 kHz over 10
-    and 60 min, 13.6-15.2 MB at 200 Hz over 20 min to 4 h (pieces of 65 536 samples)."""
+    results after it wait as window-rate arrays. Traced peak: 44.9 and 47.4 MB at 1 kHz
+    over 10 and 60 min, 12.5 to 15.0 MB at 200 Hz over 20 min to 4 h (pieces of 65 536
+    samples; the whole-log test took 77.7 MB over 1 h at 1 kHz)."""
 
     def __init__(self, sample_rate: float, quanta: tuple[float | None, float | None], wheel_hop_hz: float):
         super().__init__()
