@@ -499,7 +499,7 @@ class _ChannelRuns:
     :func:`~suspscan.diagnosis.detectors.unlikely_runs`'s rules as their neighbours come in.
 
     The samples are held as runs of one value (start, length, value): a float channel's
-    last m + 2 samples one a run, a run of one value hours long a single entry. A run's
+    last m + 2 samples an entry each, a run of one value hours long a single entry. A run's
     evidence (:func:`~suspscan.diagnosis.detectors.run_evidence`) reads m + 2 samples
     before it, m + 2 after it (and whether those lie in runs), and min(b - a, m) of its
     own: it is computed on exactly those, with the run cut to m + 1 samples, so with the
@@ -578,7 +578,8 @@ class _ChannelRuns:
                 r.n = int(self.e_len[j])
                 if j < len(self.e_len) - 1 or self.ended:
                     r.b = r.a + r.n - 1
-                    if r.n < self.clipped_tail and r.a >= self.clip_at:
+                    if r.n < self.clipped_tail:  # within the clipped flags kept, by their length
+                        assert r.a >= self.clip_at
                         r.clipped = self.clip[r.a - self.clip_at : r.b + 1 - self.clip_at]
         # Evidence, once the samples after a run (and whether they lie in runs) are in.
         for r in self.runs:
@@ -705,8 +706,8 @@ class HoldStream(_Segmented):
                 assert r.b is not None
                 a, b = self.start + r.a, self.start + r.b + 1
                 lane.push(lane.end, a, False)
-                held = r.clipped if r.clipped is not None else np.zeros(b - a, dtype=bool)
-                lane.push(a, b, ~held if r.unlikely else False)
+                assert r.clipped is not None
+                lane.push(a, b, ~r.clipped if r.unlikely else False)
             lane.push(lane.end, self.start + final, False)
 
     def _invalid(self, piece: SignalsPiece) -> FlagBlock:
