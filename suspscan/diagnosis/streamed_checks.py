@@ -499,7 +499,7 @@ class _ChannelRuns:
     :func:`~suspscan.diagnosis.detectors.unlikely_runs`'s rules as their neighbours come in.
 
     The samples are held as runs of one value (start, length, value): a float channel's
-    last m + 2 samples one a run, a run of one value hours long a single entry. A run's
+    last m + 2 samples an entry each, a run of one value hours long a single entry. A run's
     evidence (:func:`~suspscan.diagnosis.detectors.run_evidence`) reads m + 2 samples
     before it, m + 2 after it (and whether those lie in runs), and min(b - a, m) of its
     own: it is computed on exactly those, with the run cut to m + 1 samples, so with the
@@ -578,7 +578,8 @@ class _ChannelRuns:
                 r.n = int(self.e_len[j])
                 if j < len(self.e_len) - 1 or self.ended:
                     r.b = r.a + r.n - 1
-                    if r.n < self.clipped_tail and r.a >= self.clip_at:
+                    if r.n < self.clipped_tail:  # within the clipped flags kept, by their length
+                        assert r.a >= self.clip_at
                         r.clipped = self.clip[r.a - self.clip_at : r.b + 1 - self.clip_at]
         # Evidence, once the samples after a run (and whether they lie in runs) are in.
         for r in self.runs:
@@ -705,8 +706,8 @@ class HoldStream(_Segmented):
                 assert r.b is not None
                 a, b = self.start + r.a, self.start + r.b + 1
                 lane.push(lane.end, a, False)
-                held = r.clipped if r.clipped is not None else np.zeros(b - a, dtype=bool)
-                lane.push(a, b, ~held if r.unlikely else False)
+                assert r.clipped is not None
+                lane.push(a, b, ~r.clipped if r.unlikely else False)
             lane.push(lane.end, self.start + final, False)
 
     def _invalid(self, piece: SignalsPiece) -> FlagBlock:
@@ -874,8 +875,9 @@ class NoiseStream(_Segmented):
     windows per frame count (8.5 MB a count at 1 kHz). The window estimates come out in
     order, later than their time by up to a block of frames and a group; a window of a
     rare frame count (the segment's first, say) waits for the segment's end, and the
-    results after it wait as window-rate arrays. Traced peak: 50-53 MB at 1 kHz over 10
-    and 60 min, 13.6-15.2 MB at 200 Hz over 20 min to 4 h (pieces of 65 536 samples)."""
+    results after it wait as window-rate arrays. Traced peak: 44.9 and 47.4 MB at 1 kHz
+    over 10 and 60 min, 12.5 to 15.0 MB at 200 Hz over 20 min to 4 h (pieces of 65 536
+    samples; the whole-log test took 77.7 MB over 1 h at 1 kHz)."""
 
     def __init__(self, sample_rate: float, quanta: tuple[float | None, float | None], wheel_hop_hz: float):
         super().__init__()
@@ -983,14 +985,18 @@ class NoiseStream(_Segmented):
                 self.results.put(np.array([w]), np.array([np.nan]), np.full((1, 2), np.nan), np.zeros((1, 2)), False)
             j += 1
         self.placed += j
-        for count, group in list(self.pending.items()):
-            if len(group) >= detectors.NOISE_WINDOW_BLOCK or (ended and group):
+        # Each frame count's windows in groups of NOISE_WINDOW_BLOCK in order, the last
+        # one shorter at the segment's end: the whole-log test's groups.
+        size = detectors.NOISE_WINDOW_BLOCK
+        for count, waiting in list(self.pending.items()):
+            while len(waiting) >= size or (ended and waiting):
+                group, waiting = waiting[:size], waiting[size:]
                 p = np.stack([part for _, _, part in group], axis=2)  # (2, bins, windows, frames)
                 white, road = detectors.noise_windows(p, lower, upper, hop_band, fall, self.whole)
                 road = np.broadcast_to(road, white.shape)  # one column for both where the whole band is read
                 index = np.array([w for w, _, _ in group])
                 self.results.put(index, np.array([end for _, end, _ in group]), white, road, True)
-                del self.pending[count]
+            self.pending[count] = waiting
         # Forget the frames no window still to come reads.
         if j < len(ends):
             first = int(lo[j])
