@@ -1,0 +1,244 @@
+"""A review of the streamed conditioning, residual and judge stages
+(suspscan.diagnosis.streaming): inputs on which they differ from the whole-log path
+(``conditioning.condition``, ``corner._residuals``, ``corner._judge_residuals``), refuse
+a log the whole path takes, or hold memory that grows with the log.
+
+Each finding is a test marked ``xfail(strict=True)`` with its cause: it fails today,
+and passes (so strict xfail turns red) once the streamed path is fixed, which is the
+cue to drop the mark."""
+
+from __future__ import annotations
+
+import tracemalloc
+from dataclasses import dataclass, replace
+
+import numpy as np
+import pytest
+
+from suspscan.datatypes import Channel, Recording
+from suspscan.diagnosis.conditioning import Signals, condition
+from suspscan.diagnosis.streaming import StreamedConditioning, condition_streamed
+
+T0 = 1_700_000_000_000_000_000
+G = 9.80665
+BODY, WHEEL = "/body/imu.linear_acceleration.z", "/wheel/imu.linear_acceleration.z"
+
+
+@dataclass
+class Sliced:
+    """A recording handed out in slices of ``size`` samples of every channel."""
+
+    rec: Recording
+    size: int
+
+    @property
+    def channels(self) -> dict[str, Channel]:
+        return {s: _cut(ch, slice(0, 0)) for s, ch in self.rec.channels.items()}
+
+    def pieces(self):
+        longest = max(len(ch.log_ns) for ch in self.rec.channels.values())
+        for a in range(0, longest, self.size):
+            yield {s: _cut(ch, slice(a, a + self.size)) for s, ch in self.rec.channels.items()}
+
+
+@dataclass
+class TimeSliced:
+    """A recording handed out in spans of ``span_ns`` of log time, every channel's
+    samples of the span in each piece (as a chunked reader of a file in time order)."""
+
+    rec: Recording
+    span_ns: int
+
+    @property
+    def channels(self) -> dict[str, Channel]:
+        return {s: _cut(ch, slice(0, 0)) for s, ch in self.rec.channels.items()}
+
+    def pieces(self):
+        first = min(int(ch.log_ns[0]) for ch in self.rec.channels.values())
+        last = max(int(ch.log_ns[-1]) for ch in self.rec.channels.values())
+        for a in range(first, last + 1, self.span_ns):
+            piece = {}
+            for s, ch in self.rec.channels.items():
+                i, j = np.searchsorted(ch.log_ns, [a, a + self.span_ns])
+                piece[s] = _cut(ch, slice(int(i), int(j)))
+            yield piece
+
+
+def _cut(ch: Channel, part: slice) -> Channel:
+    header = None if ch.header_ns is None else ch.header_ns[part]
+    return replace(ch, log_ns=ch.log_ns[part], values=ch.values[part], header_ns=header)
+
+
+def _imu(sel: str, t_s: np.ndarray, x: np.ndarray, header_s: np.ndarray | None = None) -> Channel:
+    ns = T0 + np.round(t_s * 1e9).astype(np.int64)
+    header = None if header_s is None else T0 + np.round(header_s * 1e9).astype(np.int64)
+    return Channel(sel, "sensor_msgs/msg/Imu", ns, np.asarray(x, dtype=float), header, "base")
+
+
+def _recording(*channels: Channel) -> Recording:
+    first = min(int(ch.log_ns.min()) for ch in channels)
+    return Recording("made.mcap", "mcap", (), {ch.selector: ch for ch in channels}, first)
+
+
+def _motion(t: np.ndarray, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """Body and wheel readings with gravity, as an Imu z axis gives them [m/s^2]."""
+    rng = np.random.default_rng(seed)
+    body = G + 0.3 * np.sin(2 * np.pi * 1.3 * t) + 0.05 * rng.standard_normal(len(t))
+    wheel = G + 2.0 * np.sin(2 * np.pi * 11 * t) + 0.3 * rng.standard_normal(len(t))
+    return body, wheel
+
+
+def assert_same(streamed: Signals, whole: Signals) -> None:
+    for name in ("time_s", "accel", "valid", "clipped", "over_range"):
+        a, b = getattr(streamed, name), getattr(whole, name)
+        assert a.dtype == b.dtype and a.shape == b.shape, name
+        assert np.array_equal(a, b, equal_nan=a.dtype.kind == "f"), name
+    for name in ("sample_rate", "segments", "channels", "warnings", "time_source", "gravity_removed", "quanta"):
+        assert getattr(streamed, name) == getattr(whole, name), name
+
+
+def _both(rec: Recording, source, **options) -> None:
+    """The whole-log conditioning of the recording's two channels, and the streamed one
+    from ``source``: the streamed must not raise, and must equal the whole."""
+    whole = condition(rec.channels[BODY], rec.channels[WHEEL], rec.first_ns, **options)
+    assert_same(condition_streamed(source, BODY, WHEEL, rec.first_ns, **options), whole)
+
+
+# --- Refused: the survey's capped tables of distinct values -------------------------
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="the header clock's offsets go into a table of distinct int64 values capped at TABLE_CAP (2^20); a "
+    "sensor clock 100 ppm off the log clock gives a new offset at every sample, so past ~1 M samples (17 min at "
+    "1 kHz) the log is refused, though only the median's sign and size (> 60 s) are needed",
+)
+def test_a_header_clock_that_drifts_for_18_min_streams():
+    t = np.arange(1_100_000) * 1e-3  # 18 min at 1 kHz
+    body, wheel = _motion(t, 1)
+    header = t * (1 + 100e-6)  # the sensor's clock runs 100 ppm fast: 0.11 s over the log
+    rec = _recording(_imu(BODY, t, body, header), _imu(WHEEL, t, wheel, header))
+    _both(rec, Sliced(rec, 1 << 18))
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(
+    strict=True,
+    reason="the steps between stamps go into a table of distinct float64 steps capped at TABLE_CAP; receive "
+    "stamps with 0.9 ms of jitter at ns resolution give 1.5 M distinct steps in 33 min at 1 kHz, and the log "
+    "is refused (the design expected 'a few MB at ns jitter')",
+)
+def test_receive_stamps_with_jitter_for_33_min_stream():
+    t = np.arange(2_000_000) * 1e-3
+    body, wheel = _motion(t, 2)
+    late = t + 9e-4 * np.random.default_rng(3).random(len(t))  # never backwards: each step is over 0.1 ms
+    rec = _recording(_imu(BODY, late, body), _imu(WHEEL, t, wheel))
+    _both(rec, Sliced(rec, 1 << 18))
+
+
+# --- Refused: a time base the whole path never reads ---------------------------------
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="the survey cleans every candidate time base (header and log) and _Clean refuses stamps that go "
+    "backwards on any of them; the whole path takes the header stamps and never looks at the log stamps' order",
+)
+def test_log_stamps_out_of_order_under_a_header_clock_stream():
+    t = np.arange(0, 20, 0.001)
+    body, wheel = _motion(t, 4)
+    received = t.copy()
+    received[[5000, 5001]] = received[[5001, 5000]]  # two messages received in the other order
+    rec = _recording(_imu(BODY, received, body, t), _imu(WHEEL, t, wheel, t))
+    whole = condition(rec.channels[BODY], rec.channels[WHEEL], rec.first_ns)
+    assert whole.time_source == "header" and not any("backwards" in w for w in whole.warnings)
+    _both(rec, Sliced(rec, 997))
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="the same cause: header stamps that turn to zero for the rest of the log go backwards on the header "
+    "candidate, which _Clean refuses, though the whole path finds them mostly zero and takes the log stamps",
+)
+def test_header_stamps_that_stop_midway_stream():
+    t = np.arange(0, 20, 0.001)
+    body, wheel = _motion(t, 5)
+    stamped = _imu(BODY, t, body, t)
+    stopped = replace(stamped, header_ns=np.where(t < 8, stamped.header_ns, 0))  # zero from 8 s on
+    rec = _recording(stopped, _imu(WHEEL, t, wheel))
+    whole = condition(rec.channels[BODY], rec.channels[WHEEL], rec.first_ns)
+    assert any("mostly zero" in w for w in whole.warnings)
+    _both(rec, Sliced(rec, 997))
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="_Clean checks the order of the raw stamps before it drops the non-finite samples; the whole path "
+    "drops them first, so a NaN sample's out-of-order stamp is no reason to sort (or to refuse)",
+)
+def test_an_out_of_order_stamp_on_a_nan_sample_streams():
+    t = np.arange(0, 20, 0.001)
+    body, wheel = _motion(t, 6)
+    stamps = t.copy()
+    stamps[5000] = t[4000]  # a message with no reading and a stale stamp
+    body[5000] = np.nan
+    rec = _recording(_imu(BODY, stamps, body), _imu(WHEEL, t, wheel))
+    _both(rec, Sliced(rec, 997))
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="_Steps keeps only the 4096 smallest steps above the running rounding 1e-9*max|x|; one corrupt "
+    "sample (1e30) late in a float channel lifts that rounding above every kept step, the table runs empty "
+    "and the log is refused ('smallest step was not kept'), where quantum() of the whole channel gives None",
+)
+def test_a_corrupt_sample_late_in_a_float_channel_streams():
+    t = np.arange(0, 20, 0.001)
+    body, wheel = _motion(t, 7)
+    body[15_000] = 1e30  # after the table of steps filled
+    rec = _recording(_imu(BODY, t, body), _imu(WHEEL, t, wheel))
+    _both(rec, Sliced(rec, 4099))
+
+
+# --- Memory that grows with the log ----------------------------------------------------
+
+
+def _peak_bytes(rec: Recording, span_ns: int) -> int:
+    """Peak traced memory [B] of the streamed conditioning's pass over ``rec`` in
+    ``span_ns`` pieces, its blocks let go as they come (the survey is not counted)."""
+    stream = StreamedConditioning(TimeSliced(rec, span_ns), BODY, WHEEL, rec.first_ns)
+    tracemalloc.start()
+    try:
+        for _ in stream.pieces():
+            pass
+        return tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+
+
+def _one_channel_missing(layout: str, missing_s: float) -> Recording:
+    """20 s of both channels, and ``missing_s`` of the wheel alone: after the body's
+    end, before its start, or inside the body's stream (a drop-out)."""
+    t = np.arange(0, 20 + missing_s, 0.001)
+    body, wheel = _motion(t, 8)
+    if layout == "ends earlier":
+        keep = t < 20
+    elif layout == "starts later":
+        keep = t >= missing_s
+    else:  # a long gap in the body's channel
+        keep = (t < 10) | (t >= 10 + missing_s)
+    return _recording(_imu(BODY, t[keep], body[keep]), _imu(WHEEL, t, wheel))
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="_Pass holds every cleaned sample of a channel until the grid passes it, and the grid waits for the "
+    "other channel: while one channel has no samples (before its start, in a drop-out) or after the grid's end "
+    "(never trimmed, and concatenated again at every piece), the other's buffer grows with the time",
+)
+@pytest.mark.parametrize("layout", ["ends earlier", "starts later", "long gap"])
+def test_memory_does_not_grow_while_one_channel_is_missing(layout):
+    second = 10**9  # pieces of 1 s of log time
+    short = _peak_bytes(_one_channel_missing(layout, 30.0), second)
+    long = _peak_bytes(_one_channel_missing(layout, 300.0), second)
+    assert long < 2 * short, (short, long)
