@@ -18,6 +18,7 @@ import pytest
 from suspscan.datatypes import Channel, Recording
 from suspscan.diagnosis.conditioning import Signals, condition
 from suspscan.diagnosis.streaming import StreamedConditioning, condition_streamed
+from suspscan.errors import SuspscanError
 
 T0 = 1_700_000_000_000_000_000
 G = 9.80665
@@ -198,6 +199,23 @@ def test_a_corrupt_sample_late_in_a_float_channel_streams():
     body[15_000] = 1e30  # after the table of steps filled
     rec = _recording(_imu(BODY, t, body), _imu(WHEEL, t, wheel))
     _both(rec, Sliced(rec, 4099))
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="_Counts.median() asserts a non-empty table: a channel with header stamps and no messages fails "
+    "the assert (AssertionError, or a TypeError under -O) where the whole path raises its SuspscanError "
+    "('fewer than two usable samples'), as the survey takes the header offsets' median before the count check",
+)
+def test_a_stamped_channel_without_samples_raises_the_whole_paths_error():
+    t = np.arange(0, 20, 0.001)
+    body, _ = _motion(t, 9)
+    empty = _imu(WHEEL, t[:0], t[:0], t[:0])
+    rec = Recording("made.mcap", "mcap", (), {BODY: _imu(BODY, t, body, t), WHEEL: empty}, T0)
+    with pytest.raises(SuspscanError, match="fewer than two usable samples"):
+        condition(rec.channels[BODY], rec.channels[WHEEL], rec.first_ns)
+    with pytest.raises(SuspscanError, match="fewer than two usable samples"):
+        condition_streamed(Sliced(rec, 997), BODY, WHEEL, rec.first_ns)
 
 
 # --- Memory that grows with the log ----------------------------------------------------
