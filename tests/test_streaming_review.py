@@ -11,14 +11,19 @@ from __future__ import annotations
 
 import tracemalloc
 from dataclasses import dataclass, replace
+from itertools import chain
 
 import numpy as np
 import pytest
 
+from suspscan.api import corner_vehicle
 from suspscan.datatypes import Channel, Recording
 from suspscan.diagnosis.conditioning import Signals, condition
-from suspscan.diagnosis.streaming import StreamedConditioning, condition_streamed
+from suspscan.diagnosis.corner import _residuals
+from suspscan.diagnosis.evaluator import load_model
+from suspscan.diagnosis.streaming import ResidualStream, StreamedConditioning, condition_streamed
 from suspscan.errors import SuspscanError
+from suspscan.model.observer import RUN_BLOCK
 
 T0 = 1_700_000_000_000_000_000
 G = 9.80665
@@ -103,6 +108,30 @@ def _both(rec: Recording, source, **options) -> None:
     from ``source``: the streamed must not raise, and must equal the whole."""
     whole = condition(rec.channels[BODY], rec.channels[WHEEL], rec.first_ns, **options)
     assert_same(condition_streamed(source, BODY, WHEEL, rec.first_ns, **options), whole)
+
+
+# --- Different results ------------------------------------------------------------------
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="the whole path adds the feedthrough u @ D.T over the whole segment at once (one gemm), the stream "
+    "per block; a last block of one row goes through numpy's vector-matrix path, whose rounding differs from the "
+    "gemm's in about 1 row in 5 (OpenBLAS 0.3.31, Haswell kernels): the segment's last r differs by 1 ulp",
+)
+def test_a_segment_one_sample_longer_than_the_run_block_streams_to_the_whole_logs_residuals():
+    t = np.arange(RUN_BLOCK + 1) * 1e-3
+    body, wheel = _motion(t, 0)
+    rec = _recording(_imu(BODY, t, body), _imu(WHEEL, t, wheel))
+    signals = condition(rec.channels[BODY], rec.channels[WHEEL], rec.first_ns)
+    assert signals.segments == [(0, RUN_BLOCK + 1)]
+    whole = _residuals(signals, corner_vehicle("genesis_coupe"), load_model())
+    stream = StreamedConditioning(Sliced(rec, RUN_BLOCK), BODY, WHEEL, rec.first_ns)
+    residual = ResidualStream(whole.fio, whole.feature_pipeline, stream.sample_rate)
+    blocks = [b for piece in chain(stream.pieces(), [None]) for b in residual.add(piece)]
+    assert [len(b.residuals) for b in blocks if len(b.residuals)] == [RUN_BLOCK, 1]  # the observer's partition
+    assert np.array_equal(np.concatenate([b.lowpassed for b in blocks]), whole.lowpassed)
+    assert np.array_equal(np.concatenate([b.residuals for b in blocks]), whole.residuals)
 
 
 # --- Refused: the survey's capped tables of distinct values -------------------------
