@@ -230,6 +230,7 @@ def test_a_corrupt_sample_late_in_a_float_channel_streams():
     _both(rec, Sliced(rec, 4099))
 
 
+@pytest.mark.filterwarnings("ignore::RuntimeWarning")  # the whole path's median of no header offsets
 @pytest.mark.xfail(
     strict=True,
     reason="_Counts.median() asserts a non-empty table: a channel with header stamps and no messages fails "
@@ -289,3 +290,44 @@ def test_memory_does_not_grow_while_one_channel_is_missing(layout):
     short = _peak_bytes(_one_channel_missing(layout, 30.0), second)
     long = _peak_bytes(_one_channel_missing(layout, 300.0), second)
     assert long < 2 * short, (short, long)
+
+
+def _tilted_imu_with_zero_stamps(seconds: float, zero_share: float) -> tuple[Recording, dict]:
+    """A tilted body Imu (x, y and z) whose header stamps are 0 over the first
+    ``zero_share`` of the log (a driver before its clock is set), fewer than half, so
+    the header clock is used; and a wheel channel."""
+    t = np.arange(0, seconds, 0.001)
+    body, wheel = _motion(t, 10)
+    tilt = np.radians(3.0)
+    z = _imu(BODY, t, body * np.cos(tilt), t)
+    z = replace(z, header_ns=np.where(t < zero_share * seconds, 0, z.header_ns))
+    x_sel, y_sel = BODY.replace(".z", ".x"), BODY.replace(".z", ".y")
+    x = replace(z, selector=x_sel, values=body * np.sin(tilt))
+    y = replace(z, selector=y_sel, values=0 * body)
+    return _recording(z, x, y, _imu(WHEEL, t, wheel, t)), {"sprung": (x_sel, y_sel)}
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="_Vertical holds an Imu's raw pieces until a stamp lies GRAVITY_HEAD_S past its first one, to take the "
+    "mount tilt from that head; stamps stuck at one value (header stamps of 0 at the start) never pass it, so "
+    "every piece of that stretch is held (twice: in the survey and in the pass)",
+)
+def test_memory_does_not_grow_with_zero_header_stamps_at_a_tilted_imus_start():
+    def peak(zero_share: float) -> int:
+        rec, axes = _tilted_imu_with_zero_stamps(200.0, zero_share)
+        tracemalloc.start()
+        try:
+            stream = StreamedConditioning(TimeSliced(rec, 10**9), BODY, WHEEL, rec.first_ns, axes=axes)
+            for _ in stream.pieces():
+                pass
+            return tracemalloc.get_traced_memory()[1]
+        finally:
+            tracemalloc.stop()
+
+    rec, axes = _tilted_imu_with_zero_stamps(200.0, 0.3)
+    whole_axes = {"sprung": tuple(rec.channels[a] for a in axes["sprung"])}
+    whole = condition(rec.channels[BODY], rec.channels[WHEEL], rec.first_ns, axes=whole_axes)
+    assert whole.time_source == "header" and any("mount tilt" in w for w in whole.warnings)
+    stamped, stuck = peak(0.0), peak(0.3)  # 60 s of the 200 s with zero stamps
+    assert stuck < 2 * stamped, (stamped, stuck)
