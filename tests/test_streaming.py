@@ -202,7 +202,8 @@ def test_made_logs_stream_to_the_whole_logs_signals(name, size, monkeypatch):
     streamed = condition_streamed(source, s, u, rec.first_ns, axes=axes, **options)
     assert_same(streamed, whole)
     # The survey, the pass, and a second survey for a clock since boot or a third read for a quantum.
-    assert source.reads == (3 if name in ("header clock since boot", "fine quantum, many distinct steps") else 2)
+    # (a clock since boot at -1234.5 s, on a rounding edge of its warning's whole seconds, costs one more).
+    assert source.reads == {"header clock since boot": 4, "fine quantum, many distinct steps": 3}.get(name, 2)
 
 
 def test_the_cases_reach_what_they_are_made_for():

@@ -113,12 +113,6 @@ def _both(rec: Recording, source, **options) -> None:
 # --- Different results ------------------------------------------------------------------
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="the whole path adds the feedthrough u @ D.T over the whole segment at once (one gemm), the stream "
-    "per block; a last block of one row goes through numpy's vector-matrix path, whose rounding differs from the "
-    "gemm's in about 1 row in 5 (OpenBLAS 0.3.31, Haswell kernels): the segment's last r differs by 1 ulp",
-)
 def test_a_segment_one_sample_longer_than_the_run_block_streams_to_the_whole_logs_residuals():
     t = np.arange(RUN_BLOCK + 1) * 1e-3
     body, wheel = _motion(t, 0)
@@ -137,12 +131,6 @@ def test_a_segment_one_sample_longer_than_the_run_block_streams_to_the_whole_log
 # --- Refused: the survey's capped tables of distinct values -------------------------
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="the header clock's offsets go into a table of distinct int64 values capped at TABLE_CAP (2^20); a "
-    "sensor clock 100 ppm off the log clock gives a new offset at every sample, so past ~1 M samples (17 min at "
-    "1 kHz) the log is refused, though only the median's sign and size (> 60 s) are needed",
-)
 def test_a_header_clock_that_drifts_for_18_min_streams():
     t = np.arange(1_100_000) * 1e-3  # 18 min at 1 kHz
     body, wheel = _motion(t, 1)
@@ -169,11 +157,6 @@ def test_receive_stamps_with_jitter_for_33_min_stream():
 # --- Refused: a time base the whole path never reads ---------------------------------
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="the survey cleans every candidate time base (header and log) and _Clean refuses stamps that go "
-    "backwards on any of them; the whole path takes the header stamps and never looks at the log stamps' order",
-)
 def test_log_stamps_out_of_order_under_a_header_clock_stream():
     t = np.arange(0, 20, 0.001)
     body, wheel = _motion(t, 4)
@@ -185,11 +168,6 @@ def test_log_stamps_out_of_order_under_a_header_clock_stream():
     _both(rec, Sliced(rec, 997))
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="the same cause: header stamps that turn to zero for the rest of the log go backwards on the header "
-    "candidate, which _Clean refuses, though the whole path finds them mostly zero and takes the log stamps",
-)
 def test_header_stamps_that_stop_midway_stream():
     t = np.arange(0, 20, 0.001)
     body, wheel = _motion(t, 5)
@@ -201,11 +179,6 @@ def test_header_stamps_that_stop_midway_stream():
     _both(rec, Sliced(rec, 997))
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="_Clean checks the order of the raw stamps before it drops the non-finite samples; the whole path "
-    "drops them first, so a NaN sample's out-of-order stamp is no reason to sort (or to refuse)",
-)
 def test_an_out_of_order_stamp_on_a_nan_sample_streams():
     t = np.arange(0, 20, 0.001)
     body, wheel = _motion(t, 6)
@@ -231,12 +204,6 @@ def test_a_corrupt_sample_late_in_a_float_channel_streams():
 
 
 @pytest.mark.filterwarnings("ignore::RuntimeWarning")  # the whole path's median of no header offsets
-@pytest.mark.xfail(
-    strict=True,
-    reason="_Counts.median() asserts a non-empty table: a channel with header stamps and no messages fails "
-    "the assert (AssertionError, or a TypeError under -O) where the whole path raises its SuspscanError "
-    "('fewer than two usable samples'), as the survey takes the header offsets' median before the count check",
-)
 def test_a_stamped_channel_without_samples_raises_the_whole_paths_error():
     t = np.arange(0, 20, 0.001)
     body, _ = _motion(t, 9)
@@ -278,13 +245,17 @@ def _one_channel_missing(layout: str, missing_s: float) -> Recording:
     return _recording(_imu(BODY, t[keep], body[keep]), _imu(WHEEL, t, wheel))
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="_Pass holds every cleaned sample of a channel until the grid passes it, and the grid waits for the "
-    "other channel: while one channel has no samples (before its start, in a drop-out) or after the grid's end "
-    "(never trimmed, and concatenated again at every piece), the other's buffer grows with the time",
+LONG_GAP = (
+    "_Pass holds every cleaned sample of a channel until the grid passes it, and the grid waits for the other "
+    "channel: while one channel drops out within the grid (a long gap), the other's buffer grows with the time "
+    "(before the grid's start and after its end the samples it never needs are let go)"
 )
-@pytest.mark.parametrize("layout", ["ends earlier", "starts later", "long gap"])
+
+
+@pytest.mark.parametrize(
+    "layout",
+    ["ends earlier", "starts later", pytest.param("long gap", marks=pytest.mark.xfail(strict=True, reason=LONG_GAP))],
+)
 def test_memory_does_not_grow_while_one_channel_is_missing(layout):
     second = 10**9  # pieces of 1 s of log time
     short = _peak_bytes(_one_channel_missing(layout, 30.0), second)

@@ -311,31 +311,25 @@ class _Tail:
 
 class _Clean:
     """A channel's samples cleaned as :func:`conditioning._clean` cleans them, piece
-    by piece: the vertical along gravity, non-finite samples dropped, repeated stamps
-    dropped (the first kept). Refuses stamps that go backwards."""
+    by piece: non-finite samples dropped, repeated stamps dropped (the first kept).
+    Stamps that go backwards are counted (``backwards``): on the time base the log is
+    conditioned on, the stream refuses them (the whole-log conditioning sorts them)."""
 
     def __init__(self) -> None:
-        self.last_raw: float | None = None
         self.last: float | None = None
         self.dropped = 0
         self.duplicates = 0
+        self.backwards = 0
 
     def add(self, t: np.ndarray, x: np.ndarray, selector: str) -> tuple[np.ndarray, np.ndarray]:
-        if not len(t):
-            return t, x
-        raw = t if self.last_raw is None else np.concatenate([[self.last_raw], t])
-        if (np.diff(raw) < 0).any():
-            raise NotStreamableError(f"{selector}: time stamps go backwards (the whole-log conditioning sorts them)")
-        self.last_raw = float(t[-1])
         ok = np.isfinite(x)
         self.dropped += len(x) - int(np.count_nonzero(ok))
         t, x = t[ok], x[ok]
         if not len(t):
             return t, x
-        if self.last is None:
-            keep = np.concatenate([[True], np.diff(t) > 0])
-        else:
-            keep = np.diff(np.concatenate([[self.last], t])) > 0
+        steps = np.diff(t) if self.last is None else np.diff(np.concatenate([[self.last], t]))
+        self.backwards += int(np.count_nonzero(steps < 0))
+        keep = steps > 0 if self.last is not None else np.concatenate([[True], steps > 0])
         self.duplicates += len(t) - int(np.count_nonzero(keep))
         self.last = float(t[-1])
         return t[keep], x[keep]
@@ -361,6 +355,8 @@ class _Vertical:
         self.tilt: np.ndarray | None = None
         self.warnings: list[str] = []  # the axis and the tilt warnings
         self.count = 0
+        self.last: float | None = None
+        self.backwards = 0
 
     def add(self, piece: dict[str, Channel]) -> list[tuple[np.ndarray, np.ndarray]]:
         ch, z, xy = self.spec.arrays(piece)
@@ -372,6 +368,10 @@ class _Vertical:
         self.count += len(t)
         if self.spec.xy is None:
             return [(t, z)]
+        # The tilt reads the head on the raw stamps, NaN samples' too: they must not go back.
+        steps = np.diff(t) if self.last is None else np.diff(np.concatenate([[self.last], t]))
+        self.backwards += int(np.count_nonzero(steps < 0))
+        self.last = float(t[-1])
         if self.head.done:
             return [(t, self._project(z, xy))]
         self.head.add(t, z, *xy)
@@ -452,6 +452,50 @@ class _Survey:
         self.waiting = []
 
 
+def _middle(table: _Counts) -> np.ndarray:
+    """The middle value, or the two middle values of an even count, of a table."""
+    assert table.values is not None
+    n, ends = table.total, np.cumsum(table.counts)
+    picked = table.values[np.searchsorted(ends, [(n - 1) // 2, n // 2], side="right")]
+    return picked[:1] if n % 2 else picked
+
+
+def _offset_s(buckets: _Counts, exact: _Counts | None = None) -> str | None:
+    """Whether the median offset of a channel's header clock from the log clock is
+    beyond 60 s, as ``conditioning._times`` decides from ``np.median``, and that median
+    as its warning prints it (whole seconds): from the offsets' counts by millisecond,
+    or, where the median's millisecond straddles the decision, from ``exact``, the
+    counts of the exact offsets [ns] in the middle milliseconds (whose ranks the
+    buckets give). None within 60 s (or no stamps: the whole path's median of nothing
+    is NaN). Raises :class:`_Refine` with the middle buckets where ``exact`` is needed."""
+    if not buckets.total or buckets.values is None:
+        return None
+    b = _middle(buckets)
+    if exact is not None:
+        below = int(buckets.counts[buckets.values < b[0]].sum())
+        n = buckets.total
+        ranks = np.array([(n - 1) // 2, n // 2][: 1 if n % 2 else 2]) - below
+        ends = np.cumsum(exact.counts)
+        assert exact.values is not None
+        median = float(np.median(exact.values[np.searchsorted(ends, ranks, side="right")]))
+        return f"{median / 1e9:.0f}" if abs(median / 1e9) > 60 else None
+    # The median lies in [lo, hi] [ns]: the mean of the middle values' buckets' ends.
+    lo, hi = float(np.mean(b * 1_000_000)), float(np.mean(b * 1_000_000 + 999_999))
+    beyond = [abs(x / 1e9) > 60 for x in (lo, hi)]
+    shown = [f"{x / 1e9:.0f}" for x in (lo, hi)]
+    if beyond[0] != beyond[1] or (beyond[0] and shown[0] != shown[1]):
+        raise _Refine(int(b[0]), int(b[-1]))
+    return shown[0] if beyond[0] else None
+
+
+class _Refine(Exception):  # noqa: N818 - a signal inside the survey, never raised to a caller
+    """The median header offset needs the exact offsets within these millisecond buckets."""
+
+    def __init__(self, first: int, last: int) -> None:
+        super().__init__(first, last)
+        self.first, self.last = first, last
+
+
 def _run_surveys(source: PieceSource, surveys: list[_Survey], offsets: dict[str, _Counts]) -> dict[str, int]:
     """One read of the source through the surveys; the header stamps' offset tables
     filled on the way; the count of nonzero header stamps per selector."""
@@ -461,7 +505,7 @@ def _run_surveys(source: PieceSource, surveys: list[_Survey], offsets: dict[str,
             ch = piece[sel]
             if ch.header_ns is not None and len(ch.header_ns):
                 nonzero[sel] += int(np.count_nonzero(ch.header_ns))
-                table.add(ch.header_ns - ch.log_ns)
+                table.add((ch.header_ns - ch.log_ns) // 1_000_000)  # ms buckets: a drifting clock has few
         for s in surveys:
             s.add(piece)
     for s in surveys:
@@ -490,8 +534,9 @@ class _Pass:
     """One channel through the pass: cleaned pieces with their clip and range masks,
     and the steps that make gaps."""
 
-    def __init__(self, plan: _Plan, first_ns: int, bridge_s: float) -> None:
+    def __init__(self, plan: _Plan, first_ns: int, bridge_s: float, grid: tuple[float, float]) -> None:
         self.plan = plan
+        self.grid = grid  # the grid's first and last time [s]
         self.vertical = _Vertical(plan.spec, plan.base, first_ns)
         self.clean = _Clean()
         self.long_gap = max(GAP_FACTOR * plan.step, bridge_s)
@@ -540,6 +585,14 @@ class _Pass:
         x = _gravity_transform(plan.reading, x)
         self.t, self.x = np.concatenate([self.t, t]), np.concatenate([self.x, x])
         self.c, self.o = np.concatenate([self.c, clipped]), np.concatenate([self.o, over])
+        # What the grid never needs: before its start but the last sample there, and
+        # after its end but the first sample there (the other channel may start later
+        # or end earlier, and the grid waits for it).
+        first, last = self.grid
+        a = max(int(np.searchsorted(self.t, first, side="left")) - 1, 0)
+        b = int(np.searchsorted(self.t, last, side="left")) + 1
+        if a > 0 or b < len(self.t):
+            self.t, self.x, self.c, self.o = self.t[a:b], self.x[a:b], self.c[a:b], self.o[a:b]
 
     def reach(self) -> float:
         """The latest grid time this channel can serve now [s]."""
@@ -648,7 +701,7 @@ class StreamedConditioning:
         self.warnings: list[str] | None = None
 
     def _survey(self, specs: list[_Spec]) -> list[_Plan]:
-        offsets = {sp.channel.selector: _Counts("offsets of the header clock") for sp in specs if sp.use_header}
+        offsets = {sp.channel.selector: _Counts("ms of offset of the header clock") for sp in specs if sp.use_header}
         surveys = {(sp.name, base): _Survey(sp, base, self.first_ns)
                    for sp in specs for base in (("header", "log") if sp.use_header else ("log",))}  # fmt: skip
         nonzero = _run_surveys(self.source, list(surveys.values()), offsets)
@@ -662,12 +715,15 @@ class StreamedConditioning:
                 if nonzero[sel] < total // 2:
                     warnings.append(f"{sp.name}: header stamps are mostly zero; the log times are used instead")
                 else:
-                    offset = offsets[sel].median() / 1e9
                     base = "header"
-                    if abs(offset) > 60:
+                    try:
+                        offset = _offset_s(offsets[sel])
+                    except _Refine as edge:  # one more read: the exact offsets in the middle milliseconds
+                        offset = _offset_s(offsets[sel], self._exact_offsets(sel, edge))
+                    if offset is not None:
                         # Another clock (time since boot, say): keep the header's spacing, start at the log time.
                         warnings.append(
-                            f"{sp.name}: header stamps are {offset:.0f} s off the log clock; aligned to the log time"
+                            f"{sp.name}: header stamps are {offset} s off the log clock; aligned to the log time"
                         )
                         base = "aligned"
             chosen[sp.name], time_warnings[sp.name] = base, warnings
@@ -680,6 +736,16 @@ class StreamedConditioning:
         if undecided:
             self._third_read(picked)
         return [self._plan(s, time_warnings[s.spec.name]) for s in picked]
+
+    def _exact_offsets(self, selector: str, edge: _Refine) -> _Counts:
+        exact = _Counts("offsets of the header clock in its middle milliseconds")
+        for piece in self.source.pieces():
+            ch = piece[selector]
+            if ch.header_ns is not None and len(ch.header_ns):
+                offset = ch.header_ns - ch.log_ns
+                bucket = offset // 1_000_000
+                exact.add(offset[(bucket >= edge.first) & (bucket <= edge.last)])
+        return exact
 
     def _third_read(self, surveys: list[_Survey]) -> None:
         """The quanta the tables did not decide: every step counted against each candidate."""
@@ -707,6 +773,10 @@ class StreamedConditioning:
 
     def _plan(self, s: _Survey, time_warnings: list[str]) -> _Plan:
         sp, clean = s.spec, s.clean
+        if clean.backwards or s.vertical.backwards:
+            raise NotStreamableError(
+                f"{sp.channel.selector}: time stamps go backwards (the whole-log conditioning sorts them)"
+            )
         finite = s.vertical.count - clean.dropped
         if finite < 2:
             raise SuspscanError(f"{sp.channel.selector}: fewer than two usable samples for the {sp.name} sensor")
@@ -730,7 +800,8 @@ class StreamedConditioning:
 
     def pieces(self) -> Iterator[SignalsPiece]:
         """The conditioned grid, a block at a time (the second read of the source)."""
-        passes = [_Pass(p, self.first_ns, self.bridge_s) for p in self.plans]
+        last_s = float((self.start_s + np.arange(self.n - 1, self.n) / self.sample_rate)[0])
+        passes = [_Pass(p, self.first_ns, self.bridge_s, (self.start_s, last_s)) for p in self.plans]
         segments: list[tuple[int, int]] = []
         open_at: int | None = None
         i = 0

@@ -571,8 +571,10 @@ def run_discrete(sys: DiscreteObserver, u: np.ndarray, x0: np.ndarray | None = N
     run = DiscreteRun(sys, u[0] if len(u) else np.zeros(sys.B.shape[1]), x0)
     out = np.empty((len(u), sys.C.shape[0]))
     for a in range(0, len(u), RUN_BLOCK):
-        out[a : a + RUN_BLOCK] = run.block(u[a : a + RUN_BLOCK])
-    out += u @ sys.D.T
+        ub = u[a : a + RUN_BLOCK]
+        # The feedthrough a block at a time, as a streamed run adds it (a one-row product
+        # takes numpy's vector path, whose last bit can differ from a whole product's).
+        out[a : a + RUN_BLOCK] = run.block(ub) + ub @ sys.D.T
     return out
 
 
