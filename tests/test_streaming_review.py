@@ -140,12 +140,6 @@ def test_a_header_clock_that_drifts_for_18_min_streams():
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(
-    strict=True,
-    reason="the steps between stamps go into a table of distinct float64 steps capped at TABLE_CAP; receive "
-    "stamps with 0.9 ms of jitter at ns resolution give 1.5 M distinct steps in 33 min at 1 kHz, and the log "
-    "is refused (the design expected 'a few MB at ns jitter')",
-)
 def test_receive_stamps_with_jitter_for_33_min_stream():
     t = np.arange(2_000_000) * 1e-3
     body, wheel = _motion(t, 2)

@@ -137,6 +137,50 @@ class _Counts:
         return float(np.median(picked[:1] if n % 2 else picked))
 
 
+STEP_BUCKET_S = 1e-6
+"""Once the distinct steps between stamps pass ``TABLE_CAP`` (jittered receive stamps at
+ns resolution), they are counted by microsecond, and one more read takes the exact
+steps of the middle microsecond. [s]"""
+
+
+class _StepMedian:
+    """The median step between a channel's stamps, as ``np.median`` of all of them gives it."""
+
+    def __init__(self) -> None:
+        self.exact = _Counts("steps between time stamps")
+        self.buckets: _Counts | None = None
+        self.middle: _Counts | None = None  # the exact steps of the middle buckets, from one more read
+
+    def add(self, steps: np.ndarray) -> None:
+        if self.buckets is None:
+            try:
+                self.exact.add(steps)
+                return
+            except NotStreamableError:  # too many distinct steps: count them by microsecond from here on
+                self.buckets = _Counts("microseconds of steps between time stamps")
+                if self.exact.values is not None:
+                    self.buckets.add(np.repeat(np.floor(self.exact.values / STEP_BUCKET_S), self.exact.counts))
+        self.buckets.add(np.floor(steps / STEP_BUCKET_S))
+
+    def middle_buckets(self) -> tuple[float, float] | None:
+        """The first and last bucket of the middle steps where the one more read is needed."""
+        if self.buckets is None or self.middle is not None:
+            return None
+        b = _middle(self.buckets)
+        return float(b[0]), float(b[-1])
+
+    def median(self) -> float:
+        if self.buckets is None:
+            return self.exact.median()
+        assert self.middle is not None and self.middle.values is not None and self.buckets.values is not None
+        first = _middle(self.buckets)[0]
+        below = int(self.buckets.counts[self.buckets.values < first].sum())
+        n = self.buckets.total
+        ranks = np.array([(n - 1) // 2, n // 2][: 1 if n % 2 else 2]) - below
+        ends = np.cumsum(self.middle.counts)
+        return float(np.median(self.middle.values[np.searchsorted(ends, ranks, side="right")]))
+
+
 class _Steps:
     """What :func:`~suspscan.diagnosis.conditioning.quantum` reads of a channel's
     samples, gathered piece by piece: the largest magnitude, and the magnitudes of the
@@ -408,7 +452,7 @@ class _Survey:
         self.first_t: float | None = None
         self.last_t: float | None = None
         self.last_clean: float | None = None
-        self.steps_t = _Counts("steps between time stamps")
+        self.steps_t = _StepMedian()
         self.raw = _Steps()  # the quantum before gravity (the clip level)
         self.removed = _Steps()  # after gravity (Signals.quanta)
         self.head = _Head()
@@ -732,6 +776,10 @@ class StreamedConditioning:
             _run_surveys(self.source, aligned, {})
             surveys |= {(a.spec.name, "aligned"): a for a in aligned}
         picked = [surveys[(sp.name, chosen[sp.name])] for sp in specs]
+        for s in picked:
+            edge = s.steps_t.middle_buckets()
+            if edge is not None:
+                s.steps_t.middle = self._middle_steps(s, edge)
         undecided = [s for s in picked for steps in (s.raw, s.removed) if not steps.decided()[0]]
         if undecided:
             self._third_read(picked)
@@ -745,6 +793,22 @@ class StreamedConditioning:
                 offset = ch.header_ns - ch.log_ns
                 bucket = offset // 1_000_000
                 exact.add(offset[(bucket >= edge.first) & (bucket <= edge.last)])
+        return exact
+
+    def _middle_steps(self, s: _Survey, edge: tuple[float, float]) -> _Counts:
+        """One more read: the exact steps between a channel's cleaned stamps within the
+        microsecond buckets ``edge`` (:class:`_StepMedian`)."""
+        vertical, clean, last = _Vertical(s.spec, s.base, self.first_ns), _Clean(), None
+        exact = _Counts("steps between time stamps in the middle microseconds")
+        for piece in chain(self.source.pieces(), [None]):
+            for t, x in vertical.add(piece) if piece is not None else vertical.finish():
+                t, _ = clean.add(t, x, s.spec.channel.selector)
+                if not len(t):
+                    continue
+                steps = np.diff(t if last is None else np.concatenate([[last], t]))
+                last = float(t[-1])
+                bucket = np.floor(steps / STEP_BUCKET_S)
+                exact.add(steps[(bucket >= edge[0]) & (bucket <= edge[1])])
         return exact
 
     def _third_read(self, surveys: list[_Survey]) -> None:
