@@ -298,3 +298,18 @@ def test_other_rates_stream_to_the_whole_logs_test(fs):
     assert min(decided_lengths(inputs)) < long_n < max(decided_lengths(inputs))
     for size in (1, 61, None):
         assert_same(inputs.streamed(size), whole)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["two alarms", "several segments"])
+def test_alarms_only_keeps_the_whole_logs_alarms_and_no_series(name, made):
+    """``series=False`` (what the streamed verdict runs): the same alarms, no 50 Hz arrays."""
+    inputs = made(name)
+    stream = SequentialStream(inputs.templates, inputs.calibrations(), inputs.sample_rate, series=False)
+    for piece in inputs.pieces(997):
+        stream.add(piece)
+    stream.add(None)
+    for ours, theirs in zip(stream.results(), inputs.whole(), strict=True):
+        for a, b in zip(ours, theirs, strict=True):
+            assert a.alarms == b.alarms and len(a.time_s) == len(a.flags) == 0
+    assert any(r.alarms for r in inputs.whole()[0])

@@ -276,8 +276,9 @@ def diagnose_streamed(
     def watch(number: int) -> _Watch:
         if watches:  # a later pass: the last one's sequential test is not the verdict's
             watches[-1].sequential = watches[-1].parts = None
-        sequential = None if templates is None else SequentialStream(templates, (verdict_calibration(),),
-                                                                     stream.sample_rate)  # fmt: skip
+        sequential = None
+        if templates is not None:  # the alarms only: the verdict reads no statistic
+            sequential = SequentialStream(templates, (verdict_calibration(),), stream.sample_rate, series=False)
         w = _Watch(number == 0, sequential, stream)
         if sequential is not None:
             w.parts = _Parts(sequential, stream.sample_rate)

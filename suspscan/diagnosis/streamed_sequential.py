@@ -219,7 +219,8 @@ class _LongSegment:
             base = (self.c[hi - self.xb] - self.c[lo - self.xb]) / (hi - lo)
         baseline = np.where(i < s.lag + s.min_n, np.nan, base)
         t = self.t[a - self.xb : b - self.xb]
-        self.times.append(t.copy())
+        if s.series:
+            self.times.append(t.copy())
         unfrozen: list[tuple[dict[str, np.ndarray], dict[str, np.ndarray]]] = []  # (scales, statistics)
         for cal, state in zip(s.calibrations, self.cals, strict=True):
             scale = cal.scale[SENSORS[self.k]]
@@ -238,9 +239,10 @@ class _LongSegment:
             else:
                 stats = {c: self._frozen(raw[c], state, c, scale[c]) for c in KINDS}
                 flags = self._flags(stats, cal)
-            for c in KINDS:
-                state.stats[c].append(stats[c])
-            state.flags.append(flags)
+            if s.series:
+                for c in KINDS:
+                    state.stats[c].append(stats[c])
+                state.flags.append(flags)
             self._runs(state, flags, stats, t, a)
 
     def _statistic(self, raw: np.ndarray, baseline: np.ndarray, kind: str, scale: np.ndarray) -> np.ndarray:
@@ -337,6 +339,8 @@ class _SensorSegment:
                 return []
             x, t = np.concatenate(self.held_x), np.concatenate(self.held_t)
             tested = _test_segment(x, t, self.s.templates, self.k, self.s.calibrations)
+            if not self.s.series:
+                return [_Part([], {c: [] for c in KINDS}, [], alarms) for _, _, alarms in tested]
             return [_Part([t], {c: [stats[c]] for c in KINDS}, [flags], alarms) for stats, flags, alarms in tested]
         self._flush(True)
         assert self.long is not None
@@ -352,8 +356,13 @@ class SequentialStream:
     :class:`~suspscan.diagnosis.sequential.SequentialResult`. ``sample_rate`` is the
     grid's [Hz]."""
 
-    def __init__(self, templates: Templates, calibrations: Sequence[Calibration], sample_rate: float) -> None:
+    def __init__(
+        self, templates: Templates, calibrations: Sequence[Calibration], sample_rate: float, series: bool = True
+    ) -> None:
         self.templates, self.calibrations, self.sample_rate = templates, tuple(calibrations), float(sample_rate)
+        # series False: keep the alarms only, not the 50 Hz times, statistics and flags
+        # (what grows with the log; the verdict reads the alarms).
+        self.series = series
         fs = templates.rate_hz
         self.q = max(1, int(round(self.sample_rate / fs)))
         self.windows = _windows(templates)
