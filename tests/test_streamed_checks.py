@@ -6,15 +6,14 @@ from __future__ import annotations
 
 import functools
 from collections.abc import Callable, Iterator
-from dataclasses import replace
 from itertools import chain, cycle
 from pathlib import Path
 
 import numpy as np
 import pytest
+from streamed_logs import Sliced, config_of, fixture_corners
 
-from suspscan.api import as_car, corner_vehicle
-from suspscan.datatypes import Channel
+from suspscan.api import corner_vehicle
 from suspscan.diagnosis import streamed_checks as sc
 from suspscan.diagnosis.baselines import limit_check
 from suspscan.diagnosis.conditioning import Signals, _segments
@@ -31,7 +30,6 @@ from suspscan.diagnosis.detectors import (
     spike_flags,
 )
 from suspscan.diagnosis.streaming import SignalsPiece, StreamedConditioning
-from suspscan.formats.ingest import logged_sensors
 
 FIXTURES = Path(__file__).resolve().parent.parent / "fixtures"
 G = 9.80665
@@ -41,24 +39,9 @@ RANGES = (19.6133, 490.3325)
 # -- the fixtures ---------------------------------------------------------------------
 
 
-def _config(log: Path) -> str:
-    for config in sorted(FIXTURES.glob("*.toml")):
-        if log.name.startswith(config.stem + "_"):
-            return str(config)
-    return "genesis_coupe_car" if log.name.startswith("car_") else "genesis_coupe"
-
-
-def fixture_corners() -> list[tuple[Path, str]]:
-    """Every fixture with every corner of its config that logs both accelerometers (as
-    ``tests/test_streaming.py`` finds them)."""
-    logs = sorted(p.with_name(p.name.removesuffix(".labels.json")) for p in FIXTURES.glob("*.labels.json"))
-    return [(log, name) for log in logs for name, corner in as_car(_config(log)).corners.items()
-            if set(logged_sensors(corner.vehicle)) >= {"sprung", "unsprung"}]  # fmt: skip
-
-
 @functools.cache
 def fixture_case(log: Path, corner: str):
-    vehicle = corner_vehicle(_config(log), corner)
+    vehicle = corner_vehicle(config_of(log), corner)
     options = read_options(log, vehicle, "auto", None, None)
     rec, chosen, _ = _read(log, vehicle, None, None, None, options, None)
     signals = _condition(rec, chosen, vehicle, "auto", "auto", ("auto", "auto"))
@@ -143,7 +126,7 @@ def test_the_streamed_conditioning_feeds_the_streamed_detectors(detector):
     log, corner = next((log, c) for log, c in fixture_corners() if log.name == "fig07_sine_bias.mcap")
     rec, chosen, vehicle, signals = fixture_case(log, corner)
     stream = StreamedConditioning(
-        _Sliced(rec, 997), chosen["sprung"], chosen["unsprung"], rec.first_ns,
+        Sliced(rec, 997), chosen["sprung"], chosen["unsprung"], rec.first_ns,
         gravity=(vehicle.sprung_gravity, vehicle.unsprung_gravity),
         ranges=(vehicle.sprung_range, vehicle.unsprung_range), bridge_s=bridge_s(vehicle),
     )  # fmt: skip
@@ -156,7 +139,7 @@ def test_the_streamed_conditioning_feeds_the_streamed_noise_test():
     log, corner = next((log, c) for log, c in fixture_corners() if log.name == "fig17_sine_unsprung_noise.mcap")
     rec, chosen, vehicle, signals = fixture_case(log, corner)
     stream = StreamedConditioning(
-        _Sliced(rec, 997), chosen["sprung"], chosen["unsprung"], rec.first_ns,
+        Sliced(rec, 997), chosen["sprung"], chosen["unsprung"], rec.first_ns,
         gravity=(vehicle.sprung_gravity, vehicle.unsprung_gravity),
         ranges=(vehicle.sprung_range, vehicle.unsprung_range), bridge_s=bridge_s(vehicle),
     )  # fmt: skip
@@ -167,27 +150,6 @@ def test_the_streamed_conditioning_feeds_the_streamed_noise_test():
     whole = noise_reading(signals, hop, (0.05, 0.5))
     assert_same_noise(noise.reading((0.05, 0.5)), whole)
     assert len(whole.estimate.time_s) > 10
-
-
-class _Sliced:
-    """A recording handed out in slices of ``size`` samples of every channel."""
-
-    def __init__(self, rec, size: int) -> None:
-        self.rec, self.size = rec, size
-
-    @property
-    def channels(self) -> dict[str, Channel]:
-        return {s: _cut(ch, slice(0, 0)) for s, ch in self.rec.channels.items()}
-
-    def pieces(self):
-        longest = max(len(ch.log_ns) for ch in self.rec.channels.values())
-        for a in range(0, longest, self.size):
-            yield {s: _cut(ch, slice(a, a + self.size)) for s, ch in self.rec.channels.items()}
-
-
-def _cut(ch: Channel, part: slice) -> Channel:
-    header = None if ch.header_ns is None else ch.header_ns[part]
-    return replace(ch, log_ns=ch.log_ns[part], values=ch.values[part], header_ns=header)
 
 
 # -- made logs --------------------------------------------------------------------------

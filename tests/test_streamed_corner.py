@@ -4,19 +4,14 @@ detectors, first detection and decided time, on every fixture corner and on a lo
 
 from __future__ import annotations
 
-import sys
-from pathlib import Path
-
 import pytest
+from streamed_logs import config_of, fixture_corners
 
 import suspscan.api as suspscan_api
 from suspscan.api import corner_vehicle
 from suspscan.diagnosis.corner import diagnose
 from suspscan.diagnosis.streamed_corner import diagnose_streamed
 from suspscan.diagnosis.streaming import NotStreamableError
-
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from test_streaming import _config, fixture_corners  # noqa: E402
 
 
 def assert_same_verdict(streamed, whole) -> None:
@@ -32,7 +27,7 @@ def assert_same_verdict(streamed, whole) -> None:
 
 @pytest.mark.parametrize(("log", "corner"), fixture_corners(), ids=lambda c: getattr(c, "name", c))
 def test_every_fixture_corner_streams_to_diagnoses_verdict(log, corner):
-    vehicle = corner_vehicle(_config(log), corner)
+    vehicle = corner_vehicle(config_of(log), corner)
     whole = diagnose(log, vehicle)
     try:
         streamed = diagnose_streamed(log, vehicle)

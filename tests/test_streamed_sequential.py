@@ -13,7 +13,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 import pytest
 import scipy.signal
-from test_streaming import _config, fixture_corners
+from streamed_logs import config_of, fixture_corners
 
 from suspscan.api import corner_vehicle, simulate
 from suspscan.config.vehicle import Vehicle
@@ -126,7 +126,7 @@ def decided_lengths(inputs: Inputs) -> list[int]:
 
 @pytest.mark.parametrize(("log", "corner"), fixture_corners(), ids=lambda c: getattr(c, "name", c))
 def test_every_fixture_streams_to_the_whole_logs_test(log, corner):
-    vehicle = corner_vehicle(_config(log), corner)
+    vehicle = corner_vehicle(config_of(log), corner)
     rec, chosen, _ = _read(log, vehicle, None, None, None, read_options(log, vehicle, "auto", None, None), None)
     inputs = package_inputs(rec, chosen, vehicle)
     whole = inputs.whole()

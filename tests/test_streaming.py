@@ -4,17 +4,17 @@ each of its whole-log statistics."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from itertools import chain
-from pathlib import Path
 
 import numpy as np
 import pytest
+from streamed_logs import Sliced, assert_same_signals, config_of, fixture_corners
 
-from suspscan.api import as_car, corner_vehicle
+from suspscan.api import corner_vehicle
 from suspscan.datatypes import Channel, Recording
 from suspscan.diagnosis import streaming
-from suspscan.diagnosis.conditioning import Signals, condition, sibling_axes
+from suspscan.diagnosis.conditioning import condition, sibling_axes
 from suspscan.diagnosis.corner import (
     DEFAULT_RULE,
     _condition,
@@ -32,71 +32,15 @@ from suspscan.diagnosis.streaming import (
     condition_streamed,
     judge_streamed,
 )
-from suspscan.formats.ingest import logged_sensors
 from suspscan.model.observer import design_for_vehicle
 
-FIXTURES = Path(__file__).resolve().parent.parent / "fixtures"
 T0 = 1_700_000_000_000_000_000
 G = 9.80665
 
 
-@dataclass
-class Sliced:
-    """A recording handed out in slices of ``size`` samples of every channel."""
-
-    rec: Recording
-    size: int
-    reads: int = 0
-
-    @property
-    def channels(self) -> dict[str, Channel]:
-        return {s: _cut(ch, slice(0, 0)) for s, ch in self.rec.channels.items()}
-
-    def pieces(self):
-        self.reads += 1
-        longest = max(len(ch.log_ns) for ch in self.rec.channels.values())
-        for a in range(0, longest, self.size):
-            yield {s: _cut(ch, slice(a, a + self.size)) for s, ch in self.rec.channels.items()}
-
-
-def _cut(ch: Channel, part: slice) -> Channel:
-    header = None if ch.header_ns is None else ch.header_ns[part]
-    return replace(ch, log_ns=ch.log_ns[part], values=ch.values[part], header_ns=header)
-
-
-def assert_same(streamed: Signals, whole: Signals) -> None:
-    for name in ("time_s", "accel", "valid", "clipped", "over_range"):
-        a, b = getattr(streamed, name), getattr(whole, name)
-        assert a.dtype == b.dtype and a.shape == b.shape, name
-        assert np.array_equal(a, b, equal_nan=a.dtype.kind == "f"), name
-    for name in ("sample_rate", "segments", "channels", "warnings", "time_source", "gravity_removed", "quanta"):
-        assert getattr(streamed, name) == getattr(whole, name), name
-
-
-def fixture_logs() -> list[Path]:
-    return sorted(p.with_name(p.name.removesuffix(".labels.json")) for p in FIXTURES.glob("*.labels.json"))
-
-
-def _config(log: Path) -> str:
-    for config in sorted(FIXTURES.glob("*.toml")):
-        if log.name.startswith(config.stem + "_"):
-            return str(config)
-    return "genesis_coupe_car" if log.name.startswith("car_") else "genesis_coupe"
-
-
-def fixture_corners() -> list[tuple[Path, str]]:
-    """Every fixture with every corner of its config that logs both accelerometers."""
-    cases = []
-    for log in fixture_logs():
-        for name, corner in as_car(_config(log)).corners.items():
-            if set(logged_sensors(corner.vehicle)) >= {"sprung", "unsprung"}:
-                cases.append((log, name))
-    return cases
-
-
 @pytest.mark.parametrize(("log", "corner"), fixture_corners(), ids=lambda c: getattr(c, "name", c))
 def test_every_fixture_streams_to_the_whole_logs_signals(log, corner):
-    vehicle = corner_vehicle(_config(log), corner)
+    vehicle = corner_vehicle(config_of(log), corner)
     options = read_options(log, vehicle, "auto", None, None)
     rec, chosen, _ = _read(log, vehicle, None, None, None, options, None)
     whole = _condition(rec, chosen, vehicle, "auto", "auto", ("auto", "auto"))
@@ -111,7 +55,7 @@ def test_every_fixture_streams_to_the_whole_logs_signals(log, corner):
             gravity=(vehicle.sprung_gravity, vehicle.unsprung_gravity),
             ranges=(vehicle.sprung_range, vehicle.unsprung_range), axes=axes, bridge_s=bridge_s(vehicle),
         )  # fmt: skip
-        assert_same(streamed, whole)
+        assert_same_signals(streamed, whole)
 
 
 def _imu(sel: str, t_s: np.ndarray, x: np.ndarray, header_s: np.ndarray | None = None, frame: str = "base") -> Channel:
@@ -200,7 +144,7 @@ def test_made_logs_stream_to_the_whole_logs_signals(name, size, monkeypatch):
     whole = condition(rec.channels[s], rec.channels[u], rec.first_ns, axes=whole_axes, **options)
     source = Sliced(rec, size)
     streamed = condition_streamed(source, s, u, rec.first_ns, axes=axes, **options)
-    assert_same(streamed, whole)
+    assert_same_signals(streamed, whole)
     # The survey, the pass, and a second survey for a clock since boot or a third read for a quantum.
     # (a clock since boot at -1234.5 s, on a rounding edge of its warning's whole seconds, costs one more).
     assert source.reads == {"header clock since boot": 4, "fine quantum, many distinct steps": 3}.get(name, 2)
@@ -265,7 +209,7 @@ def _same_residuals(streamed, whole) -> None:
 
 @pytest.mark.parametrize(("log", "corner"), fixture_corners()[:6], ids=lambda c: getattr(c, "name", c))
 def test_fixtures_stream_to_the_whole_logs_residuals(log, corner):
-    vehicle = corner_vehicle(_config(log), corner)
+    vehicle = corner_vehicle(config_of(log), corner)
     options = read_options(log, vehicle, "auto", None, None)
     rec, chosen, _ = _read(log, vehicle, None, None, None, options, None)
     whole = _residuals(_condition(rec, chosen, vehicle, "auto", "auto", ("auto", "auto")), vehicle, load_model())
@@ -346,7 +290,7 @@ def _whole_judged(signals, vehicle):
 
 @pytest.mark.parametrize(("log", "corner"), fixture_corners(), ids=lambda c: getattr(c, "name", c))
 def test_fixtures_stream_to_the_whole_logs_judge_stage(log, corner):
-    vehicle = corner_vehicle(_config(log), corner)
+    vehicle = corner_vehicle(config_of(log), corner)
     options = read_options(log, vehicle, "auto", None, None)
     rec, chosen, _ = _read(log, vehicle, None, None, None, options, None)
     whole = _whole_judged(_condition(rec, chosen, vehicle, "auto", "auto", ("auto", "auto")), vehicle)

@@ -15,10 +15,11 @@ from itertools import chain
 
 import numpy as np
 import pytest
+from streamed_logs import Sliced, assert_same_signals, cut
 
 from suspscan.api import corner_vehicle
 from suspscan.datatypes import Channel, Recording
-from suspscan.diagnosis.conditioning import Signals, condition
+from suspscan.diagnosis.conditioning import condition
 from suspscan.diagnosis.corner import _residuals
 from suspscan.diagnosis.evaluator import load_model
 from suspscan.diagnosis.streaming import ResidualStream, StreamedConditioning, condition_streamed
@@ -31,23 +32,6 @@ BODY, WHEEL = "/body/imu.linear_acceleration.z", "/wheel/imu.linear_acceleration
 
 
 @dataclass
-class Sliced:
-    """A recording handed out in slices of ``size`` samples of every channel."""
-
-    rec: Recording
-    size: int
-
-    @property
-    def channels(self) -> dict[str, Channel]:
-        return {s: _cut(ch, slice(0, 0)) for s, ch in self.rec.channels.items()}
-
-    def pieces(self):
-        longest = max(len(ch.log_ns) for ch in self.rec.channels.values())
-        for a in range(0, longest, self.size):
-            yield {s: _cut(ch, slice(a, a + self.size)) for s, ch in self.rec.channels.items()}
-
-
-@dataclass
 class TimeSliced:
     """A recording handed out in spans of ``span_ns`` of log time, every channel's
     samples of the span in each piece (as a chunked reader of a file in time order)."""
@@ -57,7 +41,7 @@ class TimeSliced:
 
     @property
     def channels(self) -> dict[str, Channel]:
-        return {s: _cut(ch, slice(0, 0)) for s, ch in self.rec.channels.items()}
+        return {s: cut(ch, slice(0, 0)) for s, ch in self.rec.channels.items()}
 
     def pieces(self):
         first = min(int(ch.log_ns[0]) for ch in self.rec.channels.values())
@@ -66,13 +50,8 @@ class TimeSliced:
             piece = {}
             for s, ch in self.rec.channels.items():
                 i, j = np.searchsorted(ch.log_ns, [a, a + self.span_ns])
-                piece[s] = _cut(ch, slice(int(i), int(j)))
+                piece[s] = cut(ch, slice(int(i), int(j)))
             yield piece
-
-
-def _cut(ch: Channel, part: slice) -> Channel:
-    header = None if ch.header_ns is None else ch.header_ns[part]
-    return replace(ch, log_ns=ch.log_ns[part], values=ch.values[part], header_ns=header)
 
 
 def _imu(sel: str, t_s: np.ndarray, x: np.ndarray, header_s: np.ndarray | None = None) -> Channel:
@@ -94,20 +73,11 @@ def _motion(t: np.ndarray, seed: int) -> tuple[np.ndarray, np.ndarray]:
     return body, wheel
 
 
-def assert_same(streamed: Signals, whole: Signals) -> None:
-    for name in ("time_s", "accel", "valid", "clipped", "over_range"):
-        a, b = getattr(streamed, name), getattr(whole, name)
-        assert a.dtype == b.dtype and a.shape == b.shape, name
-        assert np.array_equal(a, b, equal_nan=a.dtype.kind == "f"), name
-    for name in ("sample_rate", "segments", "channels", "warnings", "time_source", "gravity_removed", "quanta"):
-        assert getattr(streamed, name) == getattr(whole, name), name
-
-
 def _both(rec: Recording, source, **options) -> None:
     """The whole-log conditioning of the recording's two channels, and the streamed one
     from ``source``: the streamed must not raise, and must equal the whole."""
     whole = condition(rec.channels[BODY], rec.channels[WHEEL], rec.first_ns, **options)
-    assert_same(condition_streamed(source, BODY, WHEEL, rec.first_ns, **options), whole)
+    assert_same_signals(condition_streamed(source, BODY, WHEEL, rec.first_ns, **options), whole)
 
 
 # --- Different results ------------------------------------------------------------------
