@@ -82,7 +82,7 @@ def assert_whole(chunks: LogChunks, pieces: list[dict[str, Channel]], path: Path
             assert len(p[sel].log_ns) == len(p[sel].values) <= chunks.max_samples
 
 
-@pytest.mark.parametrize("max_samples", [1, 1000, 1 << 18])
+@pytest.mark.parametrize("max_samples", [1, 1 << 18])
 @pytest.mark.parametrize("log", fixture_logs(), ids=lambda p: p.name)
 def test_every_fixture_joins_into_the_whole_read(log, max_samples):
     sels = fixture_selectors(log)

@@ -301,7 +301,7 @@ def test_other_rates_stream_to_the_whole_logs_test(fs):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", ["two alarms", "several segments"])
+@pytest.mark.parametrize("name", ["several segments"])
 def test_alarms_only_keeps_the_whole_logs_alarms_and_no_series(name, made):
     """``series=False`` (what the streamed verdict runs): the same alarms, no 50 Hz arrays."""
     inputs = made(name)

@@ -962,9 +962,9 @@ def condition_streamed(source: PieceSource, sprung: str, unsprung: str, first_ns
     stream = StreamedConditioning(source, sprung, unsprung, first_ns, **options)  # type: ignore[arg-type]
     blocks = list(stream.pieces())
     h = stream.header()
-    cat = (lambda name: np.concatenate([getattr(b, name) for b in blocks])) if blocks else None
-    if cat is None:
-        raise SuspscanError("no grid samples")
+    def cat(name: str) -> np.ndarray:
+        return np.concatenate([getattr(b, name) for b in blocks])
+
     return Signals(cat("time_s"), cat("accel"), cat("valid"), cat("clipped"), h.sample_rate, h.segments, h.channels,
                    h.warnings, h.time_source, h.gravity_removed, cat("over_range"), h.quanta)  # fmt: skip
 
