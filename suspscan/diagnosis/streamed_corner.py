@@ -39,7 +39,6 @@ from suspscan.diagnosis.corner import (
 from suspscan.diagnosis.evaluator import Evaluator, IntervalRule, intervals_from_indicator, intervals_from_runs
 from suspscan.diagnosis.sequential import SequentialResult, fault_templates, verdict_calibration
 from suspscan.diagnosis.streamed_checks import (
-    FlagBlock,
     FlatLineStream,
     HoldStream,
     LimitCheckStream,
@@ -49,6 +48,7 @@ from suspscan.diagnosis.streamed_checks import (
 )
 from suspscan.diagnosis.streamed_sequential import SequentialStream
 from suspscan.diagnosis.streaming import (
+    FlagRuns,
     JudgeBlock,
     JudgedPiece,
     NotStreamableError,
@@ -86,47 +86,6 @@ class StreamedVerdict:
     duration_s: float
     warnings: list[str]
     passes: int
-
-
-class _Runs:
-    """The runs of True of a per-sample flag series (L, 2) given block by block in grid
-    order, as (first, last) grid times [s] per sensor."""
-
-    def __init__(self, stream: StreamedConditioning) -> None:
-        self.start_s, self.rate = stream.start_s, stream.sample_rate
-        self.runs: list[list[tuple[int, int]]] = [[], []]  # [first, stop) grid indices
-        self.open: list[int | None] = [None, None]
-        self.end = 0
-
-    def add(self, start: int, flags: np.ndarray) -> None:
-        if not len(flags):
-            return
-        for k in (0, 1):
-            f = flags[:, k]
-            if self.open[k] is not None and (start != self.end or not f[0]):
-                self.runs[k].append((self.open[k], self.end))  # type: ignore[arg-type]
-                self.open[k] = None
-            edges = np.diff(np.concatenate([[0], f.astype(np.int8), [0]]))
-            for a, b in zip(np.flatnonzero(edges == 1).tolist(), np.flatnonzero(edges == -1).tolist(), strict=True):
-                first = self.open[k] if (a == 0 and self.open[k] is not None) else start + a
-                self.open[k] = None
-                if b == len(f):
-                    self.open[k] = first
-                else:
-                    self.runs[k].append((first, start + b))
-        self.end = start + len(flags)
-
-    def blocks(self, blocks: list[FlagBlock]) -> None:
-        for b in blocks:
-            self.add(b.start, b.flags)
-
-    def times(self, k: int) -> list[tuple[float, float]]:
-        """Sensor k's runs as (first, last) grid times [s], the grid's own values."""
-        runs = self.runs[k] + ([(self.open[k], self.end)] if self.open[k] is not None else [])
-        return [(self._time(a), self._time(b - 1)) for a, b in runs]
-
-    def _time(self, i: int) -> float:
-        return float((self.start_s + np.arange(i, i + 1) / self.rate)[0])
 
 
 class _Parts:
@@ -173,7 +132,7 @@ class _Watch:
     sequential: SequentialStream | None
     stream: StreamedConditioning
     checks: dict[str, object] = field(default_factory=dict)
-    runs: dict[str, _Runs] = field(default_factory=dict)
+    runs: dict[str, FlagRuns] = field(default_factory=dict)
     noise: NoiseStream | None = None
     parts: _Parts | None = None
     ended: bool = False
@@ -185,7 +144,8 @@ class _Watch:
         for name, check in self.checks.items():
             blocks = check.add(piece)  # type: ignore[attr-defined]
             if name != "limit_check":
-                self.runs[name].blocks(blocks)
+                for b in blocks:
+                    self.runs[name].add(b.start, b.flags)
                 continue
             for b in blocks:  # (L, 4, 2): range, flat line, rate, beyond (LIMIT_FIELDS)
                 self.runs["limit_check"].add(b.start, b.flags[:, :3].any(axis=1))
@@ -292,7 +252,8 @@ def diagnose_streamed(
                 "dropout": HoldStream(fs, quanta),
             }
             w.noise = NoiseStream(fs, quanta, vehicle.natural_frequencies_hz()[1])
-            w.runs = {name: _Runs(stream) for name in (*w.checks, "full_scale", "residual_threshold")}
+            names = (*w.checks, "full_scale", "residual_threshold")
+            w.runs = {name: FlagRuns(stream.start_s, stream.sample_rate) for name in names}
         watches.append(w)
         return w
 
@@ -321,7 +282,7 @@ def _intervals(
     ``corner._baselines`` find them."""
     out: dict[str, dict[str, Intervals]] = {}
 
-    def of_runs(name: str, runs: _Runs, k: int) -> Intervals:
+    def of_runs(name: str, runs: FlagRuns, k: int) -> Intervals:
         r = replace(rule, recurring=True) if name == "limit_check" else VERDICT_DETECTORS[name].rule_for(rule)
         return intervals_from_runs(runs.times(k), r)
 

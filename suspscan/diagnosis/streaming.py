@@ -1415,37 +1415,42 @@ class JudgeStream:
         return WindowFeatures(*(np.concatenate(column) for column in zip(*self.window_parts, strict=True)))
 
 
-class _Runs:
-    """Runs of True per sensor, (first, last) grid times [s], from blocks in grid order."""
+class FlagRuns:
+    """The runs of True of a per-sample flag series (L, 2) given block by block in grid
+    order, as (first, last) grid times [s] per sensor (the grid's own values,
+    ``start_s + i / rate``)."""
 
-    def __init__(self) -> None:
-        self.runs: list[list[tuple[float, float]]] = [[], []]
-        self.open: list[tuple[float, float] | None] = [None, None]  # (first, last so far)
-        self.end = -1  # the last grid index seen
+    def __init__(self, start_s: float, sample_rate: float) -> None:
+        self.start_s, self.rate = start_s, sample_rate
+        self.runs: list[list[tuple[int, int]]] = [[], []]  # [first, stop) grid indices
+        self.open: list[int | None] = [None, None]
+        self.end = 0
 
-    def add(self, start: int, time_s: np.ndarray, flags: np.ndarray) -> None:
+    def add(self, start: int, flags: np.ndarray) -> None:
+        if not len(flags):
+            return
         for k in (0, 1):
             f = flags[:, k]
-            if self.open[k] is not None and (start != self.end + 1 or not len(f) or not f[0]):
-                self.runs[k].append(self.open[k])  # type: ignore[arg-type]
+            if self.open[k] is not None and (start != self.end or not f[0]):
+                self.runs[k].append((self.open[k], self.end))  # type: ignore[arg-type]
                 self.open[k] = None
             edges = np.diff(np.concatenate([[0], f.astype(np.int8), [0]]))
-            for i, j in zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1) - 1, strict=True):
-                first = self.open[k][0] if (i == 0 and self.open[k] is not None) else float(time_s[i])
+            for a, b in zip(np.flatnonzero(edges == 1).tolist(), np.flatnonzero(edges == -1).tolist(), strict=True):
+                first = self.open[k] if (a == 0 and self.open[k] is not None) else start + a
                 self.open[k] = None
-                if j == len(f) - 1:
-                    self.open[k] = (first, float(time_s[j]))
+                if b == len(f):
+                    self.open[k] = first
                 else:
-                    self.runs[k].append((first, float(time_s[j])))
-        if len(time_s):
-            self.end = start + len(time_s) - 1
+                    self.runs[k].append((first, start + b))
+        self.end = start + len(flags)
 
-    def finish(self) -> list[list[tuple[float, float]]]:
-        for k in (0, 1):
-            if self.open[k] is not None:
-                self.runs[k].append(self.open[k])  # type: ignore[arg-type]
-                self.open[k] = None
-        return self.runs
+    def times(self, k: int) -> list[tuple[float, float]]:
+        """Sensor k's runs as (first, last) grid times [s]."""
+        runs = self.runs[k] + ([(self.open[k], self.end)] if self.open[k] is not None else [])
+        return [(self._time(a), self._time(b - 1)) for a, b in runs]
+
+    def _time(self, i: int) -> float:
+        return float((self.start_s + np.arange(i, i + 1) / self.rate)[0])
 
 
 @dataclass(frozen=True)
@@ -1502,12 +1507,12 @@ def judge_streamed(
         residual = ResidualStream(fio, pipeline, stream.sample_rate)
         judge = JudgeStream(pipeline, stream.sample_rate, index, level_limits, stream.n)  # type: ignore[arg-type]
         watch = observe(number) if observe is not None else None
-        runs = _Runs()
+        runs = FlagRuns(stream.start_s, stream.sample_rate)
         for piece in chain(stream.pieces(), [None]):
             residuals = residual.add(piece)
             out = judge.add(piece, residuals)
             for b in out:
-                runs.add(b.judged.start, b.judged.time_s, b.levels)
+                runs.add(b.judged.start, b.levels)
             if watch is not None:
                 watch.signals(piece)
                 watch.residuals(residuals)
@@ -1515,7 +1520,7 @@ def judge_streamed(
         features = judge.features()
         decisions = evaluator.decisions(features)
         indicators = evaluator.indicators(features, decisions, svm_thresholds)
-        level_runs = runs.finish()
+        level_runs = [runs.times(k) for k in (0, 1)]
         first = tuple(
             min([spans[0][0] for spans in (intervals_from_indicator(features.time_s, indicators[:, k], rule),
                                            intervals_from_runs(level_runs[k], rule)) if spans], default=None)
