@@ -36,7 +36,7 @@ def test_the_rank_of_the_steps_around_each_is_rank_filters(n):
         x[5] = np.inf
     for rank, size in ((3, 7), (1, 3)):
         expected = scipy.ndimage.rank_filter(x, -rank, size=size, mode="nearest")
-        assert np.array_equal(detectors._largest_around(x, rank, size), expected)
+        assert np.array_equal(detectors.largest_around(x, rank, size), expected)
 
 
 @pytest.mark.parametrize("shape", [(0, 5), (1, 1), (7, 4), (300, 17), (50, 0)])

@@ -522,7 +522,7 @@ def test_the_noise_stream_computes_the_whole_logs_frames_and_groups(name, blocks
 
     monkeypatch.setattr(detectors, "NOISE_FRAME_BLOCK", blocks[0])
     monkeypatch.setattr(detectors, "NOISE_WINDOW_BLOCK", blocks[1])
-    spectrogram, windows = detectors._spectrogram, detectors.noise_windows
+    spectrogram, windows = detectors.spectrogram, detectors.noise_windows
     calls: dict[str, list] = {"frames": [], "groups": []}
 
     def recorded_spectrogram(x, fs, frame):
@@ -534,7 +534,7 @@ def test_the_noise_stream_computes_the_whole_logs_frames_and_groups(name, blocks
         calls["groups"].append(p.tobytes())
         return windows(p, *args)
 
-    monkeypatch.setattr(detectors, "_spectrogram", recorded_spectrogram)
+    monkeypatch.setattr(detectors, "spectrogram", recorded_spectrogram)
     monkeypatch.setattr(detectors, "noise_windows", recorded_windows)
     signals = _frame_counts() if name == "frame counts" else made(name)
     detectors.noise_density(signals, 12.0)

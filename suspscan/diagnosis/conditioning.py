@@ -206,7 +206,7 @@ def mount_tilt(
     return m / norm * np.sign(m[2])  # keep the z axis's sign: +g stays +g, a down axis stays down
 
 
-def _log_unit(ch: Channel, name: str, warnings: list[str]) -> str:
+def log_unit(ch: Channel, name: str, warnings: list[str]) -> str:
     """The unit the log states for a channel, else m/s^2."""
     if ch.unit is None:
         return "m/s^2"
@@ -235,7 +235,7 @@ def _clean(
     axes: tuple[Channel, Channel] | None = None,
 ) -> _Clean:
     if unit == "auto":
-        unit = _log_unit(ch, name, warnings)
+        unit = log_unit(ch, name, warnings)
     x = np.asarray(ch.values, dtype=float) * UNITS[unit]
     if axes is not None and len(x):
         gravity_axis_warning(t, x, ch.selector, {a.selector: np.asarray(a.values, float) * UNITS[unit] for a in axes},
@@ -276,7 +276,7 @@ def _clean(
                 f"{name}: {int(clipped.sum())} samples ({clipped.mean():.1%}) at the sensor range "
                 f"+-{full_scale:g} m/s^2 (clipped)"
             )
-    reading = _gravity_decision(t, x, name, gravity, warnings, expected_reading(ch))
+    reading = gravity_decision(t, x, name, gravity, warnings, expected_reading(ch))
     if reading == "-g":
         # The axis points down: flip it, then take off g like an upward axis.
         x = -x - STANDARD_GRAVITY
@@ -425,7 +425,7 @@ def expected_reading(ch: Channel) -> str | None:
     return "-g" if (ch.frame_id or "").lower().endswith("_ned") else "+g"
 
 
-def _gravity_decision(
+def gravity_decision(
     t: np.ndarray, x: np.ndarray, name: str, mode: str, warnings: list[str], expected: str | None = None
 ) -> str:
     """The reading to undo: ``mode`` when it states one (config, ``--gravity none``);
@@ -487,7 +487,7 @@ MAX_GRID_FACTOR = 20
 """A uniform grid may hold at most this many times the samples (the rest are gaps)."""
 
 
-def _check_options(time: str, units: tuple[str, str], gravity: str | tuple[str, str]) -> tuple[str, str]:
+def check_options(time: str, units: tuple[str, str], gravity: str | tuple[str, str]) -> tuple[str, str]:
     """Refuse an unknown time source, unit or gravity mode; the gravity mode of each channel."""
     if time not in ("auto", "header", "log"):
         raise SuspscanError(f"--time: expected header, log or a CSV column, found {time!r}")
@@ -628,7 +628,7 @@ def condition(
         Gaps up to this long are bridged by the straight line between their ends, so
         that the observer carries on across them; longer ones split the analysis. [s]
     """
-    modes = _check_options(time, units, gravity)
+    modes = check_options(time, units, gravity)
     warnings: list[str] = []
     removed: dict[str, str] = {}
     cleaned = []

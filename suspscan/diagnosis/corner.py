@@ -139,7 +139,7 @@ def read_truth(
     return out
 
 
-def _named_channels(path: Path, vehicle: Vehicle, sprung: str | None, unsprung: str | None) -> dict[str, str] | None:
+def named_channels(path: Path, vehicle: Vehicle, sprung: str | None, unsprung: str | None) -> dict[str, str] | None:
     """The two selectors from the flags, else from the vehicle config; None when a
     sensor has neither."""
     defaults = default_channels(vehicle, input_format(path))
@@ -258,7 +258,7 @@ def _read(
     """The read stage: the recording with the two chosen channels, the chosen selectors
     and the notes of choosing them. ``recording`` is used when it holds the named ones."""
     rec, chosen, notes = None, {}, []
-    named = _named_channels(path, vehicle, sprung, unsprung)
+    named = named_channels(path, vehicle, sprung, unsprung)
     named_error = None
     if named is not None and recording is not None and set(named.values()) <= set(recording.channels):
         return recording, named, notes

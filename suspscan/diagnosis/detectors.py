@@ -244,7 +244,7 @@ NOISE_WINDOW_BLOCK = 512
 """Noise windows whose frames are taken out of the spectrogram together. [-]"""
 
 
-def _spectrogram(x: np.ndarray, fs: float, frame: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def spectrogram(x: np.ndarray, fs: float, frame: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """scipy's spectrogram of the rows of x (Hann frames of ``frame`` samples, half
     overlapping, each less its line): frequencies [Hz], frame centres [s] and the power
     densities (rows, bins, frames), computed NOISE_FRAME_BLOCK frames at a time; each
@@ -349,7 +349,7 @@ def noise_density(signals: Signals, wheel_hop_hz: float) -> NoiseEstimate:
     for start, stop in signals.segments:
         if stop - start < fs * NOISE_WINDOW_S:
             continue
-        f, tau, p = _spectrogram(signals.accel[start:stop].T, fs, frame)
+        f, tau, p = spectrogram(signals.accel[start:stop].T, fs, frame)
         lower, upper, hop_band, fall = noise_bins(f, band, whole, wheel_hop_hz)
         frame_end = tau + frame / (2 * fs)
         ends = np.arange(NOISE_WINDOW_S, (stop - start) / fs + 1e-9, NOISE_HOP_S)
@@ -813,10 +813,10 @@ def level_statistic(
 
 
 LOCAL_BLOCK = 1 << 15
-"""Samples of :func:`_largest_around` computed together (in cache). [-]"""
+"""Samples of :func:`largest_around` computed together (in cache). [-]"""
 
 
-def _largest_around(x: np.ndarray, rank: int, size: int) -> np.ndarray:
+def largest_around(x: np.ndarray, rank: int, size: int) -> np.ndarray:
     """The ``rank``-th largest of the ``size`` (odd) samples centred on each sample of
     x, the edge samples repeated beyond the ends: ``scipy.ndimage.rank_filter(x, -rank,
     size, mode="nearest")``, the same values (a selection, no arithmetic), by running
@@ -874,7 +874,7 @@ def _excitation(signals: Signals, floor: np.ndarray | None = None) -> np.ndarray
             # A transient (a bump, a pothole) moves many steps in a row, a jump one or two
             # (a spike's way out and back): the third largest of the steps around follows
             # the one and not the other.
-            local = _largest_around(step, RATE_LOCAL_RANK, RATE_LOCAL_STEPS)
+            local = largest_around(step, RATE_LOCAL_RANK, RATE_LOCAL_STEPS)
             np.maximum(per_step, local, out=per_step)
             if floor is None:
                 out[start, k] = per_step[0]

@@ -176,7 +176,7 @@ def window_estimates(x: np.ndarray, template: np.ndarray, windows: np.ndarray) -
     return out, int(windows.max()) - 1
 
 
-def _overlap_add_lengths(n: int, m: int) -> tuple[int, int] | None:
+def overlap_add_lengths(n: int, m: int) -> tuple[int, int] | None:
     """The FFT block length and input step with which ``scipy.signal.oaconvolve`` convolves
     n samples with m taps (m < n), or None where it takes one FFT of the whole instead."""
     if m == 1 or m >= n / 2:
@@ -198,7 +198,7 @@ class _Padded:
         self.x, n = np.asarray(x, dtype=float), len(x)
         need = n
         for m in windows:
-            lengths = _overlap_add_lengths(n, int(m)) if n > m else None
+            lengths = overlap_add_lengths(n, int(m)) if n > m else None
             if lengths is not None:
                 need = max(need, self._steps(n, m, *lengths) * lengths[1])
         self.buffer = np.zeros(need)
@@ -213,7 +213,7 @@ class _Padded:
     def correlate(self, g: np.ndarray) -> np.ndarray:
         """sum_j g_j x_{t-m+1+j} for t = m-1 .. n-1 (len(g) = m <= n)."""
         n, m = len(self.x), len(g)
-        lengths = _overlap_add_lengths(n, m) if n > m else None
+        lengths = overlap_add_lengths(n, m) if n > m else None
         if lengths is None:
             return scipy.signal.oaconvolve(self.x, g[::-1], mode="valid")
         block, step = lengths
@@ -256,7 +256,7 @@ def segment_estimates(
     """Window estimates (len(WINDOWS_S), n) per kind (of ``kinds``) of a decimated
     residual x (n,) of sensor k from its warm-up on, against its moving baseline, NaN
     where not tested; with ``frozen`` = (i, m), the baseline is m from sample i on."""
-    windows = _windows(templates)
+    windows = window_lengths(templates)
     baseline = _baseline(x, templates, frozen)
     out = {}
     for kind, template in (("step", templates.step[:, k]), ("ramp", templates.ramp[:, k])):
@@ -265,7 +265,7 @@ def segment_estimates(
     return out
 
 
-def _windows(templates: Templates) -> np.ndarray:
+def window_lengths(templates: Templates) -> np.ndarray:
     """The window lengths ``WINDOWS_S`` in samples at the test's rate."""
     return np.maximum(1, np.round(np.asarray(WINDOWS_S) * templates.rate_hz).astype(int))
 
@@ -273,7 +273,7 @@ def _windows(templates: Templates) -> np.ndarray:
 def _baseline(x: np.ndarray, templates: Templates, frozen: tuple[int, float] | None) -> np.ndarray:
     """Each sample's baseline (:func:`_moving_baseline`), NaN until ``MIN_BASELINE_S`` of it
     lies behind the longest window; with ``frozen`` = (i, m), m from sample i on."""
-    fs, lag = templates.rate_hz, int(_windows(templates).max())
+    fs, lag = templates.rate_hz, int(window_lengths(templates).max())
     baseline = _moving_baseline(x, lag, int(round(BASELINE_S * fs)))
     baseline[: lag + int(round(MIN_BASELINE_S * fs))] = np.nan
     if frozen is not None:
@@ -281,7 +281,7 @@ def _baseline(x: np.ndarray, templates: Templates, frozen: tuple[int, float] | N
     return baseline
 
 
-def _statistic_of(
+def statistic_of(
     raw: np.ndarray, baseline: np.ndarray, template: np.ndarray, windows: np.ndarray, scale: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
     """max_L z_L^2 / 2 (the GLR of a Gaussian change of unknown size), z_L the
@@ -329,7 +329,7 @@ CHI2_95 = 3.841
 of the onset."""
 
 
-def _fit_change(y: np.ndarray, templates: Templates, k: int) -> tuple[str, int, float, float, float]:
+def fit_change(y: np.ndarray, templates: Templates, k: int) -> tuple[str, int, float, float, float]:
     """The least-squares change in y (the baseline taken off, zero before the change):
     kind, onset index, value (a bias [m/s^2] or a rate [m/s^2/s]), the fault's size at
     y's end [m/s^2] and half the onset's 95 % interval [s], over every onset in y and
@@ -376,7 +376,7 @@ def _runs(flags: np.ndarray, hold: int = 0) -> list[tuple[int, int]]:
     return runs
 
 
-def _test_segment(
+def segment_test(
     x: np.ndarray, t: np.ndarray, templates: Templates, k: int, cals: Sequence[Calibration]
 ) -> list[tuple[dict[str, np.ndarray], np.ndarray, list[Alarm]]]:
     """Both kinds on one decimated segment of sensor k under each of ``cals``: the baseline
@@ -384,7 +384,7 @@ def _test_segment(
     The window sums (the FFTs, most of the work) are computed once for all: they depend on
     neither the scales nor the thresholds; so is the unfrozen pass, for the same scales."""
     sensor, fs = SENSORS[k], templates.rate_hz
-    windows = _windows(templates)
+    windows = window_lengths(templates)
     shapes = {"step": templates.step[:, k], "ramp": templates.ramp[:, k]}
     raw = {kind: window_estimates(x, shapes[kind], windows)[0] for kind in KINDS}
     unfrozen: list[tuple[dict[str, np.ndarray], dict[str, np.ndarray]]] = []  # (scales, statistics)
@@ -395,7 +395,7 @@ def _test_segment(
                 if all(np.array_equal(scale[kind], cal.scale[sensor][kind]) for kind in KINDS):
                     return stats
         baseline = _baseline(x, templates, frozen)
-        stats = {kind: _statistic_of(raw[kind], baseline, shapes[kind], windows, cal.scale[sensor][kind])[0]
+        stats = {kind: statistic_of(raw[kind], baseline, shapes[kind], windows, cal.scale[sensor][kind])[0]
                  for kind in KINDS}  # fmt: skip
         if frozen is None:
             unfrozen.append((cal.scale[sensor], stats))
@@ -429,11 +429,11 @@ def _alarms(
     """The alarms of one segment's flags: each run's change fitted (kind, onset, size)."""
     fs = templates.rate_hz
     alarms = []
-    lag = int(_windows(templates).max())
+    lag = int(window_lengths(templates).max())
     for a, b in _runs(flags, int(round(HOLD_S * fs))):
         end = min(len(x), a + int(round(SIZE_S * fs)) + 1)
         y = x[max(0, a - lag) : end] - (frozen[1] if frozen else 0.0)
-        kind, onset, value, size, spread = _fit_change(y, templates, k)
+        kind, onset, value, size, spread = fit_change(y, templates, k)
         onset += max(0, a - lag)
         rate = value if kind == "ramp" else None
         alarms.append(
@@ -490,7 +490,7 @@ def sequential_tests(
             x, t = judged[first:stop:q, k], time_s[first:stop:q]
             if len(x) == 0:
                 continue
-            for part, (s, f, a) in zip(parts, _test_segment(x, t, templates, k, calibrations), strict=True):
+            for part, (s, f, a) in zip(parts, segment_test(x, t, templates, k, calibrations), strict=True):
                 part.append((t, s, f, a))
         cat = lambda v: np.concatenate(v) if v else np.zeros(0)  # noqa: E731
         for results, part in zip(out, parts, strict=True):

@@ -63,8 +63,8 @@ from suspscan.diagnosis.detectors import (
     SPIKE_SYMMETRY,
     NoiseEstimate,
     NoiseReading,
-    _largest_around,
     hold_neighbours,
+    largest_around,
     run_context,
     run_evidence,
 )
@@ -375,7 +375,7 @@ class RateOfChangeStatisticStream(_Blocked):
             per_step = np.repeat(wide, n_block, axis=0)[a - blocks[0] * n_block : b - blocks[0] * n_block]
             lo, hi = max(0, a - 3), min(n_steps, b + 3)
             for k in range(2):
-                local = _largest_around(step[lo - self.base : hi - self.base, k], RATE_LOCAL_RANK, RATE_LOCAL_STEPS)
+                local = largest_around(step[lo - self.base : hi - self.base, k], RATE_LOCAL_RANK, RATE_LOCAL_STEPS)
                 np.maximum(per_step[:, k], local[a - lo : b - lo], out=per_step[:, k])
             per_step += self.floor
             out[len(out) - (b - a) :] = step[a - self.base : b - self.base] / per_step
@@ -953,7 +953,7 @@ class NoiseStream(_Segmented):
         """The next ``count`` frames' power, as one of the whole-log spectrogram's blocks."""
         a = self.frames * self.hop - self.x_base
         b = (self.frames + count - 1) * self.hop + self.frame - self.x_base
-        _, _, p = detectors._spectrogram(self.x[a:b].T, self.fs, self.frame)
+        _, _, p = detectors.spectrogram(self.x[a:b].T, self.fs, self.frame)
         self.power = np.concatenate([self.power, p], axis=2)
         self.frames += count
         keep = self.frames * self.hop  # the next block's first sample

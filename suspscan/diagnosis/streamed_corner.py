@@ -30,8 +30,8 @@ from suspscan.diagnosis.conditioning import imu_axes, sibling_axes
 from suspscan.diagnosis.corner import (
     DEFAULT_RULE,
     MIN_SAMPLE_RATE_HZ,
-    _named_channels,
     bridge_s,
+    named_channels,
     read_options,
     residual_thresholds,
     sequential_refused,
@@ -203,7 +203,7 @@ def diagnose_streamed(
     options = read_options(path, vehicle, time, None, None)
     if command_channel(vehicle, input_format(path)) is not None:
         raise NotStreamableError(f"{path}: the damper-command gain test is not streamed yet")
-    named = _named_channels(path, vehicle, sprung, unsprung)
+    named = named_channels(path, vehicle, sprung, unsprung)
     if named is None:
         named, _ = select_channels(read_log(path, **options), vehicle, sprung, unsprung)
     s, u = named["sprung"], named["unsprung"]

@@ -20,7 +20,7 @@ already length-independent wherever a stream could differ:
   on the platform they run on.
 - A shorter segment, where ``oaconvolve`` takes one FFT of a length set by the segment's
   length, is held whole (at most 6250 samples a sensor) and tested by the batch's own
-  ``_test_segment`` at its end.
+  ``segment_test`` at its end.
 
 The rest is causal and carried as state: the decimation phase from each segment's first
 decided sample (segment start + warm-up), the baseline's cumulative sum (continued as
@@ -62,11 +62,11 @@ from suspscan.diagnosis.sequential import (
     Calibration,
     SequentialResult,
     Templates,
-    _fit_change,
-    _overlap_add_lengths,
-    _statistic_of,
-    _test_segment,
-    _windows,
+    fit_change,
+    overlap_add_lengths,
+    segment_test,
+    statistic_of,
+    window_lengths,
 )
 from suspscan.diagnosis.streaming import JudgedPiece
 
@@ -246,7 +246,7 @@ class _LongSegment:
             self._runs(state, flags, stats, t, a)
 
     def _statistic(self, raw: np.ndarray, baseline: np.ndarray, kind: str, scale: np.ndarray) -> np.ndarray:
-        return _statistic_of(raw, baseline, self.shapes[kind], self.s.windows, scale)[0]
+        return statistic_of(raw, baseline, self.shapes[kind], self.s.windows, scale)[0]
 
     def _frozen(self, raw: np.ndarray, state: _CalState, kind: str, scale: np.ndarray) -> np.ndarray:
         assert state.frozen is not None
@@ -281,7 +281,7 @@ class _LongSegment:
         assert state.frozen is not None
         lo, end = max(0, run.a - s.lag), min(self.n, run.a + s.size_n + 1)
         y = self.x[lo - self.xb : end - self.xb] - state.frozen[1]
-        kind, onset, value, size, spread = _fit_change(y, s.templates, self.k)
+        kind, onset, value, size, spread = fit_change(y, s.templates, self.k)
         rate = value if kind == "ramp" else None
         run.fit = (kind, float(self.t[onset + lo - self.xb]), size, rate, float(self.t[end - 1 - self.xb]), spread)
 
@@ -300,7 +300,7 @@ class _LongSegment:
 class _SensorSegment:
     """One sensor over one segment: its decimated samples held until the segment is
     known to be long (then tested in blocks by :class:`_LongSegment`) or ends short
-    (then tested whole by the batch's ``_test_segment``)."""
+    (then tested whole by the batch's ``segment_test``)."""
 
     def __init__(self, stream: SequentialStream, k: int, first: int) -> None:
         self.s, self.k, self.first = stream, k, first
@@ -338,7 +338,7 @@ class _SensorSegment:
             if self.held == 0:
                 return []
             x, t = np.concatenate(self.held_x), np.concatenate(self.held_t)
-            tested = _test_segment(x, t, self.s.templates, self.k, self.s.calibrations)
+            tested = segment_test(x, t, self.s.templates, self.k, self.s.calibrations)
             if not self.s.series:
                 return [_Part([], {c: [] for c in KINDS}, [], alarms) for _, _, alarms in tested]
             return [_Part([t], {c: [stats[c]] for c in KINDS}, [flags], alarms) for stats, flags, alarms in tested]
@@ -365,15 +365,15 @@ class SequentialStream:
         self.series = series
         fs = templates.rate_hz
         self.q = max(1, int(round(self.sample_rate / fs)))
-        self.windows = _windows(templates)
+        self.windows = window_lengths(templates)
         self.lag = int(self.windows.max())
         self.span = int(round(BASELINE_S * fs))
         self.min_n = int(round(MIN_BASELINE_S * fs))
         self.size_n = int(round(SIZE_S * fs))
         self.hold = int(round(HOLD_S * fs))
         # Each window's overlap-add block and step: the same for every segment long enough
-        # (_overlap_add_lengths takes one FFT of the whole below max(block, 2 m) + 1).
-        lengths = [_overlap_add_lengths(1 << 62, int(m)) for m in self.windows]
+        # (overlap_add_lengths takes one FFT of the whole below max(block, 2 m) + 1).
+        lengths = [overlap_add_lengths(1 << 62, int(m)) for m in self.windows]
         if any(x is None for x in lengths):
             raise ValueError(f"a window of one sample at {fs:g} Hz has no overlap-add form to stream")
         self.lengths: list[tuple[int, int]] = [x for x in lengths if x is not None]
@@ -386,7 +386,7 @@ class SequentialStream:
         ]  # fmt: skip
         self.long_n = max(max(block, 2 * int(m)) + 1 for (block, _), m in zip(self.lengths, self.windows, strict=True))
         assert all(
-            _overlap_add_lengths(self.long_n, int(m)) == x for m, x in zip(self.windows, self.lengths, strict=True)
+            overlap_add_lengths(self.long_n, int(m)) == x for m, x in zip(self.windows, self.lengths, strict=True)
         )
         self.parts: list[list[list[_Part]]] = [[[] for _ in SENSORS] for _ in self.calibrations]
         self.segment: list[_SensorSegment] | None = None

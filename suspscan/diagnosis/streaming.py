@@ -51,13 +51,13 @@ from suspscan.diagnosis.conditioning import (
     SATURATION_MIN_S,
     UNITS,
     Signals,
-    _check_options,
-    _gravity_decision,
-    _log_unit,
+    check_options,
     clip_level,
     expected_reading,
     gravity_axis_warning,
+    gravity_decision,
     grid_size,
+    log_unit,
     mount_tilt,
 )
 from suspscan.diagnosis.detectors import LEVEL_EIGENVALUE, LEVEL_LIMIT, LEVEL_MEAN_S
@@ -490,7 +490,7 @@ class _Survey:
 
     def _decide(self) -> None:
         t, x = self.head.arrays()
-        self.reading = _gravity_decision(t, x, self.spec.name, self.spec.mode, [], expected_reading(self.spec.channel))
+        self.reading = gravity_decision(t, x, self.spec.name, self.spec.mode, [], expected_reading(self.spec.channel))
         for x in self.waiting:
             self.removed.add(_gravity_transform(self.reading, x))
         self.waiting = []
@@ -713,13 +713,13 @@ class StreamedConditioning:
         axes: dict[str, tuple[str, str]] | None = None,
         bridge_s: float = 0.0,
     ) -> None:
-        modes = _check_options(time, units, gravity)
+        modes = check_options(time, units, gravity)
         self.source, self.first_ns, self.bridge_s = source, first_ns, bridge_s
         specs = []
         for k, (name, sel) in enumerate(zip(SENSORS, (sprung, unsprung), strict=True)):
             ch = source.channels[sel]
             unit_warnings: list[str] = []
-            unit = _log_unit(ch, name, unit_warnings) if units[k] == "auto" else units[k]
+            unit = log_unit(ch, name, unit_warnings) if units[k] == "auto" else units[k]
             use_header = time == "header" or (time == "auto" and ch.header_ns is not None)
             if use_header and ch.header_ns is None:
                 raise SuspscanError(f"--time header: {ch.selector} ({ch.msgtype}) has no header stamp; use --time log")
@@ -856,7 +856,7 @@ class StreamedConditioning:
         tail_t, tail_x = s.tail.arrays()
         later = tail_t > head_t[-1]
         t, x = np.concatenate([head_t, tail_t[later]]), np.concatenate([head_x, tail_x[later]])
-        reading = _gravity_decision(t, x, sp.name, sp.mode, warnings, expected_reading(sp.channel))
+        reading = gravity_decision(t, x, sp.name, sp.mode, warnings, expected_reading(sp.channel))
         assert reading == s.reading
         clip = None if sp.full_scale is None else clip_level(sp.full_scale, _quantum(s.raw))
         return _Plan(sp, s.vertical.base, reading, clip, s.steps_t.median(), _quantum(s.removed), float(s.first_t),
