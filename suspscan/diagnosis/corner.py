@@ -649,16 +649,22 @@ def read_options(
     return options
 
 
+def axis_selectors(selectors: list[str], options: dict) -> list[str]:
+    """The x and y axes to read beside each selected z axis of an Imu, or of a CAN IMU
+    where the DBC (``options["dbc"]``) has them (a signal named for its axis)."""
+    extra = [a for sel in selectors for a in imu_axes(sel)]
+    if options.get("dbc"):
+        known = dbc_signals(load_dbcs(options["dbc"]))
+        extra += [a for sel in selectors for a in signal_axes(sel) if a in known]
+    return extra
+
+
 def read_with_axes(
     path: Path, selectors: list[str], progress: Callable[[float], None] | None, options: dict
 ) -> Recording:
     """The selected channels, with an Imu's x and y axes beside each z axis where the
     topic has them (for its mount tilt, :func:`~suspscan.diagnosis.conditioning.vertical_along_gravity`)."""
-    extra = [a for sel in selectors for a in imu_axes(sel)]
-    if options.get("dbc"):
-        # A CAN IMU's other axes, where the DBC has them (a signal named for its axis).
-        known = dbc_signals(load_dbcs(options["dbc"]))
-        extra += [a for sel in selectors for a in signal_axes(sel) if a in known]
+    extra = axis_selectors(selectors, options)
     if extra:
         try:
             return read_log(path, selectors + extra, progress=progress, **options)

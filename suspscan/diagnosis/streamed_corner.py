@@ -26,17 +26,24 @@ from suspscan.config.vehicle import Vehicle
 from suspscan.datatypes import SENSORS
 from suspscan.diagnosis.baselines import RESIDUAL_THRESHOLD
 from suspscan.diagnosis.budget import committed_budget
-from suspscan.diagnosis.conditioning import imu_axes, sibling_axes
+from suspscan.diagnosis.conditioning import sibling_axes
 from suspscan.diagnosis.corner import (
     DEFAULT_RULE,
     MIN_SAMPLE_RATE_HZ,
+    axis_selectors,
     bridge_s,
     named_channels,
     read_options,
     residual_thresholds,
     sequential_refused,
 )
-from suspscan.diagnosis.evaluator import Evaluator, IntervalRule, intervals_from_indicator, intervals_from_runs
+from suspscan.diagnosis.evaluator import (
+    Evaluator,
+    IntervalRule,
+    intervals_from_indicator,
+    intervals_from_runs,
+    load_model,
+)
 from suspscan.diagnosis.sequential import SequentialResult, fault_templates, verdict_calibration
 from suspscan.diagnosis.streamed_checks import (
     FlatLineStream,
@@ -104,10 +111,9 @@ class _Parts:
             edges = np.diff(np.concatenate([[0], ok.astype(np.int8), [0]]))
             starts, stops = np.flatnonzero(edges == 1).tolist(), np.flatnonzero(edges == -1).tolist()
             if self.open is not None and (not len(ok) or not ok[0]):
-                self._close()
+                self.open = None
             for a, b in zip(starts, stops, strict=True):
                 if self.open is None or a > 0:
-                    self._close()
                     offset = (j.start + a - j.segment_start) / self.rate
                     warmups = (max(0.0, j.warmups_s[0] - offset), max(0.0, j.warmups_s[1] - offset))
                     self.open = (j.start + a, warmups)
@@ -120,9 +126,6 @@ class _Parts:
             if j.ends_segment:
                 self.open = None
 
-    def _close(self) -> None:
-        self.open = None
-
 
 @dataclass
 class _Watch:
@@ -130,7 +133,6 @@ class _Watch:
 
     first: bool
     sequential: SequentialStream | None
-    stream: StreamedConditioning
     checks: dict[str, object] = field(default_factory=dict)
     runs: dict[str, FlagRuns] = field(default_factory=dict)
     noise: NoiseStream | None = None
@@ -170,7 +172,7 @@ class _Watch:
 def _chunks(path: Path, selectors: list[str], options: dict) -> LogChunks:
     """The chosen channels in pieces, with an Imu's x and y axes where the topic has
     them (``corner.read_with_axes``)."""
-    extra = [a for sel in selectors for a in imu_axes(sel)]
+    extra = axis_selectors(selectors, options)
     kwargs = {k: v for k, v in options.items() if k in ("time_column", "time_unit", "dbc")}
     if extra:
         try:
@@ -196,8 +198,6 @@ def diagnose_streamed(
     Raises :class:`SuspscanError` where ``diagnose`` would, and
     :class:`~suspscan.diagnosis.streaming.NotStreamableError` for a log the streamed
     path does not take yet (the message says why)."""
-    from suspscan.diagnosis.evaluator import load_model
-
     path = Path(path)
     evaluator = evaluator or load_model()
     options = read_options(path, vehicle, time, None, None)
@@ -239,7 +239,7 @@ def diagnose_streamed(
         sequential = None
         if templates is not None:  # the alarms only: the verdict reads no statistic
             sequential = SequentialStream(templates, (verdict_calibration(),), stream.sample_rate, series=False)
-        w = _Watch(number == 0, sequential, stream)
+        w = _Watch(number == 0, sequential)
         if sequential is not None:
             w.parts = _Parts(sequential, stream.sample_rate)
         if w.first:

@@ -451,7 +451,6 @@ class _Survey:
         self.count = 0
         self.first_t: float | None = None
         self.last_t: float | None = None
-        self.last_clean: float | None = None
         self.steps_t = _StepMedian()
         self.raw = _Steps()  # the quantum before gravity (the clip level)
         self.removed = _Steps()  # after gravity (Signals.quanta)
@@ -475,8 +474,8 @@ class _Survey:
             return
         if self.first_t is None:
             self.first_t = float(t[0])
-        self.steps_t.add(np.diff(t if self.last_clean is None else np.concatenate([[self.last_clean], t])))
-        self.last_clean = self.last_t = float(t[-1])
+        self.steps_t.add(np.diff(t if self.last_t is None else np.concatenate([[self.last_t], t])))
+        self.last_t = float(t[-1])
         self.count += len(t)
         self.raw.add(x)
         self.tail.add(t, x)
@@ -586,7 +585,7 @@ class _Pass:
         self.long_gap = max(GAP_FACTOR * plan.step, bridge_s)
         self.last: float | None = None
         self.clipped = 0
-        self.bridged: list[float] = []  # the first bridged gap's start [s], and how many
+        self.first_bridged: float | None = None  # the first bridged gap's start [s]
         self.bridged_count = 0
         self.gaps: list[float] = []  # the gaps' lengths [s]
         self.first_gap: float | None = None
@@ -616,8 +615,8 @@ class _Pass:
             self.gaps.extend(steps[gap].tolist())
         bridged = (steps > GAP_FACTOR * plan.step) & ~gap
         if bridged.any():
-            if not self.bridged:
-                self.bridged.append(float(starts[bridged][0]))
+            if self.first_bridged is None:
+                self.first_bridged = float(starts[bridged][0])
             self.bridged_count += int(np.count_nonzero(bridged))
         clipped = np.zeros(len(x), dtype=bool)
         over = clipped
@@ -671,10 +670,10 @@ class _Pass:
 
     def gap_warnings(self, bridge_s: float) -> list[str]:
         name, out = self.plan.spec.name, []
-        if self.bridged:
+        if self.first_bridged is not None:
             out.append(
                 f"{name}: {self.bridged_count} short gaps (up to {bridge_s * 1e3:.0f} ms, the first at "
-                f"{self.bridged[0]:.3f} s) bridged by a straight line; the observer carries on across them"
+                f"{self.first_bridged:.3f} s) bridged by a straight line; the observer carries on across them"
             )
         if self.gaps:
             lost = float(np.sum(np.array(self.gaps)))
@@ -962,6 +961,7 @@ def condition_streamed(source: PieceSource, sprung: str, unsprung: str, first_ns
     stream = StreamedConditioning(source, sprung, unsprung, first_ns, **options)  # type: ignore[arg-type]
     blocks = list(stream.pieces())
     h = stream.header()
+
     def cat(name: str) -> np.ndarray:
         return np.concatenate([getattr(b, name) for b in blocks])
 
