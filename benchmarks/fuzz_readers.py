@@ -10,7 +10,9 @@ rebuilds it: ``fuzzing.mutate(seed, k)``), and the slowest input.
 
 ``blf-raw`` is the BLF seed rewritten without compression, so that the object mutations
 reach the inner CAN objects (in the zlib seed they reach only the containers); its inputs
-are the ``blf`` mutations drawn for the same numbers.
+are the ``blf`` mutations drawn for the same numbers. ``mcap-streamed`` runs the ``mcap``
+inputs through the streamed analysis (read chunk by chunk, issue 29) and, where that gives
+a verdict, the whole-log one: a verdict that differs counts as an internal error.
 """
 
 from __future__ import annotations
@@ -28,10 +30,10 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))
 
-from fuzzing import FORMATS, Seed, campaign  # noqa: E402
+from fuzzing import FORMATS, Seed, analyse_streamed, campaign  # noqa: E402
 
 BLOCK = 500
-EXTRA = ("blf-raw",)
+EXTRA = ("blf-raw", "mcap-streamed")
 
 
 def _raw_blf(seed: Seed, folder: Path) -> Seed:
@@ -51,6 +53,8 @@ def _block(args: tuple[str, int, int]) -> dict:
     warnings.simplefilter("ignore")  # numpy overflow warnings on absurd values are expected here
     if args[0] == "blf-raw":  # the BLF seed rewritten uncompressed, so that mutations reach its CAN objects
         return campaign("blf", *args[1:], prepare=_raw_blf, name="blf-raw")
+    if args[0] == "mcap-streamed":
+        return campaign("mcap", *args[1:], name="mcap-streamed", run=analyse_streamed)
     return campaign(*args)
 
 

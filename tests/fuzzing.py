@@ -263,6 +263,25 @@ def analyse(path: Path, vehicle: object, evaluator: object, check: object) -> No
     corner_summary(d, check)
 
 
+class StreamedDiffersError(AssertionError):
+    """The streamed verdict differs from the whole-log one."""
+
+
+def analyse_streamed(path: Path, vehicle: object, evaluator: object, check: object) -> None:
+    """The streamed analysis (:func:`~suspscan.diagnosis.streamed_corner.diagnose_streamed`,
+    which reads an MCAP file chunk by chunk) and, where it gives a verdict, the whole-log
+    one, which must be equal: intervals and verdicts."""
+    from suspscan.diagnosis.streamed_corner import diagnose_streamed
+
+    streamed = diagnose_streamed(path, vehicle, evaluator)
+    d = diagnose(path, vehicle, evaluator)
+    for name, spans in streamed.intervals.items():
+        if spans != d.intervals[name]:
+            raise StreamedDiffersError(f"the streamed {name} intervals differ from diagnose's")
+    if streamed.verdicts != d.verdicts:
+        raise StreamedDiffersError("the streamed verdicts differ from diagnose's")
+
+
 def _alarm(signum: int, frame: object) -> None:
     raise WatchdogError
 
@@ -298,10 +317,12 @@ def campaign(
     limit_s: float | None = 10.0,
     prepare: Callable[[Seed, Path], Seed] | None = None,
     name: str | None = None,
+    run: Callable[[Path, object, object, object], None] = analyse,
 ) -> dict:
     """Run inputs ``start .. start + count - 1`` of one format; the tally and the failures.
-    ``prepare`` rewrites the format's seed first (given a scratch folder), and ``name``
-    labels the result (by default ``fmt``)."""
+    ``prepare`` rewrites the format's seed first (given a scratch folder), ``name``
+    labels the result (by default ``fmt``) and ``run`` analyses an input (by default
+    :func:`analyse`)."""
     from suspscan.config.vehicle import load_vehicle
     from suspscan.diagnosis.evaluator import load_model
     from suspscan.model.check import check_vehicle
@@ -316,7 +337,7 @@ def campaign(
         failures, slowest = [], (0.0, -1)
         for k in range(start, start + count):
             outcome, seconds, detail = run_one(
-                seed, mutate(seed, k), Path(tmp) / "input", lambda p: analyse(p, vehicle, evaluator, check), limit_s
+                seed, mutate(seed, k), Path(tmp) / "input", lambda p: run(p, vehicle, evaluator, check), limit_s
             )
             tally[outcome] += 1
             slowest = max(slowest, (seconds, k))

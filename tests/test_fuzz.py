@@ -12,7 +12,7 @@ import warnings
 from pathlib import Path
 
 import pytest
-from fuzzing import FORMATS, analyse, make_seeds, mutate, run_one
+from fuzzing import FORMATS, analyse, analyse_streamed, make_seeds, mutate, run_one
 
 from suspscan.config.vehicle import load_vehicle
 from suspscan.diagnosis.evaluator import load_model
@@ -79,6 +79,29 @@ def test_mutated_logs_are_analysed_or_refused_in_one_line_naming_the_file(tmp_pa
                 assert str(paths[-1]) in detail, (k, paths[-1], detail)
             outcomes.append(outcome)
     assert outcomes.count("ok") >= KNOWN_OK[fmt], outcomes
+
+
+STREAMED_INPUTS = 10
+"""Of the mcap inputs, this many go through the streamed analysis too (issue 29)."""
+
+
+@pytest.mark.slow
+def test_mutated_mcap_logs_stream_to_the_whole_logs_verdict_or_are_refused(tmp_path, seeds, analysis):
+    # The chunked read and the streamed stages on damaged files: each input ends as the
+    # whole-log analysis does (an equal verdict, or a one-line refusal), never in an
+    # internal error; analyse_streamed raises where the two verdicts differ.
+    seed, outcomes = seeds["mcap"], []
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        for k in range(STREAMED_INPUTS):
+            run = lambda p: analyse_streamed(p, *analysis)  # noqa: E731
+            outcome, _, detail = run_one(seed, mutate(seed, k), tmp_path / "input", run, limit_s=None)
+            assert outcome in ("ok", "error"), (k, detail)
+            assert "\n" not in detail, (k, detail)
+            outcomes.append(outcome)
+    whole = [run_one(seed, mutate(seed, k), tmp_path / "w", lambda p: analyse(p, *analysis), limit_s=None)[0]
+             for k in range(STREAMED_INPUTS)]  # fmt: skip
+    assert outcomes == whole
 
 
 def test_every_unmutated_seed_is_analysed(tmp_path, seeds, analysis):
