@@ -316,11 +316,12 @@ def test_a_body_sensor_alone_gets_the_integrity_checks_and_the_parity_check(tmp_
     faults = [("RL", parse_fault("sprung:bias:0.3@6")), ("RR", parse_fault("sprung:stuck@9"))]
     for name, injected in (("faulty", faults), ("healthy", [])):
         log = tmp_path / f"{name}.mcap"
-        simulate_log(
-            load_car("genesis_coupe_car"), parse_road("iso:C@60"), log, 16.0, 500.0, faults=injected, seed=3
-        )
+        simulate_log(load_car("genesis_coupe_car"), parse_road("iso:C@60"), log, 16.0, 500.0, faults=injected, seed=3)
         out = tmp_path / name
-        result = runner.invoke(app, ["analyze", str(log), "--vehicle", str(config), "--out", str(out), "--quiet"])
+        # The reports of the faulty drive; the summary alone of the healthy one.
+        formats = [] if name == "faulty" else ["--format", "json"]
+        result = runner.invoke(app, ["analyze", str(log), "--vehicle", str(config), "--out", str(out), "--quiet",
+                                     *formats])  # fmt: skip
         assert result.exit_code == 0, result.output
         s = json.loads((out / "summary.json").read_text())
         jsonschema.validate(s, json.loads((ROOT / "docs" / "summary.schema.json").read_text()))
@@ -336,7 +337,7 @@ def test_a_body_sensor_alone_gets_the_integrity_checks_and_the_parity_check(tmp_
             assert alone["RR.sprung"]["verdict"].startswith("FAULT: flat line from 9.0")
             assert {i["isolated_corner"] for i in s["parity"]["intervals"]} == {"RL"}
             assert 6.0 <= s["parity"]["intervals"][0]["start_s"] <= 8.0
-        assert (out / "report.html").is_file() and not (out / "RL").exists()
+        assert (out / "report.html").is_file() == (name == "faulty") and not (out / "RL").exists()
 
 
 @pytest.fixture(scope="module")

@@ -118,14 +118,23 @@ def test_a_string_field_as_selector_names_its_type(tmp_path):
     one_error_line(result, "header.frame_id of sensor_msgs/msg/Imu is a string, not a number")
 
 
+@pytest.fixture(scope="module")
+def short_mcap(tmp_path_factory) -> Path:
+    """A 10 s rig run at 200 Hz in MCAP, the fixtures' topics: inject rewrites a log
+    message by message, which takes seconds on a fixture's 100,000."""
+    from suspscan.api import simulate
+
+    out = tmp_path_factory.mktemp("short") / "short.mcap"
+    simulate("genesis_coupe", "sine", out, duration=10.0, rate=200.0)
+    return out
+
+
 @pytest.mark.slow
-def test_faults_with_one_start_and_an_open_end_are_valid(tmp_path):
+def test_faults_with_one_start_and_an_open_end_are_valid(tmp_path, short_mcap):
     faults = [parse_fault("sprung:bias:0.5@4"), parse_fault("sprung:noise:1@4-10"), parse_fault("sprung:drift@6-8")]
     assert fault_intervals(faults)["sprung"] == [(4.0, None)]
     out = tmp_path / "o.mcap"
-    result = suspscan(
-        "inject", FIXTURES / "fig07_sine_bias.mcap", *[a for f in faults for a in ("--fault", f.spec)], "--out", out
-    )
+    result = suspscan("inject", short_mcap, *[a for f in faults for a in ("--fault", f.spec)], "--out", out)
     assert result.returncode == 0, result.stderr
     assert read_labels(out)["intervals"]["sprung"] == [[4.0, None]]
     sim = tmp_path / "s.csv"
@@ -135,20 +144,19 @@ def test_faults_with_one_start_and_an_open_end_are_valid(tmp_path):
 
 
 @pytest.mark.slow
-def test_a_fault_after_the_end_of_the_log_is_an_error(tmp_path):
-    log = FIXTURES / "fig07_sine_bias.mcap"
-    result = suspscan("inject", log, "--fault", "sprung:bias@400", "--out", tmp_path / "o")
+def test_a_fault_after_the_end_of_the_log_is_an_error(tmp_path, short_mcap):
+    result = suspscan("inject", short_mcap, "--fault", "sprung:bias@400", "--out", tmp_path / "o")
     one_error_line(result, "starts at 400 s, after the end of the log")
     result = suspscan("simulate", "--duration", "5", "--fault", "sprung:bias@5", "--out", tmp_path / "s.csv")
     one_error_line(result, "after the end of the log (5.00 s)")
 
 
 @pytest.mark.slow
-def test_inject_accepts_the_slash_selector_form(tmp_path):
+def test_inject_accepts_the_slash_selector_form(tmp_path, short_mcap):
     out = tmp_path / "o.mcap"
     result = suspscan(
         "inject",
-        FIXTURES / "fig07_sine_bias.mcap",
+        short_mcap,
         "--sprung",
         "/suspension/sprung_imu/linear_acceleration/z",
         "--fault",
@@ -157,7 +165,7 @@ def test_inject_accepts_the_slash_selector_form(tmp_path):
         out,
     )
     assert result.returncode == 0, result.stderr
-    before = read_log(FIXTURES / "fig07_sine_bias.mcap", [CHANNELS["sprung"]]).channels[CHANNELS["sprung"]]
+    before = read_log(short_mcap, [CHANNELS["sprung"]]).channels[CHANNELS["sprung"]]
     after = read_log(out, [CHANNELS["sprung"]]).channels[CHANNELS["sprung"]]
     t = (before.log_ns - before.log_ns[0]) / 1e9
     assert np.allclose(after.values[t >= 2.01] - before.values[t >= 2.01], 1.0, atol=1e-3)

@@ -48,7 +48,8 @@ from suspscan.diagnosis.streaming import JudgedPiece
 from suspscan.model.observer import design_for_vehicle
 
 SIZES = (1, 61, 997, None)  # None: each segment in one piece
-MADE_SIZES = (997, None)  # on the longer made logs (small pieces of minutes at 200 Hz take long)
+MADE_SIZES = (997,)  # on the longer made logs (small pieces of minutes at 200 Hz take long; whole
+# segments in one piece are tested on the fixtures and the long log)
 
 
 def calibrations() -> tuple:
