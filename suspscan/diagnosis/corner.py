@@ -488,7 +488,7 @@ def _verdict(
         judged=j.judged,
         lowpassed=res.lowpassed,
         settle_s=fp.warmup_s,
-        step_response=_step_response(res.fio, fp, signals.sample_rate),
+        step_response=step_response(res.fio, fp, signals.sample_rate),
         judged_lowpass_hz=fp.lowpass_hz,
         sequential=sequential,
         sequential_committed=committed,
@@ -506,18 +506,29 @@ def _verdict(
     intervals = verdict_intervals(verdict_input)
     decided = {s: [] if j.undecided else decided_intervals(j.features, k) for k, s in enumerate(SENSORS)}
     duration = float(signals.time_s[-1]) if len(signals.time_s) else 0.0
-    verdicts = judge(intervals, decided, duration, j.undecided)
-    for sensor, v in verdicts.items():
-        if v.status == "fault":
-            kind, size, unit = fault_kind(verdict_input, intervals, sensor)
-            start, spread = onset(verdict_input, intervals, sensor, kind)
-            # A gain the damper-command test puts on the pair says so, with both readings.
-            note = damper_gain_note(verdict_input, intervals) if kind == "gain" else None
-            verdicts[sensor] = replace(
-                v, kind=kind, size=size, size_unit=unit, onset_s=start, onset_uncertainty_s=spread, note=note
-            )
+    verdicts = described(verdict_input, intervals, judge(intervals, decided, duration, j.undecided))
     intervals["verdict"] = {s: union([intervals[name][s] for name in verdict_input.prepared]) for s in SENSORS}
     return verdict_input, intervals, verdicts
+
+
+def described(
+    v: VerdictInput, intervals: dict[str, dict[str, Intervals]], verdicts: dict[str, SensorVerdict]
+) -> dict[str, SensorVerdict]:
+    """The verdicts with each fault's kind, size, onset and note, from the verdict
+    detectors' ``intervals`` and what they looked at, ``v`` (the streamed analysis
+    gives a window of the log around each fault: the rules read no more,
+    :data:`~suspscan.diagnosis.verdict.KIND_SPAN_S`)."""
+    out = dict(verdicts)
+    for sensor, verdict in verdicts.items():
+        if verdict.status == "fault":
+            kind, size, unit = fault_kind(v, intervals, sensor)
+            start, spread = onset(v, intervals, sensor, kind)
+            # A gain the damper-command test puts on the pair says so, with both readings.
+            note = damper_gain_note(v, intervals) if kind == "gain" else None
+            out[sensor] = replace(
+                verdict, kind=kind, size=size, size_unit=unit, onset_s=start, onset_uncertainty_s=spread, note=note
+            )
+    return out
 
 
 def unsaturated_segments(
@@ -582,7 +593,7 @@ def _verdict_warnings(v: VerdictInput, verdicts: dict[str, SensorVerdict]) -> li
     return warnings
 
 
-def _step_response(fio: FaultIsolationObserver, feature_pipeline: FeaturePipeline, sample_rate: float) -> np.ndarray:
+def step_response(fio: FaultIsolationObserver, feature_pipeline: FeaturePipeline, sample_rate: float) -> np.ndarray:
     """Column k: the scaled low-passed residual k after a unit bias on sensor k at t = 0,
     over the longer design warm-up, from rest (the template of :func:`verdict.onset`)."""
     n = int(round(max(feature_pipeline.warmup_s) * sample_rate)) + 1

@@ -1,7 +1,8 @@
 """A corner's verdict from a log read in pieces (issue 29): every verdict detector's
-intervals, the baselines' and each sensor's three-state verdict, equal to those of
-:func:`~suspscan.diagnosis.corner.diagnose`, in memory bounded by the pieces and the
-detectors' look-backs, not by the log.
+intervals, the baselines' and each sensor's verdict with a fault's kind, size and
+onset, equal to those of :func:`~suspscan.diagnosis.corner.diagnose`, in memory
+bounded by the pieces, the detectors' look-backs and the windows around the faults,
+not by the log.
 
 The log is read by :func:`~suspscan.formats.chunks.open_chunks` and conditioned by
 :class:`~suspscan.diagnosis.streaming.StreamedConditioning` (a survey read first); each
@@ -10,9 +11,18 @@ again. The detectors that read only the signals run in the first pass (the latch
 not change them); the sequential test runs in every pass, on the judged residuals of
 that pass, and the last pass's is kept.
 
-Not streamed yet, so not in :class:`StreamedVerdict`: a fault's kind, size and onset,
-the methods compared, the reports, the export, the damper-command gain test (a log with
-the command is refused), ground-truth metrics, and the whole car.
+Where a sensor is faulty, one more pass (the capture, :func:`~suspscan.diagnosis.streaming.read_pass`
+with the latch's converged faulty-from times, so the judged residuals are the last
+pass's) keeps the samples the kind, size and onset rules of
+:mod:`~suspscan.diagnosis.verdict` read: a window around each detector's first span
+(:func:`capture_windows`), at most :data:`~suspscan.diagnosis.verdict.KIND_SPAN_S` of it
+and the onset search before. The rules then run unchanged
+(:func:`~suspscan.diagnosis.corner.described`) on a :class:`VerdictInput` of those
+windows.
+
+Not streamed yet, so not in :class:`StreamedVerdict`: the methods compared, the
+reports, the export, the damper-command gain test (a log with the command is refused),
+ground-truth metrics, and the whole car.
 """
 
 from __future__ import annotations
@@ -26,17 +36,20 @@ from suspscan.config.vehicle import Vehicle
 from suspscan.datatypes import SENSORS
 from suspscan.diagnosis.baselines import RESIDUAL_THRESHOLD
 from suspscan.diagnosis.budget import committed_budget
-from suspscan.diagnosis.conditioning import sibling_axes
+from suspscan.diagnosis.conditioning import Signals, sibling_axes
 from suspscan.diagnosis.corner import (
     DEFAULT_RULE,
     MIN_SAMPLE_RATE_HZ,
     axis_selectors,
     bridge_s,
+    described,
     named_channels,
     read_options,
     residual_thresholds,
     sequential_refused,
+    step_response,
 )
+from suspscan.diagnosis.detectors import NoiseReading
 from suspscan.diagnosis.evaluator import (
     Evaluator,
     IntervalRule,
@@ -44,6 +57,7 @@ from suspscan.diagnosis.evaluator import (
     intervals_from_runs,
     load_model,
 )
+from suspscan.diagnosis.features import FeaturePipeline
 from suspscan.diagnosis.sequential import SequentialResult, fault_templates, verdict_calibration
 from suspscan.diagnosis.streamed_checks import (
     FlatLineStream,
@@ -58,16 +72,25 @@ from suspscan.diagnosis.streaming import (
     FlagRuns,
     JudgeBlock,
     JudgedPiece,
+    JudgedStream,
     NotStreamableError,
     ResidualPiece,
     SignalsPiece,
     StreamedConditioning,
+    grid_index,
     judge_streamed,
+    read_pass,
 )
 from suspscan.diagnosis.verdict import (
+    DRIFT_FIT_S,
+    KIND_SPAN_S,
+    ONSET_SEARCH_S,
     VERDICT_DETECTORS,
     Intervals,
+    ResidualContext,
     SensorVerdict,
+    VerdictContext,
+    VerdictInput,
     decided_intervals,
     judge,
     union,
@@ -76,7 +99,11 @@ from suspscan.errors import SuspscanError
 from suspscan.formats import input_format
 from suspscan.formats.chunks import LogChunks, open_chunks
 from suspscan.formats.ingest import command_channel, read_log, select_channels
-from suspscan.model.observer import design_for_vehicle
+from suspscan.model.observer import FaultIsolationObserver, design_for_vehicle
+
+CAPTURE_PAD_S = 1.0
+"""What the capture keeps beyond the samples the kind and onset rules read: the spike
+rule's neighbours (a sample either side) and the rounding of times onto the grid. [s]"""
 
 
 @dataclass(frozen=True)
@@ -84,8 +111,10 @@ class StreamedVerdict:
     """What the streamed diagnosis of a corner gives: the intervals [(start, end)] [s]
     by detector (the verdict detectors, the baselines ``limit_check`` and
     ``residual_threshold``, and ``verdict``, their union) and sensor; each sensor's
-    verdict (without a kind, size or onset: not streamed yet); the grid's rate [Hz] and
-    duration [s]; the conditioning's warnings; the latch's passes."""
+    verdict, a fault's kind, size and onset included; the grid's rate [Hz] and duration
+    [s]; the conditioning's warnings; the latch's passes (the capture pass not counted);
+    and where a sensor is faulty, the grid index ranges [start, stop) the capture kept
+    and what the kind and onset rules read there (None without a fault)."""
 
     intervals: dict[str, dict[str, Intervals]]
     verdicts: dict[str, SensorVerdict]
@@ -93,6 +122,8 @@ class StreamedVerdict:
     duration_s: float
     warnings: list[str]
     passes: int
+    captured: list[tuple[int, int]] = field(default_factory=list)
+    verdict_input: VerdictInput | None = None
 
 
 class _Parts:
@@ -259,27 +290,169 @@ def diagnose_streamed(
 
     judged = judge_streamed(stream, fio, pipeline, evaluator, rule, thresholds.svm, thresholds.level, watch)
     first, last = watches[0], watches[-1]
-    intervals = _intervals(first, last, judged, stream, vehicle, rule, undecided)
+    assert first.noise is not None
+    noise = first.noise.reading(
+        (vehicle.sprung_noise_limit, vehicle.unsprung_noise_limit), False, committed_budget().noise_scales()
+    )
+    sequential: tuple[SequentialResult, ...] = ()
+    if last.sequential is not None:
+        sequential = tuple(last.sequential.results()[0])
+    intervals = _intervals(first, noise, sequential, judged, stream, rule, undecided)
     decided = {s: [] if undecided else decided_intervals(judged.features, k) for k, s in enumerate(SENSORS)}
     duration = float((stream.start_s + np.arange(stream.n - 1, stream.n) / stream.sample_rate)[0]) if stream.n else 0.0
-    verdicts = judge({n: i for n, i in intervals.items() if n in VERDICT_DETECTORS}, decided, duration, undecided)
-    detectors = [n for n in VERDICT_DETECTORS if n in intervals]
+    # The detectors diagnose prepares on a corner without the damper command, in its order.
+    detectors = [n for n, d in VERDICT_DETECTORS.items() if not d.needs_damper]
+    verdict_spans = {n: intervals[n] for n in detectors}
+    verdicts = judge(verdict_spans, decided, duration, undecided)
+    windows = capture_windows(verdict_spans, verdicts, stream, pipeline.warmup_s)
+    v = None
+    if windows:
+        capture = _Capture(windows, stream)
+        read_pass(stream, fio, pipeline, judged.since_s, thresholds.level, capture)
+        v = _window_input(capture, stream, detectors, noise, sequential, judged, fio, pipeline, vehicle, rule)
+        verdicts = described(v, verdict_spans, verdicts)
     intervals["verdict"] = {s: union([intervals[n][s] for n in detectors]) for s in SENSORS}
     header = stream.header()
-    return StreamedVerdict(intervals, verdicts, stream.sample_rate, duration, list(header.warnings), len(watches))
+    return StreamedVerdict(intervals, verdicts, stream.sample_rate, duration, list(header.warnings), len(watches),
+                           windows, v)  # fmt: skip
+
+
+def capture_windows(
+    intervals: dict[str, dict[str, Intervals]],
+    verdicts: dict[str, SensorVerdict],
+    stream: StreamedConditioning,
+    settle_s: tuple[float, float],
+) -> list[tuple[int, int]]:
+    """The grid index ranges [start, stop) that the kind, size and onset rules read of
+    the faulty sensors, sorted and merged: around the first span of each verdict
+    detector that flagged one (a rule reads the span of the detectors that name the
+    kind, the change-point fit the residual tests' first detection), from the onset
+    search's start (the judged residual's settling time ``settle_s`` [s],
+    ``ONSET_SEARCH_S`` and 2 s before) to the capped span's end or the level fit's,
+    whichever is later, with :data:`CAPTURE_PAD_S` either side."""
+    before = max(settle_s) + ONSET_SEARCH_S + 2.0 + CAPTURE_PAD_S
+    after = max(KIND_SPAN_S, max(settle_s) + DRIFT_FIT_S) + CAPTURE_PAD_S
+    spans = sorted(
+        (grid_index(stream, start - before), min(stream.n, grid_index(stream, start + after) + 1))
+        for sensor, verdict in verdicts.items()
+        if verdict.status == "fault"
+        for start in (intervals[name][sensor][0][0] for name in verdict.detected_by)
+    )
+    merged: list[tuple[int, int]] = []
+    for a, b in spans:
+        if merged and a <= merged[-1][1]:
+            merged[-1] = (merged[-1][0], max(merged[-1][1], b))
+        else:
+            merged.append((a, b))
+    return merged
+
+
+class _Capture:
+    """The capture pass's observer: every series the kind and onset rules read, kept
+    on the grid index ranges ``windows`` [start, stop) only (NaN or False where the
+    pass gives nothing, off the segments, as the whole-log arrays hold there), and the
+    spike and dropout tests run again for their per-sample flags."""
+
+    FLOATS = ("time_s", "accel", "lowpassed", "judged")
+    SHAPES = {"time_s": (), "valid": ()}  # the others have a column per sensor
+
+    def __init__(self, windows: list[tuple[int, int]], stream: StreamedConditioning) -> None:
+        self.windows = windows
+        names = ("time_s", "accel", "valid", "clipped", "over_range", "lowpassed", "judged", "levels", "spikes",
+                 "dropout")  # fmt: skip
+        self.kept: dict[str, list[np.ndarray]] = {
+            name: [np.full((b - a, *self.SHAPES.get(name, (2,))), np.nan if name in self.FLOATS else False)
+                   for a, b in windows]
+            for name in names
+        }  # fmt: skip
+        self.spikes = SpikeStream(stream.sample_rate, stream.quanta)
+        self.holds = HoldStream(stream.sample_rate, stream.quanta)
+
+    def _put(self, name: str, start: int, x: np.ndarray) -> None:
+        """Grid indices [start, start + len(x)) of series ``name`` where the windows hold them."""
+        for (a, b), out in zip(self.windows, self.kept[name], strict=True):
+            lo, hi = max(a, start), min(b, start + len(x))
+            if lo < hi:
+                out[lo - a : hi - a] = x[lo - start : hi - start]
+
+    def signals(self, piece: SignalsPiece | None) -> None:
+        if piece is not None:
+            for name in ("time_s", "accel", "valid", "clipped", "over_range"):
+                self._put(name, piece.start, getattr(piece, name))
+        for block in self.spikes.add(piece):
+            self._put("spikes", block.start, block.flags)
+        for block in self.holds.add(piece):
+            self._put("dropout", block.start, block.flags)
+
+    def residuals(self, pieces: list[ResidualPiece]) -> None:
+        for r in pieces:
+            self._put("lowpassed", r.start, r.lowpassed)
+
+    def judged(self, blocks: list[JudgeBlock]) -> None:
+        for block in blocks:
+            self._put("judged", block.judged.start, block.judged.judged)
+            self._put("levels", block.judged.start, block.levels)
+
+    def array(self, name: str) -> np.ndarray:
+        """Series ``name`` over the windows, one after the other."""
+        return np.concatenate(self.kept[name])
+
+
+def _window_input(
+    capture: _Capture,
+    stream: StreamedConditioning,
+    detectors: list[str],
+    noise: NoiseReading,
+    sequential: tuple[SequentialResult, ...],
+    judged: JudgedStream,
+    fio: FaultIsolationObserver,
+    pipeline: FeaturePipeline,
+    vehicle: Vehicle,
+    rule: IntervalRule,
+) -> VerdictInput:
+    """``corner._verdict``'s :class:`VerdictInput` on the captured windows: their samples
+    one after the other (the rules select samples by time, and a window holds all they
+    read around its span), with the grid's rate and the log's gravity reading; the
+    statistics the rules read (the spike and dropout flags on the windows, the noise
+    reading of the log; None for the others), the sequential test's alarms and the
+    windows of the FIO + SVM. The limit checks are left out: the rules do not read them."""
+    h = stream.header()
+    t = capture.array("time_s")
+    accel, valid, clipped, over = (capture.array(n) for n in ("accel", "valid", "clipped", "over_range"))
+    signals = Signals(t, accel, valid, clipped, h.sample_rate, [], h.channels, [], h.time_source, h.gravity_removed,
+                      over, h.quanta)  # fmt: skip
+    residual = ResidualContext(
+        window_time_s=judged.features.time_s,
+        indicators=judged.indicators,
+        levels=capture.array("levels"),
+        judged=capture.array("judged"),
+        lowpassed=capture.array("lowpassed"),
+        settle_s=pipeline.warmup_s,
+        step_response=step_response(fio, pipeline, h.sample_rate),
+        judged_lowpass_hz=pipeline.lowpass_hz,
+        sequential=sequential,
+    )
+    context = VerdictContext(
+        signals, rule, (), (vehicle.sprung_noise_limit, vehicle.unsprung_noise_limit),  # type: ignore[arg-type]
+        vehicle.natural_frequencies_hz()[1], residual, noise_scales=committed_budget().noise_scales(),
+    )  # fmt: skip
+    prepared: dict[str, object] = dict.fromkeys(detectors)
+    prepared |= {"spikes": (t, capture.array("spikes")), "dropout": (t, capture.array("dropout")), "noise": noise}
+    return VerdictInput(context, prepared)
 
 
 def _intervals(
     first: _Watch,
-    last: _Watch,
-    judged: object,
+    reading: NoiseReading,
+    sequential: tuple[SequentialResult, ...],
+    judged: JudgedStream,
     stream: StreamedConditioning,
-    vehicle: Vehicle,
     rule: IntervalRule,
     undecided: str | None,
 ) -> dict[str, dict[str, Intervals]]:
     """Every detector's and baseline's intervals, as ``corner._verdict`` and
-    ``corner._baselines`` find them."""
+    ``corner._baselines`` find them, from the first pass's checks and noise ``reading``
+    and the last pass's judged windows and ``sequential`` test."""
     out: dict[str, dict[str, Intervals]] = {}
 
     def of_runs(name: str, runs: FlagRuns, k: int) -> Intervals:
@@ -289,24 +462,19 @@ def _intervals(
     for name in ("flat_line", "rate_of_change", "spikes", "dropout", "full_scale"):
         out[name] = {s: of_runs(name, first.runs[name], k) for k, s in enumerate(SENSORS)}
     out["limit_check"] = {s: of_runs("limit_check", first.runs["limit_check"], k) for k, s in enumerate(SENSORS)}
-    assert first.noise is not None
-    reading = first.noise.reading(
-        (vehicle.sprung_noise_limit, vehicle.unsprung_noise_limit), False, committed_budget().noise_scales()
-    )
     out["noise"] = {
         s: intervals_from_indicator(reading.estimate.time_s, reading.estimate.density[:, k] > reading.limit(k), rule)
         for k, s in enumerate(SENSORS)
     }
-    features, indicators = judged.features, judged.indicators  # type: ignore[attr-defined]
+    features, indicators = judged.features, judged.indicators
     if undecided is not None:
         indicators = np.zeros_like(indicators)
     out["svm"] = {s: intervals_from_indicator(features.time_s, indicators[:, k], rule) for k, s in enumerate(SENSORS)}
-    level_runs = [[] for _ in SENSORS] if undecided else judged.level_runs  # type: ignore[attr-defined]
+    level_runs = [[] for _ in SENSORS] if undecided else judged.level_runs
     out["level"] = {s: intervals_from_runs(level_runs[k], rule) for k, s in enumerate(SENSORS)}
     out["sequential"] = {s: [] for s in SENSORS}
-    if last.sequential is not None:
-        results: list[SequentialResult] = last.sequential.results()[0]
-        out["sequential"] = {s: _alarm_intervals(results[k], stream, rule) for k, s in enumerate(SENSORS)}
+    if sequential:
+        out["sequential"] = {s: _alarm_intervals(sequential[k], stream, rule) for k, s in enumerate(SENSORS)}
     out["residual_threshold"] = {
         s: intervals_from_runs(first.runs["residual_threshold"].times(k), rule) for k, s in enumerate(SENSORS)
     }

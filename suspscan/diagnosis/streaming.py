@@ -1487,6 +1487,35 @@ class PassObserver(Protocol):
     def judged(self, blocks: list[JudgeBlock]) -> None: ...
 
 
+def read_pass(
+    stream: StreamedConditioning,
+    fio: FaultIsolationObserver,
+    pipeline: FeaturePipeline,
+    since: tuple[float | None, float | None],
+    level_limits: tuple[float, float] = (LEVEL_LIMIT, LEVEL_LIMIT),
+    watch: PassObserver | None = None,
+) -> tuple[JudgeStream, ResidualStream, FlagRuns]:
+    """One read of the log through the conditioning, the residuals and the judge stage,
+    with the sensors faulty from ``since`` [s] (None: not found), shown to ``watch`` as
+    it goes: one pass of :func:`judge_streamed`'s loop, and the capture pass of the
+    streamed verdict (with the loop's converged ``since``). Gives the judge stage (its
+    windows), the residual stage (its warm-ups) and the level test's runs."""
+    index = tuple(None if t is None else grid_index(stream, t) for t in since)
+    residual = ResidualStream(fio, pipeline, stream.sample_rate)
+    judge = JudgeStream(pipeline, stream.sample_rate, index, level_limits, stream.n)  # type: ignore[arg-type]
+    runs = FlagRuns(stream.start_s, stream.sample_rate)
+    for piece in chain(stream.pieces(), [None]):
+        residuals = residual.add(piece)
+        out = judge.add(piece, residuals)
+        for b in out:
+            runs.add(b.judged.start, b.levels)
+        if watch is not None:
+            watch.signals(piece)
+            watch.residuals(residuals)
+            watch.judged(out)
+    return judge, residual, runs
+
+
 def judge_streamed(
     stream: StreamedConditioning,
     fio: FaultIsolationObserver,
@@ -1503,20 +1532,8 @@ def judge_streamed(
     gives what watches that pass (the last pass is the one whose result is returned)."""
     since: tuple[float | None, float | None] = (None, None)
     for number in range(LATCH_PASSES):
-        index = tuple(None if t is None else grid_index(stream, t) for t in since)
-        residual = ResidualStream(fio, pipeline, stream.sample_rate)
-        judge = JudgeStream(pipeline, stream.sample_rate, index, level_limits, stream.n)  # type: ignore[arg-type]
         watch = observe(number) if observe is not None else None
-        runs = FlagRuns(stream.start_s, stream.sample_rate)
-        for piece in chain(stream.pieces(), [None]):
-            residuals = residual.add(piece)
-            out = judge.add(piece, residuals)
-            for b in out:
-                runs.add(b.judged.start, b.levels)
-            if watch is not None:
-                watch.signals(piece)
-                watch.residuals(residuals)
-                watch.judged(out)
+        judge, residual, runs = read_pass(stream, fio, pipeline, since, level_limits, watch)
         features = judge.features()
         decisions = evaluator.decisions(features)
         indicators = evaluator.indicators(features, decisions, svm_thresholds)

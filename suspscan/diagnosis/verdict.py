@@ -408,6 +408,20 @@ DRIFT_MIN_RATE = 0.01
 DRIFT_FIT_S = 10.0
 """The drift rate is fitted from the first detection over the residual's settling time
 and this long after it. [s]"""
+KIND_SPAN_S = 60.0
+"""The kind, size and onset rules read at most this much of a fault's first span, from
+its start: a span can last hours (a bias to the end of a drive), and a median over it
+would then read the whole log, which the streamed analysis cannot keep. A minute is
+well past what the level fit reads (the judged residual's settling time, 8.6 s on
+the built-in designs, plus :data:`DRIFT_FIT_S`), holds a hundred spikes or dropouts at
+the fault library's two a second for their median and their spacing, and is still
+short to keep per detector: 60 s of a 1 kHz log's two channels are 1 MB. [s]"""
+
+
+def _capped(span: Span) -> Span:
+    """The part of a fault's span the kind, size and onset rules read: its first
+    :data:`KIND_SPAN_S`. [s]"""
+    return span[0], min(span[1], span[0] + KIND_SPAN_S)
 
 
 def fault_kind(
@@ -437,21 +451,21 @@ def _dropout_kind(stat: Any, v: VerdictInput, k: int, span: Span) -> tuple[str, 
 
 
 def _flat_kind(stat: Any, v: VerdictInput, k: int, span: Span) -> tuple[str, float | None]:
-    level = float(np.nanmedian(v.accel[v.inside(span), k]))
+    level = float(np.nanmedian(v.accel[v.inside(_capped(span)), k]))
     return ("loss", None) if abs(level + STANDARD_GRAVITY) < LOSS_TOLERANCE else ("stuck", level)
 
 
 def _spike_kind(stat: Flags, v: VerdictInput, k: int, span: Span) -> tuple[str, float | None]:
     # The size: the median height of the flagged spikes above their neighbours' mean.
     x = v.accel[:, k]
-    i = np.flatnonzero(stat[1][:, k] & v.inside(span))
+    i = np.flatnonzero(stat[1][:, k] & v.inside(_capped(span)))
     i = i[(i > 0) & (i < len(x) - 1)]
     return "spikes", float(np.median(np.abs(x[i] - 0.5 * (x[i - 1] + x[i + 1])))) if i.size else None
 
 
 def _noise_kind(stat: NoiseReading, v: VerdictInput, k: int, span: Span) -> tuple[str, float | None]:
-    t = stat.estimate.time_s
-    rows = (t >= span[0]) & (t <= span[1])
+    t, (a, b) = stat.estimate.time_s, _capped(span)
+    rows = (t >= a) & (t <= b)
     return "noise", float(np.median(stat.estimate.density[rows, k]))
 
 
@@ -464,8 +478,9 @@ def _jumps_kind(stat: Any, v: VerdictInput, k: int, span: Span) -> tuple[str, fl
 
 
 def _residual_kind(stat: Any, v: VerdictInput, k: int, span: Span) -> tuple[str, float | None]:
-    """A bias, a drift or an inversion from the judged residual over the first span."""
-    t, res = v.sample_time_s, v.residual
+    """A bias, a drift or an inversion from the judged residual over the first span
+    (its first :data:`KIND_SPAN_S`)."""
+    t, res, span = v.sample_time_s, v.residual, _capped(span)
     level = res.judged[:, k]
     near = v.inside(span) & np.isfinite(level)
     bias = float(np.median(level[near])) if near.any() else float("nan")
@@ -541,10 +556,6 @@ def _first(intervals: dict[str, dict[str, Intervals]], sensor: str) -> dict[str,
     return {name: spans[sensor][0][0] for name, spans in intervals.items() if spans[sensor]}
 
 
-def _sample_rate(t: np.ndarray) -> float:
-    return 1.0 / float(np.median(np.diff(t))) if len(t) > 1 else 1.0
-
-
 def _noise_onset(v: VerdictInput, intervals: dict, sensor: str, kind: str, d: VerdictDetector) -> Onset:
     """The noise test decides on the last second's frames by their median, so more than
     half of them are noisy: the onset is half a window before its first flag, to half a
@@ -565,18 +576,18 @@ def _sample_onset(v: VerdictInput, intervals: dict, sensor: str, kind: str, d: V
     dated = _dated(v, intervals, sensor)
     if not dated:
         return None, None
-    return min(dated), 1.0 / _sample_rate(v.sample_time_s)
+    return min(dated), 1.0 / v.context.signals.sample_rate
 
 
 def _event_onset(v: VerdictInput, intervals: dict, sensor: str, kind: str, d: VerdictDetector) -> Onset:
     """Spikes and dropouts come at random times: the first one flagged follows the onset
     by an exponential wait, which exceeds three mean spacings of the events 5 % of the
-    time."""
+    time (their spacing read over the first span's first :data:`KIND_SPAN_S`)."""
     dated = _dated(v, intervals, sensor)
     if not dated:
         return None, None
     times, flags = d.flags(v, SENSORS.index(sensor))
-    a, b = intervals[d.name][sensor][0]
+    a, b = _capped(intervals[d.name][sensor][0])
     inside = flags & (times >= a) & (times <= b)
     events = int(inside[0]) + int(np.count_nonzero(inside[1:] & ~inside[:-1]))
     return min(dated), 3.0 * (b - a) / max(events - 1, 1)
@@ -597,7 +608,7 @@ def _change_point_onset(v: VerdictInput, intervals: dict, sensor: str, kind: str
     if not group:
         return None, None
     detected = min(first[n] for n in group)
-    fs = _sample_rate(t)
+    fs = v.context.signals.sample_rate  # the grid's rate: a median of a window's steps may differ by ulps
     level = res.lowpassed[:, k]
     step = max(1, int(round(fs / ONSET_FIT_HZ)))
     use = (t >= detected - res.settle_s[k] - ONSET_SEARCH_S - 2.0) & (t <= detected) & np.isfinite(level)
