@@ -1,6 +1,7 @@
 """What the tests of the streamed analysis share (a helper module, as ``fuzzing.py``: no
 test module imports another): a recording handed out in slices, the fixtures with each
-corner that logs both accelerometers, and the equality of two ``Signals``."""
+corner that logs both accelerometers, the equality of two ``Signals``, and a gap cut
+into an MCAP log."""
 
 from __future__ import annotations
 
@@ -8,6 +9,8 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
+from mcap.reader import make_reader
+from mcap.writer import Writer
 
 from suspscan.api import as_car
 from suspscan.datatypes import Channel, Recording
@@ -69,3 +72,29 @@ def fixture_corners() -> list[tuple[Path, str]]:
     """Every fixture with every corner of its config that logs both accelerometers."""
     return [(log, name) for log in fixture_logs() for name, corner in as_car(config_of(log)).corners.items()
             if set(logged_sensors(corner.vehicle)) >= {"sprung", "unsprung"}]  # fmt: skip
+
+
+def with_gap(path: Path, out: Path, start_s: float, stop_s: float) -> None:
+    """A copy of the MCAP log ``path`` without the messages logged from ``start_s`` to
+    ``stop_s`` after its first one [s], on every topic: a gap in both channels."""
+    with open(path, "rb") as src, open(out, "wb") as dst:
+        reader = make_reader(src)
+        writer = Writer(dst)
+        header = reader.get_header()
+        writer.start(profile=header.profile, library=header.library)
+        schemas: dict[int, int] = {}
+        channels: dict[int, int] = {}
+        first = None
+        for schema, channel, message in reader.iter_messages(log_time_order=False):
+            first = message.log_time if first is None else first
+            if start_s <= (message.log_time - first) / 1e9 <= stop_s:
+                continue
+            if schema is not None and schema.id not in schemas:
+                schemas[schema.id] = writer.register_schema(schema.name, schema.encoding, schema.data)
+            if channel.id not in channels:
+                sid = schemas[schema.id] if schema is not None else 0
+                channels[channel.id] = writer.register_channel(channel.topic, channel.message_encoding, sid,
+                                                               dict(channel.metadata))  # fmt: skip
+            writer.add_message(channels[channel.id], message.log_time, message.data, message.publish_time,
+                               message.sequence)  # fmt: skip
+        writer.finish()

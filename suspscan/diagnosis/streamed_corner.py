@@ -435,10 +435,40 @@ def _window_input(
     context = VerdictContext(
         signals, rule, (), (vehicle.sprung_noise_limit, vehicle.unsprung_noise_limit),  # type: ignore[arg-type]
         vehicle.natural_frequencies_hz()[1], residual, noise_scales=committed_budget().noise_scales(),
+        median_step_s=median_step_s(stream),
     )  # fmt: skip
     prepared: dict[str, object] = dict.fromkeys(detectors)
     prepared |= {"spikes": (t, capture.array("spikes")), "dropout": (t, capture.array("dropout")), "noise": noise}
     return VerdictInput(context, prepared)
+
+
+STEP_BLOCK = 1 << 20
+"""Grid times whose steps are counted together by :func:`median_step_s`. [-]"""
+
+
+def median_step_s(stream: StreamedConditioning) -> float | None:
+    """``np.median(np.diff(t))`` of the whole grid's times t [s] (``start_s + i / rate``,
+    as the pieces compute them), from the grid's size alone, a block at a time: the
+    steps take a few values a few ulps apart, and their counts give the median. None
+    for a grid of one sample."""
+    if stream.n < 2:
+        return None
+    counts: dict[float, int] = {}
+    for i in range(0, stream.n - 1, STEP_BLOCK):
+        t = stream.start_s + np.arange(i, min(stream.n, i + STEP_BLOCK + 1)) / stream.sample_rate
+        values, seen = np.unique(np.diff(t), return_counts=True)
+        for value, count in zip(values.tolist(), seen.tolist(), strict=True):
+            counts[value] = counts.get(value, 0) + count
+    steps = sorted(counts)
+    cumulative = np.cumsum([counts[x] for x in steps])
+
+    def ranked(r: int) -> float:  # the r-th smallest step (from 0)
+        return steps[int(np.searchsorted(cumulative, r, side="right"))]
+
+    total = stream.n - 1
+    if total % 2:
+        return ranked(total // 2)
+    return float(np.mean([ranked(total // 2 - 1), ranked(total // 2)]))  # as np.median takes two
 
 
 def _intervals(

@@ -94,7 +94,10 @@ class VerdictContext:
     sensor's channel (:func:`suspscan.diagnosis.car.check_alone`). ``noise_scales``: the
     false-alarm budget's scales on the noise limits per band (None: 1; a sensor checked
     alone keeps its own road factor, ``ALONE_ROAD_RATIO``, since the scales were
-    calibrated on a corner's pair)."""
+    calibrated on a corner's pair). ``median_step_s``: the median step of the whole log's
+    sample times [s] where ``signals`` holds only windows of it (None: of ``signals``;
+    the grid's steps differ from 1 / ``sample_rate`` by ulps, and the onsets date by
+    their median)."""
 
     signals: Signals
     rule: IntervalRule
@@ -105,6 +108,7 @@ class VerdictContext:
     alone: bool = False
     damper: DamperInput | None = None
     noise_scales: dict[str, tuple[float, float]] | None = None
+    median_step_s: float | None = None
 
     @property
     def sample_time_s(self) -> np.ndarray:
@@ -556,6 +560,17 @@ def _first(intervals: dict[str, dict[str, Intervals]], sensor: str) -> dict[str,
     return {name: spans[sensor][0][0] for name, spans in intervals.items() if spans[sensor]}
 
 
+def _sample_rate(v: VerdictInput) -> float:
+    """1 / the median step of the log's sample times [Hz]: ``VerdictContext.median_step_s``
+    where it is given (the streamed analysis, whose samples are windows of the log),
+    else that of the samples'."""
+    step = v.context.median_step_s
+    if step is None:
+        t = v.sample_time_s
+        return 1.0 / float(np.median(np.diff(t))) if len(t) > 1 else 1.0
+    return 1.0 / step
+
+
 def _noise_onset(v: VerdictInput, intervals: dict, sensor: str, kind: str, d: VerdictDetector) -> Onset:
     """The noise test decides on the last second's frames by their median, so more than
     half of them are noisy: the onset is half a window before its first flag, to half a
@@ -576,7 +591,7 @@ def _sample_onset(v: VerdictInput, intervals: dict, sensor: str, kind: str, d: V
     dated = _dated(v, intervals, sensor)
     if not dated:
         return None, None
-    return min(dated), 1.0 / v.context.signals.sample_rate
+    return min(dated), 1.0 / _sample_rate(v)
 
 
 def _event_onset(v: VerdictInput, intervals: dict, sensor: str, kind: str, d: VerdictDetector) -> Onset:
@@ -608,7 +623,7 @@ def _change_point_onset(v: VerdictInput, intervals: dict, sensor: str, kind: str
     if not group:
         return None, None
     detected = min(first[n] for n in group)
-    fs = v.context.signals.sample_rate  # the grid's rate: a median of a window's steps may differ by ulps
+    fs = _sample_rate(v)
     level = res.lowpassed[:, k]
     step = max(1, int(round(fs / ONSET_FIT_HZ)))
     use = (t >= detected - res.settle_s[k] - ONSET_SEARCH_S - 2.0) & (t <= detected) & np.isfinite(level)
