@@ -93,6 +93,7 @@ from suspscan.diagnosis.verdict import (
     VerdictInput,
     decided_intervals,
     judge,
+    kind_group,
     union,
 )
 from suspscan.errors import SuspscanError
@@ -324,20 +325,21 @@ def capture_windows(
     settle_s: tuple[float, float],
 ) -> list[tuple[int, int]]:
     """The grid index ranges [start, stop) that the kind, size and onset rules read of
-    the faulty sensors, sorted and merged: around the first span of each verdict
-    detector that flagged one (a rule reads the span of the detectors that name the
-    kind, the change-point fit the residual tests' first detection), from the onset
-    search's start (the judged residual's settling time ``settle_s`` [s],
-    ``ONSET_SEARCH_S`` and 2 s before) to the capped span's end or the level fit's,
-    whichever is later, with :data:`CAPTURE_PAD_S` either side."""
+    the faulty sensors, sorted and merged: around the first span of the detectors that
+    name each one's kind (:func:`~suspscan.diagnosis.verdict.kind_group`; the change-point
+    fit dates a residual kind from the same first detection), from the onset search's
+    start (the judged residual's settling time ``settle_s`` [s], ``ONSET_SEARCH_S`` and
+    2 s before) to the capped span's end or the level fit's, whichever is later, with
+    :data:`CAPTURE_PAD_S` either side."""
     before = max(settle_s) + ONSET_SEARCH_S + 2.0 + CAPTURE_PAD_S
     after = max(KIND_SPAN_S, max(settle_s) + DRIFT_FIT_S) + CAPTURE_PAD_S
-    spans = sorted(
-        (grid_index(stream, start - before), min(stream.n, grid_index(stream, start + after) + 1))
-        for sensor, verdict in verdicts.items()
-        if verdict.status == "fault"
-        for start in (intervals[name][sensor][0][0] for name in verdict.detected_by)
-    )
+    spans = []
+    for sensor, verdict in verdicts.items():
+        _, span = kind_group(intervals, intervals, sensor)
+        if verdict.status == "fault" and span is not None:
+            start = span[0]
+            spans.append((grid_index(stream, start - before), min(stream.n, grid_index(stream, start + after) + 1)))
+    spans.sort()
     merged: list[tuple[int, int]] = []
     for a, b in spans:
         if merged and a <= merged[-1][1]:

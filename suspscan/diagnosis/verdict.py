@@ -19,7 +19,7 @@ the time that was actually judged.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, replace
 from functools import cached_property
 from typing import Any
@@ -440,14 +440,25 @@ def fault_kind(
     carried gravity; a fault only the rate-of-change check saw is jumps. A gain is not
     told from a bias or from the damping: see the README. None when none fired.
     """
-    k = SENSORS.index(sensor)
-    fired = [VERDICT_DETECTORS[name] for name in v.prepared if intervals[name][sensor]]
-    for rank in sorted({d.rank for d in fired}):
-        group = [d for d in fired if d.rank == rank]
-        span = min(intervals[d.name][sensor][0] for d in group)
-        kind, size = group[0].kind_of(v.prepared[group[0].name], v, k, span)
-        return kind, size, fault_kinds()[kind].unit
-    return None, None, None
+    group, span = kind_group(v.prepared, intervals, sensor)
+    if span is None:
+        return None, None, None
+    kind, size = group[0].kind_of(v.prepared[group[0].name], v, SENSORS.index(sensor), span)
+    return kind, size, fault_kinds()[kind].unit
+
+
+def kind_group(
+    names: Iterable[str], intervals: dict[str, dict[str, Intervals]], sensor: str
+) -> tuple[list[VerdictDetector], Span | None]:
+    """The detectors among ``names`` that name a flagged sensor's fault kind (those of
+    the lowest rank that fired) and their earliest first span [s], which the kind, size
+    and onset rules read (its first :data:`KIND_SPAN_S`, and the onset search before
+    its start); ([], None) when none fired."""
+    fired = [VERDICT_DETECTORS[name] for name in names if intervals[name][sensor]]
+    if not fired:
+        return [], None
+    group = [d for d in fired if d.rank == min(x.rank for x in fired)]
+    return group, min(intervals[d.name][sensor][0] for d in group)
 
 
 def _dropout_kind(stat: Any, v: VerdictInput, k: int, span: Span) -> tuple[str, float | None]:
