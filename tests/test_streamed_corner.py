@@ -1,17 +1,29 @@
 """The streamed corner verdict (suspscan.diagnosis.streamed_corner) equals
-corner.diagnose's: every detector's and baseline's intervals and each sensor's status,
-detectors, first detection and decided time, on every fixture corner and on a long log."""
+corner.diagnose's: every detector's and baseline's intervals and each sensor's verdict
+in every field (a fault's kind, size and onset too), on every fixture corner and on
+made drives; the capture pass keeps only windows of the log, which hold the whole log's
+samples there."""
 
 from __future__ import annotations
 
+import dataclasses
+import math
+
+import numpy as np
 import pytest
-from streamed_logs import config_of, fixture_corners
+from streamed_logs import config_of, fixture_corners, with_gap
 
 import suspscan.api as suspscan_api
 from suspscan.api import corner_vehicle
 from suspscan.diagnosis.corner import diagnose
-from suspscan.diagnosis.streamed_corner import diagnose_streamed
+from suspscan.diagnosis.streamed_corner import CAPTURE_PAD_S, diagnose_streamed
 from suspscan.diagnosis.streaming import NotStreamableError
+from suspscan.diagnosis.verdict import DRIFT_FIT_S, KIND_SPAN_S, ONSET_SEARCH_S, SensorVerdict
+
+
+def _same(a, b) -> bool:
+    nan = isinstance(a, float) and isinstance(b, float) and math.isnan(a) and math.isnan(b)
+    return nan or a == b
 
 
 def assert_same_verdict(streamed, whole) -> None:
@@ -21,8 +33,26 @@ def assert_same_verdict(streamed, whole) -> None:
     assert not missing, missing
     for sensor, v in streamed.verdicts.items():
         w = whole.verdicts[sensor]
-        for field in ("status", "decided", "decided_fraction", "detected_by", "first_detection_s", "undecided_reason"):
-            assert getattr(v, field) == getattr(w, field), (sensor, field)
+        for field in dataclasses.fields(SensorVerdict):
+            assert _same(getattr(v, field.name), getattr(w, field.name)), (sensor, field.name)
+    assert_captured_as_whole(streamed, whole)
+
+
+def assert_captured_as_whole(streamed, whole) -> None:
+    """The capture holds the whole log's samples at its windows, and only those."""
+    faults = [s for s, v in whole.verdicts.items() if v.status == "fault"]
+    assert (streamed.verdict_input is None) == (not faults)
+    if not faults:
+        return
+    v, w = streamed.verdict_input, whole.verdict_input
+    rows = np.concatenate([np.arange(a, b) for a, b in streamed.captured])
+    assert len(streamed.captured) <= len(faults) and len(v.sample_time_s) == len(rows)
+    assert np.array_equal(v.sample_time_s, w.sample_time_s[rows])
+    pairs = [(v.accel, w.accel), (v.residual.judged, w.residual.judged), (v.residual.lowpassed, w.residual.lowpassed),
+             (v.residual.levels, w.residual.levels), (v.prepared["spikes"][1], w.prepared["spikes"][1]),
+             (v.prepared["dropout"][1], w.prepared["dropout"][1])]  # fmt: skip
+    for a, b in pairs:
+        assert np.array_equal(a, b[rows], equal_nan=a.dtype.kind == "f")
 
 
 @pytest.mark.parametrize(("log", "corner"), fixture_corners(), ids=lambda c: getattr(c, "name", c))
@@ -69,3 +99,25 @@ def test_made_drives_stream_to_diagnoses_verdict(name, tmp_path):
     assert_same_verdict(streamed, whole)
     fired = {d for v in whole.verdicts.values() for d in v.detected_by}
     assert fired >= EXPECTED[name], fired
+
+
+def test_a_fault_longer_than_the_kind_span_streams_to_diagnoses_kind_in_a_window(tmp_path):
+    """Three minutes at 250 Hz, MCAP, with a gap (two segments, the second holding the
+    fault) and dropouts whose first span outlasts KIND_SPAN_S: the kind and onset equal
+    diagnose's, and the capture keeps one window of the length the rules read, not the log."""
+    made, log = tmp_path / "made.mcap", tmp_path / "drive.mcap"
+    suspscan_api.simulate("genesis_coupe", "iso:C@60", made, duration=180.0, rate=250.0,
+                          faults=["unsprung:dropout@20-170"], seed=1)  # fmt: skip
+    with_gap(made, log, 15.0, 15.5)
+    vehicle = corner_vehicle("genesis_coupe")
+    whole = diagnose(log, vehicle)
+    streamed = diagnose_streamed(log, vehicle)
+    assert len(whole.signals.segments) == 2
+    first = whole.intervals["dropout"]["unsprung"][0]
+    assert first[1] - first[0] > KIND_SPAN_S + 10.0, first
+    assert whole.verdicts["unsprung"].kind == "dropout"
+    assert_same_verdict(streamed, whole)
+    settle = max(whole.verdict_input.residual.settle_s)
+    longest = (settle + ONSET_SEARCH_S + 2.0 + max(KIND_SPAN_S, settle + DRIFT_FIT_S) + 2 * CAPTURE_PAD_S) * 250.0 + 2
+    (a, b), n = streamed.captured[0], len(whole.signals.time_s)
+    assert len(streamed.captured) == 1 and b - a <= longest < n / 2, (a, b, longest, n)
