@@ -19,7 +19,7 @@ the time that was actually judged.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, replace
 from functools import cached_property
 from typing import Any
@@ -94,7 +94,10 @@ class VerdictContext:
     sensor's channel (:func:`suspscan.diagnosis.car.check_alone`). ``noise_scales``: the
     false-alarm budget's scales on the noise limits per band (None: 1; a sensor checked
     alone keeps its own road factor, ``ALONE_ROAD_RATIO``, since the scales were
-    calibrated on a corner's pair)."""
+    calibrated on a corner's pair). ``median_step_s``: the median step of the whole log's
+    sample times [s] where ``signals`` holds only windows of it (None: of ``signals``;
+    the grid's steps differ from 1 / ``sample_rate`` by ulps, and the onsets date by
+    their median)."""
 
     signals: Signals
     rule: IntervalRule
@@ -105,6 +108,7 @@ class VerdictContext:
     alone: bool = False
     damper: DamperInput | None = None
     noise_scales: dict[str, tuple[float, float]] | None = None
+    median_step_s: float | None = None
 
     @property
     def sample_time_s(self) -> np.ndarray:
@@ -408,6 +412,20 @@ DRIFT_MIN_RATE = 0.01
 DRIFT_FIT_S = 10.0
 """The drift rate is fitted from the first detection over the residual's settling time
 and this long after it. [s]"""
+KIND_SPAN_S = 60.0
+"""The kind, size and onset rules read at most this much of a fault's first span, from
+its start: a span can last hours (a bias to the end of a drive), and a median over it
+would then read the whole log, which the streamed analysis cannot keep. A minute is
+well past what the level fit reads (the judged residual's settling time, 8.6 s on
+the built-in designs, plus :data:`DRIFT_FIT_S`), holds a hundred spikes or dropouts at
+the fault library's two a second for their median and their spacing, and is still
+short to keep per detector: 60 s of a 1 kHz log's two channels are 1 MB. [s]"""
+
+
+def _capped(span: Span) -> Span:
+    """The part of a fault's span the kind, size and onset rules read: its first
+    :data:`KIND_SPAN_S`. [s]"""
+    return span[0], min(span[1], span[0] + KIND_SPAN_S)
 
 
 def fault_kind(
@@ -422,14 +440,25 @@ def fault_kind(
     carried gravity; a fault only the rate-of-change check saw is jumps. A gain is not
     told from a bias or from the damping: see the README. None when none fired.
     """
-    k = SENSORS.index(sensor)
-    fired = [VERDICT_DETECTORS[name] for name in v.prepared if intervals[name][sensor]]
-    for rank in sorted({d.rank for d in fired}):
-        group = [d for d in fired if d.rank == rank]
-        span = min(intervals[d.name][sensor][0] for d in group)
-        kind, size = group[0].kind_of(v.prepared[group[0].name], v, k, span)
-        return kind, size, fault_kinds()[kind].unit
-    return None, None, None
+    group, span = kind_group(v.prepared, intervals, sensor)
+    if span is None:
+        return None, None, None
+    kind, size = group[0].kind_of(v.prepared[group[0].name], v, SENSORS.index(sensor), span)
+    return kind, size, fault_kinds()[kind].unit
+
+
+def kind_group(
+    names: Iterable[str], intervals: dict[str, dict[str, Intervals]], sensor: str
+) -> tuple[list[VerdictDetector], Span | None]:
+    """The detectors among ``names`` that name a flagged sensor's fault kind (those of
+    the lowest rank that fired) and their earliest first span [s], which the kind, size
+    and onset rules read (its first :data:`KIND_SPAN_S`, and the onset search before
+    its start); ([], None) when none fired."""
+    fired = [VERDICT_DETECTORS[name] for name in names if intervals[name][sensor]]
+    if not fired:
+        return [], None
+    group = [d for d in fired if d.rank == min(x.rank for x in fired)]
+    return group, min(intervals[d.name][sensor][0] for d in group)
 
 
 def _dropout_kind(stat: Any, v: VerdictInput, k: int, span: Span) -> tuple[str, float | None]:
@@ -437,21 +466,21 @@ def _dropout_kind(stat: Any, v: VerdictInput, k: int, span: Span) -> tuple[str, 
 
 
 def _flat_kind(stat: Any, v: VerdictInput, k: int, span: Span) -> tuple[str, float | None]:
-    level = float(np.nanmedian(v.accel[v.inside(span), k]))
+    level = float(np.nanmedian(v.accel[v.inside(_capped(span)), k]))
     return ("loss", None) if abs(level + STANDARD_GRAVITY) < LOSS_TOLERANCE else ("stuck", level)
 
 
 def _spike_kind(stat: Flags, v: VerdictInput, k: int, span: Span) -> tuple[str, float | None]:
     # The size: the median height of the flagged spikes above their neighbours' mean.
     x = v.accel[:, k]
-    i = np.flatnonzero(stat[1][:, k] & v.inside(span))
+    i = np.flatnonzero(stat[1][:, k] & v.inside(_capped(span)))
     i = i[(i > 0) & (i < len(x) - 1)]
     return "spikes", float(np.median(np.abs(x[i] - 0.5 * (x[i - 1] + x[i + 1])))) if i.size else None
 
 
 def _noise_kind(stat: NoiseReading, v: VerdictInput, k: int, span: Span) -> tuple[str, float | None]:
-    t = stat.estimate.time_s
-    rows = (t >= span[0]) & (t <= span[1])
+    t, (a, b) = stat.estimate.time_s, _capped(span)
+    rows = (t >= a) & (t <= b)
     return "noise", float(np.median(stat.estimate.density[rows, k]))
 
 
@@ -464,8 +493,9 @@ def _jumps_kind(stat: Any, v: VerdictInput, k: int, span: Span) -> tuple[str, fl
 
 
 def _residual_kind(stat: Any, v: VerdictInput, k: int, span: Span) -> tuple[str, float | None]:
-    """A bias, a drift or an inversion from the judged residual over the first span."""
-    t, res = v.sample_time_s, v.residual
+    """A bias, a drift or an inversion from the judged residual over the first span
+    (its first :data:`KIND_SPAN_S`)."""
+    t, res, span = v.sample_time_s, v.residual, _capped(span)
     level = res.judged[:, k]
     near = v.inside(span) & np.isfinite(level)
     bias = float(np.median(level[near])) if near.any() else float("nan")
@@ -541,8 +571,15 @@ def _first(intervals: dict[str, dict[str, Intervals]], sensor: str) -> dict[str,
     return {name: spans[sensor][0][0] for name, spans in intervals.items() if spans[sensor]}
 
 
-def _sample_rate(t: np.ndarray) -> float:
-    return 1.0 / float(np.median(np.diff(t))) if len(t) > 1 else 1.0
+def _sample_rate(v: VerdictInput) -> float:
+    """1 / the median step of the log's sample times [Hz]: ``VerdictContext.median_step_s``
+    where it is given (the streamed analysis, whose samples are windows of the log),
+    else that of the samples'."""
+    step = v.context.median_step_s
+    if step is None:
+        t = v.sample_time_s
+        return 1.0 / float(np.median(np.diff(t))) if len(t) > 1 else 1.0
+    return 1.0 / step
 
 
 def _noise_onset(v: VerdictInput, intervals: dict, sensor: str, kind: str, d: VerdictDetector) -> Onset:
@@ -565,18 +602,18 @@ def _sample_onset(v: VerdictInput, intervals: dict, sensor: str, kind: str, d: V
     dated = _dated(v, intervals, sensor)
     if not dated:
         return None, None
-    return min(dated), 1.0 / _sample_rate(v.sample_time_s)
+    return min(dated), 1.0 / _sample_rate(v)
 
 
 def _event_onset(v: VerdictInput, intervals: dict, sensor: str, kind: str, d: VerdictDetector) -> Onset:
     """Spikes and dropouts come at random times: the first one flagged follows the onset
     by an exponential wait, which exceeds three mean spacings of the events 5 % of the
-    time."""
+    time (their spacing read over the first span's first :data:`KIND_SPAN_S`)."""
     dated = _dated(v, intervals, sensor)
     if not dated:
         return None, None
     times, flags = d.flags(v, SENSORS.index(sensor))
-    a, b = intervals[d.name][sensor][0]
+    a, b = _capped(intervals[d.name][sensor][0])
     inside = flags & (times >= a) & (times <= b)
     events = int(inside[0]) + int(np.count_nonzero(inside[1:] & ~inside[:-1]))
     return min(dated), 3.0 * (b - a) / max(events - 1, 1)
@@ -597,7 +634,7 @@ def _change_point_onset(v: VerdictInput, intervals: dict, sensor: str, kind: str
     if not group:
         return None, None
     detected = min(first[n] for n in group)
-    fs = _sample_rate(t)
+    fs = _sample_rate(v)
     level = res.lowpassed[:, k]
     step = max(1, int(round(fs / ONSET_FIT_HZ)))
     use = (t >= detected - res.settle_s[k] - ONSET_SEARCH_S - 2.0) & (t <= detected) & np.isfinite(level)
