@@ -19,8 +19,16 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from suspscan.config.vehicle import Vehicle
+from suspscan.diagnosis.series import (
+    ENVELOPE_COLUMNS,
+    MAX_ZOOM_S,
+    ZOOM_PAD_S,
+    ReportSeries,
+    Zoom,
+    envelope_indices,
+)
 from suspscan.diagnosis.types import Diagnosis
-from suspscan.diagnosis.verdict import SENSOR_NAMES, VERDICT_DETECTORS, advice, verdict_text
+from suspscan.diagnosis.verdict import SENSOR_NAMES, VERDICT_DETECTORS, SensorVerdict, advice, verdict_text
 from suspscan.model.check import VehicleCheck
 from suspscan.model.observer import EigenvalueSearch
 from suspscan.version import __version__
@@ -203,72 +211,6 @@ SHORT_NAMES = {"sprung": "body (sprung)", "unsprung": "wheel (unsprung)"}
 """The sensors in table cells."""
 SENSOR_WORDS = {"sprung": "body", "unsprung": "wheel", "deflection": "ride height"}
 """The sensors in one word, beside a corner's name."""
-ENVELOPE_COLUMNS = 1600
-"""Time columns of a whole-log envelope: more than the pixel columns of a screen or of
-the static figure (11 in at 120 dpi)."""
-
-
-def column_starts(time_s: np.ndarray, columns: int) -> np.ndarray:
-    """The first index of each non-empty one of ``columns`` equal time columns over
-    ``time_s`` [s] (ascending), the last column closed at its end."""
-    if len(time_s) == 0:
-        return np.empty(0, dtype=np.intp)
-    edges = np.linspace(time_s[0], time_s[-1], columns + 1)
-    # A binary search per column edge, not one per sample: sample i is in the column of
-    # the last edge at or below it.
-    starts = np.searchsorted(time_s, edges[:-1], side="left")
-    return np.unique(starts[starts < len(time_s)])
-
-
-BLOCK_SAMPLES = 1 << 18
-"""About this many samples of a series are searched at a time for their columns' extremes:
-their temporaries then stay in the cache, not a whole hour's 29 MB apiece."""
-
-
-def column_extremes(x: np.ndarray, starts: np.ndarray) -> np.ndarray:
-    """The indices, sorted, of the minimum and of the maximum of ``x`` in each column
-    that begins at ``starts`` (:func:`column_starts`): NaN and infinities ignored; a
-    column with no finite value gives its first index; of equal extremes, the first."""
-    if len(starts) == 0:
-        return np.empty(0, dtype=np.intp)
-    bounds = np.append(starts, len(x))
-    counts = np.diff(bounds)
-    lows, highs = np.minimum.reduceat(x, starts), np.maximum.reduceat(x, starts)
-    if not (np.isfinite(lows).all() and np.isfinite(highs).all()):
-        # A NaN or an infinity somewhere: the extremes of the finite values (fmin and
-        # fmax skip NaN; NaN only for a column of no finite value, which finds no hit).
-        x = np.where(np.isfinite(x), x, np.nan)
-        lows, highs = np.fmin.reduceat(x, starts), np.fmax.reduceat(x, starts)
-    step = max(1, BLOCK_SAMPLES * len(starts) // len(x))  # columns a block
-    first = []
-    for extreme in (lows, highs):
-        index = starts.copy()
-        for a in range(0, len(starts), step):
-            b = min(a + step, len(starts))
-            lo, hi = bounds[a], bounds[b]
-            at = x[lo:hi] == np.repeat(extreme[a:b], counts[a:b])
-            hits = np.count_nonzero(at)
-            if hits == 0:  # a block of columns with no finite value (a long gap)
-                continue
-            if hits > 4 * (b - a):
-                # Many ties (a judged residual is exactly 0 for long spells): each column's
-                # least hit index, no hit counting as hi, not a search per hit.
-                head = np.minimum.reduceat(np.where(at, np.arange(lo, hi), hi), starts[a:b] - lo)
-                index[a:b] = np.where(head < hi, head, starts[a:b])
-                continue
-            hit = lo + np.flatnonzero(at)
-            column = np.searchsorted(starts, hit, side="right") - 1
-            head = np.r_[True, column[1:] != column[:-1]]  # the first hit of each column
-            index[column[head]] = hit[head]
-        first.append(index)
-    return np.sort(np.concatenate(first))
-
-
-def envelope_indices(time_s: np.ndarray, x: np.ndarray, columns: int) -> np.ndarray:
-    """The indices, sorted, of the minimum and of the maximum of ``x`` in each of
-    ``columns`` equal time columns of ``time_s`` [s] (ascending; NaN ignored; a column
-    with no finite value gives its first index; of equal extremes, the first)."""
-    return column_extremes(x, column_starts(time_s, columns))
 
 
 def envelope(t: np.ndarray, x: np.ndarray, columns: int = ENVELOPE_COLUMNS) -> tuple[np.ndarray, np.ndarray]:
@@ -280,36 +222,12 @@ def envelope(t: np.ndarray, x: np.ndarray, columns: int = ENVELOPE_COLUMNS) -> t
     return t[keep], x[keep]
 
 
-def series(d: Diagnosis) -> dict[str, np.ndarray]:
-    """The sample-rate series of a corner's figures, by name: raw a_s and a_u, the judged
-    |r1| and |r2| (the SVM's view, common motion out) and the scaled, low-passed ones."""
-    return {
-        "a_s": d.signals.accel[:, 0],
-        "a_u": d.signals.accel[:, 1],
-        "r1": np.abs(d.judged[:, 0]),
-        "r2": np.abs(d.judged[:, 1]),
-        "r1_low": np.abs(d.scaled_lowpassed[:, 0]),
-        "r2_low": np.abs(d.scaled_lowpassed[:, 1]),
-    }
-
-
-def envelopes(
-    d: Diagnosis, columns: int = ENVELOPE_COLUMNS, full: dict[str, np.ndarray] | None = None
-) -> dict[str, np.ndarray]:
-    """Each of :func:`series`' :func:`envelope_indices` (``full``: the series, when
-    already taken): computed once a corner, and shared by the static figure (HTML and
-    PDF) and the interactive plot. The columns are found once for all the series."""
-    starts = column_starts(d.signals.time_s, columns)
-    return {name: column_extremes(x, starts) for name, x in (full or series(d)).items()}
-
-
-def plot_diagnosis(
-    d: Diagnosis, env: dict[str, np.ndarray] | None = None, full: dict[str, np.ndarray] | None = None
-) -> Figure:
+def plot_diagnosis(d: Diagnosis, rs: ReportSeries) -> Figure:
     """Figs. 12-17 style, on one time axis: raw a_s and a_u, |r1| and |r2| (scaled,
     low-passed; in colour, with the common motion out, as the SVM judges them), the
-    fault indicators F_s and F_u, with flagged intervals shaded. ``env``: the series'
-    :func:`envelopes`, and ``full`` the :func:`series`, when already computed."""
+    fault indicators F_s and F_u, with flagged intervals shaded. The series are ``rs``'s
+    envelopes at :data:`ENVELOPE_COLUMNS` (every sample of a short log); of ``d``, only
+    the intervals, labels and per-window indicators are read."""
     # Fixed margins, not a constrained layout: its two tight-box passes over the five
     # axes took longer than drawing them, and this figure's layout never changes.
     fig = Figure(figsize=(11, 9))
@@ -317,15 +235,12 @@ def plot_diagnosis(
         5, 1, height_ratios=[1, 1, 1, 1, 0.6], left=0.075, right=0.985, top=0.965, bottom=0.06, hspace=0.12
     )
     axes = grid.subplots(sharex=True)
-    t = d.signals.time_s
-    full = full or series(d)
-    if env is None:
-        env = envelopes(d, full=full)
-    short = len(t) <= 2 * ENVELOPE_COLUMNS  # every sample, as envelope() does
+    env = rs.envelopes[ENVELOPE_COLUMNS]
+    short = rs.n_samples <= 2 * ENVELOPE_COLUMNS  # every sample, as envelope() does (rs keeps them all)
 
     def drawn(name: str) -> tuple[np.ndarray, np.ndarray]:
         keep = slice(None) if short else env[name]
-        return t[keep], full[name][keep]
+        return rs.time_s[keep], rs.values[name][keep]
 
     # The detectors that ran: the damper-command gain test only on a log with the command.
     styles = {det: style for det, style in detector_styles().items() if det in d.intervals}
@@ -387,20 +302,15 @@ def step_through_corners(ax: Any, x: np.ndarray, y: np.ndarray, **style: Any) ->
     ax.step(x[keep], y[keep], where="post", snap=2 * len(x) - 1 <= 1024, **style)
 
 
-def _summary_intervals(d: Diagnosis) -> list[dict[str, Any]]:
+def _summary_intervals(d: Diagnosis, rs: ReportSeries) -> list[dict[str, Any]]:
     """Every detector's flagged intervals of a corner, in time order, with the peak
-    scaled residual in each [m/s^2]."""
+    scaled residual in each [m/s^2] (``rs.peaks``)."""
     from suspscan.datatypes import SENSORS
 
-    low = d.scaled_lowpassed
-    t = d.signals.time_s
     intervals = []
     for det in [name for name in [*VERDICT_DETECTORS, *BASELINE_STYLES] if name in d.intervals]:
-        for k, sensor in enumerate(SENSORS):
-            for a, b in d.intervals[det][sensor]:
-                # The samples at a to b, by bisection of the ascending times.
-                lo, hi = np.searchsorted(t, a, side="left"), np.searchsorted(t, b, side="right")
-                peak = float(np.nanmax(np.abs(low[lo:hi, k]))) if hi > lo else 0.0
+        for sensor in SENSORS:
+            for (a, b), peak in zip(d.intervals[det][sensor], rs.peaks[det][sensor], strict=True):
                 intervals.append(
                     {
                         "sensor": sensor,
@@ -416,13 +326,13 @@ def _summary_intervals(d: Diagnosis) -> list[dict[str, Any]]:
     return intervals
 
 
-def _summary_sensor(d: Diagnosis, sensor: str) -> dict[str, Any]:
+def _summary_sensor(d: Diagnosis, rs: ReportSeries, sensor: str) -> dict[str, Any]:
     """One sensor's entry in a corner's summary: its verdict, kind, onset and coverage."""
     v = d.verdicts[sensor]
     return {
         "name": SENSOR_NAMES[sensor],
         "status": v.status,
-        "verdict": verdict_text(v, d.duration_s),
+        "verdict": verdict_text(v, rs.last_s),  # the grid's last time: d.duration_s
         "advice": advice(v.kind) if v.status == "fault" else None,
         "undecided_reason": v.undecided_reason,
         "faulty": d.faulty(sensor),
@@ -446,15 +356,22 @@ def _summary_sensor(d: Diagnosis, sensor: str) -> dict[str, Any]:
     }
 
 
-def corner_summary(d: Diagnosis, check: VehicleCheck, ride_height: np.ndarray | None = None) -> dict[str, Any]:
+def corner_summary(
+    d: Diagnosis, check: VehicleCheck, ride_height: np.ndarray | None = None, rs: ReportSeries | None = None
+) -> dict[str, Any]:
     """One corner's part of the JSON summary (its entry in ``corners`` of
     ``suspscan.summary/3``, documented in the README): the diagnosis ``d``, the
     vehicle ``check`` of its quarter car, and the corner's ride height on ``d``'s grid
-    [m] where it has one (for the sliding-mode observer of the methods compared)."""
+    [m] where it has one (for the sliding-mode observer of the methods compared). ``rs``:
+    ``d``'s :func:`~suspscan.diagnosis.series.report_series`, when already built. Of the
+    whole-log arrays only the methods compared read any (they run on them)."""
     from suspscan.datatypes import SENSORS
+    from suspscan.diagnosis.series import report_series
 
-    intervals = _summary_intervals(d)
-    sensors = {sensor: _summary_sensor(d, sensor) for sensor in SENSORS}
+    if rs is None:
+        rs = report_series(d)
+    intervals = _summary_intervals(d, rs)
+    sensors = {sensor: _summary_sensor(d, rs, sensor) for sensor in SENSORS}
     v = d.vehicle
     return {
         "log": {
@@ -586,21 +503,14 @@ def utc_words(stamp: str) -> str:
     return stamp.replace("T", " ").removesuffix("Z") + " UTC"
 
 
-MAX_ZOOMS = 20
-"""At most this many flagged intervals get a zoomed figure in the PDF: the longest."""
-ZOOM_PAD_S = 5.0
-"""A zoomed figure shows this much either side of its interval. [s]"""
-MAX_ZOOM_S = 20.0
-"""Of a longer interval, a zoomed figure shows the first this long: the onset. [s]"""
-
-
-def zoom_figures(d: Diagnosis) -> list[tuple[str, bytes]]:
-    """A (caption, PNG) per verdict interval, in time order: the longest
-    :data:`MAX_ZOOMS`, the first caption saying so when there are more."""
-    spans = [(sensor, a, b) for sensor, per in d.intervals["verdict"].items() for a, b in per]
-    kept = sorted(sorted(spans, key=lambda x: x[2] - x[1], reverse=True)[:MAX_ZOOMS], key=lambda x: x[1])
+def zoom_figures(d: Diagnosis, rs: ReportSeries) -> list[tuple[str, bytes]]:
+    """A (caption, PNG) per zoom of ``rs`` (the verdict intervals, in time order: the
+    longest :data:`~suspscan.diagnosis.series.MAX_ZOOMS`), the first caption saying so
+    when there are more."""
+    total = sum(len(per) for per in d.intervals["verdict"].values())
     out = []
-    for sensor, a, b in kept:
+    for z in rs.zooms:
+        sensor, a, b = z.sensor, z.start_s, z.end_s
         names = [
             VERDICT_DETECTORS[name].label
             for name in VERDICT_DETECTORS
@@ -609,34 +519,31 @@ def zoom_figures(d: Diagnosis) -> list[tuple[str, bytes]]:
         caption = f"{SENSOR_NAMES[sensor]}: {a:.2f}-{b:.2f} s, flagged by {', '.join(names)}"
         if b - a > MAX_ZOOM_S:
             caption += f" (its first {MAX_ZOOM_S:g} s)"
-        out.append((caption, figure_bytes(plot_zoom(d, sensor, a, min(b, a + MAX_ZOOM_S)), "png")))
-    if len(spans) > len(kept):
-        out[0] = (f"The longest {len(kept)} of {len(spans)} flagged intervals are shown. " + out[0][0], out[0][1])
+        out.append((caption, figure_bytes(plot_zoom(rs, z, d.verdicts[sensor]), "png")))
+    if total > len(rs.zooms):
+        out[0] = (f"The longest {len(rs.zooms)} of {total} flagged intervals are shown. " + out[0][0], out[0][1])
     return out
 
 
-def plot_zoom(d: Diagnosis, sensor: str, start_s: float, end_s: float) -> Figure:
+def plot_zoom(rs: ReportSeries, zoom: Zoom, v: SensorVerdict) -> Figure:
     """One flagged interval at full resolution, ``ZOOM_PAD_S`` either side: both raw
-    accelerations and the flagged sensor's judged residual, the interval shaded."""
-    t = d.signals.time_s
-    # The samples within the padded span, by bisection of the ascending times: not a
-    # mask over the whole log for each of up to MAX_ZOOMS figures.
-    sel = slice(
-        np.searchsorted(t, start_s - ZOOM_PAD_S, side="left"), np.searchsorted(t, end_s + ZOOM_PAD_S, side="right")
-    )
-    k = 0 if sensor == "sprung" else 1
+    accelerations and the flagged sensor's judged residual, the interval (its shown
+    part) shaded, and the sensor's verdict ``v``'s estimated onset."""
+    start_s, end_s = zoom.start_s, zoom.shown_end_s
+    sel = rs.rows(zoom.lo, zoom.hi)  # every sample of the padded span
+    k = 0 if zoom.sensor == "sprung" else 1
     # Fixed margins, as plot_diagnosis: up to MAX_ZOOMS of these a PDF, and a constrained
     # layout's passes cost more than drawing one.
     fig = Figure(figsize=(10, 3.6))
     axes = fig.add_gridspec(3, 1, left=0.085, right=0.985, top=0.955, bottom=0.135, hspace=0.12).subplots(sharex=True)
     series = [
-        (d.signals.accel[sel, 0], "a_s [m/s²]"),
-        (d.signals.accel[sel, 1], "a_u [m/s²]"),
-        (np.abs(d.judged[sel, k]), f"|r{k + 1}| judged [m/s²]"),
+        (rs.values["a_s"][sel], "a_s [m/s²]"),
+        (rs.values["a_u"][sel], "a_u [m/s²]"),
+        (rs.values[f"r{k + 1}"][sel], f"|r{k + 1}| judged [m/s²]"),
     ]
-    v = d.verdicts[sensor]
+    t = rs.time_s[sel]
     for ax, (x, label) in zip(axes, series, strict=True):
-        ax.plot(t[sel], x, lw=0.6, color="0.2")
+        ax.plot(t, x, lw=0.6, color="0.2")
         ax.axvspan(start_s, end_s, color=VERDICT_DETECTORS["svm"].style, alpha=0.2, lw=0)
         if v.onset_s is not None and start_s - ZOOM_PAD_S <= v.onset_s <= end_s:
             ax.axvline(v.onset_s, color="k", ls="--", lw=0.8)

@@ -4,13 +4,20 @@ shaded, and a table of intervals that zooms the plot to each.
 
 What the plot holds, so that a one-hour log stays light:
 
-- every sample within :data:`DETAIL_PAD_S` of a flagged interval of the verdict; of a
-  long interval, its first and last :data:`DETAIL_EDGE_S` (a 30-minute bias keeps its
-  onset and its end, not 30 minutes of samples); the longest :data:`MAX_DETAIL`
-  intervals, as long as they hold :data:`MAX_DETAIL_POINTS` samples in all (intervals
-  whose windows overlap, of either sensor, count as one, and their seconds once);
-- elsewhere, the minimum and the maximum sample of each of :data:`PLOT_COLUMNS` equal
-  time columns, in their order, so that spikes and clipping stay visible.
+- every sample within :data:`~suspscan.diagnosis.series.DETAIL_PAD_S` of a flagged
+  interval of the verdict; of a long interval, its first and last
+  :data:`~suspscan.diagnosis.series.DETAIL_EDGE_S` (a 30-minute bias keeps its onset and
+  its end, not 30 minutes of samples); the longest
+  :data:`~suspscan.diagnosis.series.MAX_DETAIL` intervals, as long as they hold
+  :data:`~suspscan.diagnosis.series.MAX_DETAIL_POINTS` samples in all (intervals whose
+  windows overlap, of either sensor, count as one, and their seconds once);
+- elsewhere, the minimum and the maximum sample of each of
+  :data:`~suspscan.diagnosis.series.PLOT_COLUMNS` equal time columns, in their order, so
+  that spikes and clipping stay visible.
+
+Both are chosen in :mod:`suspscan.diagnosis.series` and drawn from the corner's
+:class:`~suspscan.diagnosis.series.ReportSeries`, as the static figure and the PDF's zooms
+are.
 
 Every point drawn is a real sample. The samples travel compressed: times as microsecond
 steps and values as 16-bit steps (their low bytes, then their high bytes), deflated and
@@ -37,32 +44,12 @@ from typing import Any
 
 import numpy as np
 
+from suspscan.diagnosis.series import DETAIL_EDGE_S, DETAIL_PAD_S, PLOT_COLUMNS, PLOT_SERIES, ReportSeries
 from suspscan.diagnosis.types import Diagnosis
-from suspscan.report.common import (
-    BASELINE_STYLES,
-    ENVELOPE_COLUMNS,
-    column_extremes,
-    column_starts,
-    detector_labels,
-    detector_styles,
-    series,
-)
+from suspscan.report.common import BASELINE_STYLES, detector_labels, detector_styles
 
-SERIES = ("a_s", "a_u", "r1", "r2")
+SERIES = PLOT_SERIES
 """The sample-rate series of the plot: raw accelerations and the judged residuals' |r|."""
-PLOT_COLUMNS = ENVELOPE_COLUMNS
-"""Time columns of the whole-log envelope; more than a screen's pixel columns (the
-static figure's too: the two share their envelopes)."""
-MAX_DETAIL = 50
-"""At most this many groups of flagged intervals get full resolution, the longest: the
-intervals whose detail windows overlap are one group (:func:`detail_groups`)."""
-DETAIL_PAD_S = 5.0
-"""Full resolution this far either side of a flagged interval. [s]"""
-DETAIL_EDGE_S = 10.0
-"""Of a longer interval, full resolution over its first and last this long. [s]"""
-MAX_DETAIL_POINTS = 1_000_000
-"""At most this many samples at full resolution (1000 s at 1 kHz), each counted once:
-the HTML's size."""
 CHUNK = 4096
 """Points per quantisation block."""
 NAN_CODE = -32768
@@ -130,105 +117,21 @@ def write_bokeh_asset(folder: Path) -> str:
     return rel
 
 
-def detail_windows(spans: list[tuple[float, float]]) -> list[tuple[float, float]]:
-    """The time windows of full resolution for flagged intervals ``spans`` [s]."""
-    out = []
-    for a, b in spans:
-        if b - a <= 2 * DETAIL_EDGE_S:
-            out.append((a - DETAIL_PAD_S, b + DETAIL_PAD_S))
-        else:
-            out += [(a - DETAIL_PAD_S, a + DETAIL_EDGE_S), (b - DETAIL_EDGE_S, b + DETAIL_PAD_S)]
-    return out
-
-
-def detail_mask(time_s: np.ndarray, windows: list[tuple[float, float]]) -> np.ndarray:
-    """True for the samples within any of ``windows``."""
-    keep = np.zeros(len(time_s), dtype=bool)
-    for a, b in windows:
-        lo, hi = np.searchsorted(time_s, [a, b])
-        keep[lo:hi] = True
-    return keep
-
-
-def merged(windows: list[tuple[float, float]]) -> list[tuple[float, float]]:
-    """``windows`` [s] sorted, those that overlap or touch joined into one."""
-    out: list[list[float]] = []
-    for a, b in sorted(windows):
-        if out and a <= out[-1][1]:
-            out[-1][1] = max(out[-1][1], b)
-        else:
-            out.append([a, b])
-    return [(a, b) for a, b in out]
-
-
-def detail_groups(spans: list[tuple[float, float]]) -> list[list[tuple[float, float]]]:
-    """``spans`` [s] grouped where their detail windows (:func:`detail_windows`) overlap or
-    touch, directly or through other spans of the group: the plot stores those seconds
-    once, whichever detector or sensor flagged them."""
-    parent = list(range(len(spans)))
-
-    def root(i: int) -> int:
-        while parent[i] != i:
-            parent[i] = parent[parent[i]]
-            i = parent[i]
-        return i
-
-    windows = sorted((w, i) for i, span in enumerate(spans) for w in detail_windows([span]))
-    end, first = -np.inf, 0
-    for (a, b), i in windows:
-        if a <= end:
-            parent[root(i)] = root(first)  # in the current run of overlapping windows
-        else:
-            first = i
-        end = max(end, b)
-    groups: dict[int, list[tuple[float, float]]] = {}
-    for i, span in enumerate(spans):
-        groups.setdefault(root(i), []).append(span)
-    return list(groups.values())
-
-
-def detail_spans(d: Diagnosis) -> tuple[list[tuple[float, float]], int]:
-    """The verdict's flagged intervals of both sensors that get full resolution, and how
-    many there are in all. Intervals whose detail windows overlap (:func:`detail_groups`)
-    come together and count once: the groups of the longest intervals, at most
-    :data:`MAX_DETAIL`, as long as their merged windows hold :data:`MAX_DETAIL_POINTS`
-    samples in all."""
-    spans = [span for per in d.intervals["verdict"].values() for span in per]
-    groups = sorted(detail_groups(spans), key=lambda g: max(b - a for a, b in g), reverse=True)
-    kept: list[tuple[float, float]] = []
-    points = 0.0
-    for group in groups[:MAX_DETAIL]:
-        points += sum(b - a for a, b in merged(detail_windows(group))) * d.signals.sample_rate
-        if points > MAX_DETAIL_POINTS:
-            break
-        kept += group
-    return sorted(kept), len(spans)
-
-
-def plot_series(
-    d: Diagnosis, env: dict[str, np.ndarray] | None = None, every: dict[str, np.ndarray] | None = None
-) -> tuple[np.ndarray, dict[str, np.ndarray]]:
-    """The points to draw: times [s] and each of :data:`SERIES` [m/s^2], a NaN row
-    between segments so that no line bridges a gap. ``env``: the series'
-    :func:`~suspscan.report.common.envelopes` (the static figure's), and ``every`` the
-    :func:`~suspscan.report.common.series`, when already computed."""
-    t = d.signals.time_s
-    every = every or series(d)
-    full = {name: every[name] for name in SERIES}
-    if env is None:
-        starts = column_starts(t, PLOT_COLUMNS)
-        env = {name: column_extremes(x, starts) for name, x in full.items()}
-    spans, _ = detail_spans(d)
-    keep = detail_mask(t, detail_windows(spans))
+def plot_series(rs: ReportSeries) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """The points to draw, of ``rs``: times [s] and each of :data:`SERIES` [m/s^2] at the
+    plot's detail and its envelopes at :data:`PLOT_COLUMNS`, a NaN row between segments
+    so that no line bridges a gap."""
+    keep = np.zeros(len(rs.index), dtype=bool)
+    for lo, hi in rs.detail:
+        keep[rs.rows(lo, hi)] = True
+    env = rs.envelopes[PLOT_COLUMNS]
     for name in SERIES:
         keep[env[name]] = True
     rows = np.flatnonzero(keep)
-    segment = np.zeros(len(t), dtype=int)
-    for k, (start, _) in enumerate(d.signals.segments):
-        segment[start:] = k
-    breaks = np.flatnonzero(np.diff(segment[rows]) != 0) + 1  # the first row of a new segment
-    times = np.insert(t[rows], breaks, 0.5 * (t[rows][breaks - 1] + t[rows][breaks]) if breaks.size else [])
-    values = {name: np.insert(x[rows].astype(float), breaks, np.nan) for name, x in full.items()}
+    t = rs.time_s[rows]
+    breaks = np.flatnonzero(np.diff(rs.segment[rows]) != 0) + 1  # the first row of a new segment
+    times = np.insert(t, breaks, 0.5 * (t[breaks - 1] + t[breaks]) if breaks.size else [])
+    values = {name: np.insert(rs.values[name][rows].astype(float), breaks, np.nan) for name in SERIES}
     return times, values
 
 
@@ -552,22 +455,16 @@ def plot_template_text() -> str:
     )
 
 
-def interactive_plot(
-    d: Diagnosis,
-    index: int = 0,
-    env: dict[str, np.ndarray] | None = None,
-    every: dict[str, np.ndarray] | None = None,
-) -> dict[str, str]:
+def interactive_plot(d: Diagnosis, rs: ReportSeries, index: int = 0) -> dict[str, str]:
     """The Bokeh plot of a diagnosis, the ``index``-th of its page, as the pieces the
     template places: ``script`` and ``div`` (the plot, :func:`plot_components`), ``meta``
     (the log's time range, intervals and onsets, and the blobs' description), ``blob``
-    (the samples, :func:`plot_series` of ``d`` with the envelopes ``env`` of the series
-    ``every``), ``flags`` (the fault indicators, :func:`pack_flags`) and ``note`` (what
-    the plot leaves at the envelope, if anything). BokehJS is the page's part
-    (:func:`bokeh_js`)."""
-    times, values = plot_series(d, env, every)
+    (the samples, :func:`plot_series` of ``d``'s report series ``rs``), ``flags`` (the
+    fault indicators, :func:`pack_flags`) and ``note`` (what the plot leaves at the
+    envelope, if anything). BokehJS is the page's part (:func:`bokeh_js`)."""
+    times, values = plot_series(rs)
     meta, blob = pack(times, values)
-    end = float(d.signals.time_s[-1]) if len(d.signals.time_s) else 1.0
+    end = rs.last_s if rs.n_samples else 1.0
     panels = []
     for _, sensor, _ in PANELS:
         v = d.verdicts[sensor]
@@ -577,11 +474,10 @@ def interactive_plot(
     meta |= {"end": max(end, 1e-3), "panels": panels}
     meta["flags_n"], flags = pack_flags(d.features.time_s, d.features.valid, d.indicators)
     script, div = plot_components(index)
-    spans, total = detail_spans(d)
     which = (
         "every flagged interval"
-        if total == len(spans)
-        else f"{len(spans)} of the {total} flagged intervals (the longest)"
+        if rs.flagged == len(rs.detail_spans)
+        else f"{len(rs.detail_spans)} of the {rs.flagged} flagged intervals (the longest)"
     )
     note = (
         f"Every sample within {DETAIL_PAD_S:g} s of {which} (of a longer one, over its first and last "

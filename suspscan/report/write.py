@@ -25,6 +25,7 @@ from suspscan.datatypes import DEFLECTION, SENSORS
 from suspscan.diagnosis.evaluator import Evaluator
 from suspscan.diagnosis.layout import TABLE_NOTE, decisions
 from suspscan.diagnosis.parity import PARITY_LIMIT
+from suspscan.diagnosis.series import DETAIL_PAD_S, ReportSeries, report_series
 from suspscan.diagnosis.types import CarDiagnosis, SensorCheck
 from suspscan.diagnosis.verdict import VERDICT_DETECTORS
 from suspscan.errors import SuspscanError
@@ -267,11 +268,14 @@ def write_reports(
 
     The page embeds BokehJS, or, with ``js_src`` (a batch's shared copy, relative to
     ``folder``: :func:`suspscan.report.html.write_bokeh_asset`), loads it from there."""
-    from suspscan.report.common import envelopes, series
-
     folder = Path(folder)
+    # What the reports draw of each corner's series, built once: after this only the
+    # methods compared (in corner_summary, with the ride height on the corner's grid) read
+    # a corner's whole-log arrays.
+    kept = {name: report_series(d) for name, d in cd.corners.items()}
     corners = {
-        name: corner_summary(d, check_vehicle(d.vehicle), cd.ride_height(name)) for name, d in cd.corners.items()
+        name: corner_summary(d, check_vehicle(d.vehicle), cd.ride_height(name), kept[name])
+        for name, d in cd.corners.items()
     }
     generated = datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
     s = summary(cd, corners, generated)
@@ -282,24 +286,17 @@ def write_reports(
         # The top view needs the car's geometry: not for a rig.
         overview = figure_bytes(plot_overview(cd, s["sensors"]), "png") if cd.car.wheelbase > 0 else None
         parity = figure_bytes(plot_parity(cd), "png") if cd.parity is not None else None
-        # One envelope of each corner's series, for its static figure (the HTML's and
-        # the PDF's, rendered once) and its interactive plot. One corner's series at a
-        # time: their four |.| copies of an hour at 1 kHz hold 115 MB.
-        env, figures = {}, {}
-        for name, d in cd.corners.items():
-            full = series(d)
-            env[name] = envelopes(d, full=full)
-            figures[name] = figure_bytes(plot_diagnosis(d, env[name], full), "png")
-            del full
+        # Each corner's static figure, rendered once for the HTML and the PDF.
+        figures = {name: figure_bytes(plot_diagnosis(d, kept[name]), "png") for name, d in cd.corners.items()}
         if "html" in formats:
-            files["report.html"] = render_html(cd, s, figures, overview, parity, env, js_src).encode()
+            files["report.html"] = render_html(cd, s, figures, overview, parity, kept, js_src).encode()
         if "pdf" in formats:
             from suspscan.report.pdf import CornerPages, render_pdf
 
             pages = {
                 name: CornerPages(
                     figures[name],
-                    zoom_figures(d),
+                    zoom_figures(d, kept[name]),
                     time_reference(corners[name]),
                     decisions_start(corners[name]["model"]),
                 )
@@ -318,21 +315,20 @@ def render_html(
     figures: dict[str, bytes],
     overview: bytes | None,
     parity: bytes | None,
-    env: dict[str, dict[str, np.ndarray]] | None = None,
+    kept: dict[str, ReportSeries],
     js_src: str | None = None,
 ) -> str:
     """The HTML page: every string escaped, each corner's static figure and interactive
-    plot (:func:`suspscan.report.html.interactive_plot`, on the corner's envelopes
-    ``env``) embedded. Self-contained, or with ``js_src`` loading
-    BokehJS from there."""
-    from suspscan.report.html import DETAIL_PAD_S, inline_js, interactive_plot
+    plot (:func:`suspscan.report.html.interactive_plot`, of the corner's report series
+    ``kept``) embedded. Self-contained, or with ``js_src`` loading BokehJS from there."""
+    from suspscan.report.html import inline_js, interactive_plot
 
     def b64(png: bytes | None) -> str | None:
         return base64.b64encode(png).decode("ascii") if png is not None else None
 
     corners = []
     for k, (name, d) in enumerate(cd.corners.items()):
-        plot = interactive_plot(d, k, (env or {}).get(name))
+        plot = interactive_plot(d, kept[name], k)
         corners.append(
             {
                 "name": name,
