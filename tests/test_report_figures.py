@@ -11,8 +11,10 @@ import pytest
 from matplotlib.figure import Figure
 from PIL import Image
 
+from suspscan.diagnosis import series
+from suspscan.diagnosis.series import column_extremes, column_starts, envelope_indices
 from suspscan.report import common
-from suspscan.report.common import column_extremes, column_starts, envelope_indices, figure_bytes, step_corners
+from suspscan.report.common import figure_bytes, step_corners
 
 
 def _loop_envelope(t: np.ndarray, x: np.ndarray, columns: int) -> np.ndarray:
@@ -35,7 +37,7 @@ def _loop_envelope(t: np.ndarray, x: np.ndarray, columns: int) -> np.ndarray:
 @pytest.mark.parametrize("block", [1 << 18, 500])  # the whole series at once, and in blocks
 @pytest.mark.parametrize("seed", range(4))
 def test_the_envelope_keeps_what_a_loop_over_the_columns_keeps(seed, block, monkeypatch):
-    monkeypatch.setattr(common, "BLOCK_SAMPLES", block)
+    monkeypatch.setattr(series, "BLOCK_SAMPLES", block)
     rng = np.random.default_rng(seed)
     t = np.cumsum(rng.uniform(0.5e-3, 1.5e-3, 20_000))
     t[8000:] += 3.0  # a gap: columns with no sample
@@ -98,7 +100,7 @@ def test_a_png_has_the_pixels_savefig_draws_and_no_alpha_when_opaque():
 @pytest.mark.parametrize("block", [1 << 18, 500])
 def test_a_gap_longer_than_a_block_of_columns_keeps_its_first_index(block, monkeypatch):
     """A logger's dropout is NaN on the grid; a block of columns all NaN has no extreme."""
-    monkeypatch.setattr(common, "BLOCK_SAMPLES", block)
+    monkeypatch.setattr(series, "BLOCK_SAMPLES", block)
     t = np.arange(20_000) * 1e-3
     x = np.sin(t)
     x[2000:15_000] = np.nan

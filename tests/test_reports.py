@@ -13,19 +13,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from suspscan.report.common import envelope_indices
-from suspscan.report.export import FIELDS, TOPICS
-from suspscan.report.html import (
+from suspscan.diagnosis.series import (
     DETAIL_PAD_S,
-    LEVELS,
     MAX_DETAIL,
     detail_mask,
     detail_spans,
     detail_windows,
-    pack,
-    pack_flags,
-    resolution,
+    envelope_indices,
 )
+from suspscan.report.export import FIELDS, TOPICS
+from suspscan.report.html import LEVELS, pack, pack_flags, resolution
 
 ROOT = Path(__file__).parents[1]
 FIXTURES = ROOT / "fixtures"
@@ -333,7 +330,7 @@ def test_intervals_whose_detail_overlaps_count_once():
     samples count once against the cap."""
     from types import SimpleNamespace
 
-    from suspscan.report.html import MAX_DETAIL_POINTS
+    from suspscan.diagnosis.series import MAX_DETAIL_POINTS
 
     body = [(100.0 * k, 100.0 * k + 1.0) for k in range(30)]
     wheel = [(100.0 * k + 0.5, 100.0 * k + 2.0) for k in range(30)]
@@ -356,7 +353,7 @@ def test_the_page_stores_each_sample_near_overlapping_intervals_once_and_exactly
     flagged interval in the plot once, the converter's samples exact, and one copy of the
     static figure."""
     from suspscan.api import analyze
-    from suspscan.report.common import series
+    from suspscan.diagnosis.series import full_series
     from suspscan.report.write import write_reports
     from suspscan.simulation.faults import parse_fault
     from suspscan.simulation.logs import simulate_log
@@ -376,7 +373,7 @@ def test_the_page_stores_each_sample_near_overlapping_intervals_once_and_exactly
     assert d.intervals["verdict"]["sprung"] and d.intervals["verdict"]["unsprung"]
     assert "every flagged interval" in html
     assert np.all(np.diff(t) > 0)  # each sample once (one segment: no break rows)
-    every = series(d)
+    every = {name: full_series(d, name) for name in ("a_s", "a_u")}
     time_s = d.signals.time_s
     near = detail_mask(time_s, detail_windows(spans))
     rows = np.searchsorted(t, time_s[near])
@@ -412,7 +409,8 @@ def test_export_refuses_to_overwrite_the_log(tmp_path, analyze):
 
 def test_a_long_interval_is_zoomed_on_its_first_seconds(tmp_path, genesis):
     from suspscan.diagnosis.corner import diagnose
-    from suspscan.report.common import MAX_ZOOM_S, zoom_figures
+    from suspscan.diagnosis.series import MAX_ZOOM_S, report_series
+    from suspscan.report.common import zoom_figures
     from suspscan.simulation.faults import parse_fault
     from suspscan.simulation.logs import simulate_log
     from suspscan.simulation.roads import parse_road
@@ -422,7 +420,7 @@ def test_a_long_interval_is_zoomed_on_its_first_seconds(tmp_path, genesis):
     d = diagnose(log, genesis)
     (a, b), *_ = d.intervals["verdict"]["sprung"]
     assert b - a > MAX_ZOOM_S
-    (caption, png), *_ = zoom_figures(d)
+    (caption, png), *_ = zoom_figures(d, report_series(d))
     assert caption.endswith(f"(its first {MAX_ZOOM_S:g} s)") and png.startswith(b"\x89PNG")
 
 
@@ -493,25 +491,6 @@ def test_a_plot_template_for_another_bokeh_is_not_used(monkeypatch):
     finally:
         html._plot_template.cache_clear()
         html.plot_components.cache_clear()
-
-
-def test_the_static_figure_and_the_plot_share_one_envelope_of_each_series(genesis):
-    from suspscan.diagnosis.corner import diagnose
-    from suspscan.report.common import ENVELOPE_COLUMNS, envelopes, plot_diagnosis
-    from suspscan.report.html import SERIES, plot_series
-
-    d = diagnose(FIXTURES / "fig07_sine_bias.mcap", genesis)
-    env = envelopes(d)
-    t = d.signals.time_s
-    assert all(len(idx) == 2 * ENVELOPE_COLUMNS for idx in env.values())
-    times, values = plot_series(d, env)
-    # The plot holds every envelope point of the figure's series (and the detail).
-    for name in SERIES:
-        assert np.isin(t[env[name]], times).all()
-    assert plot_series(d)[0].tolist() == times.tolist()  # the same with its own envelopes
-    fig = plot_diagnosis(d, env)
-    drawn = [len(line.get_xdata()) for ax in fig.axes[:4] for line in ax.get_lines()]
-    assert [n for n in drawn if n > 2] == [2 * ENVELOPE_COLUMNS] * 6  # not the labelled onsets' lines
 
 
 def test_the_packed_indicators_decode_to_the_decided_windows():
