@@ -35,6 +35,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from suspscan.datatypes import SENSORS
+
 if TYPE_CHECKING:  # annotations only
     from suspscan.diagnosis.types import Diagnosis
 
@@ -240,8 +242,9 @@ class ReportSeries:
     ``flagged`` verdict intervals in all; ``zooms`` the PDF's zoomed figures
     (:class:`Zoom`). ``peaks[detector][sensor][i]`` is the peak |scaled, low-passed
     residual| [m/s^2] over the samples of ``d.intervals[detector][sensor][i]`` (from
-    ``searchsorted(t, a, "left")`` to ``searchsorted(t, b, "right")``; NaN ignored; 0.0
-    for none). ``n_samples`` is the grid's length, ``first_s`` and ``last_s`` its first
+    ``searchsorted(t, a, "left")`` to ``searchsorted(t, b, "right")``; NaN ignored, NaN
+    when every one is; 0.0 for no sample), of each sensor of
+    :data:`~suspscan.datatypes.SENSORS`. ``n_samples`` is the grid's length, ``first_s`` and ``last_s`` its first
     and last times [s] (0.0 for an empty grid), ``sample_rate`` its rate [Hz].
     """
 
@@ -283,10 +286,11 @@ def interval_peaks(d: Diagnosis) -> dict[str, dict[str, tuple[float, ...]]]:
     out: dict[str, dict[str, tuple[float, ...]]] = {}
     for det, per in d.intervals.items():
         out[det] = {}
-        for sensor, spans in per.items():
-            k = 0 if sensor == "sprung" else 1
+        for k, sensor in enumerate(SENSORS):
+            if sensor not in per:
+                continue
             peaks = []
-            for a, b in spans:
+            for a, b in per[sensor]:
                 # The samples at a to b, by bisection of the ascending times.
                 lo, hi = np.searchsorted(t, a, side="left"), np.searchsorted(t, b, side="right")
                 peaks.append(float(np.nanmax(np.abs(low[lo:hi, k]))) if hi > lo else 0.0)
