@@ -189,17 +189,24 @@ def detail_groups(spans: list[tuple[float, float]]) -> list[list[tuple[float, fl
 
 
 def detail_spans(d: Diagnosis) -> tuple[list[tuple[float, float]], int]:
-    """The verdict's flagged intervals of both sensors that get full resolution, and how
-    many there are in all. Intervals whose detail windows overlap (:func:`detail_groups`)
-    come together and count once: the groups of the longest intervals, at most
-    :data:`MAX_DETAIL`, as long as their merged windows hold :data:`MAX_DETAIL_POINTS`
-    samples in all. Reads only ``d.intervals`` and ``d.signals.sample_rate``."""
-    spans = [span for per in d.intervals["verdict"].values() for span in per]
+    """:func:`detail_spans_of` the verdict's intervals of a diagnosis."""
+    return detail_spans_of(d.intervals["verdict"], d.signals.sample_rate)
+
+
+def detail_spans_of(
+    verdict: dict[str, list[tuple[float, float]]], sample_rate: float
+) -> tuple[list[tuple[float, float]], int]:
+    """The verdict's flagged intervals of both sensors (``verdict``: by sensor [s]) that
+    get full resolution, and how many there are in all. Intervals whose detail windows
+    overlap (:func:`detail_groups`) come together and count once: the groups of the
+    longest intervals, at most :data:`MAX_DETAIL`, as long as their merged windows hold
+    :data:`MAX_DETAIL_POINTS` samples in all at ``sample_rate`` [Hz]."""
+    spans = [span for per in verdict.values() for span in per]
     groups = sorted(detail_groups(spans), key=lambda g: max(b - a for a, b in g), reverse=True)
     kept: list[tuple[float, float]] = []
     points = 0.0
     for group in groups[:MAX_DETAIL]:
-        points += sum(b - a for a, b in merged(detail_windows(group))) * d.signals.sample_rate
+        points += sum(b - a for a, b in merged(detail_windows(group))) * sample_rate
         if points > MAX_DETAIL_POINTS:
             break
         kept += group

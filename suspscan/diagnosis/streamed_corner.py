@@ -59,6 +59,7 @@ from suspscan.diagnosis.evaluator import (
 )
 from suspscan.diagnosis.features import FeaturePipeline
 from suspscan.diagnosis.sequential import SequentialResult, fault_templates, verdict_calibration
+from suspscan.diagnosis.series import ReportSeries
 from suspscan.diagnosis.streamed_checks import (
     FlatLineStream,
     HoldStream,
@@ -68,12 +69,14 @@ from suspscan.diagnosis.streamed_checks import (
     SpikeStream,
 )
 from suspscan.diagnosis.streamed_sequential import SequentialStream
+from suspscan.diagnosis.streamed_series import SeriesCapture
 from suspscan.diagnosis.streaming import (
     FlagRuns,
     JudgeBlock,
     JudgedPiece,
     JudgedStream,
     NotStreamableError,
+    PassObserver,
     ResidualPiece,
     SignalsPiece,
     StreamedConditioning,
@@ -125,6 +128,7 @@ class StreamedVerdict:
     passes: int
     captured: list[tuple[int, int]] = field(default_factory=list)
     verdict_input: VerdictInput | None = None
+    series: ReportSeries | None = None  # what the reports draw, with series=True
 
 
 class _Parts:
@@ -224,8 +228,11 @@ def diagnose_streamed(
     gravity: str = "auto",
     units: tuple[str, str] = ("auto", "auto"),
     rule: IntervalRule = DEFAULT_RULE,
+    series: bool = False,
 ) -> StreamedVerdict:
-    """:func:`~suspscan.diagnosis.corner.diagnose`'s verdict of a log read in pieces.
+    """:func:`~suspscan.diagnosis.corner.diagnose`'s verdict of a log read in pieces;
+    with ``series``, also the :class:`~suspscan.diagnosis.series.ReportSeries` of its
+    reports (one more read of the log where no sensor is faulty).
 
     Raises :class:`SuspscanError` where ``diagnose`` would, and
     :class:`~suspscan.diagnosis.streaming.NotStreamableError` for a log the streamed
@@ -306,16 +313,39 @@ def diagnose_streamed(
     verdict_spans = {n: intervals[n] for n in detectors}
     verdicts = judge(verdict_spans, decided, duration, undecided)
     windows = capture_windows(verdict_spans, verdicts, stream, pipeline.warmup_s)
-    v = None
-    if windows:
-        capture = _Capture(windows, stream)
-        read_pass(stream, fio, pipeline, judged.since_s, thresholds.level, capture)
-        v = _window_input(capture, stream, detectors, noise, sequential, judged, fio, pipeline, vehicle, rule)
-        verdicts = described(v, verdict_spans, verdicts)
     intervals["verdict"] = {s: union([intervals[n][s] for n in detectors]) for s in SENSORS}
+    v, drawn = None, None
+    if windows or series:
+        # One more read with the converged latch: the kind rules' windows and what the
+        # reports draw, both known only once the intervals are.
+        capture = _Capture(windows, stream) if windows else None
+        drawn = SeriesCapture(stream, intervals) if series else None
+        read_pass(stream, fio, pipeline, judged.since_s, thresholds.level, Watches(capture, drawn))
+        if capture is not None:
+            v = _window_input(capture, stream, detectors, noise, sequential, judged, fio, pipeline, vehicle, rule)
+            verdicts = described(v, verdict_spans, verdicts)
     header = stream.header()
     return StreamedVerdict(intervals, verdicts, stream.sample_rate, duration, list(header.warnings), len(watches),
-                           windows, v)  # fmt: skip
+                           windows, v, drawn.result() if drawn is not None else None)  # fmt: skip
+
+
+class Watches:
+    """Several observers of one streamed pass, each shown every block in turn."""
+
+    def __init__(self, *watches: PassObserver | None) -> None:
+        self.watches = [w for w in watches if w is not None]
+
+    def signals(self, piece: SignalsPiece | None) -> None:
+        for w in self.watches:
+            w.signals(piece)
+
+    def residuals(self, pieces: list[ResidualPiece]) -> None:
+        for w in self.watches:
+            w.residuals(pieces)
+
+    def judged(self, blocks: list[JudgeBlock]) -> None:
+        for w in self.watches:
+            w.judged(blocks)
 
 
 def capture_windows(
