@@ -103,21 +103,23 @@ def test_made_drives_stream_to_diagnoses_verdict(name, tmp_path):
 
 def test_a_fault_longer_than_the_kind_span_streams_to_diagnoses_kind_in_a_window(tmp_path):
     """Three minutes at 250 Hz, MCAP, with a gap (two segments, the second holding the
-    fault) and dropouts whose first span outlasts KIND_SPAN_S: the kind and onset equal
-    diagnose's, and the capture keeps one window of the length the rules read, not the log."""
+    faults): dropouts on the body sensor whose first span outlasts KIND_SPAN_S, and a
+    late wheel bias dated by the change-point fit (its onset search reaches before its
+    window's span). Kinds and onsets equal diagnose's, and the capture keeps one window
+    per sensor of the length the rules read, not the log."""
     made, log = tmp_path / "made.mcap", tmp_path / "drive.mcap"
     suspscan_api.simulate("genesis_coupe", "iso:C@60", made, duration=180.0, rate=250.0,
-                          faults=["unsprung:dropout@20-170"], seed=1)  # fmt: skip
+                          faults=["sprung:dropout@20-170", "unsprung:bias:0.5@110"], seed=1)  # fmt: skip
     with_gap(made, log, 15.0, 15.5)
     vehicle = corner_vehicle("genesis_coupe")
     whole = diagnose(log, vehicle)
     streamed = diagnose_streamed(log, vehicle)
     assert len(whole.signals.segments) == 2
-    first = whole.intervals["dropout"]["unsprung"][0]
+    first = whole.intervals["dropout"]["sprung"][0]
     assert first[1] - first[0] > KIND_SPAN_S + 10.0, first
-    assert whole.verdicts["unsprung"].kind == "dropout"
+    assert [v.kind for v in whole.verdicts.values()] == ["dropout", "bias"]
     assert_same_verdict(streamed, whole)
     settle = max(whole.verdict_input.residual.settle_s)
     longest = (settle + ONSET_SEARCH_S + 2.0 + max(KIND_SPAN_S, settle + DRIFT_FIT_S) + 2 * CAPTURE_PAD_S) * 250.0 + 2
-    (a, b), n = streamed.captured[0], len(whole.signals.time_s)
-    assert len(streamed.captured) == 1 and b - a <= longest < n / 2, (a, b, longest, n)
+    (a0, b0), (a1, b1) = streamed.captured
+    assert b0 - a0 <= longest and b1 - a1 <= longest and b0 < a1, (streamed.captured, longest)

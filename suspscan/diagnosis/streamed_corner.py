@@ -310,7 +310,8 @@ def diagnose_streamed(
     if windows:
         capture = _Capture(windows, stream)
         read_pass(stream, fio, pipeline, judged.since_s, thresholds.level, capture)
-        v = _window_input(capture, stream, detectors, noise, sequential, judged, fio, pipeline, vehicle, rule)
+        v = _window_input(capture, stream, detectors, noise, sequential, judged, fio, pipeline, vehicle, rule,
+                          undecided is not None)  # fmt: skip
         verdicts = described(v, verdict_spans, verdicts)
     intervals["verdict"] = {s: union([intervals[n][s] for n in detectors]) for s in SENSORS}
     header = stream.header()
@@ -411,22 +412,28 @@ def _window_input(
     pipeline: FeaturePipeline,
     vehicle: Vehicle,
     rule: IntervalRule,
+    undecided: bool,
 ) -> VerdictInput:
     """``corner._verdict``'s :class:`VerdictInput` on the captured windows: their samples
     one after the other (the rules select samples by time, and a window holds all they
     read around its span), with the grid's rate and the log's gravity reading; the
     statistics the rules read (the spike and dropout flags on the windows, the noise
     reading of the log; None for the others), the sequential test's alarms and the
-    windows of the FIO + SVM. The limit checks are left out: the rules do not read them."""
+    windows of the FIO + SVM (their flags off where it did not decide, ``undecided``,
+    as ``corner._judge`` leaves them). The limit checks are left out: the rules do not
+    read them."""
     h = stream.header()
+    indicators, levels = judged.indicators, capture.array("levels")
+    if undecided:
+        indicators, levels = np.zeros_like(indicators), np.zeros_like(levels)
     t = capture.array("time_s")
     accel, valid, clipped, over = (capture.array(n) for n in ("accel", "valid", "clipped", "over_range"))
     signals = Signals(t, accel, valid, clipped, h.sample_rate, [], h.channels, [], h.time_source, h.gravity_removed,
                       over, h.quanta)  # fmt: skip
     residual = ResidualContext(
         window_time_s=judged.features.time_s,
-        indicators=judged.indicators,
-        levels=capture.array("levels"),
+        indicators=indicators,
+        levels=levels,
         judged=capture.array("judged"),
         lowpassed=capture.array("lowpassed"),
         settle_s=pipeline.warmup_s,
