@@ -24,14 +24,16 @@ from threadpoolctl import threadpool_limits
 from suspscan.config.car import Car, load_car, rig_car
 from suspscan.config.vehicle import Vehicle
 from suspscan.datatypes import Recording, Topic
-from suspscan.diagnosis.car import diagnose_car
+from suspscan.diagnosis.car import diagnose_car, one_corner
 from suspscan.diagnosis.evaluator import Evaluator, load_model
 from suspscan.diagnosis.layout import decisions
+from suspscan.diagnosis.streamed_corner import diagnose_streamed
+from suspscan.diagnosis.streaming import NotStreamableError
 from suspscan.diagnosis.types import CarDiagnosis
 from suspscan.errors import SuspscanError
 from suspscan.evaluation.scores import Evaluation, evaluate_logs
 from suspscan.evaluation.training import train as run_training
-from suspscan.formats import input_format, read_labels
+from suspscan.formats import input_format, mcaplog, read_labels
 from suspscan.formats.ingest import default_channels, read_log, resolves, vehicle_channels, vehicle_dbc
 from suspscan.model.check import CarCheck, EigenvalueDesign, check_car, design_eigenvalues
 from suspscan.report.common import PAPER
@@ -109,6 +111,36 @@ def _one_corner(car: Car, corner: str | None, named: bool) -> str | None:
     return None
 
 
+STREAM_FROM_S = 3600.0
+"""``stream="auto"`` analyses an MCAP log of a rig or one corner (a body and a wheel
+sensor) in pieces from this long: its memory then stays bounded (346 MB for an hour, 522
+MB for a day of two 1 kHz Imus), where a whole read takes about 0.9 GB an hour; a
+shorter log is read whole, which takes about half the time. [s]"""
+STREAMS = ("auto", "always", "never")
+
+
+def _streamed(log: Path, car: Car, stream: str) -> bool:
+    """Whether :func:`analyze` reads ``log`` in pieces (``stream``: auto, always or never)."""
+    if stream not in STREAMS:
+        raise SuspscanError(f"stream: expected auto, always or never, found {stream!r}")
+    if stream == "never":
+        return False
+    ((name, c),) = car.corners.items() if len(car.corners) == 1 else ((None, None),)
+    why = None
+    if c is None or set(c.sensors) != {"sprung", "unsprung"}:
+        why = "only a rig or one corner with a body and a wheel sensor (and no ride height) is analysed in pieces"
+    elif input_format(log).name != "mcap":
+        why = "only an MCAP log is read in pieces"
+    if why is not None:
+        if stream == "always":
+            raise SuspscanError(f"--stream: {why}; give --no-stream or leave it out")
+        return False
+    if stream == "always":
+        return True
+    span = mcaplog.span_s(log)
+    return span is not None and span >= STREAM_FROM_S
+
+
 def analyze(
     log: str | Path,
     vehicle: VehicleSpec = "genesis_coupe",
@@ -124,6 +156,7 @@ def analyze(
     force_channel: bool = False,
     progress: Progress | None = None,
     timings: dict[str, float] | None = None,
+    stream: str = "auto",
 ) -> CarDiagnosis:
     """Diagnose the accelerometers of a rig or a car in one log.
 
@@ -153,7 +186,12 @@ def analyze(
     progress : callable, optional
         Called with the fraction of the log read.
     timings : dict, optional
-        Receives the wall time of each stage [s].
+        Receives the wall time of each stage [s] (of a log read whole).
+    stream : str
+        auto, always or never: read the log in pieces, in bounded memory, with the same
+        verdicts and reports, but no methods compared (auto: an MCAP log of a rig or one
+        corner from :data:`STREAM_FROM_S` on; a log the pieces cannot take exactly is
+        then read whole, with a warning).
 
     Returns
     -------
@@ -181,7 +219,32 @@ def analyze(
     # BLAS threads do not speed up; on a busy machine they spin, and took the residual
     # stage of an hour from 0.6 s to 5 s when other jobs ran on this 2-core machine.
     with threadpool_limits(limits=1, user_api="blas"):
-        return diagnose_car(log, chosen, evaluator, progress, channels=named, **reading)
+        note = None
+        if _streamed(Path(log), chosen, stream):
+            try:
+                return _analyze_streamed(Path(log), chosen, evaluator, named, reading, progress)
+            except NotStreamableError as err:
+                if stream == "always":
+                    raise
+                note = f"read whole, not in pieces: {err}"
+        cd = diagnose_car(log, chosen, evaluator, progress, channels=named, **reading)
+    if note is not None:
+        cd = replace(cd, corners={n: replace(d, warnings=[*d.warnings, note]) for n, d in cd.corners.items()})
+    return cd
+
+
+def _analyze_streamed(
+    log: Path, car: Car, evaluator: Evaluator, named: dict[str, str], reading: dict[str, Any], progress: Progress | None
+) -> CarDiagnosis:
+    """:func:`analyze` of a one-corner car, its log read in pieces
+    (:func:`~suspscan.diagnosis.streamed_corner.diagnose_streamed`)."""
+    ((name, c),) = car.corners.items()
+    sv = diagnose_streamed(
+        log, c.vehicle, evaluator, named.get("sprung"), named.get("unsprung"), reading["time"], reading["gravity"],
+        reading["units"], series=True, force_channel=reading["force_channel"], progress=progress,
+    )  # fmt: skip
+    assert sv.diagnosis is not None
+    return one_corner(car, name, sv.diagnosis)
 
 
 @dataclass(frozen=True)
@@ -233,6 +296,11 @@ def analyze_and_report(
         if name is not None and len(car.corners[name].sensors) < 2:
             raise SuspscanError(f"--export writes the residuals of a corner's FIO: corner {name} has one sensor")
     stage = (lambda name: lambda f: progress(name, f)) if progress else (lambda name: None)
+    if export is not None:
+        # The export writes every sample's residuals: the log is read whole.
+        if analysis.get("stream") == "always":
+            raise SuspscanError("--export reads the log whole: give --stream or --export, not both")
+        analysis = {**analysis, "stream": "never"}
     cd = analyze(log, car, progress=stage("reading"), **analysis)
     s, files = write_reports(cd, folder, list(formats), paper)
     if export is not None:

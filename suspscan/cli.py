@@ -568,6 +568,14 @@ def analyze(
             "log's own log times, to open beside the log in Foxglove or PlotJuggler."
         ),
     ] = None,
+    stream: Annotated[
+        bool | None,
+        typer.Option(
+            "--stream/--no-stream",
+            help="Read the log in pieces, in bounded memory (the same verdicts and reports, no methods compared), "
+            "or whole [default: in pieces for an MCAP log of a rig or one corner of an hour or more].",
+        ),
+    ] = None,
 ) -> None:
     """Diagnose the two accelerometers in a log and write HTML, PDF and JSON reports.
 
@@ -582,6 +590,7 @@ def analyze(
             log, vehicle, out_dir, formats=formats, paper=paper, export=export, progress=progress, corner=corner,
             channels={"sprung": sprung, "unsprung": unsprung}, model=model, time=time, time_unit=time_unit,
             gravity=gravity, units=api.parse_units(unit), dbc=dbc, force_channel=force_channel,
+            stream={None: "auto", True: "always", False: "never"}[stream],
         )  # fmt: skip
     s = done.summary
     if as_json:

@@ -196,7 +196,7 @@ def diagnose(
     time_column = time if time not in ("auto", "header", "log") else None
     options = read_options(path, vehicle, time, time_unit, dbc)
     rec, chosen, notes = _read(path, vehicle, sprung, unsprung, progress, options, recording)
-    checks_warnings = _channel_checks(path, rec, chosen, force_channel)
+    checks_warnings = channel_checks(path, rec, chosen, force_channel)
     signals = _condition(rec, chosen, vehicle, "auto" if time_column else time, gravity, units)
     truth = read_truth(path, rec, time_column, time_unit)
     damper, damper_notes = _damper_command(path, rec, signals, vehicle, options)
@@ -691,7 +691,7 @@ def _first_flagged(rule: IntervalRule, *flags: tuple[np.ndarray, np.ndarray, np.
     return min(starts, default=None)
 
 
-def _channel_checks(path: Path, rec: Recording, chosen: dict[str, str], force: bool) -> list[str]:
+def channel_checks(path: Path, rec: Recording, chosen: dict[str, str], force: bool) -> list[str]:
     """Refuse channels that are not accelerations (unless ``force``); warn when both
     sensors come from one topic."""
     warnings = []

@@ -27,37 +27,43 @@ ground-truth metrics, and the whole car.
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
 from suspscan.config.vehicle import Vehicle
-from suspscan.datatypes import SENSORS
+from suspscan.datatypes import SENSORS, Recording
 from suspscan.diagnosis.baselines import RESIDUAL_THRESHOLD
 from suspscan.diagnosis.budget import committed_budget
 from suspscan.diagnosis.conditioning import Signals, sibling_axes
 from suspscan.diagnosis.corner import (
     DEFAULT_RULE,
+    DETECTORS,
     MIN_SAMPLE_RATE_HZ,
     axis_selectors,
     bridge_s,
+    channel_checks,
     described,
     named_channels,
     read_options,
+    read_truth,
     residual_thresholds,
     sequential_refused,
     step_response,
 )
-from suspscan.diagnosis.detectors import NoiseReading
+from suspscan.diagnosis.detectors import NoiseReading, noise_warnings
 from suspscan.diagnosis.evaluator import (
     Evaluator,
     IntervalRule,
+    design_warnings,
     intervals_from_indicator,
     intervals_from_runs,
     load_model,
 )
 from suspscan.diagnosis.features import FeaturePipeline
+from suspscan.diagnosis.metrics import score
 from suspscan.diagnosis.sequential import SequentialResult, fault_templates, verdict_calibration
 from suspscan.diagnosis.series import ReportSeries
 from suspscan.diagnosis.streamed_checks import (
@@ -84,10 +90,12 @@ from suspscan.diagnosis.streaming import (
     judge_streamed,
     read_pass,
 )
+from suspscan.diagnosis.types import Diagnosis
 from suspscan.diagnosis.verdict import (
     DRIFT_FIT_S,
     KIND_SPAN_S,
     ONSET_SEARCH_S,
+    SENSOR_NAMES,
     VERDICT_DETECTORS,
     Intervals,
     ResidualContext,
@@ -100,7 +108,7 @@ from suspscan.diagnosis.verdict import (
     union,
 )
 from suspscan.errors import SuspscanError
-from suspscan.formats import input_format
+from suspscan.formats import input_format, mcaplog
 from suspscan.formats.chunks import LogChunks, open_chunks
 from suspscan.formats.ingest import command_channel, read_log, select_channels
 from suspscan.model.observer import FaultIsolationObserver, design_for_vehicle
@@ -129,6 +137,7 @@ class StreamedVerdict:
     captured: list[tuple[int, int]] = field(default_factory=list)
     verdict_input: VerdictInput | None = None
     series: ReportSeries | None = None  # what the reports draw, with series=True
+    diagnosis: Diagnosis | None = None  # what the reports take, with series=True
 
 
 class _Parts:
@@ -205,6 +214,31 @@ class _Watch:
                 self.parts.sequential.add(None)
 
 
+EXPECTED_READS = 4
+"""The reads of a streamed analysis that its progress counts on: the survey, two passes
+of the latch's loop and the capture pass (a healthy log takes one latch pass, a log
+whose channel needs its quantum read again one more read)."""
+
+
+class _Progress:
+    """A log's pieces with the fraction of the reads done reported as they come:
+    :data:`EXPECTED_READS` reads, each by the log time it has reached."""
+
+    def __init__(self, chunks: LogChunks, progress: Callable[[float], None], last_ns: int | None) -> None:
+        self.chunks, self.progress, self.last_ns = chunks, progress, last_ns
+        self.channels = chunks.channels
+        self.reads = 0
+
+    def pieces(self) -> Iterator[dict]:
+        done, span = self.reads, max(1, (self.last_ns or 0) - self.chunks.first_ns)
+        self.reads += 1
+        for piece in self.chunks.pieces():
+            reached = max((int(c.log_ns[-1]) for c in piece.values() if len(c.log_ns)), default=self.chunks.first_ns)
+            within = min(1.0, max(0.0, (reached - self.chunks.first_ns) / span)) if self.last_ns else 0.0
+            self.progress(min(0.99, (done + within) / EXPECTED_READS))
+            yield piece
+
+
 def _chunks(path: Path, selectors: list[str], options: dict) -> LogChunks:
     """The chosen channels in pieces, with an Imu's x and y axes where the topic has
     them (``corner.read_with_axes``)."""
@@ -229,10 +263,15 @@ def diagnose_streamed(
     units: tuple[str, str] = ("auto", "auto"),
     rule: IntervalRule = DEFAULT_RULE,
     series: bool = False,
+    force_channel: bool = False,
+    progress: Callable[[float], None] | None = None,
 ) -> StreamedVerdict:
     """:func:`~suspscan.diagnosis.corner.diagnose`'s verdict of a log read in pieces;
     with ``series``, also the :class:`~suspscan.diagnosis.series.ReportSeries` of its
-    reports (one more read of the log where no sensor is faulty).
+    reports (one more read of the log where no sensor is faulty) and the
+    :class:`~suspscan.diagnosis.types.Diagnosis` the reports take (``diagnosis``: its
+    per-sample arrays empty, its ``series`` set). ``force_channel`` as ``diagnose``'s;
+    ``progress`` is called with the fraction of the log's reads done.
 
     Raises :class:`SuspscanError` where ``diagnose`` would, and
     :class:`~suspscan.diagnosis.streaming.NotStreamableError` for a log the streamed
@@ -242,19 +281,26 @@ def diagnose_streamed(
     options = read_options(path, vehicle, time, None, None)
     if command_channel(vehicle, input_format(path)) is not None:
         raise NotStreamableError(f"{path}: the damper-command gain test is not streamed yet")
-    named = named_channels(path, vehicle, sprung, unsprung)
+    named, notes = named_channels(path, vehicle, sprung, unsprung), []
     if named is None:
-        named, _ = select_channels(read_log(path, **options), vehicle, sprung, unsprung)
+        named, notes = select_channels(read_log(path, **options), vehicle, sprung, unsprung)
     s, u = named["sprung"], named["unsprung"]
     chunks = _chunks(path, [s, u], options)
+    meta = Recording(str(path), chunks.format, chunks.topics, {sel: chunks.channels[sel] for sel in (s, u)},
+                     chunks.first_ns, chunks.warnings)  # fmt: skip
+    checks_warnings = channel_checks(path, meta, named, force_channel)
     axes = {}
     for sensor, sel in named.items():
         xy = sibling_axes(chunks.channels[sel])
         if xy and all(a in chunks.channels for a in xy):
             axes[sensor] = (xy[0], xy[1])
     ranges = (vehicle.sprung_range, vehicle.unsprung_range)
+    source: LogChunks | _Progress = chunks
+    if progress is not None:
+        span = mcaplog.span_s(path) if chunks.streamed else None
+        source = _Progress(chunks, progress, None if span is None else chunks.first_ns + int(span * 1e9))
     stream = StreamedConditioning(
-        chunks, s, u, chunks.first_ns, "auto" if time not in ("auto", "header", "log") else time, units,
+        source, s, u, chunks.first_ns, "auto" if time not in ("auto", "header", "log") else time, units,
         (vehicle.sprung_gravity, vehicle.unsprung_gravity) if gravity == "auto" else gravity, ranges, axes,
         bridge_s(vehicle),
     )  # fmt: skip
@@ -326,8 +372,34 @@ def diagnose_streamed(
                               undecided is not None)  # fmt: skip
             verdicts = described(v, verdict_spans, verdicts)
     header = stream.header()
+    diagnosis = None
+    if drawn is not None:
+        meta = replace(meta, warnings=chunks.all_warnings())
+        warnings = [*meta.warnings, *notes, *checks_warnings, *header.warnings]
+        assert isinstance(first.checks["flat_line"], FlatLineStream)
+        warnings += first.checks["flat_line"].notes() + noise_warnings(noise, header.sample_rate,
+                                                                      vehicle.natural_frequencies_hz()[1])  # fmt: skip
+        warnings += [f"{SENSOR_NAMES[x]} undecided: {v.undecided_reason}" for x, v in verdicts.items()
+                     if v.status == "undecided"]  # fmt: skip
+        model_warnings = design_warnings(evaluator, vehicle)
+        if refused:
+            model_warnings.append(f"the sequential test did not run: {refused}")
+        truth = read_truth(path, meta, options.get("time_column"), options.get("time_unit"))
+        metrics = None
+        if truth is not None:
+            metrics = {det: score(judged.features.time_s, intervals[det], truth, duration) for det in DETECTORS}
+        empty = np.empty((0, 2))
+        diagnosis = Diagnosis(
+            log=meta, signals=header, vehicle=vehicle, evaluator=evaluator, feature_pipeline=pipeline,
+            residuals=empty, scaled_lowpassed=empty, judged=empty, features=judged.features,
+            indicators=judged.indicators, decisions=judged.decisions, intervals=intervals, limit_checks=(),
+            truth=truth, verdicts=verdicts, warmups_s=judged.warmups, metrics=metrics,
+            warnings=warnings + model_warnings, model_warnings=model_warnings, series=drawn.result(),
+        )  # fmt: skip
+    if progress is not None:
+        progress(1.0)
     return StreamedVerdict(intervals, verdicts, stream.sample_rate, duration, list(header.warnings), len(watches),
-                           windows, v, drawn.result() if drawn is not None else None)  # fmt: skip
+                           windows, v, diagnosis.series if diagnosis else None, diagnosis)  # fmt: skip
 
 
 class Watches:

@@ -17,6 +17,7 @@ if TYPE_CHECKING:  # annotations only: this module imports no stage, so any stag
     from suspscan.diagnosis.conditioning import Signals
     from suspscan.diagnosis.evaluator import Evaluator
     from suspscan.diagnosis.features import FeaturePipeline, WindowFeatures
+    from suspscan.diagnosis.series import ReportSeries
     from suspscan.diagnosis.verdict import Intervals, SensorVerdict, VerdictInput
 
 
@@ -52,9 +53,21 @@ class Diagnosis:
     model_warnings: list[str] = field(default_factory=list)  # why the SVM extrapolates, if it does
     verdict_input: VerdictInput | None = None  # what the verdict detectors looked at
     decisions: np.ndarray | None = None  # (n_windows, 2) the SVM's decision values, warm-ups included
+    # Set where the log was analysed in pieces (streamed_corner.diagnose_streamed): what the
+    # reports draw; the per-sample arrays above (signals', residuals, judged, limit_checks)
+    # are then empty.
+    series: ReportSeries | None = None
+
+    @property
+    def streamed(self) -> bool:
+        """True where the log was analysed in pieces: the per-sample arrays are empty."""
+        return self.series is not None and len(self.signals.time_s) == 0
 
     @property
     def duration_s(self) -> float:
+        """The grid's last time [s]."""
+        if self.streamed:
+            return self.series.last_s  # type: ignore[union-attr]
         return float(self.signals.time_s[-1]) if len(self.signals.time_s) else 0.0
 
     def first_detection(self, sensor: str, detector: str = "svm") -> float | None:

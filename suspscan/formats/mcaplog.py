@@ -441,6 +441,17 @@ def _summary(path: Path, stream: IO[bytes]) -> Any:
         return None
 
 
+def span_s(path: Path) -> float | None:
+    """The time from an MCAP file's first message to its last [s], from its summary's
+    statistics (the file is not read); None where it has no usable summary."""
+    with open(path, "rb") as stream:
+        summary = _summary(path, stream)
+    if not _indexed(summary):
+        return None
+    stats = summary.statistics
+    return max(0, stats.message_end_time - stats.message_start_time) / 1e9
+
+
 def _indexed(summary: Any) -> bool:
     """True when a summary has what the read through the indexes needs."""
     return summary is not None and bool(summary.chunk_indexes) and summary.statistics is not None

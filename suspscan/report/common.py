@@ -369,7 +369,7 @@ def corner_summary(
     from suspscan.diagnosis.series import report_series
 
     if rs is None:
-        rs = report_series(d)
+        rs = d.series or report_series(d)
     intervals = _summary_intervals(d, rs)
     sensors = {sensor: _summary_sensor(d, rs, sensor) for sensor in SENSORS}
     v = d.vehicle
@@ -377,7 +377,7 @@ def corner_summary(
         "log": {
             "path": d.log.path,
             "format": d.log.format,
-            "duration_s": d.signals.duration_s,
+            "duration_s": rs.n_samples / rs.sample_rate if rs.sample_rate else 0.0,
             "sample_rate_hz": d.signals.sample_rate,
             "channels": dict(d.signals.channels),
             "time_source": d.signals.time_source,
@@ -427,6 +427,13 @@ def _damper_gain_part(d: Diagnosis) -> dict[str, Any]:
     return {"damper_gain": damper_gain_summary(test, damper.channel, d.intervals.get("damper_gain", {}))}
 
 
+STREAMED_NOT_COMPARED = (
+    "not run: the log was analysed in pieces (a long MCAP log), and the methods compared read it whole; "
+    "give --no-stream to compare them"
+)
+"""Why a streamed analysis has no methods compared."""
+
+
 def methods_compared(d: Diagnosis, ride_height: np.ndarray | None = None) -> dict[str, Any]:
     """The methods of the paper's comparison on this corner, each at the calibrated
     false-alarm budget: per method and covered sensor, flagged or not and the first
@@ -435,6 +442,8 @@ def methods_compared(d: Diagnosis, ride_height: np.ndarray | None = None) -> dic
     from suspscan.diagnosis.comparison import METHODS, compare
     from suspscan.diagnosis.evaluator import ModelError
 
+    if d.streamed:
+        return {"budget_per_h": None, "not_run": STREAMED_NOT_COMPARED, "notes": [], "methods": []}
     try:
         c = compare(d, ride_height)
     except ModelError as err:

@@ -272,7 +272,7 @@ def write_reports(
     # What the reports draw of each corner's series, built once: after this only the
     # methods compared (in corner_summary, with the ride height on the corner's grid) read
     # a corner's whole-log arrays.
-    kept = {name: report_series(d) for name, d in cd.corners.items()}
+    kept = {name: d.series or report_series(d) for name, d in cd.corners.items()}
     corners = {
         name: corner_summary(d, check_vehicle(d.vehicle), cd.ride_height(name), kept[name])
         for name, d in cd.corners.items()
