@@ -111,7 +111,7 @@ def _one_corner(car: Car, corner: str | None, named: bool) -> str | None:
     return None
 
 
-STREAM_FROM_S = 3600.0
+STREAM_FROM_S = 1800.0
 """``stream="auto"`` analyses an MCAP log of a rig or one corner (a body and a wheel
 sensor) in pieces from this long: its memory then stays bounded (346 MB for an hour, 522
 MB for a day of two 1 kHz Imus), where a whole read takes about 0.9 GB an hour; a

@@ -573,7 +573,7 @@ def analyze(
         typer.Option(
             "--stream/--no-stream",
             help="Read the log in pieces, in bounded memory (the same verdicts and reports, no methods compared), "
-            "or whole [default: in pieces for an MCAP log of a rig or one corner of an hour or more].",
+            "or whole [default: in pieces for an MCAP log of a rig or one corner of half an hour or more].",
         ),
     ] = None,
 ) -> None:

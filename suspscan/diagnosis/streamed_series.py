@@ -232,7 +232,7 @@ class SeriesCapture:
         n = self.stream.n
         if self.done < n:
             raise RuntimeError("SeriesCapture.result() before the pass ended")
-        rows: list[tuple[np.ndarray, np.ndarray]] = list(self.kept)
+        rows: list[tuple[np.ndarray, np.ndarray]] = list(self.kept)  # (grid indices, their rows)
         extremes: dict[int, dict[str, np.ndarray]] = {}
         for columns, starts in self.column_start.items():
             used = starts >= 0
@@ -240,15 +240,21 @@ class SeriesCapture:
             for name in self.names[columns]:
                 e = self.extremes[(columns, name)]
                 # A column of no finite value gives its first index (series.column_extremes).
-                index = np.where(e.index < 0, starts, e.index)[:, used]
-                extremes.setdefault(columns, {})[name] = np.sort(index.ravel())
+                extremes.setdefault(columns, {})[name] = np.sort(
+                    np.where(e.index < 0, starts, e.index)[:, used].ravel()
+                )
                 found = (e.index >= 0)[:, used]
-                rows.append((index[found], e.rows[:, used][found]))
-        every = np.concatenate([i for i, _ in rows]) if rows else np.empty(0, dtype=np.int64)
-        index = np.arange(n, dtype=np.intp) if self.every else np.unique(every)
+                rows.append((e.index[:, used][found], e.rows[:, used][found]))
+        if self.every:
+            index = np.arange(n, dtype=np.intp)
+        else:
+            picked = [x for per in extremes.values() for x in per.values()] + [i for i, _ in self.kept]
+            index = np.unique(np.concatenate(picked)) if picked else np.empty(0, dtype=np.intp)
         table = np.full((len(index), len(SERIES_NAMES) + 1), np.nan)
         for i, v in rows:
-            table[np.searchsorted(index, i)] = v
+            at = np.minimum(np.searchsorted(index, i), max(len(index) - 1, 0))
+            hit = index[at] == i if len(index) else np.zeros(len(i), dtype=bool)
+            table[at[hit]] = v[hit]
         segment = np.maximum(np.searchsorted(self.segment_starts, index, side="right") - 1, 0)
         peaks: dict[str, dict[str, tuple[float, ...]]] = {}
         for det, per in self.intervals.items():
