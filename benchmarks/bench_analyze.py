@@ -102,7 +102,9 @@ def child_analyze(path: str, out: str) -> None:
     ev = load_model()
     timings: dict[str, float] = {}
     start = time.perf_counter()
-    cd = analyze(path, "genesis_coupe", model=ev, timings=timings)
+    # Read whole, whose stages the timings are of (a streamed analysis is
+    # bench_streaming.py's).
+    cd = analyze(path, "genesis_coupe", model=ev, timings=timings, stream="never")
     d = cd.corners["rig"]
     t0 = time.perf_counter()
     write_reports(cd, Path(out), ["html", "pdf", "json"])

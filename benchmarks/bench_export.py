@@ -189,7 +189,8 @@ def main() -> None:
     load_before = os.getloadavg()
     log = args.log or hour_log(work)
     start = time.perf_counter()
-    report = api.analyze_and_report(log, "genesis_coupe", work / "report", formats=["json"])
+    # Read whole: the export writes every sample's residuals.
+    report = api.analyze_and_report(log, "genesis_coupe", work / "report", formats=["json"], stream="never")
     analyze_s = time.perf_counter() - start
     ((name, d),) = report.diagnosis.corners.items()
     s = report.summary["corners"][name]

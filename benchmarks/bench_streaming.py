@@ -16,6 +16,11 @@ shared: times are noisy, memory is not).
     python benchmarks/bench_streaming.py --mcap PATH [--repeats 2] [--label 8h] [--only streamed]
 
 Results: ``benchmarks/results/streaming.json`` under ``--label``.
+
+With ``--reports``, each side is ``suspscan analyze`` as the command line runs it
+(``api.analyze_and_report``: HTML, PDF and JSON, ``--stream`` against ``--no-stream``),
+and the digest is of its summary without ``generated_at`` and the methods compared
+(which a streamed analysis does not run): ``benchmarks/results/streaming_analyze.json``.
 """
 
 from __future__ import annotations
@@ -44,16 +49,33 @@ def _digest(intervals: dict, verdicts: dict) -> str:
     return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()
 
 
+def _summary_digest(s: dict) -> str:
+    """SHA-256 of an analysis summary without its time of writing and methods compared."""
+    s = {k: v for k, v in s.items() if k != "generated_at"}
+    s["corners"] = {n: {k: v for k, v in c.items() if k != "methods_compared"} for n, c in s["corners"].items()}
+    return hashlib.sha256(json.dumps(s, sort_keys=True).encode()).hexdigest()
+
+
 def _child(kind: str, path: str) -> None:
-    from suspscan.api import corner_vehicle
+    import tempfile
+
+    from suspscan.api import analyze_and_report, corner_vehicle
     from suspscan.diagnosis.corner import diagnose
     from suspscan.diagnosis.streamed_corner import diagnose_streamed
+    from suspscan.memory import keep_freed_memory
 
     vehicle = corner_vehicle(VEHICLE)
     baseline, load = _status_mb("VmRSS"), _load()
     start, cpu = time.perf_counter(), time.process_time()
     extra: dict = {}
-    if kind == "streamed":
+    if kind.startswith("analyze-"):
+        keep_freed_memory()  # as the command line
+        with tempfile.TemporaryDirectory() as out:
+            channels = {"sprung": SELECTORS[0], "unsprung": SELECTORS[1]}
+            stream = "always" if kind == "analyze-streamed" else "never"
+            report = analyze_and_report(path, VEHICLE, Path(out), channels=channels, stream=stream)
+        digest = _summary_digest(report.summary)
+    elif kind == "streamed":
         v = diagnose_streamed(path, vehicle, sprung=SELECTORS[0], unsprung=SELECTORS[1])
         digest = _digest(v.intervals, v.verdicts)
         extra["latch_passes"] = v.passes
@@ -79,7 +101,8 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=2)
     parser.add_argument("--label", default=None)
     parser.add_argument("--only", choices=("streamed", "whole"), default=None, help="run one side only")
-    parser.add_argument("--out", type=Path, default=HERE / "results" / "streaming.json")
+    parser.add_argument("--reports", action="store_true", help="suspscan analyze with its three reports, each side")
+    parser.add_argument("--out", type=Path, default=None)
     parser.add_argument("--child", nargs=2, help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.child:
@@ -87,6 +110,9 @@ def main() -> None:
         return
     path = the_file(args.mcap, args.workdir, args.seconds)
     kinds = [args.only] if args.only else ["streamed", "whole"]
+    if args.reports:
+        kinds = [f"analyze-{kind}" for kind in kinds]
+    out = args.out or HERE / "results" / ("streaming_analyze.json" if args.reports else "streaming.json")
     runs: dict[str, list[dict]] = {kind: [] for kind in kinds}
     for _ in range(args.repeats):  # in turn, so that both see the same load
         for kind in kinds:
@@ -103,13 +129,17 @@ def main() -> None:
         "machine": f"{platform.machine()}, {platform.python_version()}; shared 2-core machine, see load_1min_*",
     }
     label = args.label or path.stem
-    doc = json.loads(args.out.read_text()) if args.out.exists() else {}
+    doc = json.loads(out.read_text()) if out.exists() else {}
     doc["benchmark"] = (
-        "a corner's verdict (every verdict detector's and baseline's intervals, each sensor's status) of one MCAP "
+        "suspscan analyze with its HTML, PDF and JSON reports of one MCAP file of two Imu topics at 1 kHz, --stream "
+        "against --no-stream, each a fresh process; the digest of the summary without generated_at and the methods "
+        "compared"
+        if args.reports
+        else "a corner's verdict (every verdict detector's and baseline's intervals, each sensor's status) of one MCAP "
         "file of two Imu topics at 1 kHz: diagnose_streamed against diagnose, each a fresh process, no reports"
     )
     doc.setdefault("results", {})[label] = result
-    args.out.write_text(json.dumps(doc, indent=2) + "\n")
+    out.write_text(json.dumps(doc, indent=2) + "\n")
     print(json.dumps({label: {k: result[k] for k in ("same_results", "best")}}, indent=2))
 
 

@@ -478,6 +478,8 @@ def export_mcap(
     """Write the results of a diagnosis ``d`` (with its ``summary``) to the MCAP file
     ``path``, whole or not at all. When the analysis ran on header stamps, each CDR
     message carries its header stamp too. Returns the number of messages per topic."""
+    if d.streamed:
+        raise ValueError("export_mcap needs a diagnosis of a log read whole (analyze(..., stream='never'))")
     log_ns, header_ns = _clock(d)
     columns = _cdr_columns(d, log_ns, header_ns)
     t = d.signals.time_s
