@@ -10,6 +10,7 @@ import subprocess
 from pathlib import Path
 from types import SimpleNamespace
 
+import jsonschema
 import numpy as np
 import pytest
 from typer.testing import CliRunner
@@ -43,6 +44,7 @@ def test_a_streamed_analysis_writes_the_whole_reads_summary_and_reports(tmp_path
     streamed = summary_of(tmp_path / "streamed", FIXTURES / name, "--stream", "--format", "json,pdf")
     whole = summary_of(tmp_path / "whole", FIXTURES / name, "--no-stream", "--format", "json")
     assert without_comparison(streamed) == without_comparison(whole)
+    jsonschema.validate(streamed, json.loads((FIXTURES.parent / "docs" / "summary.schema.json").read_text()))
     ((corner,),) = [list(streamed["corners"].values())]
     assert corner["methods_compared"]["not_run"] == STREAMED_NOT_COMPARED
     assert whole["corners"]["rig"]["methods_compared"]["methods"]
