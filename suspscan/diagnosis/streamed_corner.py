@@ -14,9 +14,10 @@ that pass, and the last pass's is kept.
 Where a sensor is faulty, one more pass (the capture, :func:`~suspscan.diagnosis.streaming.read_pass`
 with the latch's converged faulty-from times, so the judged residuals are the last
 pass's) keeps the samples the kind, size and onset rules of
-:mod:`~suspscan.diagnosis.verdict` read: a window around each detector's first span
-(:func:`capture_windows`), at most :data:`~suspscan.diagnosis.verdict.KIND_SPAN_S` of it
-and the onset search before. The rules then run unchanged
+:mod:`~suspscan.diagnosis.verdict` read: one window per faulty sensor, around the first
+span of the detectors that name its kind (:func:`capture_windows`), at most
+:data:`~suspscan.diagnosis.verdict.KIND_SPAN_S` of it and the onset search before (77.6 s
+on the built-in designs), whatever the log's length. The rules then run unchanged
 (:func:`~suspscan.diagnosis.corner.described`) on a :class:`VerdictInput` of those
 windows.
 
