@@ -1,7 +1,7 @@
 """What the tests of the streamed analysis share (a helper module, as ``fuzzing.py``: no
 test module imports another): a recording handed out in slices, the fixtures with each
-corner that logs both accelerometers, the equality of two ``Signals``, and a gap cut
-into an MCAP log."""
+corner that logs both accelerometers, the equality of two ``Signals`` and of two
+``ReportSeries``, and a gap cut into an MCAP log."""
 
 from __future__ import annotations
 
@@ -98,3 +98,22 @@ def with_gap(path: Path, out: Path, start_s: float, stop_s: float) -> None:
             writer.add_message(channels[channel.id], message.log_time, message.data, message.publish_time,
                                message.sequence)  # fmt: skip
         writer.finish()
+
+
+def assert_same_series(a, b) -> None:
+    """Two :class:`ReportSeries` equal in every field, NaN equal to NaN."""
+    for name in ("index", "time_s", "segment"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+    assert set(a.values) == set(b.values)
+    for name in a.values:
+        np.testing.assert_array_equal(a.values[name], b.values[name], err_msg=name)
+    assert {c: set(p) for c, p in a.envelopes.items()} == {c: set(p) for c, p in b.envelopes.items()}
+    for c, per in a.envelopes.items():
+        for name, rows in per.items():
+            np.testing.assert_array_equal(rows, b.envelopes[c][name], err_msg=f"{c} {name}")
+    for name in ("detail", "detail_spans", "flagged", "zooms", "n_samples", "first_s", "last_s", "sample_rate"):
+        assert getattr(a, name) == getattr(b, name), name
+    assert {d: set(p) for d, p in a.peaks.items()} == {d: set(p) for d, p in b.peaks.items()}
+    for det, per in a.peaks.items():
+        for sensor, peaks in per.items():
+            np.testing.assert_array_equal(peaks, b.peaks[det][sensor], err_msg=f"{det} {sensor}")

@@ -13,6 +13,7 @@ from types import SimpleNamespace
 import jsonschema
 import numpy as np
 import pytest
+from streamed_logs import assert_same_series
 from typer.testing import CliRunner
 
 import suspscan.api as suspscan_api
@@ -95,25 +96,6 @@ def test_the_streamed_progress_rises_to_one():
     suspscan_api.analyze(FIXTURES / "fig07_sine_bias.mcap", stream="always", progress=seen.append)
     assert seen[-1] == 1.0 and all(b >= a for a, b in zip(seen, seen[1:], strict=False))
     assert any(0.0 < f < 1.0 for f in seen)
-
-
-def assert_same_series(a, b) -> None:
-    """Two :class:`ReportSeries` equal in every field, NaN equal to NaN."""
-    for name in ("index", "time_s", "segment"):
-        np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
-    assert set(a.values) == set(b.values)
-    for name in a.values:
-        np.testing.assert_array_equal(a.values[name], b.values[name], err_msg=name)
-    assert {c: set(p) for c, p in a.envelopes.items()} == {c: set(p) for c, p in b.envelopes.items()}
-    for c, per in a.envelopes.items():
-        for name, rows in per.items():
-            np.testing.assert_array_equal(rows, b.envelopes[c][name], err_msg=f"{c} {name}")
-    for name in ("detail", "detail_spans", "flagged", "zooms", "n_samples", "first_s", "last_s", "sample_rate"):
-        assert getattr(a, name) == getattr(b, name), name
-    assert {d: set(p) for d, p in a.peaks.items()} == {d: set(p) for d, p in b.peaks.items()}
-    for det, per in a.peaks.items():
-        for sensor, peaks in per.items():
-            np.testing.assert_array_equal(peaks, b.peaks[det][sensor], err_msg=f"{det} {sensor}")
 
 
 def made_corner(n: int, rate: float, seed: int) -> SimpleNamespace:

@@ -11,11 +11,12 @@ import math
 
 import numpy as np
 import pytest
-from streamed_logs import config_of, fixture_corners, with_gap
+from streamed_logs import assert_same_series, config_of, fixture_corners, with_gap
 
 import suspscan.api as suspscan_api
 from suspscan.api import corner_vehicle
 from suspscan.diagnosis.corner import described, diagnose
+from suspscan.diagnosis.series import report_series
 from suspscan.diagnosis.streamed_corner import CAPTURE_PAD_S, diagnose_streamed
 from suspscan.diagnosis.streaming import NotStreamableError
 from suspscan.diagnosis.verdict import DRIFT_FIT_S, KIND_SPAN_S, ONSET_SEARCH_S, SensorVerdict, VerdictInput
@@ -81,10 +82,11 @@ def test_every_fixture_corner_streams_to_diagnoses_verdict(log, corner):
     vehicle = corner_vehicle(config_of(log), corner)
     whole = diagnose(log, vehicle)
     try:
-        streamed = diagnose_streamed(log, vehicle)
+        streamed = diagnose_streamed(log, vehicle, series=True)
     except NotStreamableError as err:
         pytest.skip(str(err))
     assert_same_verdict(streamed, whole)
+    assert_same_series(streamed.series, report_series(whole))
 
 
 DRIVES = {
@@ -116,8 +118,9 @@ def test_made_drives_stream_to_diagnoses_verdict(name, tmp_path):
                           effects=effects)  # fmt: skip
     vehicle = corner_vehicle("genesis_coupe")
     whole = diagnose(log, vehicle)
-    streamed = diagnose_streamed(log, vehicle)
+    streamed = diagnose_streamed(log, vehicle, series=True)
     assert_same_verdict(streamed, whole)
+    assert_same_series(streamed.series, report_series(whole))
     fired = {d for v in whole.verdicts.values() for d in v.detected_by}
     assert fired >= EXPECTED[name], fired
 
@@ -134,7 +137,8 @@ def test_a_fault_longer_than_the_kind_span_streams_to_diagnoses_kind_in_a_window
     with_gap(made, log, 15.0, 15.5)
     vehicle = corner_vehicle("genesis_coupe")
     whole = diagnose(log, vehicle)
-    streamed = diagnose_streamed(log, vehicle)
+    streamed = diagnose_streamed(log, vehicle, series=True)
+    assert_same_series(streamed.series, report_series(whole))
     assert len(whole.signals.segments) == 2
     first = whole.intervals["dropout"]["sprung"][0]
     assert first[1] - first[0] > KIND_SPAN_S + 5.0, first
