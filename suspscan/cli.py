@@ -12,7 +12,7 @@ import os
 import sys
 from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 import numpy as np
 import typer
@@ -21,24 +21,22 @@ from rich.markup import escape
 from rich.progress import BarColumn, Progress, TaskProgressColumn, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
-from suspscan import api
-from suspscan.batch import expand, run_batch
 from suspscan.config.vehicle import builtin_vehicles
 from suspscan.datatypes import OUTPUT_SYMBOLS
-from suspscan.diagnosis.comparison import METHODS
-from suspscan.diagnosis.layout import TABLE_NOTE
 from suspscan.errors import SuspscanError
-from suspscan.evaluation.training import results_markdown
 from suspscan.formats import FORMATS, format_of, input_suffix_text, output_suffixes
 from suspscan.memory import keep_freed_memory
-from suspscan.model.check import CarCheck, VehicleCheck
-from suspscan.model.observer import PerformanceIndex
-from suspscan.report.common import SENSOR_WORDS
 from suspscan.simulation.dampers import CONTROLLERS, DAMPER_MAPS
 from suspscan.simulation.effects import EFFECTS
 from suspscan.simulation.faults import FAULTS
-from suspscan.simulation.logs import written
 from suspscan.version import __version__
+
+# The jobs' modules (suspscan.api and what it imports: scipy, scikit-learn, the readers,
+# the report libraries; about 2 s) are imported by the command that runs, so that
+# --help, --version and a usage error answer at once.
+if TYPE_CHECKING:
+    from suspscan.model.check import CarCheck, VehicleCheck
+    from suspscan.model.observer import PerformanceIndex
 
 app = typer.Typer(
     name="suspscan",
@@ -225,6 +223,8 @@ def check(
     Exit 0 when the design is usable, 1 on error-level findings, 2 when the config
     cannot be loaded.
     """
+    from suspscan import api
+
     with _user_errors():
         result = api.check(vehicle, against=against)
     if as_json:
@@ -243,6 +243,8 @@ def check(
 
 def _print_layout(rows: list[dict[str, Any]]) -> None:
     """The layout table: per sensor, each fault kind, what finds it and whether it names the sensor."""
+    from suspscan.diagnosis.layout import TABLE_NOTE
+
     table = Table(title="What this layout can decide", title_justify="left")
     for col in ("Sensor", "Fault kind", "Found by", "Isolated"):
         table.add_column(col)
@@ -301,6 +303,8 @@ def design(
     points: Annotated[int, typer.Option(help="Grid points per eigenvalue.", min=3, max=200)] = 31,
 ) -> None:
     """Search the observer eigenvalues with the H-/H-inf index and plot it (Figs. 3-4)."""
+    from suspscan import api
+
     with _user_errors():
         result, folder, files = api.design(vehicle, out_dir, fastest=fastest, slowest=slowest, points=points)
     name = result.vehicle.name
@@ -417,6 +421,9 @@ def simulate(
 ) -> None:
     """Simulate a test drive or rig run (the quarter car; the full car for a car config) and
     write the log with labels."""
+    from suspscan import api
+    from suspscan.simulation.logs import written
+
     with _user_errors(), _progress("simulating", quiet) as progress:
         doc = api.simulate(
             vehicle, road, out, duration=duration, rate=rate, faults=fault or [], controller=controller,
@@ -445,6 +452,8 @@ def inject(
     quiet: Annotated[bool, typer.Option(help="Print nothing on success.")] = False,
 ) -> None:
     """Add sensor faults to an existing log; every other topic and message is kept byte for byte."""
+    from suspscan import api
+
     with _user_errors():
         doc = api.inject(
             log, out, fault or [], vehicle=vehicle, corner=corner, channels={"sprung": sprung, "unsprung": unsprung},
@@ -480,6 +489,8 @@ def channels(
 ) -> None:
     """List the topics or columns of a log: type, count, rate, duration and numeric fields
     (the empty ones only with --all)."""
+    from suspscan import api
+
     with _user_errors():
         listing = api.channels(log, vehicle=vehicle, dbc=dbc, show_empty=show_all)
     rec, mapping = listing.recording, listing.mapping
@@ -582,6 +593,9 @@ def analyze(
     Exit 0 when the analysis ran, 1 with --fail-on-fault and a fault found (or
     --fail-on-undecided and a sensor faulty or undecided), 2 on a usage or input error.
     """
+    from suspscan import api
+    from suspscan.report.common import SENSOR_WORDS
+
     with _user_errors(), _stages(quiet) as progress:
         formats = [f.strip() for f in fmt.split(",") if f.strip()]
         if not formats or not set(formats) <= {"html", "pdf", "json"}:
@@ -615,6 +629,9 @@ def train(
     Writes model.json (the frozen evaluator), table.md and results.json (Tables III-IV
     style) and confusion_r1.png, confusion_r2.png (Figs. 10-11 style). Deterministic.
     """
+    from suspscan import api
+    from suspscan.evaluation.training import results_markdown
+
     with _user_errors(), _progress("training", quiet) as progress:
         results, files = api.train(out_dir, (lambda stage, f: progress(f)) if progress else None)
     out.print(results_markdown(results), markup=False)
@@ -666,6 +683,9 @@ def evaluate(
 ) -> None:
     """Score the detectors, and the methods of the paper's comparison at one false-alarm
     budget, against the logs' labels."""
+    from suspscan import api
+    from suspscan.diagnosis.comparison import METHODS
+
     with _user_errors():
         result = api.evaluate(logs, vehicle, model)
     if as_json:
@@ -729,6 +749,9 @@ def batch(
     Exit 0 when every log was analysed, 2 when any failed (each failure listed on stderr),
     else 1 with --fail-on-fault or --fail-on-undecided and such a sensor in any log.
     """
+    from suspscan import api
+    from suspscan.batch import expand, run_batch
+
     with _user_errors():
         paths = expand(logs)
         formats = tuple(f.strip() for f in fmt.split(",") if f.strip())

@@ -158,3 +158,14 @@ def test_inject_needs_a_fault_and_an_existing_log(tmp_path):
     assert result.exit_code == 2 and "no such log" in result.stderr
     result = runner.invoke(app, ["inject", str(tmp_path / "nope.mcap"), "--out", str(tmp_path / "o.mcap")])
     assert result.exit_code == 2 and "at least one --fault" in result.stderr
+
+
+def test_help_and_version_do_not_import_the_jobs_modules():
+    # The command that runs imports suspscan.api and what it needs (about 2 s of scipy,
+    # scikit-learn and the report libraries); --help, --version and a usage error do not.
+    code = (
+        "import sys, suspscan.cli; heavy = {'scipy', 'sklearn', 'matplotlib', 'bokeh', 'reportlab'}; "
+        "print(sorted(heavy & {m.split('.')[0] for m in sys.modules}))"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert done.stdout.strip() == "[]", done.stdout

@@ -30,12 +30,12 @@ the judged residuals' magnitudes; ``r1_low``, ``r2_low`` the scaled, low-passed 
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
 
 from suspscan.datatypes import SENSORS
+from suspscan.diagnosis.types import ReportSeries, Zoom
 
 if TYPE_CHECKING:  # annotations only
     from suspscan.diagnosis.types import Diagnosis
@@ -213,66 +213,11 @@ def detail_spans_of(
     return sorted(kept), len(spans)
 
 
-@dataclass(frozen=True)
-class Zoom:
-    """One zoomed figure of the PDF: the verdict's interval ``start_s`` to ``end_s`` [s]
-    of ``sensor``, drawn to ``shown_end_s`` (its first :data:`MAX_ZOOM_S`), over the
-    grid indices ``lo`` to ``hi`` (half-open: :data:`ZOOM_PAD_S` either side)."""
-
-    sensor: str
-    start_s: float
-    end_s: float
-    shown_end_s: float
-    lo: int
-    hi: int
-
-
 def zoom_spans(intervals: dict[str, list[tuple[float, float]]]) -> list[tuple[str, float, float]]:
     """The verdict's intervals (``intervals``: by sensor) that get a zoomed figure, as
     (sensor, start, end) [s] in time order: the longest :data:`MAX_ZOOMS`."""
     spans = [(sensor, a, b) for sensor, per in intervals.items() for a, b in per]
     return sorted(sorted(spans, key=lambda x: x[2] - x[1], reverse=True)[:MAX_ZOOMS], key=lambda x: x[1])
-
-
-@dataclass(frozen=True)
-class ReportSeries:
-    """What the reports draw of one corner's series (the module's docstring says which
-    samples are kept, in grid terms).
-
-    ``index`` holds the kept samples' grid indices (ascending, unique), ``time_s`` their
-    times [s], ``values`` each of :data:`SERIES_NAMES` at them [m/s^2] and ``segment``
-    their segment numbers (the k of the last ``d.signals.segments[k]`` that starts at or
-    before the sample; 0 before the first). ``envelopes[columns][name]`` are the positions
-    in ``index`` (sorted, repeats kept) of series ``name``'s envelope extremes at
-    ``columns`` (:data:`ENVELOPES`). ``detail`` holds the grid index ranges [lo, hi) of the
-    plot's full resolution, around ``detail_spans`` (:func:`detail_spans`) of the
-    ``flagged`` verdict intervals in all; ``zooms`` the PDF's zoomed figures
-    (:class:`Zoom`). ``peaks[detector][sensor][i]`` is the peak |scaled, low-passed
-    residual| [m/s^2] over the samples of ``d.intervals[detector][sensor][i]`` (from
-    ``searchsorted(t, a, "left")`` to ``searchsorted(t, b, "right")``; NaN ignored, NaN
-    when every one is; 0.0 for no sample), of each sensor of
-    :data:`~suspscan.datatypes.SENSORS`. ``n_samples`` is the grid's length, ``first_s`` and ``last_s`` its first
-    and last times [s] (0.0 for an empty grid), ``sample_rate`` its rate [Hz].
-    """
-
-    index: np.ndarray
-    time_s: np.ndarray
-    values: dict[str, np.ndarray]
-    segment: np.ndarray
-    envelopes: dict[int, dict[str, np.ndarray]]
-    detail: tuple[tuple[int, int], ...]
-    detail_spans: tuple[tuple[float, float], ...]
-    flagged: int
-    zooms: tuple[Zoom, ...]
-    peaks: dict[str, dict[str, tuple[float, ...]]]
-    n_samples: int
-    first_s: float
-    last_s: float
-    sample_rate: float
-
-    def rows(self, lo: int, hi: int) -> slice:
-        """The kept rows of the grid indices ``lo`` to ``hi`` (half-open)."""
-        return slice(int(np.searchsorted(self.index, lo)), int(np.searchsorted(self.index, hi)))
 
 
 def full_series(d: Diagnosis, name: str, index: np.ndarray | None = None) -> np.ndarray:

@@ -17,8 +17,62 @@ if TYPE_CHECKING:  # annotations only: this module imports no stage, so any stag
     from suspscan.diagnosis.conditioning import Signals
     from suspscan.diagnosis.evaluator import Evaluator
     from suspscan.diagnosis.features import FeaturePipeline, WindowFeatures
-    from suspscan.diagnosis.series import ReportSeries
     from suspscan.diagnosis.verdict import Intervals, SensorVerdict, VerdictInput
+
+
+@dataclass(frozen=True)
+class Zoom:
+    """One zoomed figure of the PDF: the verdict's interval ``start_s`` to ``end_s`` [s]
+    of ``sensor``, drawn to ``shown_end_s`` (its first :data:`MAX_ZOOM_S`), over the
+    grid indices ``lo`` to ``hi`` (half-open: :data:`ZOOM_PAD_S` either side)."""
+
+    sensor: str
+    start_s: float
+    end_s: float
+    shown_end_s: float
+    lo: int
+    hi: int
+
+
+@dataclass(frozen=True)
+class ReportSeries:
+    """What the reports draw of one corner's series (:mod:`suspscan.diagnosis.series`'s docstring
+    says which samples are kept, in grid terms).
+
+    ``index`` holds the kept samples' grid indices (ascending, unique), ``time_s`` their
+    times [s], ``values`` each of :data:`SERIES_NAMES` at them [m/s^2] and ``segment``
+    their segment numbers (the k of the last ``d.signals.segments[k]`` that starts at or
+    before the sample; 0 before the first). ``envelopes[columns][name]`` are the positions
+    in ``index`` (sorted, repeats kept) of series ``name``'s envelope extremes at
+    ``columns`` (:data:`ENVELOPES`). ``detail`` holds the grid index ranges [lo, hi) of the
+    plot's full resolution, around ``detail_spans`` (:func:`detail_spans`) of the
+    ``flagged`` verdict intervals in all; ``zooms`` the PDF's zoomed figures
+    (:class:`Zoom`). ``peaks[detector][sensor][i]`` is the peak |scaled, low-passed
+    residual| [m/s^2] over the samples of ``d.intervals[detector][sensor][i]`` (from
+    ``searchsorted(t, a, "left")`` to ``searchsorted(t, b, "right")``; NaN ignored, NaN
+    when every one is; 0.0 for no sample), of each sensor of
+    :data:`~suspscan.datatypes.SENSORS`. ``n_samples`` is the grid's length, ``first_s`` and ``last_s`` its first
+    and last times [s] (0.0 for an empty grid), ``sample_rate`` its rate [Hz].
+    """
+
+    index: np.ndarray
+    time_s: np.ndarray
+    values: dict[str, np.ndarray]
+    segment: np.ndarray
+    envelopes: dict[int, dict[str, np.ndarray]]
+    detail: tuple[tuple[int, int], ...]
+    detail_spans: tuple[tuple[float, float], ...]
+    flagged: int
+    zooms: tuple[Zoom, ...]
+    peaks: dict[str, dict[str, tuple[float, ...]]]
+    n_samples: int
+    first_s: float
+    last_s: float
+    sample_rate: float
+
+    def rows(self, lo: int, hi: int) -> slice:
+        """The kept rows of the grid indices ``lo`` to ``hi`` (half-open)."""
+        return slice(int(np.searchsorted(self.index, lo)), int(np.searchsorted(self.index, hi)))
 
 
 @dataclass(frozen=True)

@@ -112,7 +112,6 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-import scipy.signal
 
 from suspscan.errors import SuspscanError, did_you_mean
 from suspscan.simulation import roads
@@ -365,6 +364,8 @@ def rpm_profile(speed: np.ndarray, longitudinal: np.ndarray, dt: float) -> dict[
     in first the clutch slips and the engine idles at 800 rpm. The engine follows a shift
     in 0.25 s (first order). Returns ``rpm`` [1/min], ``gear`` [1-6] and ``throttle`` [-].
     """
+    import scipy.signal  # here: see mount_filter
+
     throttle = np.where(
         longitudinal > 0,
         np.clip(CRUISE_THROTTLE + (1 - CRUISE_THROTTLE) * longitudinal / 3.0, 0, 1),
@@ -505,6 +506,8 @@ def mount_filter(x: np.ndarray, rate: float, freq: float, zeta: float = MOUNT_ZE
     """A base-excited mode at ``freq`` [Hz] with damping ratio ``zeta`` on the
     acceleration ``x`` sampled at ``rate`` [Hz]: (2 zeta w s + w^2) / (s^2 + 2 zeta w s + w^2)
     by the bilinear transform prewarped at ``freq`` (exact there). [m/s^2]"""
+    import scipy.signal  # here: the command line's help lists EFFECTS, and scipy.signal takes 0.7 s
+
     # Prewarp: scale the analog frequency so that the digital mode lies at freq.
     warped = 2 * rate * math.tan(math.pi * freq / rate)
     b, a = scipy.signal.bilinear([2 * zeta * warped, warped**2], [1, 2 * zeta * warped, warped**2], fs=rate)

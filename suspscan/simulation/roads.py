@@ -16,7 +16,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.signal
 
 from suspscan.config.car import FRONT, LEFT, Car
 from suspscan.errors import SuspscanError
@@ -136,6 +135,8 @@ def _sine(road: Road, t: np.ndarray, rng: np.random.Generator) -> np.ndarray:
 
 def _sweep(road: Road, t: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     # Table II case 2: +-0.018 m, a linear sweep from 0.5 to 6 Hz over the run.
+    import scipy.signal  # here: the command line's help reads this module, and scipy.signal takes 0.7 s
+
     duration = max(float(t[-1]), 1e-9)
     return 0.018 * scipy.signal.chirp(t, f0=0.5, t1=duration, f1=6.0, method="linear", phi=-90) * fade_in(t)
 

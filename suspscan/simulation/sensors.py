@@ -10,7 +10,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.signal
 
 from suspscan.config.vehicle import STANDARD_GRAVITY, Vehicle
 
@@ -77,6 +76,8 @@ def anti_alias(accel: np.ndarray, internal_rate: float, rate: float) -> np.ndarr
     """Low-pass the accelerations of the integration steps (rows) and keep every
     ``internal_rate / rate``-th sample: a 4th-order Butterworth at 0.4 x the output
     ``rate``, causal like a sensor's own filter. [m/s^2, Hz]"""
+    import scipy.signal  # here: see effects.mount_filter
+
     sos = scipy.signal.butter(4, 0.4 * rate, fs=internal_rate, output="sos")
     return scipy.signal.sosfilt(sos, accel, axis=0)[:: int(round(internal_rate / rate))]
 
