@@ -5,8 +5,10 @@ detector's intervals, the baselines' and each sensor's verdict) and of
 ``corner.diagnose`` (the log read whole) on one long MCAP file, and whether they give
 the same intervals and verdicts (issue 29).
 
-Neither side writes reports; a fault's kind, size and onset, which the streamed path
-does not give yet, are left out of the comparison. See ``docs/site/streaming.md``.
+Neither side writes reports. The digest leaves out a fault's kind, size and onset, which
+the streamed verdict did not give before the capture pass (now it does, tested equal in
+``tests/test_streamed_corner.py``), so that the digests of earlier runs compare. See
+``docs/site/streaming.md``.
 
 The file is :mod:`bench_chunks`'s (``--mcap PATH``, or one written into ``--workdir``
 of ``--seconds``, two Imu topics at 1 kHz). Each run is a fresh process; the two take
