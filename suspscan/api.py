@@ -221,6 +221,7 @@ def analyze(
     with threadpool_limits(limits=1, user_api="blas"):
         note = None
         if _streamed(Path(log), chosen, stream):
+            progress = _rising(progress)  # a read whole after the pieces refused the log goes on from there
             try:
                 return _analyze_streamed(Path(log), chosen, evaluator, named, reading, progress)
             except NotStreamableError as err:
@@ -231,6 +232,20 @@ def analyze(
     if note is not None:
         cd = replace(cd, corners={n: replace(d, warnings=[*d.warnings, note]) for n, d in cd.corners.items()})
     return cd
+
+
+def _rising(progress: Progress | None) -> Progress | None:
+    """``progress`` that never goes back: the highest fraction reported so far."""
+    if progress is None:
+        return None
+    highest = 0.0
+
+    def report(fraction: float) -> None:
+        nonlocal highest
+        highest = max(highest, fraction)
+        progress(highest)
+
+    return report
 
 
 def _analyze_streamed(

@@ -98,10 +98,16 @@ is unknown to the SVM, so its verdict would be a guess."""
 
 
 def read_truth(
-    path: Path, rec: Recording, time_column: str | None = None, time_unit: str | None = None
+    path: Path,
+    rec: Recording,
+    time_column: str | None = None,
+    time_unit: str | None = None,
+    chosen: dict[str, str] | None = None,
 ) -> dict[str, list[tuple[float, float | None]]] | None:
     """Labelled fault intervals: the ``.labels.json`` sidecar, else the label topic or
-    columns in the log; None for an unlabelled log."""
+    columns in the log; None for an unlabelled log. ``chosen``: the selectors of the
+    corner's sensors, which name its part of a four-corner sidecar (without them, the
+    corner whose channels ``rec`` holds)."""
     doc = read_labels(path)
     if doc is not None:
         # Sidecar times count from its start_ns; shift them onto this log's zero. A log
@@ -111,7 +117,10 @@ def read_truth(
         intervals = doc["intervals"]
         # A four-corner log: the labels of the corner whose two channels were read.
         for corner in doc.get("corners", {}).values():
-            if set(corner["channels"].values()) <= set(rec.channels):
+            # The recording of a whole car holds every corner's channels: the corner's
+            # own selectors say which part is its.
+            mine = set(chosen.values()) if chosen else set(rec.channels)
+            if set(corner["channels"].values()) <= mine:
                 intervals = corner["intervals"]
         # A ride height's labels come along where the sidecar has them.
         sensors = [*SENSORS, DEFLECTION] if DEFLECTION in intervals else list(SENSORS)
@@ -198,7 +207,7 @@ def diagnose(
     rec, chosen, notes = _read(path, vehicle, sprung, unsprung, progress, options, recording)
     checks_warnings = channel_checks(path, rec, chosen, force_channel)
     signals = _condition(rec, chosen, vehicle, "auto" if time_column else time, gravity, units)
-    truth = read_truth(path, rec, time_column, time_unit)
+    truth = read_truth(path, rec, time_column, time_unit, chosen)
     damper, damper_notes = _damper_command(path, rec, signals, vehicle, options)
     # The two chosen channels are what the diagnosis keeps of the log: an Imu's other
     # axes served the mount tilt, and an hour of them at 1 kHz holds 115 MB.

@@ -282,11 +282,23 @@ def diagnose_streamed(
     options = read_options(path, vehicle, time, None, None)
     if command_channel(vehicle, input_format(path)) is not None:
         raise NotStreamableError(f"{path}: the damper-command gain test is not streamed yet")
-    named, notes = named_channels(path, vehicle, sprung, unsprung), []
-    if named is None:
-        named, notes = select_channels(read_log(path, **options), vehicle, sprung, unsprung)
+    # The channels as corner._read chooses them: the named ones when the log has them,
+    # else those the listing detects (with its notes).
+    named, notes, chunks, named_error = named_channels(path, vehicle, sprung, unsprung), [], None, None
+    if named is not None:
+        try:
+            chunks = _chunks(path, [named["sprung"], named["unsprung"]], options)
+        except SuspscanError as err:
+            named_error = err
+    if chunks is None:
+        try:
+            named, notes = select_channels(read_log(path, **options), vehicle, sprung, unsprung)
+        except SuspscanError:
+            if named_error is not None and input_format(path).signals:
+                raise named_error from None
+            raise
+        chunks = _chunks(path, [named["sprung"], named["unsprung"]], options)
     s, u = named["sprung"], named["unsprung"]
-    chunks = _chunks(path, [s, u], options)
     meta = Recording(str(path), chunks.format, chunks.topics, {sel: chunks.channels[sel] for sel in (s, u)},
                      chunks.first_ns, chunks.warnings)  # fmt: skip
     checks_warnings = channel_checks(path, meta, named, force_channel)
@@ -385,7 +397,7 @@ def diagnose_streamed(
         model_warnings = design_warnings(evaluator, vehicle)
         if refused:
             model_warnings.append(f"the sequential test did not run: {refused}")
-        truth = read_truth(path, meta, options.get("time_column"), options.get("time_unit"))
+        truth = read_truth(path, meta, options.get("time_column"), options.get("time_unit"), named)
         metrics = None
         if truth is not None:
             metrics = {det: score(judged.features.time_s, intervals[det], truth, duration) for det in DETECTORS}

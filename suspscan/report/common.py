@@ -428,7 +428,7 @@ def _damper_gain_part(d: Diagnosis) -> dict[str, Any]:
 
 
 STREAMED_NOT_COMPARED = (
-    "not run: the log was analysed in pieces (a long MCAP log), and the methods compared read it whole; "
+    "the log was analysed in pieces (a long MCAP log), and the methods compared read it whole; "
     "give --no-stream to compare them"
 )
 """Why a streamed analysis has no methods compared."""
