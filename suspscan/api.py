@@ -113,9 +113,10 @@ def _one_corner(car: Car, corner: str | None, named: bool) -> str | None:
 
 STREAM_FROM_S = 1800.0
 """``stream="auto"`` analyses an MCAP log of a rig or one corner (a body and a wheel
-sensor) in pieces from this long: its memory then stays bounded (346 MB for an hour, 522
-MB for a day of two 1 kHz Imus), where a whole read takes about 0.9 GB an hour; a
-shorter log is read whole, which takes about half the time. [s]"""
+sensor) in pieces from this long: its memory then stays bounded (with the reports, 389 MB
+for an hour and 434 MB for 8 h of two 1 kHz Imus, where a whole read takes 1.0 and 6.8
+GB: ``benchmarks/results/streaming_analyze.json``); a shorter log is read whole, which
+takes about a third of the CPU time. [s]"""
 STREAMS = ("auto", "always", "never")
 
 
@@ -125,9 +126,9 @@ def _streamed(log: Path, car: Car, stream: str) -> bool:
         raise SuspscanError(f"stream: expected auto, always or never, found {stream!r}")
     if stream == "never":
         return False
-    ((name, c),) = car.corners.items() if len(car.corners) == 1 else ((None, None),)
+    corners = list(car.corners.values())
     why = None
-    if c is None or set(c.sensors) != {"sprung", "unsprung"}:
+    if len(corners) != 1 or set(corners[0].sensors) != {"sprung", "unsprung"}:
         why = "only a rig or one corner with a body and a wheel sensor (and no ride height) is analysed in pieces"
     elif input_format(log).name != "mcap":
         why = "only an MCAP log is read in pieces"
