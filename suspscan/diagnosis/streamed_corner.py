@@ -405,7 +405,8 @@ def diagnose_streamed(
         diagnosis = Diagnosis(
             log=meta, signals=header, vehicle=vehicle, evaluator=evaluator, feature_pipeline=pipeline,
             residuals=empty, scaled_lowpassed=empty, judged=empty, features=judged.features,
-            indicators=judged.indicators, decisions=judged.decisions, intervals=intervals, limit_checks=(),
+            indicators=np.zeros_like(judged.indicators) if undecided else judged.indicators,  # corner._judge's
+            decisions=judged.decisions, intervals=intervals, limit_checks=(),
             truth=truth, verdicts=verdicts, warmups_s=judged.warmups, metrics=metrics,
             warnings=warnings + model_warnings, model_warnings=model_warnings, series=drawn.result(),
         )  # fmt: skip
