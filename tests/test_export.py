@@ -93,14 +93,18 @@ def _typestore(schemas) -> object:
     return ts
 
 
-def _read(path: Path, indexed: bool = True) -> tuple[dict[str, list], object]:
+def _read(path: Path, indexed: bool = True, decode: bool = True) -> tuple[dict[str, list], object]:
     """Per topic, (log time, publish time, sequence, decoded message, raw bytes); and
-    the typestore built from the file's schemas."""
+    the typestore built from the file's schemas. Without ``decode``, the messages are
+    None (the raw bytes alone)."""
     got: dict[str, list] = {t: [] for t in TOPICS}
     with open(path, "rb") as f:
         reader = make_reader(f) if indexed else NonSeekingReader(f)
         ts = None
         for schema, channel, m in reader.iter_messages():
+            if not decode:
+                got[channel.topic].append((m.log_time, m.publish_time, m.sequence, None, m.data))
+                continue
             if ts is None or schema.name not in ts.types:
                 ts = _typestore(reader.get_summary().schemas.values() if indexed else [schema])
             if channel.message_encoding == "cdr":
@@ -269,7 +273,7 @@ def test_the_summary_indexes_every_chunk_and_the_stream_reads_the_same(stamped):
                                                                   end_time=hi + 1)]  # fmt: skip
     times = np.array([m[0] for m in indexed["/suspscan/residuals"]])
     assert ranged == times[(times >= lo) & (times <= hi)].tolist() and len(ranged) > SMALL_CHUNKS // _every(path)[0]
-    streamed, _ = _read(path, indexed=False)
+    streamed, _ = _read(path, indexed=False, decode=False)  # the same bytes: no need to decode them again
     assert {t: [m[4] for m in v] for t, v in streamed.items()} == {
         t: [m[4] for m in sorted(v, key=lambda m: m[0])] for t, v in indexed.items()
     }

@@ -99,9 +99,12 @@ def test_mutated_mcap_logs_stream_to_the_whole_logs_verdict_or_are_refused(tmp_p
             assert outcome in ("ok", "error"), (k, detail)
             assert "\n" not in detail, (k, detail)
             outcomes.append(outcome)
+    # Where the streamed analysis refused an input, the whole one refuses it too (where it
+    # gave a verdict, analyse_streamed ran the whole one beside it).
+    refused = [k for k, outcome in enumerate(outcomes) if outcome == "error"]
     whole = [run_one(seed, mutate(seed, k), tmp_path / "w", lambda p: analyse(p, *analysis), limit_s=None)[0]
-             for k in range(STREAMED_INPUTS)]  # fmt: skip
-    assert outcomes == whole
+             for k in refused]  # fmt: skip
+    assert whole == ["error"] * len(refused)
 
 
 def test_every_unmutated_seed_is_analysed(tmp_path, seeds, analysis):
