@@ -276,3 +276,12 @@ def test_inject_names_a_missing_field(tmp_path, name):
         "sprung:bias@1", "--out", tmp_path / ("o" + Path(name).suffix),
     )  # fmt: skip
     one_error_line(result, name, "has no field linear_acceleration.w")
+
+
+def test_a_labels_sidecar_without_intervals_is_one_line(tmp_path):
+    log = tmp_path / "run.mcap"
+    shutil.copy(FIXTURES / "fig07_sine_bias.mcap", log)
+    (tmp_path / "run.mcap.labels.json").write_text('{"schema": "suspscan.labels/1"}')
+    one_error_line(suspscan("analyze", log, "--format", "json", cwd=tmp_path), "no 'intervals' in the labels sidecar")
+    (tmp_path / "run.mcap.labels.json").write_text("[1, 2]")
+    one_error_line(suspscan("analyze", log, "--format", "json", cwd=tmp_path), "not a suspscan labels file")

@@ -198,3 +198,25 @@ def test_the_streamed_diagnosis_holds_the_whole_ones_windows_and_warnings(tmp_pa
     np.testing.assert_array_equal(streamed.decisions, whole.decisions)
     assert (streamed.warmups_s, streamed.warnings) == (whole.warmups_s, whole.warnings)
     assert (every > 1) == (whole.verdicts["sprung"].status == "undecided")
+
+
+def test_a_still_car_at_a_coarse_quantum_gets_the_whole_reads_flat_line_notes(tmp_path):
+    """A parked car: noise of 0.02 m/s^2 under a quantum of 0.125 m/s^2 holds one level
+    for seconds, which the flat-line test leaves to the quantum and notes; the streamed
+    warnings say so as the whole read's do."""
+    from suspscan.datatypes import SensorLog
+    from suspscan.formats import write_log
+
+    rate, q = 100.0, 0.125
+    t = np.arange(int(40 * rate)) / rate
+    rng = np.random.default_rng(7)
+    drive = np.where(t < 20.0, np.sin(2 * np.pi * 1.3 * t), 0.0)[:, None] * [1.0, 4.0]  # then parked
+    accel = np.round((drive + 0.02 * rng.standard_normal((len(t), 2)) + 0.3) / q) * q
+    log = tmp_path / "parked.mcap"
+    channels = {"sprung": "/suspension/sprung_imu.linear_acceleration.z",
+                "unsprung": "/suspension/unsprung_imu.linear_acceleration.z"}  # fmt: skip
+    labels = {"schema": "suspscan.labels/1", "intervals": {"sprung": [], "unsprung": []}}
+    write_log(log, SensorLog(t, accel, None, {}), channels, [], labels, "mcap")
+    streamed, whole = (suspscan_api.analyze(log, stream=s).corners["rig"] for s in ("always", "never"))
+    notes = [w for w in whole.warnings if "held one value" in w]
+    assert notes and streamed.warnings == whole.warnings
