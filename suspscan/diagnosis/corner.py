@@ -56,7 +56,7 @@ from suspscan.diagnosis.verdict import (
     verdict_intervals,
 )
 from suspscan.errors import SuspscanError
-from suspscan.formats import format_of, input_format, read_labels
+from suspscan.formats import format_of, input_format, labels_path, read_labels
 from suspscan.formats.canframes import dbc_signals, load_dbcs
 from suspscan.formats.ingest import (
     acceleration_problem,
@@ -114,7 +114,12 @@ def read_truth(
         # whose times count from its first sample (CSV, ASC) already shares that zero.
         fmt = format_of(rec)
         shift = 0.0 if fmt.times_from_start else (int(doc.get("start_ns", rec.first_ns)) - rec.first_ns) / 1e9
-        intervals = doc["intervals"]
+        intervals = doc.get("intervals")
+        if not isinstance(intervals, dict):
+            raise SuspscanError(
+                f"{labels_path(path)}: no 'intervals' in the labels sidecar; give each sensor's labelled faults as "
+                '"intervals": {"sprung": [[START_S, END_S or null], ...], "unsprung": [...]}, or remove the file'
+            )
         # A four-corner log: the labels of the corner whose two channels were read.
         for corner in doc.get("corners", {}).values():
             # The recording of a whole car holds every corner's channels: the corner's

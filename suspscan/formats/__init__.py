@@ -400,9 +400,4 @@ def read_labels(log_path: Path) -> dict[str, Any] | None:
     if not isinstance(doc, dict) or doc.get("schema") != "suspscan.labels/1":
         schema = doc.get("schema") if isinstance(doc, dict) else None
         raise SuspscanError(f"{side}: not a suspscan labels file (schema {schema!r})")
-    if not isinstance(doc.get("intervals"), dict):
-        raise SuspscanError(
-            f"{side}: no 'intervals' in the labels sidecar; give each sensor's labelled faults as "
-            '"intervals": {"sprung": [[START_S, END_S or null], ...], "unsprung": [...]}, or remove the file'
-        )
     return doc
