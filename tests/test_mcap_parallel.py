@@ -169,7 +169,12 @@ def test_the_fields_gathered_by_the_workers_equal_the_exact_decode(tmp_path, sma
     exact = mcaplog.read(path, SELS, fast=False, workers=1)
     seen = gathered_blocks(monkeypatch)
     assert_same(exact, mcaplog.read(path, SELS, workers=2))
-    assert seen and all(at is not None for at in seen)
+    # A topic's reserved arrays are made when the collector keeps its first block; a
+    # worker that starts a block of the groups in flight before then (at most workers + 1)
+    # gathers it into arrays of its own, which are copied in: correct, one copy more. Every
+    # later block lands in place.
+    placed = next((i for i, at in enumerate(seen) if at is not None), len(seen))
+    assert seen and placed <= 3 and all(at is not None for at in seen[placed:]), seen
 
 
 def test_blocks_after_a_damaged_chunk_move_down_to_their_place(tmp_path, small_groups, monkeypatch):
