@@ -74,9 +74,10 @@ def fixture_corners() -> list[tuple[Path, str]]:
             if set(logged_sensors(corner.vehicle)) >= {"sprung", "unsprung"}]  # fmt: skip
 
 
-def with_gap(path: Path, out: Path, start_s: float, stop_s: float) -> None:
-    """A copy of the MCAP log ``path`` without the messages logged from ``start_s`` to
-    ``stop_s`` after its first one [s], on every topic: a gap in both channels."""
+def copy_mcap(path: Path, out: Path, keep=None, rename=None) -> Path:
+    """A copy of the MCAP log ``path``, with the real reader and writer: the messages
+    ``keep(message, k, first_ns)`` keeps (k: its number on its channel; first_ns: the
+    log's first log time [ns]; all without ``keep``), the topics renamed by ``rename``."""
     with open(path, "rb") as src, open(out, "wb") as dst:
         reader = make_reader(src)
         writer = Writer(dst)
@@ -84,20 +85,30 @@ def with_gap(path: Path, out: Path, start_s: float, stop_s: float) -> None:
         writer.start(profile=header.profile, library=header.library)
         schemas: dict[int, int] = {}
         channels: dict[int, int] = {}
+        seen: dict[int, int] = {}
         first = None
         for schema, channel, message in reader.iter_messages(log_time_order=False):
             first = message.log_time if first is None else first
-            if start_s <= (message.log_time - first) / 1e9 <= stop_s:
+            seen[channel.id] = k = seen.get(channel.id, -1) + 1
+            if keep is not None and not keep(message, k, first):
                 continue
             if schema is not None and schema.id not in schemas:
                 schemas[schema.id] = writer.register_schema(schema.name, schema.encoding, schema.data)
             if channel.id not in channels:
                 sid = schemas[schema.id] if schema is not None else 0
-                channels[channel.id] = writer.register_channel(channel.topic, channel.message_encoding, sid,
+                topic = rename(channel.topic) if rename else channel.topic
+                channels[channel.id] = writer.register_channel(topic, channel.message_encoding, sid,
                                                                dict(channel.metadata))  # fmt: skip
             writer.add_message(channels[channel.id], message.log_time, message.data, message.publish_time,
                                message.sequence)  # fmt: skip
         writer.finish()
+    return out
+
+
+def with_gap(path: Path, out: Path, start_s: float, stop_s: float) -> None:
+    """A copy of the MCAP log ``path`` without the messages logged from ``start_s`` to
+    ``stop_s`` after its first one [s], on every topic: a gap in both channels."""
+    copy_mcap(path, out, lambda m, k, first: not start_s <= (m.log_time - first) / 1e9 <= stop_s)
 
 
 def assert_same_series(a, b) -> None:

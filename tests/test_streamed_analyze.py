@@ -13,7 +13,7 @@ from types import SimpleNamespace
 import jsonschema
 import numpy as np
 import pytest
-from streamed_logs import assert_same_series
+from streamed_logs import assert_same_series, copy_mcap
 from typer.testing import CliRunner
 
 import suspscan.api as suspscan_api
@@ -157,39 +157,13 @@ def test_the_series_capture_gives_the_whole_arrays_report_series(n, block, lag):
     assert_same_series(capture.result(), report_series(d))
 
 
-def thinned(path: Path, out: Path, every: int) -> Path:
-    """The MCAP log ``path`` with every ``every``-th message of each channel kept."""
-    from mcap.reader import make_reader
-    from mcap.writer import Writer
-
-    with open(path, "rb") as src, open(out, "wb") as dst:
-        reader, writer = make_reader(src), Writer(dst)
-        writer.start(profile=reader.get_header().profile, library="test")
-        ids: dict[int, int] = {}
-        schemas: dict[int, int] = {}
-        seen: dict[int, int] = {}
-        for schema, channel, message in reader.iter_messages(log_time_order=False):
-            if schema is not None and schema.id not in schemas:
-                schemas[schema.id] = writer.register_schema(schema.name, schema.encoding, schema.data)
-            if channel.id not in ids:
-                schema_id = schemas.get(channel.schema_id, 0)
-                ids[channel.id] = writer.register_channel(
-                    channel.topic, channel.message_encoding, schema_id, channel.metadata
-                )
-            seen[channel.id] = seen.get(channel.id, -1) + 1
-            if seen[channel.id] % every == 0:
-                writer.add_message(ids[channel.id], message.log_time, message.data, message.publish_time)
-        writer.finish()
-    return out
-
-
 @pytest.mark.parametrize("every", [1, 4])
 def test_the_streamed_diagnosis_holds_the_whole_ones_windows_and_warnings(tmp_path, every):
     """What the reports take besides the series: the windows, their indicators (off where
     a 50 Hz log leaves the FIO + SVM undecided) and SVM decisions, the warm-ups, the warnings."""
     made = tmp_path / "made.mcap"
     suspscan_api.simulate("genesis_coupe", "sine", made, duration=20.0, rate=200.0, faults=["sprung:bias:0.5@8"])
-    log = thinned(made, tmp_path / "run.mcap", every)
+    log = copy_mcap(made, tmp_path / "run.mcap", lambda m, k, first: k % every == 0)  # every-th message kept
     streamed, whole = (suspscan_api.analyze(log, stream=s).corners["rig"] for s in ("always", "never"))
     assert streamed.streamed and not whole.streamed
     for name in ("time_s", "valid"):

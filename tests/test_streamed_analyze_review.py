@@ -10,31 +10,9 @@ from pathlib import Path
 import pytest
 from mcap.reader import make_reader
 from mcap.writer import Writer
+from streamed_logs import copy_mcap
 
 import suspscan.api as suspscan_api
-
-
-def rewritten(path: Path, out: Path, rename) -> Path:
-    """A copy of the MCAP log ``path`` with every topic renamed by ``rename``."""
-    with open(path, "rb") as src, open(out, "wb") as dst:
-        reader = make_reader(src)
-        writer = Writer(dst)
-        header = reader.get_header()
-        writer.start(profile=header.profile, library=header.library)
-        schemas: dict[int, int] = {}
-        channels: dict[int, int] = {}
-        for schema, channel, message in reader.iter_messages(log_time_order=False):
-            if schema is not None and schema.id not in schemas:
-                schemas[schema.id] = writer.register_schema(schema.name, schema.encoding, schema.data)
-            if channel.id not in channels:
-                sid = schemas[schema.id] if schema is not None else 0
-                channels[channel.id] = writer.register_channel(
-                    rename(channel.topic), channel.message_encoding, sid, dict(channel.metadata)
-                )
-            writer.add_message(channels[channel.id], message.log_time, message.data, message.publish_time,
-                               message.sequence)  # fmt: skip
-        writer.finish()
-    return out
 
 
 @pytest.fixture(scope="module")
@@ -45,7 +23,7 @@ def renamed_log(tmp_path_factory) -> Path:
     suspscan_api.simulate("genesis_coupe", "iso:C@60", made, duration=30.0, rate=200.0,
                           faults=["sprung:bias:0.5@15"], seed=5)  # fmt: skip
     names = {"/suspension/sprung_imu": "/body_imu", "/suspension/unsprung_imu": "/wheel_imu"}
-    return rewritten(made, tmp / "renamed.mcap", lambda topic: names.get(topic, topic))
+    return copy_mcap(made, tmp / "renamed.mcap", rename=lambda topic: names.get(topic, topic))
 
 
 def test_a_streamed_log_whose_channels_are_detected_reads_as_the_whole_one(renamed_log, monkeypatch):
